@@ -1,0 +1,52 @@
+//! The crate's error type: every failure names the file, field or case and the value.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in toparm, typed so that callers can match on it.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{context}: field `{field}` = {value}: {reason}")]
+    Invalid {
+        context: String,
+        field: String,
+        value: String,
+        reason: String,
+    },
+    #[error("schedule: {0}")]
+    Schedule(String),
+    #[error("solver did not converge: {0}")]
+    NoConvergence(String),
+    #[error("no certified solution: {0}")]
+    NotCertified(String),
+    #[error("engine {engine}: {message}")]
+    Engine { engine: String, message: String },
+    #[error("{0}")]
+    Other(String),
+}
+
+pub type Result<T> = std::result::Result<T, Error>;
+
+impl Error {
+    /// A field that failed validation.
+    pub fn invalid(
+        context: impl Into<String>,
+        field: impl Into<String>,
+        value: impl std::fmt::Display,
+        reason: impl Into<String>,
+    ) -> Self {
+        Error::Invalid {
+            context: context.into(),
+            field: field.into(),
+            value: value.to_string(),
+            reason: reason.into(),
+        }
+    }
+}

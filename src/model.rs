@@ -1,0 +1,409 @@
+//! The arm: parameters read from `models/*.toml` and the dynamics of a planar serial chain.
+//!
+//! One model serves the planners, the reference integrator and the engines' set-up.
+//! Joint angles `q` are relative (joint `i` between link `i-1` and link `i`), as in
+//! the paper (phi, psi). The kinetic energy of a planar chain in absolute link angles
+//! `theta = S q` (S lower-triangular ones) is `1/2 sum K_ab cos(theta_a - theta_b) w_a w_b`
+//! with a constant matrix `K`, so the equations of motion take the closed form
+//! `sum_b K_ab cos(theta_ab) w'_b + K_ab sin(theta_ab) w_b^2 = tau_a + gravity_a`,
+//! with `tau = S^-T (u - R q')`. Everything below follows from that.
+
+use crate::dual::{Dual, Real};
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// A load rigidly fixed at a link's tip (the paper's hand + load).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TipLoad {
+    /// Mass (kg).
+    pub mass_kg: f64,
+    /// Moment of inertia about its own centre, which sits at the tip (kg m^2).
+    pub inertia_kgm2: f64,
+}
+
+/// One link of the chain and the joint that drives it, as written in the model file.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LinkSpec {
+    pub name: String,
+    /// Joint axis to the next joint axis (or the tip) (m).
+    pub length_m: f64,
+    /// Link mass (kg).
+    pub mass_kg: f64,
+    /// Centre of mass from the link's joint axis, along the link (m).
+    pub com_m: f64,
+    /// Link's moment of inertia about its own joint axis, tip load excluded (kg m^2).
+    pub inertia_about_joint_kgm2: f64,
+    /// |u| limit of the joint's motor (N m).
+    #[serde(rename = "torque_limit_Nm")]
+    pub torque_limit_nm: f64,
+    /// Viscous friction coefficient of the joint (N m s / rad).
+    #[serde(default)]
+    #[serde(rename = "viscous_friction_Nms")]
+    pub viscous_friction_nms: f64,
+    /// Optional joint position limits [min, max] (rad).
+    #[serde(default)]
+    pub position_limits_rad: Option<[f64; 2]>,
+    /// Radius of the capsule that stands for the link in collision checks (m).
+    #[serde(default = "default_radius")]
+    pub radius_m: f64,
+    /// Optional load at the tip.
+    #[serde(default)]
+    pub tip_load: Option<TipLoad>,
+}
+
+fn default_radius() -> f64 {
+    0.02
+}
+
+/// An arm model file: a planar serial chain with a fixed base at the origin.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ArmSpec {
+    pub name: String,
+    /// Gravity in the arm's plane (x, y) (m/s^2); zero for a horizontal arm.
+    #[serde(default)]
+    pub gravity_mps2: [f64; 2],
+    pub links: Vec<LinkSpec>,
+}
+
+impl ArmSpec {
+    /// Reads and validates a model file.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml(&text, path)
+    }
+
+    /// Parses and validates model text; `path` names it in errors.
+    pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
+        let spec: ArmSpec = toml::from_str(text).map_err(|e| Error::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        spec.validate(&path.display().to_string())?;
+        Ok(spec)
+    }
+
+    /// The paper's arm, from `models/geering_arm.toml` in the crate.
+    pub fn geering() -> Self {
+        let path = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/models/geering_arm.toml"));
+        Self::from_toml(include_str!("../models/geering_arm.toml"), &path)
+            .expect("the shipped model file is valid")
+    }
+
+    /// Checks that every parameter is physical; errors name the field and value.
+    pub fn validate(&self, ctx: &str) -> Result<()> {
+        if self.links.is_empty() {
+            return Err(Error::invalid(ctx, "links", "[]", "an arm needs at least one link"));
+        }
+        for (i, g) in self.gravity_mps2.iter().enumerate() {
+            if !g.is_finite() {
+                return Err(Error::invalid(ctx, format!("gravity_mps2[{i}]"), g, "must be finite"));
+            }
+        }
+        for (i, l) in self.links.iter().enumerate() {
+            let f = |name: &str| format!("links[{i}].{name}");
+            let pos = |name: &str, v: f64| -> Result<()> {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(Error::invalid(ctx, f(name), v, "must be finite and > 0"));
+                }
+                Ok(())
+            };
+            pos("length_m", l.length_m)?;
+            pos("mass_kg", l.mass_kg)?;
+            pos("inertia_about_joint_kgm2", l.inertia_about_joint_kgm2)?;
+            pos("torque_limit_Nm", l.torque_limit_nm)?;
+            pos("radius_m", l.radius_m)?;
+            if !l.com_m.is_finite() {
+                return Err(Error::invalid(ctx, f("com_m"), l.com_m, "must be finite"));
+            }
+            if !(l.viscous_friction_nms.is_finite() && l.viscous_friction_nms >= 0.0) {
+                return Err(Error::invalid(
+                    ctx,
+                    f("viscous_friction_Nms"),
+                    l.viscous_friction_nms,
+                    "must be finite and >= 0",
+                ));
+            }
+            // Inertia about the centre of mass = J_joint - m c^2 must be positive.
+            let icom = l.inertia_about_joint_kgm2 - l.mass_kg * l.com_m * l.com_m;
+            if icom <= 0.0 {
+                return Err(Error::invalid(
+                    ctx,
+                    f("inertia_about_joint_kgm2"),
+                    l.inertia_about_joint_kgm2,
+                    format!(
+                        "must exceed mass_kg * com_m^2 = {} (inertia about the centre of mass would be {icom})",
+                        l.mass_kg * l.com_m * l.com_m
+                    ),
+                ));
+            }
+            if let Some([lo, hi]) = l.position_limits_rad {
+                if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                    return Err(Error::invalid(
+                        ctx,
+                        f("position_limits_rad"),
+                        format!("[{lo}, {hi}]"),
+                        "must be finite with min < max",
+                    ));
+                }
+            }
+            if let Some(t) = &l.tip_load {
+                pos("tip_load.mass_kg", t.mass_kg)?;
+                pos("tip_load.inertia_kgm2", t.inertia_kgm2)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Number of joints.
+    pub fn dof(&self) -> usize {
+        self.links.len()
+    }
+
+    /// Torque limits per joint (N m).
+    pub fn torque_limits(&self) -> Vec<f64> {
+        self.links.iter().map(|l| l.torque_limit_nm).collect()
+    }
+
+    /// The chain with `N` joints; an error if the file has another number of links.
+    pub fn chain<const N: usize>(&self) -> Result<Chain<N>> {
+        if self.links.len() != N {
+            return Err(Error::invalid(
+                &self.name,
+                "links",
+                self.links.len(),
+                format!("this planner needs exactly {N} links"),
+            ));
+        }
+        Ok(Chain::from_spec(self))
+    }
+}
+
+/// Mass properties of link `i` with its tip load: (mass kg, first moment about the joint
+/// kg m, inertia about the joint kg m^2).
+pub fn body_mass_properties(l: &LinkSpec) -> (f64, f64, f64) {
+    let (mut m, mut s, mut j) = (l.mass_kg, l.mass_kg * l.com_m, l.inertia_about_joint_kgm2);
+    if let Some(t) = &l.tip_load {
+        m += t.mass_kg;
+        s += t.mass_kg * l.length_m;
+        j += t.mass_kg * l.length_m * l.length_m + t.inertia_kgm2;
+    }
+    (m, s, j)
+}
+
+/// A planar serial chain with `N` revolute joints, ready for fast evaluation.
+#[derive(Clone, Debug)]
+pub struct Chain<const N: usize> {
+    /// Inertia constants of the kinetic energy in absolute angles (kg m^2).
+    pub k: [[f64; N]; N],
+    /// Mass moments for gravity: G_a = sum over bodies of m_i * lever_ia (kg m).
+    pub gm: [f64; N],
+    /// Gravity in the plane (m/s^2).
+    pub gravity: [f64; 2],
+    /// Viscous friction per joint (N m s / rad).
+    pub friction: [f64; N],
+    /// Torque limits per joint (N m).
+    pub umax: [f64; N],
+    /// Link lengths (m).
+    pub length: [f64; N],
+    /// Joint position limits (rad), where the model has them.
+    pub position_limits: [Option<[f64; 2]>; N],
+}
+
+impl<const N: usize> Chain<N> {
+    fn from_spec(spec: &ArmSpec) -> Self {
+        let props: Vec<(f64, f64, f64)> = spec.links.iter().map(body_mass_properties).collect();
+        let length: [f64; N] = std::array::from_fn(|i| spec.links[i].length_m);
+        // Mass of all bodies beyond body a.
+        let outer = |a: usize| -> f64 { props[a + 1..].iter().map(|p| p.0).sum() };
+        let mut k = [[0.0; N]; N];
+        for a in 0..N {
+            k[a][a] = props[a].2 + length[a] * length[a] * outer(a);
+            for b in a + 1..N {
+                k[a][b] = length[a] * (props[b].1 + length[b] * outer(b));
+                k[b][a] = k[a][b];
+            }
+        }
+        let gm = std::array::from_fn(|a| props[a].1 + length[a] * outer(a));
+        Chain {
+            k,
+            gm,
+            gravity: spec.gravity_mps2,
+            friction: std::array::from_fn(|i| spec.links[i].viscous_friction_nms),
+            umax: std::array::from_fn(|i| spec.links[i].torque_limit_nm),
+            length,
+            position_limits: std::array::from_fn(|i| spec.links[i].position_limits_rad),
+        }
+    }
+
+    /// Absolute angles' sines and cosines and absolute rates from joint coordinates.
+    #[inline]
+    fn absolute<T: Real>(q: &[T; N], qd: &[T; N]) -> ([T; N], [T; N], [T; N]) {
+        let mut s = [T::cst(0.0); N];
+        let mut c = [T::cst(0.0); N];
+        let mut w = [T::cst(0.0); N];
+        let mut th = T::cst(0.0);
+        let mut om = T::cst(0.0);
+        for i in 0..N {
+            th += q[i];
+            om += qd[i];
+            let (si, ci) = th.sin_cos();
+            s[i] = si;
+            c[i] = ci;
+            w[i] = om;
+        }
+        (s, c, w)
+    }
+
+    /// Mass matrix in absolute angles and the rest of the equation, Ma w' = rhs.
+    #[inline]
+    fn absolute_system<T: Real>(&self, q: &[T; N], qd: &[T; N], u: &[T; N]) -> ([[T; N]; N], [T; N]) {
+        let (s, c, w) = Self::absolute(q, qd);
+        let mut ma = [[T::cst(0.0); N]; N];
+        let mut rhs = [T::cst(0.0); N];
+        // Joint torques net of friction, mapped to absolute coordinates: tau = S^-T (u - R q').
+        let wj: [T; N] = std::array::from_fn(|i| u[i] - qd[i] * self.friction[i]);
+        for a in 0..N {
+            let next = if a + 1 < N { wj[a + 1] } else { T::cst(0.0) };
+            let mut r = wj[a] - next;
+            r += (s[a] * (-self.gravity[0]) + c[a] * self.gravity[1]) * self.gm[a];
+            for b in 0..N {
+                let cab = c[a] * c[b] + s[a] * s[b];
+                ma[a][b] = cab * self.k[a][b];
+                if a != b {
+                    let sab = s[a] * c[b] - c[a] * s[b];
+                    r -= sab * w[b] * w[b] * self.k[a][b];
+                }
+            }
+            rhs[a] = r;
+        }
+        (ma, rhs)
+    }
+
+    /// Forward dynamics: joint accelerations q'' (rad/s^2) for torques u (N m).
+    #[inline]
+    pub fn accel<T: Real>(&self, q: &[T; N], qd: &[T; N], u: &[T; N]) -> [T; N] {
+        let (ma, rhs) = self.absolute_system(q, qd, u);
+        let wd = solve_spd(ma, rhs);
+        std::array::from_fn(|i| if i == 0 { wd[0] } else { wd[i] - wd[i - 1] })
+    }
+
+    /// Joint-space mass matrix M(q) (kg m^2): M = S^T Ma S.
+    pub fn mass_matrix(&self, q: &[f64; N]) -> [[f64; N]; N] {
+        let (ma, _) = self.absolute_system(q, &[0.0; N], &[0.0; N]);
+        let mut m = [[0.0; N]; N];
+        for (j, row) in m.iter_mut().enumerate() {
+            for (k, mjk) in row.iter_mut().enumerate() {
+                *mjk = (j..N).flat_map(|a| (k..N).map(move |b| (a, b))).map(|(a, b)| ma[a][b]).sum();
+            }
+        }
+        m
+    }
+
+    /// Inverse dynamics: the torques u (N m) that produce accelerations `qdd`.
+    pub fn inverse(&self, q: &[f64; N], qd: &[f64; N], qdd: &[f64; N]) -> [f64; N] {
+        // With u = 0 the absolute system gives rhs0 = tau(0) + bias; Ma w' - rhs0 = S^-T u.
+        let (ma, rhs0) = self.absolute_system(q, qd, &[0.0; N]);
+        let mut wd = [0.0; N];
+        let mut acc = 0.0;
+        for i in 0..N {
+            acc += qdd[i];
+            wd[i] = acc;
+        }
+        let tau: [f64; N] = std::array::from_fn(|a| (0..N).map(|b| ma[a][b] * wd[b]).sum::<f64>() - rhs0[a]);
+        // u = S^T tau.
+        std::array::from_fn(|j| tau[j..].iter().sum())
+    }
+
+    /// Kinetic plus potential energy (J).
+    pub fn energy(&self, q: &[f64; N], qd: &[f64; N]) -> f64 {
+        let (s, c, w) = Self::absolute(q, qd);
+        let mut e = 0.0;
+        for a in 0..N {
+            for b in 0..N {
+                e += 0.5 * self.k[a][b] * (c[a] * c[b] + s[a] * s[b]) * w[a] * w[b];
+            }
+            e -= self.gm[a] * (self.gravity[0] * c[a] + self.gravity[1] * s[a]);
+        }
+        e
+    }
+
+    /// Joint positions (and the tip, last) in the plane (m).
+    pub fn joint_positions(&self, q: &[f64; N]) -> Vec<[f64; 2]> {
+        let mut pts = vec![[0.0, 0.0]];
+        let (mut x, mut y, mut th) = (0.0, 0.0, 0.0);
+        for i in 0..N {
+            th += q[i];
+            x += self.length[i] * th.cos();
+            y += self.length[i] * th.sin();
+            pts.push([x, y]);
+        }
+        pts
+    }
+
+    /// Jacobians of q'' with respect to q and q' (exact, by forward-mode AD).
+    /// `K` must equal `2 N`.
+    pub fn accel_jacobian<const K: usize>(
+        &self,
+        q: &[f64; N],
+        qd: &[f64; N],
+        u: &[f64; N],
+    ) -> ([f64; N], [[f64; N]; N], [[f64; N]; N]) {
+        assert_eq!(K, 2 * N, "accel_jacobian needs K = 2 N");
+        let qv: [Dual<K>; N] = std::array::from_fn(|i| Dual::var(q[i], i));
+        let qdv: [Dual<K>; N] = std::array::from_fn(|i| Dual::var(qd[i], N + i));
+        let uv: [Dual<K>; N] = std::array::from_fn(|i| Dual::cst(u[i]));
+        let a = self.accel(&qv, &qdv, &uv);
+        let val = std::array::from_fn(|i| a[i].v);
+        let dq = std::array::from_fn(|i| std::array::from_fn(|j| a[i].d[j]));
+        let dqd = std::array::from_fn(|i| std::array::from_fn(|j| a[i].d[N + j]));
+        (val, dq, dqd)
+    }
+
+    /// The inverse of the joint-space mass matrix, M^-1(q) (1 / (kg m^2)).
+    pub fn mass_matrix_inverse(&self, q: &[f64; N]) -> [[f64; N]; N] {
+        let m = self.mass_matrix(q);
+        let mut inv = [[0.0; N]; N];
+        for j in 0..N {
+            let e: [f64; N] = std::array::from_fn(|i| if i == j { 1.0 } else { 0.0 });
+            let col = solve_spd(m, e);
+            for i in 0..N {
+                inv[i][j] = col[i];
+            }
+        }
+        inv
+    }
+}
+
+/// Solves `a x = b` for a symmetric positive definite `a` (Gaussian elimination, no pivoting).
+#[inline]
+fn solve_spd<T: Real, const N: usize>(mut a: [[T; N]; N], mut b: [T; N]) -> [T; N] {
+    for k in 0..N {
+        let piv = a[k][k];
+        for i in k + 1..N {
+            let f = a[i][k] / piv;
+            for j in k..N {
+                let akj = a[k][j];
+                a[i][j] -= f * akj;
+            }
+            let bk = b[k];
+            b[i] -= f * bk;
+        }
+    }
+    let mut x = [T::cst(0.0); N];
+    for k in (0..N).rev() {
+        let mut s = b[k];
+        for j in k + 1..N {
+            s -= a[k][j] * x[j];
+        }
+        x[k] = s / a[k][k];
+    }
+    x
+}

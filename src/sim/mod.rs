@@ -1,0 +1,143 @@
+//! Engines that replay a torque schedule open loop, behind one trait, and the replay
+//! loop they share: steps cut exactly at every switch, torques and clearance checked.
+
+pub mod reference;
+
+use crate::error::{Error, Result};
+use crate::schedule::Schedule;
+use serde::Serialize;
+
+/// Joint positions (rad) and rates (rad/s).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct State {
+    pub q: Vec<f64>,
+    pub qd: Vec<f64>,
+}
+
+impl State {
+    /// At rest at `q`.
+    pub fn rest(q: &[f64]) -> Self {
+        State { q: q.to_vec(), qd: vec![0.0; q.len()] }
+    }
+    /// The paper's order: [q1, q1', q2, q2', ...] (for the 2-link arm [phi, phi', psi, psi']).
+    pub fn interleaved(&self) -> Vec<f64> {
+        self.q.iter().zip(&self.qd).flat_map(|(a, b)| [*a, *b]).collect()
+    }
+    /// Max abs difference of all components.
+    pub fn max_abs_diff(&self, o: &State) -> f64 {
+        self.interleaved().iter().zip(o.interleaved()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)
+    }
+}
+
+/// What an engine reports about one step it took.
+#[derive(Clone, Debug, Default)]
+pub struct StepReport {
+    /// Joint torques the engine really applied during the step (N m).
+    pub applied: Vec<f64>,
+    /// Smallest signed distance between any link and any obstacle (m), where known.
+    pub clearance: Option<f64>,
+}
+
+/// A physics engine (or integrator) that can replay torques open loop.
+pub trait Engine {
+    /// Short name used in reports ("reference", "mujoco", "rapier").
+    fn name(&self) -> String;
+    /// Puts the arm at `x`.
+    fn reset(&mut self, x: &State) -> Result<()>;
+    /// Advances by `dt` seconds with joint torques `u` (N m) held constant.
+    fn step(&mut self, u: &[f64], dt: f64) -> Result<StepReport>;
+    /// The current state.
+    fn state(&self) -> State;
+    /// Signed clearance at the current state (m), where the engine has obstacles.
+    fn clearance(&self) -> Option<f64> {
+        None
+    }
+}
+
+/// One replay: the state after every step and what the checks found.
+#[derive(Clone, Debug, Serialize)]
+pub struct Replay {
+    pub engine: String,
+    /// Time of each recorded state, from 0 (s).
+    pub times: Vec<f64>,
+    pub states: Vec<State>,
+    /// Torques as applied at each step (N m), one row per step.
+    pub applied: Vec<Vec<f64>>,
+    pub final_state: State,
+    /// Max |u| as applied per joint (N m).
+    pub max_abs_torque: Vec<f64>,
+    /// Steps where an applied torque exceeded its limit.
+    pub torque_violations: usize,
+    /// Smallest signed clearance over the replay (m); None without obstacles.
+    pub min_clearance: Option<f64>,
+    pub steps: usize,
+    pub wall_s: f64,
+}
+
+/// Tolerance on applied |u| beyond the limit before a step counts as a violation (N m):
+/// engines apply the schedule's f64 torques, so anything beyond round-off is real.
+pub const TORQUE_TOL: f64 = 1e-9;
+
+/// Replays `schedule` from `x0` with steps no longer than `dt`, each ending exactly at
+/// every switch.
+pub fn replay(engine: &mut dyn Engine, schedule: &Schedule, x0: &State, dt: f64) -> Result<Replay> {
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(Error::invalid("replay", "dt", dt, "must be finite and > 0"));
+    }
+    let start = std::time::Instant::now();
+    engine.reset(x0)?;
+    let n = schedule.dof();
+    let mut times = vec![0.0];
+    let mut states = vec![engine.state()];
+    let mut applied = Vec::new();
+    let mut max_abs = vec![0.0f64; n];
+    let mut violations = 0;
+    let mut min_clear = engine.clearance();
+    let mut t = 0.0;
+    let mut step_in_arc = 0usize;
+    let mut last_arc = usize::MAX;
+    for (arc, h) in schedule.steps(dt) {
+        let a = &schedule.arcs()[arc];
+        step_in_arc = if arc == last_arc { step_in_arc + 1 } else { 0 };
+        last_arc = arc;
+        let rep = engine.step(&a.u, h)?;
+        // Time from the arc's start, so that the last step lands exactly on its end.
+        t = if (step_in_arc + 1) as f64 * h >= a.end - a.start - 1e-15 { a.end } else { a.start + (step_in_arc + 1) as f64 * h };
+        let s = engine.state();
+        if let Some(bad) = s.interleaved().iter().position(|v| !v.is_finite()) {
+            return Err(Error::Engine {
+                engine: engine.name(),
+                message: format!("state component {bad} is not finite at step {} (t = {t} s)", times.len()),
+            });
+        }
+        let mut violated = false;
+        for (j, &u) in rep.applied.iter().enumerate() {
+            max_abs[j] = max_abs[j].max(u.abs());
+            violated |= u.abs() > schedule.limits()[j] + TORQUE_TOL;
+        }
+        violations += violated as usize;
+        if let Some(c) = rep.clearance {
+            min_clear = Some(min_clear.map_or(c, |m: f64| m.min(c)));
+        }
+        applied.push(rep.applied);
+        times.push(t);
+        states.push(s);
+    }
+    let _ = t;
+    if let Some(c) = engine.clearance() {
+        min_clear = Some(min_clear.map_or(c, |m: f64| m.min(c)));
+    }
+    let final_state = states.last().cloned().expect("at least the initial state");
+    Ok(Replay {
+        engine: engine.name(),
+        steps: times.len() - 1,
+        times,
+        states,
+        applied,
+        final_state,
+        max_abs_torque: max_abs,
+        torque_violations: violations,
+        min_clearance: min_clear,
+        wall_s: start.elapsed().as_secs_f64(),
+    })
+}

@@ -1,0 +1,43 @@
+//! The reference engine: RK4 of the model's own dynamics.
+
+use super::{Engine, State, StepReport};
+use crate::error::Result;
+use crate::model::Chain;
+use crate::ode::rk4;
+
+/// RK4 on the analytic model; exact to round-off when steps end at every switch.
+pub struct Reference {
+    chain: Chain<2>,
+    x: [f64; 4],
+}
+
+impl Reference {
+    pub fn new(chain: Chain<2>) -> Self {
+        Reference { chain, x: [0.0; 4] }
+    }
+}
+
+/// State derivative of the 2-link arm, x = [phi, phi', psi, psi'].
+#[inline]
+pub fn xdot(chain: &Chain<2>, x: &[f64; 4], u: &[f64; 2]) -> [f64; 4] {
+    let a = chain.accel(&[x[0], x[2]], &[x[1], x[3]], u);
+    [x[1], a[0], x[3], a[1]]
+}
+
+impl Engine for Reference {
+    fn name(&self) -> String {
+        "reference".into()
+    }
+    fn reset(&mut self, x: &State) -> Result<()> {
+        self.x = [x.q[0], x.qd[0], x.q[1], x.qd[1]];
+        Ok(())
+    }
+    fn step(&mut self, u: &[f64], dt: f64) -> Result<StepReport> {
+        let uu = [u[0], u[1]];
+        self.x = rk4(&self.x, dt, |x| xdot(&self.chain, x, &uu));
+        Ok(StepReport { applied: u.to_vec(), clearance: None })
+    }
+    fn state(&self) -> State {
+        State { q: vec![self.x[0], self.x[2]], qd: vec![self.x[1], self.x[3]] }
+    }
+}
