@@ -9,3 +9,4 @@ pub mod ode;
 pub mod schedule;
 pub mod sim;
 pub mod geometry;
+pub mod paper;
