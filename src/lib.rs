@@ -10,3 +10,6 @@ pub mod schedule;
 pub mod sim;
 pub mod geometry;
 pub mod paper;
+pub mod plan;
+pub mod report;
+pub mod app;

@@ -1,0 +1,242 @@
+//! The global optimum map over the target angle: every candidate structure for
+//! psi_b in {0, -2 pi, +2 pi} followed by continuation along the phi_b grid, the best
+//! certified one kept, and the boundaries between optimal types located by bisection.
+
+use super::pmp::{self, Extremal, Options};
+use super::structure::{candidates, paper_type, Goal, Structure};
+use crate::error::Result;
+use crate::model::Chain;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::f64::consts::{PI, TAU};
+
+/// One family: a structure for one psi_b.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Family {
+    pub structure: Structure,
+    pub psi_b: f64,
+    /// The paper's type ("1", "1'" for the mirror twin, "3-" for type 3 negated).
+    pub kind: String,
+}
+
+impl Family {
+    pub fn label(&self) -> String {
+        format!("type {} ({}, psi_b = {})", self.kind, self.structure, super::structure::fmt_angle(self.psi_b))
+    }
+}
+
+/// The families the map searches.
+pub fn families() -> Vec<Family> {
+    [0.0, -TAU, TAU]
+        .iter()
+        .flat_map(|&psi| {
+            candidates(psi).into_iter().map(move |s| Family {
+                kind: paper_type(&s).unwrap_or_else(|| s.to_string()),
+                structure: s,
+                psi_b: psi,
+            })
+        })
+        .collect()
+}
+
+/// The phi_b grid: 0 to 3.14 in steps of 0.01, and pi.
+pub fn grid() -> Vec<f64> {
+    let mut g: Vec<f64> = (0..=314).map(|i| i as f64 * 0.01).collect();
+    g.push(PI);
+    g
+}
+
+/// The map: `solutions[f][i]` is family f's certified extremal at grid point i.
+pub struct OptimumMap {
+    pub grid: Vec<f64>,
+    pub families: Vec<Family>,
+    pub solutions: Vec<Vec<Option<Extremal>>>,
+    pub boundaries: Vec<Boundary>,
+}
+
+/// Where the optimal type changes.
+#[derive(Clone, Debug, Serialize)]
+pub struct Boundary {
+    /// "global", or "psi_b=0" etc. for the best among one psi_b's structures.
+    pub scope: String,
+    pub phi_b: f64,
+    /// T at the boundary (s).
+    #[serde(rename = "T")]
+    pub t_final: f64,
+    /// Optimal structure below and above.
+    pub below: String,
+    pub above: String,
+    pub below_type: String,
+    pub above_type: String,
+    pub below_psi_b: f64,
+    pub above_psi_b: f64,
+    /// Width of the final bisection bracket (rad).
+    pub bracket: f64,
+    /// "crossing": both structures are certified across the bracket and their T cross;
+    /// "existence": the lower-T structure ends (no certified extremal past this point);
+    /// "gap": neither continues into the bracket (a structural transition that the
+    /// continuation cannot enter).
+    pub kind: String,
+}
+
+/// Marches a solved extremal along the grid in one direction; stops where the family
+/// ends (no convergence or no certificate).
+fn march(chain: &Chain<2>, start: &Extremal, idx: impl Iterator<Item = usize>, grid: &[f64], opts: &Options, tick: &(dyn Fn() + Sync)) -> Vec<(usize, Extremal)> {
+    let mut out = Vec::new();
+    let mut cur = start.clone();
+    let mut prev: Option<Extremal> = None;
+    let z = |e: &Extremal| [e.p0[0], e.p0[1], e.p0[2], e.p0[3], e.t_final];
+    for i in idx {
+        let Ok(goal) = Goal::new(grid[i], cur.goal.psi_b) else { break };
+        let mut guess = z(&cur);
+        if let Some(p) = &prev {
+            let r = (goal.phi_b - cur.goal.phi_b) / (cur.goal.phi_b - p.goal.phi_b);
+            let (a, b) = (z(&cur), z(p));
+            guess = std::array::from_fn(|k| a[k] + r * (a[k] - b[k]));
+        }
+        let next = match pmp::shoot_warm(chain, &goal, &cur.structure, [guess[0], guess[1], guess[2], guess[3]], guess[4], cur.jacobian, opts) {
+            Ok(e) if e.certificate.optimal => Some(e),
+            _ => pmp::continuation(chain, &cur, &goal, opts).ok().filter(|e| e.certificate.optimal),
+        };
+        tick();
+        match next {
+            Some(e) => {
+                out.push((i, e.clone()));
+                prev = Some(std::mem::replace(&mut cur, e));
+            }
+            None => break,
+        }
+    }
+    out
+}
+
+/// Runs the map; `tick` is called once per grid point and family (for a progress bar).
+pub fn run(chain: &Chain<2>, opts: &Options, tick: &(dyn Fn() + Sync)) -> Result<OptimumMap> {
+    let grid = grid();
+    let fams = families();
+    let anchors: Vec<Option<Extremal>> = fams.par_iter().map(|f| pmp::solve_anchor(chain, &f.structure, opts).ok()).collect();
+    // Each family: continue from its anchor to the nearest grid point, then both ways.
+    let tasks: Vec<(usize, bool)> = (0..fams.len()).flat_map(|f| [(f, true), (f, false)]).collect();
+    let results: Vec<(usize, Vec<(usize, Extremal)>)> = tasks
+        .par_iter()
+        .map(|&(f, up)| {
+            let Some(a) = &anchors[f] else { return (f, Vec::new()) };
+            let near = grid.iter().enumerate().min_by(|x, y| (x.1 - a.goal.phi_b).abs().total_cmp(&(y.1 - a.goal.phi_b).abs())).map(|p| p.0).unwrap_or(0);
+            let near = if fams[f].psi_b == 0.0 && near == 0 { 1 } else { near };
+            let Ok(goal) = Goal::new(grid[near], fams[f].psi_b) else { return (f, Vec::new()) };
+            let Some(first) = pmp::continuation(chain, a, &goal, opts).ok().filter(|e| e.certificate.optimal) else {
+                return (f, Vec::new());
+            };
+            let mut v = Vec::new();
+            if up {
+                v.push((near, first.clone()));
+                v.extend(march(chain, &first, near + 1..grid.len(), &grid, opts, tick));
+            } else {
+                v.extend(march(chain, &first, (0..near).rev(), &grid, opts, tick));
+            }
+            (f, v)
+        })
+        .collect();
+    let mut solutions: Vec<Vec<Option<Extremal>>> = vec![vec![None; grid.len()]; fams.len()];
+    for (f, v) in results {
+        for (i, e) in v {
+            solutions[f][i] = Some(e);
+        }
+    }
+    let mut map = OptimumMap { grid, families: fams, solutions, boundaries: Vec::new() };
+    let scopes: Vec<(String, Vec<usize>)> = std::iter::once(("global".to_string(), (0..map.families.len()).collect()))
+        .chain([0.0, -TAU, TAU].iter().map(|&psi| {
+            (format!("psi_b={}", super::structure::fmt_angle(psi)), (0..map.families.len()).filter(|&f| map.families[f].psi_b == psi).collect())
+        }))
+        .collect();
+    let mut jobs = Vec::new();
+    for (scope, fs) in &scopes {
+        for i in 0..map.grid.len() - 1 {
+            if let (Some(a), Some(b)) = (map.best_in(i, fs), map.best_in(i + 1, fs)) {
+                if a != b && !map.twins(a, b) {
+                    jobs.push((scope.clone(), i, a, b));
+                }
+            }
+        }
+    }
+    let found: Vec<Boundary> = jobs.par_iter().filter_map(|(scope, i, a, b)| map.bisect(chain, scope, *i, *a, *b, opts)).collect();
+    map.boundaries = found;
+    Ok(map)
+}
+
+impl OptimumMap {
+    /// Best family among `fs` at grid point i (ties go to the first listed).
+    pub fn best_in(&self, i: usize, fs: &[usize]) -> Option<usize> {
+        fs.iter()
+            .filter_map(|&f| self.solutions[f][i].as_ref().map(|e| (f, e.t_final)))
+            .fold(None, |best: Option<(usize, f64)>, (f, t)| match best {
+                Some((_, bt)) if bt <= t + 1e-12 => best,
+                _ => Some((f, t)),
+            })
+            .map(|p| p.0)
+    }
+
+    /// Best family overall at grid point i.
+    pub fn best(&self, i: usize) -> Option<usize> {
+        self.best_in(i, &(0..self.families.len()).collect::<Vec<_>>())
+    }
+
+    /// Mirror twins have equal T; a change between them is no boundary.
+    fn twins(&self, a: usize, b: usize) -> bool {
+        let (fa, fb) = (&self.families[a], &self.families[b]);
+        fa.psi_b == fb.psi_b && fa.structure.mirror() == fb.structure
+    }
+
+    fn bisect(&self, chain: &Chain<2>, scope: &str, i: usize, a: usize, b: usize, opts: &Options) -> Option<Boundary> {
+        let (mut lo, mut hi) = (self.grid[i], self.grid[i + 1]);
+        // Warm starts: the latest solution of each family on either side.
+        let start = |f: usize| self.solutions[f][i].clone().or_else(|| self.solutions[f][i + 1].clone());
+        let (mut ea, mut eb) = (start(a), start(b));
+        let solve = |e: &Option<Extremal>, phi: f64| -> Option<Extremal> {
+            let e = e.as_ref()?;
+            let goal = Goal::new(phi, e.goal.psi_b).ok()?;
+            pmp::continuation(chain, e, &goal, opts).ok().filter(|x| x.certificate.optimal)
+        };
+        let mut t_at = ea.as_ref().map_or(f64::NAN, |e| e.t_final);
+        let mut kind = "crossing";
+        while hi - lo > 1e-4 {
+            let mid = 0.5 * (lo + hi);
+            let (sa, sb) = (solve(&ea, mid), solve(&eb, mid));
+            let ta = sa.as_ref().map_or(f64::INFINITY, |e| e.t_final);
+            let tb = sb.as_ref().map_or(f64::INFINITY, |e| e.t_final);
+            if ta.is_infinite() && tb.is_infinite() {
+                kind = "gap";
+                break;
+            }
+            if ta.is_infinite() || tb.is_infinite() {
+                kind = "existence";
+            }
+            t_at = ta.min(tb);
+            if ta <= tb {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+            if sa.is_some() {
+                ea = sa;
+            }
+            if sb.is_some() {
+                eb = sb;
+            }
+        }
+        let (fa, fb) = (&self.families[a], &self.families[b]);
+        Some(Boundary {
+            scope: scope.to_string(),
+            phi_b: 0.5 * (lo + hi),
+            t_final: t_at,
+            below: fa.structure.to_string(),
+            above: fb.structure.to_string(),
+            below_type: fa.kind.clone(),
+            above_type: fb.kind.clone(),
+            below_psi_b: fa.psi_b,
+            above_psi_b: fb.psi_b,
+            bracket: hi - lo,
+            kind: kind.to_string(),
+        })
+    }
+}

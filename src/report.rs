@@ -1,0 +1,190 @@
+//! Output files: JSON views of plans, the map's CSV/JSON, and its picture (PNG).
+
+use crate::error::{Error, Result};
+use crate::model::Chain;
+use crate::plan::map::OptimumMap;
+use crate::plan::pmp::Extremal;
+use crate::plan::structure::paper_type;
+use serde_json::{json, Value};
+use std::path::Path;
+
+/// The JSON object of one extremal (the `solve --json` contract).
+pub fn extremal_json(e: &Extremal) -> Value {
+    let c = &e.certificate;
+    json!({
+        "T": e.t_final,
+        "phi_b": e.goal.phi_b,
+        "psi_b": e.goal.psi_b,
+        "switches_u1": e.switches[0],
+        "switches_u2": e.switches[1],
+        "structure": {"u1": e.structure.signs(0), "u2": e.structure.signs(1)},
+        "paper_type": paper_type(&e.structure),
+        "terminal_error": c.terminal_error,
+        "certificate": {
+            "hamiltonian_max_abs": c.hamiltonian_max_abs,
+            "switch_residual_max": c.switch_residual_max,
+            "sign_violations": c.sign_violations,
+            "near_singular_samples": c.near_singular_samples,
+            "consistent": c.consistent,
+            "optimal": c.optimal,
+        },
+        "p0": e.p0,
+        "newton_iterations": e.iterations,
+        "grid_steps": e.n_steps,
+    })
+}
+
+/// Writes `text` to `path` atomically (a temporary file renamed into place), so that a
+/// failure never leaves a partial output file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let io = |source| Error::Io { path: path.to_path_buf(), source };
+    if let Some(dir) = path.parent() {
+        if !dir.as_os_str().is_empty() {
+            std::fs::create_dir_all(dir).map_err(io)?;
+        }
+    }
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    std::fs::write(&tmp, bytes).map_err(|source| Error::Io { path: tmp.clone(), source })?;
+    std::fs::rename(&tmp, path).map_err(io)
+}
+
+/// The `map --json` object.
+pub fn map_json(m: &OptimumMap) -> Value {
+    let points: Vec<Value> = (0..m.grid.len())
+        .map(|i| {
+            let best = m.best(i);
+            let cands: Vec<Value> = (0..m.families.len())
+                .filter_map(|f| {
+                    m.solutions[f][i].as_ref().map(|e| {
+                        json!({"structure": e.structure.to_string(), "type": m.families[f].kind, "psi_b": e.goal.psi_b, "T": e.t_final})
+                    })
+                })
+                .collect();
+            json!({
+                "phi_b": m.grid[i],
+                "T": best.map(|f| m.solutions[f][i].as_ref().unwrap().t_final),
+                "psi_b": best.map(|f| m.families[f].psi_b),
+                "structure": best.map(|f| m.families[f].structure.to_string()),
+                "type": best.map(|f| m.families[f].kind.clone()),
+                "candidates": cands,
+            })
+        })
+        .collect();
+    json!({"boundaries": m.boundaries, "points": points})
+}
+
+/// `optimal_map.csv`: phi_b, best T, its psi_b, structure and type, then T of every family.
+pub fn map_csv(m: &OptimumMap) -> String {
+    let mut s = String::from("phi_b,T_best_s,psi_b,structure,type");
+    for f in &m.families {
+        s += &format!(",T_type{}_s", f.kind);
+    }
+    s += "\n";
+    for i in 0..m.grid.len() {
+        match m.best(i) {
+            Some(b) => {
+                let f = &m.families[b];
+                s += &format!(
+                    "{},{},{},{},{}",
+                    m.grid[i],
+                    m.solutions[b][i].as_ref().unwrap().t_final,
+                    f.psi_b,
+                    f.structure,
+                    f.kind
+                );
+            }
+            None => s += &format!("{},,,,", m.grid[i]),
+        }
+        for f in 0..m.families.len() {
+            s += ",";
+            if let Some(e) = &m.solutions[f][i] {
+                s += &format!("{}", e.t_final);
+            }
+        }
+        s += "\n";
+    }
+    s
+}
+
+/// Draws T(phi_b) per type with the global optimum and the boundaries (PNG).
+pub fn map_png(m: &OptimumMap, chain: &Chain<2>, path: &Path) -> Result<()> {
+    use plotters::prelude::*;
+    load_font()?;
+    let tmp = path.with_extension(format!("tmp{}.png", std::process::id()));
+    let err = |e: String| Error::Other(format!("{}: plotting failed: {e}", path.display()));
+    {
+        let root = BitMapBackend::new(&tmp, (1400, 850)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let tmax = m.solutions.iter().flatten().flatten().map(|e| e.t_final).fold(0.0, f64::max) * 1.05;
+        let mut ch = ChartBuilder::on(&root)
+            .caption("Time-optimal rest-to-rest motion of the 2-link arm: T(phi_b) per switching structure", ("sans-serif", 26))
+            .margin(20)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..std::f64::consts::PI, 0.0..tmax)
+            .map_err(|e| err(e.to_string()))?;
+        ch.configure_mesh()
+            .x_desc("phi_b (rad), target of joint 1")
+            .y_desc("T (s)")
+            .label_style(("sans-serif", 18))
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        let colors = [RGBColor(31, 119, 180), RGBColor(174, 199, 232), RGBColor(255, 127, 14), RGBColor(255, 187, 120), RGBColor(44, 160, 44), RGBColor(214, 39, 40), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
+        for (f, fam) in m.families.iter().enumerate() {
+            let pts: Vec<(f64, f64)> = (0..m.grid.len()).filter_map(|i| m.solutions[f][i].as_ref().map(|e| (m.grid[i], e.t_final))).collect();
+            if pts.is_empty() {
+                continue;
+            }
+            let c = colors[f % colors.len()];
+            ch.draw_series(LineSeries::new(pts, c.stroke_width(2)))
+                .map_err(|e| err(e.to_string()))?
+                .label(fam.label())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+        }
+        // Rigid-arm motion (psi = 0 held, u2 = M12/M11 u1): a feasible upper bound.
+        let m0 = chain.mass_matrix(&[0.0, 0.0]);
+        let rigid: Vec<(f64, f64)> = m.grid.iter().map(|&p| (p, 2.0 * (p * m0[0][0] / chain.umax[0]).sqrt())).filter(|p| p.1 <= tmax).collect();
+        ch.draw_series(LineSeries::new(rigid, BLACK.mix(0.5).stroke_width(1)))
+            .map_err(|e| err(e.to_string()))?
+            .label("rigid arm, psi = 0 held (feasible, not bang-bang)")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.5)));
+        let best: Vec<(f64, f64)> = (0..m.grid.len()).filter_map(|i| m.best(i).map(|f| (m.grid[i], m.solutions[f][i].as_ref().unwrap().t_final))).collect();
+        ch.draw_series(best.iter().map(|&p| Circle::new(p, 2, BLACK.filled())))
+            .map_err(|e| err(e.to_string()))?
+            .label("best certified bang-bang extremal")
+            .legend(|(x, y)| Circle::new((x + 10, y), 3, BLACK.filled()));
+        for b in m.boundaries.iter().filter(|b| b.scope == "global") {
+            ch.draw_series(LineSeries::new(vec![(b.phi_b, 0.0), (b.phi_b, tmax)], RED.mix(0.6).stroke_width(1)))
+                .map_err(|e| err(e.to_string()))?;
+            ch.draw_series(std::iter::once(Text::new(format!("{:.4} ({})", b.phi_b, b.kind), (b.phi_b + 0.01, tmax * 0.08), ("sans-serif", 16).into_font().color(&RED))))
+                .map_err(|e| err(e.to_string()))?;
+        }
+        ch.configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 16))
+            .position(SeriesLabelPosition::LowerRight)
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    std::fs::rename(&tmp, path).map_err(|source| Error::Io { path: path.to_path_buf(), source })
+}
+
+fn load_font() -> Result<()> {
+    use std::sync::OnceLock;
+    static DONE: OnceLock<std::result::Result<(), String>> = OnceLock::new();
+    DONE.get_or_init(|| {
+        let candidates = ["/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf", "/usr/share/fonts/TTF/DejaVuSans.ttf"];
+        for c in candidates {
+            if let Ok(bytes) = std::fs::read(c) {
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                return plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, bytes)
+                    .map_err(|_| format!("{c}: not a usable font"));
+            }
+        }
+        Err("no font for the plot: install Debian's fonts-dejavu-core (apt-get install -y fonts-dejavu-core)".into())
+    })
+    .clone()
+    .map_err(Error::Other)
+}
