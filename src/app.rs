@@ -230,9 +230,26 @@ pub fn replay(spec: &ArmSpec, a: &ReplayArgs) -> Result<()> {
 }
 
 fn make_engine(spec: &ArmSpec, a: &ReplayArgs) -> Result<(Box<dyn Engine>, f64)> {
-    let _ = (&a.scenario, &a.mjcf, &a.substeps, &a.integrator);
+    let obstacles = match &a.scenario {
+        Some(p) => crate::scenario::Scenario::from_file(p)?.obstacles,
+        None => Vec::new(),
+    };
+    let _ = (&a.mjcf, &a.integrator);
     match a.engine.as_str() {
-        "reference" => Ok((Box::new(Reference::new(spec.chain::<2>()?)), a.dt.unwrap_or(1e-3))),
+        "reference" => {
+            if !obstacles.is_empty() {
+                return Err(Error::invalid("replay", "--engine", "reference", "the reference integrator has no obstacles; use mujoco or rapier with --scenario"));
+            }
+            Ok((Box::new(Reference::new(spec.chain::<2>()?)), a.dt.unwrap_or(1e-3)))
+        }
+        "rapier" => {
+            use crate::sim::rapier::{RapierEngine, RapierOptions, DEFAULT_DT};
+            let mut o = RapierOptions::default();
+            if let Some(n) = a.substeps {
+                o.substeps = n;
+            }
+            Ok((Box::new(RapierEngine::new(spec, &obstacles, o)?), a.dt.unwrap_or(DEFAULT_DT)))
+        }
         other => Err(Error::invalid("replay", "--engine", other, "must be reference, mujoco or rapier")),
     }
 }

@@ -13,3 +13,4 @@ pub mod paper;
 pub mod plan;
 pub mod report;
 pub mod app;
+pub mod scenario;

@@ -270,10 +270,10 @@ fn the_optimum_map_finds_the_type_1_type_3_crossing_and_shows_where_bang_bang_en
             }
         }
     }
-    // Below phi_b ~ 0.11 no psi_b = 0 bang-bang candidate is certified, and the rigid
-    // motion (psi held at 0, u2 = M12/M11 u1, unsaturated: a singular arc) is feasible
-    // and far faster than the best bang-bang candidate: the paper's "type 1 from 0" does
-    // not hold there.
+    // Below phi_b ~ 0.11 the map's continuation certifies no psi_b = 0 bang-bang
+    // candidate, and the rigid motion (psi held at 0, u2 = M12/M11 u1, unsaturated: a
+    // singular arc of u2) is feasible and far faster than the best candidate there: the
+    // map's optimum is incomplete below that point, and says so (kind "existence").
     let i = m.grid.iter().position(|&p| (p - 0.05).abs() < 1e-9).unwrap();
     let best = m.best(i).map(|f| m.solutions[f][i].as_ref().unwrap().t_final).unwrap();
     let m0 = ch.mass_matrix(&[0.0, 0.0]);

@@ -2,6 +2,8 @@
 //! loop they share: steps cut exactly at every switch, torques and clearance checked.
 
 pub mod reference;
+/// The arm as a Rapier multibody, with obstacles as colliders.
+pub mod rapier;
 
 use crate::error::{Error, Result};
 use crate::schedule::Schedule;
