@@ -11,10 +11,25 @@ fn bench(c: &mut Criterion) {
     let opts = pmp::Options::default();
     let s3 = paper_structures()[2].1.clone();
     let goal = Goal::new(1.2, -std::f64::consts::TAU).unwrap();
-    let neighbour = pmp::solve_structure(&chain, &Goal::new(1.19, -std::f64::consts::TAU).unwrap(), &s3, &opts).unwrap();
+    let neighbour = pmp::solve_structure(
+        &chain,
+        &Goal::new(1.19, -std::f64::consts::TAU).unwrap(),
+        &s3,
+        &opts,
+    )
+    .unwrap();
     c.bench_function("type3_warm_from_neighbour_0.01rad", |b| {
         b.iter(|| {
-            let e = pmp::shoot_warm(&chain, &goal, &s3, neighbour.p0, neighbour.t_final, neighbour.jacobian, &opts).unwrap();
+            let e = pmp::shoot_warm(
+                &chain,
+                &goal,
+                &s3,
+                neighbour.p0,
+                neighbour.t_final,
+                neighbour.jacobian,
+                &opts,
+            )
+            .unwrap();
             assert!(e.certificate.optimal);
             black_box(e)
         })
@@ -28,7 +43,9 @@ fn bench(c: &mut Criterion) {
     });
     let mut g = c.benchmark_group("map");
     g.sample_size(10);
-    g.bench_function("optimum_map_full", |b| b.iter(|| black_box(map::run(&chain, &opts, &|| {}).unwrap())));
+    g.bench_function("optimum_map_full", |b| {
+        b.iter(|| black_box(map::run(&chain, &opts, &|| {}).unwrap()))
+    });
     g.finish();
 }
 

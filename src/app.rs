@@ -15,7 +15,9 @@ use std::path::{Path, PathBuf};
 
 fn describe(e: &Extremal) -> String {
     let c = &e.certificate;
-    let ty = paper_type(&e.structure).map(|t| format!("type {t}, ")).unwrap_or_default();
+    let ty = paper_type(&e.structure)
+        .map(|t| format!("type {t}, "))
+        .unwrap_or_default();
     format!(
         "{ty}{}  T = {:.10} s\n  switches u1: {:?}\n  switches u2: {:?}\n  terminal error {:.2e}, max |H| {:.2e}, switch residual {:.2e}, sign violations {}, {}",
         e.structure,
@@ -31,7 +33,14 @@ fn describe(e: &Extremal) -> String {
 }
 
 /// `toparm solve`.
-pub fn solve(spec: &ArmSpec, goal: &Goal, structure: Option<Structure>, all: bool, json_out: bool, schedule_out: Option<&Path>) -> Result<()> {
+pub fn solve(
+    spec: &ArmSpec,
+    goal: &Goal,
+    structure: Option<Structure>,
+    all: bool,
+    json_out: bool,
+    schedule_out: Option<&Path>,
+) -> Result<()> {
     let chain = spec.chain::<2>()?;
     let opts = Options::default();
     let list = match &structure {
@@ -43,7 +52,10 @@ pub fn solve(spec: &ArmSpec, goal: &Goal, structure: Option<Structure>, all: boo
     for (s, r) in pmp::solve_candidates(&chain, goal, &list, &opts) {
         match r {
             Ok(e) if e.certificate.optimal => ok.push(e),
-            Ok(e) => failures.push(format!("{s}: found but not certified ({:?})", e.certificate)),
+            Ok(e) => failures.push(format!(
+                "{s}: found but not certified ({:?})",
+                e.certificate
+            )),
             Err(e) => failures.push(format!("{s}: {e}")),
         }
     }
@@ -60,13 +72,24 @@ pub fn solve(spec: &ArmSpec, goal: &Goal, structure: Option<Structure>, all: boo
     let mut faster = None;
     if structure.is_none() {
         for psi in [0.0, -TAU, TAU] {
-            if (psi - goal.psi_b).abs() < 1e-9 || (goal.psi_b - psi).rem_euclid(TAU).min((psi - goal.psi_b).rem_euclid(TAU)) > 1e-9 {
+            if (psi - goal.psi_b).abs() < 1e-9
+                || (goal.psi_b - psi)
+                    .rem_euclid(TAU)
+                    .min((psi - goal.psi_b).rem_euclid(TAU))
+                    > 1e-9
+            {
                 continue;
             }
-            let Ok(g) = Goal::new(goal.phi_b, psi) else { continue };
+            let Ok(g) = Goal::new(goal.phi_b, psi) else {
+                continue;
+            };
             let (o, _) = pmp::solve_all(&chain, &g, &opts);
             if let Some(e) = o.into_iter().next() {
-                if e.t_final < best.t_final && faster.as_ref().is_none_or(|f: &Extremal| e.t_final < f.t_final) {
+                if e.t_final < best.t_final
+                    && faster
+                        .as_ref()
+                        .is_none_or(|f: &Extremal| e.t_final < f.t_final)
+                {
                     faster = Some(e);
                 }
             }
@@ -76,15 +99,28 @@ pub fn solve(spec: &ArmSpec, goal: &Goal, structure: Option<Structure>, all: boo
         let sched = best.schedule(&chain)?;
         let tmp = p.with_extension(format!("tmp{}", std::process::id()));
         sched.write_csv(&tmp)?;
-        std::fs::rename(&tmp, p).map_err(|source| Error::Io { path: p.to_path_buf(), source })?;
+        std::fs::rename(&tmp, p).map_err(|source| Error::Io {
+            path: p.to_path_buf(),
+            source,
+        })?;
     }
     if json_out {
         let mut b = extremal_json(best);
-        b["same_pose_faster"] = faster.as_ref().map_or(serde_json::Value::Null, extremal_json);
-        let v = if all { json!({"best": b, "candidates": ok.iter().map(extremal_json).collect::<Vec<_>>(), "failed": failures}) } else { b };
+        b["same_pose_faster"] = faster
+            .as_ref()
+            .map_or(serde_json::Value::Null, extremal_json);
+        let v = if all {
+            json!({"best": b, "candidates": ok.iter().map(extremal_json).collect::<Vec<_>>(), "failed": failures})
+        } else {
+            b
+        };
         println!("{}", serde_json::to_string_pretty(&v).expect("json"));
     } else {
-        println!("goal phi_b = {}, psi_b = {}", goal.phi_b, fmt_angle(goal.psi_b));
+        println!(
+            "goal phi_b = {}, psi_b = {}",
+            goal.phi_b,
+            fmt_angle(goal.psi_b)
+        );
         println!("best: {}", describe(best));
         if all {
             for (k, e) in ok.iter().enumerate().skip(1) {
@@ -112,8 +148,10 @@ pub fn run_map(chain: &Chain<2>) -> Result<map::OptimumMap> {
     let total = (map::families().len() * map::grid().len()) as u64;
     let bar = indicatif::ProgressBar::new(total);
     bar.set_style(
-        indicatif::ProgressStyle::with_template("map {bar:40} {pos}/{len} family-points  {elapsed_precise}")
-            .expect("template"),
+        indicatif::ProgressStyle::with_template(
+            "map {bar:40} {pos}/{len} family-points  {elapsed_precise}",
+        )
+        .expect("template"),
     );
     let m = map::run(chain, &Options::default(), &|| bar.inc(1));
     bar.finish_and_clear();
@@ -128,7 +166,10 @@ pub fn map(spec: &ArmSpec, json_out: bool, out: &Path) -> Result<()> {
     let wall = t0.elapsed().as_secs_f64();
     write_map(&m, &chain, out)?;
     if json_out {
-        println!("{}", serde_json::to_string_pretty(&map_json(&m)).expect("json"));
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&map_json(&m)).expect("json")
+        );
     } else {
         print_map_summary(&m, wall, out);
     }
@@ -137,16 +178,33 @@ pub fn map(spec: &ArmSpec, json_out: bool, out: &Path) -> Result<()> {
 
 fn write_map(m: &map::OptimumMap, chain: &Chain<2>, out: &Path) -> Result<()> {
     write_atomic(&out.join("optimal_map.csv"), map_csv(m).as_bytes())?;
-    write_atomic(&out.join("optimal_map.json"), serde_json::to_string_pretty(&map_json(m)).expect("json").as_bytes())?;
+    write_atomic(
+        &out.join("optimal_map.json"),
+        serde_json::to_string_pretty(&map_json(m))
+            .expect("json")
+            .as_bytes(),
+    )?;
     map_png(m, chain, &out.join("optimal_map.png"))
 }
 
 fn print_map_summary(m: &map::OptimumMap, wall: f64, out: &Path) {
-    println!("optimum map: {} phi_b points x {} families in {wall:.2} s", m.grid.len(), m.families.len());
+    println!(
+        "optimum map: {} phi_b points x {} families in {wall:.2} s",
+        m.grid.len(),
+        m.families.len()
+    );
     for (f, fam) in m.families.iter().enumerate() {
-        let idx: Vec<usize> = (0..m.grid.len()).filter(|&i| m.solutions[f][i].is_some()).collect();
+        let idx: Vec<usize> = (0..m.grid.len())
+            .filter(|&i| m.solutions[f][i].is_some())
+            .collect();
         match (idx.first(), idx.last()) {
-            (Some(&a), Some(&b)) => println!("  {:<48} certified on phi_b {:.2} .. {:.4} ({} points)", fam.label(), m.grid[a], m.grid[b], idx.len()),
+            (Some(&a), Some(&b)) => println!(
+                "  {:<48} certified on phi_b {:.2} .. {:.4} ({} points)",
+                fam.label(),
+                m.grid[a],
+                m.grid[b],
+                idx.len()
+            ),
             _ => println!("  {:<48} no certified extremal on the grid", fam.label()),
         }
     }
@@ -215,16 +273,28 @@ pub fn replay(spec: &ArmSpec, a: &ReplayArgs) -> Result<()> {
         });
         println!("{}", serde_json::to_string_pretty(&v).expect("json"));
     } else {
-        println!("engine {} dt {dt} s: {} steps in {:.4} s", r.engine, r.steps, r.wall_s);
+        println!(
+            "engine {} dt {dt} s: {} steps in {:.4} s",
+            r.engine, r.steps, r.wall_s
+        );
         println!("final state [phi, phi', psi, psi'] = {fs:?}");
-        println!("max |u| applied = {:?} N m, torque violations: {}", r.max_abs_torque, r.torque_violations);
+        println!(
+            "max |u| applied = {:?} N m, torque violations: {}",
+            r.max_abs_torque, r.torque_violations
+        );
         match r.min_clearance {
             Some(c) => println!("min clearance {c:.6} m"),
             None => println!("no obstacles"),
         }
     }
     if r.torque_violations > 0 {
-        return Err(Error::Engine { engine: r.engine, message: format!("{} steps applied torque beyond the limits", r.torque_violations) });
+        return Err(Error::Engine {
+            engine: r.engine,
+            message: format!(
+                "{} steps applied torque beyond the limits",
+                r.torque_violations
+            ),
+        });
     }
     Ok(())
 }
@@ -234,13 +304,28 @@ fn make_engine(spec: &ArmSpec, a: &ReplayArgs) -> Result<(Box<dyn Engine>, f64)>
         Some(p) => crate::scenario::Scenario::from_file(p)?.obstacles,
         None => Vec::new(),
     };
-    let _ = (&a.mjcf, &a.integrator);
     match a.engine.as_str() {
         "reference" => {
             if !obstacles.is_empty() {
                 return Err(Error::invalid("replay", "--engine", "reference", "the reference integrator has no obstacles; use mujoco or rapier with --scenario"));
             }
-            Ok((Box::new(Reference::new(spec.chain::<2>()?)), a.dt.unwrap_or(1e-3)))
+            Ok((
+                Box::new(Reference::new(spec.chain::<2>()?)),
+                a.dt.unwrap_or(1e-3),
+            ))
+        }
+        "mujoco" => {
+            use crate::sim::mujoco::{Integrator, MujocoEngine};
+            let integrator: Integrator = a.integrator.parse()?;
+            let default_xml = PathBuf::from(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/models/geering_arm.xml"
+            ));
+            let xml = a.mjcf.clone().unwrap_or(default_xml);
+            Ok((
+                Box::new(MujocoEngine::new(spec, &xml, &obstacles, integrator)?),
+                a.dt.unwrap_or(1e-3),
+            ))
         }
         "rapier" => {
             use crate::sim::rapier::{RapierEngine, RapierOptions, DEFAULT_DT};
@@ -248,9 +333,17 @@ fn make_engine(spec: &ArmSpec, a: &ReplayArgs) -> Result<(Box<dyn Engine>, f64)>
             if let Some(n) = a.substeps {
                 o.substeps = n;
             }
-            Ok((Box::new(RapierEngine::new(spec, &obstacles, o)?), a.dt.unwrap_or(DEFAULT_DT)))
+            Ok((
+                Box::new(RapierEngine::new(spec, &obstacles, o)?),
+                a.dt.unwrap_or(DEFAULT_DT),
+            ))
         }
-        other => Err(Error::invalid("replay", "--engine", other, "must be reference, mujoco or rapier")),
+        other => Err(Error::invalid(
+            "replay",
+            "--engine",
+            other,
+            "must be reference, mujoco or rapier",
+        )),
     }
 }
 
@@ -259,27 +352,77 @@ fn make_engine(spec: &ArmSpec, a: &ReplayArgs) -> Result<(Box<dyn Engine>, f64)>
 pub fn paper_suite(spec: &ArmSpec, out: &Path) -> Result<()> {
     let chain = spec.chain::<2>()?;
     let opts = Options::default();
-    println!("toparm paper suite: the 2-link arm of section 4 (|u1| <= {} N m, |u2| <= {} N m)", chain.umax[0], chain.umax[1]);
-    println!("{:<6} {:<20} {:>7} {:>13} {:>8} {:>13} {:>10} {:>9}  switches u1 | u2 (s)", "type", "structure", "phi_b", "T (s)", "paper T", "T switching", "|dT|", "replay");
+    println!(
+        "toparm paper suite: the 2-link arm of section 4 (|u1| <= {} N m, |u2| <= {} N m)",
+        chain.umax[0], chain.umax[1]
+    );
+    println!(
+        "{:<6} {:<20} {:>7} {:>13} {:>8} {:>13} {:>10} {:>9}  switches u1 | u2 (s)",
+        "type", "structure", "phi_b", "T (s)", "paper T", "T switching", "|dT|", "replay"
+    );
     let mut rows = Vec::new();
+    let mut engine_rows = Vec::new();
     for e in crate::paper::examples() {
-        let base = crate::plan::structure::paper_structures()[(e.kind - 1) as usize].1.clone();
+        let base = crate::plan::structure::paper_structures()[(e.kind - 1) as usize]
+            .1
+            .clone();
         let mut structures = vec![base.clone()];
         if base.mirror() != base {
             structures.push(base.mirror());
         }
         for s in structures {
-            let goal = Goal { phi_b: e.phi_b, psi_b: e.psi_b };
+            let goal = Goal {
+                phi_b: e.phi_b,
+                psi_b: e.psi_b,
+            };
             let x = pmp::solve_structure(&chain, &goal, &s, &opts)?;
             let (_, sw, t) = pmp::anchor(&s).expect("paper structures have anchors");
             let b = switching::solve(&chain, &goal, &s, &sw, t, opts.dt)?;
             let sched = x.schedule(&chain)?;
             let mut eng = Reference::new(chain.clone());
             let rep = sim::replay(&mut eng, &sched, &State::rest(&[0.0, 0.0]), 1e-4)?;
-            let err = rep.final_state.interleaved().iter().zip(goal.state()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let err = rep
+                .final_state
+                .interleaved()
+                .iter()
+                .zip(goal.state())
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            let engine_err = |eng: &mut dyn Engine, dt: f64| -> Result<(f64, usize)> {
+                let r = sim::replay(eng, &sched, &State::rest(&[0.0, 0.0]), dt)?;
+                Ok((
+                    r.final_state.max_abs_diff(&rep.final_state),
+                    r.torque_violations,
+                ))
+            };
+            let xml = PathBuf::from(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/models/geering_arm.xml"
+            ));
+            let (mj_err, mj_viol) = engine_err(
+                &mut crate::sim::mujoco::MujocoEngine::new(
+                    spec,
+                    &xml,
+                    &[],
+                    crate::sim::mujoco::Integrator::Rk4,
+                )?,
+                1e-3,
+            )?;
+            let (ra_err, ra_viol) = engine_err(
+                &mut crate::sim::rapier::RapierEngine::new(spec, &[], Default::default())?,
+                crate::sim::rapier::DEFAULT_DT,
+            )?;
+            engine_rows.push(format!(
+                "{:<6} mujoco rk4 dt 1e-3: {mj_err:.1e} ({mj_viol} torque violations)   rapier dt {:e}: {ra_err:.1e} ({ra_viol} torque violations)",
+                paper_type(&s).unwrap_or_default(),
+                crate::sim::rapier::DEFAULT_DT
+            ));
             let name = paper_type(&s).unwrap_or_default();
             let sched_path = out.join(format!("type{}.csv", name.replace('\'', "_twin")));
-            std::fs::create_dir_all(out).map_err(|source| Error::Io { path: out.to_path_buf(), source })?;
+            std::fs::create_dir_all(out).map_err(|source| Error::Io {
+                path: out.to_path_buf(),
+                source,
+            })?;
             sched.write_csv(&sched_path)?;
             println!(
                 "{:<6} {:<20} {:>7.4} {:>13.9} {:>8} {:>13.9} {:>10.1e} {:>9.1e}  {:?} | {:?}",
@@ -291,8 +434,14 @@ pub fn paper_suite(spec: &ArmSpec, out: &Path) -> Result<()> {
                 b.t_final,
                 (x.t_final - b.t_final).abs(),
                 err,
-                x.switches[0].iter().map(|v| (v * 1e4).round() / 1e4).collect::<Vec<_>>(),
-                x.switches[1].iter().map(|v| (v * 1e4).round() / 1e4).collect::<Vec<_>>()
+                x.switches[0]
+                    .iter()
+                    .map(|v| (v * 1e4).round() / 1e4)
+                    .collect::<Vec<_>>(),
+                x.switches[1]
+                    .iter()
+                    .map(|v| (v * 1e4).round() / 1e4)
+                    .collect::<Vec<_>>()
             );
             let mut j = extremal_json(&x);
             j["paper_T"] = json!(e.t_final);
@@ -304,8 +453,17 @@ pub fn paper_suite(spec: &ArmSpec, out: &Path) -> Result<()> {
             rows.push(j);
         }
     }
-    write_atomic(&out.join("paper_examples.json"), serde_json::to_string_pretty(&rows).expect("json").as_bytes())?;
+    write_atomic(
+        &out.join("paper_examples.json"),
+        serde_json::to_string_pretty(&rows)
+            .expect("json")
+            .as_bytes(),
+    )?;
     println!("(replay: max |x(T) - goal| of the plan replayed in the reference RK4 at dt = 1e-4)");
+    println!("open-loop replays of the same plans, max |x(T) - x_reference(T)|:");
+    for r in &engine_rows {
+        println!("  {r}");
+    }
     let t0 = std::time::Instant::now();
     let m = run_map(&chain)?;
     let wall = t0.elapsed().as_secs_f64();

@@ -19,10 +19,20 @@ impl Obstacle {
         match self {
             Obstacle::Circle { center_m, radius_m } => {
                 if !(center_m.iter().all(|v| v.is_finite())) {
-                    return Err(Error::invalid(ctx, "center_m", format!("{center_m:?}"), "must be finite"));
+                    return Err(Error::invalid(
+                        ctx,
+                        "center_m",
+                        format!("{center_m:?}"),
+                        "must be finite",
+                    ));
                 }
                 if !(radius_m.is_finite() && *radius_m > 0.0) {
-                    return Err(Error::invalid(ctx, "radius_m", radius_m, "must be finite and > 0"));
+                    return Err(Error::invalid(
+                        ctx,
+                        "radius_m",
+                        radius_m,
+                        "must be finite and > 0",
+                    ));
                 }
             }
             Obstacle::Polygon { vertices_m } => {
@@ -36,7 +46,11 @@ impl Obstacle {
                 }
                 let n = vertices_m.len();
                 for i in 0..n {
-                    let (a, b, c) = (vertices_m[i], vertices_m[(i + 1) % n], vertices_m[(i + 2) % n]);
+                    let (a, b, c) = (
+                        vertices_m[i],
+                        vertices_m[(i + 1) % n],
+                        vertices_m[(i + 2) % n],
+                    );
                     let cross = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]);
                     if cross <= 0.0 {
                         return Err(Error::invalid(

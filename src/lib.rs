@@ -1,16 +1,18 @@
 //! toparm: time-optimal motion planning for robot manipulators, validated in MuJoCo and Rapier.
+// Index loops mirror the equations (M_ij, K_ab) in the numerical kernels.
+#![allow(clippy::needless_range_loop)]
 
 pub mod dual;
 pub mod error;
 pub mod model;
 
 pub use error::{Error, Result};
-pub mod ode;
-pub mod schedule;
-pub mod sim;
+pub mod app;
 pub mod geometry;
+pub mod ode;
 pub mod paper;
 pub mod plan;
 pub mod report;
-pub mod app;
 pub mod scenario;
+pub mod schedule;
+pub mod sim;

@@ -7,7 +7,11 @@ use toparm::model::ArmSpec;
 use toparm::plan::structure::{parse_angle, Goal, Structure};
 
 #[derive(Parser)]
-#[command(name = "toparm", version, about = "Time-optimal motion planning for robot manipulators, validated in MuJoCo and Rapier")]
+#[command(
+    name = "toparm",
+    version,
+    about = "Time-optimal motion planning for robot manipulators, validated in MuJoCo and Rapier"
+)]
 struct Cli {
     /// Arm model file (TOML); default: the paper's arm, models/geering_arm.toml.
     #[arg(long, global = true)]
@@ -69,7 +73,14 @@ fn run(cli: Cli) -> toparm::Result<()> {
     };
     match cli.cmd {
         None => toparm::app::paper_suite(&spec, &PathBuf::from("out")),
-        Some(Cmd::Solve { phi_b, psi_b, structure, all, json, schedule_out }) => {
+        Some(Cmd::Solve {
+            phi_b,
+            psi_b,
+            structure,
+            all,
+            json,
+            schedule_out,
+        }) => {
             let goal = Goal::new(phi_b, psi_b)?;
             let structure = structure.as_deref().map(Structure::parse).transpose()?;
             toparm::app::solve(&spec, &goal, structure, all, json, schedule_out.as_deref())

@@ -92,7 +92,10 @@ impl ArmSpec {
 
     /// The paper's arm, from `models/geering_arm.toml` in the crate.
     pub fn geering() -> Self {
-        let path = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/models/geering_arm.toml"));
+        let path = PathBuf::from(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/models/geering_arm.toml"
+        ));
         Self::from_toml(include_str!("../models/geering_arm.toml"), &path)
             .expect("the shipped model file is valid")
     }
@@ -100,11 +103,21 @@ impl ArmSpec {
     /// Checks that every parameter is physical; errors name the field and value.
     pub fn validate(&self, ctx: &str) -> Result<()> {
         if self.links.is_empty() {
-            return Err(Error::invalid(ctx, "links", "[]", "an arm needs at least one link"));
+            return Err(Error::invalid(
+                ctx,
+                "links",
+                "[]",
+                "an arm needs at least one link",
+            ));
         }
         for (i, g) in self.gravity_mps2.iter().enumerate() {
             if !g.is_finite() {
-                return Err(Error::invalid(ctx, format!("gravity_mps2[{i}]"), g, "must be finite"));
+                return Err(Error::invalid(
+                    ctx,
+                    format!("gravity_mps2[{i}]"),
+                    g,
+                    "must be finite",
+                ));
             }
         }
         for (i, l) in self.links.iter().enumerate() {
@@ -264,7 +277,12 @@ impl<const N: usize> Chain<N> {
 
     /// Mass matrix in absolute angles and the rest of the equation, Ma w' = rhs.
     #[inline]
-    fn absolute_system<T: Real>(&self, q: &[T; N], qd: &[T; N], u: &[T; N]) -> ([[T; N]; N], [T; N]) {
+    fn absolute_system<T: Real>(
+        &self,
+        q: &[T; N],
+        qd: &[T; N],
+        u: &[T; N],
+    ) -> ([[T; N]; N], [T; N]) {
         let (s, c, w) = Self::absolute(q, qd);
         let mut ma = [[T::cst(0.0); N]; N];
         let mut rhs = [T::cst(0.0); N];
@@ -301,7 +319,10 @@ impl<const N: usize> Chain<N> {
         let mut m = [[0.0; N]; N];
         for (j, row) in m.iter_mut().enumerate() {
             for (k, mjk) in row.iter_mut().enumerate() {
-                *mjk = (j..N).flat_map(|a| (k..N).map(move |b| (a, b))).map(|(a, b)| ma[a][b]).sum();
+                *mjk = (j..N)
+                    .flat_map(|a| (k..N).map(move |b| (a, b)))
+                    .map(|(a, b)| ma[a][b])
+                    .sum();
             }
         }
         m
@@ -317,7 +338,8 @@ impl<const N: usize> Chain<N> {
             acc += qdd[i];
             wd[i] = acc;
         }
-        let tau: [f64; N] = std::array::from_fn(|a| (0..N).map(|b| ma[a][b] * wd[b]).sum::<f64>() - rhs0[a]);
+        let tau: [f64; N] =
+            std::array::from_fn(|a| (0..N).map(|b| ma[a][b] * wd[b]).sum::<f64>() - rhs0[a]);
         // u = S^T tau.
         std::array::from_fn(|j| tau[j..].iter().sum())
     }

@@ -2,8 +2,14 @@
 
 /// One classical RK4 step of `y' = f(y)` with step `h`.
 #[inline]
-pub fn rk4<const D: usize>(y: &[f64; D], h: f64, mut f: impl FnMut(&[f64; D]) -> [f64; D]) -> [f64; D] {
-    let axpy = |a: &[f64; D], s: f64, b: &[f64; D]| -> [f64; D] { std::array::from_fn(|i| a[i] + s * b[i]) };
+pub fn rk4<const D: usize>(
+    y: &[f64; D],
+    h: f64,
+    mut f: impl FnMut(&[f64; D]) -> [f64; D],
+) -> [f64; D] {
+    let axpy = |a: &[f64; D], s: f64, b: &[f64; D]| -> [f64; D] {
+        std::array::from_fn(|i| a[i] + s * b[i])
+    };
     let k1 = f(y);
     let k2 = f(&axpy(y, 0.5 * h, &k1));
     let k3 = f(&axpy(y, 0.5 * h, &k2));

@@ -37,14 +37,20 @@ pub fn extremal_json(e: &Extremal) -> Value {
 /// Writes `text` to `path` atomically (a temporary file renamed into place), so that a
 /// failure never leaves a partial output file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let io = |source| Error::Io { path: path.to_path_buf(), source };
+    let io = |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    };
     if let Some(dir) = path.parent() {
         if !dir.as_os_str().is_empty() {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
     }
     let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    std::fs::write(&tmp, bytes).map_err(|source| Error::Io { path: tmp.clone(), source })?;
+    std::fs::write(&tmp, bytes).map_err(|source| Error::Io {
+        path: tmp.clone(),
+        source,
+    })?;
     std::fs::rename(&tmp, path).map_err(io)
 }
 
@@ -115,7 +121,14 @@ pub fn map_png(m: &OptimumMap, chain: &Chain<2>, path: &Path) -> Result<()> {
     {
         let root = BitMapBackend::new(&tmp, (1400, 850)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-        let tmax = m.solutions.iter().flatten().flatten().map(|e| e.t_final).fold(0.0, f64::max) * 1.05;
+        let tmax = m
+            .solutions
+            .iter()
+            .flatten()
+            .flatten()
+            .map(|e| e.t_final)
+            .fold(0.0, f64::max)
+            * 1.05;
         let mut ch = ChartBuilder::on(&root)
             .caption("Time-optimal rest-to-rest motion of the 2-link arm: T(phi_b) per switching structure", ("sans-serif", 26))
             .margin(20)
@@ -129,9 +142,20 @@ pub fn map_png(m: &OptimumMap, chain: &Chain<2>, path: &Path) -> Result<()> {
             .label_style(("sans-serif", 18))
             .draw()
             .map_err(|e| err(e.to_string()))?;
-        let colors = [RGBColor(31, 119, 180), RGBColor(174, 199, 232), RGBColor(255, 127, 14), RGBColor(255, 187, 120), RGBColor(44, 160, 44), RGBColor(214, 39, 40), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
+        let colors = [
+            RGBColor(31, 119, 180),
+            RGBColor(174, 199, 232),
+            RGBColor(255, 127, 14),
+            RGBColor(255, 187, 120),
+            RGBColor(44, 160, 44),
+            RGBColor(214, 39, 40),
+            RGBColor(148, 103, 189),
+            RGBColor(140, 86, 75),
+        ];
         for (f, fam) in m.families.iter().enumerate() {
-            let pts: Vec<(f64, f64)> = (0..m.grid.len()).filter_map(|i| m.solutions[f][i].as_ref().map(|e| (m.grid[i], e.t_final))).collect();
+            let pts: Vec<(f64, f64)> = (0..m.grid.len())
+                .filter_map(|i| m.solutions[f][i].as_ref().map(|e| (m.grid[i], e.t_final)))
+                .collect();
             if pts.is_empty() {
                 continue;
             }
@@ -139,25 +163,44 @@ pub fn map_png(m: &OptimumMap, chain: &Chain<2>, path: &Path) -> Result<()> {
             ch.draw_series(LineSeries::new(pts, c.stroke_width(2)))
                 .map_err(|e| err(e.to_string()))?
                 .label(fam.label())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3))
+                });
         }
         // Rigid-arm motion (psi = 0 held, u2 = M12/M11 u1): a feasible upper bound.
         let m0 = chain.mass_matrix(&[0.0, 0.0]);
-        let rigid: Vec<(f64, f64)> = m.grid.iter().map(|&p| (p, 2.0 * (p * m0[0][0] / chain.umax[0]).sqrt())).filter(|p| p.1 <= tmax).collect();
+        let rigid: Vec<(f64, f64)> = m
+            .grid
+            .iter()
+            .map(|&p| (p, 2.0 * (p * m0[0][0] / chain.umax[0]).sqrt()))
+            .filter(|p| p.1 <= tmax)
+            .collect();
         ch.draw_series(LineSeries::new(rigid, BLACK.mix(0.5).stroke_width(1)))
             .map_err(|e| err(e.to_string()))?
             .label("rigid arm, psi = 0 held (feasible, not bang-bang)")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.5)));
-        let best: Vec<(f64, f64)> = (0..m.grid.len()).filter_map(|i| m.best(i).map(|f| (m.grid[i], m.solutions[f][i].as_ref().unwrap().t_final))).collect();
+        let best: Vec<(f64, f64)> = (0..m.grid.len())
+            .filter_map(|i| {
+                m.best(i)
+                    .map(|f| (m.grid[i], m.solutions[f][i].as_ref().unwrap().t_final))
+            })
+            .collect();
         ch.draw_series(best.iter().map(|&p| Circle::new(p, 2, BLACK.filled())))
             .map_err(|e| err(e.to_string()))?
             .label("best certified bang-bang extremal")
             .legend(|(x, y)| Circle::new((x + 10, y), 3, BLACK.filled()));
         for b in m.boundaries.iter().filter(|b| b.scope == "global") {
-            ch.draw_series(LineSeries::new(vec![(b.phi_b, 0.0), (b.phi_b, tmax)], RED.mix(0.6).stroke_width(1)))
-                .map_err(|e| err(e.to_string()))?;
-            ch.draw_series(std::iter::once(Text::new(format!("{:.4} ({})", b.phi_b, b.kind), (b.phi_b + 0.01, tmax * 0.08), ("sans-serif", 16).into_font().color(&RED))))
-                .map_err(|e| err(e.to_string()))?;
+            ch.draw_series(LineSeries::new(
+                vec![(b.phi_b, 0.0), (b.phi_b, tmax)],
+                RED.mix(0.6).stroke_width(1),
+            ))
+            .map_err(|e| err(e.to_string()))?;
+            ch.draw_series(std::iter::once(Text::new(
+                format!("{:.4} ({})", b.phi_b, b.kind),
+                (b.phi_b + 0.01, tmax * 0.08),
+                ("sans-serif", 16).into_font().color(&RED),
+            )))
+            .map_err(|e| err(e.to_string()))?;
         }
         ch.configure_series_labels()
             .background_style(WHITE.mix(0.85))
@@ -168,7 +211,10 @@ pub fn map_png(m: &OptimumMap, chain: &Chain<2>, path: &Path) -> Result<()> {
             .map_err(|e| err(e.to_string()))?;
         root.present().map_err(|e| err(e.to_string()))?;
     }
-    std::fs::rename(&tmp, path).map_err(|source| Error::Io { path: path.to_path_buf(), source })
+    std::fs::rename(&tmp, path).map_err(|source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 fn load_font() -> Result<()> {

@@ -19,8 +19,14 @@ pub struct Scenario {
 impl Scenario {
     /// Reads and validates a scenario file; errors name the file and the field.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
-        let s: Scenario = toml::from_str(&text).map_err(|e| Error::Parse { path: path.to_path_buf(), message: e.to_string() })?;
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let s: Scenario = toml::from_str(&text).map_err(|e| Error::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
         for (i, o) in s.obstacles.iter().enumerate() {
             o.validate(&format!("{}: obstacles[{i}]", path.display()))?;
         }

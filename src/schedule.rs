@@ -31,34 +31,67 @@ impl Schedule {
         let mut t = 0.0;
         for (i, a) in arcs.iter().enumerate() {
             if !(a.start.is_finite() && a.end.is_finite()) {
-                return Err(Error::Schedule(format!("arc {i}: times {} .. {} must be finite", a.start, a.end)));
+                return Err(Error::Schedule(format!(
+                    "arc {i}: times {} .. {} must be finite",
+                    a.start, a.end
+                )));
             }
             if a.start != t {
-                let what = if i == 0 { "must start at 0" } else if a.start > t { "leaves a gap after the previous arc" } else { "overlaps the previous arc" };
-                return Err(Error::Schedule(format!("arc {i}: start_s = {} {what} (expected {t})", a.start)));
+                let what = if i == 0 {
+                    "must start at 0"
+                } else if a.start > t {
+                    "leaves a gap after the previous arc"
+                } else {
+                    "overlaps the previous arc"
+                };
+                return Err(Error::Schedule(format!(
+                    "arc {i}: start_s = {} {what} (expected {t})",
+                    a.start
+                )));
             }
             if a.end <= a.start {
-                return Err(Error::Schedule(format!("arc {i}: duration {} s must be > 0", a.end - a.start)));
+                return Err(Error::Schedule(format!(
+                    "arc {i}: duration {} s must be > 0",
+                    a.end - a.start
+                )));
             }
             if a.u.len() != limits.len() {
-                return Err(Error::Schedule(format!("arc {i}: {} torques for {} joints", a.u.len(), limits.len())));
+                return Err(Error::Schedule(format!(
+                    "arc {i}: {} torques for {} joints",
+                    a.u.len(),
+                    limits.len()
+                )));
             }
             for (j, (&u, &m)) in a.u.iter().zip(limits).enumerate() {
                 if !u.is_finite() {
-                    return Err(Error::Schedule(format!("arc {i}: u{} = {u} is not finite", j + 1)));
+                    return Err(Error::Schedule(format!(
+                        "arc {i}: u{} = {u} is not finite",
+                        j + 1
+                    )));
                 }
                 if u.abs() > m + LIMIT_SLACK {
-                    return Err(Error::Schedule(format!("arc {i}: u{} = {u} N m exceeds the limit {m} N m", j + 1)));
+                    return Err(Error::Schedule(format!(
+                        "arc {i}: u{} = {u} N m exceeds the limit {m} N m",
+                        j + 1
+                    )));
                 }
             }
             t = a.end;
         }
-        Ok(Schedule { arcs, limits: limits.to_vec() })
+        Ok(Schedule {
+            arcs,
+            limits: limits.to_vec(),
+        })
     }
 
     /// Bang-bang schedule from switch times per joint and the sign of each joint's first
     /// arc (+1: +u_max). `switches[j]` must be increasing and inside (0, T).
-    pub fn bang_bang(t_final: f64, switches: &[Vec<f64>], first_sign: &[f64], umax: &[f64]) -> Result<Self> {
+    pub fn bang_bang(
+        t_final: f64,
+        switches: &[Vec<f64>],
+        first_sign: &[f64],
+        umax: &[f64],
+    ) -> Result<Self> {
         let n = umax.len();
         let mut breaks: Vec<f64> = switches.iter().flatten().copied().collect();
         breaks.push(0.0);
@@ -71,11 +104,19 @@ impl Schedule {
             let u = (0..n)
                 .map(|j| {
                     let k = switches[j].iter().filter(|&&s| s <= mid).count();
-                    let sign = if k % 2 == 0 { first_sign[j] } else { -first_sign[j] };
+                    let sign = if k % 2 == 0 {
+                        first_sign[j]
+                    } else {
+                        -first_sign[j]
+                    };
                     sign * umax[j]
                 })
                 .collect();
-            arcs.push(Arc { start: w[0], end: w[1], u });
+            arcs.push(Arc {
+                start: w[0],
+                end: w[1],
+                u,
+            });
         }
         Schedule::new(arcs, umax)
     }
@@ -96,7 +137,10 @@ impl Schedule {
 
     /// Torques at time t, right-continuous; the last arc holds at t = T.
     pub fn at(&self, t: f64) -> &[f64] {
-        let i = self.arcs.partition_point(|a| a.end <= t).min(self.arcs.len() - 1);
+        let i = self
+            .arcs
+            .partition_point(|a| a.end <= t)
+            .min(self.arcs.len() - 1);
         &self.arcs[i].u
     }
 
@@ -112,9 +156,15 @@ impl Schedule {
 
     /// Reads a schedule CSV with header `start_s,end_s,u1_Nm,u2_Nm,...`.
     pub fn read_csv(path: &Path, limits: &[f64]) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Self::parse_csv(&text, limits).map_err(|e| match e {
-            Error::Schedule(m) => Error::Parse { path: path.to_path_buf(), message: m },
+            Error::Schedule(m) => Error::Parse {
+                path: path.to_path_buf(),
+                message: m,
+            },
             e => e,
         })
     }
@@ -122,7 +172,9 @@ impl Schedule {
     /// Parses schedule CSV text (see [`Schedule::read_csv`]).
     pub fn parse_csv(text: &str, limits: &[f64]) -> Result<Self> {
         let n = limits.len();
-        let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
+        let mut rdr = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes());
         let header: Vec<String> = rdr
             .headers()
             .map_err(|e| Error::Schedule(format!("line 1: {e}")))?
@@ -144,11 +196,18 @@ impl Schedule {
             let mut vals = Vec::with_capacity(n + 2);
             for (col, field) in rec.iter().enumerate() {
                 let v: f64 = field.parse().map_err(|_| {
-                    Error::Schedule(format!("line {line}: field `{}` = `{field}` is not a number", expected[col]))
+                    Error::Schedule(format!(
+                        "line {line}: field `{}` = `{field}` is not a number",
+                        expected[col]
+                    ))
                 })?;
                 vals.push(v);
             }
-            arcs.push(Arc { start: vals[0], end: vals[1], u: vals[2..].to_vec() });
+            arcs.push(Arc {
+                start: vals[0],
+                end: vals[1],
+                u: vals[2..].to_vec(),
+            });
         }
         Schedule::new(arcs, limits).map_err(|e| match e {
             Error::Schedule(m) => Error::Schedule(match m.strip_prefix("arc ") {
@@ -172,7 +231,10 @@ impl Schedule {
 
     /// Writes the schedule as CSV (shortest round-trip decimal digits).
     pub fn write_csv(&self, path: &Path) -> Result<()> {
-        let io = |source| Error::Io { path: path.to_path_buf(), source };
+        let io = |source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        };
         let mut text = Self::header(self.dof()).join(",") + "\n";
         for a in &self.arcs {
             let us: Vec<String> = a.u.iter().map(|u| format!("{u}")).collect();
@@ -189,9 +251,23 @@ mod tests {
 
     #[test]
     fn bang_bang_builds_contiguous_arcs_with_alternating_signs() {
-        let s = Schedule::bang_bang(1.0, &[vec![0.5], vec![0.2, 0.7]], &[1.0, -1.0], &[25.0, 9.0]).unwrap();
+        let s = Schedule::bang_bang(
+            1.0,
+            &[vec![0.5], vec![0.2, 0.7]],
+            &[1.0, -1.0],
+            &[25.0, 9.0],
+        )
+        .unwrap();
         let u: Vec<Vec<f64>> = s.arcs().iter().map(|a| a.u.clone()).collect();
-        assert_eq!(u, vec![vec![25.0, -9.0], vec![25.0, 9.0], vec![-25.0, 9.0], vec![-25.0, -9.0]]);
+        assert_eq!(
+            u,
+            vec![
+                vec![25.0, -9.0],
+                vec![25.0, 9.0],
+                vec![-25.0, 9.0],
+                vec![-25.0, -9.0]
+            ]
+        );
         assert_eq!(s.at(0.5), &[-25.0, 9.0]);
         assert_eq!(s.at(1.0), &[-25.0, -9.0]);
     }
@@ -218,7 +294,13 @@ mod tests {
 
     #[test]
     fn csv_round_trips_exactly() {
-        let s = Schedule::bang_bang(0.9755, &[vec![0.19, 0.48775, 0.7855], vec![0.48775]], &[1.0, -1.0], &[25.0, 9.0]).unwrap();
+        let s = Schedule::bang_bang(
+            0.9755,
+            &[vec![0.19, 0.48775, 0.7855], vec![0.48775]],
+            &[1.0, -1.0],
+            &[25.0, 9.0],
+        )
+        .unwrap();
         let path = std::env::temp_dir().join(format!("toparm-rt-{}.csv", std::process::id()));
         s.write_csv(&path).unwrap();
         let back = Schedule::read_csv(&path, &[25.0, 9.0]).unwrap();

@@ -4,8 +4,15 @@ use serde_json::Value;
 use std::process::Command;
 
 fn toparm(args: &[&str]) -> (i32, String, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_toparm")).args(args).output().expect("run toparm");
-    (o.status.code().unwrap_or(-1), String::from_utf8_lossy(&o.stdout).into(), String::from_utf8_lossy(&o.stderr).into())
+    let o = Command::new(env!("CARGO_BIN_EXE_toparm"))
+        .args(args)
+        .output()
+        .expect("run toparm");
+    (
+        o.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&o.stdout).into(),
+        String::from_utf8_lossy(&o.stderr).into(),
+    )
 }
 
 #[test]
@@ -25,11 +32,19 @@ fn solve_json_has_the_documented_fields() {
 
 #[test]
 fn solve_all_lists_both_twins_and_flags_a_faster_pose() {
-    let (rc, out, err) = toparm(&["solve", "--phi-b", "0.979", "--psi-b", "0", "--all", "--json"]);
+    let (rc, out, err) = toparm(&[
+        "solve", "--phi-b", "0.979", "--psi-b", "0", "--all", "--json",
+    ]);
     assert_eq!(rc, 0, "{err}");
     let v: Value = serde_json::from_str(&out).unwrap();
     let c = v["candidates"].as_array().unwrap();
-    let t1: Vec<f64> = c.iter().filter(|e| e["structure"]["u1"] == "+-" && e["structure"]["u2"].as_str().unwrap().len() == 3).map(|e| e["T"].as_f64().unwrap()).collect();
+    let t1: Vec<f64> = c
+        .iter()
+        .filter(|e| {
+            e["structure"]["u1"] == "+-" && e["structure"]["u2"].as_str().unwrap().len() == 3
+        })
+        .map(|e| e["T"].as_f64().unwrap())
+        .collect();
     assert_eq!(t1.len(), 2, "type 1 and its mirror twin");
     assert!((t1[0] - t1[1]).abs() < 1e-9);
     // The same pose with psi_b = -2 pi (type 3) is faster than any psi_b = 0 extremal.
@@ -43,16 +58,42 @@ fn solve_writes_a_schedule_that_replays_to_the_goal() {
     let dir = std::env::temp_dir().join(format!("toparm-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("t4.csv");
-    let (rc, _, err) = toparm(&["solve", "--phi-b", "pi", "--psi-b=-2pi", "--structure", "u1=+-,u2=-+-+", "--schedule-out", path.to_str().unwrap()]);
+    let (rc, _, err) = toparm(&[
+        "solve",
+        "--phi-b",
+        "pi",
+        "--psi-b=-2pi",
+        "--structure",
+        "u1=+-,u2=-+-+",
+        "--schedule-out",
+        path.to_str().unwrap(),
+    ]);
     assert_eq!(rc, 0, "{err}");
     let text = std::fs::read_to_string(&path).unwrap();
     assert!(text.starts_with("start_s,end_s,u1_Nm,u2_Nm\n"));
-    let (rc, out, err) = toparm(&["replay", path.to_str().unwrap(), "--engine", "reference", "--dt", "1e-4", "--json"]);
+    let (rc, out, err) = toparm(&[
+        "replay",
+        path.to_str().unwrap(),
+        "--engine",
+        "reference",
+        "--dt",
+        "1e-4",
+        "--json",
+    ]);
     assert_eq!(rc, 0, "{err}");
     let v: Value = serde_json::from_str(&out).unwrap();
-    let x: Vec<f64> = v["final_state"].as_array().unwrap().iter().map(|a| a.as_f64().unwrap()).collect();
+    let x: Vec<f64> = v["final_state"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_f64().unwrap())
+        .collect();
     let goal = [std::f64::consts::PI, 0.0, -std::f64::consts::TAU, 0.0];
-    let err = x.iter().zip(goal).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    let err = x
+        .iter()
+        .zip(goal)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
     // Planner grid 1e-3 vs replay 1e-4: measured 1.1e-9.
     assert!(err < 1e-8, "final state {x:?}");
     assert_eq!(v["torque_violations"], 0);
@@ -65,10 +106,26 @@ fn bad_input_gives_a_clear_error_and_nonzero_exit() {
     let dir = std::env::temp_dir().join(format!("toparm-bad-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let model = dir.join("arm.toml");
-    std::fs::write(&model, include_str!("../models/geering_arm.toml").replacen("length_m = 0.25", "length_m = 0.0", 1)).unwrap();
-    let (rc, out, err) = toparm(&["--model", model.to_str().unwrap(), "solve", "--phi-b", "0.76"]);
+    std::fs::write(
+        &model,
+        include_str!("../models/geering_arm.toml").replacen("length_m = 0.25", "length_m = 0.0", 1),
+    )
+    .unwrap();
+    let (rc, out, err) = toparm(&[
+        "--model",
+        model.to_str().unwrap(),
+        "solve",
+        "--phi-b",
+        "0.76",
+    ]);
     assert_ne!(rc, 0);
-    assert!(out.is_empty() && err.contains("arm.toml") && err.contains("links[1].length_m") && err.contains('0'), "{err}");
+    assert!(
+        out.is_empty()
+            && err.contains("arm.toml")
+            && err.contains("links[1].length_m")
+            && err.contains('0'),
+        "{err}"
+    );
     let (rc, _, err) = toparm(&["solve", "--phi-b", "0.76", "--structure", "u1=+x,u2=-+"]);
     assert_ne!(rc, 0);
     assert!(err.contains("structure") && err.contains("+x"), "{err}");
@@ -77,12 +134,29 @@ fn bad_input_gives_a_clear_error_and_nonzero_exit() {
     assert!(err.contains("zero"), "{err}");
     let sched = dir.join("s.csv");
     let out_json = dir.join("never.csv");
-    std::fs::write(&sched, "start_s,end_s,u1_Nm,u2_Nm\n0,0.5,25,9\n0.5,1.0,-30,9\n").unwrap();
+    std::fs::write(
+        &sched,
+        "start_s,end_s,u1_Nm,u2_Nm\n0,0.5,25,9\n0.5,1.0,-30,9\n",
+    )
+    .unwrap();
     let (rc, _, err) = toparm(&["replay", sched.to_str().unwrap(), "--engine", "reference"]);
     assert_ne!(rc, 0);
-    assert!(err.contains("s.csv") && err.contains("line 3") && err.contains("-30"), "{err}");
+    assert!(
+        err.contains("s.csv") && err.contains("line 3") && err.contains("-30"),
+        "{err}"
+    );
     // A goal the solver cannot certify: an error, nothing written.
-    let (rc, _, err) = toparm(&["solve", "--phi-b", "0.76", "--psi-b", "1.0", "--structure", "u1=+-+-,u2=-+", "--schedule-out", out_json.to_str().unwrap()]);
+    let (rc, _, err) = toparm(&[
+        "solve",
+        "--phi-b",
+        "0.76",
+        "--psi-b",
+        "1.0",
+        "--structure",
+        "u1=+-+-,u2=-+",
+        "--schedule-out",
+        out_json.to_str().unwrap(),
+    ]);
     assert_ne!(rc, 0, "{err}");
     assert!(!out_json.exists());
     std::fs::remove_dir_all(&dir).ok();

@@ -20,14 +20,21 @@ fn paper_accel(x: &[f64; 4], u: &[f64; 2]) -> [f64; 2] {
     let d = j7 * j5 - j6 * j6 * c * c;
     let a = u[0] - u[1] + j6 * (x[1] + x[3]).powi(2) * s;
     let b = u[1] - j6 * x[1] * x[1] * s;
-    [(j7 * a - j6 * c * b) / d, ((j5 + j6 * c) * b - (j7 + j6 * c) * a) / d]
+    [
+        (j7 * a - j6 * c * b) / d,
+        ((j5 + j6 * c) * b - (j7 + j6 * c) * a) / d,
+    ]
 }
 
 #[test]
 fn general_chain_equals_the_papers_closed_form() {
     let ch = chain();
     // K holds J5 + ..., J6, J7 of the paper (absolute-angle inertia constants).
-    assert!((ch.k[0][0] - 4.96).abs() < 1e-12 && (ch.k[0][1] - 1.35).abs() < 1e-12 && (ch.k[1][1] - 0.815).abs() < 1e-12);
+    assert!(
+        (ch.k[0][0] - 4.96).abs() < 1e-12
+            && (ch.k[0][1] - 1.35).abs() < 1e-12
+            && (ch.k[1][1] - 0.815).abs() < 1e-12
+    );
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut worst = 0.0f64;
     for _ in 0..1000 {
@@ -53,15 +60,27 @@ fn mass_matrix_is_spd_and_inverse_dynamics_inverts_forward() {
         let m = ch.mass_matrix(&q);
         assert_eq!(m[0][1], m[1][0]);
         let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
-        assert!(m[0][0] > 0.0 && det > 0.0, "M not positive definite at {q:?}");
+        assert!(
+            m[0][0] > 0.0 && det > 0.0,
+            "M not positive definite at {q:?}"
+        );
         // Paper: M = [[J5 + J7 + 2 J6 cos psi, J7 + J6 cos psi], [., J7]].
         let c = q[1].cos();
-        assert!((m[0][0] - (4.96 + 0.815 + 2.7 * c)).abs() < 1e-12 && (m[0][1] - (0.815 + 1.35 * c)).abs() < 1e-12);
+        assert!(
+            (m[0][0] - (4.96 + 0.815 + 2.7 * c)).abs() < 1e-12
+                && (m[0][1] - (0.815 + 1.35 * c)).abs() < 1e-12
+        );
         let a = ch.accel(&q, &qd, &u);
         let back = ch.inverse(&q, &qd, &a);
-        println!("inverse err {:e}", (back[0] - u[0]).abs().max((back[1] - u[1]).abs()));
+        println!(
+            "inverse err {:e}",
+            (back[0] - u[0]).abs().max((back[1] - u[1]).abs())
+        );
         // Measured 7.1e-14 N m.
-        assert!((back[0] - u[0]).abs() < 1e-11 && (back[1] - u[1]).abs() < 1e-11, "{back:?} vs {u:?}");
+        assert!(
+            (back[0] - u[0]).abs() < 1e-11 && (back[1] - u[1]).abs() < 1e-11,
+            "{back:?} vs {u:?}"
+        );
     }
 }
 
@@ -108,9 +127,21 @@ fn model_file_errors_name_the_field_and_value() {
     let cases = [
         ("length_m = 0.4 ", "length_m = -0.4 ", "links[0].length_m"),
         ("mass_kg = 15.0", "mass_kg = nan", "links[1].mass_kg"),
-        ("torque_limit_Nm = 9.0", "torque_limit_Nm = 0.0", "links[1].torque_limit_Nm"),
-        ("inertia_about_joint_kgm2 = 1.6", "inertia_about_joint_kgm2 = 0.1", "links[0].inertia_about_joint_kgm2"),
-        ("inertia_kgm2 = 0.01", "inertia_kgm2 = -0.01", "links[1].tip_load.inertia_kgm2"),
+        (
+            "torque_limit_Nm = 9.0",
+            "torque_limit_Nm = 0.0",
+            "links[1].torque_limit_Nm",
+        ),
+        (
+            "inertia_about_joint_kgm2 = 1.6",
+            "inertia_about_joint_kgm2 = 0.1",
+            "links[0].inertia_about_joint_kgm2",
+        ),
+        (
+            "inertia_kgm2 = 0.01",
+            "inertia_kgm2 = -0.01",
+            "links[1].tip_load.inertia_kgm2",
+        ),
     ];
     for (from, to, field) in cases {
         assert!(good.contains(from), "{from}");
@@ -118,7 +149,12 @@ fn model_file_errors_name_the_field_and_value() {
         let e = ArmSpec::from_toml(&bad, p).unwrap_err().to_string();
         assert!(e.contains("bad.toml") && e.contains(field), "{e}");
     }
-    let e = ArmSpec::from_toml(&good.replace("mass_kg = 6.0", "mass_kg = 6.0\ncolour = 1"), p).unwrap_err().to_string();
+    let e = ArmSpec::from_toml(
+        &good.replace("mass_kg = 6.0", "mass_kg = 6.0\ncolour = 1"),
+        p,
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("colour"), "unknown fields are rejected: {e}");
 }
 
@@ -139,8 +175,22 @@ fn solve_examples() -> Vec<Solved> {
             if mirror && s == base {
                 continue;
             }
-            let e = pmp::solve_structure(&ch, &Goal { phi_b: ex.phi_b, psi_b: ex.psi_b }, &s, &opts).unwrap();
-            out.push(Solved { kind: ex.kind, mirror, e, paper: ex.clone() });
+            let e = pmp::solve_structure(
+                &ch,
+                &Goal {
+                    phi_b: ex.phi_b,
+                    psi_b: ex.psi_b,
+                },
+                &s,
+                &opts,
+            )
+            .unwrap();
+            out.push(Solved {
+                kind: ex.kind,
+                mirror,
+                e,
+                paper: ex.clone(),
+            });
         }
     }
     out
@@ -151,24 +201,53 @@ fn paper_examples_reproduce_within_printed_precision_and_are_certified() {
     for s in solve_examples() {
         let e = &s.e;
         let c = &e.certificate;
-        println!("type {}{}: T = {:.10}, switches {:?}, cert {:?}", s.kind, if s.mirror { "'" } else { "" }, e.t_final, e.switches, c);
+        println!(
+            "type {}{}: T = {:.10}, switches {:?}, cert {:?}",
+            s.kind,
+            if s.mirror { "'" } else { "" },
+            e.t_final,
+            e.switches,
+            c
+        );
         assert!(c.optimal, "type {}: certificate fails: {c:?}", s.kind);
         assert!(c.terminal_error < 1e-9);
         // Paper prints T to 1e-3 (1.085, 0.9755, 1.252); ours: 1.0852014, 1.0844591, 0.9756444, 1.2519650.
-        assert!((e.t_final - s.paper.t_final).abs() < 1e-3, "type {}: T {} vs paper {}", s.kind, e.t_final, s.paper.t_final);
+        assert!(
+            (e.t_final - s.paper.t_final).abs() < 1e-3,
+            "type {}: T {} vs paper {}",
+            s.kind,
+            e.t_final,
+            s.paper.t_final
+        );
         if !s.mirror {
-            for (ours, paper) in e.switches.iter().zip([&s.paper.switches_u1, &s.paper.switches_u2]) {
+            for (ours, paper) in e
+                .switches
+                .iter()
+                .zip([&s.paper.switches_u1, &s.paper.switches_u2])
+            {
                 assert_eq!(ours.len(), paper.len());
                 for (a, b) in ours.iter().zip(paper.iter()) {
                     // Largest measured gap: type 2's second u1 switch, 1.05478 vs printed 1.056.
-                    assert!((a - b).abs() < 2e-3, "type {}: switch {a} vs paper {b}", s.kind);
+                    assert!(
+                        (a - b).abs() < 2e-3,
+                        "type {}: switch {a} vs paper {b}",
+                        s.kind
+                    );
                 }
             }
         }
         // No gravity, no friction: u1 is the only external torque, so it spends T/2 at each bound.
         let sched = e.schedule(&chain()).unwrap();
-        let impulse: f64 = sched.arcs().iter().map(|a| a.u[0] * (a.end - a.start)).sum();
-        assert!(impulse.abs() < 1e-8, "type {}: integral of u1 = {impulse:e}", s.kind);
+        let impulse: f64 = sched
+            .arcs()
+            .iter()
+            .map(|a| a.u[0] * (a.end - a.start))
+            .sum();
+        assert!(
+            impulse.abs() < 1e-8,
+            "type {}: integral of u1 = {impulse:e}",
+            s.kind
+        );
     }
 }
 
@@ -179,11 +258,19 @@ fn shooting_and_switching_time_optimisation_agree() {
         let (_, sw, t) = pmp::anchor(&s.e.structure).unwrap();
         let b = switching::solve(&ch, &s.e.goal, &s.e.structure, &sw, t, 1e-3).unwrap();
         let dt = (b.t_final - s.e.t_final).abs();
-        println!("type {}: T shooting {:.13}, switching-time {:.13}, |dT| = {dt:.1e}", s.kind, s.e.t_final, b.t_final);
+        println!(
+            "type {}: T shooting {:.13}, switching-time {:.13}, |dT| = {dt:.1e}",
+            s.kind, s.e.t_final, b.t_final
+        );
         // Measured |dT| <= 2.6e-14 s (type 4); the bar is 1e-9 s.
         assert!(dt < 1e-9, "type {}: |dT| = {dt:e}", s.kind);
         assert!(b.terminal_error < 1e-9);
-        for (x, y) in s.e.switches.iter().flatten().zip(b.switches.iter().flatten()) {
+        for (x, y) in
+            s.e.switches
+                .iter()
+                .flatten()
+                .zip(b.switches.iter().flatten())
+        {
             println!("  switch diff {:e}", (x - y).abs());
             // T is flat along the one-parameter family, so switch times agree less
             // tightly than T: measured <= 2.1e-7 s (type 4's middle u2 switch).
@@ -204,17 +291,36 @@ fn mirror_symmetry_holds() {
             for v in &e.switches {
                 for (a, b) in v.iter().zip(v.iter().rev()) {
                     println!("sym {:e}", (a + b - t).abs());
-                    assert!((a + b - t).abs() < 1e-9, "type {}: {a} + {b} != T = {t}", s.kind);
+                    assert!(
+                        (a + b - t).abs() < 1e-9,
+                        "type {}: {a} + {b} != T = {t}",
+                        s.kind
+                    );
                 }
             }
         } else if !s.mirror {
-            let twin = all.iter().find(|o| o.e.structure == mirror_s).expect("twin solved");
-            assert!((twin.e.t_final - t).abs() < 1e-9, "type {}: twin T differs", s.kind);
+            let twin = all
+                .iter()
+                .find(|o| o.e.structure == mirror_s)
+                .expect("twin solved");
+            assert!(
+                (twin.e.t_final - t).abs() < 1e-9,
+                "type {}: twin T differs",
+                s.kind
+            );
             for (v, w) in e.switches.iter().zip(&twin.e.switches) {
                 for (a, b) in v.iter().zip(w.iter().rev()) {
-                    println!("twin {:e} dT {:e}", (a - (t - b)).abs(), (twin.e.t_final - t).abs());
+                    println!(
+                        "twin {:e} dT {:e}",
+                        (a - (t - b)).abs(),
+                        (twin.e.t_final - t).abs()
+                    );
                     // Measured <= 2.2e-14 s; twin T differ by 3.8e-14 s.
-                    assert!((a - (t - b)).abs() < 1e-9, "type {}: {a} vs T - {b}", s.kind);
+                    assert!(
+                        (a - (t - b)).abs() < 1e-9,
+                        "type {}: {a} vs T - {b}",
+                        s.kind
+                    );
                 }
             }
         }
@@ -228,7 +334,13 @@ fn plans_replayed_in_the_reference_integrator_land_on_the_goal() {
         let sched = s.e.schedule(&ch).unwrap();
         let mut eng = Reference::new(ch.clone());
         let r = sim::replay(&mut eng, &sched, &State::rest(&[0.0, 0.0]), 1e-4).unwrap();
-        let err = r.final_state.interleaved().iter().zip(s.e.goal.state()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let err = r
+            .final_state
+            .interleaved()
+            .iter()
+            .zip(s.e.goal.state())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         // The planner integrates on a 1e-3 grid; the finer replay differs by <= 1.1e-9 (type 4).
         println!("type {}: replay error {err:e}", s.kind);
         assert!(err < 1e-8, "type {}: replay error {err:e}", s.kind);
@@ -254,11 +366,24 @@ fn a_wrong_costate_guess_is_not_certified() {
 fn the_optimum_map_finds_the_type_1_type_3_crossing_and_shows_where_bang_bang_ends() {
     let ch = chain();
     let m = toparm::plan::map::run(&ch, &pmp::Options::default(), &|| {}).unwrap();
-    let global: Vec<_> = m.boundaries.iter().filter(|b| b.scope == "global").collect();
-    let cross = global.iter().find(|b| b.kind == "crossing").expect("a crossing boundary");
+    let global: Vec<_> = m
+        .boundaries
+        .iter()
+        .filter(|b| b.scope == "global")
+        .collect();
+    let cross = global
+        .iter()
+        .find(|b| b.kind == "crossing")
+        .expect("a crossing boundary");
     // Paper: 0.76. Measured: 0.76098 (bracket < 1e-4).
-    assert!((cross.phi_b - 0.76).abs() < 5e-3 && cross.bracket <= 1e-4, "{cross:?}");
-    assert_eq!((cross.below_type.as_str(), cross.above_type.as_str()), ("1", "3"));
+    assert!(
+        (cross.phi_b - 0.76).abs() < 5e-3 && cross.bracket <= 1e-4,
+        "{cross:?}"
+    );
+    assert_eq!(
+        (cross.below_type.as_str(), cross.above_type.as_str()),
+        ("1", "3")
+    );
     // The best is never slower than any certified candidate.
     for i in 0..m.grid.len() {
         if let Some(b) = m.best(i) {
@@ -274,21 +399,51 @@ fn the_optimum_map_finds_the_type_1_type_3_crossing_and_shows_where_bang_bang_en
     // candidate, and the rigid motion (psi held at 0, u2 = M12/M11 u1, unsaturated: a
     // singular arc of u2) is feasible and far faster than the best candidate there: the
     // map's optimum is incomplete below that point, and says so (kind "existence").
-    let i = m.grid.iter().position(|&p| (p - 0.05).abs() < 1e-9).unwrap();
-    let best = m.best(i).map(|f| m.solutions[f][i].as_ref().unwrap().t_final).unwrap();
+    let i = m
+        .grid
+        .iter()
+        .position(|&p| (p - 0.05).abs() < 1e-9)
+        .unwrap();
+    let best = m
+        .best(i)
+        .map(|f| m.solutions[f][i].as_ref().unwrap().t_final)
+        .unwrap();
     let m0 = ch.mass_matrix(&[0.0, 0.0]);
     let t_rigid = 2.0 * (0.05 * m0[0][0] / 25.0).sqrt();
     let r = m0[0][1] / m0[0][0];
     let sched = toparm::schedule::Schedule::new(
         vec![
-            toparm::schedule::Arc { start: 0.0, end: t_rigid / 2.0, u: vec![25.0, 25.0 * r] },
-            toparm::schedule::Arc { start: t_rigid / 2.0, end: t_rigid, u: vec![-25.0, -25.0 * r] },
+            toparm::schedule::Arc {
+                start: 0.0,
+                end: t_rigid / 2.0,
+                u: vec![25.0, 25.0 * r],
+            },
+            toparm::schedule::Arc {
+                start: t_rigid / 2.0,
+                end: t_rigid,
+                u: vec![-25.0, -25.0 * r],
+            },
         ],
         &[25.0, 9.0],
     )
     .unwrap();
-    let rep = sim::replay(&mut Reference::new(ch.clone()), &sched, &State::rest(&[0.0, 0.0]), 1e-4).unwrap();
-    let err = rep.final_state.interleaved().iter().zip([0.05, 0.0, 0.0, 0.0]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    let rep = sim::replay(
+        &mut Reference::new(ch.clone()),
+        &sched,
+        &State::rest(&[0.0, 0.0]),
+        1e-4,
+    )
+    .unwrap();
+    let err = rep
+        .final_state
+        .interleaved()
+        .iter()
+        .zip([0.05, 0.0, 0.0, 0.0])
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
     assert!(err < 1e-12, "rigid motion misses the goal by {err:e}");
-    assert!(t_rigid < 0.5 * best, "rigid {t_rigid} vs best bang-bang {best}");
+    assert!(
+        t_rigid < 0.5 * best,
+        "rigid {t_rigid} vs best bang-bang {best}"
+    );
 }

@@ -21,7 +21,12 @@ pub struct Family {
 
 impl Family {
     pub fn label(&self) -> String {
-        format!("type {} ({}, psi_b = {})", self.kind, self.structure, super::structure::fmt_angle(self.psi_b))
+        format!(
+            "type {} ({}, psi_b = {})",
+            self.kind,
+            self.structure,
+            super::structure::fmt_angle(self.psi_b)
+        )
     }
 }
 
@@ -81,22 +86,41 @@ pub struct Boundary {
 
 /// Marches a solved extremal along the grid in one direction; stops where the family
 /// ends (no convergence or no certificate).
-fn march(chain: &Chain<2>, start: &Extremal, idx: impl Iterator<Item = usize>, grid: &[f64], opts: &Options, tick: &(dyn Fn() + Sync)) -> Vec<(usize, Extremal)> {
+fn march(
+    chain: &Chain<2>,
+    start: &Extremal,
+    idx: impl Iterator<Item = usize>,
+    grid: &[f64],
+    opts: &Options,
+    tick: &(dyn Fn() + Sync),
+) -> Vec<(usize, Extremal)> {
     let mut out = Vec::new();
     let mut cur = start.clone();
     let mut prev: Option<Extremal> = None;
     let z = |e: &Extremal| [e.p0[0], e.p0[1], e.p0[2], e.p0[3], e.t_final];
     for i in idx {
-        let Ok(goal) = Goal::new(grid[i], cur.goal.psi_b) else { break };
+        let Ok(goal) = Goal::new(grid[i], cur.goal.psi_b) else {
+            break;
+        };
         let mut guess = z(&cur);
         if let Some(p) = &prev {
             let r = (goal.phi_b - cur.goal.phi_b) / (cur.goal.phi_b - p.goal.phi_b);
             let (a, b) = (z(&cur), z(p));
             guess = std::array::from_fn(|k| a[k] + r * (a[k] - b[k]));
         }
-        let next = match pmp::shoot_warm(chain, &goal, &cur.structure, [guess[0], guess[1], guess[2], guess[3]], guess[4], cur.jacobian, opts) {
+        let next = match pmp::shoot_warm(
+            chain,
+            &goal,
+            &cur.structure,
+            [guess[0], guess[1], guess[2], guess[3]],
+            guess[4],
+            cur.jacobian,
+            opts,
+        ) {
             Ok(e) if e.certificate.optimal => Some(e),
-            _ => pmp::continuation(chain, &cur, &goal, opts).ok().filter(|e| e.certificate.optimal),
+            _ => pmp::continuation(chain, &cur, &goal, opts)
+                .ok()
+                .filter(|e| e.certificate.optimal),
         };
         tick();
         match next {
@@ -114,23 +138,55 @@ fn march(chain: &Chain<2>, start: &Extremal, idx: impl Iterator<Item = usize>, g
 pub fn run(chain: &Chain<2>, opts: &Options, tick: &(dyn Fn() + Sync)) -> Result<OptimumMap> {
     let grid = grid();
     let fams = families();
-    let anchors: Vec<Option<Extremal>> = fams.par_iter().map(|f| pmp::solve_anchor(chain, &f.structure, opts).ok()).collect();
+    let anchors: Vec<Option<Extremal>> = fams
+        .par_iter()
+        .map(|f| pmp::solve_anchor(chain, &f.structure, opts).ok())
+        .collect();
     // Each family: continue from its anchor to the nearest grid point, then both ways.
-    let tasks: Vec<(usize, bool)> = (0..fams.len()).flat_map(|f| [(f, true), (f, false)]).collect();
+    let tasks: Vec<(usize, bool)> = (0..fams.len())
+        .flat_map(|f| [(f, true), (f, false)])
+        .collect();
     let results: Vec<(usize, Vec<(usize, Extremal)>)> = tasks
         .par_iter()
         .map(|&(f, up)| {
-            let Some(a) = &anchors[f] else { return (f, Vec::new()) };
-            let near = grid.iter().enumerate().min_by(|x, y| (x.1 - a.goal.phi_b).abs().total_cmp(&(y.1 - a.goal.phi_b).abs())).map(|p| p.0).unwrap_or(0);
-            let near = if fams[f].psi_b == 0.0 && near == 0 { 1 } else { near };
-            let Ok(goal) = Goal::new(grid[near], fams[f].psi_b) else { return (f, Vec::new()) };
-            let Some(first) = pmp::continuation(chain, a, &goal, opts).ok().filter(|e| e.certificate.optimal) else {
+            let Some(a) = &anchors[f] else {
+                return (f, Vec::new());
+            };
+            let near = grid
+                .iter()
+                .enumerate()
+                .min_by(|x, y| {
+                    (x.1 - a.goal.phi_b)
+                        .abs()
+                        .total_cmp(&(y.1 - a.goal.phi_b).abs())
+                })
+                .map(|p| p.0)
+                .unwrap_or(0);
+            let near = if fams[f].psi_b == 0.0 && near == 0 {
+                1
+            } else {
+                near
+            };
+            let Ok(goal) = Goal::new(grid[near], fams[f].psi_b) else {
+                return (f, Vec::new());
+            };
+            let Some(first) = pmp::continuation(chain, a, &goal, opts)
+                .ok()
+                .filter(|e| e.certificate.optimal)
+            else {
                 return (f, Vec::new());
             };
             let mut v = Vec::new();
             if up {
                 v.push((near, first.clone()));
-                v.extend(march(chain, &first, near + 1..grid.len(), &grid, opts, tick));
+                v.extend(march(
+                    chain,
+                    &first,
+                    near + 1..grid.len(),
+                    &grid,
+                    opts,
+                    tick,
+                ));
             } else {
                 v.extend(march(chain, &first, (0..near).rev(), &grid, opts, tick));
             }
@@ -143,12 +199,23 @@ pub fn run(chain: &Chain<2>, opts: &Options, tick: &(dyn Fn() + Sync)) -> Result
             solutions[f][i] = Some(e);
         }
     }
-    let mut map = OptimumMap { grid, families: fams, solutions, boundaries: Vec::new() };
-    let scopes: Vec<(String, Vec<usize>)> = std::iter::once(("global".to_string(), (0..map.families.len()).collect()))
-        .chain([0.0, -TAU, TAU].iter().map(|&psi| {
-            (format!("psi_b={}", super::structure::fmt_angle(psi)), (0..map.families.len()).filter(|&f| map.families[f].psi_b == psi).collect())
-        }))
-        .collect();
+    let mut map = OptimumMap {
+        grid,
+        families: fams,
+        solutions,
+        boundaries: Vec::new(),
+    };
+    let scopes: Vec<(String, Vec<usize>)> =
+        std::iter::once(("global".to_string(), (0..map.families.len()).collect()))
+            .chain([0.0, -TAU, TAU].iter().map(|&psi| {
+                (
+                    format!("psi_b={}", super::structure::fmt_angle(psi)),
+                    (0..map.families.len())
+                        .filter(|&f| map.families[f].psi_b == psi)
+                        .collect(),
+                )
+            }))
+            .collect();
     let mut jobs = Vec::new();
     for (scope, fs) in &scopes {
         for i in 0..map.grid.len() - 1 {
@@ -159,7 +226,10 @@ pub fn run(chain: &Chain<2>, opts: &Options, tick: &(dyn Fn() + Sync)) -> Result
             }
         }
     }
-    let found: Vec<Boundary> = jobs.par_iter().filter_map(|(scope, i, a, b)| map.bisect(chain, scope, *i, *a, *b, opts)).collect();
+    let found: Vec<Boundary> = jobs
+        .par_iter()
+        .filter_map(|(scope, i, a, b)| map.bisect(chain, scope, *i, *a, *b, opts))
+        .collect();
     map.boundaries = found;
     Ok(map)
 }
@@ -187,15 +257,29 @@ impl OptimumMap {
         fa.psi_b == fb.psi_b && fa.structure.mirror() == fb.structure
     }
 
-    fn bisect(&self, chain: &Chain<2>, scope: &str, i: usize, a: usize, b: usize, opts: &Options) -> Option<Boundary> {
+    fn bisect(
+        &self,
+        chain: &Chain<2>,
+        scope: &str,
+        i: usize,
+        a: usize,
+        b: usize,
+        opts: &Options,
+    ) -> Option<Boundary> {
         let (mut lo, mut hi) = (self.grid[i], self.grid[i + 1]);
         // Warm starts: the latest solution of each family on either side.
-        let start = |f: usize| self.solutions[f][i].clone().or_else(|| self.solutions[f][i + 1].clone());
+        let start = |f: usize| {
+            self.solutions[f][i]
+                .clone()
+                .or_else(|| self.solutions[f][i + 1].clone())
+        };
         let (mut ea, mut eb) = (start(a), start(b));
         let solve = |e: &Option<Extremal>, phi: f64| -> Option<Extremal> {
             let e = e.as_ref()?;
             let goal = Goal::new(phi, e.goal.psi_b).ok()?;
-            pmp::continuation(chain, e, &goal, opts).ok().filter(|x| x.certificate.optimal)
+            pmp::continuation(chain, e, &goal, opts)
+                .ok()
+                .filter(|x| x.certificate.optimal)
         };
         let mut t_at = ea.as_ref().map_or(f64::NAN, |e| e.t_final);
         let mut kind = "crossing";

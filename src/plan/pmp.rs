@@ -30,7 +30,12 @@ impl Default for Options {
     fn default() -> Self {
         // dt = 1e-3: RK4 with steps split at switches reproduces a replay to ~2e-10
         // (facts.md), and T agrees with the switching-time method to ~1e-11 (tests).
-        Options { dt: 1e-3, tol: 1e-12, max_iter: 12, continuation_step: 0.1 }
+        Options {
+            dt: 1e-3,
+            tol: 1e-12,
+            max_iter: 12,
+            continuation_step: 0.1,
+        }
     }
 }
 
@@ -101,7 +106,15 @@ impl Extremal {
 
     /// The recorded trajectory with costates and switching functions.
     pub fn samples(&self, chain: &Chain<2>) -> Vec<Sample> {
-        propagate(chain, &self.structure, &self.p0, self.t_final, self.n_steps, true).samples
+        propagate(
+            chain,
+            &self.structure,
+            &self.p0,
+            self.t_final,
+            self.n_steps,
+            true,
+        )
+        .samples
     }
 }
 
@@ -127,7 +140,10 @@ fn costate_rhs(dq: &[[f64; 2]; 2], dqd: &[[f64; 2]; 2], p: &[f64; 4]) -> [f64; 4
 #[inline]
 pub fn switching_functions(chain: &Chain<2>, x: &[f64], p: &[f64]) -> [f64; 2] {
     let mi = chain.mass_matrix_inverse(&[x[0], x[2]]);
-    [mi[0][0] * p[1] + mi[0][1] * p[3], mi[1][0] * p[1] + mi[1][1] * p[3]]
+    [
+        mi[0][0] * p[1] + mi[0][1] * p[3],
+        mi[1][0] * p[1] + mi[1][1] * p[3],
+    ]
 }
 
 /// H = 1 + p . f(x, u).
@@ -146,7 +162,14 @@ struct Propagation {
 
 /// Integrates state and costate from rest with controls following `s`, switching at the
 /// zero crossings of h_i, on a grid of `n` equal steps to `t_final`.
-fn propagate(chain: &Chain<2>, s: &Structure, p0: &[f64; 4], t_final: f64, n: usize, record: bool) -> Propagation {
+fn propagate(
+    chain: &Chain<2>,
+    s: &Structure,
+    p0: &[f64; 4],
+    t_final: f64,
+    n: usize,
+    record: bool,
+) -> Propagation {
     let umax = chain.umax;
     let mut y = [0.0, 0.0, 0.0, 0.0, p0[0], p0[1], p0[2], p0[3]];
     let mut arc = [0usize; 2];
@@ -172,7 +195,11 @@ fn propagate(chain: &Chain<2>, s: &Structure, p0: &[f64; 4], t_final: f64, n: us
     let mut t = 0.0;
     let mut h_old = hs(&y);
     for k in 0..n {
-        let t_end = if k + 1 == n { t_final } else { (k + 1) as f64 * h };
+        let t_end = if k + 1 == n {
+            t_final
+        } else {
+            (k + 1) as f64 * h
+        };
         loop {
             let dt = t_end - t;
             if dt <= 0.0 {
@@ -223,7 +250,12 @@ fn propagate(chain: &Chain<2>, s: &Structure, p0: &[f64; 4], t_final: f64, n: us
             switch_h.push(v / scale.max(f64::MIN_POSITIVE));
         }
     }
-    Propagation { y, switches, switch_h, samples }
+    Propagation {
+        y,
+        switches,
+        switch_h,
+        samples,
+    }
 }
 
 /// Root of g on (0, b] with g(0) = g0 <= 0 < g(b) = gb, by the Illinois method.
@@ -263,13 +295,28 @@ fn locate(mut g: impl FnMut(f64) -> f64, b: f64, g0: f64, gb: f64) -> f64 {
 }
 
 /// Shooting residual: [x(T) - goal, H(0)].
-fn residual(chain: &Chain<2>, goal: &Goal, s: &Structure, z: &[f64; 5], n: usize) -> ([f64; 5], Propagation) {
+fn residual(
+    chain: &Chain<2>,
+    goal: &Goal,
+    s: &Structure,
+    z: &[f64; 5],
+    n: usize,
+) -> ([f64; 5], Propagation) {
     let p0 = [z[0], z[1], z[2], z[3]];
     let prop = propagate(chain, s, &p0, z[4], n, false);
     let g = goal.state();
-    let u0 = [s.u[0][0] as f64 * chain.umax[0], s.u[1][0] as f64 * chain.umax[1]];
+    let u0 = [
+        s.u[0][0] as f64 * chain.umax[0],
+        s.u[1][0] as f64 * chain.umax[1],
+    ];
     let h0 = hamiltonian(chain, &[0.0; 4], &p0, &u0);
-    let r = [prop.y[0] - g[0], prop.y[1] - g[1], prop.y[2] - g[2], prop.y[3] - g[3], h0];
+    let r = [
+        prop.y[0] - g[0],
+        prop.y[1] - g[1],
+        prop.y[2] - g[2],
+        prop.y[3] - g[3],
+        h0,
+    ];
     (r, prop)
 }
 
@@ -279,7 +326,14 @@ fn norm_inf(r: &[f64]) -> f64 {
 
 type Jac = SMatrix<f64, 5, 5>;
 
-fn fd_jacobian(chain: &Chain<2>, goal: &Goal, s: &Structure, z: &[f64; 5], r: &[f64; 5], n: usize) -> Jac {
+fn fd_jacobian(
+    chain: &Chain<2>,
+    goal: &Goal,
+    s: &Structure,
+    z: &[f64; 5],
+    r: &[f64; 5],
+    n: usize,
+) -> Jac {
     let mut jac = Jac::zeros();
     for j in 0..5 {
         let mut zj = *z;
@@ -307,21 +361,36 @@ fn newton(
     max_iter: usize,
     iterations: &mut usize,
 ) -> Result<([f64; 5], [f64; 5], Propagation, Jac)> {
-    let fail = |why: String| Error::NoConvergence(format!("{s} to phi_b = {}, psi_b = {}: {why}", goal.phi_b, goal.psi_b));
+    let fail = |why: String| {
+        Error::NoConvergence(format!(
+            "{s} to phi_b = {}, psi_b = {}: {why}",
+            goal.phi_b, goal.psi_b
+        ))
+    };
     let (mut r, mut prop) = residual(chain, goal, s, &z, n);
     let mut fresh = jac.is_none();
     let mut jac = jac.unwrap_or_else(|| fd_jacobian(chain, goal, s, &z, &r, n));
     let mut it = 0;
     while norm_inf(&r) > tol || !complete(s, &prop) {
         if it >= max_iter {
-            return Err(fail(format!("{it} Newton steps leave max residual {:.3e}", norm_inf(&r))));
+            return Err(fail(format!(
+                "{it} Newton steps leave max residual {:.3e}",
+                norm_inf(&r)
+            )));
         }
         it += 1;
         *iterations += 1;
-        let dz = jac.lu().solve(&(-SVector::<f64, 5>::from(r))).ok_or_else(|| fail("singular shooting Jacobian".into()))?;
+        let dz = jac
+            .lu()
+            .solve(&(-SVector::<f64, 5>::from(r)))
+            .ok_or_else(|| fail("singular shooting Jacobian".into()))?;
         let r0 = norm_inf(&r);
         let zt: [f64; 5] = std::array::from_fn(|i| z[i] + dz[i]);
-        let (rt, pt) = if zt[4] > 0.0 { residual(chain, goal, s, &zt, n) } else { ([f64::INFINITY; 5], prop_empty()) };
+        let (rt, pt) = if zt[4] > 0.0 {
+            residual(chain, goal, s, &zt, n)
+        } else {
+            ([f64::INFINITY; 5], prop_empty())
+        };
         if norm_inf(&rt) < 0.5 * r0 || (norm_inf(&rt) <= tol && complete(s, &pt)) {
             // Broyden's update: J += (dr - J dz) dz^T / |dz|^2.
             let dr = SVector::<f64, 5>::from(rt) - SVector::<f64, 5>::from(r);
@@ -361,27 +430,69 @@ fn newton(
 }
 
 fn prop_empty() -> Propagation {
-    Propagation { y: [f64::NAN; 8], switches: [Vec::new(), Vec::new()], switch_h: Vec::new(), samples: Vec::new() }
+    Propagation {
+        y: [f64::NAN; 8],
+        switches: [Vec::new(), Vec::new()],
+        switch_h: Vec::new(),
+        samples: Vec::new(),
+    }
 }
 
 /// Solves the boundary value problem for structure `s` from a guess of p(0) and T.
-pub fn shoot(chain: &Chain<2>, goal: &Goal, s: &Structure, p0: [f64; 4], t_final: f64, opts: &Options) -> Result<Extremal> {
+pub fn shoot(
+    chain: &Chain<2>,
+    goal: &Goal,
+    s: &Structure,
+    p0: [f64; 4],
+    t_final: f64,
+    opts: &Options,
+) -> Result<Extremal> {
     shoot_warm(chain, goal, s, p0, t_final, None, opts)
 }
 
 /// As [`shoot`], with the shooting Jacobian of a neighbouring solution to start from.
 /// Newton runs first on a grid 4x coarser (to 1e-9), then on the fine grid.
-pub fn shoot_warm(chain: &Chain<2>, goal: &Goal, s: &Structure, p0: [f64; 4], t_final: f64, jac: Option<[[f64; 5]; 5]>, opts: &Options) -> Result<Extremal> {
+pub fn shoot_warm(
+    chain: &Chain<2>,
+    goal: &Goal,
+    s: &Structure,
+    p0: [f64; 4],
+    t_final: f64,
+    jac: Option<[[f64; 5]; 5]>,
+    opts: &Options,
+) -> Result<Extremal> {
     if !(t_final.is_finite() && t_final > 0.0) || p0.iter().any(|v| !v.is_finite()) {
-        return Err(Error::NoConvergence(format!("{s}: guess T = {t_final}, p0 = {p0:?} is not usable")));
+        return Err(Error::NoConvergence(format!(
+            "{s}: guess T = {t_final}, p0 = {p0:?} is not usable"
+        )));
     }
     let z = [p0[0], p0[1], p0[2], p0[3], t_final];
     let jac = jac.map(|j| Jac::from_fn(|r, c| j[r][c]));
     let mut iterations = 0;
     let coarse = crate::ode::steps_for(t_final, 4.0 * opts.dt);
-    let (z, _, _, jc) = newton(chain, goal, s, z, coarse, jac, opts.tol.max(1e-9), opts.max_iter, &mut iterations)?;
+    let (z, _, _, jc) = newton(
+        chain,
+        goal,
+        s,
+        z,
+        coarse,
+        jac,
+        opts.tol.max(1e-9),
+        opts.max_iter,
+        &mut iterations,
+    )?;
     let n = crate::ode::steps_for(z[4], opts.dt);
-    let (z, r, prop, jf) = newton(chain, goal, s, z, n, Some(jc), opts.tol, opts.max_iter, &mut iterations)?;
+    let (z, r, prop, jf) = newton(
+        chain,
+        goal,
+        s,
+        z,
+        n,
+        Some(jc),
+        opts.tol,
+        opts.max_iter,
+        &mut iterations,
+    )?;
     let p0 = [z[0], z[1], z[2], z[3]];
     let mut e = Extremal {
         goal: *goal,
@@ -415,24 +526,43 @@ pub fn certify(chain: &Chain<2>, e: &Extremal) -> Certificate {
     let prop = propagate(chain, &e.structure, &e.p0, e.t_final, e.n_steps, true);
     let g = e.goal.state();
     let terminal_error = (0..4).map(|i| (prop.y[i] - g[i]).abs()).fold(0.0, f64::max);
-    let hmax = prop.samples.iter().map(|s| s.hamiltonian.abs()).fold(0.0, f64::max);
+    let hmax = prop
+        .samples
+        .iter()
+        .map(|s| s.hamiltonian.abs())
+        .fold(0.0, f64::max);
     let switch_residual_max = prop.switch_h.iter().copied().fold(0.0, f64::max);
     let mut sign_violations = 0;
     let mut near_singular = 0;
     for i in 0..2 {
-        let scale = prop.samples.iter().map(|s| s.h[i].abs()).fold(0.0, f64::max);
-        let near_switch = |t: f64| prop.switches[i].iter().any(|&ts| (t - ts).abs() < 2.0 * e.t_final / e.n_steps as f64);
+        let scale = prop
+            .samples
+            .iter()
+            .map(|s| s.h[i].abs())
+            .fold(0.0, f64::max);
+        let near_switch = |t: f64| {
+            prop.switches[i]
+                .iter()
+                .any(|&ts| (t - ts).abs() < 2.0 * e.t_final / e.n_steps as f64)
+        };
         for smp in &prop.samples {
             // u_i = -u_max sign(h_i): u_i h_i must be <= 0 (up to round-off at a switch).
             if smp.u[i] * smp.h[i] > 1e-12 * scale * chain.umax[i] {
                 sign_violations += 1;
             }
-            if smp.h[i].abs() < 1e-7 * scale && !near_switch(smp.t) && smp.t > 0.0 && smp.t < e.t_final {
+            if smp.h[i].abs() < 1e-7 * scale
+                && !near_switch(smp.t)
+                && smp.t > 0.0
+                && smp.t < e.t_final
+            {
                 near_singular += 1;
             }
         }
     }
-    let consistent = sign_violations == 0 && near_singular == 0 && switch_residual_max < SWITCH_TOL && complete(&e.structure, &prop);
+    let consistent = sign_violations == 0
+        && near_singular == 0
+        && switch_residual_max < SWITCH_TOL
+        && complete(&e.structure, &prop);
     Certificate {
         hamiltonian_max_abs: hmax,
         switch_residual_max,
@@ -447,7 +577,13 @@ pub fn certify(chain: &Chain<2>, e: &Extremal) -> Certificate {
 /// Initial costates that best explain a guessed schedule: with the state trajectory of
 /// the guess fixed, p(t) = Psi(t) p(0) is linear in p(0), so h_i(t_s) = 0 at every
 /// guessed switch and H(0) = 0 form a linear least-squares problem (H(0) = 0 exact).
-pub fn fit_costates(chain: &Chain<2>, s: &Structure, switches: &[Vec<f64>; 2], t_final: f64, dt: f64) -> Result<[f64; 4]> {
+pub fn fit_costates(
+    chain: &Chain<2>,
+    s: &Structure,
+    switches: &[Vec<f64>; 2],
+    t_final: f64,
+    dt: f64,
+) -> Result<[f64; 4]> {
     let first = [s.u[0][0] as f64, s.u[1][0] as f64];
     let sched = Schedule::bang_bang(t_final, switches, &first, &chain.umax)?;
     // y = [x (4), Psi (4x4 row-major: Psi[r][c] at 4 + 4 r + c)].
@@ -482,7 +618,9 @@ pub fn fit_costates(chain: &Chain<2>, s: &Structure, switches: &[Vec<f64>; 2], t
             for i in 0..2 {
                 if next.u[i] != a.u[i] {
                     // h_i = Minv[i][0] p2 + Minv[i][1] p4, with p2 = Psi[1] p0, p4 = Psi[3] p0.
-                    rows.push(std::array::from_fn(|c| mi[i][0] * y[8 + c] + mi[i][1] * y[16 + c]));
+                    rows.push(std::array::from_fn(|c| {
+                        mi[i][0] * y[8 + c] + mi[i][1] * y[16 + c]
+                    }));
                 }
             }
         }
@@ -506,10 +644,11 @@ pub fn fit_costates(chain: &Chain<2>, s: &Structure, switches: &[Vec<f64>; 2], t
     }
     let mut b = SVector::<f64, 5>::zeros();
     b[4] = -1.0;
-    let sol = kkt
-        .lu()
-        .solve(&b)
-        .ok_or_else(|| Error::NoConvergence(format!("{s}: the guessed switches do not determine the costates")))?;
+    let sol = kkt.lu().solve(&b).ok_or_else(|| {
+        Error::NoConvergence(format!(
+            "{s}: the guessed switches do not determine the costates"
+        ))
+    })?;
     Ok([sol[0], sol[1], sol[2], sol[3]])
 }
 
@@ -520,9 +659,17 @@ pub fn anchor(s: &Structure) -> Option<(Goal, [Vec<f64>; 2], f64)> {
         let base = &paper_structures()[(e.kind - 1) as usize].1;
         let t = e.t_final;
         let printed = [e.switches_u1.clone(), e.switches_u2.clone()];
-        let mirrored = printed.clone().map(|v| v.iter().rev().map(|x| t - x).collect::<Vec<_>>());
-        let goal = Goal { phi_b: e.phi_b, psi_b: e.psi_b };
-        let neg = Goal { phi_b: -e.phi_b, psi_b: -e.psi_b };
+        let mirrored = printed
+            .clone()
+            .map(|v| v.iter().rev().map(|x| t - x).collect::<Vec<_>>());
+        let goal = Goal {
+            phi_b: e.phi_b,
+            psi_b: e.psi_b,
+        };
+        let neg = Goal {
+            phi_b: -e.phi_b,
+            psi_b: -e.psi_b,
+        };
         if s == base {
             return Some((goal, printed, t));
         }
@@ -549,18 +696,27 @@ pub fn solve_anchor(chain: &Chain<2>, s: &Structure, opts: &Options) -> Result<E
 
 /// Follows a solved extremal to another goal along the straight line in goal space,
 /// with adaptive steps and secant prediction of (p0, T).
-pub fn continuation(chain: &Chain<2>, from: &Extremal, to: &Goal, opts: &Options) -> Result<Extremal> {
+pub fn continuation(
+    chain: &Chain<2>,
+    from: &Extremal,
+    to: &Goal,
+    opts: &Options,
+) -> Result<Extremal> {
     let mut cur = from.clone();
     let mut prev: Option<Extremal> = None;
     let mut step = opts.continuation_step;
-    let dist = |a: &Goal, b: &Goal| ((a.phi_b - b.phi_b).powi(2) + (a.psi_b - b.psi_b).powi(2)).sqrt();
+    let dist =
+        |a: &Goal, b: &Goal| ((a.phi_b - b.phi_b).powi(2) + (a.psi_b - b.psi_b).powi(2)).sqrt();
     while dist(&cur.goal, to) > 0.0 {
         let d = dist(&cur.goal, to);
         let frac = (step / d).min(1.0);
         let target = if frac >= 1.0 {
             *to
         } else {
-            Goal { phi_b: cur.goal.phi_b + frac * (to.phi_b - cur.goal.phi_b), psi_b: cur.goal.psi_b + frac * (to.psi_b - cur.goal.psi_b) }
+            Goal {
+                phi_b: cur.goal.phi_b + frac * (to.phi_b - cur.goal.phi_b),
+                psi_b: cur.goal.psi_b + frac * (to.psi_b - cur.goal.psi_b),
+            }
         };
         let z = |e: &Extremal| [e.p0[0], e.p0[1], e.p0[2], e.p0[3], e.t_final];
         let mut guess = z(&cur);
@@ -569,7 +725,15 @@ pub fn continuation(chain: &Chain<2>, from: &Extremal, to: &Goal, opts: &Options
             let (zc, zp) = (z(&cur), z(p));
             guess = std::array::from_fn(|i| zc[i] + ratio * (zc[i] - zp[i]));
         }
-        match shoot_warm(chain, &target, &cur.structure, [guess[0], guess[1], guess[2], guess[3]], guess[4], cur.jacobian, opts) {
+        match shoot_warm(
+            chain,
+            &target,
+            &cur.structure,
+            [guess[0], guess[1], guess[2], guess[3]],
+            guess[4],
+            cur.jacobian,
+            opts,
+        ) {
             Ok(e) if e.certificate.consistent => {
                 prev = Some(std::mem::replace(&mut cur, e));
                 step = (step * 1.5).min(0.4);
@@ -589,25 +753,48 @@ pub fn continuation(chain: &Chain<2>, from: &Extremal, to: &Goal, opts: &Options
 }
 
 /// Cold solve of one structure for a goal: the anchor, then continuation.
-pub fn solve_structure(chain: &Chain<2>, goal: &Goal, s: &Structure, opts: &Options) -> Result<Extremal> {
+pub fn solve_structure(
+    chain: &Chain<2>,
+    goal: &Goal,
+    s: &Structure,
+    opts: &Options,
+) -> Result<Extremal> {
     let a = solve_anchor(chain, s, opts)?;
     continuation(chain, &a, goal, opts)
 }
 
 /// Every candidate structure for the goal, solved in parallel: (structure, outcome).
-pub fn solve_candidates(chain: &Chain<2>, goal: &Goal, structures: &[Structure], opts: &Options) -> Vec<(Structure, Result<Extremal>)> {
+pub fn solve_candidates(
+    chain: &Chain<2>,
+    goal: &Goal,
+    structures: &[Structure],
+    opts: &Options,
+) -> Vec<(Structure, Result<Extremal>)> {
     use rayon::prelude::*;
-    structures.par_iter().map(|s| (s.clone(), solve_structure(chain, goal, s, opts))).collect()
+    structures
+        .par_iter()
+        .map(|s| (s.clone(), solve_structure(chain, goal, s, opts)))
+        .collect()
 }
 
 /// The certified extremals for a goal, fastest first, and the failures.
-pub fn solve_all(chain: &Chain<2>, goal: &Goal, opts: &Options) -> (Vec<Extremal>, Vec<(Structure, Error)>) {
+pub fn solve_all(
+    chain: &Chain<2>,
+    goal: &Goal,
+    opts: &Options,
+) -> (Vec<Extremal>, Vec<(Structure, Error)>) {
     let mut ok = Vec::new();
     let mut bad = Vec::new();
     for (s, r) in solve_candidates(chain, goal, &candidates(goal.psi_b), opts) {
         match r {
             Ok(e) if e.certificate.optimal => ok.push(e),
-            Ok(e) => bad.push((s, Error::NotCertified(format!("{}: certificate fails: {:?}", e.structure, e.certificate)))),
+            Ok(e) => bad.push((
+                s,
+                Error::NotCertified(format!(
+                    "{}: certificate fails: {:?}",
+                    e.structure, e.certificate
+                )),
+            )),
             Err(err) => bad.push((s, err)),
         }
     }

@@ -20,7 +20,12 @@ impl Goal {
             }
         }
         if phi_b == 0.0 && psi_b == 0.0 {
-            return Err(Error::invalid("goal", "phi_b", phi_b, "the goal equals the start: there is no motion to plan"));
+            return Err(Error::invalid(
+                "goal",
+                "phi_b",
+                phi_b,
+                "the goal equals the start: there is no motion to plan",
+            ));
         }
         Ok(Goal { phi_b, psi_b })
     }
@@ -73,7 +78,9 @@ pub struct Structure {
 
 impl Structure {
     pub fn new(u1: &[i8], u2: &[i8]) -> Self {
-        Structure { u: [u1.to_vec(), u2.to_vec()] }
+        Structure {
+            u: [u1.to_vec(), u2.to_vec()],
+        }
     }
 
     /// Parses `u1=+-+-,u2=-+`.
@@ -81,7 +88,10 @@ impl Structure {
         let bad = |why: &str| Error::invalid("--structure", "structure", s, why);
         let mut u: [Option<Vec<i8>>; 2] = [None, None];
         for part in s.split(',') {
-            let (k, v) = part.trim().split_once('=').ok_or_else(|| bad("expected u1=<signs>,u2=<signs>"))?;
+            let (k, v) = part
+                .trim()
+                .split_once('=')
+                .ok_or_else(|| bad("expected u1=<signs>,u2=<signs>"))?;
             let idx = match k.trim() {
                 "u1" => 0,
                 "u2" => 1,
@@ -98,7 +108,9 @@ impl Structure {
                 .collect();
             let signs = signs.ok_or_else(|| bad("signs must be + or -"))?;
             if signs.is_empty() || signs.windows(2).any(|w| w[0] == w[1]) {
-                return Err(bad("each control needs at least one arc and alternating signs"));
+                return Err(bad(
+                    "each control needs at least one arc and alternating signs",
+                ));
             }
             u[idx] = Some(signs);
         }
@@ -116,18 +128,25 @@ impl Structure {
     /// The time-reversed, negated structure: u~(t) = -u(T - t).
     pub fn mirror(&self) -> Self {
         let f = |v: &Vec<i8>| v.iter().rev().map(|s| -s).collect();
-        Structure { u: [f(&self.u[0]), f(&self.u[1])] }
+        Structure {
+            u: [f(&self.u[0]), f(&self.u[1])],
+        }
     }
 
     /// All signs flipped: the structure for the goal (-phi_b, -psi_b).
     pub fn negated(&self) -> Self {
         let f = |v: &Vec<i8>| v.iter().map(|s| -s).collect();
-        Structure { u: [f(&self.u[0]), f(&self.u[1])] }
+        Structure {
+            u: [f(&self.u[0]), f(&self.u[1])],
+        }
     }
 
     /// `{"u1": "+-", "u2": "-+-"}` strings.
     pub fn signs(&self, i: usize) -> String {
-        self.u[i].iter().map(|&s| if s > 0 { '+' } else { '-' }).collect()
+        self.u[i]
+            .iter()
+            .map(|&s| if s > 0 { '+' } else { '-' })
+            .collect()
     }
 }
 

@@ -50,7 +50,11 @@ impl Problem<'_> {
                 last = t;
             }
         }
-        let mut events: Vec<(f64, usize)> = sw.iter().enumerate().flat_map(|(i, v)| v.iter().map(move |&t| (t, i))).collect();
+        let mut events: Vec<(f64, usize)> = sw
+            .iter()
+            .enumerate()
+            .flat_map(|(i, v)| v.iter().map(move |&t| (t, i)))
+            .collect();
         events.sort_by(|a, b| a.0.total_cmp(&b.0));
         let sign = |i: usize, k: usize| self.s.u[i][k] as f64 * self.chain.umax[i];
         let mut arc = [0usize; 2];
@@ -61,7 +65,11 @@ impl Problem<'_> {
         let h = t_final / self.n as f64;
         let f = |x: &[f64; 4], u: &[f64; 2]| crate::sim::reference::xdot(self.chain, x, u);
         for k in 0..self.n {
-            let t_end = if k + 1 == self.n { t_final } else { (k + 1) as f64 * h };
+            let t_end = if k + 1 == self.n {
+                t_final
+            } else {
+                (k + 1) as f64 * h
+            };
             while let Some(&&(te, i)) = ev.peek() {
                 if te >= t_end {
                     break;
@@ -81,7 +89,8 @@ impl Problem<'_> {
     }
 
     fn g(&self, z: &[f64]) -> Option<[f64; 4]> {
-        self.terminal(z).map(|x| std::array::from_fn(|i| x[i] - self.goal[i]))
+        self.terminal(z)
+            .map(|x| std::array::from_fn(|i| x[i] - self.goal[i]))
     }
 
     /// 4 x m Jacobian of x(T) by central differences.
@@ -116,21 +125,45 @@ impl Problem<'_> {
 }
 
 /// Minimises T over the switch times of structure `s`, from a guess.
-pub fn solve(chain: &Chain<2>, goal: &Goal, s: &Structure, switches: &[Vec<f64>; 2], t_final: f64, dt: f64) -> Result<SwitchingSolution> {
+pub fn solve(
+    chain: &Chain<2>,
+    goal: &Goal,
+    s: &Structure,
+    switches: &[Vec<f64>; 2],
+    t_final: f64,
+    dt: f64,
+) -> Result<SwitchingSolution> {
     let m = s.switches(0) + s.switches(1) + 1;
-    if m < 4 || m > 5 {
+    if !(4..=5).contains(&m) {
         return Err(Error::NotCertified(format!(
             "{s}: the switching-time method handles 0 or 1 free parameters; this structure has {}",
             m as i64 - 4
         )));
     }
     if switches[0].len() != s.switches(0) || switches[1].len() != s.switches(1) {
-        return Err(Error::invalid("switching", "switches", format!("{switches:?}"), format!("{s} needs {} and {} switches", s.switches(0), s.switches(1))));
+        return Err(Error::invalid(
+            "switching",
+            "switches",
+            format!("{switches:?}"),
+            format!("{s} needs {} and {} switches", s.switches(0), s.switches(1)),
+        ));
     }
-    let p = Problem { chain, s, goal: goal.state(), n: crate::ode::steps_for(t_final, dt) };
-    let mut z: Vec<f64> = switches.iter().flatten().copied().chain([t_final]).collect();
+    let p = Problem {
+        chain,
+        s,
+        goal: goal.state(),
+        n: crate::ode::steps_for(t_final, dt),
+    };
+    let mut z: Vec<f64> = switches
+        .iter()
+        .flatten()
+        .copied()
+        .chain([t_final])
+        .collect();
     let bad = |why: &str| Error::NoConvergence(format!("switching-time method, {s}: {why}"));
-    let mut r = p.equations(&z).ok_or_else(|| bad("the guess has switches outside (0, T)"))?;
+    let mut r = p
+        .equations(&z)
+        .ok_or_else(|| bad("the guess has switches outside (0, T)"))?;
     let mut iterations = 0;
     // Stop at 1e-12 on x(T) and the normalised determinant (Newton converges
     // quadratically here; the last step typically lands below 1e-13).
@@ -144,16 +177,25 @@ pub fn solve(chain: &Chain<2>, goal: &Goal, s: &Structure, switches: &[Vec<f64>;
             let mut zc = z.clone();
             let d = 1e-6;
             zc[c] += d;
-            let rc = p.equations(&zc).ok_or_else(|| bad("a perturbed guess leaves (0, T)"))?;
+            let rc = p
+                .equations(&zc)
+                .ok_or_else(|| bad("a perturbed guess leaves (0, T)"))?;
             for i in 0..m {
                 jac[(i, c)] = (rc[i] - r[i]) / d;
             }
         }
-        let dz = jac.lu().solve(&(-DVector::from_vec(r.clone()))).ok_or_else(|| bad("singular Jacobian"))?;
+        let dz = jac
+            .lu()
+            .solve(&(-DVector::from_vec(r.clone())))
+            .ok_or_else(|| bad("singular Jacobian"))?;
         let r0 = r.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         let mut alpha = 1.0;
         loop {
-            let zt: Vec<f64> = z.iter().zip(dz.iter()).map(|(a, b)| a + alpha * b).collect();
+            let zt: Vec<f64> = z
+                .iter()
+                .zip(dz.iter())
+                .map(|(a, b)| a + alpha * b)
+                .collect();
             if let Some(rt) = p.equations(&zt) {
                 if rt.iter().fold(0.0f64, |a, v| a.max(v.abs())) < r0 {
                     z = zt;
@@ -168,6 +210,15 @@ pub fn solve(chain: &Chain<2>, goal: &Goal, s: &Structure, switches: &[Vec<f64>;
         }
     }
     let (sw, t) = p.split(&z);
-    let terminal_error = p.g(&z).expect("converged point is valid").iter().fold(0.0f64, |a, v| a.max(v.abs()));
-    Ok(SwitchingSolution { t_final: t, switches: sw, terminal_error, iterations })
+    let terminal_error = p
+        .g(&z)
+        .expect("converged point is valid")
+        .iter()
+        .fold(0.0f64, |a, v| a.max(v.abs()));
+    Ok(SwitchingSolution {
+        t_final: t,
+        switches: sw,
+        terminal_error,
+        iterations,
+    })
 }

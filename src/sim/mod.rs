@@ -1,9 +1,13 @@
 //! Engines that replay a torque schedule open loop, behind one trait, and the replay
 //! loop they share: steps cut exactly at every switch, torques and clearance checked.
 
-pub mod reference;
+/// MuJoCo 2.2.2 through FFI: the engine (safe code only).
+pub mod mujoco;
+/// MuJoCo's raw bindings, the C error shim's declarations and the one safe owner of model + data.
+pub mod mujoco_ffi;
 /// The arm as a Rapier multibody, with obstacles as colliders.
 pub mod rapier;
+pub mod reference;
 
 use crate::error::{Error, Result};
 use crate::schedule::Schedule;
@@ -19,15 +23,26 @@ pub struct State {
 impl State {
     /// At rest at `q`.
     pub fn rest(q: &[f64]) -> Self {
-        State { q: q.to_vec(), qd: vec![0.0; q.len()] }
+        State {
+            q: q.to_vec(),
+            qd: vec![0.0; q.len()],
+        }
     }
     /// The paper's order: [q1, q1', q2, q2', ...] (for the 2-link arm [phi, phi', psi, psi']).
     pub fn interleaved(&self) -> Vec<f64> {
-        self.q.iter().zip(&self.qd).flat_map(|(a, b)| [*a, *b]).collect()
+        self.q
+            .iter()
+            .zip(&self.qd)
+            .flat_map(|(a, b)| [*a, *b])
+            .collect()
     }
     /// Max abs difference of all components.
     pub fn max_abs_diff(&self, o: &State) -> f64 {
-        self.interleaved().iter().zip(o.interleaved()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)
+        self.interleaved()
+            .iter()
+            .zip(o.interleaved())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
     }
 }
 
@@ -104,12 +119,19 @@ pub fn replay(engine: &mut dyn Engine, schedule: &Schedule, x0: &State, dt: f64)
         last_arc = arc;
         let rep = engine.step(&a.u, h)?;
         // Time from the arc's start, so that the last step lands exactly on its end.
-        t = if (step_in_arc + 1) as f64 * h >= a.end - a.start - 1e-15 { a.end } else { a.start + (step_in_arc + 1) as f64 * h };
+        t = if (step_in_arc + 1) as f64 * h >= a.end - a.start - 1e-15 {
+            a.end
+        } else {
+            a.start + (step_in_arc + 1) as f64 * h
+        };
         let s = engine.state();
         if let Some(bad) = s.interleaved().iter().position(|v| !v.is_finite()) {
             return Err(Error::Engine {
                 engine: engine.name(),
-                message: format!("state component {bad} is not finite at step {} (t = {t} s)", times.len()),
+                message: format!(
+                    "state component {bad} is not finite at step {} (t = {t} s)",
+                    times.len()
+                ),
             });
         }
         let mut violated = false;

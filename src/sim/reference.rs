@@ -35,9 +35,15 @@ impl Engine for Reference {
     fn step(&mut self, u: &[f64], dt: f64) -> Result<StepReport> {
         let uu = [u[0], u[1]];
         self.x = rk4(&self.x, dt, |x| xdot(&self.chain, x, &uu));
-        Ok(StepReport { applied: u.to_vec(), clearance: None })
+        Ok(StepReport {
+            applied: u.to_vec(),
+            clearance: None,
+        })
     }
     fn state(&self) -> State {
-        State { q: vec![self.x[0], self.x[2]], qd: vec![self.x[1], self.x[3]] }
+        State {
+            q: vec![self.x[0], self.x[2]],
+            qd: vec![self.x[1], self.x[3]],
+        }
     }
 }

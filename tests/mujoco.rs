@@ -1,0 +1,691 @@
+//! The MuJoCo engine against the analytic model, the paper's schedules, bad input,
+//! obstacles and torque limits. These run the real libmujoco 2.2.2. Every tolerance
+//! comes from a measured error (written next to it) with margin.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::{Path, PathBuf};
+use toparm::geometry::Obstacle;
+use toparm::model::{ArmSpec, Chain};
+use toparm::schedule::{Arc, Schedule};
+use toparm::sim::mujoco::{Integrator, MujocoEngine};
+use toparm::sim::{self, reference::Reference, Engine, State};
+use toparm::Error;
+
+fn xml() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("models/geering_arm.xml")
+}
+
+fn spec() -> ArmSpec {
+    ArmSpec::geering()
+}
+
+fn chain() -> Chain<2> {
+    spec().chain::<2>().unwrap()
+}
+
+fn engine(obstacles: &[Obstacle], integrator: Integrator) -> MujocoEngine {
+    MujocoEngine::new(&spec(), &xml(), obstacles, integrator).unwrap()
+}
+
+/// A file under the system temp dir, unique to this test process and `name`.
+fn temp_file(name: &str, text: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("toparm-mujoco-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn shipped_xml_text() -> String {
+    std::fs::read_to_string(xml()).unwrap()
+}
+
+// ---------------------------------------------------------------- (a), (b) dynamics
+
+#[test]
+fn mass_matrix_equals_the_analytic_model() {
+    let e = engine(&[], Integrator::Rk4);
+    let ch = chain();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut worst = 0.0f64;
+    for _ in 0..50 {
+        let q = [rng.gen_range(-7.0..7.0), rng.gen_range(-7.0..7.0)];
+        let m = e.mass_matrix(&q).unwrap();
+        let a = ch.mass_matrix(&q);
+        for r in 0..2 {
+            for c in 0..2 {
+                worst = worst.max((m[r][c] - a[r][c]).abs());
+            }
+        }
+    }
+    println!(
+        "mass matrix: max |mj_fullM - Chain::mass_matrix| = {worst:e} (entries up to 7.7 kg m^2)"
+    );
+    // Measured: 5.3e-15.
+    assert!(worst <= 1e-12, "{worst:e}");
+}
+
+#[test]
+fn forward_dynamics_equal_the_analytic_model() {
+    let e = engine(&[], Integrator::Rk4);
+    let ch = chain();
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let mut worst = 0.0f64;
+    for _ in 0..200 {
+        let q = [rng.gen_range(-7.0..7.0), rng.gen_range(-7.0..7.0)];
+        let qd = [rng.gen_range(-10.0..10.0), rng.gen_range(-10.0..10.0)];
+        let u = [rng.gen_range(-25.0..25.0), rng.gen_range(-9.0..9.0)];
+        let x = State {
+            q: q.to_vec(),
+            qd: qd.to_vec(),
+        };
+        let mj = e.forward_accel(&x, &u).unwrap();
+        let an = ch.accel(&q, &qd, &u);
+        worst = worst.max((mj[0] - an[0]).abs()).max((mj[1] - an[1]).abs());
+    }
+    println!("forward dynamics: max |qacc - Chain::accel| = {worst:e} (|qacc| up to ~300 rad/s^2)");
+    // Measured: 2.7e-13.
+    assert!(worst <= 1e-10, "{worst:e}");
+}
+
+// ---------------------------------------------------------------- (c) paper schedules
+
+fn paper_replays(integrator: Integrator, dt: f64) -> (f64, f64) {
+    let umax = [25.0, 9.0];
+    let mut worst = 0.0f64;
+    let (mut steps, mut wall) = (0usize, 0.0f64);
+    for ex in toparm::paper::examples() {
+        let s = ex.printed_schedule(&umax);
+        let x0 = State::rest(&[0.0, 0.0]);
+        let mut reference = Reference::new(chain());
+        let r = sim::replay(&mut reference, &s, &x0, 1e-3).unwrap();
+        let mut mj = engine(&[], integrator);
+        let m = sim::replay(&mut mj, &s, &x0, dt).unwrap();
+        let err = m.final_state.max_abs_diff(&r.final_state);
+        println!(
+            "paper type {}: MuJoCo {integrator} dt {dt:e} vs reference RK4 dt 1e-3: final state max abs diff {err:.3e} \
+             ({} steps, {:.2} us/step)",
+            ex.kind,
+            m.steps,
+            1e6 * m.wall_s / m.steps as f64
+        );
+        assert_eq!(m.torque_violations, 0);
+        assert_eq!(
+            m.max_abs_torque,
+            vec![25.0, 9.0],
+            "bang-bang at the limits, applied exactly"
+        );
+        worst = worst.max(err);
+        steps += m.steps;
+        wall += m.wall_s;
+    }
+    (worst, 1e6 * wall / steps as f64)
+}
+
+#[test]
+fn rk4_reproduces_the_reference_on_the_papers_schedules() {
+    let (worst, us) = paper_replays(Integrator::Rk4, 1e-3);
+    println!("MuJoCo RK4 dt 1e-3: worst final-state error vs the reference at the same dt {worst:.3e}, {us:.2} us/step");
+    // Measured: 2.1e-14 (type 4): MuJoCo's RK4 takes the same steps as the reference's.
+    assert!(worst <= 1e-11, "{worst:e}");
+
+    // Against a converged reference (dt 1e-5; it agrees with dt 2e-5 to ~1e-13): the
+    // truncation error of RK4 at dt 1e-3.
+    let x0 = State::rest(&[0.0, 0.0]);
+    let mut worst_fine = 0.0f64;
+    for ex in toparm::paper::examples() {
+        let s = ex.printed_schedule(&[25.0, 9.0]);
+        let fine = sim::replay(&mut Reference::new(chain()), &s, &x0, 1e-5).unwrap();
+        let m = sim::replay(&mut engine(&[], Integrator::Rk4), &s, &x0, 1e-3).unwrap();
+        let err = m.final_state.max_abs_diff(&fine.final_state);
+        println!(
+            "paper type {}: MuJoCo rk4 dt 1e-3 vs reference dt 1e-5: {err:.3e}",
+            ex.kind
+        );
+        worst_fine = worst_fine.max(err);
+    }
+    // Measured: 2.3e-10 for type 3 (as facts.md), 1.1e-9 worst (type 4).
+    assert!(worst_fine <= 1e-8, "{worst_fine:e}");
+}
+
+#[test]
+fn euler_is_first_order_on_the_papers_schedules() {
+    let (worst, us) = paper_replays(Integrator::Euler, 1e-4);
+    println!("MuJoCo Euler dt 1e-4: worst final-state error {worst:.3e}, {us:.2} us/step");
+    // Measured: 4.77e-3 (type 4; types 1-3: 2.9e-4, 4.7e-4, 1.27e-3). Deterministic, so the
+    // small margin only has to cover libm differences (~1e-12).
+    assert!(worst <= 5e-3, "{worst:e}");
+
+    // First order: the error falls by ~10 when dt does.
+    let s = toparm::paper::examples()[2].printed_schedule(&[25.0, 9.0]);
+    let x0 = State::rest(&[0.0, 0.0]);
+    let r = sim::replay(&mut Reference::new(chain()), &s, &x0, 1e-4).unwrap();
+    let e3 = sim::replay(&mut engine(&[], Integrator::Euler), &s, &x0, 1e-3)
+        .unwrap()
+        .final_state
+        .max_abs_diff(&r.final_state);
+    let e4 = sim::replay(&mut engine(&[], Integrator::Euler), &s, &x0, 1e-4)
+        .unwrap()
+        .final_state
+        .max_abs_diff(&r.final_state);
+    println!(
+        "MuJoCo Euler, paper type 3: error {e3:.3e} at dt 1e-3, {e4:.3e} at dt 1e-4, ratio {:.2}",
+        e3 / e4
+    );
+    // Measured: ratio 10.
+    assert!((8.0..12.0).contains(&(e3 / e4)), "{e3:e} / {e4:e}");
+}
+
+#[test]
+fn implicit_integrator_runs_and_is_first_order() {
+    let s = toparm::paper::examples()[2].printed_schedule(&[25.0, 9.0]);
+    let x0 = State::rest(&[0.0, 0.0]);
+    let r = sim::replay(&mut Reference::new(chain()), &s, &x0, 1e-3).unwrap();
+    let m = sim::replay(&mut engine(&[], Integrator::Implicit), &s, &x0, 1e-4).unwrap();
+    let err = m.final_state.max_abs_diff(&r.final_state);
+    println!("MuJoCo implicit dt 1e-4, paper type 3: final state max abs diff {err:.3e}");
+    // Measured: 1.3e-3 (no damping: implicit in velocity equals Euler here).
+    assert!(err <= 5e-3, "{err:e}");
+}
+
+// ---------------------------------------------------------------- (d) bad input
+
+fn expect_err<T>(r: toparm::Result<T>) -> Error {
+    match r {
+        Ok(_) => panic!("expected an error"),
+        Err(e) => e,
+    }
+}
+
+#[test]
+fn missing_xml_is_an_io_error_naming_the_file() {
+    let p = Path::new("/nonexistent/dir/no_such_arm.xml");
+    let e = expect_err(MujocoEngine::new(&spec(), p, &[], Integrator::Rk4));
+    println!("{e}");
+    assert!(matches!(&e, Error::Io { path, .. } if path == p), "{e:?}");
+    assert!(e.to_string().contains("no_such_arm.xml"));
+}
+
+#[test]
+fn malformed_xml_gives_mujocos_message_and_the_file_name() {
+    let text = shipped_xml_text().replace("</worldbody>", "</worldbod>");
+    let p = temp_file("malformed_arm.xml", &text);
+    let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
+    println!("{e}");
+    let Error::Parse { path, message } = &e else {
+        panic!("{e:?}")
+    };
+    assert_eq!(path, &p);
+    assert!(
+        message.contains("XML parse error"),
+        "MuJoCo's own message: {message}"
+    );
+    assert!(e.to_string().contains("malformed_arm.xml"));
+
+    // A schema error (unknown attribute) comes from MuJoCo's MJCF reader, with its line.
+    let text = shipped_xml_text().replace(
+        r#"<joint name="psi"/>"#,
+        r#"<joint name="psi" stiffnes="3"/>"#,
+    );
+    let p = temp_file("schema_error_arm.xml", &text);
+    let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
+    println!("{e}");
+    assert!(
+        matches!(&e, Error::Parse { message, .. } if message.contains("stiffnes")),
+        "{e:?}"
+    );
+    assert!(e.to_string().contains("schema_error_arm.xml"));
+}
+
+#[test]
+fn ctrlrange_that_differs_from_the_torque_limit_is_refused() {
+    let text = shipped_xml_text().replace(r#"ctrlrange="-9 9""#, r#"ctrlrange="-8 8""#);
+    let p = temp_file("wrong_ctrlrange_arm.xml", &text);
+    let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
+    println!("{e}");
+    let Error::Invalid {
+        context,
+        field,
+        value,
+        reason,
+    } = &e
+    else {
+        panic!("{e:?}")
+    };
+    assert!(context.contains("wrong_ctrlrange_arm.xml"));
+    assert!(
+        field.contains("u2") && field.contains("ctrlrange"),
+        "{field}"
+    );
+    assert_eq!(value, "-8 8");
+    assert!(reason.contains("torque_limit_Nm = 9"), "{reason}");
+
+    let text = shipped_xml_text().replace(
+        r#"<motor gear="1" ctrllimited="true"/>"#,
+        r#"<motor gear="1" ctrllimited="false"/>"#,
+    );
+    let p = temp_file("unlimited_ctrl_arm.xml", &text);
+    let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
+    println!("{e}");
+    assert!(
+        matches!(&e, Error::Invalid { value, .. } if value == "unlimited"),
+        "{e:?}"
+    );
+}
+
+#[test]
+fn wrong_joint_count_is_refused() {
+    let third = r#"<body name="hand" pos="0.25 0 0">
+          <joint name="wrist"/>"#;
+    let text = shipped_xml_text().replace(r#"<body name="hand" pos="0.25 0 0">"#, third);
+    let p = temp_file("three_joints_arm.xml", &text);
+    let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
+    println!("{e}");
+    let Error::Invalid {
+        context,
+        field,
+        value,
+        ..
+    } = &e
+    else {
+        panic!("{e:?}")
+    };
+    assert!(context.contains("three_joints_arm.xml"));
+    assert_eq!((field.as_str(), value.as_str()), ("nq", "3"));
+}
+
+#[test]
+fn inertia_that_differs_from_the_toml_is_refused() {
+    let text = shipped_xml_text().replace(r#"mass="15""#, r#"mass="14""#);
+    let p = temp_file("wrong_mass_arm.xml", &text);
+    let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
+    println!("{e}");
+    assert!(
+        matches!(&e, Error::Invalid { field, .. } if field.contains("mass matrix")),
+        "{e:?}"
+    );
+}
+
+#[test]
+fn integrator_names_parse_and_unknown_ones_are_refused() {
+    assert_eq!("rk4".parse::<Integrator>().unwrap(), Integrator::Rk4);
+    assert_eq!("Euler".parse::<Integrator>().unwrap(), Integrator::Euler);
+    assert_eq!(
+        "implicit".parse::<Integrator>().unwrap(),
+        Integrator::Implicit
+    );
+    let e = "rk45".parse::<Integrator>().unwrap_err();
+    println!("{e}");
+    assert!(e.to_string().contains("rk4, euler, implicit"));
+}
+
+#[test]
+fn a_mujoco_runtime_error_is_an_error_not_an_exit() {
+    // nstack 76 fits RK4 (the compiler's own check passes) but not the implicit integrator:
+    // 2.2.2 calls mju_error("Stack overflow") inside mj_step, whose default handler exits.
+    let text = shipped_xml_text().replace("<compiler", "<size nstack=\"76\"/>\n  <compiler");
+    let p = temp_file("small_stack_arm.xml", &text);
+    let mut e = MujocoEngine::new(&spec(), &p, &[], Integrator::Implicit).unwrap();
+    e.reset(&State::rest(&[0.0, 0.0])).unwrap();
+    let err = e.step(&[1.0, 1.0], 1e-3).unwrap_err();
+    println!("{err}");
+    assert!(
+        matches!(&err, Error::Engine { engine, message } if engine == "mujoco" && message.contains("Stack overflow")),
+        "{err:?}"
+    );
+    // The interrupted data refuses to go on until reset...
+    let again = e.step(&[1.0, 1.0], 1e-3).unwrap_err();
+    assert!(again.to_string().contains("reset first"), "{again}");
+    // ...and after a reset it is usable (and fails the same clean way).
+    e.reset(&State::rest(&[0.0, 0.0])).unwrap();
+    assert!(e
+        .step(&[1.0, 1.0], 1e-3)
+        .unwrap_err()
+        .to_string()
+        .contains("Stack overflow"));
+    // The same file with RK4 steps fine: the failure was the stack, not the model.
+    let mut ok = MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4).unwrap();
+    ok.reset(&State::rest(&[0.0, 0.0])).unwrap();
+    ok.step(&[1.0, 1.0], 1e-3).unwrap();
+}
+
+#[test]
+fn a_mujoco_warning_fails_the_step_and_the_replay() {
+    // |qvel| > 1e10 makes mj_step warn (BADQVEL) and silently reset the state to qpos0.
+    let mut e = engine(&[], Integrator::Rk4);
+    e.reset(&State {
+        q: vec![0.1, 0.2],
+        qd: vec![2e10, 0.0],
+    })
+    .unwrap();
+    let err = e.step(&[0.0, 0.0], 1e-3).unwrap_err();
+    println!("{err}");
+    assert!(err.to_string().contains("BADQVEL"), "{err}");
+    let s = toparm::paper::examples()[0].printed_schedule(&[25.0, 9.0]);
+    let err = sim::replay(
+        &mut e,
+        &s,
+        &State {
+            q: vec![0.0, 0.0],
+            qd: vec![0.0, 2e10],
+        },
+        1e-3,
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("BADQVEL"), "{err}");
+    // Non-finite input never reaches MuJoCo.
+    assert!(matches!(
+        e.reset(&State {
+            q: vec![f64::NAN, 0.0],
+            qd: vec![0.0, 0.0]
+        }),
+        Err(Error::Invalid { .. })
+    ));
+    e.reset(&State::rest(&[0.0, 0.0])).unwrap();
+    assert!(matches!(
+        e.step(&[f64::INFINITY, 0.0], 1e-3),
+        Err(Error::Invalid { .. })
+    ));
+    assert!(matches!(
+        e.step(&[0.0, 0.0], 0.0),
+        Err(Error::Invalid { .. })
+    ));
+}
+
+// ---------------------------------------------------------------- (e) obstacles
+
+/// Distance from point p to segment ab.
+fn point_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let t = (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / (dx * dx + dy * dy)).clamp(0.0, 1.0);
+    (a[0] + t * dx - p[0]).hypot(a[1] + t * dy - p[1])
+}
+
+fn segments_cross(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> bool {
+    let cross = |o: [f64; 2], p: [f64; 2], q: [f64; 2]| {
+        (p[0] - o[0]) * (q[1] - o[1]) - (p[1] - o[1]) * (q[0] - o[0])
+    };
+    cross(a, b, c) * cross(a, b, d) < 0.0 && cross(c, d, a) * cross(c, d, b) < 0.0
+}
+
+fn segment_segment(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> f64 {
+    if segments_cross(a, b, c, d) {
+        return 0.0;
+    }
+    point_segment(a, c, d)
+        .min(point_segment(b, c, d))
+        .min(point_segment(c, a, b))
+        .min(point_segment(d, a, b))
+}
+
+/// Link capsule (radius 0.03) to circle, by hand: segment-to-centre distance minus radii.
+fn arm_circle_distance(q: &[f64], centre: [f64; 2], r: f64) -> f64 {
+    let p = chain().joint_positions(&[q[0], q[1]]);
+    (0..2)
+        .map(|i| point_segment(centre, p[i], p[i + 1]) - 0.03 - r)
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Link capsule to a convex polygon the links stay outside of: nearest edge minus radius.
+fn arm_polygon_distance(q: &[f64], v: &[[f64; 2]]) -> f64 {
+    let p = chain().joint_positions(&[q[0], q[1]]);
+    let mut best = f64::INFINITY;
+    for i in 0..2 {
+        for k in 0..v.len() {
+            best = best.min(segment_segment(p[i], p[i + 1], v[k], v[(k + 1) % v.len()]) - 0.03);
+        }
+    }
+    best
+}
+
+#[test]
+fn obstacles_give_exact_signed_clearance() {
+    // Paper type 1 sweeps phi from 0 to 0.979 with psi moving little: the tip circles
+    // through (0.5, 0.3); a disc there is hit, one at (1.2, 0.9) is 0.4+ m away.
+    let s = toparm::paper::examples()[0].printed_schedule(&[25.0, 9.0]);
+    let x0 = State::rest(&[0.0, 0.0]);
+    let hit = Obstacle::Circle {
+        center_m: [0.45, 0.35],
+        radius_m: 0.05,
+    };
+    let mut e = engine(&[hit], Integrator::Rk4);
+    let r = sim::replay(&mut e, &s, &x0, 1e-3).unwrap();
+    let c = r.min_clearance.unwrap();
+    println!("circle in the sweep: min clearance {c:.6} m");
+    assert!(c < 0.0, "{c}");
+
+    let (centre, radius) = ([1.2, 0.9], 0.1);
+    let far = Obstacle::Circle {
+        center_m: centre,
+        radius_m: radius,
+    };
+    let mut e = engine(std::slice::from_ref(&far), Integrator::Rk4);
+    let r = sim::replay(&mut e, &s, &x0, 1e-3).unwrap();
+    let by_hand = r
+        .states
+        .iter()
+        .map(|x| arm_circle_distance(&x.q, centre, radius))
+        .fold(f64::INFINITY, f64::min);
+    let c = r.min_clearance.unwrap();
+    println!(
+        "far circle: min clearance {c:.12} m, by hand {by_hand:.12} m, diff {:.1e}",
+        (c - by_hand).abs()
+    );
+    assert!(c > 0.0);
+    // Measured: 0 (capsule-capsule is closed form in MuJoCo).
+    assert!((c - by_hand).abs() <= 1e-9, "{c} vs {by_hand}");
+    // Every state, not just the minimum.
+    let mut worst = 0.0f64;
+    for x in r.states.iter().step_by(50) {
+        let d = e.clearance_at(&x.q).unwrap().unwrap();
+        worst = worst.max((d - arm_circle_distance(&x.q, centre, radius)).abs());
+    }
+    // Measured: 0.
+    assert!(worst <= 1e-9, "{worst:e}");
+
+    // The pairs are reported, never solved: the dynamics are bit-for-bit unchanged.
+    let plain = sim::replay(&mut engine(&[], Integrator::Rk4), &s, &x0, 1e-3).unwrap();
+    let d = plain.final_state.max_abs_diff(&r.final_state);
+    println!("final state with vs without a far obstacle: max abs diff {d:e}");
+    assert_eq!(d, 0.0);
+    // Even with an obstacle the arm passes through.
+    let mut e = engine(
+        &[Obstacle::Circle {
+            center_m: [0.45, 0.35],
+            radius_m: 0.05,
+        }],
+        Integrator::Rk4,
+    );
+    let through = sim::replay(&mut e, &s, &x0, 1e-3).unwrap();
+    assert_eq!(plain.final_state.max_abs_diff(&through.final_state), 0.0);
+}
+
+#[test]
+fn polygon_clearance_is_exact_outside_and_negative_inside() {
+    let s = toparm::paper::examples()[0].printed_schedule(&[25.0, 9.0]);
+    let x0 = State::rest(&[0.0, 0.0]);
+    // A triangle beyond the reach of the type-1 sweep.
+    let tri = vec![[0.5, 0.5], [0.9, 0.6], [0.6, 0.9]];
+    let mut e = engine(
+        &[Obstacle::Polygon {
+            vertices_m: tri.clone(),
+        }],
+        Integrator::Rk4,
+    );
+    let r = sim::replay(&mut e, &s, &x0, 1e-3).unwrap();
+    let mut worst = 0.0f64;
+    for x in r.states.iter().step_by(20) {
+        let d = e.clearance_at(&x.q).unwrap().unwrap();
+        worst = worst.max((d - arm_polygon_distance(&x.q, &tri)).abs());
+    }
+    let by_hand = r
+        .states
+        .iter()
+        .map(|x| arm_polygon_distance(&x.q, &tri))
+        .fold(f64::INFINITY, f64::min);
+    let c = r.min_clearance.unwrap();
+    println!("triangle: min clearance {c:.12} m, by hand {by_hand:.12}; worst per-state error {worst:.1e}");
+    // Measured: 9.3e-10 (the edge boxes are 2e-9 m thick).
+    assert!(worst <= 1e-8 && (c - by_hand).abs() <= 1e-8, "{worst:e}");
+    assert!(c > 0.0);
+
+    // A square the tip passes through: negative while it does.
+    let sq = vec![[0.45, 0.25], [0.55, 0.25], [0.55, 0.35], [0.45, 0.35]];
+    let mut e = engine(&[Obstacle::Polygon { vertices_m: sq }], Integrator::Rk4);
+    let r = sim::replay(&mut e, &s, &x0, 1e-3).unwrap();
+    println!(
+        "square in the sweep: min clearance {:.6}",
+        r.min_clearance.unwrap()
+    );
+    assert!(r.min_clearance.unwrap() < 0.0);
+
+    // A large square that holds link 1 entirely (no edge is touched): still negative.
+    let big = vec![[-0.2, -0.2], [0.5, -0.2], [0.5, 0.2], [-0.2, 0.2]];
+    let e = engine(&[Obstacle::Polygon { vertices_m: big }], Integrator::Rk4);
+    let pairs = e.pair_clearances(&[0.0, 1.5]).unwrap();
+    // The depth inside comes from MPR: -0.53 reported where the true depth is 0.23 m.
+    println!("link 1 inside a square: {pairs:?}");
+    assert!(pairs[0].distance < 0.0, "link 1 inside: {pairs:?}");
+    assert!(
+        pairs[1].distance < 0.0,
+        "link 2 crosses the edge: {pairs:?}"
+    );
+    let e = engine(&[], Integrator::Rk4);
+    assert_eq!(e.clearance_at(&[0.0, 0.0]).unwrap(), None);
+    assert_eq!(e.clearance(), None);
+}
+
+#[test]
+fn obstacle_input_is_validated() {
+    let bad = Obstacle::Polygon {
+        vertices_m: vec![[0.0, 0.0], [0.0, 1.0], [1.0, 0.0]],
+    }; // clockwise
+    let e = expect_err(MujocoEngine::new(&spec(), &xml(), &[bad], Integrator::Rk4));
+    println!("{e}");
+    assert!(
+        matches!(&e, Error::Invalid { context, .. } if context == "obstacles[0]"),
+        "{e:?}"
+    );
+}
+
+// ---------------------------------------------------------------- (f) torques
+
+#[test]
+fn torques_at_the_limit_are_applied_exactly() {
+    // |u2| = 9 exactly in every arc of the paper's schedules: no violation.
+    let s = toparm::paper::examples()[3].printed_schedule(&[25.0, 9.0]);
+    let r = sim::replay(
+        &mut engine(&[], Integrator::Rk4),
+        &s,
+        &State::rest(&[0.0, 0.0]),
+        1e-3,
+    )
+    .unwrap();
+    assert_eq!(r.max_abs_torque, vec![25.0, 9.0]);
+    assert_eq!(r.torque_violations, 0);
+}
+
+#[test]
+fn a_request_beyond_the_limit_is_reported_not_clamped_silently() {
+    let mut e = engine(&[], Integrator::Rk4);
+    e.reset(&State::rest(&[0.0, 0.0])).unwrap();
+    let rep = e.step(&[0.0, 9.5], 1e-3).unwrap();
+    assert_eq!(rep.applied, vec![0.0, 9.5], "the request is reported");
+    let limits = e.torque_limits();
+    assert!(
+        rep.applied[1].abs() > limits[1] + sim::TORQUE_TOL,
+        "counts as a violation against the motor's limit"
+    );
+    assert_eq!(e.clamped_steps(), 1);
+    // What MuJoCo did apply is the clamped 9 N m: the state equals a step with 9.
+    let mut clamped = engine(&[], Integrator::Rk4);
+    clamped.reset(&State::rest(&[0.0, 0.0])).unwrap();
+    let rep9 = clamped.step(&[0.0, 9.0], 1e-3).unwrap();
+    assert_eq!(rep9.applied, vec![0.0, 9.0]);
+    assert_eq!(e.state(), clamped.state());
+
+    // Through replay: a schedule written for a 9.5 N m motor on this 9 N m arm.
+    let arcs = vec![
+        Arc {
+            start: 0.0,
+            end: 0.1,
+            u: vec![25.0, 9.5],
+        },
+        Arc {
+            start: 0.1,
+            end: 0.2,
+            u: vec![-25.0, -9.0],
+        },
+    ];
+    let s = Schedule::new(arcs, &[25.0, 9.5]).unwrap();
+    let mut e = engine(&[], Integrator::Rk4);
+    let r = sim::replay(&mut e, &s, &State::rest(&[0.0, 0.0]), 1e-3).unwrap();
+    assert_eq!(r.max_abs_torque, vec![25.0, 9.5]);
+    let over_motor = r
+        .applied
+        .iter()
+        .filter(|u| {
+            u.iter()
+                .zip(&limits)
+                .any(|(v, m)| v.abs() > m + sim::TORQUE_TOL)
+        })
+        .count();
+    assert_eq!(
+        over_motor, 100,
+        "the 100 steps of the first arc exceed the motor's 9 N m"
+    );
+    assert_eq!(e.clamped_steps(), 100);
+}
+
+// ---------------------------------------------------------------- cost
+
+#[test]
+fn time_per_step() {
+    // Wall-clock numbers for the report; nothing is asserted (the machine may be shared).
+    let s = toparm::paper::examples()[2].printed_schedule(&[25.0, 9.0]);
+    let x0 = State::rest(&[0.0, 0.0]);
+    let obstacles = [
+        Obstacle::Circle {
+            center_m: [1.2, 0.9],
+            radius_m: 0.1,
+        },
+        Obstacle::Polygon {
+            vertices_m: vec![[1.0, -1.0], [1.4, -1.0], [1.2, -0.6]],
+        },
+    ];
+    let mut reference = Reference::new(chain());
+    let r = sim::replay(&mut reference, &s, &x0, 1e-3).unwrap();
+    println!(
+        "time per step: reference RK4 dt 1e-3: {:.2} us/step (replay)",
+        1e6 * r.wall_s / r.steps as f64
+    );
+    for (integrator, dt, obs) in [
+        (Integrator::Rk4, 1e-3, &[][..]),
+        (Integrator::Euler, 1e-4, &[][..]),
+        (Integrator::Rk4, 1e-3, &obstacles[..]),
+    ] {
+        let mut e = engine(obs, integrator);
+        let (mut best_replay, mut best_step) = (f64::INFINITY, f64::INFINITY);
+        let mut steps = 0;
+        for _ in 0..5 {
+            let r = sim::replay(&mut e, &s, &x0, dt).unwrap();
+            best_replay = best_replay.min(r.wall_s / r.steps as f64);
+            steps = r.steps;
+            // The engine alone: the same steps without the replay's bookkeeping.
+            e.reset(&x0).unwrap();
+            let t = std::time::Instant::now();
+            for (arc, h) in s.steps(dt) {
+                std::hint::black_box(e.step(&s.arcs()[arc].u, h).unwrap());
+            }
+            best_step = best_step.min(t.elapsed().as_secs_f64() / steps as f64);
+        }
+        println!(
+            "time per step: MuJoCo {integrator} dt {dt:e}, {} obstacles: {:.2} us/step (Engine::step), {:.2} us/step \
+             (replay); best of 5 runs of {steps} steps",
+            obs.len(),
+            1e6 * best_step,
+            1e6 * best_replay
+        );
+    }
+}
