@@ -41,6 +41,17 @@ fn shipped_xml_text() -> String {
     std::fs::read_to_string(xml()).unwrap()
 }
 
+#[test]
+fn library_version_matches_the_headers_and_the_shipped_mjcf_matches_the_toml() {
+    let v = toparm::sim::mujoco_ffi::version().unwrap();
+    println!("libmujoco version {v}");
+    assert_eq!(v as u32, toparm::sim::mujoco_ffi::sys::mjVERSION_HEADER);
+    // The checks of MujocoEngine::new (counts, axes, ctrlrange, damping, capsules, M(q)).
+    let e = MujocoEngine::new(&spec(), &xml(), &[], Integrator::Rk4).unwrap();
+    assert_eq!(e.torque_limits(), [25.0, 9.0]);
+    assert_eq!(e.name(), "mujoco");
+}
+
 // ---------------------------------------------------------------- (a), (b) dynamics
 
 #[test]
@@ -636,6 +647,8 @@ fn a_request_beyond_the_limit_is_reported_not_clamped_silently() {
         "the 100 steps of the first arc exceed the motor's 9 N m"
     );
     assert_eq!(e.clamped_steps(), 100);
+    // The replay counts violations against the engine's own limits too.
+    assert_eq!(r.torque_violations, 100);
 }
 
 // ---------------------------------------------------------------- cost

@@ -69,6 +69,11 @@ pub trait Engine {
     fn clearance(&self) -> Option<f64> {
         None
     }
+    /// The engine's own torque limits (N m), e.g. MuJoCo's ctrlrange; the replay counts
+    /// a violation against the tighter of these and the schedule's limits.
+    fn torque_limits(&self) -> Option<Vec<f64>> {
+        None
+    }
 }
 
 /// One replay: the state after every step and what the checks found.
@@ -110,6 +115,15 @@ pub fn replay(engine: &mut dyn Engine, schedule: &Schedule, x0: &State, dt: f64)
     let mut max_abs = vec![0.0f64; n];
     let mut violations = 0;
     let mut min_clear = engine.clearance();
+    let limits: Vec<f64> = match engine.torque_limits() {
+        Some(l) => schedule
+            .limits()
+            .iter()
+            .zip(&l)
+            .map(|(a, b)| a.min(*b))
+            .collect(),
+        None => schedule.limits().to_vec(),
+    };
     let mut t = 0.0;
     let mut step_in_arc = 0usize;
     let mut last_arc = usize::MAX;
@@ -137,7 +151,7 @@ pub fn replay(engine: &mut dyn Engine, schedule: &Schedule, x0: &State, dt: f64)
         let mut violated = false;
         for (j, &u) in rep.applied.iter().enumerate() {
             max_abs[j] = max_abs[j].max(u.abs());
-            violated |= u.abs() > schedule.limits()[j] + TORQUE_TOL;
+            violated |= u.abs() > limits[j] + TORQUE_TOL;
         }
         violations += violated as usize;
         if let Some(c) = rep.clearance {

@@ -290,6 +290,9 @@ impl Engine for MujocoEngine {
     fn name(&self) -> String {
         "mujoco".into()
     }
+    fn torque_limits(&self) -> Option<Vec<f64>> {
+        Some(MujocoEngine::torque_limits(self).to_vec())
+    }
 
     fn reset(&mut self, x: &State) -> Result<()> {
         if x.q.len() != 2 || x.qd.len() != 2 {

@@ -95,6 +95,8 @@ pub struct RapierEngine {
     opts: RapierOptions,
     contact_steps: usize,
     steps: usize,
+    /// The model's torque limits (N m).
+    umax: Vec<f64>,
 }
 
 impl RapierEngine {
@@ -195,6 +197,7 @@ impl RapierEngine {
             opts,
             contact_steps: 0,
             steps: 0,
+            umax: spec.torque_limits(),
         };
         // Settle the root as fixed (the multibody starts with a free root), then set the
         // joint damping to the model's viscous friction (Rapier's default is 0.1 per DoF).
@@ -310,6 +313,9 @@ fn signed_distance(
 impl Engine for RapierEngine {
     fn name(&self) -> String {
         "rapier".into()
+    }
+    fn torque_limits(&self) -> Option<Vec<f64>> {
+        Some(self.umax.clone())
     }
 
     fn reset(&mut self, x: &State) -> Result<()> {

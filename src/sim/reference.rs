@@ -40,6 +40,9 @@ impl Engine for Reference {
             clearance: None,
         })
     }
+    fn torque_limits(&self) -> Option<Vec<f64>> {
+        Some(self.chain.umax.to_vec())
+    }
     fn state(&self) -> State {
         State {
             q: vec![self.x[0], self.x[2]],
