@@ -34,6 +34,9 @@ fn bench(c: &mut Criterion) {
             black_box(e)
         })
     });
+    c.bench_function("type3_one_recorded_propagation", |b| {
+        b.iter(|| black_box(pmp::certify(&chain, &neighbour)))
+    });
     c.bench_function("type3_cold_phi_1.2", |b| {
         b.iter(|| {
             let e = pmp::solve_structure(&chain, &goal, &s3, &opts).unwrap();

@@ -256,20 +256,25 @@ impl<const N: usize> Chain<N> {
         }
     }
 
-    /// Absolute angles' sines and cosines and absolute rates from joint coordinates.
+    /// Sines and cosines of the link angles and the absolute rates. Only differences of
+    /// link angles enter the inertia and Coriolis terms, so without gravity the angles are
+    /// taken relative to link 1 (one sin/cos fewer); with gravity they are absolute.
     #[inline]
-    fn absolute<T: Real>(q: &[T; N], qd: &[T; N]) -> ([T; N], [T; N], [T; N]) {
+    fn absolute<T: Real>(&self, q: &[T; N], qd: &[T; N]) -> ([T; N], [T; N], [T; N]) {
         let mut s = [T::cst(0.0); N];
         let mut c = [T::cst(0.0); N];
         let mut w = [T::cst(0.0); N];
-        let mut th = T::cst(0.0);
+        let (mut sa, mut ca) = (T::cst(0.0), T::cst(1.0));
         let mut om = T::cst(0.0);
+        let gravity = self.gravity != [0.0, 0.0];
         for i in 0..N {
-            th += q[i];
             om += qd[i];
-            let (si, ci) = th.sin_cos();
-            s[i] = si;
-            c[i] = ci;
+            if i > 0 || gravity {
+                let (si, ci) = q[i].sin_cos();
+                (sa, ca) = (sa * ci + ca * si, ca * ci - sa * si);
+            }
+            s[i] = sa;
+            c[i] = ca;
             w[i] = om;
         }
         (s, c, w)
@@ -283,7 +288,19 @@ impl<const N: usize> Chain<N> {
         qd: &[T; N],
         u: &[T; N],
     ) -> ([[T; N]; N], [T; N]) {
-        let (s, c, w) = Self::absolute(q, qd);
+        let trig = self.absolute(q, qd);
+        self.absolute_system_with(&trig, qd, u)
+    }
+
+    /// [`Chain::absolute_system`] from precomputed link-angle sines, cosines and rates.
+    #[inline]
+    fn absolute_system_with<T: Real>(
+        &self,
+        trig: &([T; N], [T; N], [T; N]),
+        qd: &[T; N],
+        u: &[T; N],
+    ) -> ([[T; N]; N], [T; N]) {
+        let (s, c, w) = *trig;
         let mut ma = [[T::cst(0.0); N]; N];
         let mut rhs = [T::cst(0.0); N];
         // Joint torques net of friction, mapped to absolute coordinates: tau = S^-T (u - R q').
@@ -346,7 +363,7 @@ impl<const N: usize> Chain<N> {
 
     /// Kinetic plus potential energy (J).
     pub fn energy(&self, q: &[f64; N], qd: &[f64; N]) -> f64 {
-        let (s, c, w) = Self::absolute(q, qd);
+        let (s, c, w) = self.absolute(q, qd);
         let mut e = 0.0;
         for a in 0..N {
             for b in 0..N {
@@ -370,9 +387,81 @@ impl<const N: usize> Chain<N> {
         pts
     }
 
-    /// Jacobians of q'' with respect to q and q' (exact, by forward-mode AD).
-    /// `K` must equal `2 N`.
-    pub fn accel_jacobian<const K: usize>(
+    /// q'' and its Jacobians with respect to q and q', in closed form: differentiating
+    /// Ma(q) w' = rhs(q, q') gives Ma dw'/dx = d rhs/dx - (dMa/dx) w', with
+    /// dMa_ab/dq_k = -K_ab sin(theta_ab) (d_ak - d_bk), d_ak = [k <= a]. Checked against
+    /// the forward-mode AD of [`Chain::accel`] in the tests ([`Chain::accel_jacobian_ad`]).
+    pub fn accel_jacobian(
+        &self,
+        q: &[f64; N],
+        qd: &[f64; N],
+        u: &[f64; N],
+    ) -> ([f64; N], [[f64; N]; N], [[f64; N]; N]) {
+        let trig = self.absolute(q, qd);
+        let (s, c, w) = trig;
+        let (ma, rhs) = self.absolute_system_with(&trig, qd, u);
+        // Ma^-1 once, then products (N solves instead of 2 N + 1).
+        let mut inv = [[0.0; N]; N];
+        for j in 0..N {
+            let e: [f64; N] = std::array::from_fn(|i| if i == j { 1.0 } else { 0.0 });
+            let col = solve_spd(ma, e);
+            for i in 0..N {
+                inv[i][j] = col[i];
+            }
+        }
+        let mul = |v: &[f64; N]| -> [f64; N] {
+            std::array::from_fn(|i| (0..N).map(|j| inv[i][j] * v[j]).sum())
+        };
+        let wd = mul(&rhs);
+        let mut sab = [[0.0; N]; N];
+        let mut cab = [[0.0; N]; N];
+        for a in 0..N {
+            for b in 0..N {
+                sab[a][b] = s[a] * c[b] - c[a] * s[b];
+                cab[a][b] = c[a] * c[b] + s[a] * s[b];
+            }
+        }
+        let d = |a: usize, k: usize| if k <= a { 1.0 } else { 0.0 };
+        let to_joint = |v: [f64; N]| -> [f64; N] {
+            std::array::from_fn(|i| if i == 0 { v[0] } else { v[i] - v[i - 1] })
+        };
+        let mut dq = [[0.0; N]; N];
+        let mut dqd = [[0.0; N]; N];
+        for k in 0..N {
+            let mut vq = [0.0; N];
+            let mut vv = [0.0; N];
+            for a in 0..N {
+                let mut rq =
+                    d(a, k) * self.gm[a] * (-self.gravity[0] * c[a] - self.gravity[1] * s[a]);
+                // d tau_a / d qd_k with tau_a = wj_a - wj_(a+1), wj_i = u_i - R_i qd_i.
+                let mut rv = if a == k { -self.friction[a] } else { 0.0 };
+                if a + 1 == k {
+                    rv += self.friction[k];
+                }
+                for b in 0..N {
+                    if b == a {
+                        continue;
+                    }
+                    let kab = self.k[a][b];
+                    let dd = d(a, k) - d(b, k);
+                    rq += kab * dd * (sab[a][b] * wd[b] - cab[a][b] * w[b] * w[b]);
+                    rv -= kab * sab[a][b] * 2.0 * w[b] * d(b, k);
+                }
+                vq[a] = rq;
+                vv[a] = rv;
+            }
+            let (jq, jv) = (to_joint(mul(&vq)), to_joint(mul(&vv)));
+            for i in 0..N {
+                dq[i][k] = jq[i];
+                dqd[i][k] = jv[i];
+            }
+        }
+        (to_joint(wd), dq, dqd)
+    }
+
+    /// As [`Chain::accel_jacobian`], by forward-mode AD of [`Chain::accel`] (slower; the
+    /// independent check of the closed form). `K` must equal `2 N`.
+    pub fn accel_jacobian_ad<const K: usize>(
         &self,
         q: &[f64; N],
         qd: &[f64; N],

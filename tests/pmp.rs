@@ -99,10 +99,41 @@ fn energy_is_conserved_without_torque() {
 }
 
 #[test]
+fn closed_form_state_jacobian_equals_forward_mode_ad() {
+    // Also with gravity and friction, which the paper's arm lacks.
+    let text = include_str!("../models/geering_arm.toml")
+        .replace("gravity_mps2 = [0.0, 0.0]", "gravity_mps2 = [1.5, -9.81]")
+        .replace("viscous_friction_Nms = 0.0", "viscous_friction_Nms = 0.3");
+    let spec = ArmSpec::from_toml(&text, Path::new("g.toml")).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for ch in [chain(), spec.chain::<2>().unwrap()] {
+        let mut worst = 0.0f64;
+        for _ in 0..500 {
+            let q = [rng.gen_range(-7.0..7.0), rng.gen_range(-7.0..7.0)];
+            let qd = [rng.gen_range(-10.0..10.0), rng.gen_range(-10.0..10.0)];
+            let u = [rng.gen_range(-25.0..25.0), rng.gen_range(-9.0..9.0)];
+            let (a, dq, dqd) = ch.accel_jacobian(&q, &qd, &u);
+            let (b, eq, eqd) = ch.accel_jacobian_ad::<4>(&q, &qd, &u);
+            for i in 0..2 {
+                worst = worst.max((a[i] - b[i]).abs());
+                for j in 0..2 {
+                    worst = worst
+                        .max((dq[i][j] - eq[i][j]).abs())
+                        .max((dqd[i][j] - eqd[i][j]).abs());
+                }
+            }
+        }
+        println!("closed form vs AD: {worst:e}");
+        // Measured: 1.7e-13 (entries up to ~1e3).
+        assert!(worst < 1e-10, "{worst:e}");
+    }
+}
+
+#[test]
 fn ad_state_jacobian_matches_central_differences() {
     let ch = chain();
     let (q, qd, u) = ([0.4, -1.3], [1.5, -2.5], [25.0, -9.0]);
-    let (_, dq, dqd) = ch.accel_jacobian::<4>(&q, &qd, &u);
+    let (_, dq, dqd) = ch.accel_jacobian_ad::<4>(&q, &qd, &u);
     for j in 0..2 {
         let h = 1e-6;
         let (mut qp, mut qm, mut vp, mut vm) = (q, q, qd, qd);
@@ -395,55 +426,92 @@ fn the_optimum_map_finds_the_type_1_type_3_crossing_and_shows_where_bang_bang_en
             }
         }
     }
-    // Below phi_b ~ 0.11 the map's continuation certifies no psi_b = 0 bang-bang
-    // candidate, and the rigid motion (psi held at 0, u2 = M12/M11 u1, unsaturated: a
-    // singular arc of u2) is feasible and far faster than the best candidate there: the
-    // map's optimum is incomplete below that point, and says so (kind "existence").
-    let i = m
-        .grid
-        .iter()
-        .position(|&p| (p - 0.05).abs() < 1e-9)
-        .unwrap();
-    let best = m
-        .best(i)
-        .map(|f| m.solutions[f][i].as_ref().unwrap().t_final)
-        .unwrap();
+    // Where type 1 is certified it beats the rigid motion (psi held at 0), by a margin
+    // that vanishes as phi_b -> 0 (see type_1_degenerates_into_the_rigid_singular_motion).
     let m0 = ch.mass_matrix(&[0.0, 0.0]);
-    let t_rigid = 2.0 * (0.05 * m0[0][0] / 25.0).sqrt();
+    let t1 = m.families.iter().position(|f| f.kind == "1").unwrap();
+    for (i, e) in m.solutions[t1].iter().enumerate() {
+        if let Some(e) = e {
+            let t_rigid = 2.0 * (m.grid[i] * m0[0][0] / 25.0).sqrt();
+            assert!(
+                e.t_final < t_rigid,
+                "phi_b {}: type 1 {} vs rigid {t_rigid}",
+                m.grid[i],
+                e.t_final
+            );
+        }
+    }
+}
+
+#[test]
+fn type_1_degenerates_into_the_rigid_singular_motion_as_phi_b_goes_to_zero() {
+    // The rigid motion: psi = 0 held by u2 = (M12/M11) u1 (6.39 N m, inside the 9 N m
+    // bound, so u2 is on a singular arc), u1 = +-25 N m switching at T/2.
+    let ch = chain();
+    let opts = pmp::Options::default();
+    let s = paper_structures()[0].1.clone();
+    let m0 = ch.mass_matrix(&[0.0, 0.0]);
     let r = m0[0][1] / m0[0][0];
-    let sched = toparm::schedule::Schedule::new(
-        vec![
-            toparm::schedule::Arc {
-                start: 0.0,
-                end: t_rigid / 2.0,
-                u: vec![25.0, 25.0 * r],
-            },
-            toparm::schedule::Arc {
-                start: t_rigid / 2.0,
-                end: t_rigid,
-                u: vec![-25.0, -25.0 * r],
-            },
-        ],
-        &[25.0, 9.0],
-    )
-    .unwrap();
-    let rep = sim::replay(
-        &mut Reference::new(ch.clone()),
-        &sched,
-        &State::rest(&[0.0, 0.0]),
-        1e-4,
-    )
-    .unwrap();
-    let err = rep
-        .final_state
-        .interleaved()
-        .iter()
-        .zip([0.05, 0.0, 0.0, 0.0])
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f64::max);
-    assert!(err < 1e-12, "rigid motion misses the goal by {err:e}");
-    assert!(
-        t_rigid < 0.5 * best,
-        "rigid {t_rigid} vs best bang-bang {best}"
-    );
+    let mut ratios = Vec::new();
+    for phi in [0.2, 0.1, 0.05] {
+        let e = pmp::solve_structure(&ch, &Goal::new(phi, 0.0).unwrap(), &s, &opts).unwrap();
+        assert!(e.certificate.optimal);
+        let t_rigid = 2.0 * (phi * m0[0][0] / 25.0).sqrt();
+        let sched = toparm::schedule::Schedule::new(
+            vec![
+                toparm::schedule::Arc {
+                    start: 0.0,
+                    end: t_rigid / 2.0,
+                    u: vec![25.0, 25.0 * r],
+                },
+                toparm::schedule::Arc {
+                    start: t_rigid / 2.0,
+                    end: t_rigid,
+                    u: vec![-25.0, -25.0 * r],
+                },
+            ],
+            &[25.0, 9.0],
+        )
+        .unwrap();
+        let rep = sim::replay(
+            &mut Reference::new(ch.clone()),
+            &sched,
+            &State::rest(&[0.0, 0.0]),
+            1e-4,
+        )
+        .unwrap();
+        let err = rep
+            .final_state
+            .interleaved()
+            .iter()
+            .zip([phi, 0.0, 0.0, 0.0])
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        println!("rigid replay error {err:e}");
+        // psi stays exactly 0 and phi'' is piecewise constant, so RK4 is exact up to
+        // round-off.
+        assert!(err < 1e-12, "rigid motion misses the goal by {err:e}");
+        let sm = e.samples(&ch);
+        let h1 = sm.iter().map(|x| x.h[0].abs()).fold(0.0, f64::max);
+        let h2 = sm.iter().map(|x| x.h[1].abs()).fold(0.0, f64::max);
+        ratios.push(h2 / h1);
+        let gain = (t_rigid - e.t_final) / e.t_final;
+        println!(
+            "phi_b {phi}: T1 {:.6} rigid {t_rigid:.6} gain {gain:.2e} max|h2|/max|h1| {:.3e}",
+            e.t_final,
+            h2 / h1
+        );
+        // Measured gains 3.63e-3 (0.2), 9.28e-4 (0.1), 2.34e-4 (0.05): gain / phi_b^2 =
+        // 0.091, 0.093, 0.094.
+        assert!(
+            (0.08..0.11).contains(&(gain / (phi * phi))),
+            "gain {gain:e}"
+        );
+    }
+    // max|h2| / max|h1| ~ phi_b^2 (measured 0.228, 0.0600, 0.0152): h2 vanishes relative
+    // to h1, the bang-bang u2 tends to the singular arc, and shooting loses its
+    // structure below phi_b ~ 0.035 (a 0.5% change of p(0) flips it).
+    for w in ratios.windows(2) {
+        assert!((3.5..4.5).contains(&(w[0] / w[1])), "ratios {ratios:?}");
+    }
 }

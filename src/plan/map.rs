@@ -220,7 +220,7 @@ pub fn run(chain: &Chain<2>, opts: &Options, tick: &(dyn Fn() + Sync)) -> Result
     for (scope, fs) in &scopes {
         for i in 0..map.grid.len() - 1 {
             if let (Some(a), Some(b)) = (map.best_in(i, fs), map.best_in(i + 1, fs)) {
-                if a != b && !map.twins(a, b) {
+                if a != b && !map.twins(a, b) && !map.tied(i, a, b) && !map.tied(i + 1, a, b) {
                     jobs.push((scope.clone(), i, a, b));
                 }
             }
@@ -249,6 +249,15 @@ impl OptimumMap {
     /// Best family overall at grid point i.
     pub fn best(&self, i: usize) -> Option<usize> {
         self.best_in(i, &(0..self.families.len()).collect::<Vec<_>>())
+    }
+
+    /// Equal T within 1e-9 s at grid point i (e.g. psi_b = -2 pi and +2 pi at phi_b = 0,
+    /// mirror images of each other): a change of the best there is no boundary.
+    fn tied(&self, i: usize, a: usize, b: usize) -> bool {
+        match (&self.solutions[a][i], &self.solutions[b][i]) {
+            (Some(x), Some(y)) => (x.t_final - y.t_final).abs() < 1e-9,
+            _ => false,
+        }
     }
 
     /// Mirror twins have equal T; a change between them is no boundary.

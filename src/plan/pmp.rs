@@ -9,7 +9,7 @@
 use super::structure::{candidates, paper_structures, Goal, Structure};
 use crate::error::{Error, Result};
 use crate::model::Chain;
-use crate::ode::rk4;
+use crate::ode::{rk4, rk6};
 use crate::schedule::Schedule;
 use nalgebra::{SMatrix, SVector};
 use serde::Serialize;
@@ -28,11 +28,12 @@ pub struct Options {
 
 impl Default for Options {
     fn default() -> Self {
-        // dt = 1e-3: RK4 with steps split at switches reproduces a replay to ~2e-10
-        // (facts.md), and T agrees with the switching-time method to ~1e-11 (tests).
+        // dt = 5e-3 with RK6: plans replayed in the reference RK4 at dt = 2e-5 land
+        // within 3.4e-11 of the goal (1.9e-9 at 1e-2, 1e-13 at 2e-3), T within 6e-13 s of
+        // its dt -> 0 limit.
         Options {
-            dt: 1e-3,
-            tol: 1e-12,
+            dt: 5e-3,
+            tol: 1e-10,
             max_iter: 12,
             continuation_step: 0.1,
         }
@@ -120,7 +121,7 @@ impl Extremal {
 
 #[inline]
 fn state_costate_rhs(chain: &Chain<2>, y: &[f64; 8], u: &[f64; 2]) -> [f64; 8] {
-    let (a, dq, dqd) = chain.accel_jacobian::<4>(&[y[0], y[2]], &[y[1], y[3]], u);
+    let (a, dq, dqd) = chain.accel_jacobian(&[y[0], y[2]], &[y[1], y[3]], u);
     let c = costate_rhs(&dq, &dqd, &[y[4], y[5], y[6], y[7]]);
     [y[1], a[0], y[3], a[1], c[0], c[1], c[2], c[3]]
 }
@@ -206,7 +207,7 @@ fn propagate(
                 break;
             }
             let uu = u;
-            let step = |tau: f64| rk4(&y, tau, |y| state_costate_rhs(chain, y, &uu));
+            let step = |tau: f64| rk6(&y, tau, |y| state_costate_rhs(chain, y, &uu));
             let y_new = step(dt);
             let h_new = hs(&y_new);
             let mut first: Option<(f64, usize)> = None;
@@ -294,6 +295,18 @@ fn locate(mut g: impl FnMut(f64) -> f64, b: f64, g0: f64, gb: f64) -> f64 {
     c
 }
 
+/// The shooting residual [x(T) - goal, H(0)] at z = (p(0), T) on a grid of `n` steps
+/// (for diagnostics and tests).
+pub fn shooting_residual(
+    chain: &Chain<2>,
+    goal: &Goal,
+    s: &Structure,
+    z: &[f64; 5],
+    n: usize,
+) -> [f64; 5] {
+    residual(chain, goal, s, z, n, false).0
+}
+
 /// Shooting residual: [x(T) - goal, H(0)].
 fn residual(
     chain: &Chain<2>,
@@ -301,9 +314,10 @@ fn residual(
     s: &Structure,
     z: &[f64; 5],
     n: usize,
+    record: bool,
 ) -> ([f64; 5], Propagation) {
     let p0 = [z[0], z[1], z[2], z[3]];
-    let prop = propagate(chain, s, &p0, z[4], n, false);
+    let prop = propagate(chain, s, &p0, z[4], n, record);
     let g = goal.state();
     let u0 = [
         s.u[0][0] as f64 * chain.umax[0],
@@ -326,7 +340,14 @@ fn norm_inf(r: &[f64]) -> f64 {
 
 type Jac = SMatrix<f64, 5, 5>;
 
-fn fd_jacobian(
+/// Forward-difference shooting Jacobian on grid `n`.
+fn fd_jacobian(chain: &Chain<2>, goal: &Goal, s: &Structure, z: &[f64; 5], n: usize) -> Jac {
+    let (r, _) = residual(chain, goal, s, z, n, false);
+    fd_jacobian_at(chain, goal, s, z, &r, n)
+}
+
+/// As [`fd_jacobian`], with the residual at `z` on grid `n` already known.
+fn fd_jacobian_at(
     chain: &Chain<2>,
     goal: &Goal,
     s: &Structure,
@@ -339,7 +360,7 @@ fn fd_jacobian(
         let mut zj = *z;
         let d = 1e-7 * z[j].abs().max(1e-2);
         zj[j] += d;
-        let (rj, _) = residual(chain, goal, s, &zj, n);
+        let (rj, _) = residual(chain, goal, s, &zj, n, false);
         for i in 0..5 {
             jac[(i, j)] = (rj[i] - r[i]) / d;
         }
@@ -360,6 +381,9 @@ fn newton(
     tol: f64,
     max_iter: usize,
     iterations: &mut usize,
+    record: bool,
+    n_jac: usize,
+    broyden: bool,
 ) -> Result<([f64; 5], [f64; 5], Propagation, Jac)> {
     let fail = |why: String| {
         Error::NoConvergence(format!(
@@ -367,9 +391,9 @@ fn newton(
             goal.phi_b, goal.psi_b
         ))
     };
-    let (mut r, mut prop) = residual(chain, goal, s, &z, n);
+    let (mut r, mut prop) = residual(chain, goal, s, &z, n, record);
     let mut fresh = jac.is_none();
-    let mut jac = jac.unwrap_or_else(|| fd_jacobian(chain, goal, s, &z, &r, n));
+    let mut jac = jac.unwrap_or_else(|| fd_jacobian(chain, goal, s, &z, n_jac));
     let mut it = 0;
     while norm_inf(&r) > tol || !complete(s, &prop) {
         if it >= max_iter {
@@ -387,15 +411,17 @@ fn newton(
         let r0 = norm_inf(&r);
         let zt: [f64; 5] = std::array::from_fn(|i| z[i] + dz[i]);
         let (rt, pt) = if zt[4] > 0.0 {
-            residual(chain, goal, s, &zt, n)
+            residual(chain, goal, s, &zt, n, record)
         } else {
             ([f64::INFINITY; 5], prop_empty())
         };
-        if norm_inf(&rt) < 0.5 * r0 || (norm_inf(&rt) <= tol && complete(s, &pt)) {
+        if norm_inf(&rt) < 0.9 * r0 || (norm_inf(&rt) <= tol && complete(s, &pt)) {
             // Broyden's update: J += (dr - J dz) dz^T / |dz|^2.
             let dr = SVector::<f64, 5>::from(rt) - SVector::<f64, 5>::from(r);
-            let corr = (dr - jac * dz) / dz.norm_squared();
-            jac += corr * dz.transpose();
+            if broyden {
+                let corr = (dr - jac * dz) / dz.norm_squared();
+                jac += corr * dz.transpose();
+            }
             z = zt;
             r = rt;
             prop = pt;
@@ -403,7 +429,7 @@ fn newton(
             continue;
         }
         if !fresh {
-            jac = fd_jacobian(chain, goal, s, &z, &r, n);
+            jac = fd_jacobian(chain, goal, s, &z, n_jac);
             fresh = true;
             continue;
         }
@@ -411,7 +437,7 @@ fn newton(
         loop {
             let zt: [f64; 5] = std::array::from_fn(|i| z[i] + alpha * dz[i]);
             if zt[4] > 0.0 {
-                let (rt, pt) = residual(chain, goal, s, &zt, n);
+                let (rt, pt) = residual(chain, goal, s, &zt, n, record);
                 if norm_inf(&rt) < r0 * (1.0 - 1e-4 * alpha) {
                     z = zt;
                     r = rt;
@@ -424,7 +450,7 @@ fn newton(
                 return Err(fail(format!("line search failed at residual {r0:.3e}")));
             }
         }
-        jac = fd_jacobian(chain, goal, s, &z, &r, n);
+        jac = fd_jacobian(chain, goal, s, &z, n_jac);
     }
     Ok((z, r, prop, jac))
 }
@@ -436,6 +462,17 @@ fn prop_empty() -> Propagation {
         switch_h: Vec::new(),
         samples: Vec::new(),
     }
+}
+
+/// Steps of the fine grid: dt, and at least 160 steps (short motions are fast ones:
+/// T ~ sqrt(phi_b), costates ~ 1/sqrt(phi_b)).
+fn fine_steps(t_final: f64, opts: &Options) -> usize {
+    crate::ode::steps_for(t_final, opts.dt).max(160)
+}
+
+/// Steps of the coarse grid: a quarter of the fine one, and at least 40.
+fn coarse_steps(t_final: f64, opts: &Options) -> usize {
+    crate::ode::steps_for(t_final, 4.0 * opts.dt).max(40)
 }
 
 /// Solves the boundary value problem for structure `s` from a guess of p(0) and T.
@@ -469,36 +506,53 @@ pub fn shoot_warm(
     let z = [p0[0], p0[1], p0[2], p0[3], t_final];
     let jac = jac.map(|j| Jac::from_fn(|r, c| j[r][c]));
     let mut iterations = 0;
-    let coarse = crate::ode::steps_for(t_final, 4.0 * opts.dt);
-    let (z, _, _, jc) = newton(
+    // Newton runs on a grid 4x coarser until the residual is ~1e-6 (the coarse root is
+    // ~1e-8 from the fine one), then on the fine grid. Jacobians (finite differences)
+    // are always taken on the coarse grid: 4x cheaper and accurate to ~1e-7.
+    let coarse = coarse_steps(t_final, opts);
+    let (z, rc, _, _) = newton(
         chain,
         goal,
         s,
         z,
         coarse,
         jac,
-        opts.tol.max(1e-9),
+        1e-6,
         opts.max_iter,
         &mut iterations,
+        false,
+        coarse,
+        true,
     )?;
-    let n = crate::ode::steps_for(z[4], opts.dt);
-    let (z, r, prop, jf) = newton(
+    // A fresh Jacobian near the solution: the fine grid's chord iterations converge at
+    // its ~1e-7 accuracy, and neighbours start from it.
+    let nj = coarse_steps(z[4], opts);
+    let jf = if nj == coarse {
+        fd_jacobian_at(chain, goal, s, &z, &rc, nj)
+    } else {
+        fd_jacobian(chain, goal, s, &z, nj)
+    };
+    let n = fine_steps(z[4], opts);
+    let (z, r, prop, _) = newton(
         chain,
         goal,
         s,
         z,
         n,
-        Some(jc),
+        Some(jf),
         opts.tol,
         opts.max_iter,
         &mut iterations,
+        true,
+        nj,
+        false,
     )?;
     let p0 = [z[0], z[1], z[2], z[3]];
     let mut e = Extremal {
         goal: *goal,
         structure: s.clone(),
         t_final: z[4],
-        switches: prop.switches,
+        switches: prop.switches.clone(),
         p0,
         iterations,
         n_steps: n,
@@ -513,7 +567,7 @@ pub fn shoot_warm(
         },
         jacobian: Some(std::array::from_fn(|r| std::array::from_fn(|c| jf[(r, c)]))),
     };
-    e.certificate = certify(chain, &e);
+    e.certificate = certify_propagation(chain, &e, &prop);
     Ok(e)
 }
 
@@ -524,6 +578,11 @@ fn complete(s: &Structure, p: &Propagation) -> bool {
 /// Checks the minimum principle along an extremal.
 pub fn certify(chain: &Chain<2>, e: &Extremal) -> Certificate {
     let prop = propagate(chain, &e.structure, &e.p0, e.t_final, e.n_steps, true);
+    certify_propagation(chain, e, &prop)
+}
+
+/// The certificate from a recorded propagation of `e`.
+fn certify_propagation(chain: &Chain<2>, e: &Extremal, prop: &Propagation) -> Certificate {
     let g = e.goal.state();
     let terminal_error = (0..4).map(|i| (prop.y[i] - g[i]).abs()).fold(0.0, f64::max);
     let hmax = prop
@@ -562,7 +621,7 @@ pub fn certify(chain: &Chain<2>, e: &Extremal) -> Certificate {
     let consistent = sign_violations == 0
         && near_singular == 0
         && switch_residual_max < SWITCH_TOL
-        && complete(&e.structure, &prop);
+        && complete(&e.structure, prop);
     Certificate {
         hamiltonian_max_abs: hmax,
         switch_residual_max,
@@ -592,7 +651,7 @@ pub fn fit_costates(
         y[4 + 4 * k + k] = 1.0;
     }
     let rhs = |y: &[f64; 20], u: &[f64; 2]| -> [f64; 20] {
-        let (a, dq, dqd) = chain.accel_jacobian::<4>(&[y[0], y[2]], &[y[1], y[3]], u);
+        let (a, dq, dqd) = chain.accel_jacobian(&[y[0], y[2]], &[y[1], y[3]], u);
         let mut out = [0.0; 20];
         out[..4].copy_from_slice(&[y[1], a[0], y[3], a[1]]);
         for c in 0..4 {
