@@ -377,7 +377,7 @@ pub fn paper_suite(spec: &ArmSpec, out: &Path) -> Result<()> {
             };
             let x = pmp::solve_structure(&chain, &goal, &s, &opts)?;
             let (_, sw, t) = pmp::anchor(&s).expect("paper structures have anchors");
-            let b = switching::solve(&chain, &goal, &s, &sw, t, opts.dt)?;
+            let b = switching::solve(&chain, &goal, &s, &sw, t, switching::DEFAULT_DT)?;
             let sched = x.schedule(&chain)?;
             let mut eng = Reference::new(chain.clone());
             let rep = sim::replay(&mut eng, &sched, &State::rest(&[0.0, 0.0]), 1e-4)?;

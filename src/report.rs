@@ -79,37 +79,36 @@ pub fn map_json(m: &OptimumMap) -> Value {
     json!({"boundaries": m.boundaries, "points": points})
 }
 
-/// `optimal_map.csv`: phi_b, best T, its psi_b, structure and type, then T of every family.
+/// `optimal_map.csv`: phi_b, best T, its psi_b, structure and type, then T of every
+/// family (empty where it has no certified extremal).
 pub fn map_csv(m: &OptimumMap) -> String {
-    let mut s = String::from("phi_b,T_best_s,psi_b,structure,type");
-    for f in &m.families {
-        s += &format!(",T_type{}_s", f.kind);
-    }
-    s += "\n";
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let mut header: Vec<String> = ["phi_b", "T_best_s", "psi_b", "structure", "type"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    header.extend(m.families.iter().map(|f| format!("T_type{}_s", f.kind)));
+    w.write_record(&header).expect("in-memory csv");
     for i in 0..m.grid.len() {
+        let mut row: Vec<String> = vec![format!("{}", m.grid[i])];
         match m.best(i) {
             Some(b) => {
                 let f = &m.families[b];
-                s += &format!(
-                    "{},{},{},{},{}",
-                    m.grid[i],
-                    m.solutions[b][i].as_ref().unwrap().t_final,
-                    f.psi_b,
-                    f.structure,
-                    f.kind
-                );
+                row.push(format!("{}", m.solutions[b][i].as_ref().unwrap().t_final));
+                row.push(format!("{}", f.psi_b));
+                row.push(f.structure.to_string());
+                row.push(f.kind.clone());
             }
-            None => s += &format!("{},,,,", m.grid[i]),
+            None => row.extend(std::iter::repeat_n(String::new(), 4)),
         }
-        for f in 0..m.families.len() {
-            s += ",";
-            if let Some(e) = &m.solutions[f][i] {
-                s += &format!("{}", e.t_final);
-            }
-        }
-        s += "\n";
+        row.extend((0..m.families.len()).map(|f| {
+            m.solutions[f][i]
+                .as_ref()
+                .map_or(String::new(), |e| format!("{}", e.t_final))
+        }));
+        w.write_record(&row).expect("in-memory csv");
     }
-    s
+    String::from_utf8(w.into_inner().expect("in-memory csv")).expect("utf-8")
 }
 
 /// Draws T(phi_b) per type with the global optimum and the boundaries (PNG).

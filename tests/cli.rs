@@ -94,8 +94,8 @@ fn solve_writes_a_schedule_that_replays_to_the_goal() {
         .zip(goal)
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
-    // Planner grid 1e-3 vs replay 1e-4: measured 1.1e-9.
-    assert!(err < 1e-8, "final state {x:?}");
+    // Planner (RK6, 5e-3 grid) vs replay (RK4, 1e-4): measured 3.2e-11.
+    assert!(err < 1e-9, "final state {x:?}");
     assert_eq!(v["torque_violations"], 0);
     assert!(v["min_clearance"].is_null());
     std::fs::remove_dir_all(&dir).ok();

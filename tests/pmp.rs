@@ -287,13 +287,21 @@ fn shooting_and_switching_time_optimisation_agree() {
     let ch = chain();
     for s in solve_examples() {
         let (_, sw, t) = pmp::anchor(&s.e.structure).unwrap();
-        let b = switching::solve(&ch, &s.e.goal, &s.e.structure, &sw, t, 1e-3).unwrap();
+        let b = switching::solve(
+            &ch,
+            &s.e.goal,
+            &s.e.structure,
+            &sw,
+            t,
+            switching::DEFAULT_DT,
+        )
+        .unwrap();
         let dt = (b.t_final - s.e.t_final).abs();
         println!(
             "type {}: T shooting {:.13}, switching-time {:.13}, |dT| = {dt:.1e}",
             s.kind, s.e.t_final, b.t_final
         );
-        // Measured |dT| <= 2.6e-14 s (type 4); the bar is 1e-9 s.
+        // Measured |dT| <= 6.9e-13 s (type 1; shooting RK6 at 5e-3, switching-time RK4 at 5e-4); the bar is 1e-9 s.
         assert!(dt < 1e-9, "type {}: |dT| = {dt:e}", s.kind);
         assert!(b.terminal_error < 1e-9);
         for (x, y) in
@@ -318,7 +326,7 @@ fn mirror_symmetry_holds() {
         let t = e.t_final;
         let mirror_s = e.structure.mirror();
         if mirror_s == e.structure {
-            // Self-mirrored (types 3 and 4): switches symmetric about T/2. Measured <= 6.3e-13.
+            // Self-mirrored (types 3 and 4): switches symmetric about T/2. Measured <= 2.2e-13.
             for v in &e.switches {
                 for (a, b) in v.iter().zip(v.iter().rev()) {
                     println!("sym {:e}", (a + b - t).abs());
@@ -346,7 +354,7 @@ fn mirror_symmetry_holds() {
                         (a - (t - b)).abs(),
                         (twin.e.t_final - t).abs()
                     );
-                    // Measured <= 2.2e-14 s; twin T differ by 3.8e-14 s.
+                    // Measured <= 8.0e-13 s; twin T differ by 7.3e-13 s.
                     assert!(
                         (a - (t - b)).abs() < 1e-9,
                         "type {}: {a} vs T - {b}",
@@ -372,9 +380,10 @@ fn plans_replayed_in_the_reference_integrator_land_on_the_goal() {
             .zip(s.e.goal.state())
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
-        // The planner integrates on a 1e-3 grid; the finer replay differs by <= 1.1e-9 (type 4).
+        // The planner integrates with RK6 on a 5e-3 grid; the RK4 replay at 1e-4 lands within
+        // 5.2e-11 of the goal (type 1).
         println!("type {}: replay error {err:e}", s.kind);
-        assert!(err < 1e-8, "type {}: replay error {err:e}", s.kind);
+        assert!(err < 1e-9, "type {}: replay error {err:e}", s.kind);
         assert_eq!(r.torque_violations, 0);
         assert_eq!(r.max_abs_torque, vec![25.0, 9.0]);
     }

@@ -79,8 +79,9 @@ pub struct Boundary {
     pub bracket: f64,
     /// "crossing": both structures are certified across the bracket and their T cross;
     /// "existence": the lower-T structure ends (no certified extremal past this point);
-    /// "gap": neither continues into the bracket (a structural transition that the
-    /// continuation cannot enter).
+    /// "gap": a structural transition: the lower structure's last certified point and
+    /// the upper one's first bound the bracket, each located by bisection; T is their
+    /// mean.
     pub kind: String,
 }
 
@@ -298,12 +299,45 @@ impl OptimumMap {
             let ta = sa.as_ref().map_or(f64::INFINITY, |e| e.t_final);
             let tb = sb.as_ref().map_or(f64::INFINITY, |e| e.t_final);
             if ta.is_infinite() && tb.is_infinite() {
+                // Neither structure reaches mid: locate where the lower one ends and the
+                // upper one starts, each by bisection of its existence.
                 kind = "gap";
+                let (mut a_lo, mut a_hi) = (lo, mid);
+                while a_hi - a_lo > 1e-4 {
+                    let m = 0.5 * (a_lo + a_hi);
+                    match solve(&ea, m) {
+                        Some(x) => {
+                            a_lo = m;
+                            ea = Some(x);
+                        }
+                        None => a_hi = m,
+                    }
+                }
+                let (mut b_lo, mut b_hi) = (mid, hi);
+                while b_hi - b_lo > 1e-4 {
+                    let m = 0.5 * (b_lo + b_hi);
+                    match solve(&eb, m) {
+                        Some(x) => {
+                            b_hi = m;
+                            eb = Some(x);
+                        }
+                        None => b_lo = m,
+                    }
+                }
+                lo = a_lo;
+                hi = b_hi;
+                t_at = match (&ea, &eb) {
+                    (Some(x), Some(y)) => 0.5 * (x.t_final + y.t_final),
+                    _ => t_at,
+                };
                 break;
             }
-            if ta.is_infinite() || tb.is_infinite() {
-                kind = "existence";
-            }
+            // The kind is what the last (closest) midpoint shows.
+            kind = if ta.is_infinite() || tb.is_infinite() {
+                "existence"
+            } else {
+                "crossing"
+            };
             t_at = ta.min(tb);
             if ta <= tb {
                 lo = mid;
