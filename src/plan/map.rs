@@ -277,25 +277,42 @@ impl OptimumMap {
         opts: &Options,
     ) -> Option<Boundary> {
         let (mut lo, mut hi) = (self.grid[i], self.grid[i + 1]);
-        // Warm starts: the latest solution of each family on either side.
-        let start = |f: usize| {
-            self.solutions[f][i]
-                .clone()
-                .or_else(|| self.solutions[f][i + 1].clone())
+        // Warm starts: every solution of each family found in the bracket so far; a solve
+        // continues from the nearest, then from the next nearest if that fails.
+        let known = |f: usize| -> Vec<Extremal> {
+            [&self.solutions[f][i], &self.solutions[f][i + 1]]
+                .into_iter()
+                .flatten()
+                .cloned()
+                .collect()
         };
-        let (mut ea, mut eb) = (start(a), start(b));
-        let solve = |e: &Option<Extremal>, phi: f64| -> Option<Extremal> {
-            let e = e.as_ref()?;
-            let goal = Goal::new(phi, e.goal.psi_b).ok()?;
-            pmp::continuation(chain, e, &goal, opts)
-                .ok()
-                .filter(|x| x.certificate.optimal)
+        let (mut ka, mut kb) = (known(a), known(b));
+        let solve = |known: &mut Vec<Extremal>, phi: f64| -> Option<Extremal> {
+            known.sort_by(|x, y| {
+                (x.goal.phi_b - phi)
+                    .abs()
+                    .total_cmp(&(y.goal.phi_b - phi).abs())
+            });
+            for e in known.iter() {
+                let Ok(goal) = Goal::new(phi, e.goal.psi_b) else {
+                    return None;
+                };
+                if let Some(x) = pmp::continuation(chain, e, &goal, opts)
+                    .ok()
+                    .filter(|x| x.certificate.optimal)
+                {
+                    known.push(x.clone());
+                    return Some(x);
+                }
+            }
+            None
         };
+        let ea = ka.first().cloned();
         let mut t_at = ea.as_ref().map_or(f64::NAN, |e| e.t_final);
         let mut kind = "crossing";
         while hi - lo > 1e-4 {
             let mid = 0.5 * (lo + hi);
-            let (sa, sb) = (solve(&ea, mid), solve(&eb, mid));
+            let (sa, sb) = (solve(&mut ka, mid), solve(&mut kb, mid));
             let ta = sa.as_ref().map_or(f64::INFINITY, |e| e.t_final);
             let tb = sb.as_ref().map_or(f64::INFINITY, |e| e.t_final);
             if ta.is_infinite() && tb.is_infinite() {
@@ -305,31 +322,29 @@ impl OptimumMap {
                 let (mut a_lo, mut a_hi) = (lo, mid);
                 while a_hi - a_lo > 1e-4 {
                     let m = 0.5 * (a_lo + a_hi);
-                    match solve(&ea, m) {
-                        Some(x) => {
-                            a_lo = m;
-                            ea = Some(x);
-                        }
+                    match solve(&mut ka, m) {
+                        Some(_) => a_lo = m,
                         None => a_hi = m,
                     }
                 }
                 let (mut b_lo, mut b_hi) = (mid, hi);
                 while b_hi - b_lo > 1e-4 {
                     let m = 0.5 * (b_lo + b_hi);
-                    match solve(&eb, m) {
-                        Some(x) => {
-                            b_hi = m;
-                            eb = Some(x);
-                        }
+                    match solve(&mut kb, m) {
+                        Some(_) => b_hi = m,
                         None => b_lo = m,
                     }
                 }
                 lo = a_lo;
                 hi = b_hi;
-                t_at = match (&ea, &eb) {
-                    (Some(x), Some(y)) => 0.5 * (x.t_final + y.t_final),
-                    _ => t_at,
+                let at = |k: &Vec<Extremal>, phi: f64| {
+                    k.iter()
+                        .find(|e| (e.goal.phi_b - phi).abs() < 1e-12)
+                        .map(|e| e.t_final)
                 };
+                if let (Some(x), Some(y)) = (at(&ka, a_lo), at(&kb, b_hi)) {
+                    t_at = 0.5 * (x + y);
+                }
                 break;
             }
             // The kind is what the last (closest) midpoint shows.
@@ -343,12 +358,6 @@ impl OptimumMap {
                 lo = mid;
             } else {
                 hi = mid;
-            }
-            if sa.is_some() {
-                ea = sa;
-            }
-            if sb.is_some() {
-                eb = sb;
             }
         }
         let (fa, fb) = (&self.families[a], &self.families[b]);
