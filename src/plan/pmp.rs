@@ -259,40 +259,70 @@ fn propagate(
     }
 }
 
-/// Root of g on (0, b] with g(0) = g0 <= 0 < g(b) = gb, by the Illinois method.
+/// Root of g on (0, b] with g(0) = g0 <= 0 < g(b) = gb, by Brent's method (inverse
+/// quadratic interpolation, secant and bisection), to ~1e-15 s: about 4 evaluations
+/// (partial steps) per switch.
 fn locate(mut g: impl FnMut(f64) -> f64, b: f64, g0: f64, gb: f64) -> f64 {
+    let tol = 1e-15;
     let (mut a, mut fa, mut b, mut fb) = (0.0, g0, b, gb);
-    let mut side = 0i8;
-    let mut c = b;
-    for _ in 0..60 {
-        c = (a * fb - b * fa) / (fb - fa);
-        if !(c > a && c < b) {
-            c = 0.5 * (a + b);
+    let (mut c, mut fc) = (b, fb);
+    let mut d = b - a;
+    let mut e = d;
+    for _ in 0..100 {
+        if (fb > 0.0) == (fc > 0.0) {
+            c = a;
+            fc = fa;
+            d = b - a;
+            e = d;
         }
-        let fc = g(c);
-        if fc == 0.0 {
-            return c;
-        }
-        if fc > 0.0 {
+        if fc.abs() < fb.abs() {
+            a = b;
             b = c;
+            c = a;
+            fa = fb;
             fb = fc;
-            if side == 1 {
-                fa *= 0.5;
+            fc = fa;
+        }
+        let tol1 = 2.0 * f64::EPSILON * b.abs() + 0.5 * tol;
+        let xm = 0.5 * (c - b);
+        if xm.abs() <= tol1 || fb == 0.0 {
+            return b;
+        }
+        if e.abs() >= tol1 && fa.abs() > fb.abs() {
+            let s = fb / fa;
+            let (mut p, mut q);
+            if a == c {
+                p = 2.0 * xm * s;
+                q = 1.0 - s;
+            } else {
+                let qq = fa / fc;
+                let r = fb / fc;
+                p = s * (2.0 * xm * qq * (qq - r) - (b - a) * (r - 1.0));
+                q = (qq - 1.0) * (r - 1.0) * (s - 1.0);
             }
-            side = 1;
+            if p > 0.0 {
+                q = -q;
+            }
+            p = p.abs();
+            let min1 = 3.0 * xm * q - (tol1 * q).abs();
+            let min2 = (e * q).abs();
+            if 2.0 * p < min1.min(min2) {
+                e = d;
+                d = p / q;
+            } else {
+                d = xm;
+                e = d;
+            }
         } else {
-            a = c;
-            fa = fc;
-            if side == -1 {
-                fb *= 0.5;
-            }
-            side = -1;
+            d = xm;
+            e = d;
         }
-        if b - a < 1e-15 {
-            break;
-        }
+        a = b;
+        fa = fb;
+        b += if d.abs() > tol1 { d } else { tol1.copysign(xm) };
+        fb = g(b);
     }
-    c
+    b
 }
 
 /// The shooting residual [x(T) - goal, H(0)] at z = (p(0), T) on a grid of `n` steps
@@ -343,18 +373,6 @@ type Jac = SMatrix<f64, 5, 5>;
 /// Forward-difference shooting Jacobian on grid `n`.
 fn fd_jacobian(chain: &Chain<2>, goal: &Goal, s: &Structure, z: &[f64; 5], n: usize) -> Jac {
     let (r, _) = residual(chain, goal, s, z, n, false);
-    fd_jacobian_at(chain, goal, s, z, &r, n)
-}
-
-/// As [`fd_jacobian`], with the residual at `z` on grid `n` already known.
-fn fd_jacobian_at(
-    chain: &Chain<2>,
-    goal: &Goal,
-    s: &Structure,
-    z: &[f64; 5],
-    r: &[f64; 5],
-    n: usize,
-) -> Jac {
     let mut jac = Jac::zeros();
     for j in 0..5 {
         let mut zj = *z;
@@ -470,6 +488,12 @@ fn fine_steps(t_final: f64, opts: &Options) -> usize {
     crate::ode::steps_for(t_final, opts.dt).max(160)
 }
 
+/// Steps of the grid for finite-difference Jacobians: an eighth of the fine one, at
+/// least 24.
+fn jacobian_steps(t_final: f64, opts: &Options) -> usize {
+    crate::ode::steps_for(t_final, 8.0 * opts.dt).max(24)
+}
+
 /// Steps of the coarse grid: a quarter of the fine one, and at least 40.
 fn coarse_steps(t_final: f64, opts: &Options) -> usize {
     crate::ode::steps_for(t_final, 4.0 * opts.dt).max(40)
@@ -510,7 +534,7 @@ pub fn shoot_warm(
     // ~1e-8 from the fine one), then on the fine grid. Jacobians (finite differences)
     // are always taken on the coarse grid: 4x cheaper and accurate to ~1e-7.
     let coarse = coarse_steps(t_final, opts);
-    let (z, rc, _, _) = newton(
+    let (z, _, _, _) = newton(
         chain,
         goal,
         s,
@@ -524,16 +548,15 @@ pub fn shoot_warm(
         coarse,
         true,
     )?;
-    // A fresh Jacobian near the solution: the fine grid's chord iterations converge at
-    // its ~1e-7 accuracy, and neighbours start from it.
-    let nj = coarse_steps(z[4], opts);
-    let jf = if nj == coarse {
-        fd_jacobian_at(chain, goal, s, &z, &rc, nj)
-    } else {
-        fd_jacobian(chain, goal, s, &z, nj)
-    };
+    // A fresh Jacobian near the solution, on a grid 8x coarser than the fine one: the
+    // fine grid's chord iterations converge at its ~1e-6 accuracy, and neighbours start
+    // from it.
+    let nj = jacobian_steps(z[4], opts);
+    let jf = fd_jacobian(chain, goal, s, &z, nj);
     let n = fine_steps(z[4], opts);
-    let (z, r, prop, _) = newton(
+    // Should the chord stall (near structural transitions the 8x grid is too coarse),
+    // the Jacobian is recomputed on the 4x grid.
+    let (z, r, prop, jf) = newton(
         chain,
         goal,
         s,
@@ -544,7 +567,7 @@ pub fn shoot_warm(
         opts.max_iter,
         &mut iterations,
         true,
-        nj,
+        coarse_steps(z[4], opts),
         false,
     )?;
     let p0 = [z[0], z[1], z[2], z[3]];
