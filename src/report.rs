@@ -141,6 +141,33 @@ pub fn map_png(m: &OptimumMap, chain: &Chain<2>, path: &Path) -> Result<()> {
             .label_style(("sans-serif", 18))
             .draw()
             .map_err(|e| err(e.to_string()))?;
+        let best: Vec<(f64, f64)> = (0..m.grid.len())
+            .filter_map(|i| {
+                m.best(i)
+                    .map(|f| (m.grid[i], m.solutions[f][i].as_ref().unwrap().t_final))
+            })
+            .collect();
+        // One band per run of the best; a jump of T (where a family ends) breaks it.
+        let mut runs: Vec<Vec<(f64, f64)>> = Vec::new();
+        for p in best {
+            match runs.last_mut() {
+                Some(r) if (r.last().unwrap().1 - p.1).abs() < 0.05 => r.push(p),
+                _ => runs.push(vec![p]),
+            }
+        }
+        let band = RGBColor(205, 205, 205);
+        for (k, r) in runs.into_iter().enumerate() {
+            let series = ch
+                .draw_series(LineSeries::new(r, band.stroke_width(12)))
+                .map_err(|e| err(e.to_string()))?;
+            if k == 0 {
+                series
+                    .label("best certified bang-bang extremal (global optimum)")
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], band.stroke_width(8))
+                    });
+            }
+        }
         let colors = [
             RGBColor(31, 119, 180),
             RGBColor(174, 199, 232),
@@ -151,7 +178,11 @@ pub fn map_png(m: &OptimumMap, chain: &Chain<2>, path: &Path) -> Result<()> {
             RGBColor(148, 103, 189),
             RGBColor(140, 86, 75),
         ];
-        for (f, fam) in m.families.iter().enumerate() {
+        // Mirror twins (equal T) first and wider, so that both stay visible.
+        let mut order: Vec<usize> = (0..m.families.len()).collect();
+        order.sort_by_key(|&f| !m.families[f].kind.ends_with('\''));
+        for f in order {
+            let fam = &m.families[f];
             let pts: Vec<(f64, f64)> = (0..m.grid.len())
                 .filter_map(|i| m.solutions[f][i].as_ref().map(|e| (m.grid[i], e.t_final)))
                 .collect();
@@ -159,7 +190,8 @@ pub fn map_png(m: &OptimumMap, chain: &Chain<2>, path: &Path) -> Result<()> {
                 continue;
             }
             let c = colors[f % colors.len()];
-            ch.draw_series(LineSeries::new(pts, c.stroke_width(2)))
+            let w = if fam.kind.ends_with('\'') { 6 } else { 2 };
+            ch.draw_series(LineSeries::new(pts, c.stroke_width(w)))
                 .map_err(|e| err(e.to_string()))?
                 .label(fam.label())
                 .legend(move |(x, y)| {
@@ -178,16 +210,6 @@ pub fn map_png(m: &OptimumMap, chain: &Chain<2>, path: &Path) -> Result<()> {
             .map_err(|e| err(e.to_string()))?
             .label("rigid arm, psi = 0 held (feasible, not bang-bang)")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.5)));
-        let best: Vec<(f64, f64)> = (0..m.grid.len())
-            .filter_map(|i| {
-                m.best(i)
-                    .map(|f| (m.grid[i], m.solutions[f][i].as_ref().unwrap().t_final))
-            })
-            .collect();
-        ch.draw_series(best.iter().map(|&p| Circle::new(p, 2, BLACK.filled())))
-            .map_err(|e| err(e.to_string()))?
-            .label("best certified bang-bang extremal")
-            .legend(|(x, y)| Circle::new((x + 10, y), 3, BLACK.filled()));
         for b in m.boundaries.iter().filter(|b| b.scope == "global") {
             ch.draw_series(LineSeries::new(
                 vec![(b.phi_b, 0.0), (b.phi_b, tmax)],
