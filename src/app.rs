@@ -96,13 +96,7 @@ pub fn solve(
         }
     }
     if let Some(p) = schedule_out {
-        let sched = best.schedule(&chain)?;
-        let tmp = p.with_extension(format!("tmp{}", std::process::id()));
-        sched.write_csv(&tmp)?;
-        std::fs::rename(&tmp, p).map_err(|source| Error::Io {
-            path: p.to_path_buf(),
-            source,
-        })?;
+        best.schedule(&chain)?.write_csv(p)?;
     }
     if json_out {
         let mut b = extremal_json(best);
@@ -469,6 +463,5 @@ pub fn paper_suite(spec: &ArmSpec, out: &Path) -> Result<()> {
     let wall = t0.elapsed().as_secs_f64();
     write_map(&m, &chain, out)?;
     print_map_summary(&m, wall, out);
-    let _: Option<PathBuf> = None;
     Ok(())
 }

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 /// Everything that can go wrong in toparm, typed so that callers can match on it.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: {source}")]
     Io {
         path: PathBuf,
         #[source]

@@ -10,6 +10,7 @@ pub use error::{Error, Result};
 pub mod app;
 pub mod geometry;
 pub mod ode;
+pub mod output;
 pub mod paper;
 pub mod plan;
 pub mod report;

@@ -8,6 +8,8 @@ use crate::plan::structure::paper_type;
 use serde_json::{json, Value};
 use std::path::Path;
 
+pub use crate::output::write_atomic;
+
 /// The JSON object of one extremal (the `solve --json` contract).
 pub fn extremal_json(e: &Extremal) -> Value {
     let c = &e.certificate;
@@ -32,26 +34,6 @@ pub fn extremal_json(e: &Extremal) -> Value {
         "newton_iterations": e.iterations,
         "grid_steps": e.n_steps,
     })
-}
-
-/// Writes `text` to `path` atomically (a temporary file renamed into place), so that a
-/// failure never leaves a partial output file.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let io = |source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    if let Some(dir) = path.parent() {
-        if !dir.as_os_str().is_empty() {
-            std::fs::create_dir_all(dir).map_err(io)?;
-        }
-    }
-    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    std::fs::write(&tmp, bytes).map_err(|source| Error::Io {
-        path: tmp.clone(),
-        source,
-    })?;
-    std::fs::rename(&tmp, path).map_err(io)
 }
 
 /// The `map --json` object.

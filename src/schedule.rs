@@ -1,7 +1,6 @@
 //! Piecewise-constant torque schedules: the planners' output and the engines' input.
 
 use crate::error::{Error, Result};
-use std::io::Write;
 use std::path::Path;
 
 /// One arc of constant torque on [start, end) (s, N m).
@@ -145,12 +144,23 @@ impl Schedule {
     }
 
     /// The steps of a replay: each arc cut into equal steps no longer than dt, so that
-    /// every step ends exactly at each switch. Yields (arc index, step length).
-    pub fn steps(&self, dt: f64) -> impl Iterator<Item = (usize, f64)> + '_ {
+    /// every step ends exactly at each switch. Yields (arc index, step length, time at
+    /// the end of the step), the last step of an arc ending exactly at the arc's end.
+    pub fn steps(&self, dt: f64) -> impl Iterator<Item = (usize, f64, f64)> + '_ {
         self.arcs.iter().enumerate().flat_map(move |(i, a)| {
             let n = crate::ode::steps_for(a.end - a.start, dt);
             let h = (a.end - a.start) / n as f64;
-            std::iter::repeat_n((i, h), n)
+            (0..n).map(move |k| {
+                (
+                    i,
+                    h,
+                    if k + 1 == n {
+                        a.end
+                    } else {
+                        a.start + (k + 1) as f64 * h
+                    },
+                )
+            })
         })
     }
 
@@ -229,19 +239,14 @@ impl Schedule {
         h
     }
 
-    /// Writes the schedule as CSV (shortest round-trip decimal digits).
+    /// Writes the schedule as CSV (shortest round-trip decimal digits), atomically.
     pub fn write_csv(&self, path: &Path) -> Result<()> {
-        let io = |source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        };
         let mut text = Self::header(self.dof()).join(",") + "\n";
         for a in &self.arcs {
             let us: Vec<String> = a.u.iter().map(|u| format!("{u}")).collect();
             text += &format!("{},{},{}\n", a.start, a.end, us.join(","));
         }
-        let mut f = std::fs::File::create(path).map_err(io)?;
-        f.write_all(text.as_bytes()).map_err(io)
+        crate::output::write_atomic(path, text.as_bytes())
     }
 }
 

@@ -688,7 +688,7 @@ fn time_per_step() {
             // The engine alone: the same steps without the replay's bookkeeping.
             e.reset(&x0).unwrap();
             let t = std::time::Instant::now();
-            for (arc, h) in s.steps(dt) {
+            for (arc, h, _) in s.steps(dt) {
                 std::hint::black_box(e.step(&s.arcs()[arc].u, h).unwrap());
             }
             best_step = best_step.min(t.elapsed().as_secs_f64() / steps as f64);

@@ -325,18 +325,6 @@ fn locate(mut g: impl FnMut(f64) -> f64, b: f64, g0: f64, gb: f64) -> f64 {
     b
 }
 
-/// The shooting residual [x(T) - goal, H(0)] at z = (p(0), T) on a grid of `n` steps
-/// (for diagnostics and tests).
-pub fn shooting_residual(
-    chain: &Chain<2>,
-    goal: &Goal,
-    s: &Structure,
-    z: &[f64; 5],
-    n: usize,
-) -> [f64; 5] {
-    residual(chain, goal, s, z, n, false).0
-}
-
 /// Shooting residual: [x(T) - goal, H(0)].
 fn residual(
     chain: &Chain<2>,

@@ -124,20 +124,8 @@ pub fn replay(engine: &mut dyn Engine, schedule: &Schedule, x0: &State, dt: f64)
             .collect(),
         None => schedule.limits().to_vec(),
     };
-    let mut t = 0.0;
-    let mut step_in_arc = 0usize;
-    let mut last_arc = usize::MAX;
-    for (arc, h) in schedule.steps(dt) {
-        let a = &schedule.arcs()[arc];
-        step_in_arc = if arc == last_arc { step_in_arc + 1 } else { 0 };
-        last_arc = arc;
-        let rep = engine.step(&a.u, h)?;
-        // Time from the arc's start, so that the last step lands exactly on its end.
-        t = if (step_in_arc + 1) as f64 * h >= a.end - a.start - 1e-15 {
-            a.end
-        } else {
-            a.start + (step_in_arc + 1) as f64 * h
-        };
+    for (arc, h, t) in schedule.steps(dt) {
+        let rep = engine.step(&schedule.arcs()[arc].u, h)?;
         let s = engine.state();
         if let Some(bad) = s.interleaved().iter().position(|v| !v.is_finite()) {
             return Err(Error::Engine {
@@ -161,7 +149,6 @@ pub fn replay(engine: &mut dyn Engine, schedule: &Schedule, x0: &State, dt: f64)
         times.push(t);
         states.push(s);
     }
-    let _ = t;
     if let Some(c) = engine.clearance() {
         min_clear = Some(min_clear.map_or(c, |m: f64| m.min(c)));
     }
