@@ -47,19 +47,8 @@ pub fn solve(
         Some(s) => vec![s.clone()],
         None => candidates(goal.psi_b),
     };
-    let mut ok = Vec::new();
-    let mut failures = Vec::new();
-    for (s, r) in pmp::solve_candidates(&chain, goal, &list, &opts) {
-        match r {
-            Ok(e) if e.certificate.optimal => ok.push(e),
-            Ok(e) => failures.push(format!(
-                "{s}: found but not certified ({:?})",
-                e.certificate
-            )),
-            Err(e) => failures.push(format!("{s}: {e}")),
-        }
-    }
-    ok.sort_by(|a, b| a.t_final.total_cmp(&b.t_final));
+    let (ok, failed) = pmp::solve_these(&chain, goal, &list, &opts);
+    let failures: Vec<String> = failed.iter().map(|(s, e)| format!("{s}: {e}")).collect();
     let Some(best) = ok.first() else {
         return Err(Error::NotCertified(format!(
             "no certified extremal to phi_b = {}, psi_b = {}:\n  {}",
@@ -155,6 +144,7 @@ pub fn run_map(chain: &Chain<2>) -> Result<map::OptimumMap> {
 /// `toparm map`.
 pub fn map(spec: &ArmSpec, json_out: bool, out: &Path) -> Result<()> {
     let chain = spec.chain::<2>()?;
+    crate::report::load_font()?;
     let t0 = std::time::Instant::now();
     let m = run_map(&chain)?;
     let wall = t0.elapsed().as_secs_f64();
@@ -281,6 +271,12 @@ pub fn replay(spec: &ArmSpec, a: &ReplayArgs) -> Result<()> {
             None => println!("no obstacles"),
         }
     }
+    if let Some(c) = r.min_clearance.filter(|&c| c < 0.0) {
+        return Err(Error::Engine {
+            engine: r.engine,
+            message: format!("an obstacle is penetrated: min clearance {c:.6} m"),
+        });
+    }
     if r.torque_violations > 0 {
         return Err(Error::Engine {
             engine: r.engine,
@@ -345,6 +341,7 @@ fn make_engine(spec: &ArmSpec, a: &ReplayArgs) -> Result<(Box<dyn Engine>, f64)>
 /// a reference replay of every plan; everything written to `out`.
 pub fn paper_suite(spec: &ArmSpec, out: &Path) -> Result<()> {
     let chain = spec.chain::<2>()?;
+    crate::report::load_font()?;
     let opts = Options::default();
     println!(
         "toparm paper suite: the 2-link arm of section 4 (|u1| <= {} N m, |u2| <= {} N m)",
@@ -370,6 +367,12 @@ pub fn paper_suite(spec: &ArmSpec, out: &Path) -> Result<()> {
                 psi_b: e.psi_b,
             };
             let x = pmp::solve_structure(&chain, &goal, &s, &opts)?;
+            if !x.certificate.optimal {
+                return Err(Error::NotCertified(format!(
+                    "paper type {} ({s}): {:?}",
+                    e.kind, x.certificate
+                )));
+            }
             let (_, sw, t) = pmp::anchor(&s).expect("paper structures have anchors");
             let b = switching::solve(&chain, &goal, &s, &sw, t, switching::DEFAULT_DT)?;
             let sched = x.schedule(&chain)?;
@@ -413,10 +416,6 @@ pub fn paper_suite(spec: &ArmSpec, out: &Path) -> Result<()> {
             ));
             let name = paper_type(&s).unwrap_or_default();
             let sched_path = out.join(format!("type{}.csv", name.replace('\'', "_twin")));
-            std::fs::create_dir_all(out).map_err(|source| Error::Io {
-                path: out.to_path_buf(),
-                source,
-            })?;
             sched.write_csv(&sched_path)?;
             println!(
                 "{:<6} {:<20} {:>7.4} {:>13.9} {:>8} {:>13.9} {:>10.1e} {:>9.1e}  {:?} | {:?}",

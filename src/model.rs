@@ -169,7 +169,14 @@ impl ArmSpec {
             }
             if let Some(t) = &l.tip_load {
                 pos("tip_load.mass_kg", t.mass_kg)?;
-                pos("tip_load.inertia_kgm2", t.inertia_kgm2)?;
+                if !(t.inertia_kgm2.is_finite() && t.inertia_kgm2 >= 0.0) {
+                    return Err(Error::invalid(
+                        ctx,
+                        f("tip_load.inertia_kgm2"),
+                        t.inertia_kgm2,
+                        "must be finite and >= 0 (0: a point mass)",
+                    ));
+                }
             }
         }
         Ok(())
@@ -226,8 +233,6 @@ pub struct Chain<const N: usize> {
     pub umax: [f64; N],
     /// Link lengths (m).
     pub length: [f64; N],
-    /// Joint position limits (rad), where the model has them.
-    pub position_limits: [Option<[f64; 2]>; N],
 }
 
 impl<const N: usize> Chain<N> {
@@ -252,7 +257,6 @@ impl<const N: usize> Chain<N> {
             friction: std::array::from_fn(|i| spec.links[i].viscous_friction_nms),
             umax: std::array::from_fn(|i| spec.links[i].torque_limit_nm),
             length,
-            position_limits: std::array::from_fn(|i| spec.links[i].position_limits_rad),
         }
     }
 
@@ -401,14 +405,7 @@ impl<const N: usize> Chain<N> {
         let (s, c, w) = trig;
         let (ma, rhs) = self.absolute_system_with(&trig, qd, u);
         // Ma^-1 once, then products (N solves instead of 2 N + 1).
-        let mut inv = [[0.0; N]; N];
-        for j in 0..N {
-            let e: [f64; N] = std::array::from_fn(|i| if i == j { 1.0 } else { 0.0 });
-            let col = solve_spd(ma, e);
-            for i in 0..N {
-                inv[i][j] = col[i];
-            }
-        }
+        let inv = inverse_spd(ma);
         let mul = |v: &[f64; N]| -> [f64; N] {
             std::array::from_fn(|i| (0..N).map(|j| inv[i][j] * v[j]).sum())
         };
@@ -480,17 +477,21 @@ impl<const N: usize> Chain<N> {
 
     /// The inverse of the joint-space mass matrix, M^-1(q) (1 / (kg m^2)).
     pub fn mass_matrix_inverse(&self, q: &[f64; N]) -> [[f64; N]; N] {
-        let m = self.mass_matrix(q);
-        let mut inv = [[0.0; N]; N];
-        for j in 0..N {
-            let e: [f64; N] = std::array::from_fn(|i| if i == j { 1.0 } else { 0.0 });
-            let col = solve_spd(m, e);
-            for i in 0..N {
-                inv[i][j] = col[i];
-            }
-        }
-        inv
+        inverse_spd(self.mass_matrix(q))
     }
+}
+
+/// The inverse of a symmetric positive definite matrix, column by column.
+fn inverse_spd<const N: usize>(a: [[f64; N]; N]) -> [[f64; N]; N] {
+    let mut inv = [[0.0; N]; N];
+    for j in 0..N {
+        let e: [f64; N] = std::array::from_fn(|i| if i == j { 1.0 } else { 0.0 });
+        let col = solve_spd(a, e);
+        for i in 0..N {
+            inv[i][j] = col[i];
+        }
+    }
+    inv
 }
 
 /// Solves `a x = b` for a symmetric positive definite `a` (Gaussian elimination, no pivoting).

@@ -90,6 +90,17 @@ pub fn rk6<const D: usize>(
     )
 }
 
+/// max |v_i|, or infinity if any entry is not finite (so NaN never reads as converged).
+pub fn max_abs(v: &[f64]) -> f64 {
+    v.iter().fold(0.0, |m: f64, x| {
+        if x.is_finite() {
+            m.max(x.abs())
+        } else {
+            f64::INFINITY
+        }
+    })
+}
+
 /// Number of equal steps no longer than `dt` that cover `len` (at least one).
 #[inline]
 pub fn steps_for(len: f64, dt: f64) -> usize {

@@ -95,12 +95,26 @@ pub fn map_csv(m: &OptimumMap) -> String {
 
 /// Draws T(phi_b) per type with the global optimum and the boundaries (PNG).
 pub fn map_png(m: &OptimumMap, chain: &Chain<2>, path: &Path) -> Result<()> {
-    use plotters::prelude::*;
     load_font()?;
-    let tmp = path.with_extension(format!("tmp{}.png", std::process::id()));
+    // The encoder picks the format from the extension: keep .png on the temporary file.
+    let stem = path
+        .file_stem()
+        .map_or_else(|| "plot".into(), |n| n.to_string_lossy().into_owned());
+    let tmp = path.with_file_name(format!(".{stem}.tmp{}.png", std::process::id()));
+    match draw_map(m, chain, path, &tmp) {
+        Ok(()) => crate::output::commit_temp(&tmp, path),
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(e)
+        }
+    }
+}
+
+fn draw_map(m: &OptimumMap, chain: &Chain<2>, path: &Path, tmp: &Path) -> Result<()> {
+    use plotters::prelude::*;
     let err = |e: String| Error::Other(format!("{}: plotting failed: {e}", path.display()));
     {
-        let root = BitMapBackend::new(&tmp, (1400, 850)).into_drawing_area();
+        let root = BitMapBackend::new(tmp, (1400, 850)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
         let tmax = m
             .solutions
@@ -180,12 +194,12 @@ pub fn map_png(m: &OptimumMap, chain: &Chain<2>, path: &Path) -> Result<()> {
                     PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3))
                 });
         }
-        // Rigid-arm motion (psi = 0 held, u2 = M12/M11 u1): a feasible upper bound.
-        let m0 = chain.mass_matrix(&[0.0, 0.0]);
+        // Rigid-arm motion (psi = 0 held, u2 = M21/M11 u1): a feasible upper bound for
+        // psi_b = 0 where the model allows it.
         let rigid: Vec<(f64, f64)> = m
             .grid
             .iter()
-            .map(|&p| (p, 2.0 * (p * m0[0][0] / chain.umax[0]).sqrt()))
+            .filter_map(|&p| crate::plan::rigid::time(chain, p).map(|t| (p, t)))
             .filter(|p| p.1 <= tmax)
             .collect();
         ch.draw_series(LineSeries::new(rigid, BLACK.mix(0.5).stroke_width(1)))
@@ -214,13 +228,11 @@ pub fn map_png(m: &OptimumMap, chain: &Chain<2>, path: &Path) -> Result<()> {
             .map_err(|e| err(e.to_string()))?;
         root.present().map_err(|e| err(e.to_string()))?;
     }
-    std::fs::rename(&tmp, path).map_err(|source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    })
+    Ok(())
 }
 
-fn load_font() -> Result<()> {
+/// Registers the plot font (Debian's DejaVu Sans); an error says which package to install.
+pub fn load_font() -> Result<()> {
     use std::sync::OnceLock;
     static DONE: OnceLock<std::result::Result<(), String>> = OnceLock::new();
     DONE.get_or_init(|| {

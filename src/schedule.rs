@@ -200,9 +200,21 @@ impl Schedule {
             )));
         }
         let mut arcs = Vec::new();
+        let mut lines = Vec::new();
         for (k, rec) in rdr.records().enumerate() {
-            let line = k + 2;
-            let rec = rec.map_err(|e| Error::Schedule(format!("line {line}: {e}")))?;
+            let rec = rec.map_err(|e| Error::Schedule(format!("line {}: {e}", k + 2)))?;
+            // The file's own line number (the reader skips blank lines): count the newlines
+            // before the record, and any blank lines its position still points at.
+            let line = rec.position().map_or(k + 2, |p| {
+                let at = (p.byte() as usize).min(text.len());
+                let skipped = text[at..]
+                    .bytes()
+                    .take_while(|&b| b == b'\n' || b == b'\r')
+                    .filter(|&b| b == b'\n')
+                    .count();
+                1 + text[..at].bytes().filter(|&b| b == b'\n').count() + skipped
+            });
+            lines.push(line);
             let mut vals = Vec::with_capacity(n + 2);
             for (col, field) in rec.iter().enumerate() {
                 let v: f64 = field.parse().map_err(|_| {
@@ -223,7 +235,11 @@ impl Schedule {
             Error::Schedule(m) => Error::Schedule(match m.strip_prefix("arc ") {
                 Some(rest) => {
                     let (idx, tail) = rest.split_once(':').unwrap_or((rest, ""));
-                    let line = idx.parse::<usize>().map_or(0, |i| i + 2);
+                    let line = idx
+                        .parse::<usize>()
+                        .ok()
+                        .and_then(|i| lines.get(i).copied())
+                        .unwrap_or(0);
                     format!("line {line}:{tail}")
                 }
                 None => m,
@@ -283,6 +299,10 @@ mod tests {
         let gap = "start_s,end_s,u1_Nm,u2_Nm\n0,0.5,25,9\n0.6,1,25,9\n";
         let e = Schedule::parse_csv(gap, &lim).unwrap_err().to_string();
         assert!(e.contains("line 3") && e.contains("gap"), "{e}");
+        // Blank lines do not shift the reported line.
+        let blank = "start_s,end_s,u1_Nm,u2_Nm\n\n0,0.5,25,9\n\n0.6,1,25,9\n";
+        let e = Schedule::parse_csv(blank, &lim).unwrap_err().to_string();
+        assert!(e.contains("line 5") && e.contains("gap"), "{e}");
         let nan = "start_s,end_s,u1_Nm,u2_Nm\n0,0.5,NaN,9\n";
         let e = Schedule::parse_csv(nan, &lim).unwrap_err().to_string();
         assert!(e.contains("line 2") && e.contains("not finite"), "{e}");

@@ -161,3 +161,55 @@ fn bad_input_gives_a_clear_error_and_nonzero_exit() {
     assert!(!out_json.exists());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn replay_through_an_obstacle_fails_in_both_engines() {
+    let dir = std::env::temp_dir().join(format!("toparm-obst-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let sched = dir.join("t3.csv");
+    let (rc, _, err) = toparm(&[
+        "solve",
+        "--phi-b",
+        "0.76",
+        "--psi-b=-2pi",
+        "--schedule-out",
+        sched.to_str().unwrap(),
+    ]);
+    assert_eq!(rc, 0, "{err}");
+    let root = env!("CARGO_MANIFEST_DIR");
+    for engine in ["mujoco", "rapier"] {
+        let blocking = format!("{root}/scenarios/type3_blocking_disc.toml");
+        let (rc, out, err) = toparm(&[
+            "replay",
+            sched.to_str().unwrap(),
+            "--engine",
+            engine,
+            "--scenario",
+            &blocking,
+            "--json",
+        ]);
+        assert_ne!(rc, 0, "{engine}: a penetrating replay must fail");
+        assert!(err.contains("penetrated"), "{err}");
+        let v: Value = serde_json::from_str(&out).unwrap();
+        // Link 1 passes through the disc's centre: depth = disc radius + capsule radius =
+        // 0.06 m; measured -0.05998 (MuJoCo), -0.059995 (Rapier, sampled every 1e-4 s).
+        let c = v["min_clearance"].as_f64().unwrap();
+        assert!((c + 0.06).abs() < 1e-3, "{engine}: min clearance {c}");
+        let clear = format!("{root}/scenarios/type3_clear_disc.toml");
+        let (rc, out, err) = toparm(&[
+            "replay",
+            sched.to_str().unwrap(),
+            "--engine",
+            engine,
+            "--scenario",
+            &clear,
+            "--json",
+        ]);
+        assert_eq!(rc, 0, "{engine}: {err}");
+        let v: Value = serde_json::from_str(&out).unwrap();
+        // The disc's edge is 0.8 m from the base; the arm reaches 0.65 m + 0.03 m.
+        let c = v["min_clearance"].as_f64().unwrap();
+        assert!((c - 0.77).abs() < 1e-6, "{engine}: min clearance {c}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

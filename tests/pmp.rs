@@ -465,23 +465,11 @@ fn type_1_degenerates_into_the_rigid_singular_motion_as_phi_b_goes_to_zero() {
     for phi in [0.2, 0.1, 0.05] {
         let e = pmp::solve_structure(&ch, &Goal::new(phi, 0.0).unwrap(), &s, &opts).unwrap();
         assert!(e.certificate.optimal);
-        let t_rigid = 2.0 * (phi * m0[0][0] / 25.0).sqrt();
-        let sched = toparm::schedule::Schedule::new(
-            vec![
-                toparm::schedule::Arc {
-                    start: 0.0,
-                    end: t_rigid / 2.0,
-                    u: vec![25.0, 25.0 * r],
-                },
-                toparm::schedule::Arc {
-                    start: t_rigid / 2.0,
-                    end: t_rigid,
-                    u: vec![-25.0, -25.0 * r],
-                },
-            ],
-            &[25.0, 9.0],
-        )
-        .unwrap();
+        let t_rigid = toparm::plan::rigid::time(&ch, phi).unwrap();
+        // u1 saturates first: a = 25 / M11 (u2 = 25 M21/M11 = 6.39 N m < 9).
+        assert!((t_rigid - 2.0 * (phi * m0[0][0] / 25.0).sqrt()).abs() < 1e-15);
+        let sched = toparm::plan::rigid::schedule(&ch, phi).unwrap().unwrap();
+        assert!((sched.arcs()[0].u[1] - 25.0 * r).abs() < 1e-12);
         let rep = sim::replay(
             &mut Reference::new(ch.clone()),
             &sched,

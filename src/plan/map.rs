@@ -139,20 +139,12 @@ fn march(
 pub fn run(chain: &Chain<2>, opts: &Options, tick: &(dyn Fn() + Sync)) -> Result<OptimumMap> {
     let grid = grid();
     let fams = families();
-    let anchors: Vec<Option<Extremal>> = fams
+    // Each family: its anchor, continued to the nearest grid point (once), then marched
+    // both ways along the grid in parallel.
+    let firsts: Vec<Option<(usize, Extremal)>> = fams
         .par_iter()
-        .map(|f| pmp::solve_anchor(chain, &f.structure, opts).ok())
-        .collect();
-    // Each family: continue from its anchor to the nearest grid point, then both ways.
-    let tasks: Vec<(usize, bool)> = (0..fams.len())
-        .flat_map(|f| [(f, true), (f, false)])
-        .collect();
-    let results: Vec<(usize, Vec<(usize, Extremal)>)> = tasks
-        .par_iter()
-        .map(|&(f, up)| {
-            let Some(a) = &anchors[f] else {
-                return (f, Vec::new());
-            };
+        .map(|f| {
+            let a = pmp::solve_anchor(chain, &f.structure, opts).ok()?;
             let near = grid
                 .iter()
                 .enumerate()
@@ -161,35 +153,32 @@ pub fn run(chain: &Chain<2>, opts: &Options, tick: &(dyn Fn() + Sync)) -> Result
                         .abs()
                         .total_cmp(&(y.1 - a.goal.phi_b).abs())
                 })
-                .map(|p| p.0)
-                .unwrap_or(0);
-            let near = if fams[f].psi_b == 0.0 && near == 0 {
-                1
-            } else {
-                near
-            };
-            let Ok(goal) = Goal::new(grid[near], fams[f].psi_b) else {
-                return (f, Vec::new());
-            };
-            let Some(first) = pmp::continuation(chain, a, &goal, opts)
+                .map_or(0, |p| p.0);
+            // phi_b = 0 with psi_b = 0 is the start itself.
+            let near = if f.psi_b == 0.0 && near == 0 { 1 } else { near };
+            let goal = Goal::new(grid[near], f.psi_b).ok()?;
+            let first = pmp::continuation(chain, &a, &goal, opts)
                 .ok()
-                .filter(|e| e.certificate.optimal)
-            else {
+                .filter(|e| e.certificate.optimal)?;
+            Some((near, first))
+        })
+        .collect();
+    let tasks: Vec<(usize, bool)> = (0..fams.len())
+        .flat_map(|f| [(f, true), (f, false)])
+        .collect();
+    let results: Vec<(usize, Vec<(usize, Extremal)>)> = tasks
+        .par_iter()
+        .map(|&(f, up)| {
+            let Some((near, first)) = &firsts[f] else {
                 return (f, Vec::new());
             };
+            let near = *near;
             let mut v = Vec::new();
             if up {
                 v.push((near, first.clone()));
-                v.extend(march(
-                    chain,
-                    &first,
-                    near + 1..grid.len(),
-                    &grid,
-                    opts,
-                    tick,
-                ));
+                v.extend(march(chain, first, near + 1..grid.len(), &grid, opts, tick));
             } else {
-                v.extend(march(chain, &first, (0..near).rev(), &grid, opts, tick));
+                v.extend(march(chain, first, (0..near).rev(), &grid, opts, tick));
             }
             (f, v)
         })
@@ -221,7 +210,7 @@ pub fn run(chain: &Chain<2>, opts: &Options, tick: &(dyn Fn() + Sync)) -> Result
     for (scope, fs) in &scopes {
         for i in 0..map.grid.len() - 1 {
             if let (Some(a), Some(b)) = (map.best_in(i, fs), map.best_in(i + 1, fs)) {
-                if a != b && !map.twins(a, b) && !map.tied(i, a, b) && !map.tied(i + 1, a, b) {
+                if a != b && !map.tied(i, a, b) && !map.tied(i + 1, a, b) {
                     jobs.push((scope.clone(), i, a, b));
                 }
             }
@@ -252,19 +241,13 @@ impl OptimumMap {
         self.best_in(i, &(0..self.families.len()).collect::<Vec<_>>())
     }
 
-    /// Equal T within 1e-9 s at grid point i (e.g. psi_b = -2 pi and +2 pi at phi_b = 0,
-    /// mirror images of each other): a change of the best there is no boundary.
+    /// Equal T within 1e-9 s at grid point i (mirror twins without friction or gravity;
+    /// psi_b = -2 pi and +2 pi at phi_b = 0): a change of the best there is no boundary.
     fn tied(&self, i: usize, a: usize, b: usize) -> bool {
         match (&self.solutions[a][i], &self.solutions[b][i]) {
             (Some(x), Some(y)) => (x.t_final - y.t_final).abs() < 1e-9,
             _ => false,
         }
-    }
-
-    /// Mirror twins have equal T; a change between them is no boundary.
-    fn twins(&self, a: usize, b: usize) -> bool {
-        let (fa, fb) = (&self.families[a], &self.families[b]);
-        fa.psi_b == fb.psi_b && fa.structure.mirror() == fb.structure
     }
 
     fn bisect(

@@ -4,6 +4,7 @@
 
 pub mod map;
 pub mod pmp;
+pub mod rigid;
 pub mod structure;
 pub mod switching;
 

@@ -1,10 +1,10 @@
 //! Indirect method: the minimum principle for the 2-link arm, solved by shooting.
 //!
 //! State x = [phi, phi', psi, psi'], costate p, H = 1 + p . f(x, u). Costates follow
-//! p' = -(df/dx)^T p with df/dx exact (forward-mode AD of the model). Switching
+//! p' = -(df/dx)^T p with df/dx exact (the model's closed form). Switching
 //! functions h = M^-1 [p2, p4] (= dH/du); u_i = -u_i,max sign(h_i). The controls follow
 //! a given arc structure and switch where h_i crosses zero (located to ~1e-14 s inside
-//! a fixed RK4 grid). Unknowns: p(0) and T; conditions: x(T) = goal and H(0) = 0.
+//! a fixed RK6 grid). Unknowns: p(0) and T; conditions: x(T) = goal and H(0) = 0.
 
 use super::structure::{candidates, paper_structures, Goal, Structure};
 use crate::error::{Error, Result};
@@ -17,7 +17,7 @@ use serde::Serialize;
 /// Solver settings.
 #[derive(Clone, Debug)]
 pub struct Options {
-    /// Nominal RK4 step of the shooting grid (s).
+    /// Nominal RK6 step of the fine shooting grid (s).
     pub dt: f64,
     /// Newton stops when max |residual| is below this (rad, rad/s, and H).
     pub tol: f64,
@@ -70,7 +70,7 @@ pub struct Certificate {
     pub optimal: bool,
 }
 
-/// Certificate thresholds. H drifts with the RK4 error of the joint state-costate
+/// Certificate thresholds. H drifts with the RK6 error of the joint state-costate
 /// system: measured max |H| <= 2.2e-11 with RK6 at dt = 5e-3 on the paper's examples.
 pub const HAMILTONIAN_TOL: f64 = 1e-8;
 /// Switches are located to ~1e-14 s; measured relative residuals <= 8.7e-15.
@@ -353,7 +353,7 @@ fn residual(
 }
 
 fn norm_inf(r: &[f64]) -> f64 {
-    r.iter().fold(0.0, |m, v| m.max(v.abs()))
+    crate::ode::max_abs(r)
 }
 
 type Jac = SMatrix<f64, 5, 5>;
@@ -375,7 +375,8 @@ fn fd_jacobian(chain: &Chain<2>, goal: &Goal, s: &Structure, z: &[f64; 5], n: us
 }
 
 /// Newton on grid `n` with Broyden updates of a (possibly inherited) Jacobian; a fresh
-/// finite-difference Jacobian and a line search when a step does not halve the residual.
+/// finite-difference Jacobian (on grid `n_jac`) and a line search when a step does not
+/// reduce the residual by 10%.
 #[allow(clippy::too_many_arguments)]
 fn newton(
     chain: &Chain<2>,
@@ -500,7 +501,7 @@ pub fn shoot(
 }
 
 /// As [`shoot`], with the shooting Jacobian of a neighbouring solution to start from.
-/// Newton runs first on a grid 4x coarser (to 1e-9), then on the fine grid.
+/// Newton runs first on a grid 4x coarser (to 1e-6), then on the fine grid.
 pub fn shoot_warm(
     chain: &Chain<2>,
     goal: &Goal,
@@ -519,8 +520,8 @@ pub fn shoot_warm(
     let jac = jac.map(|j| Jac::from_fn(|r, c| j[r][c]));
     let mut iterations = 0;
     // Newton runs on a grid 4x coarser until the residual is ~1e-6 (the coarse root is
-    // ~1e-8 from the fine one), then on the fine grid. Jacobians (finite differences)
-    // are always taken on the coarse grid: 4x cheaper and accurate to ~1e-7.
+    // ~1e-8 from the fine one), then chord iterations on the fine grid. Jacobians
+    // (finite differences) are taken on coarser grids (see below).
     let coarse = coarse_steps(t_final, opts);
     let (z, _, _, _) = newton(
         chain,
@@ -595,13 +596,17 @@ pub fn certify(chain: &Chain<2>, e: &Extremal) -> Certificate {
 /// The certificate from a recorded propagation of `e`.
 fn certify_propagation(chain: &Chain<2>, e: &Extremal, prop: &Propagation) -> Certificate {
     let g = e.goal.state();
-    let terminal_error = (0..4).map(|i| (prop.y[i] - g[i]).abs()).fold(0.0, f64::max);
-    let hmax = prop
-        .samples
-        .iter()
-        .map(|s| s.hamiltonian.abs())
-        .fold(0.0, f64::max);
-    let switch_residual_max = prop.switch_h.iter().copied().fold(0.0, f64::max);
+    // NaN-aware maxima: a non-finite value anywhere reads as infinity and fails.
+    let terminal_error =
+        crate::ode::max_abs(&std::array::from_fn::<f64, 4, _>(|i| prop.y[i] - g[i]));
+    let hmax = crate::ode::max_abs(
+        &prop
+            .samples
+            .iter()
+            .map(|s| s.hamiltonian)
+            .collect::<Vec<_>>(),
+    );
+    let switch_residual_max = crate::ode::max_abs(&prop.switch_h);
     let mut sign_violations = 0;
     let mut near_singular = 0;
     for i in 0..2 {
@@ -853,9 +858,19 @@ pub fn solve_all(
     goal: &Goal,
     opts: &Options,
 ) -> (Vec<Extremal>, Vec<(Structure, Error)>) {
+    solve_these(chain, goal, &candidates(goal.psi_b), opts)
+}
+
+/// As [`solve_all`], for the given structures.
+pub fn solve_these(
+    chain: &Chain<2>,
+    goal: &Goal,
+    structures: &[Structure],
+    opts: &Options,
+) -> (Vec<Extremal>, Vec<(Structure, Error)>) {
     let mut ok = Vec::new();
     let mut bad = Vec::new();
-    for (s, r) in solve_candidates(chain, goal, &candidates(goal.psi_b), opts) {
+    for (s, r) in solve_candidates(chain, goal, structures, opts) {
         match r {
             Ok(e) if e.certificate.optimal => ok.push(e),
             Ok(e) => bad.push((

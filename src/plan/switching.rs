@@ -14,8 +14,8 @@ use crate::model::Chain;
 use crate::ode::rk4;
 use nalgebra::{DMatrix, DVector, Matrix4};
 
-/// Default RK4 step (s): the state error at T is ~1e-12 (RK4 with steps cut at the
-/// switches: 2.3e-10 at 1e-3, falling 16x per halving).
+/// Default RK4 step (s): the state error at T is ~1e-11 (RK4 with steps cut at the
+/// switches: 2.3e-10 at 1e-3, falling 16x per halving, so ~1.4e-11 here).
 pub const DEFAULT_DT: f64 = 5e-4;
 
 /// A solution of the switching-time problem.
@@ -171,7 +171,7 @@ pub fn solve(
     let mut iterations = 0;
     // Stop at 1e-12 on x(T) and the normalised determinant (Newton converges
     // quadratically here; the last step typically lands below 1e-13).
-    while r.iter().fold(0.0f64, |a, v| a.max(v.abs())) > 1e-12 {
+    while crate::ode::max_abs(&r) > 1e-12 {
         iterations += 1;
         if iterations > 30 {
             return Err(bad(&format!("no convergence, residual {:?}", r)));
@@ -192,7 +192,7 @@ pub fn solve(
             .lu()
             .solve(&(-DVector::from_vec(r.clone())))
             .ok_or_else(|| bad("singular Jacobian"))?;
-        let r0 = r.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let r0 = crate::ode::max_abs(&r);
         let mut alpha = 1.0;
         loop {
             let zt: Vec<f64> = z
@@ -201,7 +201,7 @@ pub fn solve(
                 .map(|(a, b)| a + alpha * b)
                 .collect();
             if let Some(rt) = p.equations(&zt) {
-                if rt.iter().fold(0.0f64, |a, v| a.max(v.abs())) < r0 {
+                if crate::ode::max_abs(&rt) < r0 {
                     z = zt;
                     r = rt;
                     break;
@@ -214,11 +214,8 @@ pub fn solve(
         }
     }
     let (sw, t) = p.split(&z);
-    let terminal_error = p
-        .g(&z)
-        .expect("converged point is valid")
-        .iter()
-        .fold(0.0f64, |a, v| a.max(v.abs()));
+    let terminal_error = p.g(&z).expect("converged point is valid").to_vec();
+    let terminal_error = crate::ode::max_abs(&terminal_error);
     Ok(SwitchingSolution {
         t_final: t,
         switches: sw,
