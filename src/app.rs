@@ -232,19 +232,46 @@ pub struct ReplayArgs {
     /// MJCF of the arm for MuJoCo.
     #[arg(long)]
     pub mjcf: Option<PathBuf>,
+    /// Goal joint angles `PHI,PSI` (rad, multiples of pi accepted) to check the final
+    /// state against (at rest).
+    #[arg(long, allow_hyphen_values = true)]
+    pub goal: Option<String>,
     #[arg(long)]
     pub json: bool,
+}
+
+/// Parses `PHI,PSI` (rad).
+fn parse_goal(s: &str) -> Result<[f64; 2]> {
+    let bad = |why: String| Error::invalid("replay", "--goal", s, why);
+    let parts: Vec<&str> = s.split(',').collect();
+    if parts.len() != 2 {
+        return Err(bad("expected PHI,PSI, e.g. 0.76,-2pi".into()));
+    }
+    let phi = crate::plan::structure::parse_angle(parts[0]).map_err(bad)?;
+    let psi = crate::plan::structure::parse_angle(parts[1]).map_err(bad)?;
+    Ok([phi, psi])
 }
 
 /// `toparm replay`.
 pub fn replay(spec: &ArmSpec, a: &ReplayArgs) -> Result<()> {
     let sched = Schedule::read_csv(&a.schedule, &spec.torque_limits())?;
+    let goal = a.goal.as_deref().map(parse_goal).transpose()?;
     let (mut engine, dt) = make_engine(spec, a)?;
     let x0 = State::rest(&vec![0.0; spec.dof()]);
     let r = sim::replay(engine.as_mut(), &sched, &x0, dt)?;
     let fs = r.final_state.interleaved();
+    // What the plan predicts: the reference RK4 of the model at dt = 1e-4, steps cut at
+    // every switch (exact to ~1e-13 for these schedules).
+    let predicted =
+        sim::replay(&mut Reference::new(spec.chain::<2>()?), &sched, &x0, 1e-4)?.final_state;
+    let err_ref = r.final_state.max_abs_diff(&predicted);
+    let err_goal = goal.map(|g| r.final_state.max_abs_diff(&State::rest(&g)));
     if a.json {
         let v = json!({
+            "predicted_final_state": predicted.interleaved(),
+            "error_vs_predicted": err_ref,
+            "goal": goal,
+            "error_vs_goal": err_goal,
             "engine": r.engine,
             "dt": dt,
             "final_state": fs,
@@ -262,6 +289,10 @@ pub fn replay(spec: &ArmSpec, a: &ReplayArgs) -> Result<()> {
             r.engine, r.steps, r.wall_s
         );
         println!("final state [phi, phi', psi, psi'] = {fs:?}");
+        println!("max |x(T) - predicted (reference RK4, dt 1e-4)| = {err_ref:.3e}");
+        if let Some(e) = err_goal {
+            println!("max |x(T) - goal| = {e:.3e}");
+        }
         println!(
             "max |u| applied = {:?} N m, torque violations: {}",
             r.max_abs_torque, r.torque_violations

@@ -78,6 +78,8 @@ fn solve_writes_a_schedule_that_replays_to_the_goal() {
         "reference",
         "--dt",
         "1e-4",
+        "--goal",
+        "pi,-2pi",
         "--json",
     ]);
     assert_eq!(rc, 0, "{err}");
@@ -98,6 +100,25 @@ fn solve_writes_a_schedule_that_replays_to_the_goal() {
     assert!(err < 1e-9, "final state {x:?}");
     assert_eq!(v["torque_violations"], 0);
     assert!(v["min_clearance"].is_null());
+    assert!((v["error_vs_goal"].as_f64().unwrap() - err).abs() < 1e-15);
+    assert!(
+        v["error_vs_predicted"].as_f64().unwrap() < 1e-15,
+        "same integrator, same dt"
+    );
+    // MuJoCo RK4 at its default dt 1e-3 against the prediction: measured 1.1e-9 (type 4).
+    let (rc, out, err) = toparm(&[
+        "replay",
+        path.to_str().unwrap(),
+        "--engine",
+        "mujoco",
+        "--goal",
+        "pi,-2pi",
+        "--json",
+    ]);
+    assert_eq!(rc, 0, "{err}");
+    let v: Value = serde_json::from_str(&out).unwrap();
+    assert!(v["error_vs_predicted"].as_f64().unwrap() < 1e-8, "{v}");
+    assert!(v["error_vs_goal"].as_f64().unwrap() < 1e-8, "{v}");
     std::fs::remove_dir_all(&dir).ok();
 }
 
