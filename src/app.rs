@@ -19,7 +19,7 @@ fn describe(e: &Extremal) -> String {
         .map(|t| format!("type {t}, "))
         .unwrap_or_default();
     format!(
-        "{ty}{}  T = {:.10} s\n  switches u1: {:?}\n  switches u2: {:?}\n  terminal error {:.2e}, max |H| {:.2e}, switch residual {:.2e}, sign violations {}, {}",
+        "{ty}{}  T = {:.10} s\n  switches u1: {:?}\n  switches u2: {:?}\n  terminal error {:.2e}, max |H| {:.2e}, switch residual {:.2e}, sign violations {}, joint-limit violations {}, {}",
         e.structure,
         e.t_final,
         e.switches[0],
@@ -28,6 +28,7 @@ fn describe(e: &Extremal) -> String {
         c.hamiltonian_max_abs,
         c.switch_residual_max,
         c.sign_violations,
+        c.joint_limit_violations,
         if c.optimal { "certified extremal" } else { "NOT certified" }
     )
 }

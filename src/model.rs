@@ -233,6 +233,8 @@ pub struct Chain<const N: usize> {
     pub umax: [f64; N],
     /// Link lengths (m).
     pub length: [f64; N],
+    /// Joint position limits [min, max] (rad); infinite where the model has none.
+    pub position_limits: [[f64; 2]; N],
 }
 
 impl<const N: usize> Chain<N> {
@@ -257,6 +259,11 @@ impl<const N: usize> Chain<N> {
             friction: std::array::from_fn(|i| spec.links[i].viscous_friction_nms),
             umax: std::array::from_fn(|i| spec.links[i].torque_limit_nm),
             length,
+            position_limits: std::array::from_fn(|i| {
+                spec.links[i]
+                    .position_limits_rad
+                    .unwrap_or([f64::NEG_INFINITY, f64::INFINITY])
+            }),
         }
     }
 

@@ -28,6 +28,7 @@ pub fn extremal_json(e: &Extremal) -> Value {
             "sign_violations": c.sign_violations,
             "near_singular_samples": c.near_singular_samples,
             "consistent": c.consistent,
+            "joint_limit_violations": c.joint_limit_violations,
             "optimal": c.optimal,
         },
         "p0": e.p0,

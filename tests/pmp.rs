@@ -512,3 +512,28 @@ fn type_1_degenerates_into_the_rigid_singular_motion_as_phi_b_goes_to_zero() {
         assert!((3.5..4.5).contains(&(w[0] / w[1])), "ratios {ratios:?}");
     }
 }
+
+#[test]
+fn a_plan_through_a_joint_limit_is_not_certified() {
+    // psi limited to [-6, 6] rad: type 3 must turn joint 2 to -2 pi = -6.283 rad.
+    let text = include_str!("../models/geering_arm.toml").replace(
+        "position_limits_rad = [-7.0, 7.0]",
+        "position_limits_rad = [-6.0, 6.0]",
+    );
+    let ch = ArmSpec::from_toml(&text, Path::new("limited.toml"))
+        .unwrap()
+        .chain::<2>()
+        .unwrap();
+    let s = paper_structures()[2].1.clone();
+    let e = pmp::solve_anchor(&ch, &s, &pmp::Options::default()).unwrap();
+    assert!(
+        e.certificate.consistent && e.certificate.joint_limit_violations > 0,
+        "{:?}",
+        e.certificate
+    );
+    assert!(!e.certificate.optimal);
+    // With the shipped limits ([-7, 7]) the same plan is certified.
+    let e = pmp::solve_anchor(&chain(), &s, &pmp::Options::default()).unwrap();
+    assert_eq!(e.certificate.joint_limit_violations, 0);
+    assert!(e.certificate.optimal);
+}

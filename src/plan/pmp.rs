@@ -64,9 +64,11 @@ pub struct Certificate {
     pub near_singular_samples: usize,
     /// Sign of h_i matches u_i on every arc, each switch at a zero of h_i.
     pub consistent: bool,
+    /// Samples where a joint is outside the model's position limits.
+    pub joint_limit_violations: usize,
     /// max |x(T) - goal| (rad, rad/s).
     pub terminal_error: f64,
-    /// All checks pass: an extremal of the minimum principle.
+    /// All checks pass: a feasible extremal of the minimum principle.
     pub optimal: bool,
 }
 
@@ -573,6 +575,7 @@ pub fn shoot_warm(
             switch_residual_max: f64::NAN,
             sign_violations: 0,
             near_singular_samples: 0,
+            joint_limit_violations: 0,
             consistent: false,
             terminal_error: norm_inf(&r[..4]),
             optimal: false,
@@ -634,6 +637,14 @@ fn certify_propagation(chain: &Chain<2>, e: &Extremal, prop: &Propagation) -> Ce
             }
         }
     }
+    let lim = &chain.position_limits;
+    let joint_limit_violations = prop
+        .samples
+        .iter()
+        .filter(|s| {
+            !(lim[0][0]..=lim[0][1]).contains(&s.x[0]) || !(lim[1][0]..=lim[1][1]).contains(&s.x[2])
+        })
+        .count();
     let consistent = sign_violations == 0
         && near_singular == 0
         && switch_residual_max < SWITCH_TOL
@@ -644,8 +655,13 @@ fn certify_propagation(chain: &Chain<2>, e: &Extremal, prop: &Propagation) -> Ce
         sign_violations,
         near_singular_samples: near_singular,
         consistent,
+        joint_limit_violations,
         terminal_error,
-        optimal: consistent && hmax < HAMILTONIAN_TOL && terminal_error < TERMINAL_TOL,
+        // A plan through a joint limit is not a feasible motion, let alone optimal.
+        optimal: consistent
+            && joint_limit_violations == 0
+            && hmax < HAMILTONIAN_TOL
+            && terminal_error < TERMINAL_TOL,
     }
 }
 
