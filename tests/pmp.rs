@@ -413,8 +413,8 @@ fn the_optimum_map_finds_the_type_1_type_3_crossing_and_shows_where_bang_bang_en
         .collect();
     let cross = global
         .iter()
-        .find(|b| b.kind == "crossing")
-        .expect("a crossing boundary");
+        .find(|b| b.kind == "crossing" && (b.phi_b - 0.76).abs() < 0.05)
+        .expect("a crossing boundary near 0.76");
     // Paper: 0.76. Measured: 0.76098 (bracket < 1e-4).
     assert!(
         (cross.phi_b - 0.76).abs() < 5e-3 && cross.bracket <= 1e-4,
@@ -423,6 +423,43 @@ fn the_optimum_map_finds_the_type_1_type_3_crossing_and_shows_where_bang_bang_en
     assert_eq!(
         (cross.below_type.as_str(), cross.above_type.as_str()),
         ("1", "3")
+    );
+    // Among psi_b = 0 structures, type 2 overtakes type 1 at 0.95574 (paper: 0.98); direct
+    // solves bracket it: T1 < T2 at 0.9555, T2 < T1 at 0.9558.
+    let b12 = m
+        .boundaries
+        .iter()
+        .find(|b| b.scope == "psi_b=0")
+        .expect("a psi_b = 0 boundary");
+    assert!(
+        b12.kind == "crossing" && (0.9555..0.9558).contains(&b12.phi_b),
+        "{b12:?}"
+    );
+    assert_eq!(
+        (b12.below_type.as_str(), b12.above_type.as_str()),
+        ("1", "2")
+    );
+    // Type 3 -> type 4 (paper: 1.76): a structural transition. Type 3 is certified up to
+    // ~1.7601, type 4 from ~1.7637; type 3's two middle u1 arcs and type 4's two middle
+    // u2 arcs shrink like sqrt(|phi_b - phi*|), and their extrapolated ends meet:
+    // measured 1.762477 and 1.762489.
+    let b34 = m
+        .boundaries
+        .iter()
+        .find(|b| b.scope == "psi_b=-2pi")
+        .expect("a psi_b = -2 pi boundary");
+    assert!(
+        b34.kind == "transition" && (1.762..1.763).contains(&b34.phi_b),
+        "{b34:?}"
+    );
+    let (x, y) = (
+        b34.below_end_extrapolated.unwrap(),
+        b34.above_start_extrapolated.unwrap(),
+    );
+    assert!((x - y).abs() < 1e-4, "{b34:?}");
+    assert_eq!(
+        (b34.below_type.as_str(), b34.above_type.as_str()),
+        ("3", "4")
     );
     // The best is never slower than any certified candidate.
     for i in 0..m.grid.len() {

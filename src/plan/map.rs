@@ -79,10 +79,55 @@ pub struct Boundary {
     pub bracket: f64,
     /// "crossing": both structures are certified across the bracket and their T cross;
     /// "existence": the lower-T structure ends (no certified extremal past this point);
-    /// "gap": a structural transition: the lower structure's last certified point and
-    /// the upper one's first bound the bracket, each located by bisection; T is their
-    /// mean.
+    /// "gap": neither structure is certified inside the bracket, whose ends (the lower
+    /// structure's last certified point, the upper one's first) are each located by
+    /// bisection; T is the mean there.
+    /// "transition": a gap whose two structures both end by an arc shrinking to zero
+    /// (length ~ sqrt(|phi_b - phi*|)) at the same phi* within 1e-3 rad: `phi_b` is
+    /// the mean of the two extrapolated ends.
     pub kind: String,
+    /// For gaps: where the lower structure's shortest arc extrapolates to zero length.
+    pub below_end_extrapolated: Option<f64>,
+    /// For gaps: where the upper structure's shortest arc extrapolates to zero length.
+    pub above_start_extrapolated: Option<f64>,
+}
+
+/// Shortest arc of either control (s).
+fn shortest_arc(e: &Extremal) -> f64 {
+    e.switches
+        .iter()
+        .map(|sw| {
+            let mut t = vec![0.0];
+            t.extend(sw.iter().copied());
+            t.push(e.t_final);
+            t.windows(2)
+                .map(|w| w[1] - w[0])
+                .fold(f64::INFINITY, f64::min)
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The phi_b where the shortest arc's length^2, linear in phi_b near a merge of two
+/// switches, extrapolates to zero, from the solution nearest `end` and the one farthest
+/// from it among `known`.
+fn shortest_arc_root(known: &[Extremal], end: f64) -> Option<f64> {
+    let near = known.iter().min_by(|a, b| {
+        (a.goal.phi_b - end)
+            .abs()
+            .total_cmp(&(b.goal.phi_b - end).abs())
+    })?;
+    let far = known.iter().max_by(|a, b| {
+        (a.goal.phi_b - near.goal.phi_b)
+            .abs()
+            .total_cmp(&(b.goal.phi_b - near.goal.phi_b).abs())
+    })?;
+    let (x1, x2) = (near.goal.phi_b, far.goal.phi_b);
+    let (y1, y2) = (shortest_arc(near).powi(2), shortest_arc(far).powi(2));
+    if (x2 - x1).abs() < 1e-5 || y1 == y2 {
+        return None;
+    }
+    let root = x1 - y1 * (x2 - x1) / (y2 - y1);
+    root.is_finite().then_some(root)
 }
 
 /// Marches a solved extremal along the grid in one direction; stops where the family
@@ -293,6 +338,7 @@ impl OptimumMap {
         let ea = ka.first().cloned();
         let mut t_at = ea.as_ref().map_or(f64::NAN, |e| e.t_final);
         let mut kind = "crossing";
+        let (mut ext_below, mut ext_above, mut phi_at) = (None, None, None);
         while hi - lo > 1e-4 {
             let mid = 0.5 * (lo + hi);
             let (sa, sb) = (solve(&mut ka, mid), solve(&mut kb, mid));
@@ -328,14 +374,22 @@ impl OptimumMap {
                 if let (Some(x), Some(y)) = (at(&ka, a_lo), at(&kb, b_hi)) {
                     t_at = 0.5 * (x + y);
                 }
+                // Where a structure ends by two switches merging, its shortest arc shrinks
+                // like sqrt(|phi_b - phi*|): extrapolate that arc's length^2 linearly to
+                // zero from the two solutions nearest each end.
+                ext_below = shortest_arc_root(&ka, a_lo);
+                ext_above = shortest_arc_root(&kb, b_hi);
+                if let (Some(x), Some(y)) = (ext_below, ext_above) {
+                    if (x - y).abs() < 1e-3 && x > lo - 1e-3 && y < hi + 1e-3 {
+                        kind = "transition";
+                        phi_at = Some(0.5 * (x + y));
+                    }
+                }
                 break;
             }
-            // The kind is what the last (closest) midpoint shows.
-            kind = if ta.is_infinite() || tb.is_infinite() {
-                "existence"
-            } else {
-                "crossing"
-            };
+            if ta.is_infinite() || tb.is_infinite() {
+                kind = "existence";
+            }
             t_at = ta.min(tb);
             if ta <= tb {
                 lo = mid;
@@ -346,8 +400,10 @@ impl OptimumMap {
         let (fa, fb) = (&self.families[a], &self.families[b]);
         Some(Boundary {
             scope: scope.to_string(),
-            phi_b: 0.5 * (lo + hi),
+            phi_b: phi_at.unwrap_or(0.5 * (lo + hi)),
             t_final: t_at,
+            below_end_extrapolated: ext_below,
+            above_start_extrapolated: ext_above,
             below: fa.structure.to_string(),
             above: fb.structure.to_string(),
             below_type: fa.kind.clone(),
