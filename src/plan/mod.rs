@@ -1,6 +1,7 @@
 //! Planners. `pmp`: the minimum principle by shooting (bang-bang); `switching`: an
 //! independent switching-time optimisation of the same problem; `map`: the global
-//! optimum over the target angle.
+//! optimum over the target angle; `rigid`: the rigid-arm motion (psi held at 0), the
+//! singular limit of type 1; `structure`: goals and arc structures.
 
 pub mod map;
 pub mod pmp;
