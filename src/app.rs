@@ -43,6 +43,20 @@ pub fn solve(
     schedule_out: Option<&Path>,
 ) -> Result<()> {
     let chain = spec.chain::<2>()?;
+    for (i, (name, v)) in [("phi_b", goal.phi_b), ("psi_b", goal.psi_b)]
+        .into_iter()
+        .enumerate()
+    {
+        let [lo, hi] = chain.position_limits[i];
+        if !(lo..=hi).contains(&v) {
+            return Err(Error::invalid(
+                "goal",
+                name,
+                v,
+                format!("outside the joint limits [{lo}, {hi}] rad of {} (links[{i}].position_limits_rad)", spec.name),
+            ));
+        }
+    }
     let opts = Options::default();
     let list = match &structure {
         Some(s) => vec![s.clone()],

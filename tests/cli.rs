@@ -150,6 +150,12 @@ fn bad_input_gives_a_clear_error_and_nonzero_exit() {
     let (rc, _, err) = toparm(&["solve", "--phi-b", "0.76", "--structure", "u1=+x,u2=-+"]);
     assert_ne!(rc, 0);
     assert!(err.contains("structure") && err.contains("+x"), "{err}");
+    let (rc, _, err) = toparm(&["solve", "--phi-b", "5"]);
+    assert_ne!(rc, 0);
+    assert!(
+        err.contains("phi_b") && err.contains("joint limits"),
+        "{err}"
+    );
     let (rc, _, err) = toparm(&["solve", "--phi-b", "zero"]);
     assert_ne!(rc, 0);
     assert!(err.contains("zero"), "{err}");
