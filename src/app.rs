@@ -426,11 +426,7 @@ pub fn paper_suite(spec: &ArmSpec, out: &Path) -> Result<()> {
             let rep = sim::replay(&mut eng, &sched, &State::rest(&[0.0, 0.0]), 1e-4)?;
             let err = rep
                 .final_state
-                .interleaved()
-                .iter()
-                .zip(goal.state())
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
+                .max_abs_diff(&State::rest(&[goal.phi_b, goal.psi_b]));
             let engine_err = |eng: &mut dyn Engine, dt: f64| -> Result<(f64, usize)> {
                 let r = sim::replay(eng, &sched, &State::rest(&[0.0, 0.0]), dt)?;
                 Ok((

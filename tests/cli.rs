@@ -96,7 +96,7 @@ fn solve_writes_a_schedule_that_replays_to_the_goal() {
         .zip(goal)
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
-    // Planner (RK6, 5e-3 grid) vs replay (RK4, 1e-4): measured 3.2e-11.
+    // Planner (RK6, 5e-3 grid) vs replay (RK4, 1e-4): measured 3.9e-11.
     assert!(err < 1e-9, "final state {x:?}");
     assert_eq!(v["torque_violations"], 0);
     assert!(v["min_clearance"].is_null());

@@ -348,22 +348,20 @@ impl OptimumMap {
                 // Neither structure reaches mid: locate where the lower one ends and the
                 // upper one starts, each by bisection of its existence.
                 kind = "gap";
-                let (mut a_lo, mut a_hi) = (lo, mid);
-                while a_hi - a_lo > 1e-4 {
-                    let m = 0.5 * (a_lo + a_hi);
-                    match solve(&mut ka, m) {
-                        Some(_) => a_lo = m,
-                        None => a_hi = m,
+                // The last point (to 1e-4 rad) where a structure is certified, going from
+                // `good` (certified) towards `bad` (not).
+                let edge = |known: &mut Vec<Extremal>, mut good: f64, mut bad: f64| {
+                    while (good - bad).abs() > 1e-4 {
+                        let m = 0.5 * (good + bad);
+                        match solve(known, m) {
+                            Some(_) => good = m,
+                            None => bad = m,
+                        }
                     }
-                }
-                let (mut b_lo, mut b_hi) = (mid, hi);
-                while b_hi - b_lo > 1e-4 {
-                    let m = 0.5 * (b_lo + b_hi);
-                    match solve(&mut kb, m) {
-                        Some(_) => b_hi = m,
-                        None => b_lo = m,
-                    }
-                }
+                    good
+                };
+                let a_lo = edge(&mut ka, lo, mid);
+                let b_hi = edge(&mut kb, hi, mid);
                 lo = a_lo;
                 hi = b_hi;
                 let at = |k: &Vec<Extremal>, phi: f64| {
