@@ -5,7 +5,6 @@ use crate::model::{ArmSpec, Chain};
 use crate::plan::map;
 use crate::plan::pmp::{self, Extremal, Options};
 use crate::plan::structure::{candidates, fmt_angle, paper_type, Goal, Structure};
-use crate::plan::switching;
 use crate::report::{extremal_json, map_csv, map_json, map_png, write_atomic};
 use crate::schedule::Schedule;
 use crate::sim::{self, reference::Reference, Engine, State};
@@ -337,16 +336,18 @@ pub fn replay(spec: &ArmSpec, a: &ReplayArgs) -> Result<()> {
 
 fn make_engine(spec: &ArmSpec, a: &ReplayArgs) -> Result<(Box<dyn Engine>, f64)> {
     let obstacles = match &a.scenario {
-        Some(p) => crate::scenario::Scenario::from_file(p)?.obstacles,
+        Some(p) => crate::scenario::Scenario::from_file(p)?.file.obstacles,
         None => Vec::new(),
     };
     match a.engine.as_str() {
         "reference" => {
-            if !obstacles.is_empty() {
-                return Err(Error::invalid("replay", "--engine", "reference", "the reference integrator has no obstacles; use mujoco or rapier with --scenario"));
-            }
+            let radii: Vec<f64> = spec.links.iter().map(|l| l.radius_m).collect();
             Ok((
-                Box::new(Reference::new(spec.chain::<2>()?)),
+                Box::new(Reference::with_obstacles(
+                    spec.chain::<2>()?,
+                    &radii,
+                    &obstacles,
+                )),
                 a.dt.unwrap_or(1e-3),
             ))
         }
@@ -383,126 +384,312 @@ fn make_engine(spec: &ArmSpec, a: &ReplayArgs) -> Result<(Box<dyn Engine>, f64)>
     }
 }
 
-/// The default job: the paper's four examples (and twins) by both methods, the map, and
-/// a reference replay of every plan; everything written to `out`.
-pub fn paper_suite(spec: &ArmSpec, out: &Path) -> Result<()> {
-    let chain = spec.chain::<2>()?;
-    crate::report::load_font()?;
-    let opts = Options::default();
-    println!(
-        "toparm paper suite: the 2-link arm of section 4 (|u1| <= {} N m, |u2| <= {} N m)",
-        chain.umax[0], chain.umax[1]
-    );
-    println!(
-        "{:<6} {:<20} {:>7} {:>13} {:>8} {:>13} {:>10} {:>9}  switches u1 | u2 (s)",
-        "type", "structure", "phi_b", "T (s)", "paper T", "T switching", "|dT|", "replay"
-    );
-    let mut rows = Vec::new();
-    let mut engine_rows = Vec::new();
-    for e in crate::paper::examples() {
-        let base = crate::plan::structure::paper_structures()[(e.kind - 1) as usize]
-            .1
-            .clone();
-        let mut structures = vec![base.clone()];
-        if base.mirror() != base {
-            structures.push(base.mirror());
-        }
-        for s in structures {
-            let goal = Goal {
-                phi_b: e.phi_b,
-                psi_b: e.psi_b,
-            };
-            let x = pmp::solve_structure(&chain, &goal, &s, &opts)?;
-            if !x.certificate.optimal {
-                return Err(Error::NotCertified(format!(
-                    "paper type {} ({s}): {:?}",
-                    e.kind, x.certificate
-                )));
-            }
-            let (_, sw, t) = pmp::anchor(&s).expect("paper structures have anchors");
-            let b = switching::solve(&chain, &goal, &s, &sw, t, switching::DEFAULT_DT)?;
-            let sched = x.schedule(&chain)?;
-            let mut eng = Reference::new(chain.clone());
-            let rep = sim::replay(&mut eng, &sched, &State::rest(&[0.0, 0.0]), 1e-4)?;
-            let err = rep
-                .final_state
-                .max_abs_diff(&State::rest(&[goal.phi_b, goal.psi_b]));
-            let engine_err = |eng: &mut dyn Engine, dt: f64| -> Result<(f64, usize)> {
-                let r = sim::replay(eng, &sched, &State::rest(&[0.0, 0.0]), dt)?;
-                Ok((
-                    r.final_state.max_abs_diff(&rep.final_state),
-                    r.torque_violations,
-                ))
-            };
-            let xml = PathBuf::from(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/models/geering_arm.xml"
-            ));
-            let (mj_err, mj_viol) = engine_err(
-                &mut crate::sim::mujoco::MujocoEngine::new(
-                    spec,
-                    &xml,
-                    &[],
-                    crate::sim::mujoco::Integrator::Rk4,
-                )?,
-                1e-3,
-            )?;
-            let (ra_err, ra_viol) = engine_err(
-                &mut crate::sim::rapier::RapierEngine::new(spec, &[], Default::default())?,
-                crate::sim::rapier::DEFAULT_DT,
-            )?;
-            engine_rows.push(format!(
-                "{:<6} mujoco rk4 dt 1e-3: {mj_err:.1e} ({mj_viol} torque violations)   rapier dt {:e}: {ra_err:.1e} ({ra_viol} torque violations)",
-                paper_type(&s).unwrap_or_default(),
-                crate::sim::rapier::DEFAULT_DT
-            ));
-            let name = paper_type(&s).unwrap_or_default();
-            let sched_path = out.join(format!("type{}.csv", name.replace('\'', "_twin")));
-            sched.write_csv(&sched_path)?;
-            println!(
-                "{:<6} {:<20} {:>7.4} {:>13.9} {:>8} {:>13.9} {:>10.1e} {:>9.1e}  {:?} | {:?}",
-                name,
-                s.to_string(),
-                e.phi_b,
-                x.t_final,
-                e.t_final,
-                b.t_final,
-                (x.t_final - b.t_final).abs(),
-                err,
-                x.switches[0]
-                    .iter()
-                    .map(|v| (v * 1e4).round() / 1e4)
-                    .collect::<Vec<_>>(),
-                x.switches[1]
-                    .iter()
-                    .map(|v| (v * 1e4).round() / 1e4)
-                    .collect::<Vec<_>>()
-            );
-            let mut j = extremal_json(&x);
-            j["paper_T"] = json!(e.t_final);
-            j["paper_switches_u1"] = json!(e.switches_u1);
-            j["paper_switches_u2"] = json!(e.switches_u2);
-            j["switching_method_T"] = json!(b.t_final);
-            j["reference_replay_final_error"] = json!(err);
-            j["schedule_file"] = json!(sched_path);
-            rows.push(j);
-        }
-    }
-    write_atomic(
-        &out.join("paper_examples.json"),
-        serde_json::to_string_pretty(&rows)
-            .expect("json")
-            .as_bytes(),
-    )?;
-    println!("(replay: max |x(T) - goal| of the plan replayed in the reference RK4 at dt = 1e-4)");
-    println!("open-loop replays of the same plans, max |x(T) - x_reference(T)|:");
-    for r in &engine_rows {
-        println!("  {r}");
-    }
+/// `toparm suite` arguments.
+#[derive(clap::Args, Debug)]
+pub struct SuiteArgs {
+    /// Scenario files or folders of them (`*.toml`, not recursive).
+    #[arg(default_value = "scenarios")]
+    pub inputs: Vec<PathBuf>,
+    /// Only these engines, comma separated: reference,mujoco,rapier.
+    #[arg(long, value_delimiter = ',')]
+    pub engines: Option<Vec<String>>,
+    /// Output folder: one .rrd recording and CSV files per scenario, suite.csv, suite.json.
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
+    /// The whole result as one JSON object on stdout (instead of the table).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One scenario's outcome in the suite.
+#[derive(serde::Serialize)]
+pub struct SuiteRow {
+    pub scenario: String,
+    pub plan: Option<String>,
+    #[serde(rename = "T")]
+    pub t_final: Option<f64>,
+    #[serde(rename = "paper_T")]
+    pub paper_t: Option<f64>,
+    pub solve_s: Option<f64>,
+    pub engines: Vec<serde_json::Value>,
+    pub trials: Vec<crate::harness::Trial>,
+    pub recording: Option<PathBuf>,
+    pub passed: bool,
+}
+
+/// `toparm suite`: plans and replays every scenario, writes `out`, prints the table.
+/// Returns whether every trial passed.
+pub fn suite(a: &SuiteArgs) -> Result<bool> {
+    use crate::harness::{trials, Run};
+    use rayon::prelude::*;
     let t0 = std::time::Instant::now();
-    let m = run_map(&chain)?;
+    let paths = crate::scenario::collect(&a.inputs)?;
+    if paths.is_empty() {
+        return Err(Error::invalid(
+            "suite",
+            "inputs",
+            format!("{:?}", a.inputs),
+            "no scenario files (*.toml) found",
+        ));
+    }
+    let mut scenarios = crate::scenario::load_all(&paths)?;
+    if let Some(list) = &a.engines {
+        for e in list {
+            if !crate::scenario::ENGINES.contains(&e.as_str()) {
+                return Err(Error::invalid(
+                    "suite",
+                    "--engines",
+                    e,
+                    "must be reference, mujoco or rapier",
+                ));
+            }
+        }
+        for s in &mut scenarios {
+            for e in crate::scenario::ENGINES {
+                if !list.iter().any(|x| x == e) {
+                    match e {
+                        "reference" => s.file.engines.reference.enabled = false,
+                        "mujoco" => s.file.engines.mujoco.enabled = false,
+                        _ => s.file.engines.rapier.enabled = false,
+                    }
+                }
+            }
+        }
+    }
+    std::fs::create_dir_all(&a.out).map_err(|source| Error::Io {
+        path: a.out.clone(),
+        source,
+    })?;
+    let n_trials: usize = scenarios.iter().map(|s| trials(s).len()).sum();
+    let bar = indicatif::ProgressBar::new(n_trials as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "suite {bar:40} {pos}/{len} trials  {elapsed_precise}  {msg}",
+        )
+        .expect("template"),
+    );
+    let rows: Vec<Result<SuiteRow>> = scenarios
+        .par_iter()
+        .map(|s| {
+            let run = Run::new(s);
+            let mut ts = Vec::new();
+            for t in trials(s) {
+                bar.set_message(format!("{}/{t}", s.name()));
+                ts.push(run.trial(&t));
+                bar.inc(1);
+            }
+            let recording = a.out.join(format!("{}.rrd", s.name()));
+            let wrote = match run.plan() {
+                Ok(_) => {
+                    crate::record::write_scenario(&recording, &run, &ts)?;
+                    crate::record::write_csv(&a.out, &run)?;
+                    Some(recording)
+                }
+                Err(_) => None,
+            };
+            let plan = run.plan().ok();
+            let engines = s
+                .file
+                .engines
+                .enabled()
+                .into_iter()
+                .filter_map(|e| {
+                    let r = run.replay(e)?.ok()?;
+                    Some(json!({
+                        "engine": e,
+                        "final_state": r.final_state.interleaved(),
+                        "error_vs_plan": plan.map(|p| r.final_state.max_abs_diff(p.predicted_final())),
+                        "max_abs_torque": r.max_abs_torque,
+                        "min_clearance": r.min_clearance,
+                        "steps": r.steps,
+                        "wall_s": r.wall_s,
+                    }))
+                })
+                .collect();
+            Ok(SuiteRow {
+                scenario: s.name().to_string(),
+                plan: plan.map(|p| p.label.clone()),
+                t_final: plan.map(|p| p.t_final),
+                paper_t: s.file.expect.t_s,
+                solve_s: plan.map(|p| p.solve_s),
+                engines,
+                passed: ts.iter().all(|t| t.passed),
+                trials: ts,
+                recording: wrote,
+            })
+        })
+        .collect();
+    bar.finish_and_clear();
+    let rows: Vec<SuiteRow> = rows.into_iter().collect::<Result<_>>()?;
+    let passed = rows.iter().all(|r| r.passed);
     let wall = t0.elapsed().as_secs_f64();
-    write_map(&m, &chain, out)?;
-    print_map_summary(&m, wall, out);
-    Ok(())
+    write_atomic(&a.out.join("suite.csv"), suite_csv(&rows).as_bytes())?;
+    let v = json!({"passed": passed, "wall_s": wall, "scenarios": rows});
+    let text = serde_json::to_string_pretty(&v).expect("json");
+    write_atomic(&a.out.join("suite.json"), text.as_bytes())?;
+    if a.json {
+        println!("{text}");
+    } else {
+        print_suite_table(&rows, wall, &a.out);
+    }
+    Ok(passed)
+}
+
+fn engine_field(r: &SuiteRow, e: &str, f: &str) -> Option<serde_json::Value> {
+    r.engines
+        .iter()
+        .find(|x| x["engine"] == e)
+        .map(|x| x[f].clone())
+}
+
+fn min_clearance(r: &SuiteRow) -> Option<f64> {
+    r.engines
+        .iter()
+        .filter_map(|x| x["min_clearance"].as_f64())
+        .reduce(f64::min)
+}
+
+fn max_torque(r: &SuiteRow) -> Vec<f64> {
+    let mut m: Vec<f64> = Vec::new();
+    for x in &r.engines {
+        for (j, v) in x["max_abs_torque"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .enumerate()
+        {
+            let v = v.as_f64().unwrap_or(f64::NAN);
+            if m.len() <= j {
+                m.push(v);
+            } else {
+                m[j] = m[j].max(v);
+            }
+        }
+    }
+    m
+}
+
+fn suite_csv(rows: &[SuiteRow]) -> String {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record([
+        "scenario",
+        "plan",
+        "T_s",
+        "paper_T_s",
+        "reference_error",
+        "mujoco_error",
+        "rapier_error",
+        "max_u1_Nm",
+        "max_u2_Nm",
+        "min_clearance_m",
+        "trials",
+        "failed_trials",
+        "passed",
+    ])
+    .expect("csv");
+    let num = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:e}"));
+    for r in rows {
+        let err = |e| num(engine_field(r, e, "error_vs_plan").and_then(|v| v.as_f64()));
+        let mt = max_torque(r);
+        w.write_record([
+            r.scenario.clone(),
+            r.plan.clone().unwrap_or_default(),
+            num(r.t_final),
+            num(r.paper_t),
+            err("reference"),
+            err("mujoco"),
+            err("rapier"),
+            num(mt.first().copied()),
+            num(mt.get(1).copied()),
+            num(min_clearance(r)),
+            r.trials.len().to_string(),
+            r.trials
+                .iter()
+                .filter(|t| !t.passed)
+                .map(|t| t.trial.clone())
+                .collect::<Vec<_>>()
+                .join(" "),
+            r.passed.to_string(),
+        ])
+        .expect("csv");
+    }
+    String::from_utf8(w.into_inner().expect("csv")).expect("utf8")
+}
+
+fn print_suite_table(rows: &[SuiteRow], wall: f64, out: &Path) {
+    println!(
+        "{:<24} {:<34} {:>12} {:>7} {:>9} {:>9} {:>9} {:>13} {:>9}  result",
+        "scenario",
+        "plan",
+        "T (s)",
+        "paper",
+        "ref err",
+        "mujoco",
+        "rapier",
+        "max|u| (N m)",
+        "min clr"
+    );
+    let f = |v: Option<f64>, p: usize, e: bool| match v {
+        Some(x) if e => format!("{x:.1e}"),
+        Some(x) => format!("{x:.p$}"),
+        None => "-".into(),
+    };
+    for r in rows {
+        let err = |e| {
+            f(
+                engine_field(r, e, "error_vs_plan").and_then(|v| v.as_f64()),
+                0,
+                true,
+            )
+        };
+        let mt = max_torque(r);
+        let failed: Vec<&str> = r
+            .trials
+            .iter()
+            .filter(|t| !t.passed)
+            .map(|t| t.trial.as_str())
+            .collect();
+        let expect_fail = r.trials.iter().any(|t| t.checks.iter().any(|c| !c.passed));
+        println!(
+            "{:<24} {:<34} {:>12} {:>7} {:>9} {:>9} {:>9} {:>13} {:>9}  {}",
+            r.scenario,
+            r.plan.as_deref().unwrap_or("(no plan)"),
+            f(r.t_final, 9, false),
+            f(r.paper_t, 4, false),
+            err("reference"),
+            err("mujoco"),
+            err("rapier"),
+            if mt.is_empty() {
+                "-".into()
+            } else {
+                format!("{:.2}/{:.2}", mt[0], mt.get(1).copied().unwrap_or(f64::NAN))
+            },
+            f(min_clearance(r), 4, false),
+            if !failed.is_empty() {
+                format!("FAIL ({})", failed.join(", "))
+            } else if expect_fail {
+                "pass (failed as expected)".into()
+            } else {
+                "pass".into()
+            }
+        );
+    }
+    let bad: Vec<&crate::harness::Trial> = rows
+        .iter()
+        .flat_map(|r| &r.trials)
+        .filter(|t| !t.passed)
+        .collect();
+    for t in &bad {
+        println!("FAILED {}/{}:", t.scenario, t.trial);
+        for p in &t.problems {
+            println!("  {p}");
+        }
+    }
+    println!(
+        "{} scenarios, {} trials, {} failed, in {wall:.1} s (errors: max |x(T) - x_plan(T)|; min clr: smallest signed clearance in any engine, m)",
+        rows.len(),
+        rows.iter().map(|r| r.trials.len()).sum::<usize>(),
+        bad.len()
+    );
+    println!("wrote {}/{{<scenario>.rrd, <scenario>.trajectory.csv, <scenario>.schedule.csv, suite.csv, suite.json}}", out.display());
 }

@@ -66,3 +66,151 @@ impl Obstacle {
         Ok(())
     }
 }
+
+fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    [a[0] - b[0], a[1] - b[1]]
+}
+fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[0] + a[1] * b[1]
+}
+fn cross(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+/// Distance from point `p` to segment `a`-`b` (m).
+pub fn point_segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let ab = sub(b, a);
+    let l2 = dot(ab, ab);
+    let t = if l2 > 0.0 {
+        (dot(sub(p, a), ab) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let d = sub(p, [a[0] + t * ab[0], a[1] + t * ab[1]]);
+    dot(d, d).sqrt()
+}
+
+fn segments_intersect(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> bool {
+    let (d1, d2) = (cross(sub(b, a), sub(c, a)), cross(sub(b, a), sub(d, a)));
+    let (d3, d4) = (cross(sub(d, c), sub(a, c)), cross(sub(d, c), sub(b, c)));
+    d1 * d2 <= 0.0 && d3 * d4 <= 0.0
+}
+
+/// Signed distance from the capsule of radius `r` around segment `a`-`b` to the
+/// obstacle (m): positive = clear by that much, negative = penetration depth.
+/// Exact for circles; for convex polygons exact when clear and the separating-axis
+/// penetration depth when overlapping.
+pub fn capsule_clearance(a: [f64; 2], b: [f64; 2], r: f64, o: &Obstacle) -> f64 {
+    match o {
+        Obstacle::Circle { center_m, radius_m } => {
+            point_segment_distance(*center_m, a, b) - radius_m - r
+        }
+        Obstacle::Polygon { vertices_m: v } => {
+            let n = v.len();
+            let inside =
+                |p: [f64; 2]| (0..n).all(|i| cross(sub(v[(i + 1) % n], v[i]), sub(p, v[i])) >= 0.0);
+            let crosses = (0..n).any(|i| segments_intersect(a, b, v[i], v[(i + 1) % n]));
+            if inside(a) || inside(b) || crosses {
+                // Overlap along every candidate axis: the polygon's edge normals and the
+                // segment's normal; the smallest is the penetration depth.
+                let mut axes: Vec<[f64; 2]> = (0..n)
+                    .map(|i| {
+                        let e = sub(v[(i + 1) % n], v[i]);
+                        [e[1], -e[0]]
+                    })
+                    .collect();
+                let ab = sub(b, a);
+                axes.push([-ab[1], ab[0]]);
+                let mut depth = f64::INFINITY;
+                for ax in axes {
+                    let len = dot(ax, ax).sqrt();
+                    if len == 0.0 {
+                        continue;
+                    }
+                    let ax = [ax[0] / len, ax[1] / len];
+                    let (mut plo, mut phi) = (f64::INFINITY, f64::NEG_INFINITY);
+                    for p in v {
+                        plo = plo.min(dot(*p, ax));
+                        phi = phi.max(dot(*p, ax));
+                    }
+                    let (sa, sb) = (dot(a, ax), dot(b, ax));
+                    // How far the segment must move along the axis to separate.
+                    let overlap = (phi - sa.min(sb)).min(sa.max(sb) - plo);
+                    depth = depth.min(overlap);
+                }
+                -depth - r
+            } else {
+                let mut d = f64::INFINITY;
+                for i in 0..n {
+                    let (c, e) = (v[i], v[(i + 1) % n]);
+                    d = d
+                        .min(point_segment_distance(a, c, e))
+                        .min(point_segment_distance(b, c, e))
+                        .min(point_segment_distance(c, a, b))
+                        .min(point_segment_distance(e, a, b));
+                }
+                d - r
+            }
+        }
+    }
+}
+
+/// Smallest signed clearance between the arm's link capsules and the obstacles (m):
+/// `joints` are the joint positions and the tip, `radii` one capsule radius per link.
+pub fn arm_clearance(joints: &[[f64; 2]], radii: &[f64], obstacles: &[Obstacle]) -> Option<f64> {
+    if obstacles.is_empty() {
+        return None;
+    }
+    let mut m = f64::INFINITY;
+    for (k, r) in radii.iter().enumerate() {
+        for o in obstacles {
+            m = m.min(capsule_clearance(joints[k], joints[k + 1], *r, o));
+        }
+    }
+    Some(m)
+}
+
+/// The outline of an obstacle as a closed polyline (m), for drawing.
+pub fn outline(o: &Obstacle) -> Vec<[f64; 2]> {
+    match o {
+        Obstacle::Circle {
+            center_m: c,
+            radius_m: r,
+        } => (0..=64)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::TAU / 64.0;
+                [c[0] + r * a.cos(), c[1] + r * a.sin()]
+            })
+            .collect(),
+        Obstacle::Polygon { vertices_m } => {
+            let mut v = vertices_m.clone();
+            v.push(vertices_m[0]);
+            v
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn capsule_clearance_of_circle_and_square() {
+        let c = Obstacle::Circle {
+            center_m: [0.5, 0.2],
+            radius_m: 0.1,
+        };
+        // Segment along x from 0 to 1: the centre is 0.2 above it.
+        assert!((capsule_clearance([0.0, 0.0], [1.0, 0.0], 0.03, &c) - 0.07).abs() < 1e-15);
+        let sq = Obstacle::Polygon {
+            vertices_m: vec![[0.4, 0.1], [0.6, 0.1], [0.6, 0.3], [0.4, 0.3]],
+        };
+        assert!((capsule_clearance([0.0, 0.0], [1.0, 0.0], 0.03, &sq) - 0.07).abs() < 1e-15);
+        // Through the square at y = 0.15: it pokes 0.05 into the bottom edge.
+        let d = capsule_clearance([0.0, 0.15], [1.0, 0.15], 0.03, &sq);
+        assert!((d + 0.08).abs() < 1e-12, "{d}");
+        // End point clear of a corner: distance to (0.4, 0.1) from (0.3, 0.0).
+        let d = capsule_clearance([0.0, 0.0], [0.3, 0.0], 0.0, &sq);
+        assert!((d - (0.01f64 + 0.01).sqrt()).abs() < 1e-12, "{d}");
+    }
+}

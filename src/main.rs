@@ -53,12 +53,15 @@ enum Cmd {
     },
     /// Replay a torque schedule open loop in an engine.
     Replay(toparm::app::ReplayArgs),
+    /// Plan every scenario, replay it in every engine, check it, record it (the default job).
+    Suite(toparm::app::SuiteArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::FAILURE,
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::FAILURE
@@ -66,13 +69,37 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cli: Cli) -> toparm::Result<()> {
+/// Ok(false): the command ran and a check failed.
+fn run(cli: Cli) -> toparm::Result<bool> {
+    if let Some(Cmd::Suite(args)) = &cli.cmd {
+        if let Some(m) = &cli.model {
+            return Err(toparm::Error::invalid(
+                "suite",
+                "--model",
+                m.display(),
+                "each scenario names its own model file",
+            ));
+        }
+        return toparm::app::suite(args);
+    }
     let spec = match &cli.model {
         Some(p) => ArmSpec::from_file(p)?,
         None => ArmSpec::geering(),
     };
     match cli.cmd {
-        None => toparm::app::paper_suite(&spec, &PathBuf::from("out")),
+        None => {
+            // The main job: the scenario suite in the crate's scenarios/ folder.
+            let args = toparm::app::SuiteArgs {
+                inputs: vec![PathBuf::from(concat!(
+                    env!("CARGO_MANIFEST_DIR"),
+                    "/scenarios"
+                ))],
+                engines: None,
+                out: PathBuf::from("out"),
+                json: false,
+            };
+            toparm::app::suite(&args)
+        }
         Some(Cmd::Solve {
             phi_b,
             psi_b,
@@ -84,8 +111,10 @@ fn run(cli: Cli) -> toparm::Result<()> {
             let goal = Goal::new(phi_b, psi_b)?;
             let structure = structure.as_deref().map(Structure::parse).transpose()?;
             toparm::app::solve(&spec, &goal, structure, all, json, schedule_out.as_deref())
+                .map(|()| true)
         }
-        Some(Cmd::Map { json, out }) => toparm::app::map(&spec, json, &out),
-        Some(Cmd::Replay(args)) => toparm::app::replay(&spec, &args),
+        Some(Cmd::Map { json, out }) => toparm::app::map(&spec, json, &out).map(|()| true),
+        Some(Cmd::Replay(args)) => toparm::app::replay(&spec, &args).map(|()| true),
+        Some(Cmd::Suite(_)) => unreachable!("handled above"),
     }
 }

@@ -1,35 +1,697 @@
-//! Scenario files (TOML): what a replay or a plan runs against. For now: the obstacles.
+//! Scenario files (TOML): what to plan, which engines replay it, and how to judge it.
+//!
+//! Paths inside a scenario (model, MJCF, schedule) are relative to the scenario file.
+//! Loading collects every problem of a file before it fails, so a user fixes them all
+//! at once; `load_all` does the same across files.
 
 use crate::error::{Error, Result};
 use crate::geometry::Obstacle;
-use serde::Deserialize;
-use std::path::Path;
+use crate::model::ArmSpec;
+use crate::plan::structure::{parse_angle, Structure};
+use serde::de::{self, Deserializer, Visitor};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 
-/// A scenario: a name and obstacles in the arm's plane.
-#[derive(Clone, Debug, Deserialize)]
+/// An angle in a scenario file: a number (rad) or a multiple of pi such as `"-2pi"`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Angle(pub f64);
+
+impl<'de> Deserialize<'de> for Angle {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct V;
+        impl Visitor<'_> for V {
+            type Value = Angle;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("an angle in radians: a number or a string such as \"-2pi\"")
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> std::result::Result<Angle, E> {
+                Ok(Angle(v))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> std::result::Result<Angle, E> {
+                Ok(Angle(v as f64))
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> std::result::Result<Angle, E> {
+                parse_angle(v).map(Angle).map_err(E::custom)
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// A joint-space state: angles (rad) and rates (rad/s, default zero: at rest).
+#[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
-pub struct Scenario {
+pub struct StateSpec {
+    pub q_rad: Vec<Angle>,
+    #[serde(default)]
+    pub qd_rad_s: Option<Vec<f64>>,
+}
+
+impl StateSpec {
+    pub fn state(&self) -> crate::sim::State {
+        let q: Vec<f64> = self.q_rad.iter().map(|a| a.0).collect();
+        let qd = self.qd_rad_s.clone().unwrap_or_else(|| vec![0.0; q.len()]);
+        crate::sim::State { q, qd }
+    }
+}
+
+/// The planner and its options.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum PlannerSpec {
+    /// The indirect method: certified bang-bang extremals by shooting (rest to rest).
+    BangBang {
+        /// One arc structure, e.g. `"u1=+-+-,u2=-+"`; default: every candidate, best kept.
+        #[serde(default)]
+        structure: Option<String>,
+        /// Also plan to psi_b +- 2 pi (the same arm pose) and keep the fastest.
+        #[serde(default)]
+        same_pose: bool,
+    },
+    /// No planning: replay a schedule CSV (`start_s,end_s,u1_Nm,u2_Nm`) as given. Its
+    /// torques are not clipped to the limits: the torque check judges them.
+    Schedule { file: PathBuf },
+}
+
+/// One engine's replay settings; `enabled = false` leaves it out of the scenario.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct EngineSpec {
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Largest step (s); steps are cut at every switch. Default: the engine's own.
+    #[serde(default)]
+    pub dt_s: Option<f64>,
+    /// MuJoCo only: rk4 | euler | implicit.
+    #[serde(default)]
+    pub integrator: Option<String>,
+    /// Rapier only: solver substeps.
+    #[serde(default)]
+    pub substeps: Option<usize>,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl Default for EngineSpec {
+    fn default() -> Self {
+        EngineSpec {
+            enabled: true,
+            dt_s: None,
+            integrator: None,
+            substeps: None,
+        }
+    }
+}
+
+/// The three engines of the harness.
+pub const ENGINES: [&str; 3] = ["reference", "mujoco", "rapier"];
+
+/// Which engines replay the plan; each defaults to on with its own defaults.
+#[derive(Clone, Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnginesSpec {
+    #[serde(default)]
+    pub reference: EngineSpec,
+    #[serde(default)]
+    pub mujoco: EngineSpec,
+    #[serde(default)]
+    pub rapier: EngineSpec,
+}
+
+impl EnginesSpec {
+    pub fn get(&self, name: &str) -> Option<&EngineSpec> {
+        match name {
+            "reference" => Some(&self.reference),
+            "mujoco" => Some(&self.mujoco),
+            "rapier" => Some(&self.rapier),
+            _ => None,
+        }
+    }
+    /// The enabled engines, in the harness's order.
+    pub fn enabled(&self) -> Vec<&'static str> {
+        ENGINES
+            .into_iter()
+            .filter(|e| self.get(e).is_some_and(|s| s.enabled))
+            .collect()
+    }
+}
+
+/// Per-engine tolerances; each missing one takes the measured default of
+/// [`crate::harness::default_tolerance`].
+#[derive(Clone, Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct EngineTolerances {
+    /// max |x(T) - x_plan(T)| over the state components (rad, rad/s).
+    #[serde(default)]
+    pub final_vs_plan: Option<f64>,
+    /// max |x(T) - goal| (rad, rad/s).
+    #[serde(default)]
+    pub final_vs_goal: Option<f64>,
+    /// max |x(T) - x_reference(T)| (rad, rad/s).
+    #[serde(default)]
+    pub final_vs_reference: Option<f64>,
+    /// max |x(T) - x_mujoco(T)| (rad, rad/s): Rapier against MuJoCo.
+    #[serde(default)]
+    pub final_vs_mujoco: Option<f64>,
+}
+
+#[derive(Clone, Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Tolerances {
+    #[serde(default)]
+    pub reference: EngineTolerances,
+    #[serde(default)]
+    pub mujoco: EngineTolerances,
+    #[serde(default)]
+    pub rapier: EngineTolerances,
+}
+
+impl Tolerances {
+    pub fn get(&self, engine: &str) -> &EngineTolerances {
+        match engine {
+            "mujoco" => &self.mujoco,
+            "rapier" => &self.rapier,
+            _ => &self.reference,
+        }
+    }
+}
+
+/// A tie between the plan and another extremal (a boundary of the optimum map).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TieSpec {
+    /// The other extremal's goal psi_b (rad); default the scenario's.
+    #[serde(default)]
+    pub psi_b_rad: Option<Angle>,
+    /// Its arc structure.
+    pub structure: String,
+    /// |T_plan - T_other| must not exceed this (s).
+    pub tol_s: f64,
+}
+
+/// A check that must fail (negative scenarios): where, and optionally why.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct MustFail {
+    /// The check's name, e.g. "clearance" or "torque" (see the README's table).
+    pub check: String,
+    /// The trials it must fail in ("plan" or engine names); default every engine.
+    #[serde(default)]
+    pub trials: Option<Vec<String>>,
+}
+
+/// What the scenario expects of the plan.
+#[derive(Clone, Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Expect {
+    /// The paper's printed T (s) and the allowed |T - paper T| (s).
+    #[serde(default, rename = "T_s")]
+    pub t_s: Option<f64>,
+    #[serde(default, rename = "T_tol_s")]
+    pub t_tol_s: Option<f64>,
+    /// The paper's printed switch times (s), per control, and the allowed error (s).
+    #[serde(default)]
+    pub switches_u1_s: Option<Vec<f64>>,
+    #[serde(default)]
+    pub switches_u2_s: Option<Vec<f64>>,
+    #[serde(default)]
+    pub switch_tol_s: Option<f64>,
+    /// The paper's type of the plan's structure, e.g. "3" or "1'".
+    #[serde(default, rename = "type")]
+    pub paper_type: Option<String>,
+    /// The psi_b (rad) the plan must end at (with `same_pose`, the winding that wins).
+    #[serde(default)]
+    pub psi_b_rad: Option<Angle>,
+    #[serde(default)]
+    pub tie: Option<TieSpec>,
+    /// Checks that must fail; every other check must pass.
+    #[serde(default)]
+    pub must_fail: Vec<MustFail>,
+}
+
+/// A scenario file as written.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
     pub name: String,
     #[serde(default)]
     pub description: String,
+    /// Arm model (TOML), relative to the scenario file.
+    pub model: PathBuf,
+    /// MJCF for MuJoCo; default: the model's path with `.xml`.
+    #[serde(default)]
+    pub mjcf: Option<PathBuf>,
+    /// Default: at rest at the origin.
+    #[serde(default)]
+    pub start: Option<StateSpec>,
+    #[serde(default)]
+    pub goal: Option<StateSpec>,
+    pub planner: PlannerSpec,
     #[serde(default)]
     pub obstacles: Vec<Obstacle>,
+    /// The smallest signed link-obstacle distance a replay may reach (m).
+    #[serde(default)]
+    pub clearance_margin_m: f64,
+    #[serde(default)]
+    pub engines: EnginesSpec,
+    #[serde(default)]
+    pub tolerances: Tolerances,
+    #[serde(default)]
+    pub expect: Expect,
+}
+
+/// A loaded, validated scenario with its paths resolved.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub path: PathBuf,
+    pub file: ScenarioFile,
+    pub spec: ArmSpec,
+    pub mjcf: PathBuf,
+    pub start: crate::sim::State,
+    pub goal: Option<crate::sim::State>,
+    pub structure: Option<Structure>,
+    pub tie_structure: Option<Structure>,
+    /// For `planner.kind = "schedule"`: the file, resolved.
+    pub schedule_file: Option<PathBuf>,
 }
 
 impl Scenario {
-    /// Reads and validates a scenario file; errors name the file and the field.
+    pub fn name(&self) -> &str {
+        &self.file.name
+    }
+    pub fn obstacles(&self) -> &[Obstacle] {
+        &self.file.obstacles
+    }
+
+    /// Reads and validates a scenario file. The error lists every problem found.
     pub fn from_file(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
             path: path.to_path_buf(),
             source,
         })?;
-        let s: Scenario = toml::from_str(&text).map_err(|e| Error::Parse {
+        let file: ScenarioFile = toml::from_str(&text).map_err(|e| Error::Parse {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
-        for (i, o) in s.obstacles.iter().enumerate() {
-            o.validate(&format!("{}: obstacles[{i}]", path.display()))?;
+        Self::validate(path, file)
+    }
+
+    fn validate(path: &Path, file: ScenarioFile) -> Result<Self> {
+        let ctx = path.display().to_string();
+        let mut problems: Vec<String> = Vec::new();
+        let mut bad = |field: String, value: String, reason: &str| {
+            problems.push(format!("field `{field}` = {value}: {reason}"));
+        };
+        let dir = path.parent().unwrap_or(Path::new("."));
+        if file.name.trim().is_empty()
+            || !file
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        {
+            bad(
+                "name".into(),
+                format!("{:?}", file.name),
+                "must be non-empty and use only letters, digits, _ and - (it names the output files)",
+            );
         }
-        Ok(s)
+        let model_path = dir.join(&file.model);
+        let spec = match ArmSpec::from_file(&model_path) {
+            Ok(s) => Some(s),
+            Err(e) => {
+                bad(
+                    "model".into(),
+                    format!("{:?}", file.model.display().to_string()),
+                    &format!("cannot load the model: {e}"),
+                );
+                None
+            }
+        };
+        let mjcf = match &file.mjcf {
+            Some(p) => dir.join(p),
+            None => model_path.with_extension("xml"),
+        };
+        if file.engines.mujoco.enabled && !mjcf.is_file() {
+            bad(
+                "mjcf".into(),
+                format!("{:?}", mjcf.display().to_string()),
+                "no such file (MuJoCo needs the arm's MJCF; set `mjcf` or disable engines.mujoco)",
+            );
+        }
+        let dof = spec.as_ref().map_or(2, |s| s.dof());
+        let check_state = |name: &str, s: &StateSpec, bad: &mut dyn FnMut(String, String, &str)| {
+            if s.q_rad.len() != dof {
+                bad(
+                    format!("{name}.q_rad"),
+                    format!("{:?}", s.q_rad.iter().map(|a| a.0).collect::<Vec<_>>()),
+                    &format!("needs {dof} joint angles"),
+                );
+            }
+            for (i, a) in s.q_rad.iter().enumerate() {
+                if !a.0.is_finite() {
+                    bad(
+                        format!("{name}.q_rad[{i}]"),
+                        a.0.to_string(),
+                        "must be finite",
+                    );
+                }
+            }
+            if let Some(qd) = &s.qd_rad_s {
+                if qd.len() != dof {
+                    bad(
+                        format!("{name}.qd_rad_s"),
+                        format!("{qd:?}"),
+                        &format!("needs {dof} joint rates"),
+                    );
+                }
+                for (i, v) in qd.iter().enumerate() {
+                    if !v.is_finite() {
+                        bad(
+                            format!("{name}.qd_rad_s[{i}]"),
+                            v.to_string(),
+                            "must be finite",
+                        );
+                    }
+                }
+            }
+            if let Some(spec) = &spec {
+                for (i, (a, l)) in s.q_rad.iter().zip(&spec.links).enumerate() {
+                    if let Some([lo, hi]) = l.position_limits_rad {
+                        if a.0.is_finite() && !(lo..=hi).contains(&a.0) {
+                            bad(
+                                format!("{name}.q_rad[{i}]"),
+                                a.0.to_string(),
+                                &format!("outside the model's joint limits [{lo}, {hi}] rad (links[{i}].position_limits_rad)"),
+                            );
+                        }
+                    }
+                }
+            }
+        };
+        if let Some(s) = &file.start {
+            check_state("start", s, &mut bad);
+        }
+        if let Some(g) = &file.goal {
+            check_state("goal", g, &mut bad);
+        }
+        let start = file
+            .start
+            .as_ref()
+            .map_or_else(|| crate::sim::State::rest(&vec![0.0; dof]), |s| s.state());
+        let goal = file.goal.as_ref().map(|g| g.state());
+        let mut structure = None;
+        let mut schedule_file = None;
+        match &file.planner {
+            PlannerSpec::BangBang { structure: s, .. } => {
+                if dof != 2 {
+                    bad(
+                        "planner.kind".into(),
+                        "\"bang_bang\"".into(),
+                        "the bang-bang planner is for 2-link arms",
+                    );
+                }
+                match &goal {
+                    None => bad(
+                        "goal".into(),
+                        "(missing)".into(),
+                        "the bang-bang planner needs a goal",
+                    ),
+                    Some(g) => {
+                        if g.qd.iter().any(|v| *v != 0.0) {
+                            bad(
+                                "goal.qd_rad_s".into(),
+                                format!("{:?}", g.qd),
+                                "the bang-bang planner plans rest to rest",
+                            );
+                        }
+                    }
+                }
+                if start.q.iter().chain(&start.qd).any(|v| *v != 0.0) {
+                    bad(
+                        "start".into(),
+                        format!("{:?}", start.interleaved()),
+                        "the bang-bang planner starts at rest at the origin",
+                    );
+                }
+                if let Some(s) = s {
+                    match Structure::parse(s) {
+                        Ok(v) => structure = Some(v),
+                        Err(e) => bad("planner.structure".into(), format!("{s:?}"), &e.to_string()),
+                    }
+                }
+            }
+            PlannerSpec::Schedule { file: f } => {
+                let p = dir.join(f);
+                if !p.is_file() {
+                    bad(
+                        "planner.file".into(),
+                        format!("{:?}", f.display().to_string()),
+                        "no such file",
+                    );
+                }
+                schedule_file = Some(p);
+            }
+        }
+        for (i, o) in file.obstacles.iter().enumerate() {
+            if let Err(e) = o.validate(&format!("obstacles[{i}]")) {
+                problems.push(e.to_string());
+            }
+        }
+        let mut bad = |field: String, value: String, reason: &str| {
+            problems.push(format!("field `{field}` = {value}: {reason}"));
+        };
+        if !(file.clearance_margin_m.is_finite() && file.clearance_margin_m >= 0.0) {
+            bad(
+                "clearance_margin_m".into(),
+                file.clearance_margin_m.to_string(),
+                "must be finite and >= 0",
+            );
+        }
+        for e in ENGINES {
+            let s = file.engines.get(e).expect("known engine");
+            if let Some(dt) = s.dt_s {
+                if !(dt.is_finite() && dt > 0.0 && dt <= 0.1) {
+                    bad(
+                        format!("engines.{e}.dt_s"),
+                        dt.to_string(),
+                        "must be finite, > 0 and <= 0.1 s",
+                    );
+                }
+            }
+            if s.integrator.is_some() && e != "mujoco" {
+                bad(
+                    format!("engines.{e}.integrator"),
+                    format!("{:?}", s.integrator),
+                    "only MuJoCo has an integrator choice",
+                );
+            }
+            if let Some(i) = &s.integrator {
+                if e == "mujoco" && i.parse::<crate::sim::mujoco::Integrator>().is_err() {
+                    bad(
+                        format!("engines.{e}.integrator"),
+                        format!("{i:?}"),
+                        "must be rk4, euler or implicit",
+                    );
+                }
+            }
+            if let Some(n) = s.substeps {
+                if e != "rapier" {
+                    bad(
+                        format!("engines.{e}.substeps"),
+                        n.to_string(),
+                        "only Rapier has substeps",
+                    );
+                } else if !(1..=1000).contains(&n) {
+                    bad(
+                        format!("engines.{e}.substeps"),
+                        n.to_string(),
+                        "must be 1 ..= 1000",
+                    );
+                }
+            }
+            let t = file.tolerances.get(e);
+            for (k, v) in [
+                ("final_vs_plan", t.final_vs_plan),
+                ("final_vs_goal", t.final_vs_goal),
+                ("final_vs_reference", t.final_vs_reference),
+                ("final_vs_mujoco", t.final_vs_mujoco),
+            ] {
+                if let Some(v) = v {
+                    if !(v.is_finite() && v > 0.0) {
+                        bad(
+                            format!("tolerances.{e}.{k}"),
+                            v.to_string(),
+                            "must be finite and > 0",
+                        );
+                    }
+                }
+            }
+        }
+        let x = &file.expect;
+        for (k, v) in [
+            ("expect.T_s", x.t_s),
+            ("expect.T_tol_s", x.t_tol_s),
+            ("expect.switch_tol_s", x.switch_tol_s),
+        ] {
+            if let Some(v) = v {
+                if !(v.is_finite() && v > 0.0) {
+                    bad(k.into(), v.to_string(), "must be finite and > 0");
+                }
+            }
+        }
+        if x.t_s.is_some() != x.t_tol_s.is_some() {
+            bad(
+                "expect.T_tol_s".into(),
+                format!("{:?}", x.t_tol_s),
+                "expect.T_s and expect.T_tol_s go together",
+            );
+        }
+        if (x.switches_u1_s.is_some() || x.switches_u2_s.is_some()) && x.switch_tol_s.is_none() {
+            bad(
+                "expect.switch_tol_s".into(),
+                "(missing)".into(),
+                "expected switch times need a tolerance",
+            );
+        }
+        for (k, v) in [
+            ("expect.switches_u1_s", &x.switches_u1_s),
+            ("expect.switches_u2_s", &x.switches_u2_s),
+        ] {
+            for (i, t) in v.iter().flatten().enumerate() {
+                if !(t.is_finite() && *t > 0.0) {
+                    bad(format!("{k}[{i}]"), t.to_string(), "must be finite and > 0");
+                }
+            }
+        }
+        let mut tie_structure = None;
+        if let Some(t) = &x.tie {
+            if !(t.tol_s.is_finite() && t.tol_s > 0.0) {
+                bad(
+                    "expect.tie.tol_s".into(),
+                    t.tol_s.to_string(),
+                    "must be finite and > 0",
+                );
+            }
+            match Structure::parse(&t.structure) {
+                Ok(s) => tie_structure = Some(s),
+                Err(e) => bad(
+                    "expect.tie.structure".into(),
+                    format!("{:?}", t.structure),
+                    &e.to_string(),
+                ),
+            }
+            if !matches!(file.planner, PlannerSpec::BangBang { .. }) {
+                bad(
+                    "expect.tie".into(),
+                    "{..}".into(),
+                    "a tie compares bang-bang extremals: needs planner.kind = \"bang_bang\"",
+                );
+            }
+        }
+        let checks = crate::harness::CHECKS;
+        let mut trials: Vec<String> = vec!["plan".into()];
+        trials.extend(file.engines.enabled().into_iter().map(String::from));
+        for (i, m) in x.must_fail.iter().enumerate() {
+            if !checks.contains(&m.check.as_str()) {
+                bad(
+                    format!("expect.must_fail[{i}].check"),
+                    format!("{:?}", m.check),
+                    &format!("unknown check; one of {}", checks.join(", ")),
+                );
+            }
+            for t in m.trials.iter().flatten() {
+                if !trials.contains(t) {
+                    bad(
+                        format!("expect.must_fail[{i}].trials"),
+                        format!("{t:?}"),
+                        &format!("not a trial of this scenario; one of {}", trials.join(", ")),
+                    );
+                }
+            }
+        }
+        if !problems.is_empty() {
+            return Err(Error::Other(format!(
+                "{ctx}: {} problem{}:\n  {}",
+                problems.len(),
+                if problems.len() == 1 { "" } else { "s" },
+                problems.join("\n  ")
+            )));
+        }
+        Ok(Scenario {
+            path: path.to_path_buf(),
+            spec: spec.expect("no problems means the model loaded"),
+            mjcf,
+            start,
+            goal,
+            structure,
+            tie_structure,
+            schedule_file,
+            file,
+        })
+    }
+}
+
+/// The scenario files named by `inputs`: files as given, folders' `*.toml` (not
+/// recursive), sorted by path.
+pub fn collect(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for p in inputs {
+        if p.is_dir() {
+            let rd = std::fs::read_dir(p).map_err(|source| Error::Io {
+                path: p.clone(),
+                source,
+            })?;
+            let mut v: Vec<PathBuf> = rd
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| f.is_file() && f.extension().is_some_and(|x| x == "toml"))
+                .collect();
+            v.sort();
+            out.extend(v);
+        } else if p.is_file() {
+            out.push(p.clone());
+        } else {
+            return Err(Error::Io {
+                path: p.clone(),
+                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or folder"),
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Loads every scenario; on any problem, one error listing every file's problems.
+/// Scenario names must be unique (they name the output files).
+pub fn load_all(paths: &[PathBuf]) -> Result<Vec<Scenario>> {
+    let mut ok = Vec::new();
+    let mut problems = Vec::new();
+    let mut names: BTreeMap<String, PathBuf> = BTreeMap::new();
+    for p in paths {
+        match Scenario::from_file(p) {
+            Ok(s) => {
+                if let Some(prev) = names.insert(s.name().to_string(), p.clone()) {
+                    problems.push(format!(
+                        "{}: field `name` = {:?}: already used by {}",
+                        p.display(),
+                        s.name(),
+                        prev.display()
+                    ));
+                }
+                ok.push(s);
+            }
+            Err(e) => problems.push(e.to_string()),
+        }
+    }
+    if problems.is_empty() {
+        Ok(ok)
+    } else {
+        Err(Error::Other(format!(
+            "{} of {} scenario files rejected, nothing was run:\n{}",
+            problems.len(),
+            paths.len(),
+            problems.join("\n")
+        )))
     }
 }

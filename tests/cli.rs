@@ -205,7 +205,7 @@ fn replay_through_an_obstacle_fails_in_both_engines() {
     assert_eq!(rc, 0, "{err}");
     let root = env!("CARGO_MANIFEST_DIR");
     for engine in ["mujoco", "rapier"] {
-        let blocking = format!("{root}/scenarios/type3_blocking_disc.toml");
+        let blocking = format!("{root}/scenarios/obstacle_blocking.toml");
         let (rc, out, err) = toparm(&[
             "replay",
             sched.to_str().unwrap(),
@@ -222,7 +222,7 @@ fn replay_through_an_obstacle_fails_in_both_engines() {
         // 0.06 m; measured -0.05998 (MuJoCo), -0.059995 (Rapier, sampled every 1e-4 s).
         let c = v["min_clearance"].as_f64().unwrap();
         assert!((c + 0.06).abs() < 1e-3, "{engine}: min clearance {c}");
-        let clear = format!("{root}/scenarios/type3_clear_disc.toml");
+        let clear = format!("{root}/scenarios/obstacle_clear.toml");
         let (rc, out, err) = toparm(&[
             "replay",
             sched.to_str().unwrap(),

@@ -92,6 +92,8 @@ pub struct Replay {
     pub torque_violations: usize,
     /// Smallest signed clearance over the replay (m); None without obstacles.
     pub min_clearance: Option<f64>,
+    /// Signed clearance after each step (m); empty without obstacles.
+    pub clearances: Vec<f64>,
     pub steps: usize,
     pub wall_s: f64,
 }
@@ -115,6 +117,7 @@ pub fn replay(engine: &mut dyn Engine, schedule: &Schedule, x0: &State, dt: f64)
     let mut max_abs = vec![0.0f64; n];
     let mut violations = 0;
     let mut min_clear = engine.clearance();
+    let mut clearances = Vec::new();
     let limits: Vec<f64> = match engine.torque_limits() {
         Some(l) => schedule
             .limits()
@@ -144,6 +147,7 @@ pub fn replay(engine: &mut dyn Engine, schedule: &Schedule, x0: &State, dt: f64)
         violations += violated as usize;
         if let Some(c) = rep.clearance {
             min_clear = Some(min_clear.map_or(c, |m: f64| m.min(c)));
+            clearances.push(c);
         }
         applied.push(rep.applied);
         times.push(t);
@@ -163,6 +167,7 @@ pub fn replay(engine: &mut dyn Engine, schedule: &Schedule, x0: &State, dt: f64)
         max_abs_torque: max_abs,
         torque_violations: violations,
         min_clearance: min_clear,
+        clearances,
         wall_s: start.elapsed().as_secs_f64(),
     })
 }

@@ -2,18 +2,40 @@
 
 use super::{Engine, State, StepReport};
 use crate::error::Result;
+use crate::geometry::{arm_clearance, Obstacle};
 use crate::model::Chain;
 use crate::ode::rk4;
 
 /// RK4 on the analytic model; exact to round-off when steps end at every switch.
+/// With obstacles, its clearance is the exact geometry of the link capsules
+/// ([`crate::geometry::arm_clearance`]), a third opinion beside the engines' own.
 pub struct Reference {
     chain: Chain<2>,
     x: [f64; 4],
+    radii: Vec<f64>,
+    obstacles: Vec<Obstacle>,
 }
 
 impl Reference {
     pub fn new(chain: Chain<2>) -> Self {
-        Reference { chain, x: [0.0; 4] }
+        Reference {
+            chain,
+            x: [0.0; 4],
+            radii: Vec::new(),
+            obstacles: Vec::new(),
+        }
+    }
+    /// With link capsules of `radii` (m) and obstacles for the clearance.
+    pub fn with_obstacles(chain: Chain<2>, radii: &[f64], obstacles: &[Obstacle]) -> Self {
+        Reference {
+            radii: radii.to_vec(),
+            obstacles: obstacles.to_vec(),
+            ..Self::new(chain)
+        }
+    }
+    fn clearance_now(&self) -> Option<f64> {
+        let joints = self.chain.joint_positions(&[self.x[0], self.x[2]]);
+        arm_clearance(&joints, &self.radii, &self.obstacles)
     }
 }
 
@@ -37,8 +59,11 @@ impl Engine for Reference {
         self.x = rk4(&self.x, dt, |x| xdot(&self.chain, x, &uu));
         Ok(StepReport {
             applied: u.to_vec(),
-            clearance: None,
+            clearance: self.clearance_now(),
         })
+    }
+    fn clearance(&self) -> Option<f64> {
+        self.clearance_now()
     }
     fn torque_limits(&self) -> Option<Vec<f64>> {
         Some(self.chain.umax.to_vec())

@@ -1,0 +1,454 @@
+//! Recordings: every Rerun call lives here (its API moves between versions), and the
+//! per-scenario CSV files.
+//!
+//! Entity paths (stable; the README's table documents them), `SOURCE` being `plan`,
+//! `reference`, `mujoco` or `rapier`, on the timeline `time` (s):
+//! - `world/arm/SOURCE`: the arm as a polyline base-elbow-tip (m), one colour per source;
+//! - `world/tip_path/SOURCE` (static): the tip's whole path;
+//! - `world/obstacles` (static): obstacle outlines; `world/base` (static);
+//! - `torque/SOURCE/u1`, `torque/SOURCE/u2`: torques as applied (N m);
+//! - `joint/SOURCE/phi`, `joint/SOURCE/psi` (rad); `rate/SOURCE/phi_dot`, `.../psi_dot` (rad/s);
+//! - `switching/h1`, `switching/h2`: the plan's switching functions (bang-bang plans);
+//! - `clearance/SOURCE`: the smallest signed link-obstacle distance (m);
+//! - `error/SOURCE`: max |x(T) - x_plan(T)| at the final time;
+//! - `summary` (static): the trials and their checks, as markdown.
+
+use crate::error::{Error, Result};
+use crate::harness::{Run, Trial};
+use crate::output::{commit_temp, temp_path, write_atomic};
+use crate::sim::State;
+use rerun::blueprint::{
+    Blueprint, BlueprintActivation, ContainerLike, Horizontal, Spatial2DView, TextDocumentView,
+    TimeSeriesView, Vertical,
+};
+use rerun::{
+    Color, LineStrips2D, Points2D, RecordingStream, Scalars, SeriesLines, TextDocument, TimeColumn,
+};
+use std::path::Path;
+
+/// The timeline of every recording (s).
+pub const TIMELINE: &str = "time";
+/// Arm poses are drawn every this many seconds (the scalars keep every step).
+pub const FRAME_S: f64 = 1.0 / 200.0;
+
+/// One colour per source, so a divergence shows at a glance.
+pub fn colour(source: &str) -> Color {
+    match source {
+        "plan" => Color::from_rgb(230, 230, 230),
+        "reference" => Color::from_rgb(80, 200, 120),
+        "mujoco" => Color::from_rgb(255, 150, 40),
+        "rapier" => Color::from_rgb(70, 140, 255),
+        _ => Color::from_rgb(200, 80, 200),
+    }
+}
+
+fn rr_err(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::Other(format!("{}: recording: {e}", path.display()))
+}
+
+/// One source's motion: times (s), states, torques (N m) from each time on.
+struct Track<'a> {
+    source: &'a str,
+    times: Vec<f64>,
+    states: Vec<&'a State>,
+    torques: Vec<Vec<f64>>,
+    clearance: Vec<f64>,
+}
+
+fn tracks<'a>(run: &'a Run) -> Vec<Track<'a>> {
+    let mut v = Vec::new();
+    if let Ok(p) = run.plan() {
+        v.push(Track {
+            source: "plan",
+            times: p.samples.iter().map(|s| s.t).collect(),
+            states: p.samples.iter().map(|s| &s.state).collect(),
+            torques: p.samples.iter().map(|s| s.u.clone()).collect(),
+            clearance: Vec::new(),
+        });
+    }
+    for e in run.scenario.file.engines.enabled() {
+        if let Some(Ok(r)) = run.replay(e) {
+            // Step k applies applied[k] from times[k] to times[k + 1]; the last state
+            // repeats the last torque.
+            let mut torques = r.applied.clone();
+            if let Some(last) = torques.last().cloned() {
+                torques.push(last);
+            }
+            v.push(Track {
+                source: e,
+                times: r.times.clone(),
+                states: r.states.iter().collect(),
+                torques,
+                clearance: r.clearances.clone(),
+            });
+        }
+    }
+    v
+}
+
+fn send_scalars(
+    rec: &RecordingStream,
+    path: &Path,
+    entity: &str,
+    t: &[f64],
+    v: Vec<f64>,
+) -> Result<()> {
+    rec.send_columns(
+        entity,
+        [TimeColumn::new_duration_secs(TIMELINE, t.iter().copied())],
+        Scalars::new(v)
+            .columns_of_unit_batches()
+            .map_err(|e| rr_err(path, e))?,
+    )
+    .map_err(|e| rr_err(path, e))
+}
+
+fn series(rec: &RecordingStream, path: &Path, entity: &str, name: &str, c: Color) -> Result<()> {
+    rec.log_static(
+        entity,
+        &SeriesLines::new()
+            .with_names([name])
+            .with_colors([c])
+            .with_widths([1.5f32]),
+    )
+    .map_err(|e| rr_err(path, e))
+}
+
+/// The default layout: the arm on the left, the time series on the right.
+fn blueprint(run: &Run) -> Blueprint {
+    let mut plots: Vec<ContainerLike> = vec![
+        TimeSeriesView::new("Torque (N m)")
+            .with_origin("torque")
+            .into(),
+        TimeSeriesView::new("Joint angles (rad)")
+            .with_origin("joint")
+            .into(),
+        TimeSeriesView::new("Joint rates (rad/s)")
+            .with_origin("rate")
+            .into(),
+    ];
+    if run.plan().is_ok_and(|p| p.extremal.is_some()) {
+        plots.push(
+            TimeSeriesView::new("Switching functions")
+                .with_origin("switching")
+                .into(),
+        );
+    }
+    if !run.scenario.obstacles().is_empty() {
+        plots.push(
+            TimeSeriesView::new("Clearance (m)")
+                .with_origin("clearance")
+                .into(),
+        );
+    }
+    Blueprint::new(Horizontal::new([
+        Vertical::new([
+            ContainerLike::from(Spatial2DView::new("Arm (m)").with_origin("world")),
+            TextDocumentView::new("Checks")
+                .with_origin("summary")
+                .into(),
+        ])
+        .into(),
+        Vertical::new(plots).into(),
+    ]))
+    .with_auto_views(false)
+}
+
+fn summary_markdown(run: &Run, trials: &[Trial]) -> String {
+    let s = run.scenario;
+    let mut m = format!("# {}\n\n{}\n\n", s.name(), s.file.description);
+    if let Ok(p) = run.plan() {
+        m += &format!(
+            "**Plan:** {}, T = {:.10} s (solved in {:.3} s)\n\n",
+            p.label, p.t_final, p.solve_s
+        );
+    }
+    m += "| trial | check | result | measured |\n|---|---|---|---|\n";
+    for t in trials {
+        for c in &t.checks {
+            m += &format!(
+                "| {} | {} | {} | {} |\n",
+                t.trial,
+                c.name,
+                if c.passed { "pass" } else { "FAIL" },
+                c.detail.replace('|', "/")
+            );
+        }
+        m += &format!(
+            "| **{}** | | **{}** | |\n",
+            t.trial,
+            if t.passed { "PASS" } else { "FAIL" }
+        );
+    }
+    m
+}
+
+/// Writes the scenario's recording to `path` (a temporary name, renamed when complete).
+pub fn write_scenario(path: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
+    let tmp = temp_path(path);
+    let res = write_rrd(&tmp, run, trials);
+    match res {
+        Ok(()) => commit_temp(&tmp, path),
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(e)
+        }
+    }
+}
+
+fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
+    let s = run.scenario;
+    let chain = s.spec.chain::<2>()?;
+    let rec = rerun::RecordingStreamBuilder::new("toparm")
+        .recording_name(s.name())
+        .save(tmp)
+        .map_err(|e| rr_err(tmp, e))?;
+    rec.set_log_time_enabled(false);
+    blueprint(run)
+        .send(
+            &rec,
+            BlueprintActivation {
+                make_active: true,
+                make_default: true,
+            },
+        )
+        .map_err(|e| rr_err(tmp, e))?;
+    let err = |e| rr_err(tmp, e);
+    rec.log_static(
+        "summary",
+        &TextDocument::from_markdown(summary_markdown(run, trials)),
+    )
+    .map_err(err)?;
+    rec.log_static(
+        "world/base",
+        &Points2D::new([(0.0f32, 0.0f32)]).with_radii([0.02f32]),
+    )
+    .map_err(err)?;
+    if !s.obstacles().is_empty() {
+        let strips: Vec<Vec<[f32; 2]>> = s
+            .obstacles()
+            .iter()
+            .map(|o| {
+                crate::geometry::outline(o)
+                    .iter()
+                    .map(|p| [p[0] as f32, p[1] as f32])
+                    .collect()
+            })
+            .collect();
+        rec.log_static(
+            "world/obstacles",
+            &LineStrips2D::new(strips)
+                .with_colors([Color::from_rgb(220, 60, 60)])
+                .with_radii([0.004f32]),
+        )
+        .map_err(err)?;
+    }
+    let radius = s.spec.links.first().map_or(0.03, |l| l.radius_m) as f32;
+    let plan_t = run.plan().ok().map(|p| p.predicted_final().clone());
+    for tr in tracks(run) {
+        let c = colour(tr.source);
+        let pts = |st: &State| -> Vec<[f32; 2]> {
+            chain
+                .joint_positions(&[st.q[0], st.q[1]])
+                .iter()
+                .map(|p| [p[0] as f32, p[1] as f32])
+                .collect()
+        };
+        let tip: Vec<[f32; 2]> = tr
+            .states
+            .iter()
+            .map(|st| *pts(st).last().expect("tip"))
+            .collect();
+        rec.log_static(
+            format!("world/tip_path/{}", tr.source),
+            &LineStrips2D::new([tip])
+                .with_colors([c])
+                .with_radii([0.002f32]),
+        )
+        .map_err(err)?;
+        let mut next = 0.0;
+        for (k, (&t, st)) in tr.times.iter().zip(&tr.states).enumerate() {
+            // The first sample at or after each multiple of FRAME_S, and the last one.
+            if t + 1e-9 < next && k + 1 != tr.times.len() {
+                continue;
+            }
+            while next <= t + 1e-9 {
+                next += FRAME_S;
+            }
+            rec.set_duration_secs(TIMELINE, t);
+            rec.log(
+                format!("world/arm/{}", tr.source),
+                &LineStrips2D::new([pts(st)])
+                    .with_colors([c])
+                    .with_radii([radius]),
+            )
+            .map_err(err)?;
+        }
+        rec.reset_time();
+        for (j, name) in ["u1", "u2"].into_iter().enumerate() {
+            let e = format!("torque/{}/{name}", tr.source);
+            series(&rec, tmp, &e, &format!("{} {name}", tr.source), c)?;
+            send_scalars(
+                &rec,
+                tmp,
+                &e,
+                &tr.times,
+                tr.torques.iter().map(|u| u[j]).collect(),
+            )?;
+        }
+        for (j, name) in ["phi", "psi"].into_iter().enumerate() {
+            let e = format!("joint/{}/{name}", tr.source);
+            series(&rec, tmp, &e, &format!("{} {name}", tr.source), c)?;
+            send_scalars(
+                &rec,
+                tmp,
+                &e,
+                &tr.times,
+                tr.states.iter().map(|x| x.q[j]).collect(),
+            )?;
+            let e = format!("rate/{}/{name}_dot", tr.source);
+            series(&rec, tmp, &e, &format!("{} {name}'", tr.source), c)?;
+            send_scalars(
+                &rec,
+                tmp,
+                &e,
+                &tr.times,
+                tr.states.iter().map(|x| x.qd[j]).collect(),
+            )?;
+        }
+        if !tr.clearance.is_empty() {
+            let e = format!("clearance/{}", tr.source);
+            series(&rec, tmp, &e, &format!("{} clearance", tr.source), c)?;
+            // clearance[k] is after step k, at times[k + 1].
+            send_scalars(
+                &rec,
+                tmp,
+                &e,
+                &tr.times[1..=tr.clearance.len()],
+                tr.clearance.clone(),
+            )?;
+        }
+        if let (Some(pf), true) = (&plan_t, tr.source != "plan") {
+            let e = format!("error/{}", tr.source);
+            series(
+                &rec,
+                tmp,
+                &e,
+                &format!("{} max |x(T) - x_plan(T)|", tr.source),
+                c,
+            )?;
+            let t_end = *tr.times.last().expect("times");
+            let last = tr.states.last().expect("states");
+            send_scalars(&rec, tmp, &e, &[t_end], vec![last.max_abs_diff(pf)])?;
+        }
+    }
+    if let Ok(p) = run.plan() {
+        if p.extremal.is_some() {
+            let t: Vec<f64> = p.samples.iter().map(|x| x.t).collect();
+            for (j, name) in ["h1", "h2"].into_iter().enumerate() {
+                let e = format!("switching/{name}");
+                series(
+                    &rec,
+                    tmp,
+                    &e,
+                    name,
+                    if j == 0 {
+                        colour("mujoco")
+                    } else {
+                        colour("rapier")
+                    },
+                )?;
+                send_scalars(
+                    &rec,
+                    tmp,
+                    &e,
+                    &t,
+                    p.samples
+                        .iter()
+                        .map(|x| x.h.map_or(f64::NAN, |h| h[j]))
+                        .collect(),
+                )?;
+            }
+        }
+    }
+    // Every strong handle must go before the file is complete (the footer is written
+    // when the file sink drops).
+    rec.flush_blocking().map_err(|e| rr_err(tmp, e))?;
+    drop(rec);
+    Ok(())
+}
+
+/// Trajectory CSV columns, one row per sample of each source.
+pub const TRAJECTORY_HEADER: [&str; 8] = [
+    "source",
+    "t_s",
+    "u1_Nm",
+    "u2_Nm",
+    "phi_rad",
+    "phi_dot_rad_s",
+    "psi_rad",
+    "psi_dot_rad_s",
+];
+
+/// Spacing of the trajectory CSV's rows (s): every step of a source with steps of at
+/// least this, every 1 ms otherwise, and always the final state.
+pub const CSV_SPACING_S: f64 = 1e-3;
+
+/// Writes `OUT/<scenario>.trajectory.csv` (plan and every engine, a `source` column; u is
+/// the torque applied from t_s on) and `OUT/<scenario>.schedule.csv` (the replay format).
+pub fn write_csv(out: &Path, run: &Run) -> Result<()> {
+    let s = run.scenario;
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(TRAJECTORY_HEADER).expect("csv");
+    for tr in tracks(run) {
+        let mut next = 0.0;
+        for (k, (&t, st)) in tr.times.iter().zip(&tr.states).enumerate() {
+            if t + 1e-9 < next && k + 1 != tr.times.len() {
+                continue;
+            }
+            while next <= t + 1e-9 {
+                next += CSV_SPACING_S;
+            }
+            let u = &tr.torques[k.min(tr.torques.len() - 1)];
+            let row = [
+                tr.source.to_string(),
+                format!("{t}"),
+                format!("{}", u[0]),
+                format!("{}", u[1]),
+                format!("{}", st.q[0]),
+                format!("{}", st.qd[0]),
+                format!("{}", st.q[1]),
+                format!("{}", st.qd[1]),
+            ];
+            w.write_record(row).expect("csv");
+        }
+    }
+    let bytes = w.into_inner().expect("csv");
+    write_atomic(&out.join(format!("{}.trajectory.csv", s.name())), &bytes)?;
+    if let Ok(p) = run.plan() {
+        p.schedule
+            .write_csv(&out.join(format!("{}.schedule.csv", s.name())))?;
+    }
+    Ok(())
+}
+
+/// Entity paths and row counts of a recording's data, read back with Rerun's own
+/// decoder (blueprint messages excluded).
+pub fn read_back(path: &Path) -> Result<std::collections::BTreeMap<String, usize>> {
+    let f = std::fs::File::open(path).map_err(|source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut m = std::collections::BTreeMap::new();
+    for msg in re_log_encoding::DecoderApp::decode_lazy(std::io::BufReader::new(f)) {
+        let msg = msg.map_err(|e| rr_err(path, e))?;
+        if let rerun::log::LogMsg::ArrowMsg(store, arrow) = &msg {
+            if store.kind() == rerun::StoreKind::Blueprint {
+                continue;
+            }
+            let chunk = rerun::log::Chunk::from_arrow_msg(arrow).map_err(|e| rr_err(path, e))?;
+            *m.entry(chunk.entity_path().to_string()).or_insert(0) += chunk.num_rows();
+        }
+    }
+    Ok(m)
+}

@@ -1,0 +1,187 @@
+//! The scenario suite as tests: every scenario on every engine is its own trial, named
+//! `scenario/trial` (`plan`, `reference`, `mujoco`, `rapier`, `recording`), so
+//! `cargo test --release -- mujoco` filters. Malformed files are trials `malformed/NAME`.
+
+use libtest_mimic::{Arguments, Failed, Trial};
+use std::path::{Path, PathBuf};
+use toparm::harness::Run;
+use toparm::scenario::{collect, load_all, Scenario};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A failed trial names the scenario, the trial, and each check with its value and limit.
+fn judged(run: &'static Run<'static>, trial: &str) -> Result<(), Failed> {
+    let t = run.trial(trial);
+    if t.passed {
+        Ok(())
+    } else {
+        Err(format!("{}/{}:\n  {}", t.scenario, t.trial, t.problems.join("\n  ")).into())
+    }
+}
+
+/// The recording is complete, decodes with Rerun's own decoder, and holds the documented
+/// entities with one row per sample.
+fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
+    let s = run.scenario;
+    let dir = std::env::temp_dir().join(format!("toparm-rec-{}-{}", std::process::id(), s.name()));
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join(format!("{}.rrd", s.name()));
+    let trials: Vec<_> = toparm::harness::trials(s)
+        .iter()
+        .map(|t| run.trial(t))
+        .collect();
+    toparm::record::write_scenario(&path, run, &trials)?;
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)?
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path() != path)
+        .collect();
+    if !leftovers.is_empty() {
+        return Err(format!("temporary files left beside the recording: {leftovers:?}").into());
+    }
+    let rows = toparm::record::read_back(&path)?;
+    std::fs::remove_dir_all(&dir).ok();
+    let p = run.plan()?;
+    let mut want: Vec<(String, usize)> = vec![("/summary".into(), 1), ("/world/base".into(), 1)];
+    let mut sources = vec![("plan".to_string(), p.samples.len())];
+    for e in s.file.engines.enabled() {
+        let r = run.replay(e).expect("enabled")?;
+        sources.push((e.to_string(), r.steps + 1));
+        want.push((format!("/error/{e}"), 1));
+        if s.obstacles().is_empty() {
+            if rows.contains_key(&format!("/clearance/{e}")) {
+                return Err(format!("/clearance/{e} recorded without obstacles").into());
+            }
+        } else {
+            want.push((format!("/clearance/{e}"), r.steps));
+        }
+    }
+    if !s.obstacles().is_empty() {
+        want.push(("/world/obstacles".into(), 1));
+    }
+    if p.extremal.is_some() {
+        want.push(("/switching/h1".into(), p.samples.len()));
+        want.push(("/switching/h2".into(), p.samples.len()));
+    }
+    for (src, n) in &sources {
+        for e in [
+            "torque/{}/u1",
+            "torque/{}/u2",
+            "joint/{}/phi",
+            "joint/{}/psi",
+            "rate/{}/phi_dot",
+            "rate/{}/psi_dot",
+        ] {
+            want.push((format!("/{}", e.replace("{}", src)), *n));
+        }
+        want.push((format!("/world/tip_path/{src}"), 1));
+    }
+    let mut problems = Vec::new();
+    for (e, n) in &want {
+        // Series entities carry one extra static row (their SeriesLines style).
+        let got = rows.get(e).copied().unwrap_or(0);
+        let styled = e.starts_with("/torque")
+            || e.starts_with("/joint")
+            || e.starts_with("/rate")
+            || e.starts_with("/switching")
+            || e.starts_with("/clearance")
+            || e.starts_with("/error");
+        let expect = n + styled as usize;
+        if got != expect {
+            problems.push(format!("{e}: {got} rows, expected {expect}"));
+        }
+    }
+    // Arm frames: one per FRAME_S of motion (plus the final pose), or one per sample
+    // where the source's samples are coarser.
+    for (src, n) in &sources {
+        let e = format!("/world/arm/{src}");
+        let got = rows.get(&e).copied().unwrap_or(0) as f64;
+        let frames = p.t_final / toparm::record::FRAME_S;
+        if !(got >= frames.floor().min(*n as f64) && got <= frames.ceil() + 2.0) {
+            problems.push(format!(
+                "{e}: {got} frames for T = {} s (expected about {frames:.0})",
+                p.t_final
+            ));
+        }
+    }
+    if problems.is_empty() {
+        Ok(())
+    } else {
+        Err(format!(
+            "{}: recording read back:\n  {}",
+            s.name(),
+            problems.join("\n  ")
+        )
+        .into())
+    }
+}
+
+/// A malformed file is rejected, and the error names the file and every expected
+/// `# expect-error:` fragment (field, value).
+fn malformed(path: &Path) -> Result<(), Failed> {
+    let text = std::fs::read_to_string(path)?;
+    let fragments: Vec<&str> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("# expect-error:"))
+        .map(str::trim)
+        .collect();
+    if fragments.is_empty() {
+        return Err(format!("{}: no `# expect-error:` lines", path.display()).into());
+    }
+    let err = match Scenario::from_file(path) {
+        Ok(_) => return Err(format!("{}: accepted, but it is malformed", path.display()).into()),
+        Err(e) => e.to_string(),
+    };
+    let mut missing: Vec<&str> = fragments
+        .iter()
+        .copied()
+        .filter(|f| !err.contains(f))
+        .collect();
+    if !err.contains(&path.display().to_string()) {
+        missing.push("(the file's path)");
+    }
+    if missing.is_empty() {
+        Ok(())
+    } else {
+        Err(format!("error does not name {missing:?}:\n{err}").into())
+    }
+}
+
+fn main() {
+    let args = Arguments::from_args();
+    let paths = collect(&[root().join("scenarios")]).expect("scenarios/");
+    let scenarios: &'static [Scenario] = Box::leak(
+        load_all(&paths)
+            .expect("the suite loads")
+            .into_boxed_slice(),
+    );
+    let runs: &'static [Run<'static>] = Box::leak(
+        scenarios
+            .iter()
+            .map(Run::new)
+            .collect::<Vec<_>>()
+            .into_boxed_slice(),
+    );
+    let mut trials = Vec::new();
+    for run in runs {
+        let name = run.scenario.name();
+        for t in ["plan", "reference", "mujoco", "rapier"] {
+            let enabled =
+                t == "plan" || run.scenario.file.engines.get(t).is_some_and(|e| e.enabled);
+            let tn = t.to_string();
+            trials.push(
+                Trial::test(format!("{name}/{t}"), move || judged(run, &tn))
+                    .with_ignored_flag(!enabled),
+            );
+        }
+        trials.push(Trial::test(format!("{name}/recording"), move || {
+            recording(run)
+        }));
+    }
+    for p in collect(&[root().join("scenarios/malformed")]).expect("malformed/") {
+        let name = format!("malformed/{}", p.file_stem().unwrap().to_string_lossy());
+        trials.push(Trial::test(name, move || malformed(&p)));
+    }
+    libtest_mimic::run(&args, trials).exit();
+}
