@@ -108,6 +108,9 @@ fn has_library(dir: &Path) -> bool {
 
 fn main() {
     println!("cargo:rerun-if-changed=build.rs");
+    if env::var_os("CARGO_FEATURE_MUJOCO").is_none() {
+        return; // built without the MuJoCo engine
+    }
     let (include, _) = env_dir("MUJOCO_INCLUDE_DIR", DEFAULT_INCLUDE_DIR);
     let (lib, lib_overridden) = env_dir("MUJOCO_LIB_DIR", DEFAULT_LIB_DIR);
     let header = include.join("mujoco.h");

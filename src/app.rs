@@ -351,6 +351,9 @@ fn make_engine(spec: &ArmSpec, a: &ReplayArgs) -> Result<(Box<dyn Engine>, f64)>
                 a.dt.unwrap_or(1e-3),
             ))
         }
+        #[cfg(not(feature = "mujoco"))]
+        "mujoco" => Err(crate::sim::not_built("mujoco")),
+        #[cfg(feature = "mujoco")]
         "mujoco" => {
             use crate::sim::mujoco::{Integrator, MujocoEngine};
             let integrator: Integrator = a.integrator.parse()?;
@@ -456,6 +459,14 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
             }
         }
     }
+    for e in crate::scenario::ENGINES {
+        if !crate::sim::built(e) {
+            eprintln!("note: engine {e} is not built into this binary: its trials are skipped");
+        }
+    }
+    scenarios
+        .iter_mut()
+        .for_each(crate::harness::disable_unbuilt);
     std::fs::create_dir_all(&a.out).map_err(|source| Error::Io {
         path: a.out.clone(),
         source,

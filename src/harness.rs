@@ -197,6 +197,9 @@ pub fn make_engine(s: &Scenario, engine: &str, setup: &EngineSetup) -> Result<Bo
             &radii,
             s.obstacles(),
         )),
+        #[cfg(not(feature = "mujoco"))]
+        "mujoco" => return Err(sim::not_built("mujoco")),
+        #[cfg(feature = "mujoco")]
         "mujoco" => {
             let integrator = setup.integrator.as_deref().unwrap_or("rk4").parse()?;
             Box::new(sim::mujoco::MujocoEngine::new(
@@ -628,6 +631,13 @@ pub fn engine_checks(
     Ok(c)
 }
 
+/// Turns off the engines this build lacks (their trials are then not run).
+pub fn disable_unbuilt(s: &mut Scenario) {
+    if !sim::built("mujoco") {
+        s.file.engines.mujoco.enabled = false;
+    }
+}
+
 /// The verdict of one trial: pass when exactly the expected checks failed.
 #[derive(Clone, Debug, Serialize)]
 pub struct Trial {
@@ -670,8 +680,13 @@ fn verdict(s: &Scenario, trial: &str, checks: Vec<Check>) -> Trial {
             _ => {}
         }
     }
+    let partner_off = |w: &str| match w {
+        "final_vs_mujoco" => !s.file.engines.mujoco.enabled,
+        "final_vs_reference" => !s.file.engines.reference.enabled,
+        _ => false,
+    };
     for w in &want {
-        if !checks.iter().any(|k| k.name == w) {
+        if !checks.iter().any(|k| k.name == w) && !partner_off(w) {
             problems.push(format!("check `{w}` was expected to fail but did not run"));
         }
     }

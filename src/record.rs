@@ -5,7 +5,8 @@
 //! `reference`, `mujoco` or `rapier`, on the timeline `time` (s):
 //! - `world/arm/SOURCE`: the arm as a polyline base-elbow-tip (m), one colour per source;
 //! - `world/tip_path/SOURCE` (static): the tip's whole path;
-//! - `world/obstacles` (static): obstacle outlines; `world/base` (static);
+//! - `world/obstacles` (static): obstacle outlines; `world/base`, `world/reach` (static):
+//!   the base and the circle the arm can reach;
 //! - `torque/SOURCE/u1`, `torque/SOURCE/u2`: torques as applied (N m);
 //! - `joint/SOURCE/phi`, `joint/SOURCE/psi` (rad); `rate/SOURCE/phi_dot`, `.../psi_dot` (rad/s);
 //! - `switching/h1`, `switching/h2`: the plan's switching functions (bang-bang plans);
@@ -23,6 +24,7 @@ use rerun::blueprint::{
 };
 use rerun::{
     Color, LineStrips2D, Points2D, RecordingStream, Scalars, SeriesLines, TextDocument, TimeColumn,
+    Transform3D,
 };
 use std::path::Path;
 
@@ -165,13 +167,19 @@ fn summary_markdown(run: &Run, trials: &[Trial]) -> String {
     }
     m += "| trial | check | result | measured |\n|---|---|---|---|\n";
     for t in trials {
+        let expected = crate::harness::expected_failures(s, &t.trial);
         for c in &t.checks {
             m += &format!(
                 "| {} | {} | {} | {} |\n",
                 t.trial,
                 c.name,
-                if c.passed { "pass" } else { "FAIL" },
-                c.detail.replace('|', "/")
+                match (c.passed, expected.contains(c.name)) {
+                    (true, false) => "pass",
+                    (false, true) => "fail (expected)",
+                    (false, false) => "**FAIL**",
+                    (true, true) => "**passed, expected to fail**",
+                },
+                c.detail.replace('|', "\\|")
             );
         }
         m += &format!(
@@ -214,9 +222,38 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
         )
         .map_err(|e| rr_err(tmp, e))?;
     let err = |e| rr_err(tmp, e);
+    // Rerun's 2D views point y down; the arm's plane has y up. The data stay in the
+    // plane's coordinates, and a mirror on each branch draws them the right way up.
+    for branch in [
+        "world/arm",
+        "world/tip_path",
+        "world/obstacles",
+        "world/base",
+        "world/reach",
+    ] {
+        rec.log_static(branch, &Transform3D::from_scale((1.0, -1.0, 1.0)))
+            .map_err(err)?;
+    }
     rec.log_static(
         "summary",
         &TextDocument::from_markdown(summary_markdown(run, trials)),
+    )
+    .map_err(err)?;
+    // The arm's reach (links plus capsule radius), for scale.
+    let reach: f64 = s.spec.links.iter().map(|l| l.length_m).sum::<f64>()
+        + s.spec.links.last().map_or(0.0, |l| l.radius_m);
+    let circle = crate::geometry::outline(&crate::geometry::Obstacle::Circle {
+        center_m: [0.0, 0.0],
+        radius_m: reach,
+    });
+    rec.log_static(
+        "world/reach",
+        &LineStrips2D::new([circle
+            .iter()
+            .map(|p| [p[0] as f32, p[1] as f32])
+            .collect::<Vec<_>>()])
+        .with_colors([Color::from_rgb(90, 90, 90)])
+        .with_radii([0.002f32]),
     )
     .map_err(err)?;
     rec.log_static(
@@ -243,7 +280,9 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
         )
         .map_err(err)?;
     }
-    let radius = s.spec.links.first().map_or(0.03, |l| l.radius_m) as f32;
+    // The plan is drawn as the links' capsules, translucent; each engine as a thin line
+    // on top, so that any divergence shows.
+    let capsule = s.spec.links.first().map_or(0.03, |l| l.radius_m) as f32;
     let plan_t = run.plan().ok().map(|p| p.predicted_final().clone());
     for tr in tracks(run) {
         let c = colour(tr.source);
@@ -278,9 +317,15 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
             rec.set_duration_secs(TIMELINE, t);
             rec.log(
                 format!("world/arm/{}", tr.source),
-                &LineStrips2D::new([pts(st)])
-                    .with_colors([c])
-                    .with_radii([radius]),
+                &if tr.source == "plan" {
+                    LineStrips2D::new([pts(st)])
+                        .with_colors([Color::from_unmultiplied_rgba(230, 230, 230, 90)])
+                        .with_radii([capsule])
+                } else {
+                    LineStrips2D::new([pts(st)])
+                        .with_colors([c])
+                        .with_radii([0.006f32])
+                },
             )
             .map_err(err)?;
         }

@@ -489,7 +489,9 @@ impl Scenario {
                 );
             }
             if let Some(i) = &s.integrator {
-                if e == "mujoco" && i.parse::<crate::sim::mujoco::Integrator>().is_err() {
+                if e == "mujoco"
+                    && !["rk4", "euler", "implicit"].contains(&i.to_ascii_lowercase().as_str())
+                {
                     bad(
                         format!("engines.{e}.integrator"),
                         format!("{i:?}"),

@@ -105,6 +105,9 @@ fn solve_writes_a_schedule_that_replays_to_the_goal() {
         v["error_vs_predicted"].as_f64().unwrap() < 1e-15,
         "same integrator, same dt"
     );
+    if !toparm::sim::built("mujoco") {
+        return;
+    }
     // MuJoCo RK4 at its default dt 1e-3 against the prediction: measured 1.1e-9 (type 4).
     let (rc, out, err) = toparm(&[
         "replay",
@@ -204,7 +207,10 @@ fn replay_through_an_obstacle_fails_in_both_engines() {
     ]);
     assert_eq!(rc, 0, "{err}");
     let root = env!("CARGO_MANIFEST_DIR");
-    for engine in ["mujoco", "rapier"] {
+    for engine in ["mujoco", "rapier"]
+        .into_iter()
+        .filter(|e| toparm::sim::built(e))
+    {
         let blocking = format!("{root}/scenarios/obstacle_blocking.toml");
         let (rc, out, err) = toparm(&[
             "replay",
@@ -239,4 +245,185 @@ fn replay_through_an_obstacle_fails_in_both_engines() {
         assert!((c - 0.77).abs() < 1e-6, "{engine}: min clearance {c}");
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+fn scratch(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("toparm-cli-{}-{name}", std::process::id()));
+    std::fs::remove_dir_all(&d).ok();
+    d
+}
+
+#[test]
+fn suite_writes_recordings_csv_and_summary() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let out = scratch("suite");
+    let (rc, text, err) = toparm(&[
+        "suite",
+        &format!("{root}/scenarios/paper_type3.toml"),
+        &format!("{root}/scenarios/obstacle_blocking.toml"),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(rc, 0, "{err}\n{text}");
+    let v: Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["passed"], true);
+    let rows = v["scenarios"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    let t3 = &rows[0];
+    assert_eq!(t3["scenario"], "paper_type3");
+    assert!((t3["T"].as_f64().unwrap() - 0.975644430).abs() < 1e-8);
+    let engines: Vec<&str> = t3["engines"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["engine"].as_str().unwrap())
+        .collect();
+    let mut want = vec!["reference", "rapier"];
+    if toparm::sim::built("mujoco") {
+        want.insert(1, "mujoco");
+    }
+    assert_eq!(engines, want);
+    for name in ["paper_type3", "obstacle_blocking"] {
+        for ext in ["rrd", "trajectory.csv", "schedule.csv"] {
+            assert!(out.join(format!("{name}.{ext}")).is_file(), "{name}.{ext}");
+        }
+    }
+    for f in ["suite.csv", "suite.json"] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+    let hidden: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
+        .collect();
+    assert!(hidden.is_empty(), "temporary files left: {hidden:?}");
+    // The trajectory CSV: the documented header; each engine ends on the goal
+    // (Rapier to its measured 3.2e-4, the others to 1e-9).
+    let csv = std::fs::read_to_string(out.join("paper_type3.trajectory.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "source,t_s,u1_Nm,u2_Nm,phi_rad,phi_dot_rad_s,psi_rad,psi_dot_rad_s"
+    );
+    let mut last: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+    for l in lines {
+        let f: Vec<&str> = l.split(',').collect();
+        last.insert(
+            f[0].into(),
+            f[1..].iter().map(|x| x.parse().unwrap()).collect(),
+        );
+    }
+    for (src, tol) in [("plan", 1e-9), ("reference", 1e-9), ("rapier", 1e-3)] {
+        let r = &last[src];
+        assert!(
+            (r[0] - 0.975644430).abs() < 1e-8,
+            "{src} ends at t = {}",
+            r[0]
+        );
+        let goal = [0.76, 0.0, -std::f64::consts::TAU, 0.0];
+        for (k, g) in goal.iter().enumerate() {
+            assert!((r[3 + k] - g).abs() < tol, "{src}: {r:?}");
+        }
+    }
+    // The schedule reads back in the replay format.
+    let s =
+        toparm::schedule::Schedule::read_csv(&out.join("paper_type3.schedule.csv"), &[25.0, 9.0])
+            .unwrap();
+    assert!((s.duration() - 0.975644430).abs() < 1e-8);
+    // The summary CSV: one row per scenario.
+    let summary = std::fs::read_to_string(out.join("suite.csv")).unwrap();
+    assert!(summary.starts_with("scenario,plan,T_s,paper_T_s,"));
+    assert_eq!(summary.lines().count(), 3);
+    std::fs::remove_dir_all(&out).ok();
+}
+
+#[test]
+fn suite_exits_nonzero_and_names_the_failed_check() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let dir = scratch("failing");
+    std::fs::create_dir_all(&dir).unwrap();
+    // The paper's type 3 with a wrong expected T: the T check must fail, with its value.
+    let text = format!(
+        "name = \"wrong_T\"\nmodel = \"{root}/models/geering_arm.toml\"\n\
+         goal = {{ q_rad = [0.76, \"-2pi\"] }}\nplanner = {{ kind = \"bang_bang\" }}\n\
+         engines = {{ mujoco = {{ enabled = false }}, rapier = {{ enabled = false }} }}\n\
+         [expect]\nT_s = 0.9\nT_tol_s = 1e-3\n"
+    );
+    let f = dir.join("wrong_T.toml");
+    std::fs::write(&f, text).unwrap();
+    let out = dir.join("out");
+    let (rc, text, err) = toparm(&["suite", f.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_ne!(rc, 0, "{text}");
+    assert!(text.contains("FAILED wrong_T/plan"), "{text}\n{err}");
+    assert!(
+        text.contains("check `T` failed: |T - expected T| (s) = 7.564e-2"),
+        "{text}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn suite_rejects_malformed_files_before_any_work() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let out = scratch("malformed");
+    let (rc, text, err) = toparm(&[
+        "suite",
+        &format!("{root}/scenarios/paper_type3.toml"),
+        &format!("{root}/scenarios/malformed"),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_ne!(rc, 0);
+    assert!(text.is_empty(), "{text}");
+    // Every malformed file is listed, not just the first.
+    for f in std::fs::read_dir(format!("{root}/scenarios/malformed")).unwrap() {
+        let p = f.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            assert!(
+                err.contains(&p.display().to_string()),
+                "{} missing from:\n{err}",
+                p.display()
+            );
+        }
+    }
+    assert!(
+        err.contains("8 of 9 scenario files rejected, nothing was run"),
+        "{err}"
+    );
+    assert!(!out.exists(), "nothing may be written");
+}
+
+#[test]
+fn suite_engine_filter_runs_only_those() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let out = scratch("filter");
+    let (rc, text, err) = toparm(&[
+        "suite",
+        &format!("{root}/scenarios/paper_type4.toml"),
+        "--engines",
+        "reference",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(rc, 0, "{err}");
+    let v: Value = serde_json::from_str(&text).unwrap();
+    let trials: Vec<&str> = v["scenarios"][0]["trials"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["trial"].as_str().unwrap())
+        .collect();
+    assert_eq!(trials, ["plan", "reference"]);
+    let (rc, _, err) = toparm(&[
+        "suite",
+        "--engines",
+        "bullet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_ne!(rc, 0);
+    assert!(err.contains("field `--engines` = bullet"), "{err}");
+    std::fs::remove_dir_all(&out).ok();
 }

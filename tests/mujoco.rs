@@ -1,6 +1,7 @@
 //! The MuJoCo engine against the analytic model, the paper's schedules, bad input,
 //! obstacles and torque limits. These run the real libmujoco 2.2.2. Every tolerance
 //! comes from a measured error (written next to it) with margin.
+#![cfg(feature = "mujoco")]
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

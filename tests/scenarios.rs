@@ -43,7 +43,12 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     let rows = toparm::record::read_back(&path)?;
     std::fs::remove_dir_all(&dir).ok();
     let p = run.plan()?;
-    let mut want: Vec<(String, usize)> = vec![("/summary".into(), 1), ("/world/base".into(), 1)];
+    let mut want: Vec<(String, usize)> = vec![
+        ("/summary".into(), 1),
+        // Static shapes carry a second row: the y-up mirror transform.
+        ("/world/base".into(), 2),
+        ("/world/reach".into(), 2),
+    ];
     let mut sources = vec![("plan".to_string(), p.samples.len())];
     for e in s.file.engines.enabled() {
         let r = run.replay(e).expect("enabled")?;
@@ -58,7 +63,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
         }
     }
     if !s.obstacles().is_empty() {
-        want.push(("/world/obstacles".into(), 1));
+        want.push(("/world/obstacles".into(), 2));
     }
     if p.extremal.is_some() {
         want.push(("/switching/h1".into(), p.samples.len()));
@@ -151,11 +156,9 @@ fn malformed(path: &Path) -> Result<(), Failed> {
 fn main() {
     let args = Arguments::from_args();
     let paths = collect(&[root().join("scenarios")]).expect("scenarios/");
-    let scenarios: &'static [Scenario] = Box::leak(
-        load_all(&paths)
-            .expect("the suite loads")
-            .into_boxed_slice(),
-    );
+    let mut loaded = load_all(&paths).expect("the suite loads");
+    loaded.iter_mut().for_each(toparm::harness::disable_unbuilt);
+    let scenarios: &'static [Scenario] = Box::leak(loaded.into_boxed_slice());
     let runs: &'static [Run<'static>] = Box::leak(
         scenarios
             .iter()
@@ -167,8 +170,10 @@ fn main() {
     for run in runs {
         let name = run.scenario.name();
         for t in ["plan", "reference", "mujoco", "rapier"] {
-            let enabled =
-                t == "plan" || run.scenario.file.engines.get(t).is_some_and(|e| e.enabled);
+            // An engine this build lacks is ignored, never passed.
+            let enabled = t == "plan"
+                || (toparm::sim::built(t)
+                    && run.scenario.file.engines.get(t).is_some_and(|e| e.enabled));
             let tn = t.to_string();
             trials.push(
                 Trial::test(format!("{name}/{t}"), move || judged(run, &tn))

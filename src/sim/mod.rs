@@ -2,8 +2,10 @@
 //! loop they share: steps cut exactly at every switch, torques and clearance checked.
 
 /// MuJoCo 2.2.2 through FFI: the engine (safe code only).
+#[cfg(feature = "mujoco")]
 pub mod mujoco;
 /// MuJoCo's raw bindings, the C error shim's declarations and the one safe owner of model + data.
+#[cfg(feature = "mujoco")]
 pub mod mujoco_ffi;
 /// The arm as a Rapier multibody, with obstacles as colliders.
 pub mod rapier;
@@ -12,6 +14,19 @@ pub mod reference;
 use crate::error::{Error, Result};
 use crate::schedule::Schedule;
 use serde::Serialize;
+
+/// Whether an engine is compiled into this build (MuJoCo is the cargo feature `mujoco`).
+pub fn built(engine: &str) -> bool {
+    matches!(engine, "reference" | "rapier") || (engine == "mujoco" && cfg!(feature = "mujoco"))
+}
+
+/// The error for an engine this build lacks.
+pub fn not_built(engine: &str) -> Error {
+    Error::Engine {
+        engine: engine.into(),
+        message: "not built into this binary (build with the cargo feature `mujoco`)".into(),
+    }
+}
 
 /// Joint positions (rad) and rates (rad/s).
 #[derive(Clone, Debug, PartialEq, Serialize)]
