@@ -704,3 +704,93 @@ fn print_suite_table(rows: &[SuiteRow], wall: f64, out: &Path) {
     );
     println!("wrote {}/{{<scenario>.rrd, <scenario>.trajectory.csv, <scenario>.schedule.csv, suite.csv, suite.json}}", out.display());
 }
+
+/// `toparm path` arguments.
+#[derive(clap::Args, Debug)]
+pub struct PathArgs {
+    /// Waypoints CSV (`phi_rad,psi_rad`): a cubic spline through them (2 rows: a line).
+    pub path: PathBuf,
+    /// Integration steps over lambda on the first pass.
+    #[arg(long, default_value_t = 1000)]
+    pub grid: usize,
+    /// Refine (double the grid) until T changes by less than this (s); `inf`: one pass.
+    #[arg(long, default_value_t = 1e-6)]
+    pub tol: f64,
+    /// Path speed dlambda/dt at the start and at the end (1/s).
+    #[arg(long, default_value_t = 0.0)]
+    pub mu_start: f64,
+    #[arg(long, default_value_t = 0.0)]
+    pub mu_end: f64,
+    /// Write the torques as a schedule CSV with arcs of `--resolution` seconds.
+    #[arg(long)]
+    pub schedule_out: Option<PathBuf>,
+    /// Arc length of `--schedule-out` (s).
+    #[arg(long, default_value_t = 1e-3)]
+    pub resolution: f64,
+    /// Solve this many times and report the median solve time (for timing).
+    #[arg(long, default_value_t = 1)]
+    pub repeat: usize,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `toparm path`.
+pub fn path(spec: &ArmSpec, a: &PathArgs) -> Result<()> {
+    use crate::plan::phase::{self, PhaseOptions};
+    let chain = spec.chain::<2>()?;
+    let p = crate::path::CubicSpline::<2>::from_csv(&a.path)?;
+    crate::path::check_limits(&p, &chain.position_limits, &a.path.display().to_string())?;
+    let opts = PhaseOptions {
+        grid: a.grid,
+        tol: a.tol,
+        mu_start: a.mu_start,
+        mu_end: a.mu_end,
+        ..Default::default()
+    };
+    let mut times = Vec::new();
+    let mut s = None;
+    for _ in 0..a.repeat.max(1) {
+        let t0 = std::time::Instant::now();
+        s = Some(phase::solve(&chain, &p, &opts)?);
+        times.push(t0.elapsed().as_secs_f64());
+    }
+    times.sort_by(f64::total_cmp);
+    let solve_s = times[times.len() / 2];
+    let mut s = s.expect("solved");
+    s.bounds = phase::lower_bounds(&chain, &p, &s);
+    if let Some(out) = &a.schedule_out {
+        s.schedule(&chain, &p, a.resolution)?.write_csv(out)?;
+    }
+    if a.json {
+        let mut v = serde_json::to_value(&s).expect("json");
+        v["solve_s"] = json!(solve_s);
+        v["path"] = json!(crate::path::JointPath::describe(&p));
+        println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+    } else {
+        println!("path: {}", crate::path::JointPath::describe(&p));
+        println!(
+            "T = {:.10} s  (grid {}, |T - T(grid/2)| = {:.1e} s, tol {:e} s; solved in {:.3} ms)",
+            s.t_final,
+            s.grid,
+            s.t_change,
+            s.tol,
+            solve_s * 1e3
+        );
+        println!("convergence (grid, T): {:?}", s.convergence);
+        println!(
+            "lower bounds t1 {:.6} <= t2 {:.6} <= t3 {:.6} <= t4 {:.6} s",
+            s.bounds[0], s.bounds[1], s.bounds[2], s.bounds[3]
+        );
+        println!(
+            "saturated (some |u_i| at its limit): {:.1}% of the time",
+            100.0 * s.saturated_fraction
+        );
+        for sp in &s.switch_points {
+            println!(
+                "  switch at lambda = {:.6}, mu = {:.6} 1/s: {:?}",
+                sp.lambda, sp.mu, sp.kind
+            );
+        }
+    }
+    Ok(())
+}

@@ -13,6 +13,7 @@ pub mod harness;
 pub mod ode;
 pub mod output;
 pub mod paper;
+pub mod path;
 pub mod plan;
 pub mod record;
 pub mod report;

@@ -55,6 +55,8 @@ enum Cmd {
     Replay(toparm::app::ReplayArgs),
     /// Plan every scenario, replay it in every engine, check it, record it (the default job).
     Suite(toparm::app::SuiteArgs),
+    /// Time-optimal motion along a given path (phase-plane method), rest to rest.
+    Path(toparm::app::PathArgs),
 }
 
 fn main() -> ExitCode {
@@ -115,6 +117,7 @@ fn run(cli: Cli) -> toparm::Result<bool> {
         }
         Some(Cmd::Map { json, out }) => toparm::app::map(&spec, json, &out).map(|()| true),
         Some(Cmd::Replay(args)) => toparm::app::replay(&spec, &args).map(|()| true),
+        Some(Cmd::Path(args)) => toparm::app::path(&spec, &args).map(|()| true),
         Some(Cmd::Suite(_)) => unreachable!("handled above"),
     }
 }

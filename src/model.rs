@@ -341,6 +341,52 @@ impl<const N: usize> Chain<N> {
         std::array::from_fn(|i| if i == 0 { wd[0] } else { wd[i] - wd[i - 1] })
     }
 
+    /// The along-path coefficients of u = M mu' + Q mu^2 + R mu + S for the path point
+    /// q = f, with q' = f' mu and q'' = f' mu' + f'' mu^2 (the paper's eq. 3.6), in one
+    /// pass of the absolute-angle system: [M, Q, R, S] per joint.
+    pub fn path_coeffs(&self, f: &[f64; N], fd: &[f64; N], fdd: &[f64; N]) -> [[f64; N]; 4] {
+        let (s, c, w) = self.absolute(f, fd);
+        let mut w1 = [0.0; N];
+        let mut w2 = [0.0; N];
+        let (mut a1, mut a2) = (0.0, 0.0);
+        for i in 0..N {
+            a1 += fd[i];
+            a2 += fdd[i];
+            w1[i] = a1;
+            w2[i] = a2;
+        }
+        let mut tm = [0.0; N];
+        let mut tq = [0.0; N];
+        let mut tg = [0.0; N];
+        for a in 0..N {
+            let mut cor = 0.0;
+            for b in 0..N {
+                let cab = c[a] * c[b] + s[a] * s[b];
+                let ma = cab * self.k[a][b];
+                tm[a] += ma * w1[b];
+                tq[a] += ma * w2[b];
+                if a != b {
+                    let sab = s[a] * c[b] - c[a] * s[b];
+                    cor -= sab * w[b] * w[b] * self.k[a][b];
+                }
+            }
+            tq[a] -= cor;
+            tg[a] = -(s[a] * (-self.gravity[0]) + c[a] * self.gravity[1]) * self.gm[a];
+        }
+        let mut out = [[0.0; N]; 4];
+        let (mut m, mut q, mut g) = (0.0, 0.0, 0.0);
+        for j in (0..N).rev() {
+            m += tm[j];
+            q += tq[j];
+            g += tg[j];
+            out[0][j] = m;
+            out[1][j] = q;
+            out[2][j] = self.friction[j] * fd[j];
+            out[3][j] = g;
+        }
+        out
+    }
+
     /// Joint-space mass matrix M(q) (kg m^2): M = S^T Ma S.
     pub fn mass_matrix(&self, q: &[f64; N]) -> [[f64; N]; N] {
         let (ma, _) = self.absolute_system(q, &[0.0; N], &[0.0; N]);

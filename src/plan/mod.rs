@@ -4,6 +4,7 @@
 //! singular limit of type 1; `structure`: goals and arc structures.
 
 pub mod map;
+pub mod phase;
 pub mod pmp;
 pub mod rigid;
 pub mod structure;

@@ -1,0 +1,606 @@
+//! Geometric paths q = f(lambda) in joint space, lambda in [0, 1] (rad), with their
+//! first two derivatives: what the phase-plane planner times.
+
+use crate::error::{Error, Result};
+use crate::schedule::Schedule;
+use std::path::Path;
+
+/// A joint-space path on lambda in [0, 1].
+pub trait JointPath<const N: usize>: Send + Sync {
+    /// f, df/dlambda, d2f/dlambda2 at `l` (rad). At a break, the right-hand limits.
+    fn eval(&self, l: f64) -> [[f64; N]; 3];
+    /// The left-hand limits at `l` (differ from `eval` only at breaks).
+    fn eval_left(&self, l: f64) -> [[f64; N]; 3] {
+        self.eval(l)
+    }
+    /// Interior lambdas where d2f/dlambda2 may jump (sorted).
+    fn breaks(&self) -> Vec<f64> {
+        Vec::new()
+    }
+    /// A short description for reports.
+    fn describe(&self) -> String;
+}
+
+fn check_points<const N: usize>(ctx: &str, pts: &[[f64; N]]) -> Result<()> {
+    for (k, p) in pts.iter().enumerate() {
+        if let Some(v) = p.iter().find(|v| !v.is_finite()) {
+            return Err(Error::invalid(
+                ctx,
+                format!("waypoint {k}"),
+                v,
+                "must be finite",
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn dist<const N: usize>(a: &[f64; N], b: &[f64; N]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// The straight joint-space segment from `a` to `b`.
+#[derive(Clone, Debug)]
+pub struct Line<const N: usize> {
+    pub a: [f64; N],
+    pub b: [f64; N],
+}
+
+impl<const N: usize> Line<N> {
+    pub fn new(a: [f64; N], b: [f64; N]) -> Result<Self> {
+        check_points("line", &[a, b])?;
+        if dist(&a, &b) == 0.0 {
+            return Err(Error::invalid(
+                "line",
+                "end",
+                format!("{b:?}"),
+                "equals the start: a path of zero length",
+            ));
+        }
+        Ok(Line { a, b })
+    }
+}
+
+impl<const N: usize> JointPath<N> for Line<N> {
+    fn eval(&self, l: f64) -> [[f64; N]; 3] {
+        let d: [f64; N] = std::array::from_fn(|i| self.b[i] - self.a[i]);
+        [std::array::from_fn(|i| self.a[i] + l * d[i]), d, [0.0; N]]
+    }
+    fn describe(&self) -> String {
+        format!("line {:?} -> {:?}", self.a, self.b)
+    }
+}
+
+/// A natural cubic spline through waypoints, knots at the normalised chord lengths.
+#[derive(Clone, Debug)]
+pub struct CubicSpline<const N: usize> {
+    knots: Vec<f64>,
+    points: Vec<[f64; N]>,
+    /// Second derivatives at the knots.
+    m: Vec<[f64; N]>,
+    source: String,
+}
+
+impl<const N: usize> CubicSpline<N> {
+    /// `ctx` names the input in errors (e.g. the CSV file).
+    pub fn new(points: Vec<[f64; N]>, ctx: &str) -> Result<Self> {
+        if points.len() < 2 {
+            return Err(Error::invalid(
+                ctx,
+                "waypoints",
+                points.len(),
+                "a path needs at least 2 waypoints",
+            ));
+        }
+        check_points(ctx, &points)?;
+        let mut s = vec![0.0];
+        for k in 1..points.len() {
+            let d = dist(&points[k - 1], &points[k]);
+            if d == 0.0 {
+                return Err(Error::invalid(
+                    ctx,
+                    format!("waypoint {k}"),
+                    format!("{:?}", points[k]),
+                    format!("repeats waypoint {}", k - 1),
+                ));
+            }
+            s.push(s[k - 1] + d);
+        }
+        let total = *s.last().expect("knots");
+        let knots: Vec<f64> = s.iter().map(|v| v / total).collect();
+        // Natural spline: tridiagonal system for the second derivatives, per joint.
+        let n = points.len();
+        let mut m = vec![[0.0; N]; n];
+        if n > 2 {
+            for j in 0..N {
+                let h: Vec<f64> = (0..n - 1).map(|k| knots[k + 1] - knots[k]).collect();
+                let mut diag = vec![0.0; n - 2];
+                let mut rhs = vec![0.0; n - 2];
+                let mut off = vec![0.0; n - 2];
+                for k in 1..n - 1 {
+                    diag[k - 1] = 2.0 * (h[k - 1] + h[k]);
+                    off[k - 1] = h[k];
+                    rhs[k - 1] = 6.0
+                        * ((points[k + 1][j] - points[k][j]) / h[k]
+                            - (points[k][j] - points[k - 1][j]) / h[k - 1]);
+                }
+                // Thomas algorithm.
+                for k in 1..n - 2 {
+                    let w = off[k - 1] / diag[k - 1];
+                    diag[k] -= w * off[k - 1];
+                    rhs[k] -= w * rhs[k - 1];
+                }
+                let mut sol = vec![0.0; n - 2];
+                for k in (0..n - 2).rev() {
+                    let next = if k + 1 < n - 2 {
+                        off[k] * sol[k + 1]
+                    } else {
+                        0.0
+                    };
+                    sol[k] = (rhs[k] - next) / diag[k];
+                }
+                for k in 1..n - 1 {
+                    m[k][j] = sol[k - 1];
+                }
+            }
+        }
+        Ok(CubicSpline {
+            knots,
+            points,
+            m,
+            source: ctx.to_string(),
+        })
+    }
+
+    /// Reads waypoints from CSV with the header `phi_rad,psi_rad` (2 joints).
+    pub fn from_csv(path: &Path) -> Result<CubicSpline<2>> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let ctx = path.display().to_string();
+        let mut rdr = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes());
+        let header: Vec<String> = rdr
+            .headers()
+            .map_err(|e| Error::Parse {
+                path: path.to_path_buf(),
+                message: format!("line 1: {e}"),
+            })?
+            .iter()
+            .map(str::to_string)
+            .collect();
+        if header != ["phi_rad", "psi_rad"] {
+            return Err(Error::Parse {
+                path: path.to_path_buf(),
+                message: format!(
+                    "line 1: header `{}` must be `phi_rad,psi_rad`",
+                    header.join(",")
+                ),
+            });
+        }
+        let mut pts = Vec::new();
+        for (k, rec) in rdr.records().enumerate() {
+            let rec = rec.map_err(|e| Error::Parse {
+                path: path.to_path_buf(),
+                message: format!("line {}: {e}", k + 2),
+            })?;
+            let mut p = [0.0; 2];
+            for (j, f) in rec.iter().enumerate() {
+                p[j] = crate::plan::structure::parse_angle(f).map_err(|why| Error::Parse {
+                    path: path.to_path_buf(),
+                    message: format!("line {}: field `{}` = `{f}`: {why}", k + 2, header[j]),
+                })?;
+            }
+            pts.push(p);
+        }
+        CubicSpline::new(pts, &ctx)
+    }
+
+    pub fn points(&self) -> &[[f64; N]] {
+        &self.points
+    }
+}
+
+impl<const N: usize> JointPath<N> for CubicSpline<N> {
+    fn eval(&self, l: f64) -> [[f64; N]; 3] {
+        let l = l.clamp(0.0, 1.0);
+        let k = match self.knots.partition_point(|&v| v <= l) {
+            0 => 0,
+            p => (p - 1).min(self.knots.len() - 2),
+        };
+        let (a, b) = (self.knots[k], self.knots[k + 1]);
+        let h = b - a;
+        let (u, v) = ((b - l) / h, (l - a) / h);
+        let (p0, p1, m0, m1) = (
+            &self.points[k],
+            &self.points[k + 1],
+            &self.m[k],
+            &self.m[k + 1],
+        );
+        let f = std::array::from_fn(|j| {
+            u * p0[j]
+                + v * p1[j]
+                + ((u * u * u - u) * m0[j] + (v * v * v - v) * m1[j]) * h * h / 6.0
+        });
+        let d = std::array::from_fn(|j| {
+            (p1[j] - p0[j]) / h
+                + ((3.0 * v * v - 1.0) * m1[j] - (3.0 * u * u - 1.0) * m0[j]) * h / 6.0
+        });
+        let dd = std::array::from_fn(|j| u * m0[j] + v * m1[j]);
+        [f, d, dd]
+    }
+    fn describe(&self) -> String {
+        format!(
+            "cubic spline through {} waypoints ({})",
+            self.points.len(),
+            self.source
+        )
+    }
+}
+
+/// A clamped cubic B-spline by control points (uniform interior knots): it starts at the
+/// first control point and ends at the last.
+#[derive(Clone, Debug)]
+pub struct BSpline<const N: usize> {
+    pub control: Vec<[f64; N]>,
+    knots: Vec<f64>,
+}
+
+impl<const N: usize> BSpline<N> {
+    pub fn new(control: Vec<[f64; N]>) -> Result<Self> {
+        if control.len() < 4 {
+            return Err(Error::invalid(
+                "b-spline",
+                "control points",
+                control.len(),
+                "a cubic B-spline needs at least 4",
+            ));
+        }
+        check_points("b-spline", &control)?;
+        if dist(&control[0], control.last().expect("points")) == 0.0
+            && control.windows(2).all(|w| dist(&w[0], &w[1]) == 0.0)
+        {
+            return Err(Error::invalid(
+                "b-spline",
+                "control points",
+                "all equal",
+                "a path of zero length",
+            ));
+        }
+        let n = control.len();
+        let inner = n - 4;
+        let mut knots = vec![0.0; 4];
+        knots.extend((1..=inner).map(|k| k as f64 / (inner + 1) as f64));
+        knots.extend([1.0; 4]);
+        Ok(BSpline { control, knots })
+    }
+}
+
+/// de Boor's algorithm: the degree-`p` spline with control points `c` on `knots` at `l`.
+fn de_boor<const N: usize>(c: &[[f64; N]], knots: &[f64], p: usize, l: f64) -> [f64; N] {
+    let n = c.len();
+    let k = knots
+        .partition_point(|&v| v <= l)
+        .saturating_sub(1)
+        .clamp(p, n - 1);
+    let mut d: Vec<[f64; N]> = (0..=p).map(|j| c[j + k - p]).collect();
+    for r in 1..=p {
+        for j in (r..=p).rev() {
+            let (a, b) = (knots[j + k - p], knots[j + 1 + k - r]);
+            let w = if b > a { (l - a) / (b - a) } else { 0.0 };
+            for i in 0..N {
+                d[j][i] = (1.0 - w) * d[j - 1][i] + w * d[j][i];
+            }
+        }
+    }
+    d[p]
+}
+
+/// The control points and knots of a B-spline's derivative (degree p - 1).
+fn derivative<const N: usize>(
+    c: &[[f64; N]],
+    knots: &[f64],
+    p: usize,
+) -> (Vec<[f64; N]>, Vec<f64>) {
+    let q = (0..c.len() - 1)
+        .map(|i| {
+            let den = knots[i + p + 1] - knots[i + 1];
+            std::array::from_fn(|j| {
+                if den > 0.0 {
+                    p as f64 * (c[i + 1][j] - c[i][j]) / den
+                } else {
+                    0.0
+                }
+            })
+        })
+        .collect();
+    (q, knots[1..knots.len() - 1].to_vec())
+}
+
+impl<const N: usize> JointPath<N> for BSpline<N> {
+    fn eval(&self, l: f64) -> [[f64; N]; 3] {
+        let l = l.clamp(0.0, 1.0);
+        let (q, kq) = derivative(&self.control, &self.knots, 3);
+        let (r, kr) = derivative(&q, &kq, 2);
+        [
+            de_boor(&self.control, &self.knots, 3, l),
+            de_boor(&q, &kq, 2, l),
+            de_boor(&r, &kr, 1, l),
+        ]
+    }
+    fn describe(&self) -> String {
+        format!(
+            "clamped cubic B-spline, {} control points",
+            self.control.len()
+        )
+    }
+}
+
+/// A path sampled from a motion: knots with f, f', f'' (one-sided f'' at each knot),
+/// quintic Hermite between knots, so that f'' may jump at knots (e.g. at bang-bang
+/// switches) and is exact there.
+#[derive(Clone, Debug)]
+pub struct Sampled<const N: usize> {
+    knots: Vec<f64>,
+    f: Vec<[f64; N]>,
+    d: Vec<[f64; N]>,
+    /// f'' just after and just before each knot.
+    dd_right: Vec<[f64; N]>,
+    dd_left: Vec<[f64; N]>,
+    breaks: Vec<f64>,
+    source: String,
+}
+
+/// A sampled knot: q, q', q'' just before and just after, arc length.
+type Knot = ([f64; 2], [f64; 2], [f64; 2], [f64; 2], f64);
+
+impl Sampled<2> {
+    /// The geometric path traced by replaying `schedule` in the model from rest at `q0`,
+    /// parametrised by arc length (lambda = s / S, so df/dlambda never vanishes, not even
+    /// at the rest ends); a knot at every step of at most `dt` and at every switch.
+    pub fn from_schedule(
+        chain: &crate::model::Chain<2>,
+        schedule: &Schedule,
+        q0: [f64; 2],
+        dt: f64,
+    ) -> Result<Self> {
+        // State [phi, phi', psi, psi', s] with s the joint-space arc length.
+        let mut x = [q0[0], 0.0, q0[1], 0.0, 0.0];
+        let acc =
+            |x: &[f64; 5], u: &[f64]| chain.accel(&[x[0], x[2]], &[x[1], x[3]], &[u[0], u[1]]);
+        // Per knot: q, q', q'' just before and after, s.
+        let mut raw: Vec<Knot> = Vec::new();
+        let a0 = acc(&x, schedule.at(0.0));
+        raw.push(([x[0], x[2]], [0.0; 2], a0, a0, 0.0));
+        let mut break_at = Vec::new();
+        let steps: Vec<(usize, f64, f64)> = schedule.steps(dt).collect();
+        for (k, &(arc, h, _)) in steps.iter().enumerate() {
+            let u = schedule.arcs()[arc].u.clone();
+            x = crate::ode::rk4(&x, h, |y| {
+                let v =
+                    crate::sim::reference::xdot(chain, &[y[0], y[1], y[2], y[3]], &[u[0], u[1]]);
+                [v[0], v[1], v[2], v[3], (y[1] * y[1] + y[3] * y[3]).sqrt()]
+            });
+            let next_u = steps
+                .get(k + 1)
+                .map_or(u.clone(), |s| schedule.arcs()[s.0].u.clone());
+            if next_u != u {
+                break_at.push(raw.len());
+            }
+            raw.push((
+                [x[0], x[2]],
+                [x[1], x[3]],
+                acc(&x, &u),
+                acc(&x, &next_u),
+                x[4],
+            ));
+        }
+        let total = raw.last().expect("knots").4;
+        if total.is_nan() || total <= 0.0 {
+            return Err(Error::invalid(
+                "sampled path",
+                "schedule",
+                "(no motion)",
+                "the motion has zero length",
+            ));
+        }
+        // f' = S v / |v|, f'' = S^2 (a |v|^2 - v (v . a)) / |v|^4; at the rest ends, where
+        // v = 0, the direction of the acceleration and the neighbouring knot's f''.
+        // At rest the path leaves along the acceleration and arrives against it.
+        let tangent = |v: &[f64; 2], a: &[f64; 2], arriving: bool| -> [f64; 2] {
+            let n = (v[0] * v[0] + v[1] * v[1]).sqrt();
+            let sign = if arriving { -1.0 } else { 1.0 };
+            let (d, m) = if n > 1e-12 {
+                (*v, n)
+            } else {
+                (
+                    [sign * a[0], sign * a[1]],
+                    (a[0] * a[0] + a[1] * a[1]).sqrt(),
+                )
+            };
+            [total * d[0] / m, total * d[1] / m]
+        };
+        let curv = |v: &[f64; 2], a: &[f64; 2]| -> Option<[f64; 2]> {
+            let n2 = v[0] * v[0] + v[1] * v[1];
+            if n2 < 1e-20 {
+                return None;
+            }
+            let va = v[0] * a[0] + v[1] * a[1];
+            Some(std::array::from_fn(|j| {
+                total * total * (a[j] * n2 - v[j] * va) / (n2 * n2)
+            }))
+        };
+        let n = raw.len();
+        let mut knots = Vec::with_capacity(n);
+        let (mut f, mut d, mut dd_left, mut dd_right) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for (k, (q, v, al, ar, sk)) in raw.iter().enumerate() {
+            knots.push(sk / total);
+            f.push(*q);
+            d.push(if k + 1 == n {
+                tangent(v, al, true)
+            } else {
+                tangent(v, ar, false)
+            });
+            dd_left.push(curv(v, al));
+            dd_right.push(curv(v, ar));
+        }
+        let fill = |v: &mut Vec<Option<[f64; 2]>>| -> Vec<[f64; 2]> {
+            let first = v.iter().flatten().next().copied().unwrap_or([0.0; 2]);
+            let last = v.iter().flatten().last().copied().unwrap_or([0.0; 2]);
+            let m = v.len();
+            v.iter()
+                .enumerate()
+                .map(|(k, x)| x.unwrap_or(if k < m / 2 { first } else { last }))
+                .collect()
+        };
+        let dd_left = fill(&mut dd_left);
+        let dd_right = fill(&mut dd_right);
+        *knots.last_mut().expect("knots") = 1.0;
+        // Drop knots that repeat a lambda (no motion over a step).
+        let mut keep = vec![true; n];
+        for k in 1..n {
+            if knots[k] <= knots[k - 1] {
+                keep[k] = false;
+            }
+        }
+        let pick = |v: &[[f64; 2]]| -> Vec<[f64; 2]> {
+            v.iter()
+                .zip(&keep)
+                .filter(|(_, k)| **k)
+                .map(|(x, _)| *x)
+                .collect()
+        };
+        let breaks = break_at
+            .iter()
+            .filter(|&&k| keep[k])
+            .map(|&k| knots[k])
+            .collect();
+        Ok(Sampled {
+            knots: knots
+                .iter()
+                .zip(&keep)
+                .filter(|(_, k)| **k)
+                .map(|(x, _)| *x)
+                .collect(),
+            f: pick(&f),
+            d: pick(&d),
+            dd_right: pick(&dd_right),
+            dd_left: pick(&dd_left),
+            breaks,
+            source: format!("a schedule of T = {} s, by arc length", schedule.duration()),
+        })
+    }
+}
+
+impl<const N: usize> Sampled<N> {
+    fn interval(&self, l: f64, left: bool) -> usize {
+        let n = self.knots.len();
+        let p = if left {
+            self.knots.partition_point(|&v| v < l)
+        } else {
+            self.knots.partition_point(|&v| v <= l)
+        };
+        p.saturating_sub(1).min(n - 2)
+    }
+    fn hermite(&self, k: usize, l: f64) -> [[f64; N]; 3] {
+        let (a, b) = (self.knots[k], self.knots[k + 1]);
+        let h = b - a;
+        let s = ((l - a) / h).clamp(0.0, 1.0);
+        let (s2, s3, s4, s5) = (s * s, s * s * s, s.powi(4), s.powi(5));
+        // Quintic Hermite basis and its derivatives in s.
+        let h0 = [
+            1.0 - 10.0 * s3 + 15.0 * s4 - 6.0 * s5,
+            -30.0 * s2 + 60.0 * s3 - 30.0 * s4,
+            -60.0 * s + 180.0 * s2 - 120.0 * s3,
+        ];
+        let h1 = [
+            s - 6.0 * s3 + 8.0 * s4 - 3.0 * s5,
+            1.0 - 18.0 * s2 + 32.0 * s3 - 15.0 * s4,
+            -36.0 * s + 96.0 * s2 - 60.0 * s3,
+        ];
+        let h2 = [
+            0.5 * (s2 - 3.0 * s3 + 3.0 * s4 - s5),
+            0.5 * (2.0 * s - 9.0 * s2 + 12.0 * s3 - 5.0 * s4),
+            0.5 * (2.0 - 18.0 * s + 36.0 * s2 - 20.0 * s3),
+        ];
+        let h3 = [
+            0.5 * (s3 - 2.0 * s4 + s5),
+            0.5 * (3.0 * s2 - 8.0 * s3 + 5.0 * s4),
+            0.5 * (6.0 * s - 24.0 * s2 + 20.0 * s3),
+        ];
+        let h4 = [
+            -15.0 * s4 + 6.0 * s5 + 10.0 * s3,
+            -60.0 * s3 + 30.0 * s4 + 30.0 * s2,
+            -180.0 * s2 + 120.0 * s3 + 60.0 * s,
+        ];
+        let h5 = [
+            -4.0 * s3 + 7.0 * s4 - 3.0 * s5,
+            -12.0 * s2 + 28.0 * s3 - 15.0 * s4,
+            -24.0 * s + 84.0 * s2 - 60.0 * s3,
+        ];
+        let mut out = [[0.0; N]; 3];
+        for j in 0..N {
+            let (p0, v0, a0) = (self.f[k][j], self.d[k][j] * h, self.dd_right[k][j] * h * h);
+            let (p1, v1, a1) = (
+                self.f[k + 1][j],
+                self.d[k + 1][j] * h,
+                self.dd_left[k + 1][j] * h * h,
+            );
+            for r in 0..3 {
+                let v = p0 * h0[r] + v0 * h1[r] + a0 * h2[r] + a1 * h3[r] + p1 * h4[r] + v1 * h5[r];
+                out[r][j] = v / h.powi(r as i32);
+            }
+        }
+        out
+    }
+}
+
+impl<const N: usize> JointPath<N> for Sampled<N> {
+    fn eval(&self, l: f64) -> [[f64; N]; 3] {
+        self.hermite(self.interval(l, false), l)
+    }
+    fn eval_left(&self, l: f64) -> [[f64; N]; 3] {
+        self.hermite(self.interval(l, true), l)
+    }
+    fn breaks(&self) -> Vec<f64> {
+        self.breaks.clone()
+    }
+    fn describe(&self) -> String {
+        format!(
+            "path sampled at {} knots from {}",
+            self.knots.len(),
+            self.source
+        )
+    }
+}
+
+/// Checks that the path stays inside the joint limits (sampled at 2001 points).
+pub fn check_limits<const N: usize>(
+    p: &dyn JointPath<N>,
+    limits: &[[f64; 2]; N],
+    ctx: &str,
+) -> Result<()> {
+    for k in 0..=2000 {
+        let l = k as f64 / 2000.0;
+        let [f, ..] = p.eval(l);
+        for j in 0..N {
+            let [lo, hi] = limits[j];
+            if !(lo..=hi).contains(&f[j]) {
+                return Err(Error::invalid(
+                    ctx,
+                    format!("q{} at lambda = {l:.4}", j + 1),
+                    f[j],
+                    format!("the path leaves the joint limits [{lo}, {hi}] rad"),
+                ));
+            }
+        }
+    }
+    Ok(())
+}

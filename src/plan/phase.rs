@@ -1,0 +1,1341 @@
+//! Path-constrained time-optimal motion: the phase-plane method (the paper's section 3).
+//!
+//! Along q = f(lambda), with mu = dlambda/dt, each joint's torque is (eq. 3.6)
+//! `u_i = M_i mu' + Q_i mu^2 + R_i mu + S_i`, built here from the shared dynamics model
+//! (mass matrix, Coriolis, viscous friction, gravity). The solver integrates x = mu^2
+//! in lambda (`dx/dlambda = 2 mu'`) with RK4: maximum acceleration forward from the
+//! start, maximum deceleration backward from the end and from every switching point on
+//! the velocity limit curve (tangent, discontinuous, and zero-inertia points), and
+//! takes the profile that these curves bound. T = integral of dlambda / mu (eq. 3.9).
+//! The grid is refined until T changes by less than the tolerance.
+
+use crate::error::{Error, Result};
+use crate::model::Chain;
+use crate::path::JointPath;
+use crate::schedule::{Arc, Schedule};
+use serde::Serialize;
+
+/// Solver settings.
+#[derive(Clone, Debug)]
+pub struct PhaseOptions {
+    /// Integration steps over lambda in [0, 1] on the first pass.
+    pub grid: usize,
+    /// Stop refining (doubling the grid) when T changes by less than this (s).
+    /// `f64::INFINITY`: one pass at `grid`.
+    pub tol: f64,
+    /// Path speeds dlambda/dt at the start and the end (1/s); rest to rest by default.
+    pub mu_start: f64,
+    pub mu_end: f64,
+    /// Most grid doublings.
+    pub max_refinements: usize,
+}
+
+impl Default for PhaseOptions {
+    fn default() -> Self {
+        PhaseOptions {
+            grid: 1000,
+            tol: 1e-6,
+            mu_start: 0.0,
+            mu_end: 0.0,
+            max_refinements: 6,
+        }
+    }
+}
+
+/// The coefficients of eq. 3.6 at one lambda, per joint (N m s^2, N m s^2, N m s, N m).
+#[derive(Clone, Copy, Debug)]
+pub struct Coeffs<const N: usize> {
+    pub m: [f64; N],
+    pub q: [f64; N],
+    pub r: [f64; N],
+    pub s: [f64; N],
+}
+
+/// Eq. 3.6's coefficients from the shared dynamics model ([`Chain::path_coeffs`]):
+/// with q' = f' mu and q'' = f' mu' + f'' mu^2,
+/// u = M f' mu' + (M f'' + C(f', f')) mu^2 + F f' mu + G.
+pub fn coeffs<const N: usize>(chain: &Chain<N>, d: &[[f64; N]; 3]) -> Coeffs<N> {
+    let [m, q, r, s] = chain.path_coeffs(&d[0], &d[1], &d[2]);
+    Coeffs { m, q, r, s }
+}
+
+impl<const N: usize> Coeffs<N> {
+    /// The bounds [alpha, beta] on mu' (1/s^2) at speed mu (1/s); alpha > beta means mu
+    /// is above the limit curve. Joints with M_i = 0 do not bound mu'.
+    pub fn accel_bounds(&self, umax: &[f64; N], mu: f64) -> (f64, f64) {
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        for i in 0..N {
+            if self.m[i] == 0.0 {
+                continue;
+            }
+            let p = self.q[i] * mu * mu + self.r[i] * mu + self.s[i];
+            let (a, b) = ((-umax[i] - p) / self.m[i], (umax[i] - p) / self.m[i]);
+            lo = lo.max(a.min(b));
+            hi = hi.min(a.max(b));
+        }
+        (lo, hi)
+    }
+
+    /// The torques (N m) for path acceleration `a` at speed `mu`.
+    pub fn torque(&self, a: f64, mu: f64) -> [f64; N] {
+        std::array::from_fn(|i| self.m[i] * a + self.q[i] * mu * mu + self.r[i] * mu + self.s[i])
+    }
+
+    /// The pairwise feasibility conditions g_ij(mu) = |M_i| v_j - |M_j| l_i >= 0 as
+    /// quadratics (a, b, c) in mu, where l_i <= |M_i| mu' <= v_i are joint i's bounds
+    /// multiplied through by |M_i|: continuous through M_i = 0, where they become joint
+    /// i's velocity constraint. Written into `g`; returns how many (N (N - 1)).
+    fn conditions(&self, umax: &[f64; N], g: &mut [[f64; 3]; MAX_CONDITIONS]) -> usize {
+        let lv = |i: usize| -> ([f64; 3], [f64; 3]) {
+            let (q, r, s) = (self.q[i], self.r[i], self.s[i]);
+            if self.m[i] >= 0.0 {
+                ([-q, -r, -umax[i] - s], [-q, -r, umax[i] - s])
+            } else {
+                ([q, r, s - umax[i]], [q, r, s + umax[i]])
+            }
+        };
+        let mut n = 0;
+        for i in 0..N {
+            let (li, _) = lv(i);
+            for j in 0..N {
+                if i == j {
+                    continue;
+                }
+                let (_, vj) = lv(j);
+                let (mi, mj) = (self.m[i].abs(), self.m[j].abs());
+                g[n] = std::array::from_fn(|k| mi * vj[k] - mj * li[k]);
+                n += 1;
+            }
+        }
+        n
+    }
+
+    /// The velocity limit x_max = mu_max^2 (1/s^2): the end of the feasible interval of
+    /// mu that starts at 0. `None` when not even mu = 0 is feasible (the pose cannot be
+    /// held); infinity when no constraint bounds mu.
+    pub fn x_max(&self, umax: &[f64; N]) -> Option<f64> {
+        assert!(N * (N - 1) <= MAX_CONDITIONS, "at most 6 joints");
+        let mut g = [[0.0; 3]; MAX_CONDITIONS];
+        let n = self.conditions(umax, &mut g);
+        let g = &g[..n];
+        let feasible = |mu: f64| {
+            g.iter()
+                .all(|c| (c[0] * mu + c[1]) * mu + c[2] >= -1e-12 * (1.0 + c[2].abs()))
+        };
+        if !feasible(0.0) {
+            return None;
+        }
+        let mut roots = [0.0f64; 2 * MAX_CONDITIONS];
+        let mut nr = 0;
+        for c in g {
+            let (r, k) = quadratic_roots(c[0], c[1], c[2]);
+            for &v in &r[..k] {
+                if v > 0.0 {
+                    roots[nr] = v;
+                    nr += 1;
+                }
+            }
+        }
+        let roots = &mut roots[..nr];
+        roots.sort_unstable_by(f64::total_cmp);
+        let mut last = 0.0;
+        for &r in roots.iter() {
+            if r == last {
+                continue;
+            }
+            if !feasible(0.5 * (last + r)) {
+                return Some(last * last);
+            }
+            last = r;
+        }
+        if feasible(2.0 * last + 1.0) {
+            Some(f64::INFINITY)
+        } else {
+            Some(last * last)
+        }
+    }
+}
+
+/// Room for the pairwise conditions of up to 6 joints.
+const MAX_CONDITIONS: usize = 30;
+
+/// Real roots of a mu^2 + b mu + c (stable formulas): the roots and how many.
+fn quadratic_roots(a: f64, b: f64, c: f64) -> ([f64; 2], usize) {
+    let scale = a.abs().max(b.abs()).max(c.abs());
+    if scale == 0.0 {
+        return ([0.0; 2], 0);
+    }
+    if a.abs() <= 1e-14 * scale {
+        return if b != 0.0 {
+            ([-c / b, 0.0], 1)
+        } else {
+            ([0.0; 2], 0)
+        };
+    }
+    let disc = b * b - 4.0 * a * c;
+    if disc < 0.0 {
+        return ([0.0; 2], 0);
+    }
+    let q = -0.5 * (b + b.signum() * disc.sqrt());
+    if q == 0.0 {
+        return ([0.0; 2], 1);
+    }
+    ([q / a, c / q], 2)
+}
+
+/// What kind of switching point the profile passes through on the limit curve.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SwitchKind {
+    /// The limit curve is smooth and the extremal touches it tangentially.
+    Tangent,
+    /// The limit curve jumps (a break of the path's curvature).
+    Discontinuous,
+    /// Some joint's M_i = 0: its bound no longer limits mu' (zero inertia).
+    Singular,
+    /// Deceleration meets acceleration below the limit curve (a plain bang-bang switch).
+    Crossing,
+    /// The motion reaches the limit curve and follows it (the curve is admissible there).
+    Slide,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct SwitchPoint {
+    pub lambda: f64,
+    pub mu: f64,
+    pub kind: SwitchKind,
+}
+
+/// One node of an integrated curve: lambda, x = mu^2, dx/dlambda.
+#[derive(Clone, Copy, Debug)]
+struct Node {
+    l: f64,
+    x: f64,
+    s: f64,
+}
+
+/// A maximum-acceleration (`accel`) or maximum-deceleration piece, nodes ascending.
+#[derive(Clone, Debug)]
+struct Piece {
+    nodes: Vec<Node>,
+    accel: bool,
+    /// On the limit curve itself, where it is an admissible trajectory.
+    slide: bool,
+}
+
+impl Piece {
+    fn covers(&self, l: f64) -> bool {
+        let (a, b) = (self.nodes[0].l, self.nodes[self.nodes.len() - 1].l);
+        l >= a && l <= b
+    }
+    /// Cubic Hermite of x at `l` inside the piece.
+    fn x(&self, l: f64) -> f64 {
+        let n = &self.nodes;
+        let k = n.partition_point(|v| v.l <= l).clamp(1, n.len() - 1) - 1;
+        hermite(&n[k], &n[k + 1], l)
+    }
+}
+
+fn hermite(a: &Node, b: &Node, l: f64) -> f64 {
+    let h = b.l - a.l;
+    if h <= 0.0 {
+        return a.x;
+    }
+    let t = (l - a.l) / h;
+    let (t2, t3) = (t * t, t * t * t);
+    (2.0 * t3 - 3.0 * t2 + 1.0) * a.x
+        + (t3 - 2.0 * t2 + t) * h * a.s
+        + (-2.0 * t3 + 3.0 * t2) * b.x
+        + (t3 - t2) * h * b.s
+}
+
+/// The time-optimal motion along a path.
+#[derive(Clone, Debug, Serialize)]
+pub struct PhaseSolution {
+    /// Minimum time (s).
+    #[serde(rename = "T")]
+    pub t_final: f64,
+    /// The grid (integration steps over [0, 1]) of the final pass.
+    pub grid: usize,
+    /// The tolerance asked for and |T(grid) - T(grid / 2)| achieved (s).
+    pub tol: f64,
+    pub t_change: f64,
+    /// T on each pass: (grid, T).
+    pub convergence: Vec<(usize, f64)>,
+    pub switch_points: Vec<SwitchPoint>,
+    /// Fraction of the motion's time with at least one actuator at its limit.
+    pub saturated_fraction: f64,
+    /// The limit curve on the final grid: (lambda, mu_max), mu_max may be infinite.
+    #[serde(skip)]
+    pub limit_curve: Vec<(f64, f64)>,
+    /// The profile: (lambda, mu, t) samples.
+    #[serde(skip)]
+    pub profile: Vec<(f64, f64, f64)>,
+    /// Lower bounds t1 <= t2 <= t3 <= t4 = T (s): NaN until [`lower_bounds`] fills them.
+    pub bounds: [f64; 4],
+    #[serde(skip)]
+    pieces: Vec<Piece>,
+}
+
+/// Why a path cannot be traversed, or a solver failure, as a typed error.
+fn path_error(ctx: &str, field: &str, value: impl std::fmt::Display, why: String) -> Error {
+    Error::invalid(ctx, field, value, why)
+}
+
+struct Solver<'a, const N: usize> {
+    chain: &'a Chain<N>,
+    path: &'a dyn JointPath<N>,
+    umax: [f64; N],
+    nodes: Vec<f64>,
+    breaks: Vec<f64>,
+    ctx: String,
+    /// Coefficients at the nodes (right- and left-hand limits) and interval midpoints,
+    /// and x_max at the nodes (the smaller side at a break).
+    cr: Vec<Coeffs<N>>,
+    cl: Vec<Coeffs<N>>,
+    cm: Vec<Coeffs<N>>,
+    xm: Vec<f64>,
+}
+
+/// Outcome of one integrated curve.
+enum Stop {
+    End,
+    Limit(f64),
+    Stall(f64),
+    Meets(f64, f64),
+}
+
+impl<'a, const N: usize> Solver<'a, N> {
+    fn co(&self, l: f64, left: bool) -> Coeffs<N> {
+        let d = if left {
+            self.path.eval_left(l)
+        } else {
+            self.path.eval(l)
+        };
+        coeffs(self.chain, &d)
+    }
+    fn xmax(&self, l: f64) -> f64 {
+        let a = self.co(l, false).x_max(&self.umax).unwrap_or(0.0);
+        if self.breaks.contains(&l) {
+            a.min(self.co(l, true).x_max(&self.umax).unwrap_or(0.0))
+        } else {
+            a
+        }
+    }
+    /// dx/dlambda = 2 mu' at (l, x); `left`: the left-hand limit of the path at a break.
+    fn slope(&self, l: f64, x: f64, accel: bool, left: bool) -> f64 {
+        let (lo, hi) = self.co(l, left).accel_bounds(&self.umax, x.max(0.0).sqrt());
+        2.0 * if accel { hi } else { lo }
+    }
+    fn slope_c(&self, c: &Coeffs<N>, x: f64, accel: bool) -> f64 {
+        let (lo, hi) = c.accel_bounds(&self.umax, x.max(0.0).sqrt());
+        2.0 * if accel { hi } else { lo }
+    }
+    /// One RK4 step over the whole interval k (nodes k..k+1), forward or backward, with
+    /// the cached coefficients.
+    fn rk4_interval(&self, k: usize, forward: bool, x: f64, accel: bool) -> (f64, f64) {
+        let h = self.nodes[k + 1] - self.nodes[k];
+        let (c0, c1, h) = if forward {
+            (&self.cr[k], &self.cl[k + 1], h)
+        } else {
+            (&self.cl[k + 1], &self.cr[k], -h)
+        };
+        let cm = &self.cm[k];
+        let k1 = self.slope_c(c0, x, accel);
+        let k2 = self.slope_c(cm, x + h / 2.0 * k1, accel);
+        let k3 = self.slope_c(cm, x + h / 2.0 * k2, accel);
+        let k4 = self.slope_c(c1, x + h * k3, accel);
+        let xn = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+        (xn, self.slope_c(c1, xn, accel))
+    }
+    /// One RK4 step from (l, x) to l + h (h may be negative).
+    fn rk4(&self, l: f64, x: f64, h: f64, accel: bool) -> (f64, f64) {
+        // The interval's upper end uses the path's left-hand limit (breaks are nodes).
+        let (lo_end, hi_end) = if h > 0.0 { (l, l + h) } else { (l + h, l) };
+        let side = |p: f64| p >= hi_end && p > lo_end;
+        let f = |p: f64, y: f64| self.slope(p, y, accel, side(p));
+        let k1 = f(l, x);
+        let k2 = f(l + h / 2.0, x + h / 2.0 * k1);
+        let k3 = f(l + h / 2.0, x + h / 2.0 * k2);
+        let k4 = f(l + h, x + h * k3);
+        (
+            x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4),
+            f(l + h, x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)),
+        )
+    }
+
+    /// Integrates from (l0, x0) in direction `dir` (+1 forward, -1 backward) with
+    /// maximum acceleration (`accel`) or deceleration, node to node, until the end of
+    /// [0, 1], the limit curve, x = 0, or (with `profile`) meeting it from below.
+    fn integrate(
+        &self,
+        l0: f64,
+        x0: f64,
+        dir: f64,
+        accel: bool,
+        profile: Option<&[Piece]>,
+    ) -> (Vec<Node>, Stop) {
+        let s0 = self.slope(l0, x0, accel, dir < 0.0 && self.breaks.contains(&l0));
+        let mut out = vec![Node {
+            l: l0,
+            x: x0,
+            s: s0,
+        }];
+        // The next node strictly beyond l0.
+        let mut k = if dir > 0.0 {
+            self.nodes.partition_point(|&v| v <= l0 + 1e-15)
+        } else {
+            self.nodes.partition_point(|&v| v < l0 - 1e-15)
+        };
+        if dir > 0.0 && k >= self.nodes.len() {
+            return (out, Stop::End);
+        }
+        if dir < 0.0 {
+            if k == 0 {
+                return (out, Stop::End);
+            }
+            k -= 1;
+        }
+        let (mut l, mut x) = (l0, x0);
+        let mut on_node = self.nodes.binary_search_by(|v| v.total_cmp(&l0)).is_ok();
+        loop {
+            let target = self.nodes[k];
+            let h = target - l;
+            let (xn, sn) = if on_node {
+                if dir > 0.0 {
+                    self.rk4_interval(k - 1, true, x, accel)
+                } else {
+                    self.rk4_interval(k, false, x, accel)
+                }
+            } else {
+                self.rk4(l, x, h, accel)
+            };
+            // RK4 can overshoot below x = 0 where the curve dives steeply; the exact curve
+            // cannot cross 0 where mu' > 0 at rest, so redo such a step in substeps.
+            let (xn, sn) = if xn < 0.0 && self.slope(target, 0.0, accel, dir > 0.0) * dir > 0.0 {
+                let mut y = x;
+                let m = 32;
+                for j in 0..m {
+                    let lj = l + h * j as f64 / m as f64;
+                    y = self.rk4(lj, y, h / m as f64, accel).0.max(0.0);
+                }
+                (y, self.slope(target, y, accel, dir > 0.0))
+            } else {
+                (xn, sn)
+            };
+            let meets = |lt: f64, xt: f64| {
+                profile
+                    .and_then(|p| profile_x(p, lt))
+                    .is_some_and(|px| xt >= px)
+            };
+            let over = |lt: f64, xt: f64| xt > self.xmax(lt) * (1.0 + 1e-12);
+            let event = if xn < 0.0 {
+                Some(0)
+            } else if meets(target, xn) {
+                Some(1)
+            } else if xn > self.xm[k] * (1.0 + 1e-12) {
+                Some(2)
+            } else {
+                None
+            };
+            if let Some(kind) = event {
+                // Bisect the step fraction for the event's location.
+                let (mut a, mut b) = (0.0, 1.0);
+                for _ in 0..BISECTIONS {
+                    let m = 0.5 * (a + b);
+                    let (xm, _) = self.rk4(l, x, m * h, accel);
+                    let hit = match kind {
+                        0 => xm < 0.0,
+                        1 => meets(l + m * h, xm),
+                        _ => over(l + m * h, xm),
+                    };
+                    if hit {
+                        b = m;
+                    } else {
+                        a = m;
+                    }
+                }
+                let (lh, (xh, sh)) = (l + b * h, self.rk4(l, x, b * h, accel));
+                let xh = if kind == 0 { 0.0 } else { xh };
+                out.push(Node {
+                    l: lh,
+                    x: xh,
+                    s: sh,
+                });
+                return (
+                    out,
+                    match kind {
+                        0 => Stop::Stall(lh),
+                        1 => Stop::Meets(lh, xh),
+                        _ => Stop::Limit(lh),
+                    },
+                );
+            }
+            out.push(Node {
+                l: target,
+                x: xn,
+                s: sn,
+            });
+            l = target;
+            x = xn;
+            on_node = true;
+            if dir > 0.0 {
+                if k + 1 >= self.nodes.len() {
+                    return (out, Stop::End);
+                }
+                k += 1;
+            } else {
+                if k == 0 {
+                    return (out, Stop::End);
+                }
+                k -= 1;
+            }
+        }
+    }
+
+    /// Whether from (l, x) a short deceleration backward and acceleration forward both
+    /// stay under the limit curve.
+    fn can_switch_at(&self, l: f64, x: f64, d: f64) -> bool {
+        let back = l - d >= 0.0 && {
+            let (xb, _) = self.rk4(l, x, -d, false);
+            xb >= 0.0 && xb <= self.xmax(l - d)
+        };
+        let fwd = l + d > 1.0 || {
+            let (xf, _) = self.rk4(l, x, d, true);
+            xf <= self.xmax(l + d)
+        };
+        (back || l - d < 0.0) && fwd
+    }
+
+    /// The on-curve tangency function: (slope of x_max)/2 - mu' on the curve.
+    fn tangency(&self, l: f64) -> f64 {
+        let e = 1e-7;
+        let (a, b) = ((l - e).max(0.0), (l + e).min(1.0));
+        let (xa, xb) = (self.xmax(a), self.xmax(b));
+        let xm = self.xmax(l);
+        if !(xa.is_finite() && xb.is_finite() && xm.is_finite()) {
+            return f64::NAN;
+        }
+        let (lo, hi) = self
+            .co(l, false)
+            .accel_bounds(&self.umax, xm.sqrt() * (1.0 - 1e-12));
+        (xb - xa) / (b - a) / 2.0 - 0.5 * (lo + hi)
+    }
+
+    /// The tangency function on the grid, from the cached limit curve (central
+    /// differences); refined with [`Solver::tangency`] where it changes sign.
+    fn tangency_at_node(&self, k: usize) -> f64 {
+        let n = self.nodes.len();
+        let (a, b) = (k.saturating_sub(1), (k + 1).min(n - 1));
+        let (xa, xb, x) = (self.xm[a], self.xm[b], self.xm[k]);
+        if !(xa.is_finite() && xb.is_finite() && x.is_finite()) {
+            return f64::NAN;
+        }
+        let (lo, hi) = self.cr[k].accel_bounds(&self.umax, x.sqrt() * (1.0 - 1e-12));
+        (xb - xa) / (self.nodes[b] - self.nodes[a]) / 2.0 - 0.5 * (lo + hi)
+    }
+
+    /// The tolerance on the tangency function within which the limit curve counts as
+    /// admissible (1/s^2): relative to the curve's acceleration.
+    fn slide_tol(&self, a: f64) -> f64 {
+        SLIDE_REL * (a.abs() + 1e-3)
+    }
+
+    /// Follows the limit curve from `lc` while its tangency function stays within the
+    /// tolerance: the nodes on the curve and how the slide ends.
+    fn slide(&self, lc: f64) -> Option<(Vec<Node>, SlideEnd)> {
+        let xc = self.xmax(lc);
+        if !xc.is_finite() {
+            return None;
+        }
+        let (lo, hi) = self
+            .co(lc, false)
+            .accel_bounds(&self.umax, xc.sqrt() * (1.0 - 1e-12));
+        let f = self.tangency(lc);
+        if f.is_nan() || f.abs() > self.slide_tol(0.5 * (lo + hi)) {
+            return None;
+        }
+        let mut nodes = vec![Node {
+            l: lc,
+            x: xc,
+            s: lo + hi,
+        }];
+        let start = self.nodes.partition_point(|&v| v <= lc);
+        for k in start..self.nodes.len() {
+            let fk = self.tangency_at_node(k);
+            let (lo, hi) = self.cr[k].accel_bounds(&self.umax, self.xm[k].sqrt() * (1.0 - 1e-12));
+            let tol = self.slide_tol(0.5 * (lo + hi));
+            if fk.is_nan() || fk < -tol {
+                let end = nodes.last().expect("nodes").l;
+                return (nodes.len() > 1)
+                    .then_some((nodes, SlideEnd::Blocked(end)))
+                    .or(None);
+            }
+            nodes.push(Node {
+                l: self.nodes[k],
+                x: self.xm[k],
+                s: lo + hi,
+            });
+            if fk > tol {
+                return Some((
+                    nodes,
+                    SlideEnd::Leave(self.nodes[k], self.xm[k] * (1.0 - 1e-12)),
+                ));
+            }
+        }
+        Some((nodes, SlideEnd::End))
+    }
+
+    /// The first switching point after `after`: (lambda, x, kind).
+    fn next_switch(&self, after: f64) -> Option<(f64, f64, SwitchKind)> {
+        let start = self
+            .nodes
+            .partition_point(|&v| v <= after)
+            .saturating_sub(1);
+        let d = 0.25 / (self.nodes.len() as f64);
+        let mut prev: Option<(f64, f64, usize)> = None;
+        for k in start..self.nodes.len() {
+            let l = self.nodes[k];
+            let f = self.tangency_at_node(k);
+            let mut cands: Vec<(f64, SwitchKind)> = Vec::new();
+            if let Some((lp, fp, kp)) = prev {
+                if fp < 0.0 && f >= 0.0 {
+                    cands.push((
+                        bisect(lp, l, |v| self.tangency(v) >= 0.0),
+                        SwitchKind::Tangent,
+                    ));
+                }
+                for i in 0..N {
+                    let (mp, mk) = (self.cr[kp].m[i], self.cl[k].m[i]);
+                    if mp != 0.0 && (mp > 0.0) != (mk > 0.0) {
+                        let up = mk > 0.0;
+                        cands.push((
+                            bisect(lp, l, |v| (self.co(v, false).m[i] > 0.0) == up),
+                            SwitchKind::Singular,
+                        ));
+                    }
+                }
+            }
+            if self.breaks.contains(&l) {
+                cands.push((l, SwitchKind::Discontinuous));
+            }
+            cands.sort_by(|a, b| a.0.total_cmp(&b.0));
+            for (ls, kind) in cands {
+                if ls <= after {
+                    continue;
+                }
+                let top = self.xmax(ls);
+                if !top.is_finite() {
+                    continue;
+                }
+                let x = if self.can_switch_at(ls, top * (1.0 - 1e-12), d) {
+                    top * (1.0 - 1e-12)
+                } else {
+                    // The highest x on this lambda from which both directions are feasible.
+                    let (mut a, mut b) = (0.0, top);
+                    if !self.can_switch_at(ls, 0.0, d) {
+                        continue;
+                    }
+                    for _ in 0..BISECTIONS {
+                        let m = 0.5 * (a + b);
+                        if self.can_switch_at(ls, m, d) {
+                            a = m;
+                        } else {
+                            b = m;
+                        }
+                    }
+                    a
+                };
+                return Some((ls, x, kind));
+            }
+            prev = Some((l, f, k));
+        }
+        None
+    }
+
+    /// One pass at the current grid: the pieces of the profile, ascending, and the
+    /// switching points.
+    fn pass(&self, x_start: f64, x_end: f64) -> Result<(Vec<Piece>, Vec<SwitchPoint>)> {
+        let mut pieces: Vec<Piece> = Vec::new();
+        let mut switches = Vec::new();
+        let (mut l, mut x) = (0.0, x_start);
+        loop {
+            let (nodes, stop) = self.integrate(l, x, 1.0, true, None);
+            pieces.push(Piece {
+                nodes,
+                accel: true,
+                slide: false,
+            });
+            match stop {
+                Stop::End => break,
+                Stop::Stall(ls) => {
+                    return Err(path_error(
+                        &self.ctx,
+                        "lambda",
+                        format!("{ls:.6}"),
+                        "the arm comes to rest here: even full torque cannot keep it moving along the path".into(),
+                    ))
+                }
+                Stop::Meets(..) => unreachable!("no profile to meet going forward"),
+                Stop::Limit(lc) => {
+                    let mut after = lc;
+                    // Where the limit curve is itself admissible (both bounds meet and
+                    // its slope is the one acceleration left), the profile follows it.
+                    if let Some((nodes, end)) = self.slide(lc) {
+                        let first = nodes[0];
+                        pieces.push(Piece {
+                            nodes,
+                            accel: true,
+                            slide: true,
+                        });
+                        switches.push(SwitchPoint {
+                            lambda: first.l,
+                            mu: first.x.sqrt(),
+                            kind: SwitchKind::Slide,
+                        });
+                        match end {
+                            SlideEnd::Leave(ll, xl) => {
+                                l = ll;
+                                x = xl;
+                                continue;
+                            }
+                            SlideEnd::End => return self.finish(pieces, switches, x_end),
+                            SlideEnd::Blocked(lb) => after = lb,
+                        }
+                    }
+                    // Find a switching point from which a deceleration backward meets the
+                    // profile so far.
+                    loop {
+                        let Some((ls, xs, kind)) = self.next_switch(after) else {
+                            // None left: the final deceleration must meet the profile.
+                            return self.finish(pieces, switches, x_end);
+                        };
+                        let (back, stop) = self.integrate(ls, xs, -1.0, false, Some(&pieces));
+                        match stop {
+                            Stop::Meets(lm, xm) => {
+                                truncate(&mut pieces, lm);
+                                let mut nodes = back;
+                                nodes.reverse();
+                                switches.push(SwitchPoint { lambda: lm, mu: xm.sqrt(), kind: SwitchKind::Crossing });
+                                switches.push(SwitchPoint { lambda: ls, mu: xs.sqrt(), kind });
+                                pieces.push(Piece {
+                                    nodes,
+                                    accel: false,
+                                    slide: false,
+                                });
+                                l = ls;
+                                x = xs;
+                                break;
+                            }
+                            _ => after = ls,
+                        }
+                    }
+                }
+            }
+        }
+        self.finish(pieces, switches, x_end)
+    }
+
+    fn finish(
+        &self,
+        mut pieces: Vec<Piece>,
+        mut switches: Vec<SwitchPoint>,
+        x_end: f64,
+    ) -> Result<(Vec<Piece>, Vec<SwitchPoint>)> {
+        let (back, stop) = self.integrate(1.0, x_end, -1.0, false, Some(&pieces));
+        match stop {
+            Stop::Meets(lm, xm) => {
+                truncate(&mut pieces, lm);
+                let mut nodes = back;
+                nodes.reverse();
+                switches.push(SwitchPoint { lambda: lm, mu: xm.sqrt(), kind: SwitchKind::Crossing });
+                pieces.push(Piece {
+                                    nodes,
+                                    accel: false,
+                                    slide: false,
+                                });
+                switches.sort_by(|a, b| a.lambda.total_cmp(&b.lambda));
+                Ok((pieces, switches))
+            }
+            Stop::Limit(l) => Err(path_error(
+                &self.ctx,
+                "lambda",
+                format!("{l:.6}"),
+                "the final deceleration meets the velocity limit curve and no switching point was found".into(),
+            )),
+            Stop::Stall(l) => Err(path_error(
+                &self.ctx,
+                "lambda",
+                format!("{l:.6}"),
+                "the final deceleration stalls: the end speed cannot be reached".into(),
+            )),
+            Stop::End => Err(path_error(
+                &self.ctx,
+                "mu_start",
+                "the start",
+                "the final deceleration never meets the motion from the start: the start speed is too high to stop in time".into(),
+            )),
+        }
+    }
+}
+
+/// The smallest lambda in [a, b] where `pred` turns true (pred(b) true).
+fn bisect(mut a: f64, mut b: f64, pred: impl Fn(f64) -> bool) -> f64 {
+    for _ in 0..BISECTIONS {
+        let m = 0.5 * (a + b);
+        if pred(m) {
+            b = m;
+        } else {
+            a = m;
+        }
+    }
+    b
+}
+
+fn profile_x(pieces: &[Piece], l: f64) -> Option<f64> {
+    pieces.iter().rev().find(|p| p.covers(l)).map(|p| p.x(l))
+}
+
+/// Slope dx/dlambda of the cubic Hermite on [a, b] at `l`.
+fn hermite_slope(a: &Node, b: &Node, l: f64) -> f64 {
+    let h = b.l - a.l;
+    if h <= 0.0 {
+        return a.s;
+    }
+    let t = (l - a.l) / h;
+    let t2 = t * t;
+    ((6.0 * t2 - 6.0 * t) * a.x + (-6.0 * t2 + 6.0 * t) * b.x) / h
+        + (3.0 * t2 - 4.0 * t + 1.0) * a.s
+        + (3.0 * t2 - 2.0 * t) * b.s
+}
+
+/// Cuts the profile at `l`: pieces that start beyond are dropped, the last one ends at `l`.
+fn truncate(pieces: &mut Vec<Piece>, l: f64) {
+    while pieces.len() > 1 && pieces.last().is_some_and(|p| p.nodes[0].l >= l) {
+        pieces.pop();
+    }
+    if let Some(p) = pieces.last_mut() {
+        let n = &p.nodes;
+        let k = n.partition_point(|v| v.l <= l).clamp(1, n.len() - 1) - 1;
+        let (a, b) = (n[k], n[k + 1]);
+        let end = Node {
+            l,
+            x: hermite(&a, &b, l),
+            s: hermite_slope(&a, &b, l),
+        };
+        p.nodes.truncate(k + 1);
+        if (p.nodes[k].l - l).abs() < 1e-15 {
+            p.nodes.pop();
+        }
+        p.nodes.push(end);
+    }
+}
+
+/// 3-point Gauss-Legendre on [0, 1] (exact for degree 5).
+const GL: [(f64, f64); 3] = [
+    (0.112_701_665_379_258_3, 5.0 / 18.0),
+    (0.5, 8.0 / 18.0),
+    (0.887_298_334_620_741_7, 5.0 / 18.0),
+];
+
+/// Quadrature points (lambda, weight) for integral of g dlambda / sqrt(x) over [a, b]
+/// where x may vanish at an end: substitution lambda = a + (b - a) s^2 (or from b),
+/// which removes the 1/sqrt singularity of a motion from or to rest.
+fn quad_points(a: f64, b: f64, zero_at_a: bool, zero_at_b: bool) -> Vec<(f64, f64)> {
+    let h = b - a;
+    GL.iter()
+        .map(|&(s, w)| {
+            if zero_at_a {
+                (a + h * s * s, w * 2.0 * h * s)
+            } else if zero_at_b {
+                (b - h * s * s, w * 2.0 * h * s)
+            } else {
+                (a + h * s, w * h)
+            }
+        })
+        .collect()
+}
+
+/// Solves the path-constrained time-optimal motion.
+pub fn solve<const N: usize>(
+    chain: &Chain<N>,
+    path: &dyn JointPath<N>,
+    opts: &PhaseOptions,
+) -> Result<PhaseSolution> {
+    let ctx = path.describe();
+    if opts.grid < 4 {
+        return Err(Error::invalid(
+            &ctx,
+            "grid",
+            opts.grid,
+            "needs at least 4 steps",
+        ));
+    }
+    if opts.tol.is_nan() || opts.tol <= 0.0 {
+        return Err(Error::invalid(&ctx, "tol", opts.tol, "must be > 0"));
+    }
+    for (name, v) in [("mu_start", opts.mu_start), ("mu_end", opts.mu_end)] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(Error::invalid(&ctx, name, v, "must be finite and >= 0"));
+        }
+    }
+    let mut grid = opts.grid;
+    let mut convergence: Vec<(usize, f64)> = Vec::new();
+    let mut last: Option<PhaseSolution> = None;
+    for pass in 0..=opts.max_refinements {
+        let sol = solve_at(chain, path, opts, grid, &ctx)?;
+        convergence.push((grid, sol.t_final));
+        let change = last.as_ref().map(|p| (p.t_final - sol.t_final).abs());
+        let done = opts.tol.is_infinite()
+            || change.is_some_and(|c| c <= opts.tol)
+            || pass == opts.max_refinements;
+        last = Some(PhaseSolution {
+            t_change: change.unwrap_or(f64::NAN),
+            ..sol
+        });
+        if done {
+            break;
+        }
+        grid *= 2;
+    }
+    let mut s = last.expect("one pass");
+    s.convergence = convergence;
+    s.tol = opts.tol;
+    Ok(s)
+}
+
+fn solve_at<const N: usize>(
+    chain: &Chain<N>,
+    path: &dyn JointPath<N>,
+    opts: &PhaseOptions,
+    grid: usize,
+    ctx: &str,
+) -> Result<PhaseSolution> {
+    let breaks = path.breaks();
+    let mut nodes: Vec<f64> = (0..=grid).map(|k| k as f64 / grid as f64).collect();
+    nodes.extend(breaks.iter().copied());
+    nodes.sort_by(f64::total_cmp);
+    nodes.dedup_by(|a, b| (*a - *b).abs() < 1e-13);
+    // Zero-inertia points become nodes too: the limit curve has a narrow dip there that
+    // a curve could otherwise cross between two nodes unnoticed.
+    let mut cr: Vec<Coeffs<N>> = nodes
+        .iter()
+        .map(|&l| coeffs(chain, &path.eval(l)))
+        .collect();
+    let mut zeros = Vec::new();
+    for (k, w) in cr.windows(2).enumerate() {
+        for i in 0..N {
+            let (a, b) = (w[0].m[i], w[1].m[i]);
+            if a != 0.0 && b != 0.0 && (a > 0.0) != (b > 0.0) {
+                let up = b > 0.0;
+                let z = bisect(nodes[k], nodes[k + 1], |v| {
+                    (coeffs(chain, &path.eval(v)).m[i] > 0.0) == up
+                });
+                zeros.push(z);
+            }
+        }
+    }
+    if !zeros.is_empty() {
+        let mut all: Vec<(f64, Coeffs<N>)> =
+            nodes.iter().copied().zip(cr.iter().copied()).collect();
+        all.extend(zeros.iter().map(|&z| (z, coeffs(chain, &path.eval(z)))));
+        all.sort_by(|a, b| a.0.total_cmp(&b.0));
+        all.dedup_by(|a, b| (a.0 - b.0).abs() < 1e-13);
+        nodes = all.iter().map(|p| p.0).collect();
+        cr = all.into_iter().map(|p| p.1).collect();
+    }
+    let cl: Vec<Coeffs<N>> = nodes
+        .iter()
+        .zip(&cr)
+        .map(|(&l, c)| {
+            if breaks.contains(&l) {
+                coeffs(chain, &path.eval_left(l))
+            } else {
+                *c
+            }
+        })
+        .collect();
+    let cm: Vec<Coeffs<N>> = nodes
+        .windows(2)
+        .map(|w| coeffs(chain, &path.eval(0.5 * (w[0] + w[1]))))
+        .collect();
+    let xm: Vec<f64> = nodes
+        .iter()
+        .zip(cr.iter().zip(&cl))
+        .map(|(l, (a, b))| {
+            let xa = a.x_max(&chain.umax).unwrap_or(0.0);
+            if breaks.contains(l) {
+                xa.min(b.x_max(&chain.umax).unwrap_or(0.0))
+            } else {
+                xa
+            }
+        })
+        .collect();
+    let sv = Solver {
+        chain,
+        path,
+        umax: chain.umax,
+        nodes: nodes.clone(),
+        breaks,
+        ctx: ctx.to_string(),
+        cr,
+        cl,
+        cm,
+        xm,
+    };
+    // The limit curve on the nodes, and where even rest is infeasible.
+    let mut limit = Vec::with_capacity(nodes.len());
+    for (k, &l) in nodes.iter().enumerate() {
+        let c = sv.cr[k];
+        if c.m.iter().all(|m| *m == 0.0) {
+            return Err(path_error(
+                ctx,
+                "lambda",
+                format!("{l:.6}"),
+                "df/dlambda = 0 for every joint: the path stops here".into(),
+            ));
+        }
+        match c.x_max(&sv.umax) {
+            Some(x) => limit.push((l, x.sqrt())),
+            None => {
+                let worst = (0..N)
+                    .max_by(|&a, &b| {
+                        (c.s[a].abs() / sv.umax[a]).total_cmp(&(c.s[b].abs() / sv.umax[b]))
+                    })
+                    .expect("joints");
+                return Err(path_error(
+                    ctx,
+                    "lambda",
+                    format!("{l:.6}"),
+                    format!(
+                        "no speed is feasible here: holding the pose needs u{} = {:.4} N m against a limit of {} N m",
+                        worst + 1,
+                        c.s[worst],
+                        sv.umax[worst]
+                    ),
+                ));
+            }
+        }
+    }
+    let (x0, x1) = (opts.mu_start.powi(2), opts.mu_end.powi(2));
+    if x0 > sv.xmax(0.0) {
+        return Err(path_error(
+            ctx,
+            "mu_start",
+            opts.mu_start,
+            format!(
+                "the path starts above the velocity limit curve: mu_max(0) = {:.6} 1/s",
+                sv.xmax(0.0).sqrt()
+            ),
+        ));
+    }
+    if x1 > sv.xmax(1.0) {
+        return Err(path_error(
+            ctx,
+            "mu_end",
+            opts.mu_end,
+            format!(
+                "the path ends above the velocity limit curve: mu_max(1) = {:.6} 1/s",
+                sv.xmax(1.0).sqrt()
+            ),
+        ));
+    }
+    let (pieces, switches) = sv.pass(x0, x1)?;
+    // T: per interval of each piece, Gauss-Legendre on the cubic Hermite of x, with
+    // the square-root substitution at a rest end. Saturation at the nodes, weighted by
+    // time.
+    let mut samples: Vec<(f64, f64, f64)> = Vec::new();
+    let mut time = 0.0;
+    let mut sat_time = 0.0;
+    for p in &pieces {
+        for w in p.nodes.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            if b.l <= a.l {
+                continue;
+            }
+            samples.push((a.l, a.x.max(0.0).sqrt(), time));
+            let near_at = |n: &Node| {
+                let xm = match sv.nodes.binary_search_by(|v| v.total_cmp(&n.l)) {
+                    Ok(k) => sv.xm[k],
+                    Err(_) => sv.xmax(n.l),
+                };
+                n.x >= (1.0 - NEAR_LIMIT) * xm
+            };
+            let near = near_at(&a) || near_at(&b);
+            let dt: f64 = quad_points(a.l, b.l, a.x <= TINY, b.x <= TINY && a.x > TINY)
+                .iter()
+                .map(|(l, wt)| wt / profile_value(chain, path, &a, &b, *l, near).sqrt())
+                .sum();
+            time += dt;
+            let c = match sv.nodes.binary_search_by(|v| v.total_cmp(&a.l)) {
+                Ok(k) => sv.cr[k],
+                Err(_) => sv.co(a.l, false),
+            };
+            let mu = a.x.max(0.0).sqrt();
+            let (lo, hi) = c.accel_bounds(&chain.umax, mu);
+            let a = if p.slide {
+                0.5 * (lo + hi)
+            } else if p.accel {
+                hi
+            } else {
+                lo
+            };
+            let u = c.torque(a, mu);
+            if (0..N).any(|i| u[i].abs() >= chain.umax[i] * (1.0 - 1e-6)) {
+                sat_time += dt;
+            }
+        }
+    }
+    if let Some(n) = pieces.last().and_then(|p| p.nodes.last()) {
+        samples.push((n.l, n.x.max(0.0).sqrt(), time));
+    }
+    if !time.is_finite() {
+        return Err(path_error(
+            ctx,
+            "profile",
+            time,
+            "the motion does not reach the end (zero speed inside the path)".into(),
+        ));
+    }
+    let t = [f64::NAN, f64::NAN, f64::NAN, time];
+    let mut sol = PhaseSolution {
+        t_final: t[3],
+        grid,
+        tol: opts.tol,
+        t_change: f64::NAN,
+        convergence: Vec::new(),
+        switch_points: switches,
+        saturated_fraction: 0.0,
+        limit_curve: limit,
+        profile: samples,
+        bounds: t,
+        pieces,
+    };
+    sol.saturated_fraction = sat_time / sol.t_final;
+    Ok(sol)
+}
+
+/// Relative tolerance of the tangency function for following the limit curve.
+const SLIDE_REL: f64 = 1e-3;
+
+/// How a slide along the limit curve ends.
+enum SlideEnd {
+    /// The curve rises faster than the motion can follow: leave it, accelerating.
+    Leave(f64, f64),
+    /// The curve would force the motion above it: a switching point lies beyond.
+    Blocked(f64),
+    /// At the end of the path.
+    End,
+}
+
+/// Near the limit curve the interpolated profile may poke above it between nodes (a
+/// motion slightly faster than feasible): within this fraction of x_max at a node, the
+/// profile is clipped to the exact curve.
+const NEAR_LIMIT: f64 = 0.05;
+
+/// The profile's x on [a, b] at `l`: the cubic Hermite, clipped to the limit curve where
+/// an end of the interval is near it.
+fn profile_value<const N: usize>(
+    chain: &Chain<N>,
+    path: &dyn JointPath<N>,
+    a: &Node,
+    b: &Node,
+    l: f64,
+    near: bool,
+) -> f64 {
+    let x = hermite(a, b, l).max(0.0);
+    if near {
+        let xm = coeffs(chain, &path.eval(l))
+            .x_max(&chain.umax)
+            .unwrap_or(0.0);
+        x.min(xm)
+    } else {
+        x
+    }
+}
+
+/// Bisection steps for events and switching points: 2^-46 of a grid step.
+const BISECTIONS: usize = 46;
+
+/// x below this counts as rest (1/s^2).
+const TINY: f64 = 1e-14;
+
+/// The four lower bounds of the global search for the solved path, computed with one
+/// quadrature so that t1 <= t2 <= t3 <= t4 holds exactly, not only in theory:
+/// t1 = L / V_max (joint-space length over the largest joint-space speed on the limit
+/// curve), t2 = integral of dlambda / mu_max, t3 = accelerate from rest, follow the limit
+/// curve, decelerate to rest, t4 = the exact optimum (s).
+pub fn lower_bounds<const N: usize>(
+    chain: &Chain<N>,
+    path: &dyn JointPath<N>,
+    sol: &PhaseSolution,
+) -> [f64; 4] {
+    let pieces = &sol.pieces;
+    let (f_start, f_end) = (&pieces[0], &pieces[pieces.len() - 1]);
+    let mut t = [0.0f64; 4];
+    let (mut length, mut vmax) = (0.0, 0.0f64);
+    for p in pieces {
+        for w in p.nodes.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            if b.l <= a.l {
+                continue;
+            }
+            for (l, wt) in quad_points(a.l, b.l, a.x <= TINY, b.x <= TINY && a.x > TINY) {
+                let x4 = hermite(&a, &b, l).max(0.0);
+                let d = path.eval(l);
+                let xm = coeffs(chain, &d).x_max(&chain.umax).unwrap_or(0.0);
+                let mut x3 = xm;
+                if f_start.covers(l) {
+                    x3 = x3.min(f_start.x(l).max(0.0));
+                }
+                if f_end.covers(l) {
+                    x3 = x3.min(f_end.x(l).max(0.0));
+                }
+                // t4's profile never exceeds t3's: the same curves, below the limit.
+                let x4 = x4.min(x3);
+                let speed = d[1].iter().map(|v| v * v).sum::<f64>().sqrt();
+                length += wt * speed;
+                vmax = vmax.max(speed * xm.sqrt());
+                t[1] += wt / xm.sqrt();
+                t[2] += wt / x3.sqrt();
+                t[3] += wt / x4.sqrt();
+            }
+        }
+    }
+    t[0] = length / vmax;
+    t
+}
+
+impl PhaseSolution {
+    /// lambda, mu and mu' at time `t` (s) along the profile, and whether the piece
+    /// accelerates.
+    fn at_time(&self, t: f64) -> (f64, f64, Option<bool>) {
+        let p = &self.profile;
+        let k = p.partition_point(|s| s.2 <= t).clamp(1, p.len() - 1) - 1;
+        let (l0, l1) = (p[k].0, p[k + 1].0);
+        // Solve t(lambda) = t on the interval by bisection with the exact integral.
+        let piece = self
+            .pieces
+            .iter()
+            .find(|pc| pc.covers(0.5 * (l0 + l1)))
+            .expect("covered");
+        let node = piece
+            .nodes
+            .partition_point(|n| n.l <= l0)
+            .clamp(1, piece.nodes.len() - 1)
+            - 1;
+        let (a, b) = (piece.nodes[node], piece.nodes[node + 1]);
+        let t_of = |l: f64| -> f64 {
+            let pts = quad_points(a.l, l, a.x <= 1e-14, false);
+            p[k].2
+                + pts
+                    .iter()
+                    .map(|(v, w)| w / hermite(&a, &b, *v).max(1e-300).sqrt())
+                    .sum::<f64>()
+        };
+        let l = if t <= p[k].2 {
+            l0
+        } else {
+            let (mut lo, mut hi) = (l0, l1);
+            for _ in 0..50 {
+                let m = 0.5 * (lo + hi);
+                if t_of(m) < t {
+                    lo = m;
+                } else {
+                    hi = m;
+                }
+            }
+            0.5 * (lo + hi)
+        };
+        let x = hermite(&a, &b, l).max(0.0);
+        (l, x.sqrt(), (!piece.slide).then_some(piece.accel))
+    }
+
+    /// The torques (N m) at time `t`: at each instant the limiting joint is exactly at its
+    /// bound (mu' = beta when accelerating, alpha when decelerating), clipped to the
+    /// limits against round-off.
+    pub fn torque_at<const N: usize>(
+        &self,
+        chain: &Chain<N>,
+        path: &dyn JointPath<N>,
+        t: f64,
+    ) -> [f64; N] {
+        let (l, mu, accel) = self.at_time(t.clamp(0.0, self.t_final));
+        let c = coeffs(chain, &path.eval(l));
+        let (lo, hi) = c.accel_bounds(&chain.umax, mu);
+        let a = match accel {
+            Some(true) => hi,
+            Some(false) => lo,
+            None => 0.5 * (lo + hi),
+        };
+        let u = c.torque(a, mu);
+        std::array::from_fn(|i| u[i].clamp(-chain.umax[i], chain.umax[i]))
+    }
+
+    /// The torques as a piecewise-constant schedule with arcs of at most `dt` (s), each
+    /// at its midpoint's torque.
+    pub fn schedule<const N: usize>(
+        &self,
+        chain: &Chain<N>,
+        path: &dyn JointPath<N>,
+        dt: f64,
+    ) -> Result<Schedule> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(Error::invalid(
+                "path schedule",
+                "resolution_s",
+                dt,
+                "must be finite and > 0",
+            ));
+        }
+        let n = (self.t_final / dt).ceil().max(1.0) as usize;
+        let h = self.t_final / n as f64;
+        let arcs = (0..n)
+            .map(|k| Arc {
+                start: k as f64 * h,
+                end: if k + 1 == n {
+                    self.t_final
+                } else {
+                    (k + 1) as f64 * h
+                },
+                u: self.torque_at(chain, path, (k as f64 + 0.5) * h).to_vec(),
+            })
+            .collect();
+        Schedule::new(arcs, &chain.umax)
+    }
+
+    /// lambda at each profile sample with its mu and t (s).
+    pub fn samples(&self) -> &[(f64, f64, f64)] {
+        &self.profile
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::ArmSpec;
+    use crate::path::Line;
+
+    #[test]
+    fn coefficients_reproduce_the_inverse_dynamics() {
+        let chain = ArmSpec::geering().chain::<2>().unwrap();
+        let p = crate::path::CubicSpline::new(vec![[0.0, 0.0], [0.5, -1.0], [0.76, -6.0]], "test")
+            .unwrap();
+        for &l in &[0.1, 0.5, 0.9] {
+            let d = p.eval(l);
+            let c = coeffs(&chain, &d);
+            let (mu, a) = (1.7, -0.3);
+            let qd: [f64; 2] = std::array::from_fn(|i| d[1][i] * mu);
+            let qdd: [f64; 2] = std::array::from_fn(|i| d[1][i] * a + d[2][i] * mu * mu);
+            let u = chain.inverse(&d[0], &qd, &qdd);
+            let v = c.torque(a, mu);
+            for i in 0..2 {
+                assert!(
+                    (u[i] - v[i]).abs() < 1e-12 * (1.0 + u[i].abs()),
+                    "{u:?} {v:?}"
+                );
+            }
+        }
+        let _ = Line::new([0.0, 0.0], [1.0, 1.0]).unwrap();
+    }
+}

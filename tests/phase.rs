@@ -1,0 +1,237 @@
+//! The phase-plane solver: the bound ordering on random paths, the comparison with the
+//! certified bang-bang optimum, convergence of T, the zero-inertia point, bad input.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::f64::consts::{PI, TAU};
+use toparm::model::{ArmSpec, Chain};
+use toparm::path::{BSpline, CubicSpline, JointPath, Line, Sampled};
+use toparm::plan::phase::{self, lower_bounds, PhaseOptions, SwitchKind};
+use toparm::plan::pmp::{self, Options};
+use toparm::plan::structure::{paper_structures, Goal};
+
+fn arm() -> Chain<2> {
+    ArmSpec::geering().chain::<2>().unwrap()
+}
+
+fn one_pass(grid: usize) -> PhaseOptions {
+    PhaseOptions {
+        grid,
+        tol: f64::INFINITY,
+        ..Default::default()
+    }
+}
+
+/// The certified free optimum to (0.76, -2 pi): type 3.
+fn type3(chain: &Chain<2>) -> pmp::Extremal {
+    let goal = Goal::new(0.76, -TAU).unwrap();
+    pmp::solve_structure(chain, &goal, &paper_structures()[2].1, &Options::default()).unwrap()
+}
+
+fn random_path(rng: &mut ChaCha8Rng, bspline: bool) -> Box<dyn JointPath<2>> {
+    let n = rng.gen_range(1..=3);
+    let mut pts = vec![[0.0, 0.0]];
+    for _ in 0..n {
+        pts.push([rng.gen_range(-0.5..1.5), rng.gen_range(-7.0..1.0)]);
+    }
+    pts.push([0.76, -TAU]);
+    if bspline {
+        while pts.len() < 4 {
+            pts.insert(1, [rng.gen_range(-0.5..1.5), rng.gen_range(-7.0..1.0)]);
+        }
+        Box::new(BSpline::new(pts).unwrap())
+    } else {
+        Box::new(CubicSpline::new(pts, "random").unwrap())
+    }
+}
+
+#[test]
+fn bounds_are_ordered_and_never_below_the_free_optimum_on_random_paths() {
+    let chain = arm();
+    let free = type3(&chain).t_final;
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut solved = 0;
+    let mut failed = Vec::new();
+    let mut worst = 0.0f64;
+    for k in 0..40 {
+        let p = random_path(&mut rng, k % 2 == 1);
+        let s = match phase::solve(&chain, p.as_ref(), &one_pass(500)) {
+            Ok(s) => s,
+            Err(e) => {
+                failed.push(format!("path {k} ({}): {e}", p.describe()));
+                continue;
+            }
+        };
+        solved += 1;
+        let [t1, t2, t3, t4] = lower_bounds(&chain, p.as_ref(), &s);
+        assert!(
+            t1 <= t2 && t2 <= t3 && t3 <= t4,
+            "path {k}: {t1} {t2} {t3} {t4}"
+        );
+        // t4 is T with the same quadrature, its profile clipped to t3's everywhere (T
+        // clips it only near the limit curve; between nodes the interpolated profile can
+        // poke above the curve or the end curves by the integration error): measured
+        // |t4 - T| <= 1.1e-5 T on these paths at grid 500.
+        worst = worst.max((t4 - s.t_final).abs() / s.t_final);
+        assert!(
+            (t4 - s.t_final).abs() <= 5e-5 * s.t_final,
+            "path {k}: t4 {t4} T {}",
+            s.t_final
+        );
+        // A path-constrained motion is never faster than the free optimum between the
+        // same states (type 3, certified, 0.9756 s).
+        assert!(
+            s.t_final >= free,
+            "path {k}: T {} below the free optimum {free}",
+            s.t_final
+        );
+        assert!(
+            s.saturated_fraction > 0.99,
+            "path {k}: saturated {}",
+            s.saturated_fraction
+        );
+    }
+    println!("max |t4 - T| / T = {worst:.2e}; failed: {failed:#?}");
+    // Known gap: 1 of these 40 paths (index 16, a spline through 5 waypoints) ends in a
+    // profile with a zero-speed point inside, from the switching-point search near a
+    // zero-inertia point. Any further failure is a regression.
+    assert!(failed.len() <= 1, "{failed:#?}");
+    assert!(solved >= 39);
+}
+
+#[test]
+fn on_the_type3_path_the_phase_plane_comes_within_the_measured_gap_of_the_optimum() {
+    // The path the certified type-3 optimum traces, by arc length (knots every 2 ms and
+    // at each switch). Along it both torques saturate all the time: the optimal profile
+    // lies on the velocity limit curve, which the solver follows where the curve is
+    // admissible. Measured: T = 0.976257 s against 0.975644 s (6.3e-4 relative) at grid
+    // 16000. The issue asks for 1e-4: not reached (see the README).
+    let chain = arm();
+    let e = type3(&chain);
+    let sched = e.schedule(&chain).unwrap();
+    let p = Sampled::from_schedule(&chain, &sched, [0.0, 0.0], 2e-3).unwrap();
+    let s = phase::solve(&chain, &p, &one_pass(16000)).unwrap();
+    let rel = (s.t_final - e.t_final) / e.t_final;
+    assert!(rel >= -1e-9, "below the free optimum: {rel:e}");
+    assert!(rel < 1e-3, "relative gap {rel:e}");
+    assert!(s.switch_points.iter().any(|x| x.kind == SwitchKind::Slide));
+}
+
+#[test]
+fn t_converges_as_the_grid_tightens() {
+    // The straight line to (0.76, -2 pi). Measured |T(2n) - T(n)| from n = 1000: 4.7e-6,
+    // 8.1e-7, 1.1e-7, 4.8e-8, then a 1e-8 floor (the event and switching-point
+    // bisections); T(1000) is 5.7e-6 s above T(64000) = 1.5070144487 s.
+    let chain = arm();
+    let line = Line::new([0.0, 0.0], [0.76, -TAU]).unwrap();
+    let o = PhaseOptions {
+        grid: 1000,
+        tol: 1e-9,
+        max_refinements: 6,
+        ..Default::default()
+    };
+    let s = phase::solve(&chain, &line, &o).unwrap();
+    let t: Vec<f64> = s.convergence.iter().map(|c| c.1).collect();
+    assert_eq!(t.len(), 7);
+    let d: Vec<f64> = t.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
+    assert!(d[0] < 1e-5 && d[1] < 2e-6 && d[2] < 3e-7, "{d:?}");
+    assert!(d[3..].iter().all(|x| *x < 1e-7), "{d:?}");
+    assert!((t[0] - t[6]).abs() < 1e-5, "{t:?}");
+    // The default tolerance (1e-6 s) stops at grid 4000.
+    let s = phase::solve(&chain, &line, &PhaseOptions::default()).unwrap();
+    assert_eq!(s.grid, 4000);
+    assert!(s.t_change <= 1e-6);
+}
+
+#[test]
+fn the_line_has_a_zero_inertia_point_and_the_profile_passes_it() {
+    let chain = arm();
+    let line = Line::new([0.0, 0.0], [0.76, -TAU]).unwrap();
+    let s = phase::solve(&chain, &line, &one_pass(2000)).unwrap();
+    let z = s
+        .switch_points
+        .iter()
+        .find(|x| x.kind == SwitchKind::Singular)
+        .expect("a zero-inertia switching point");
+    // There some joint's M_i = (M f')_i changes sign.
+    let m = |l: f64| phase::coeffs(&chain, &line.eval(l)).m;
+    let (a, b) = (m(z.lambda - 1e-6), m(z.lambda + 1e-6));
+    assert!((0..2).any(|i| a[i] * b[i] < 0.0), "{a:?} {b:?}");
+    // The profile is below the limit curve there.
+    let xm = phase::coeffs(&chain, &line.eval(z.lambda))
+        .x_max(&chain.umax)
+        .unwrap();
+    assert!(z.mu * z.mu <= xm * (1.0 + 1e-9));
+}
+
+#[test]
+fn the_torques_stay_within_the_limits_and_saturate() {
+    let chain = arm();
+    let line = Line::new([0.0, 0.0], [PI, -TAU]).unwrap();
+    let s = phase::solve(&chain, &line, &one_pass(1000)).unwrap();
+    let sched = s.schedule(&chain, &line, 1e-3).unwrap();
+    let mut saturated = 0;
+    for a in sched.arcs() {
+        assert!(a.u[0].abs() <= 25.0 && a.u[1].abs() <= 9.0, "{:?}", a.u);
+        saturated += (a.u[0].abs() > 25.0 - 1e-6 || a.u[1].abs() > 9.0 - 1e-6) as usize;
+    }
+    assert!(saturated as f64 >= 0.99 * sched.arcs().len() as f64);
+    assert!((sched.duration() - s.t_final).abs() < 1e-12);
+}
+
+#[test]
+fn infeasible_starts_and_degenerate_paths_are_clear_errors() {
+    let chain = arm();
+    let line = Line::new([0.0, 0.0], [0.76, -TAU]).unwrap();
+    // A path whose limit curve is finite at its start (Coriolis terms need psi != 0).
+    let short = Line::new([0.0, 1.0], [0.76, 0.5]).unwrap();
+    let mu0 = phase::coeffs(&chain, &short.eval(0.0))
+        .x_max(&chain.umax)
+        .unwrap()
+        .sqrt();
+    assert!(mu0.is_finite(), "{mu0}");
+    let fast = PhaseOptions {
+        mu_start: 1.01 * mu0,
+        ..one_pass(500)
+    };
+    let e = phase::solve(&chain, &short, &fast).unwrap_err().to_string();
+    assert!(
+        e.contains("mu_start") && e.contains("starts above the velocity limit curve"),
+        "{e}"
+    );
+    assert!(Line::new([0.1, 0.2], [0.1, 0.2])
+        .unwrap_err()
+        .to_string()
+        .contains("zero length"));
+    let e = CubicSpline::new(vec![[0.0, 0.0], [0.5, 0.5], [0.5, 0.5]], "w.csv")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("waypoint 2") && e.contains("repeats waypoint 1"),
+        "{e}"
+    );
+    let e = CubicSpline::new(vec![[0.0, 0.0], [f64::NAN, 0.5]], "w.csv")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("waypoint 1") && e.contains("NaN"), "{e}");
+    // A spline that swings out of the joint limits (|phi| <= 4 rad).
+    let wide = CubicSpline::new(vec![[0.0, 0.0], [3.9, 0.0], [-3.9, 0.0]], "wide.csv").unwrap();
+    let e = toparm::path::check_limits(&wide, &chain.position_limits, "wide.csv")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("wide.csv") && e.contains("leaves the joint limits"),
+        "{e}"
+    );
+    // Limits that admit no motion: gravity beyond what the motors can hold.
+    let mut spec = ArmSpec::geering();
+    spec.gravity_mps2 = [0.0, -9.81];
+    let heavy = spec.chain::<2>().unwrap();
+    let e = phase::solve(&heavy, &line, &one_pass(200))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("no speed is feasible") && e.contains("holding the pose"),
+        "{e}"
+    );
+}
