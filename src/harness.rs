@@ -142,6 +142,21 @@ pub struct Plan {
     pub samples: Vec<PlanSample>,
     pub extremal: Option<Extremal>,
     pub solve_s: f64,
+    /// The phase-plane solution (path plans): limit curve, profile, switching points.
+    pub phase: Option<crate::plan::phase::PhaseSolution>,
+}
+
+/// The geometric path of a `planner.kind = "path"` scenario.
+pub fn scenario_path(s: &Scenario) -> Result<Box<dyn crate::path::JointPath<2>>> {
+    let pts = s.path_points.clone().expect("validated");
+    Ok(if s.path_is_bspline {
+        Box::new(crate::path::BSpline::new(pts)?)
+    } else {
+        Box::new(crate::path::CubicSpline::new(
+            pts,
+            &s.path.display().to_string(),
+        )?)
+    })
 }
 
 impl Plan {
@@ -233,6 +248,54 @@ pub fn plan(s: &Scenario) -> Result<Plan> {
     let chain = s.spec.chain::<2>()?;
     let mut p = match &s.file.planner {
         PlannerSpec::BangBang { same_pose, .. } => plan_bang_bang(s, &chain, *same_pose)?,
+        PlannerSpec::Path {
+            grid,
+            tol_s,
+            resolution_s,
+            mu_start,
+            mu_end,
+            ..
+        } => {
+            let path = scenario_path(s)?;
+            let opts = crate::plan::phase::PhaseOptions {
+                grid: *grid,
+                tol: *tol_s,
+                mu_start: *mu_start,
+                mu_end: *mu_end,
+                ..Default::default()
+            };
+            let mut sol = crate::plan::phase::solve(&chain, path.as_ref(), &opts).map_err(|e| {
+                Error::Other(format!("{}: phase-plane planner: {e}", s.path.display()))
+            })?;
+            sol.bounds = crate::plan::phase::lower_bounds(&chain, path.as_ref(), &sol);
+            let schedule = sol.schedule(&chain, path.as_ref(), *resolution_s)?;
+            let samples = sol
+                .samples()
+                .iter()
+                .map(|&(l, mu, t)| {
+                    let [f, fd, _] = path.eval(l);
+                    PlanSample {
+                        t,
+                        state: State {
+                            q: f.to_vec(),
+                            qd: fd.iter().map(|v| v * mu).collect(),
+                        },
+                        u: sol.torque_at(&chain, path.as_ref(), t).to_vec(),
+                        h: None,
+                    }
+                })
+                .collect();
+            Plan {
+                label: format!("path, {} switch points", sol.switch_points.len()),
+                t_final: sol.t_final,
+                schedule,
+                goal: s.goal.clone(),
+                samples,
+                extremal: None,
+                solve_s: 0.0,
+                phase: Some(sol),
+            }
+        }
         PlannerSpec::Schedule { .. } => {
             let path = s.schedule_file.as_ref().expect("validated");
             // Not clipped: the torque checks judge what the file asks for.
@@ -265,6 +328,7 @@ pub fn plan(s: &Scenario) -> Result<Plan> {
                 samples,
                 extremal: None,
                 solve_s: 0.0,
+                phase: None,
             }
         }
     };
@@ -335,6 +399,7 @@ fn plan_bang_bang(s: &Scenario, chain: &Chain<2>, same_pose: bool) -> Result<Pla
         samples,
         extremal: Some(e),
         solve_s: 0.0,
+        phase: None,
     })
 }
 
@@ -657,6 +722,7 @@ pub fn expected_failures(s: &Scenario, trial: &str) -> BTreeSet<String> {
         .iter()
         .filter(|m| match &m.trials {
             Some(t) => t.iter().any(|x| x == trial),
+            None if m.check == "plan" => true,
             None => {
                 let plan_check = CHECKS.iter().position(|c| *c == m.check)
                     < CHECKS.iter().position(|c| *c == "replay");
@@ -664,6 +730,22 @@ pub fn expected_failures(s: &Scenario, trial: &str) -> BTreeSet<String> {
             }
         })
         .map(|m| m.check.clone())
+        .collect()
+}
+
+/// The reasons the scenario gives for `check` failing in `trial`.
+fn reasons(s: &Scenario, trial: &str, check: &str) -> Vec<String> {
+    s.file
+        .expect
+        .must_fail
+        .iter()
+        .filter(|m| {
+            m.check == check
+                && m.trials
+                    .as_ref()
+                    .is_none_or(|t| t.iter().any(|x| x == trial))
+        })
+        .filter_map(|m| m.reason.clone())
         .collect()
 }
 
@@ -677,6 +759,16 @@ fn verdict(s: &Scenario, trial: &str, checks: Vec<Check>) -> Trial {
                 "check `{}` was expected to fail but passed: {}",
                 k.name, k.detail
             )),
+            (false, true) => {
+                for r in reasons(s, trial, k.name) {
+                    if !k.detail.contains(&r) {
+                        problems.push(format!(
+                            "check `{}` failed, but not for the expected reason `{r}`: {}",
+                            k.name, k.detail
+                        ));
+                    }
+                }
+            }
             _ => {}
         }
     }

@@ -10,6 +10,8 @@
 //! - `torque/SOURCE/u1`, `torque/SOURCE/u2`: torques as applied (N m);
 //! - `joint/SOURCE/phi`, `joint/SOURCE/psi` (rad); `rate/SOURCE/phi_dot`, `.../psi_dot` (rad/s);
 //! - `switching/h1`, `switching/h2`: the plan's switching functions (bang-bang plans);
+//! - `phase/limit_curve`, `phase/profile`, `phase/switch_points` (static) and `phase/now`:
+//!   the phase plane (lambda, mu) of path plans;
 //! - `clearance/SOURCE`: the smallest signed link-obstacle distance (m);
 //! - `error/SOURCE`: max |x(T) - x_plan(T)| at the final time;
 //! - `summary` (static): the trials and their checks, as markdown.
@@ -143,14 +145,23 @@ fn blueprint(run: &Run) -> Blueprint {
                 .into(),
         );
     }
-    Blueprint::new(Horizontal::new([
-        Vertical::new([
-            ContainerLike::from(Spatial2DView::new("Arm (m)").with_origin("world")),
-            TextDocumentView::new("Checks")
-                .with_origin("summary")
+    let mut left: Vec<ContainerLike> = vec![ContainerLike::from(
+        Spatial2DView::new("Arm (m)").with_origin("world"),
+    )];
+    if run.plan().is_ok_and(|p| p.phase.is_some()) {
+        left.push(
+            Spatial2DView::new("Phase plane (lambda, mu in 1/s)")
+                .with_origin("phase")
                 .into(),
-        ])
-        .into(),
+        );
+    }
+    left.push(
+        TextDocumentView::new("Checks")
+            .with_origin("summary")
+            .into(),
+    );
+    Blueprint::new(Horizontal::new([
+        Vertical::new(left).into(),
         Vertical::new(plots).into(),
     ]))
     .with_auto_views(false)
@@ -387,6 +398,9 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
             send_scalars(&rec, tmp, &e, &[t_end], vec![last.max_abs_diff(pf)])?;
         }
     }
+    if let Some(ph) = run.plan().ok().and_then(|p| p.phase.as_ref()) {
+        write_phase(&rec, tmp, ph)?;
+    }
     if let Ok(p) = run.plan() {
         if p.extremal.is_some() {
             let t: Vec<f64> = p.samples.iter().map(|x| x.t).collect();
@@ -420,6 +434,81 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
     // when the file sink drops).
     rec.flush_blocking().map_err(|e| rr_err(tmp, e))?;
     drop(rec);
+    Ok(())
+}
+
+/// The phase plane: limit curve, profile and switching points (static, y up), and the
+/// moving state `phase/now` on the timeline.
+fn write_phase(
+    rec: &RecordingStream,
+    tmp: &Path,
+    ph: &crate::plan::phase::PhaseSolution,
+) -> Result<()> {
+    let err = |e| rr_err(tmp, e);
+    for branch in [
+        "phase/limit_curve",
+        "phase/profile",
+        "phase/switch_points",
+        "phase/now",
+    ] {
+        rec.log_static(branch, &Transform3D::from_scale((1.0, -1.0, 1.0)))
+            .map_err(err)?;
+    }
+    let peak = ph.samples().iter().map(|p| p.1).fold(0.0, f64::max);
+    let runs: Vec<Vec<[f32; 2]>> = crate::report::limit_curve_runs(ph, 2.0 * peak.max(1e-6))
+        .into_iter()
+        .map(|r| r.into_iter().map(|(l, m)| [l as f32, m as f32]).collect())
+        .collect();
+    rec.log_static(
+        "phase/limit_curve",
+        &LineStrips2D::new(runs)
+            .with_colors([Color::from_rgb(214, 39, 40)])
+            .with_radii([0.004f32]),
+    )
+    .map_err(err)?;
+    let prof: Vec<[f32; 2]> = ph
+        .samples()
+        .iter()
+        .map(|p| [p.0 as f32, p.1 as f32])
+        .collect();
+    rec.log_static(
+        "phase/profile",
+        &LineStrips2D::new([prof])
+            .with_colors([Color::from_rgb(31, 119, 180)])
+            .with_radii([0.005f32]),
+    )
+    .map_err(err)?;
+    rec.log_static(
+        "phase/switch_points",
+        &Points2D::new(
+            ph.switch_points
+                .iter()
+                .map(|p| (p.lambda as f32, p.mu as f32)),
+        )
+        .with_radii([0.015f32])
+        .with_labels(
+            ph.switch_points
+                .iter()
+                .map(|p| format!("{:?}", p.kind).to_lowercase()),
+        ),
+    )
+    .map_err(err)?;
+    let mut next = 0.0;
+    for (k, &(l, mu, t)) in ph.samples().iter().enumerate() {
+        if t + 1e-9 < next && k + 1 != ph.samples().len() {
+            continue;
+        }
+        while next <= t + 1e-9 {
+            next += FRAME_S;
+        }
+        rec.set_duration_secs(TIMELINE, t);
+        rec.log(
+            "phase/now",
+            &Points2D::new([(l as f32, mu as f32)]).with_radii([0.02f32]),
+        )
+        .map_err(err)?;
+    }
+    rec.reset_time();
     Ok(())
 }
 
@@ -473,6 +562,13 @@ pub fn write_csv(out: &Path, run: &Run) -> Result<()> {
     if let Ok(p) = run.plan() {
         p.schedule
             .write_csv(&out.join(format!("{}.schedule.csv", s.name())))?;
+        if let Some(ph) = &p.phase {
+            crate::report::phase_png(
+                ph,
+                &format!("{}: phase plane", s.name()),
+                &out.join(format!("{}.phase.png", s.name())),
+            )?;
+        }
     }
     Ok(())
 }

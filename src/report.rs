@@ -250,3 +250,118 @@ pub fn load_font() -> Result<()> {
     .clone()
     .map_err(Error::Other)
 }
+
+/// The phase plane of a path plan as a PNG: the velocity limit curve mu_max(lambda), the
+/// optimal profile mu(lambda) and its switching points by kind.
+pub fn phase_png(s: &crate::plan::phase::PhaseSolution, title: &str, path: &Path) -> Result<()> {
+    load_font()?;
+    let stem = path
+        .file_stem()
+        .map_or_else(|| "plot".into(), |n| n.to_string_lossy().into_owned());
+    let tmp = path.with_file_name(format!(".{stem}.tmp{}.png", std::process::id()));
+    match draw_phase(s, title, path, &tmp) {
+        Ok(()) => crate::output::commit_temp(&tmp, path),
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(e)
+        }
+    }
+}
+
+/// The limit curve split into finite runs, clipped at `top` for drawing.
+pub fn limit_curve_runs(s: &crate::plan::phase::PhaseSolution, top: f64) -> Vec<Vec<(f64, f64)>> {
+    let mut runs: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
+    for &(l, m) in &s.limit_curve {
+        if m.is_finite() {
+            runs.last_mut().expect("run").push((l, m.min(top)));
+        } else if !runs.last().expect("run").is_empty() {
+            runs.push(Vec::new());
+        }
+    }
+    runs.retain(|r| r.len() > 1);
+    runs
+}
+
+fn draw_phase(
+    s: &crate::plan::phase::PhaseSolution,
+    title: &str,
+    path: &Path,
+    tmp: &Path,
+) -> Result<()> {
+    use crate::plan::phase::SwitchKind;
+    use plotters::prelude::*;
+    let err = |e: String| Error::Other(format!("{}: plotting failed: {e}", path.display()));
+    let peak = s.samples().iter().map(|p| p.1).fold(0.0, f64::max);
+    let top = 2.0 * peak.max(1e-6);
+    {
+        let root = BitMapBackend::new(tmp, (1200, 700)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let mut ch = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 24))
+            .margin(20)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..1.0, 0.0..top)
+            .map_err(|e| err(e.to_string()))?;
+        ch.configure_mesh()
+            .x_desc("lambda (path parameter)")
+            .y_desc("mu = dlambda/dt (1/s)")
+            .label_style(("sans-serif", 18))
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        let red = RGBColor(214, 39, 40);
+        for (k, r) in limit_curve_runs(s, top).into_iter().enumerate() {
+            let series = ch
+                .draw_series(LineSeries::new(r, red.stroke_width(2)))
+                .map_err(|e| err(e.to_string()))?;
+            if k == 0 {
+                series
+                    .label("velocity limit curve mu_max(lambda) (clipped at 2x the peak speed)")
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], red.stroke_width(3))
+                    });
+            }
+        }
+        let blue = RGBColor(31, 119, 180);
+        ch.draw_series(LineSeries::new(
+            s.samples().iter().map(|p| (p.0, p.1)),
+            blue.stroke_width(3),
+        ))
+        .map_err(|e| err(e.to_string()))?
+        .label(format!(
+            "time-optimal profile mu(lambda), T = {:.6} s",
+            s.t_final
+        ))
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(3)));
+        for (kind, c) in [
+            (SwitchKind::Crossing, BLACK),
+            (SwitchKind::Tangent, RGBColor(44, 160, 44)),
+            (SwitchKind::Singular, RGBColor(148, 103, 189)),
+            (SwitchKind::Discontinuous, RGBColor(255, 127, 14)),
+            (SwitchKind::Slide, RGBColor(140, 86, 75)),
+        ] {
+            let pts: Vec<(f64, f64)> = s
+                .switch_points
+                .iter()
+                .filter(|p| p.kind == kind)
+                .map(|p| (p.lambda, p.mu))
+                .collect();
+            if pts.is_empty() {
+                continue;
+            }
+            ch.draw_series(pts.into_iter().map(|p| Circle::new(p, 7, c.filled())))
+                .map_err(|e| err(e.to_string()))?
+                .label(format!("{kind:?} switching point").to_lowercase())
+                .legend(move |(x, y)| Circle::new((x + 10, y), 6, c.filled()));
+        }
+        ch.configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 16))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    Ok(())
+}

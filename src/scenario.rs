@@ -72,6 +72,39 @@ pub enum PlannerSpec {
     /// No planning: replay a schedule CSV (`start_s,end_s,u1_Nm,u2_Nm`) as given. Its
     /// torques are not clipped to the limits: the torque check judges them.
     Schedule { file: PathBuf },
+    /// The time-optimal motion along a given path (phase-plane method): a cubic spline
+    /// through a waypoint CSV (`phi_rad,psi_rad`), or a clamped cubic B-spline by control
+    /// points. Start and goal are the path's ends.
+    Path {
+        #[serde(default)]
+        waypoints: Option<PathBuf>,
+        #[serde(default)]
+        control_points: Option<Vec<[Angle; 2]>>,
+        /// Integration steps over lambda on the first pass.
+        #[serde(default = "default_grid")]
+        grid: usize,
+        /// Refine until T changes by less than this (s).
+        #[serde(default = "default_tol")]
+        tol_s: f64,
+        /// Arc length of the replayed torque schedule (s).
+        #[serde(default = "default_resolution")]
+        resolution_s: f64,
+        /// Path speeds dlambda/dt at the ends (1/s).
+        #[serde(default)]
+        mu_start: f64,
+        #[serde(default)]
+        mu_end: f64,
+    },
+}
+
+fn default_grid() -> usize {
+    1000
+}
+fn default_tol() -> f64 {
+    1e-6
+}
+fn default_resolution() -> f64 {
+    1e-3
 }
 
 /// One engine's replay settings; `enabled = false` leaves it out of the scenario.
@@ -198,9 +231,13 @@ pub struct TieSpec {
 pub struct MustFail {
     /// The check's name, e.g. "clearance" or "torque" (see the README's table).
     pub check: String,
-    /// The trials it must fail in ("plan" or engine names); default every engine.
+    /// The trials it must fail in ("plan" or engine names); default: `plan` for a plan
+    /// check, every engine for an engine check, every trial for `plan` itself.
     #[serde(default)]
     pub trials: Option<Vec<String>>,
+    /// A fragment the failing check's message must contain (the reason).
+    #[serde(default)]
+    pub reason: Option<String>,
 }
 
 /// What the scenario expects of the plan.
@@ -276,6 +313,9 @@ pub struct Scenario {
     pub tie_structure: Option<Structure>,
     /// For `planner.kind = "schedule"`: the file, resolved.
     pub schedule_file: Option<PathBuf>,
+    /// For `planner.kind = "path"`: the waypoints, resolved (or the control points).
+    pub path_points: Option<Vec<[f64; 2]>>,
+    pub path_is_bspline: bool,
 }
 
 impl Scenario {
@@ -397,13 +437,15 @@ impl Scenario {
         if let Some(g) = &file.goal {
             check_state("goal", g, &mut bad);
         }
-        let start = file
+        let mut start = file
             .start
             .as_ref()
             .map_or_else(|| crate::sim::State::rest(&vec![0.0; dof]), |s| s.state());
-        let goal = file.goal.as_ref().map(|g| g.state());
+        let mut goal = file.goal.as_ref().map(|g| g.state());
         let mut structure = None;
         let mut schedule_file = None;
+        let mut path_points = None;
+        let mut path_is_bspline = false;
         match &file.planner {
             PlannerSpec::BangBang { structure: s, .. } => {
                 if dof != 2 {
@@ -453,6 +495,126 @@ impl Scenario {
                     );
                 }
                 schedule_file = Some(p);
+            }
+            PlannerSpec::Path {
+                waypoints,
+                control_points,
+                grid,
+                tol_s,
+                resolution_s,
+                mu_start,
+                mu_end,
+            } => {
+                if *grid < 4 {
+                    bad(
+                        "planner.grid".into(),
+                        grid.to_string(),
+                        "needs at least 4 steps",
+                    );
+                }
+                for (k, v) in [
+                    ("planner.tol_s", *tol_s),
+                    ("planner.resolution_s", *resolution_s),
+                ] {
+                    if !(v.is_finite() && v > 0.0) {
+                        bad(k.into(), v.to_string(), "must be finite and > 0");
+                    }
+                }
+                for (k, v) in [("planner.mu_start", *mu_start), ("planner.mu_end", *mu_end)] {
+                    if !(v.is_finite() && v >= 0.0) {
+                        bad(k.into(), v.to_string(), "must be finite and >= 0");
+                    }
+                }
+                let pts: Option<Vec<[f64; 2]>> = match (waypoints, control_points) {
+                    (Some(w), None) => {
+                        let p = dir.join(w);
+                        match crate::path::CubicSpline::<2>::from_csv(&p) {
+                            Ok(sp) => Some(sp.points().to_vec()),
+                            Err(e) => {
+                                bad(
+                                    "planner.waypoints".into(),
+                                    format!("{:?}", w.display().to_string()),
+                                    &e.to_string(),
+                                );
+                                None
+                            }
+                        }
+                    }
+                    (None, Some(c)) => {
+                        let c: Vec<[f64; 2]> = c.iter().map(|p| [p[0].0, p[1].0]).collect();
+                        match crate::path::BSpline::new(c.clone()) {
+                            Ok(_) => Some(c),
+                            Err(e) => {
+                                bad(
+                                    "planner.control_points".into(),
+                                    format!("{c:?}"),
+                                    &e.to_string(),
+                                );
+                                None
+                            }
+                        }
+                    }
+                    _ => {
+                        bad(
+                            "planner".into(),
+                            "{..}".into(),
+                            "a path planner needs exactly one of `waypoints` and `control_points`",
+                        );
+                        None
+                    }
+                };
+                if let (Some(pts), Some(spec)) = (&pts, &spec) {
+                    let is_b = control_points.is_some();
+                    let path: Box<dyn crate::path::JointPath<2>> = if is_b {
+                        Box::new(crate::path::BSpline::new(pts.clone()).expect("checked"))
+                    } else {
+                        Box::new(crate::path::CubicSpline::new(pts.clone(), &ctx).expect("checked"))
+                    };
+                    if let Ok(chain) = spec.chain::<2>() {
+                        if let Err(e) = crate::path::check_limits(
+                            path.as_ref(),
+                            &chain.position_limits,
+                            "planner path",
+                        ) {
+                            problems.push(e.to_string());
+                        }
+                    }
+                    let [f0, ..] = path.eval(0.0);
+                    let [f1, ..] = path.eval(1.0);
+                    let close = |a: &[f64], b: &[f64; 2]| {
+                        a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9)
+                    };
+                    if let Some(st) = &file.start {
+                        if !close(&st.state().q, &f0) {
+                            problems.push(format!(
+                                "field `start.q_rad` = {:?}: the path starts at {f0:?}",
+                                st.state().q
+                            ));
+                        }
+                    }
+                    if let Some(g) = &file.goal {
+                        if !close(&g.state().q, &f1) {
+                            problems.push(format!(
+                                "field `goal.q_rad` = {:?}: the path ends at {f1:?}",
+                                g.state().q
+                            ));
+                        }
+                    }
+                    path_points = Some(pts.clone());
+                    path_is_bspline = is_b;
+                    // The path's ends are the start and the goal (at rest unless a speed
+                    // is given: then the goal is the end pose and the engines' speeds
+                    // are compared with the plan's).
+                    if file.start.is_none() {
+                        start = crate::sim::State::rest(&f0);
+                        if let Some(d) = Some(path.eval(0.0)[1]) {
+                            start.qd = d.iter().map(|v| v * mu_start).collect();
+                        }
+                    }
+                    if file.goal.is_none() && *mu_end == 0.0 {
+                        goal = Some(crate::sim::State::rest(&f1));
+                    }
+                }
             }
         }
         for (i, o) in file.obstacles.iter().enumerate() {
@@ -631,6 +793,8 @@ impl Scenario {
             structure,
             tie_structure,
             schedule_file,
+            path_points,
+            path_is_bspline,
             file,
         })
     }

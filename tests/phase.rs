@@ -119,14 +119,15 @@ fn on_the_type3_path_the_phase_plane_comes_within_the_measured_gap_of_the_optimu
 
 #[test]
 fn t_converges_as_the_grid_tightens() {
-    // The straight line to (0.76, -2 pi). Measured |T(2n) - T(n)| from n = 1000: 4.7e-6,
-    // 8.1e-7, 1.1e-7, 4.8e-8, then a 1e-8 floor (the event and switching-point
-    // bisections); T(1000) is 5.7e-6 s above T(64000) = 1.5070144487 s.
+    // The straight line to (0.76, -2 pi). Measured |T(2n) - T(n)| from n = 1000: 1.7e-7,
+    // 3.7e-8, 2.7e-8, 2.0e-8, 1.5e-8, 1.0e-8 (T creeps up: the switching points' speeds
+    // are bisected at a grid-sized step); T(1000) is 2.7e-7 s below T(64000) =
+    // 1.5070144476 s.
     let chain = arm();
     let line = Line::new([0.0, 0.0], [0.76, -TAU]).unwrap();
     let o = PhaseOptions {
         grid: 1000,
-        tol: 1e-9,
+        tol: 1e-12,
         max_refinements: 6,
         ..Default::default()
     };
@@ -134,12 +135,13 @@ fn t_converges_as_the_grid_tightens() {
     let t: Vec<f64> = s.convergence.iter().map(|c| c.1).collect();
     assert_eq!(t.len(), 7);
     let d: Vec<f64> = t.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
-    assert!(d[0] < 1e-5 && d[1] < 2e-6 && d[2] < 3e-7, "{d:?}");
-    assert!(d[3..].iter().all(|x| *x < 1e-7), "{d:?}");
-    assert!((t[0] - t[6]).abs() < 1e-5, "{t:?}");
-    // The default tolerance (1e-6 s) stops at grid 4000.
+    assert!(d[0] < 5e-7, "{d:?}");
+    assert!(d[1..].iter().all(|x| *x < 1e-7), "{d:?}");
+    assert!(d[5] < d[1], "{d:?}");
+    assert!((t[0] - t[6]).abs() < 1e-6, "{t:?}");
+    // The default tolerance (1e-6 s) stops at grid 2000.
     let s = phase::solve(&chain, &line, &PhaseOptions::default()).unwrap();
-    assert_eq!(s.grid, 4000);
+    assert_eq!(s.grid, 2000);
     assert!(s.t_change <= 1e-6);
 }
 
@@ -234,4 +236,26 @@ fn infeasible_starts_and_degenerate_paths_are_clear_errors() {
         e.contains("no speed is feasible") && e.contains("holding the pose"),
         "{e}"
     );
+}
+
+#[test]
+#[ignore = "diagnostics"]
+fn debug_line() {
+    let chain = arm();
+    let line = Line::new([0.0, 0.0], [0.76, -TAU]).unwrap();
+    let s = phase::solve(&chain, &line, &one_pass(1000)).unwrap();
+    println!("junctions {:?}", s.junctions);
+    for p in &s.switch_points {
+        println!("{p:?}");
+    }
+    for &(l, mu, t) in s.samples().iter().filter(|x| (x.2 - 0.5).abs() < 0.01) {
+        let c = phase::coeffs(&chain, &line.eval(l));
+        let xm = c.x_max(&chain.umax).unwrap();
+        let (lo, hi) = c.accel_bounds(&chain.umax, mu);
+        let u = s.torque_at(&chain, &line, t);
+        println!(
+            "t {t:.5} l {l:.6} mu {mu:.6} mumax {:.6} lo {lo:.4} hi {hi:.4} u {u:?}",
+            xm.sqrt()
+        );
+    }
 }

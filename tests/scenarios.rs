@@ -25,6 +25,14 @@ fn judged(run: &'static Run<'static>, trial: &str) -> Result<(), Failed> {
 /// entities with one row per sample.
 fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     let s = run.scenario;
+    // No plan, no recording: only where the scenario expects the plan to fail.
+    if let Err(e) = run.plan() {
+        return if toparm::harness::expected_failures(s, "plan").contains("plan") {
+            Ok(())
+        } else {
+            Err(format!("no plan to record: {e}").into())
+        };
+    }
     let dir = std::env::temp_dir().join(format!("toparm-rec-{}-{}", std::process::id(), s.name()));
     std::fs::create_dir_all(&dir)?;
     let path = dir.join(format!("{}.rrd", s.name()));
@@ -65,6 +73,17 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     if !s.obstacles().is_empty() {
         want.push(("/world/obstacles".into(), 2));
     }
+    if let Some(ph) = &p.phase {
+        // Static phase-plane shapes carry the mirror transform as a second row.
+        for e in [
+            "/phase/limit_curve",
+            "/phase/profile",
+            "/phase/switch_points",
+        ] {
+            want.push((e.into(), 2));
+        }
+        let _ = ph;
+    }
     if p.extremal.is_some() {
         want.push(("/switching/h1".into(), p.samples.len()));
         want.push(("/switching/h2".into(), p.samples.len()));
@@ -97,15 +116,37 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
             problems.push(format!("{e}: {got} rows, expected {expect}"));
         }
     }
-    // Arm frames: one per FRAME_S of motion (plus the final pose), or one per sample
-    // where the source's samples are coarser.
-    for (src, n) in &sources {
+    // Arm frames: the first sample at or after each multiple of FRAME_S, and the last.
+    let frames = |times: &[f64]| -> usize {
+        let mut next = 0.0;
+        let mut n = 0;
+        for (k, &t) in times.iter().enumerate() {
+            if t + 1e-9 < next && k + 1 != times.len() {
+                continue;
+            }
+            while next <= t + 1e-9 {
+                next += toparm::record::FRAME_S;
+            }
+            n += 1;
+        }
+        n
+    };
+    let mut times: Vec<(String, Vec<f64>)> =
+        vec![("plan".into(), p.samples.iter().map(|x| x.t).collect())];
+    for e in s.file.engines.enabled() {
+        times.push((
+            e.to_string(),
+            run.replay(e).expect("enabled")?.times.clone(),
+        ));
+    }
+    for (src, t) in &times {
         let e = format!("/world/arm/{src}");
-        let got = rows.get(&e).copied().unwrap_or(0) as f64;
-        let frames = p.t_final / toparm::record::FRAME_S;
-        if !(got >= frames.floor().min(*n as f64) && got <= frames.ceil() + 2.0) {
+        let got = rows.get(&e).copied().unwrap_or(0);
+        let want = frames(t);
+        // At most one frame per FRAME_S of motion, plus the final pose.
+        if got != want || got as f64 > p.t_final / toparm::record::FRAME_S + 2.0 {
             problems.push(format!(
-                "{e}: {got} frames for T = {} s (expected about {frames:.0})",
+                "{e}: {got} frames, expected {want} for T = {} s",
                 p.t_final
             ));
         }

@@ -271,6 +271,9 @@ pub struct PhaseSolution {
     /// The profile: (lambda, mu, t) samples.
     #[serde(skip)]
     pub profile: Vec<(f64, f64, f64)>,
+    /// Times where the profile passes from one piece to the next (s).
+    #[serde(skip)]
+    pub junctions: Vec<f64>,
     /// Lower bounds t1 <= t2 <= t3 <= t4 = T (s): NaN until [`lower_bounds`] fills them.
     pub bounds: [f64; 4],
     #[serde(skip)]
@@ -620,6 +623,16 @@ impl<'a, const N: usize> Solver<'a, N> {
                 cands.push((l, SwitchKind::Discontinuous));
             }
             cands.sort_by(|a, b| a.0.total_cmp(&b.0));
+            // A zero-inertia point is also where the tangency function changes sign:
+            // call it singular.
+            let sing: Vec<f64> = cands
+                .iter()
+                .filter(|c| c.1 == SwitchKind::Singular)
+                .map(|c| c.0)
+                .collect();
+            cands.retain(|c| {
+                c.1 != SwitchKind::Tangent || !sing.iter().any(|z| (z - c.0).abs() < 1e-6)
+            });
             for (ls, kind) in cands {
                 if ls <= after {
                     continue;
@@ -936,9 +949,19 @@ fn solve_at<const N: usize>(
         }
     }
     if !zeros.is_empty() {
+        // Near a zero-inertia point that joint's bound on mu' varies like 1 / M_i: nodes
+        // at geometrically shrinking distances keep RK4 accurate through it.
+        let h = 1.0 / grid as f64;
+        let mut extra: Vec<f64> = zeros.clone();
+        for &z in &zeros {
+            for k in 1..=ZERO_INERTIA_NODES {
+                let d = h * 0.5f64.powi(k as i32);
+                extra.extend([z - d, z + d].into_iter().filter(|v| *v > 0.0 && *v < 1.0));
+            }
+        }
         let mut all: Vec<(f64, Coeffs<N>)> =
             nodes.iter().copied().zip(cr.iter().copied()).collect();
-        all.extend(zeros.iter().map(|&z| (z, coeffs(chain, &path.eval(z)))));
+        all.extend(extra.iter().map(|&z| (z, coeffs(chain, &path.eval(z)))));
         all.sort_by(|a, b| a.0.total_cmp(&b.0));
         all.dedup_by(|a, b| (a.0 - b.0).abs() < 1e-13);
         nodes = all.iter().map(|p| p.0).collect();
@@ -1047,7 +1070,11 @@ fn solve_at<const N: usize>(
     let mut samples: Vec<(f64, f64, f64)> = Vec::new();
     let mut time = 0.0;
     let mut sat_time = 0.0;
-    for p in &pieces {
+    let mut junctions = Vec::new();
+    for (k, p) in pieces.iter().enumerate() {
+        if k > 0 {
+            junctions.push(time);
+        }
         for w in p.nodes.windows(2) {
             let (a, b) = (w[0], w[1]);
             if b.l <= a.l {
@@ -1108,6 +1135,7 @@ fn solve_at<const N: usize>(
         saturated_fraction: 0.0,
         limit_curve: limit,
         profile: samples,
+        junctions,
         bounds: t,
         pieces,
     };
@@ -1153,6 +1181,9 @@ fn profile_value<const N: usize>(
         x
     }
 }
+
+/// Extra nodes on each side of a zero-inertia point (at h / 2, h / 4, ...).
+const ZERO_INERTIA_NODES: usize = 12;
 
 /// Bisection steps for events and switching points: 2^-46 of a grid step.
 const BISECTIONS: usize = 46;
@@ -1209,7 +1240,17 @@ pub fn lower_bounds<const N: usize>(
 impl PhaseSolution {
     /// lambda, mu and mu' at time `t` (s) along the profile, and whether the piece
     /// accelerates.
-    fn at_time(&self, t: f64) -> (f64, f64, Option<bool>) {
+    fn at_time<const N: usize>(
+        &self,
+        chain: &Chain<N>,
+        path: &dyn JointPath<N>,
+        t: f64,
+    ) -> (f64, f64, Option<bool>) {
+        // The profile clipped to the limit curve, as T counts it.
+        let xc = |a: &Node, b: &Node, v: f64| {
+            let x = hermite(a, b, v).max(0.0);
+            x.min(coeffs(chain, &path.eval(v)).x_max(&chain.umax).unwrap_or(x))
+        };
         let p = &self.profile;
         let k = p.partition_point(|s| s.2 <= t).clamp(1, p.len() - 1) - 1;
         let (l0, l1) = (p[k].0, p[k + 1].0);
@@ -1230,7 +1271,7 @@ impl PhaseSolution {
             p[k].2
                 + pts
                     .iter()
-                    .map(|(v, w)| w / hermite(&a, &b, *v).max(1e-300).sqrt())
+                    .map(|(v, w)| w / xc(&a, &b, *v).max(1e-300).sqrt())
                     .sum::<f64>()
         };
         let l = if t <= p[k].2 {
@@ -1247,7 +1288,7 @@ impl PhaseSolution {
             }
             0.5 * (lo + hi)
         };
-        let x = hermite(&a, &b, l).max(0.0);
+        let x = xc(&a, &b, l);
         (l, x.sqrt(), (!piece.slide).then_some(piece.accel))
     }
 
@@ -1260,10 +1301,12 @@ impl PhaseSolution {
         path: &dyn JointPath<N>,
         t: f64,
     ) -> [f64; N] {
-        let (l, mu, accel) = self.at_time(t.clamp(0.0, self.t_final));
+        let (l, mu, accel) = self.at_time(chain, path, t.clamp(0.0, self.t_final));
         let c = coeffs(chain, &path.eval(l));
         let (lo, hi) = c.accel_bounds(&chain.umax, mu);
+        // On the limit curve (where the profile was clipped) the one acceleration left.
         let a = match accel {
+            _ if lo >= hi => 0.5 * (lo + hi),
             Some(true) => hi,
             Some(false) => lo,
             None => 0.5 * (lo + hi),
@@ -1290,15 +1333,24 @@ impl PhaseSolution {
         }
         let n = (self.t_final / dt).ceil().max(1.0) as usize;
         let h = self.t_final / n as f64;
-        let arcs = (0..n)
-            .map(|k| Arc {
-                start: k as f64 * h,
-                end: if k + 1 == n {
-                    self.t_final
-                } else {
-                    (k + 1) as f64 * h
-                },
-                u: self.torque_at(chain, path, (k as f64 + 0.5) * h).to_vec(),
+        // Arcs of at most dt, also cut where the profile switches between acceleration
+        // and deceleration (the torques jump there), each at its midpoint's torque.
+        let mut cuts: Vec<f64> = (0..n).map(|k| k as f64 * h).collect();
+        cuts.extend(
+            self.junctions
+                .iter()
+                .copied()
+                .filter(|t| *t > 0.0 && *t < self.t_final),
+        );
+        cuts.sort_by(f64::total_cmp);
+        cuts.dedup_by(|a, b| (*a - *b).abs() < 1e-12);
+        cuts.push(self.t_final);
+        let arcs = cuts
+            .windows(2)
+            .map(|w| Arc {
+                start: w[0],
+                end: w[1],
+                u: self.torque_at(chain, path, 0.5 * (w[0] + w[1])).to_vec(),
             })
             .collect();
         Schedule::new(arcs, &chain.umax)
