@@ -445,13 +445,21 @@ fn write_phase(
     ph: &crate::plan::phase::PhaseSolution,
 ) -> Result<()> {
     let err = |e| rr_err(tmp, e);
+    // Data in (lambda, mu); drawn y up with lambda stretched to the plotted mu range, so
+    // that the 2D view (one scale for both axes) shows a square plot.
+    let stretch = (2.0
+        * ph.samples()
+            .iter()
+            .map(|p| p.1)
+            .fold(0.0, f64::max)
+            .max(1e-6)) as f32;
     for branch in [
         "phase/limit_curve",
         "phase/profile",
         "phase/switch_points",
         "phase/now",
     ] {
-        rec.log_static(branch, &Transform3D::from_scale((1.0, -1.0, 1.0)))
+        rec.log_static(branch, &Transform3D::from_scale((stretch, -1.0, 1.0)))
             .map_err(err)?;
     }
     let peak = ph.samples().iter().map(|p| p.1).fold(0.0, f64::max);

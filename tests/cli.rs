@@ -427,3 +427,60 @@ fn suite_engine_filter_runs_only_those() {
     assert!(err.contains("field `--engines` = bullet"), "{err}");
     std::fs::remove_dir_all(&out).ok();
 }
+
+#[test]
+fn path_json_has_the_documented_fields_and_bad_paths_fail_cleanly() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let line = format!("{root}/scenarios/paths/line_0.76_-2pi.csv");
+    let (rc, out, err) = toparm(&["path", &line, "--grid", "1000", "--json"]);
+    assert_eq!(rc, 0, "{err}");
+    let v: Value = serde_json::from_str(&out).unwrap();
+    // Converged T on this line: 1.5070144 s (tests/phase.rs); tol 1e-6 by default.
+    assert!((v["T"].as_f64().unwrap() - 1.5070144).abs() < 2e-6, "{v}");
+    assert_eq!(v["grid"], 2000);
+    let kinds: Vec<&str> = v["switch_points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["kind"].as_str().unwrap())
+        .collect();
+    assert!(
+        kinds.contains(&"singular") && kinds.contains(&"crossing"),
+        "{kinds:?}"
+    );
+    assert!(v["saturated_fraction"].as_f64().unwrap() > 0.99);
+    assert!(v["solve_s"].as_f64().unwrap() > 0.0);
+    let b: Vec<f64> = v["bounds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert!(b[0] <= b[1] && b[1] <= b[2] && b[2] <= b[3], "{b:?}");
+    // Bad input: a repeated waypoint and a wrong header name the file, line and value.
+    let dir = scratch("paths");
+    std::fs::create_dir_all(&dir).unwrap();
+    let rep = dir.join("rep.csv");
+    std::fs::write(&rep, "phi_rad,psi_rad\n0,0\n0.5,0.5\n0.5,0.5\n").unwrap();
+    let (rc, out, err) = toparm(&["path", rep.to_str().unwrap()]);
+    assert_ne!(rc, 0);
+    assert!(out.is_empty());
+    assert!(
+        err.contains("rep.csv") && err.contains("waypoint 2") && err.contains("repeats waypoint 1"),
+        "{err}"
+    );
+    let hdr = dir.join("hdr.csv");
+    std::fs::write(&hdr, "phi,psi\n0,0\n1,1\n").unwrap();
+    let (rc, _, err) = toparm(&["path", hdr.to_str().unwrap()]);
+    assert_ne!(rc, 0);
+    assert!(
+        err.contains("hdr.csv") && err.contains("must be `phi_rad,psi_rad`"),
+        "{err}"
+    );
+    let nan = dir.join("nan.csv");
+    std::fs::write(&nan, "phi_rad,psi_rad\n0,0\nNaN,1\n").unwrap();
+    let (rc, _, err) = toparm(&["path", nan.to_str().unwrap()]);
+    assert_ne!(rc, 0);
+    assert!(err.contains("nan.csv") && err.contains("NaN"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -237,25 +237,3 @@ fn infeasible_starts_and_degenerate_paths_are_clear_errors() {
         "{e}"
     );
 }
-
-#[test]
-#[ignore = "diagnostics"]
-fn debug_line() {
-    let chain = arm();
-    let line = Line::new([0.0, 0.0], [0.76, -TAU]).unwrap();
-    let s = phase::solve(&chain, &line, &one_pass(1000)).unwrap();
-    println!("junctions {:?}", s.junctions);
-    for p in &s.switch_points {
-        println!("{p:?}");
-    }
-    for &(l, mu, t) in s.samples().iter().filter(|x| (x.2 - 0.5).abs() < 0.01) {
-        let c = phase::coeffs(&chain, &line.eval(l));
-        let xm = c.x_max(&chain.umax).unwrap();
-        let (lo, hi) = c.accel_bounds(&chain.umax, mu);
-        let u = s.torque_at(&chain, &line, t);
-        println!(
-            "t {t:.5} l {l:.6} mu {mu:.6} mumax {:.6} lo {lo:.4} hi {hi:.4} u {u:?}",
-            xm.sqrt()
-        );
-    }
-}
