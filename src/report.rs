@@ -96,13 +96,18 @@ pub fn map_csv(m: &OptimumMap) -> String {
 
 /// Draws T(phi_b) per type with the global optimum and the boundaries (PNG).
 pub fn map_png(m: &OptimumMap, chain: &Chain<2>, path: &Path) -> Result<()> {
+    write_png(path, |tmp| draw_map(m, chain, path, tmp))
+}
+
+/// Draws a PNG through a temporary file renamed into place when complete.
+fn write_png(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     load_font()?;
     // The encoder picks the format from the extension: keep .png on the temporary file.
     let stem = path
         .file_stem()
         .map_or_else(|| "plot".into(), |n| n.to_string_lossy().into_owned());
     let tmp = path.with_file_name(format!(".{stem}.tmp{}.png", std::process::id()));
-    match draw_map(m, chain, path, &tmp) {
+    match draw(&tmp) {
         Ok(()) => crate::output::commit_temp(&tmp, path),
         Err(e) => {
             let _ = std::fs::remove_file(&tmp);
@@ -254,18 +259,7 @@ pub fn load_font() -> Result<()> {
 /// The phase plane of a path plan as a PNG: the velocity limit curve mu_max(lambda), the
 /// optimal profile mu(lambda) and its switching points by kind.
 pub fn phase_png(s: &crate::plan::phase::PhaseSolution, title: &str, path: &Path) -> Result<()> {
-    load_font()?;
-    let stem = path
-        .file_stem()
-        .map_or_else(|| "plot".into(), |n| n.to_string_lossy().into_owned());
-    let tmp = path.with_file_name(format!(".{stem}.tmp{}.png", std::process::id()));
-    match draw_phase(s, title, path, &tmp) {
-        Ok(()) => crate::output::commit_temp(&tmp, path),
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(e)
-        }
-    }
+    write_png(path, |tmp| draw_phase(s, title, path, tmp))
 }
 
 /// The limit curve split into finite runs, clipped at `top` for drawing.

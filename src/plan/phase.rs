@@ -726,16 +726,8 @@ impl<'a, const N: usize> Solver<'a, N> {
                         let (back, stop) = self.integrate(ls, xs, -1.0, false, Some(&pieces));
                         match stop {
                             Stop::Meets(lm, xm) => {
-                                truncate(&mut pieces, lm);
-                                let mut nodes = back;
-                                nodes.reverse();
-                                switches.push(SwitchPoint { lambda: lm, mu: xm.sqrt(), kind: SwitchKind::Crossing });
+                                join_deceleration(&mut pieces, &mut switches, back, lm, xm);
                                 switches.push(SwitchPoint { lambda: ls, mu: xs.sqrt(), kind });
-                                pieces.push(Piece {
-                                    nodes,
-                                    accel: false,
-                                    slide: false,
-                                });
                                 l = ls;
                                 x = xs;
                                 break;
@@ -758,15 +750,7 @@ impl<'a, const N: usize> Solver<'a, N> {
         let (back, stop) = self.integrate(1.0, x_end, -1.0, false, Some(&pieces));
         match stop {
             Stop::Meets(lm, xm) => {
-                truncate(&mut pieces, lm);
-                let mut nodes = back;
-                nodes.reverse();
-                switches.push(SwitchPoint { lambda: lm, mu: xm.sqrt(), kind: SwitchKind::Crossing });
-                pieces.push(Piece {
-                                    nodes,
-                                    accel: false,
-                                    slide: false,
-                                });
+                join_deceleration(&mut pieces, &mut switches, back, lm, xm);
                 switches.sort_by(|a, b| a.lambda.total_cmp(&b.lambda));
                 Ok((pieces, switches))
             }
@@ -790,6 +774,29 @@ impl<'a, const N: usize> Solver<'a, N> {
             )),
         }
     }
+}
+
+/// Appends a deceleration integrated backward (`back`, descending) that met the profile
+/// at (lm, xm): the profile is cut there and the crossing recorded.
+fn join_deceleration(
+    pieces: &mut Vec<Piece>,
+    switches: &mut Vec<SwitchPoint>,
+    mut back: Vec<Node>,
+    lm: f64,
+    xm: f64,
+) {
+    truncate(pieces, lm);
+    back.reverse();
+    switches.push(SwitchPoint {
+        lambda: lm,
+        mu: xm.sqrt(),
+        kind: SwitchKind::Crossing,
+    });
+    pieces.push(Piece {
+        nodes: back,
+        accel: false,
+        slide: false,
+    });
 }
 
 /// The smallest lambda in [a, b] where `pred` turns true (pred(b) true).
