@@ -45,6 +45,10 @@ fn random_path(rng: &mut ChaCha8Rng, bspline: bool) -> Box<dyn JointPath<2>> {
     }
 }
 
+/// Random paths per test run (seeded): splines and B-splines through 1-3 random
+/// interior points from (0, 0) to (0.76, -2 pi).
+const N_RANDOM: usize = 100;
+
 #[test]
 fn bounds_are_ordered_and_never_below_the_free_optimum_on_random_paths() {
     let chain = arm();
@@ -53,7 +57,7 @@ fn bounds_are_ordered_and_never_below_the_free_optimum_on_random_paths() {
     let mut solved = 0;
     let mut failed = Vec::new();
     let mut worst = 0.0f64;
-    for k in 0..40 {
+    for k in 0..N_RANDOM {
         let p = random_path(&mut rng, k % 2 == 1);
         let s = match phase::solve(&chain, p.as_ref(), &one_pass(500)) {
             Ok(s) => s,
@@ -69,12 +73,11 @@ fn bounds_are_ordered_and_never_below_the_free_optimum_on_random_paths() {
             "path {k}: {t1} {t2} {t3} {t4}"
         );
         // t4 is T with the same quadrature, its profile clipped to t3's everywhere (T
-        // clips it only near the limit curve; between nodes the interpolated profile can
-        // poke above the curve or the end curves by the integration error): measured
-        // |t4 - T| <= 1.1e-5 T on these paths at grid 500.
+        // clips it only near the limit curve): measured |t4 - T| <= 2.2e-15 T on these
+        // paths at grid 500, i.e. the profile never exceeds t3's.
         worst = worst.max((t4 - s.t_final).abs() / s.t_final);
         assert!(
-            (t4 - s.t_final).abs() <= 5e-5 * s.t_final,
+            (t4 - s.t_final).abs() <= 1e-12 * s.t_final,
             "path {k}: t4 {t4} T {}",
             s.t_final
         );
@@ -91,12 +94,19 @@ fn bounds_are_ordered_and_never_below_the_free_optimum_on_random_paths() {
             s.saturated_fraction
         );
     }
-    println!("max |t4 - T| / T = {worst:.2e}; failed: {failed:#?}");
-    // Known gap: 1 of these 40 paths (index 16, a spline through 5 waypoints) ends in a
-    // profile with a zero-speed point inside, from the switching-point search near a
-    // zero-inertia point. Any further failure is a regression.
-    assert!(failed.len() <= 1, "{failed:#?}");
-    assert!(solved >= 39);
+    println!("max |t4 - T| / T = {worst:.2e}");
+    // Known gap: 2 of these 100 paths (45 and 97, B-splines with 5 control points) end
+    // in "the final deceleration meets the velocity limit curve and no switching point
+    // was found": the switching-point search misses one near the end. Any further
+    // failure is a regression.
+    assert!(failed.len() <= 2, "{failed:#?}");
+    assert!(
+        failed
+            .iter()
+            .all(|f| f.contains("no switching point was found")),
+        "{failed:#?}"
+    );
+    assert!(solved >= N_RANDOM - 2);
 }
 
 #[test]

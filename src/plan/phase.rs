@@ -659,6 +659,10 @@ impl<'a, const N: usize> Solver<'a, N> {
                     }
                     a
                 };
+                // A switching point at rest would stop the motion: not a candidate.
+                if x <= 1e-9 * top {
+                    continue;
+                }
                 return Some((ls, x, kind));
             }
             prev = Some((l, f, k));
