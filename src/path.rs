@@ -443,13 +443,18 @@ impl Sampled<2> {
         for (k, (q, v, al, ar, sk)) in raw.iter().enumerate() {
             knots.push(sk / total);
             f.push(*q);
+            // The ends are at rest (up to the integration's round-off in v, whose
+            // direction is noise): there the tangent follows the acceleration and the
+            // curvature is the neighbouring knot's.
+            let end = k == 0 || k + 1 == n;
+            let v = if end { &[0.0; 2] } else { v };
             d.push(if k + 1 == n {
                 tangent(v, al, true)
             } else {
                 tangent(v, ar, false)
             });
-            dd_left.push(curv(v, al));
-            dd_right.push(curv(v, ar));
+            dd_left.push(if end { None } else { curv(v, al) });
+            dd_right.push(if end { None } else { curv(v, ar) });
         }
         let fill = |v: &mut Vec<Option<[f64; 2]>>| -> Vec<[f64; 2]> {
             let first = v.iter().flatten().next().copied().unwrap_or([0.0; 2]);

@@ -110,21 +110,27 @@ fn bounds_are_ordered_and_never_below_the_free_optimum_on_random_paths() {
 }
 
 #[test]
-fn on_the_type3_path_the_phase_plane_comes_within_the_measured_gap_of_the_optimum() {
-    // The path the certified type-3 optimum traces, by arc length (knots every 2 ms and
-    // at each switch). Along it both torques saturate all the time: the optimal profile
-    // lies on the velocity limit curve, which the solver follows where the curve is
-    // admissible. Measured: T = 0.976257 s against 0.975644 s (6.3e-4 relative) at grid
-    // 16000. The issue asks for 1e-4: not reached (see the README).
+fn on_the_type3_path_the_phase_plane_reproduces_the_bang_bang_optimum() {
+    // The path the certified type-3 optimum traces, by arc length (knots every 2 ms or
+    // 1 ms and at each switch). Along it both torques saturate all the time: the profile
+    // slides along the velocity limit curve on lambda 0.15 - 0.36 and 0.64 - 0.85.
+    // Measured relative |T - T_bb| at grid 4000: 1.5e-8 (2 ms knots), 3.3e-9 (1 ms); the
+    // issue asks for 1e-4. The sampled path is exact only to its interpolation error, so
+    // T may come out below T_bb by as much: measured -3.3e-9; allowed -1e-7.
     let chain = arm();
     let e = type3(&chain);
     let sched = e.schedule(&chain).unwrap();
-    let p = Sampled::from_schedule(&chain, &sched, [0.0, 0.0], 2e-3).unwrap();
-    let s = phase::solve(&chain, &p, &one_pass(16000)).unwrap();
-    let rel = (s.t_final - e.t_final) / e.t_final;
-    assert!(rel >= -1e-9, "below the free optimum: {rel:e}");
-    assert!(rel < 1e-3, "relative gap {rel:e}");
-    assert!(s.switch_points.iter().any(|x| x.kind == SwitchKind::Slide));
+    for dt in [2e-3, 1e-3] {
+        let p = Sampled::from_schedule(&chain, &sched, [0.0, 0.0], dt).unwrap();
+        let s = phase::solve(&chain, &p, &one_pass(4000)).unwrap();
+        let rel = (s.t_final - e.t_final) / e.t_final;
+        assert!(rel.abs() < 1e-4, "knots every {dt} s: relative gap {rel:e}");
+        assert!(
+            rel > -1e-7,
+            "knots every {dt} s: below the free optimum by {rel:e}"
+        );
+        assert!(s.switch_points.iter().any(|x| x.kind == SwitchKind::Slide));
+    }
 }
 
 #[test]

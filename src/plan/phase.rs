@@ -1155,7 +1155,7 @@ fn solve_at<const N: usize>(
 }
 
 /// Relative tolerance of the tangency function for following the limit curve.
-const SLIDE_REL: f64 = 1e-3;
+const SLIDE_REL: f64 = 1e-2;
 
 /// How a slide along the limit curve ends.
 enum SlideEnd {
