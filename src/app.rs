@@ -335,56 +335,35 @@ pub fn replay(spec: &ArmSpec, a: &ReplayArgs) -> Result<()> {
 }
 
 fn make_engine(spec: &ArmSpec, a: &ReplayArgs) -> Result<(Box<dyn Engine>, f64)> {
+    let default_dt = match a.engine.as_str() {
+        "reference" | "mujoco" => 1e-3,
+        "rapier" => crate::sim::rapier::DEFAULT_DT,
+        other => {
+            return Err(Error::invalid(
+                "replay",
+                "--engine",
+                other,
+                "must be reference, mujoco or rapier",
+            ))
+        }
+    };
     let obstacles = match &a.scenario {
         Some(p) => crate::scenario::Scenario::from_file(p)?.file.obstacles,
         None => Vec::new(),
     };
-    match a.engine.as_str() {
-        "reference" => {
-            let radii: Vec<f64> = spec.links.iter().map(|l| l.radius_m).collect();
-            Ok((
-                Box::new(Reference::with_obstacles(
-                    spec.chain::<2>()?,
-                    &radii,
-                    &obstacles,
-                )),
-                a.dt.unwrap_or(1e-3),
-            ))
-        }
-        #[cfg(not(feature = "mujoco"))]
-        "mujoco" => Err(crate::sim::not_built("mujoco")),
-        #[cfg(feature = "mujoco")]
-        "mujoco" => {
-            use crate::sim::mujoco::{Integrator, MujocoEngine};
-            let integrator: Integrator = a.integrator.parse()?;
-            let default_xml = PathBuf::from(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/models/geering_arm.xml"
-            ));
-            let xml = a.mjcf.clone().unwrap_or(default_xml);
-            Ok((
-                Box::new(MujocoEngine::new(spec, &xml, &obstacles, integrator)?),
-                a.dt.unwrap_or(1e-3),
-            ))
-        }
-        "rapier" => {
-            use crate::sim::rapier::{RapierEngine, RapierOptions, DEFAULT_DT};
-            let mut o = RapierOptions::default();
-            if let Some(n) = a.substeps {
-                o.substeps = n;
-            }
-            Ok((
-                Box::new(RapierEngine::new(spec, &obstacles, o)?),
-                a.dt.unwrap_or(DEFAULT_DT),
-            ))
-        }
-        other => Err(Error::invalid(
-            "replay",
-            "--engine",
-            other,
-            "must be reference, mujoco or rapier",
-        )),
-    }
+    let xml = a.mjcf.clone().unwrap_or_else(|| {
+        PathBuf::from(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/models/geering_arm.xml"
+        ))
+    });
+    let setup = crate::harness::EngineSetup {
+        dt: a.dt.unwrap_or(default_dt),
+        integrator: Some(a.integrator.clone()),
+        substeps: a.substeps,
+    };
+    let engine = crate::harness::build_engine(spec, &xml, &obstacles, &a.engine, &setup)?;
+    Ok((engine, setup.dt))
 }
 
 /// `toparm suite` arguments.

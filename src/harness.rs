@@ -205,23 +205,35 @@ impl EngineSetup {
 
 /// Builds an engine for a scenario's arm and obstacles.
 pub fn make_engine(s: &Scenario, engine: &str, setup: &EngineSetup) -> Result<Box<dyn Engine>> {
-    let radii: Vec<f64> = s.spec.links.iter().map(|l| l.radius_m).collect();
+    build_engine(&s.spec, &s.mjcf, s.obstacles(), engine, setup)
+}
+
+/// Builds an engine for an arm (`mjcf`: MuJoCo's model of it) among `obstacles`; the
+/// one constructor behind the suite and `toparm replay`.
+pub fn build_engine(
+    spec: &crate::model::ArmSpec,
+    mjcf: &std::path::Path,
+    obstacles: &[crate::geometry::Obstacle],
+    engine: &str,
+    setup: &EngineSetup,
+) -> Result<Box<dyn Engine>> {
+    let radii: Vec<f64> = spec.links.iter().map(|l| l.radius_m).collect();
     Ok(match engine {
         "reference" => Box::new(Reference::with_obstacles(
-            s.spec.chain::<2>()?,
+            spec.chain::<2>()?,
             &radii,
-            s.obstacles(),
+            obstacles,
         )),
         #[cfg(not(feature = "mujoco"))]
-        "mujoco" => return Err(sim::not_built("mujoco")),
+        "mujoco" => {
+            let _ = mjcf;
+            return Err(sim::not_built("mujoco"));
+        }
         #[cfg(feature = "mujoco")]
         "mujoco" => {
             let integrator = setup.integrator.as_deref().unwrap_or("rk4").parse()?;
             Box::new(sim::mujoco::MujocoEngine::new(
-                &s.spec,
-                &s.mjcf,
-                s.obstacles(),
-                integrator,
+                spec, mjcf, obstacles, integrator,
             )?)
         }
         "rapier" => {
@@ -229,7 +241,7 @@ pub fn make_engine(s: &Scenario, engine: &str, setup: &EngineSetup) -> Result<Bo
             if let Some(n) = setup.substeps {
                 o.substeps = n;
             }
-            Box::new(sim::rapier::RapierEngine::new(&s.spec, s.obstacles(), o)?)
+            Box::new(sim::rapier::RapierEngine::new(spec, obstacles, o)?)
         }
         other => {
             return Err(Error::invalid(
@@ -415,17 +427,13 @@ fn joint_limit_excursion<'a>(chain: &Chain<2>, states: impl Iterator<Item = &'a 
     worst
 }
 
-/// Max over steps and joints of |u_j| - limit_j (N m): > 0 means a limit was exceeded.
-fn torque_excess<'a>(limits: &[f64], rows: impl Iterator<Item = &'a [f64]>) -> (f64, Vec<f64>) {
-    let mut excess = f64::NEG_INFINITY;
-    let mut max_abs = vec![0.0f64; limits.len()];
-    for u in rows {
-        for (j, v) in u.iter().enumerate() {
-            max_abs[j] = max_abs[j].max(v.abs());
-            excess = excess.max(v.abs() - limits[j]);
-        }
-    }
-    (excess, max_abs)
+/// Max over joints of max |u_j| - limit_j (N m): > 0 means a limit was exceeded.
+fn torque_excess(limits: &[f64], max_abs: &[f64]) -> f64 {
+    max_abs
+        .iter()
+        .zip(limits)
+        .map(|(u, l)| u - l)
+        .fold(f64::NEG_INFINITY, f64::max)
 }
 
 /// The plan trial's checks.
@@ -481,8 +489,13 @@ pub fn plan_checks(s: &Scenario, p: &Plan) -> Result<Vec<Check>> {
         }
     }
     let limits = s.spec.torque_limits();
-    let (excess, max_abs) =
-        torque_excess(&limits, p.schedule.arcs().iter().map(|a| a.u.as_slice()));
+    let mut max_abs = vec![0.0f64; limits.len()];
+    for a in p.schedule.arcs() {
+        for (m, u) in max_abs.iter_mut().zip(&a.u) {
+            *m = m.max(u.abs());
+        }
+    }
+    let excess = torque_excess(&limits, &max_abs);
     let mut t = Check::at_most("plan_torque", excess, TORQUE_TOL, "max |u| - limit (N m)");
     t.detail += &format!(" (max |u| {max_abs:?} against limits {limits:?} N m)");
     c.push(t);
@@ -670,7 +683,9 @@ pub fn engine_checks(
         ));
     }
     let limits = s.spec.torque_limits();
-    let (excess, max_abs) = torque_excess(&limits, r.applied.iter().map(|u| u.as_slice()));
+    // The replay's own max |u| as applied, over every step.
+    let max_abs = &r.max_abs_torque;
+    let excess = torque_excess(&limits, max_abs);
     let mut t = Check::at_most(
         "torque",
         excess,

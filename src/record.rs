@@ -50,6 +50,23 @@ fn rr_err(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::Other(format!("{}: recording: {e}", path.display()))
 }
 
+/// Indices of `times` (ascending, s) kept at `spacing`: the first sample at or after each
+/// multiple of `spacing`, and the last one.
+fn thinned(times: &[f64], spacing: f64) -> Vec<usize> {
+    let mut next = 0.0;
+    let mut keep = Vec::new();
+    for (k, &t) in times.iter().enumerate() {
+        if t + 1e-9 < next && k + 1 != times.len() {
+            continue;
+        }
+        while next <= t + 1e-9 {
+            next += spacing;
+        }
+        keep.push(k);
+    }
+    keep
+}
+
 /// One source's motion: times (s), states, torques (N m) from each time on.
 struct Track<'a> {
     source: &'a str,
@@ -316,15 +333,8 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
                 .with_radii([0.002f32]),
         )
         .map_err(err)?;
-        let mut next = 0.0;
-        for (k, (&t, st)) in tr.times.iter().zip(&tr.states).enumerate() {
-            // The first sample at or after each multiple of FRAME_S, and the last one.
-            if t + 1e-9 < next && k + 1 != tr.times.len() {
-                continue;
-            }
-            while next <= t + 1e-9 {
-                next += FRAME_S;
-            }
+        for k in thinned(&tr.times, FRAME_S) {
+            let (t, st) = (tr.times[k], tr.states[k]);
             rec.set_duration_secs(TIMELINE, t);
             rec.log(
                 format!("world/arm/{}", tr.source),
@@ -501,14 +511,9 @@ fn write_phase(
         ),
     )
     .map_err(err)?;
-    let mut next = 0.0;
-    for (k, &(l, mu, t)) in ph.samples().iter().enumerate() {
-        if t + 1e-9 < next && k + 1 != ph.samples().len() {
-            continue;
-        }
-        while next <= t + 1e-9 {
-            next += FRAME_S;
-        }
+    let times: Vec<f64> = ph.samples().iter().map(|p| p.2).collect();
+    for k in thinned(&times, FRAME_S) {
+        let (l, mu, t) = ph.samples()[k];
         rec.set_duration_secs(TIMELINE, t);
         rec.log(
             "phase/now",
@@ -543,14 +548,8 @@ pub fn write_csv(out: &Path, run: &Run) -> Result<()> {
     let mut w = csv::Writer::from_writer(Vec::new());
     w.write_record(TRAJECTORY_HEADER).expect("csv");
     for tr in tracks(run) {
-        let mut next = 0.0;
-        for (k, (&t, st)) in tr.times.iter().zip(&tr.states).enumerate() {
-            if t + 1e-9 < next && k + 1 != tr.times.len() {
-                continue;
-            }
-            while next <= t + 1e-9 {
-                next += CSV_SPACING_S;
-            }
+        for k in thinned(&tr.times, CSV_SPACING_S) {
+            let (t, st) = (tr.times[k], tr.states[k]);
             let u = &tr.torques[k.min(tr.torques.len() - 1)];
             let row = [
                 tr.source.to_string(),

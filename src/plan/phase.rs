@@ -993,34 +993,13 @@ fn solve_at<const N: usize>(
         .windows(2)
         .map(|w| coeffs(chain, &path.eval(0.5 * (w[0] + w[1]))))
         .collect();
-    let xm: Vec<f64> = nodes
-        .iter()
-        .zip(cr.iter().zip(&cl))
-        .map(|(l, (a, b))| {
-            let xa = a.x_max(&chain.umax).unwrap_or(0.0);
-            if breaks.contains(l) {
-                xa.min(b.x_max(&chain.umax).unwrap_or(0.0))
-            } else {
-                xa
-            }
-        })
-        .collect();
-    let sv = Solver {
-        chain,
-        path,
-        umax: chain.umax,
-        nodes: nodes.clone(),
-        breaks,
-        ctx: ctx.to_string(),
-        cr,
-        cl,
-        cm,
-        xm,
-    };
-    // The limit curve on the nodes, and where even rest is infeasible.
+    // The limit curve on the nodes (one x_max per node and side), and where even rest is
+    // infeasible.
+    let umax = chain.umax;
     let mut limit = Vec::with_capacity(nodes.len());
+    let mut xm = Vec::with_capacity(nodes.len());
     for (k, &l) in nodes.iter().enumerate() {
-        let c = sv.cr[k];
+        let c = cr[k];
         if c.m.iter().all(|m| *m == 0.0) {
             return Err(path_error(
                 ctx,
@@ -1029,13 +1008,18 @@ fn solve_at<const N: usize>(
                 "df/dlambda = 0 for every joint: the path stops here".into(),
             ));
         }
-        match c.x_max(&sv.umax) {
-            Some(x) => limit.push((l, x.sqrt())),
+        match c.x_max(&umax) {
+            Some(x) => {
+                limit.push((l, x.sqrt()));
+                xm.push(if breaks.contains(&l) {
+                    x.min(cl[k].x_max(&umax).unwrap_or(0.0))
+                } else {
+                    x
+                });
+            }
             None => {
                 let worst = (0..N)
-                    .max_by(|&a, &b| {
-                        (c.s[a].abs() / sv.umax[a]).total_cmp(&(c.s[b].abs() / sv.umax[b]))
-                    })
+                    .max_by(|&a, &b| (c.s[a].abs() / umax[a]).total_cmp(&(c.s[b].abs() / umax[b])))
                     .expect("joints");
                 return Err(path_error(
                     ctx,
@@ -1045,12 +1029,24 @@ fn solve_at<const N: usize>(
                         "no speed is feasible here: holding the pose needs u{} = {:.4} N m against a limit of {} N m",
                         worst + 1,
                         c.s[worst],
-                        sv.umax[worst]
+                        umax[worst]
                     ),
                 ));
             }
         }
     }
+    let sv = Solver {
+        chain,
+        path,
+        umax,
+        nodes,
+        breaks,
+        ctx: ctx.to_string(),
+        cr,
+        cl,
+        cm,
+        xm,
+    };
     let (x0, x1) = (opts.mu_start.powi(2), opts.mu_end.powi(2));
     if x0 > sv.xmax(0.0) {
         return Err(path_error(
