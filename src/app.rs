@@ -773,3 +773,227 @@ pub fn path(spec: &ArmSpec, a: &PathArgs) -> Result<()> {
     }
     Ok(())
 }
+
+/// `toparm global` arguments.
+#[derive(clap::Args, Debug)]
+pub struct GlobalArgs {
+    /// A scenario file with `planner.kind = "global"`.
+    pub scenario: PathBuf,
+    /// Override the grid: this many cells per joint over the search box (m = 16, 32, ...).
+    #[arg(long)]
+    pub cells: Option<usize>,
+    /// Only these engines, comma separated: reference,mujoco,rapier.
+    #[arg(long, value_delimiter = ',')]
+    pub engines: Option<Vec<String>>,
+    /// Output folder for the recording and the CSV files.
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
+    /// One JSON object on stdout: `T`, `min_clearance` per engine, `candidates`,
+    /// `search`, `solve_s`, and the checks.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `toparm global`: the global search among the scenario's obstacles, its replays in
+/// the engines and their checks. Returns whether every check passed.
+pub fn global(a: &GlobalArgs) -> Result<bool> {
+    use crate::harness::{plan_with, trials, Run};
+    use crate::scenario::PlannerSpec;
+    let mut s = crate::scenario::Scenario::from_file(&a.scenario)?;
+    let ctx = a.scenario.display().to_string();
+    let PlannerSpec::Global {
+        spacing_rad,
+        box_rad,
+        ..
+    } = &mut s.file.planner
+    else {
+        return Err(Error::invalid(
+            &ctx,
+            "planner.kind",
+            format!("{:?}", planner_kind(&s.file.planner)),
+            "`toparm global` needs planner.kind = \"global\"",
+        ));
+    };
+    if let Some(m) = a.cells {
+        if m < 2 {
+            return Err(Error::invalid("global", "--cells", m, "must be >= 2"));
+        }
+        let chain = s.spec.chain::<2>()?;
+        let b: [[f64; 2]; 2] = box_rad
+            .map(|b| b.map(|r| [r[0].0, r[1].0]))
+            .unwrap_or(chain.position_limits);
+        *spacing_rad = std::array::from_fn(|i| (b[i][1] - b[i][0]) / m as f64);
+    }
+    if let Some(list) = &a.engines {
+        for e in list {
+            if !crate::scenario::ENGINES.contains(&e.as_str()) {
+                return Err(Error::invalid(
+                    "global",
+                    "--engines",
+                    e,
+                    "must be reference, mujoco or rapier",
+                ));
+            }
+        }
+        for e in crate::scenario::ENGINES {
+            if !list.iter().any(|x| x == e) {
+                match e {
+                    "reference" => s.file.engines.reference.enabled = false,
+                    "mujoco" => s.file.engines.mujoco.enabled = false,
+                    _ => s.file.engines.rapier.enabled = false,
+                }
+            }
+        }
+    }
+    crate::harness::disable_unbuilt(&mut s);
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("global {spinner} {elapsed_precise}  {msg}")
+            .expect("template"),
+    );
+    bar.enable_steady_tick(std::time::Duration::from_millis(100));
+    let plan = plan_with(&s, &|stage| bar.set_message(stage.to_string()));
+    let run = Run::with_plan(&s, plan);
+    let mut ts = Vec::new();
+    for t in trials(&s) {
+        bar.set_message(format!("trial {t}"));
+        ts.push(run.trial(&t));
+    }
+    bar.finish_and_clear();
+    let passed = ts.iter().all(|t| t.passed);
+    let p = match run.plan() {
+        Ok(p) => p,
+        Err(e) => {
+            if a.json {
+                let v = json!({"scenario": s.name(), "passed": false, "error": e, "trials": ts});
+                println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+                return Ok(false);
+            }
+            return Err(Error::NoPath(e.clone()));
+        }
+    };
+    std::fs::create_dir_all(&a.out).map_err(|source| Error::Io {
+        path: a.out.clone(),
+        source,
+    })?;
+    let recording = a.out.join(format!("{}.rrd", s.name()));
+    crate::record::write_scenario(&recording, &run, &ts)?;
+    crate::record::write_csv(&a.out, &run)?;
+    let g = p.global.as_ref().expect("a global plan");
+    let mut clear = serde_json::Map::new();
+    for e in s.file.engines.enabled() {
+        if let Some(Ok(r)) = run.replay(e) {
+            clear.insert(e.to_string(), json!(r.min_clearance));
+        }
+    }
+    if a.json {
+        let v = json!({
+            "scenario": s.name(),
+            "T": p.t_final,
+            "goal": g.goal,
+            "free_optimum_T": p.free.as_ref().map(|f| f.t_final),
+            "min_clearance": clear,
+            "candidates": g.candidates,
+            "best": g.best,
+            "search": g.search,
+            "epsilon_s": g.epsilon,
+            "epsilon_from_sensitivity": g.epsilon_from_sensitivity,
+            "upper_bound_s": g.upper_bound,
+            "v_max": g.v_max,
+            "stages": g.stages,
+            "solve_s": p.solve_s,
+            "control_points": g.path.control,
+            "passed": passed,
+            "trials": ts,
+            "recording": recording,
+        });
+        println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+        return Ok(passed);
+    }
+    println!(
+        "{}: T = {:.6} s to {:?} rad ({} control points){}",
+        s.name(),
+        p.t_final,
+        g.goal,
+        g.path.control.len(),
+        p.free.as_ref().map_or(String::new(), |f| format!(
+            "; free optimum {:.6} s (+{:.2} %)",
+            f.t_final,
+            100.0 * (p.t_final / f.t_final - 1.0)
+        ))
+    );
+    let st = &g.search;
+    println!(
+        "search: {} nodes ({} free), {} edges ({} free); {} states expanded, {} edges relaxed; \
+         bounded out: {} by t1, {} by t2",
+        st.nodes,
+        st.free_nodes,
+        st.edges,
+        st.free_edges,
+        st.expanded,
+        st.relaxed,
+        st.bounded_t1,
+        st.bounded_t2
+    );
+    println!(
+        "upper bound {:.6} s (epsilon {:.2e} s{}), V_max {:.3} rad/s",
+        g.upper_bound,
+        g.epsilon,
+        if g.epsilon_from_sensitivity {
+            ", sensitivity test"
+        } else {
+            ", given"
+        },
+        g.v_max
+    );
+    println!(
+        "{:>4}  {:>9} {:>9}  {:>9} {:>9} {:>9} {:>9}  {:>9}  {:>8}  verdict",
+        "cand", "grid t1", "grid t2", "t1", "t2", "t3", "t4", "local T", "min clr"
+    );
+    for (k, c) in g.candidates.iter().enumerate() {
+        let o = c.optimised.as_ref();
+        println!(
+            "{:>4}  {:>9.4} {:>9.4}  {:>9.4} {:>9.4} {:>9.4} {:>9.4}  {:>9}  {:>8}  {}{}",
+            k,
+            c.grid_path.t1,
+            c.grid_path.t2,
+            c.bounds[0],
+            c.bounds[1],
+            c.bounds[2],
+            c.bounds[3],
+            o.map_or("-".into(), |o| format!("{:.5}", o.t)),
+            o.map_or("-".into(), |o| format!("{:.4}", o.min_clearance)),
+            c.verdict,
+            if k == g.best { " (best)" } else { "" }
+        );
+    }
+    let sg = &g.stages;
+    println!(
+        "stages: grid {:.3} s, branch and bound {:.3} s, local optimisation {:.3} s, final {:.3} s",
+        sg.grid_s, sg.search_s, sg.optimise_s, sg.final_s
+    );
+    for (e, c) in &clear {
+        println!("{e}: min clearance {c}");
+    }
+    for t in &ts {
+        for c in t.checks.iter().filter(|c| !c.passed) {
+            println!("FAILED {}/{}: {}", s.name(), t.trial, c.detail);
+        }
+    }
+    println!(
+        "{}; wrote {}",
+        if passed { "pass" } else { "FAIL" },
+        recording.display()
+    );
+    Ok(passed)
+}
+
+fn planner_kind(p: &crate::scenario::PlannerSpec) -> &'static str {
+    use crate::scenario::PlannerSpec;
+    match p {
+        PlannerSpec::BangBang { .. } => "bang_bang",
+        PlannerSpec::Schedule { .. } => "schedule",
+        PlannerSpec::Path { .. } => "path",
+        PlannerSpec::Global { .. } => "global",
+    }
+}

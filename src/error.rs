@@ -28,6 +28,9 @@ pub enum Error {
     NotCertified(String),
     #[error("engine {engine}: {message}")]
     Engine { engine: String, message: String },
+    /// The global search found no motion that clears the obstacles.
+    #[error("{0}")]
+    NoPath(String),
     #[error("{0}")]
     Other(String),
 }

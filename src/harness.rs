@@ -29,6 +29,8 @@ pub const CHECKS: &[&str] = &[
     "type",
     "psi_b",
     "tie",
+    "vs_free_optimum",
+    "free_collides",
     // each engine's trial
     "replay",
     "final_vs_plan",
@@ -144,6 +146,11 @@ pub struct Plan {
     pub solve_s: f64,
     /// The phase-plane solution (path plans): limit curve, profile, switching points.
     pub phase: Option<crate::plan::phase::PhaseSolution>,
+    /// The global search (global plans): candidates, statistics, the grid.
+    pub global: Option<Box<crate::plan::global::GlobalPlan>>,
+    /// Global plans: the certified bang-bang optimum between the same states,
+    /// obstacles ignored.
+    pub free: Option<Box<Plan>>,
 }
 
 /// The geometric path of a `planner.kind = "path"` scenario.
@@ -256,6 +263,11 @@ pub fn build_engine(
 
 /// Plans a scenario with its planner.
 pub fn plan(s: &Scenario) -> Result<Plan> {
+    plan_with(s, &|_| {})
+}
+
+/// Plans a scenario; `progress` hears the global search's stages as they start.
+pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan> {
     let t0 = std::time::Instant::now();
     let chain = s.spec.chain::<2>()?;
     let mut p = match &s.file.planner {
@@ -276,37 +288,65 @@ pub fn plan(s: &Scenario) -> Result<Plan> {
                 mu_end: *mu_end,
                 ..Default::default()
             };
-            let mut sol = crate::plan::phase::solve(&chain, path.as_ref(), &opts).map_err(|e| {
+            let sol = crate::plan::phase::solve(&chain, path.as_ref(), &opts).map_err(|e| {
                 Error::Other(format!("{}: phase-plane planner: {e}", s.path.display()))
             })?;
-            sol.bounds = crate::plan::phase::lower_bounds(&chain, path.as_ref(), &sol);
-            let schedule = sol.schedule(&chain, path.as_ref(), *resolution_s)?;
-            let samples = sol
-                .samples()
-                .iter()
-                .map(|&(l, mu, t)| {
-                    let [f, fd, _] = path.eval(l);
-                    PlanSample {
-                        t,
-                        state: State {
-                            q: f.to_vec(),
-                            qd: fd.iter().map(|v| v * mu).collect(),
-                        },
-                        u: sol.torque_at(&chain, path.as_ref(), t).to_vec(),
-                        h: None,
-                    }
-                })
-                .collect();
-            Plan {
-                label: format!("path, {} switch points", sol.switch_points.len()),
-                t_final: sol.t_final,
-                schedule,
-                goal: s.goal.clone(),
-                samples,
-                extremal: None,
-                solve_s: 0.0,
-                phase: Some(sol),
+            path_plan(&chain, path.as_ref(), sol, *resolution_s, s.goal.clone())?
+        }
+        PlannerSpec::Global {
+            spacing_rad,
+            box_rad,
+            turn_limit_deg,
+            tube_rad,
+            max_candidates,
+            control_points,
+            same_pose,
+            opt_grid,
+            epsilon_s,
+            resolution_s,
+        } => {
+            let radii: Vec<f64> = s.spec.links.iter().map(|l| l.radius_m).collect();
+            let world = crate::plan::global::World {
+                chain: &chain,
+                radii: &radii,
+                obstacles: s.obstacles(),
+            };
+            let opts = crate::plan::global::GlobalOptions {
+                bounds: box_rad.map(|b| b.map(|r| [r[0].0, r[1].0])),
+                spacing: *spacing_rad,
+                turn_limit_deg: *turn_limit_deg,
+                tube_rad: *tube_rad,
+                max_candidates: *max_candidates,
+                control_points: *control_points,
+                same_pose: *same_pose,
+                margin: s.file.clearance_margin_m,
+                opt_grid: *opt_grid,
+                epsilon: *epsilon_s,
+                ..Default::default()
+            };
+            let q = |st: &State| [st.q[0], st.q[1]];
+            let goal = s.goal.as_ref().expect("validated");
+            let g = crate::plan::global::plan(&world, q(&s.start), q(goal), &opts, progress)
+                .map_err(|e| Error::Other(format!("{}: global planner: {e}", s.path.display())))?;
+            let mut p = path_plan(
+                &chain,
+                &g.path,
+                g.solution.clone(),
+                *resolution_s,
+                Some(State::rest(&g.goal)),
+            )?;
+            p.label = format!(
+                "global, {} candidates, {} control points",
+                g.candidates.len(),
+                g.path.control.len()
+            );
+            p.global = Some(Box::new(g));
+            // The free optimum between the same states: what the obstacles cost, and
+            // the motion that would have hit them.
+            if s.start.q.iter().chain(&s.start.qd).all(|v| *v == 0.0) {
+                p.free = plan_bang_bang(s, &chain, *same_pose).ok().map(Box::new);
             }
+            p
         }
         PlannerSpec::Schedule { .. } => {
             let path = s.schedule_file.as_ref().expect("validated");
@@ -341,11 +381,54 @@ pub fn plan(s: &Scenario) -> Result<Plan> {
                 extremal: None,
                 solve_s: 0.0,
                 phase: None,
+                global: None,
+                free: None,
             }
         }
     };
     p.solve_s = t0.elapsed().as_secs_f64();
     Ok(p)
+}
+
+/// A plan from a phase-plane solution on `path`: its bounds, its torques as a schedule
+/// of arcs of `resolution` (s), and its samples.
+fn path_plan(
+    chain: &Chain<2>,
+    path: &dyn crate::path::JointPath<2>,
+    mut sol: crate::plan::phase::PhaseSolution,
+    resolution: f64,
+    goal: Option<State>,
+) -> Result<Plan> {
+    sol.bounds = crate::plan::phase::lower_bounds(chain, path, &sol);
+    let schedule = sol.schedule(chain, path, resolution)?;
+    let samples = sol
+        .samples()
+        .iter()
+        .map(|&(l, mu, t)| {
+            let [f, fd, _] = path.eval(l);
+            PlanSample {
+                t,
+                state: State {
+                    q: f.to_vec(),
+                    qd: fd.iter().map(|v| v * mu).collect(),
+                },
+                u: sol.torque_at(chain, path, t).to_vec(),
+                h: None,
+            }
+        })
+        .collect();
+    Ok(Plan {
+        label: format!("path, {} switch points", sol.switch_points.len()),
+        t_final: sol.t_final,
+        schedule,
+        goal,
+        samples,
+        extremal: None,
+        solve_s: 0.0,
+        phase: Some(sol),
+        global: None,
+        free: None,
+    })
 }
 
 fn plan_bang_bang(s: &Scenario, chain: &Chain<2>, same_pose: bool) -> Result<Plan> {
@@ -412,6 +495,8 @@ fn plan_bang_bang(s: &Scenario, chain: &Chain<2>, same_pose: bool) -> Result<Pla
         extremal: Some(e),
         solve_s: 0.0,
         phase: None,
+        global: None,
+        free: None,
     })
 }
 
@@ -524,6 +609,60 @@ pub fn plan_checks(s: &Scenario, p: &Plan) -> Result<Vec<Check>> {
             s.file.clearance_margin_m,
             "min signed clearance of the planned motion (m)",
         ));
+    }
+    if x.free_optimum_rel.is_some() || x.free_optimum_collides {
+        match &p.free {
+            None => c.push(Check::flag(
+                "vs_free_optimum",
+                false,
+                "no certified bang-bang optimum between these states".into(),
+            )),
+            Some(f) => {
+                if let Some(rel) = x.free_optimum_rel {
+                    let r = (p.t_final - f.t_final) / f.t_final;
+                    let mut k = Check::flag(
+                        "vs_free_optimum",
+                        // Never below the free optimum (to the phase plane's own 1e-6 s
+                        // tolerance), at most `rel` above it.
+                        r >= -1e-6 && r <= rel,
+                        format!(
+                            "(T - T_free) / T_free = {r:.3e}, allowed [-1e-6, {rel}] \
+                             (T = {:.6} s, free optimum {} T = {:.6} s)",
+                            p.t_final, f.label, f.t_final
+                        ),
+                    );
+                    k.value = r;
+                    k.limit = rel;
+                    c.push(k);
+                }
+                if x.free_optimum_collides {
+                    let radii: Vec<f64> = s.spec.links.iter().map(|l| l.radius_m).collect();
+                    let m = f
+                        .samples
+                        .iter()
+                        .filter_map(|x| {
+                            arm_clearance(
+                                &chain.joint_positions(&[x.state.q[0], x.state.q[1]]),
+                                &radii,
+                                s.obstacles(),
+                            )
+                        })
+                        .fold(f64::INFINITY, f64::min);
+                    let mut k = Check::flag(
+                        "free_collides",
+                        m < s.file.clearance_margin_m,
+                        format!(
+                            "the free optimum ({}, T = {:.6} s) comes within {m:.4} m of the \
+                             obstacles (margin {} m)",
+                            f.label, f.t_final, s.file.clearance_margin_m
+                        ),
+                    );
+                    k.value = m;
+                    k.limit = s.file.clearance_margin_m;
+                    c.push(k);
+                }
+            }
+        }
     }
     if let (Some(want), Some(tol)) = (x.t_s, x.t_tol_s) {
         let mut k = Check::at_most("T", (p.t_final - want).abs(), tol, "|T - expected T| (s)");
@@ -822,6 +961,12 @@ impl<'a> Run<'a> {
             plan: OnceLock::new(),
             replays: Default::default(),
         }
+    }
+    /// A run whose plan is already made (e.g. with a progress bar).
+    pub fn with_plan(scenario: &'a Scenario, plan: Result<Plan>) -> Self {
+        let run = Run::new(scenario);
+        let _ = run.plan.set(plan.map_err(|e| e.to_string()));
+        run
     }
     pub fn plan(&self) -> std::result::Result<&Plan, String> {
         self.plan

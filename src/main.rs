@@ -57,6 +57,9 @@ enum Cmd {
     Suite(toparm::app::SuiteArgs),
     /// Time-optimal motion along a given path (phase-plane method), rest to rest.
     Path(toparm::app::PathArgs),
+    /// Global search among obstacles (grid branch and bound, B-spline local optimisation),
+    /// replayed and checked in every engine.
+    Global(toparm::app::GlobalArgs),
 }
 
 fn main() -> ExitCode {
@@ -83,6 +86,17 @@ fn run(cli: Cli) -> toparm::Result<bool> {
             ));
         }
         return toparm::app::suite(args);
+    }
+    if let Some(Cmd::Global(args)) = &cli.cmd {
+        if let Some(m) = &cli.model {
+            return Err(toparm::Error::invalid(
+                "global",
+                "--model",
+                m.display(),
+                "the scenario names its own model file",
+            ));
+        }
+        return toparm::app::global(args);
     }
     let spec = match &cli.model {
         Some(p) => ArmSpec::from_file(p)?,
@@ -118,6 +132,6 @@ fn run(cli: Cli) -> toparm::Result<bool> {
         Some(Cmd::Map { json, out }) => toparm::app::map(&spec, json, &out).map(|()| true),
         Some(Cmd::Replay(args)) => toparm::app::replay(&spec, &args).map(|()| true),
         Some(Cmd::Path(args)) => toparm::app::path(&spec, &args).map(|()| true),
-        Some(Cmd::Suite(_)) => unreachable!("handled above"),
+        Some(Cmd::Suite(_)) | Some(Cmd::Global(_)) => unreachable!("handled above"),
     }
 }

@@ -273,13 +273,112 @@ impl<const N: usize> BSpline<N> {
                 "a path of zero length",
             ));
         }
-        let n = control.len();
-        let inner = n - 4;
-        let mut knots = vec![0.0; 4];
-        knots.extend((1..=inner).map(|k| k as f64 / (inner + 1) as f64));
-        knots.extend([1.0; 4]);
+        let knots = clamped_knots(control.len());
         Ok(BSpline { control, knots })
     }
+}
+
+impl<const N: usize> BSpline<N> {
+    /// The knot span of `l`: knots[span] <= l < knots[span + 1] (the last span at 1),
+    /// found arithmetically on the uniform interior knots.
+    fn span(&self, l: f64) -> usize {
+        let n = self.control.len();
+        let k = &self.knots;
+        let mut s = (3 + (l * (n - 3) as f64) as usize).clamp(3, n - 1);
+        while s > 3 && k[s] > l {
+            s -= 1;
+        }
+        while s < n - 1 && k[s + 1] <= l {
+            s += 1;
+        }
+        s
+    }
+}
+
+/// The 4 nonzero cubic basis functions on knot span `span` at `u` and their first two
+/// derivatives (The NURBS Book, algorithm A2.3): one pass gives f, f' and f''.
+fn basis_ders(knots: &[f64], span: usize, u: f64) -> [[f64; 4]; 3] {
+    const P: usize = 3;
+    let mut ndu = [[0.0f64; 4]; 4];
+    let (mut left, mut right) = ([0.0f64; 4], [0.0f64; 4]);
+    ndu[0][0] = 1.0;
+    for j in 1..=P {
+        left[j] = u - knots[span + 1 - j];
+        right[j] = knots[span + j] - u;
+        let mut saved = 0.0;
+        for r in 0..j {
+            ndu[j][r] = right[r + 1] + left[j - r];
+            let temp = ndu[r][j - 1] / ndu[j][r];
+            ndu[r][j] = saved + right[r + 1] * temp;
+            saved = left[j - r] * temp;
+        }
+        ndu[j][j] = saved;
+    }
+    let mut ders = [[0.0f64; 4]; 3];
+    for j in 0..=P {
+        ders[0][j] = ndu[j][P];
+    }
+    for r in 0..=P {
+        let mut a = [[0.0f64; 4]; 2];
+        let (mut s1, mut s2) = (0usize, 1usize);
+        a[0][0] = 1.0;
+        for k in 1..=2usize {
+            let mut d = 0.0;
+            let rk = r as isize - k as isize;
+            let pk = P - k;
+            if r >= k {
+                a[s2][0] = a[s1][0] / ndu[pk + 1][rk as usize];
+                d = a[s2][0] * ndu[rk as usize][pk];
+            }
+            let j1 = if rk >= -1 { 1 } else { (-rk) as usize };
+            let j2 = if r as isize - 1 <= pk as isize {
+                k - 1
+            } else {
+                P - r
+            };
+            for j in j1..=j2 {
+                let idx = (rk + j as isize) as usize;
+                a[s2][j] = (a[s1][j] - a[s1][j - 1]) / ndu[pk + 1][idx];
+                d += a[s2][j] * ndu[idx][pk];
+            }
+            if r <= pk {
+                a[s2][k] = -a[s1][k - 1] / ndu[pk + 1][r];
+                d += a[s2][k] * ndu[r][pk];
+            }
+            ders[k][r] = d;
+            std::mem::swap(&mut s1, &mut s2);
+        }
+    }
+    let mut f = P as f64;
+    for (k, row) in ders.iter_mut().enumerate().skip(1) {
+        for v in row.iter_mut() {
+            *v *= f;
+        }
+        f *= (P - k) as f64;
+    }
+    ders
+}
+
+/// The knots of a clamped cubic B-spline with `n` control points, uniform inside.
+fn clamped_knots(n: usize) -> Vec<f64> {
+    let inner = n - 4;
+    let mut knots = vec![0.0; 4];
+    knots.extend((1..=inner).map(|k| k as f64 / (inner + 1) as f64));
+    knots.extend([1.0; 4]);
+    knots
+}
+
+/// The basis functions N_j(l), j < n, of the clamped cubic B-spline with `n >= 4`
+/// control points: the spline is sum_j N_j(l) P_j (for least-squares fits).
+pub fn bspline_basis(n: usize, l: f64) -> Vec<f64> {
+    let knots = clamped_knots(n);
+    let l = l.clamp(0.0, 1.0);
+    (0..n)
+        .map(|j| {
+            let unit: Vec<[f64; 1]> = (0..n).map(|i| [if i == j { 1.0 } else { 0.0 }]).collect();
+            de_boor(&unit, &knots, 3, l)[0]
+        })
+        .collect()
 }
 
 /// de Boor's algorithm: the degree-`p` spline with control points `c` on `knots` at `l`.
@@ -289,7 +388,11 @@ fn de_boor<const N: usize>(c: &[[f64; N]], knots: &[f64], p: usize, l: f64) -> [
         .partition_point(|&v| v <= l)
         .saturating_sub(1)
         .clamp(p, n - 1);
-    let mut d: Vec<[f64; N]> = (0..=p).map(|j| c[j + k - p]).collect();
+    assert!(p <= 3, "cubic at most");
+    let mut d = [[0.0; N]; 4];
+    for (j, v) in d.iter_mut().enumerate().take(p + 1) {
+        *v = c[j + k - p];
+    }
     for r in 1..=p {
         for j in (r..=p).rev() {
             let (a, b) = (knots[j + k - p], knots[j + 1 + k - r]);
@@ -303,6 +406,7 @@ fn de_boor<const N: usize>(c: &[[f64; N]], knots: &[f64], p: usize, l: f64) -> [
 }
 
 /// The control points and knots of a B-spline's derivative (degree p - 1).
+#[cfg(test)]
 fn derivative<const N: usize>(
     c: &[[f64; N]],
     knots: &[f64],
@@ -326,13 +430,19 @@ fn derivative<const N: usize>(
 impl<const N: usize> JointPath<N> for BSpline<N> {
     fn eval(&self, l: f64) -> [[f64; N]; 3] {
         let l = l.clamp(0.0, 1.0);
-        let (q, kq) = derivative(&self.control, &self.knots, 3);
-        let (r, kr) = derivative(&q, &kq, 2);
-        [
-            de_boor(&self.control, &self.knots, 3, l),
-            de_boor(&q, &kq, 2, l),
-            de_boor(&r, &kr, 1, l),
-        ]
+        let n = self.control.len();
+        let span = self.span(l);
+        let b = basis_ders(&self.knots, span, l);
+        let mut out = [[0.0; N]; 3];
+        for (d, row) in out.iter_mut().enumerate() {
+            for (j, w) in b[d].iter().enumerate() {
+                let c = &self.control[(span + j - 3).min(n - 1)];
+                for i in 0..N {
+                    row[i] += w * c[i];
+                }
+            }
+        }
+        out
     }
     fn describe(&self) -> String {
         format!(
@@ -608,4 +718,47 @@ pub fn check_limits<const N: usize>(
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The one-pass basis derivatives agree with de Boor's algorithm on the derivative
+    /// splines (an independent construction), at knots and between them.
+    #[test]
+    fn bspline_derivatives_match_de_boor() {
+        for n in [4usize, 5, 7, 11] {
+            let c: Vec<[f64; 2]> = (0..n)
+                .map(|i| {
+                    [
+                        (i as f64 * 0.7).sin() + i as f64,
+                        (i as f64 * 1.3).cos() - 0.5 * i as f64,
+                    ]
+                })
+                .collect();
+            let b = BSpline::new(c.clone()).unwrap();
+            let d1 = derivative(&c, &b.knots, 3);
+            let d2 = derivative(&d1.0, &d1.1, 2);
+            for k in 0..=400 {
+                let l = k as f64 / 400.0;
+                let got = b.eval(l);
+                let want = [
+                    de_boor(&c, &b.knots, 3, l),
+                    de_boor(&d1.0, &d1.1, 2, l),
+                    de_boor(&d2.0, &d2.1, 1, l),
+                ];
+                for d in 0..3 {
+                    for i in 0..2 {
+                        let e = (got[d][i] - want[d][i]).abs();
+                        // Measured <= 1e-12 (the second derivative reaches ~1e3).
+                        assert!(
+                            e <= 1e-10 * (1.0 + want[d][i].abs()),
+                            "n {n} l {l} d {d}: {e}"
+                        );
+                    }
+                }
+            }
+        }
+    }
 }

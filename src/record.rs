@@ -42,6 +42,8 @@ pub fn colour(source: &str) -> Color {
         "reference" => Color::from_rgb(80, 200, 120),
         "mujoco" => Color::from_rgb(255, 150, 40),
         "rapier" => Color::from_rgb(70, 140, 255),
+        // The obstacle-free optimum that a global plan had to avoid.
+        "free" => Color::from_rgb(255, 70, 70),
         _ => Color::from_rgb(200, 80, 200),
     }
 }
@@ -86,6 +88,15 @@ fn tracks<'a>(run: &'a Run) -> Vec<Track<'a>> {
             torques: p.samples.iter().map(|s| s.u.clone()).collect(),
             clearance: Vec::new(),
         });
+        if let Some(f) = &p.free {
+            v.push(Track {
+                source: "free",
+                times: f.samples.iter().map(|s| s.t).collect(),
+                states: f.samples.iter().map(|s| &s.state).collect(),
+                torques: f.samples.iter().map(|s| s.u.clone()).collect(),
+                clearance: Vec::new(),
+            });
+        }
     }
     for e in run.scenario.file.engines.enabled() {
         if let Some(Ok(r)) = run.replay(e) {
@@ -165,6 +176,7 @@ fn blueprint(run: &Run) -> Blueprint {
     let mut left: Vec<ContainerLike> = vec![ContainerLike::from(
         Spatial2DView::new("Arm (m)").with_origin("world"),
     )];
+
     if run.plan().is_ok_and(|p| p.phase.is_some()) {
         left.push(
             Spatial2DView::new("Phase plane (lambda, mu in 1/s)")
@@ -177,6 +189,34 @@ fn blueprint(run: &Run) -> Blueprint {
             .with_origin("summary")
             .into(),
     );
+    if run.plan().is_ok_and(|p| p.global.is_some()) {
+        // Global plans: the arm and the joint-space search side by side, large; the
+        // phase plane, torques and clearance beside them.
+        let right: Vec<ContainerLike> = vec![
+            Spatial2DView::new("Phase plane (lambda, mu in 1/s)")
+                .with_origin("phase")
+                .into(),
+            TimeSeriesView::new("Torque (N m)")
+                .with_origin("torque")
+                .into(),
+            TimeSeriesView::new("Clearance (m)")
+                .with_origin("clearance")
+                .into(),
+            TextDocumentView::new("Checks")
+                .with_origin("summary")
+                .into(),
+        ];
+        return Blueprint::new(Horizontal::new([
+            Spatial2DView::new("Arm (m): obstacles, shadows, free optimum (red)")
+                .with_origin("world")
+                .into(),
+            Spatial2DView::new("Joint space (phi, psi in rad): grid, candidates, plan (green)")
+                .with_origin("cspace")
+                .into(),
+            Vertical::new(right).into(),
+        ]))
+        .with_auto_views(false);
+    }
     Blueprint::new(Horizontal::new([
         Vertical::new(left).into(),
         Vertical::new(plots).into(),
@@ -258,6 +298,8 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
         "world/obstacles",
         "world/base",
         "world/reach",
+        "world/shadows",
+        "cspace",
     ] {
         rec.log_static(branch, &Transform3D::from_scale((1.0, -1.0, 1.0)))
             .map_err(err)?;
@@ -412,6 +454,11 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
         write_phase(&rec, tmp, ph)?;
     }
     if let Ok(p) = run.plan() {
+        if let Some(g) = &p.global {
+            write_global(&rec, tmp, run, p, g)?;
+        }
+    }
+    if let Ok(p) = run.plan() {
         if p.extremal.is_some() {
             let t: Vec<f64> = p.samples.iter().map(|x| x.t).collect();
             for (j, name) in ["h1", "h2"].into_iter().enumerate() {
@@ -446,6 +493,129 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
     drop(rec);
     Ok(())
 }
+
+/// The global search: the joint-space grid (free and blocked nodes), the candidate grid
+/// paths, the optimised path, the free optimum, the plan's state on the timeline, and
+/// the obstacle shadows of eq. 2.5 in the workspace, per elbow branch.
+fn write_global(
+    rec: &RecordingStream,
+    tmp: &Path,
+    run: &Run,
+    p: &crate::harness::Plan,
+    g: &crate::plan::global::GlobalPlan,
+) -> Result<()> {
+    let err = |e| rr_err(tmp, e);
+    let s = run.scenario;
+    let f32p = |q: &[f64]| [q[0] as f32, q[1] as f32];
+    for (free, name, c) in [
+        (true, "cspace/grid/free", Color::from_rgb(110, 110, 110)),
+        (false, "cspace/grid/blocked", Color::from_rgb(220, 60, 60)),
+    ] {
+        let pts: Vec<[f32; 2]> = g
+            .nodes
+            .iter()
+            .filter(|n| n.1 == free)
+            .map(|n| f32p(&n.0))
+            .collect();
+        rec.log_static(
+            name,
+            &Points2D::new(pts).with_colors([c]).with_radii([0.03f32]),
+        )
+        .map_err(err)?;
+    }
+    for (k, c) in g.candidates.iter().enumerate() {
+        let colour = if k == g.best {
+            Color::from_rgb(255, 220, 60)
+        } else {
+            Color::from_rgb(170, 140, 255)
+        };
+        rec.log_static(
+            format!("cspace/candidates/{k}"),
+            &LineStrips2D::new([c
+                .grid_path
+                .points
+                .iter()
+                .map(|q| f32p(q))
+                .collect::<Vec<_>>()])
+            .with_colors([colour])
+            .with_radii([0.025f32]),
+        )
+        .map_err(err)?;
+    }
+    let strip = |samples: &[crate::harness::PlanSample]| -> Vec<[f32; 2]> {
+        samples.iter().map(|x| f32p(&x.state.q)).collect()
+    };
+    rec.log_static(
+        "cspace/optimised",
+        &LineStrips2D::new([strip(&p.samples)])
+            .with_colors([Color::from_rgb(80, 200, 120)])
+            .with_radii([0.04f32]),
+    )
+    .map_err(err)?;
+    rec.log_static(
+        "cspace/control_points",
+        &Points2D::new(g.path.control.iter().map(|q| f32p(q)))
+            .with_colors([Color::from_rgb(80, 200, 120)])
+            .with_radii([0.07f32]),
+    )
+    .map_err(err)?;
+    if let Some(f) = &p.free {
+        rec.log_static(
+            "cspace/free_optimum",
+            &LineStrips2D::new([strip(&f.samples)])
+                .with_colors([colour("free")])
+                .with_radii([0.03f32]),
+        )
+        .map_err(err)?;
+    }
+    let times: Vec<f64> = p.samples.iter().map(|x| x.t).collect();
+    for k in thinned(&times, FRAME_S) {
+        rec.set_duration_secs(TIMELINE, times[k]);
+        rec.log(
+            "cspace/now",
+            &Points2D::new([f32p(&p.samples[k].state.q)])
+                .with_colors([Color::WHITE])
+                .with_radii([0.09f32]),
+        )
+        .map_err(err)?;
+    }
+    rec.reset_time();
+    if !s.obstacles().is_empty() {
+        let chain = s.spec.chain::<2>()?;
+        let radii: Vec<f64> = s.spec.links.iter().map(|l| l.radius_m).collect();
+        for (elbow, name, c) in [
+            (
+                1.0,
+                "world/shadows/elbow_left",
+                Color::from_unmultiplied_rgba(255, 120, 40, 110),
+            ),
+            (
+                -1.0,
+                "world/shadows/elbow_right",
+                Color::from_unmultiplied_rgba(60, 160, 255, 110),
+            ),
+        ] {
+            let pts = crate::plan::grid::obstacle_shadow(
+                &chain,
+                &radii,
+                s.obstacles(),
+                elbow,
+                SHADOW_STEP_M,
+            );
+            rec.log_static(
+                name,
+                &Points2D::new(pts.iter().map(|q| f32p(q)))
+                    .with_colors([c])
+                    .with_radii([(SHADOW_STEP_M * 0.5) as f32]),
+            )
+            .map_err(err)?;
+        }
+    }
+    Ok(())
+}
+
+/// Sampling step of the obstacle shadows in the workspace (m).
+const SHADOW_STEP_M: f64 = 0.01;
 
 /// The phase plane: limit curve, profile and switching points (static, y up), and the
 /// moving state `phase/now` on the timeline.

@@ -95,6 +95,59 @@ pub enum PlannerSpec {
         #[serde(default)]
         mu_end: f64,
     },
+    /// The global search among the obstacles (grid branch and bound, then B-spline
+    /// local optimisation), rest to rest.
+    Global {
+        /// Grid spacing per joint (rad).
+        #[serde(default = "default_spacing")]
+        spacing_rad: [f64; 2],
+        /// Joint-space box `[[phi_lo, phi_hi], [psi_lo, psi_hi]]`; default: the joint limits.
+        #[serde(default)]
+        box_rad: Option<[[Angle; 2]; 2]>,
+        /// Largest turn between consecutive grid edges (degrees).
+        #[serde(default = "default_turn")]
+        turn_limit_deg: f64,
+        /// Tube radius D_max (rad) around a candidate: grid paths inside it are discarded.
+        #[serde(default = "default_tube")]
+        tube_rad: f64,
+        /// Most candidates searched for (at most 7).
+        #[serde(default = "default_candidates")]
+        max_candidates: usize,
+        /// B-spline control points: the first and the last stage.
+        #[serde(default = "default_control_points")]
+        control_points: [usize; 2],
+        /// Also accept the goal with psi_b +- 2 pi (the same arm pose).
+        #[serde(default)]
+        same_pose: bool,
+        /// Phase-plane grid inside the local optimisation.
+        #[serde(default = "default_opt_grid")]
+        opt_grid: usize,
+        /// Upper-bound slack (s); default: from the sensitivity test.
+        #[serde(default)]
+        epsilon_s: Option<f64>,
+        /// Arc length of the replayed torque schedule (s).
+        #[serde(default = "default_resolution")]
+        resolution_s: f64,
+    },
+}
+
+fn default_spacing() -> [f64; 2] {
+    [0.25, 0.25]
+}
+fn default_turn() -> f64 {
+    45.0
+}
+fn default_tube() -> f64 {
+    0.6
+}
+fn default_candidates() -> usize {
+    4
+}
+fn default_control_points() -> [usize; 2] {
+    [5, 11]
+}
+fn default_opt_grid() -> usize {
+    200
 }
 
 fn default_grid() -> usize {
@@ -264,6 +317,14 @@ pub struct Expect {
     pub psi_b_rad: Option<Angle>,
     #[serde(default)]
     pub tie: Option<TieSpec>,
+    /// Global plans: T within this fraction above the certified bang-bang optimum
+    /// between the same states (never below it).
+    #[serde(default)]
+    pub free_optimum_rel: Option<f64>,
+    /// Global plans: the free (bang-bang) optimum must come closer to the obstacles than
+    /// the margin (so that the search had to go around).
+    #[serde(default)]
+    pub free_optimum_collides: bool,
     /// Checks that must fail; every other check must pass.
     #[serde(default)]
     pub must_fail: Vec<MustFail>,
@@ -496,6 +557,7 @@ impl Scenario {
                 }
                 schedule_file = Some(p);
             }
+            PlannerSpec::Global { .. } => {} // checked below, with the obstacles
             PlannerSpec::Path {
                 waypoints,
                 control_points,
@@ -617,9 +679,159 @@ impl Scenario {
                 }
             }
         }
+        if let PlannerSpec::Global {
+            spacing_rad,
+            box_rad,
+            turn_limit_deg,
+            tube_rad,
+            max_candidates,
+            control_points,
+            opt_grid,
+            epsilon_s,
+            resolution_s,
+            ..
+        } = &file.planner
+        {
+            let mut bad = |field: String, value: String, reason: &str| {
+                problems.push(format!("field `{field}` = {value}: {reason}"));
+            };
+            if dof != 2 {
+                bad(
+                    "planner.kind".into(),
+                    "\"global\"".into(),
+                    "the global search is for 2-link arms",
+                );
+            }
+            match &goal {
+                None => bad(
+                    "goal".into(),
+                    "(missing)".into(),
+                    "the global search needs a goal",
+                ),
+                Some(g) if g.qd.iter().any(|v| *v != 0.0) => bad(
+                    "goal.qd_rad_s".into(),
+                    format!("{:?}", g.qd),
+                    "the global search plans rest to rest",
+                ),
+                _ => {}
+            }
+            if start.qd.iter().any(|v| *v != 0.0) {
+                bad(
+                    "start.qd_rad_s".into(),
+                    format!("{:?}", start.qd),
+                    "the global search plans rest to rest",
+                );
+            }
+            if !spacing_rad.iter().all(|h| h.is_finite() && *h > 0.0) {
+                bad(
+                    "planner.spacing_rad".into(),
+                    format!("{spacing_rad:?}"),
+                    "must be finite and > 0",
+                );
+            }
+            if let Some(b) = box_rad {
+                for (i, r) in b.iter().enumerate() {
+                    if !(r[0].0.is_finite() && r[1].0.is_finite() && r[0].0 < r[1].0) {
+                        bad(
+                            format!("planner.box_rad[{i}]"),
+                            format!("[{}, {}]", r[0].0, r[1].0),
+                            "must be finite with lo < hi",
+                        );
+                    } else if !(r[0].0 <= start.q[i] && start.q[i] <= r[1].0) {
+                        bad(
+                            format!("planner.box_rad[{i}]"),
+                            format!("[{}, {}]", r[0].0, r[1].0),
+                            "must contain the start",
+                        );
+                    }
+                }
+            }
+            if !(turn_limit_deg.is_finite() && *turn_limit_deg >= 0.0 && *turn_limit_deg <= 180.0) {
+                bad(
+                    "planner.turn_limit_deg".into(),
+                    turn_limit_deg.to_string(),
+                    "must be within [0, 180]",
+                );
+            }
+            if !(tube_rad.is_finite() && *tube_rad > 0.0) {
+                bad(
+                    "planner.tube_rad".into(),
+                    tube_rad.to_string(),
+                    "must be > 0",
+                );
+            }
+            if !(1..=crate::plan::grid::MAX_TUBES + 1).contains(max_candidates) {
+                bad(
+                    "planner.max_candidates".into(),
+                    max_candidates.to_string(),
+                    "must be within 1..=7",
+                );
+            }
+            if control_points[0] < 4 || control_points[1] < control_points[0] {
+                bad(
+                    "planner.control_points".into(),
+                    format!("{control_points:?}"),
+                    "must be [first, last] with 4 <= first <= last",
+                );
+            }
+            if *opt_grid < 4 {
+                bad(
+                    "planner.opt_grid".into(),
+                    opt_grid.to_string(),
+                    "needs at least 4 steps",
+                );
+            }
+            if let Some(e) = epsilon_s {
+                if !(e.is_finite() && *e >= 0.0) {
+                    bad(
+                        "planner.epsilon_s".into(),
+                        e.to_string(),
+                        "must be finite and >= 0",
+                    );
+                }
+            }
+            if !(resolution_s.is_finite() && *resolution_s > 0.0) {
+                bad(
+                    "planner.resolution_s".into(),
+                    resolution_s.to_string(),
+                    "must be finite and > 0",
+                );
+            }
+        }
         for (i, o) in file.obstacles.iter().enumerate() {
             if let Err(e) = o.validate(&format!("obstacles[{i}]")) {
                 problems.push(e.to_string());
+            }
+        }
+        // An obstacle that overlaps the arm at the start or the goal leaves no motion.
+        if let Some(spec) = &spec {
+            if let Ok(chain) = spec.chain::<2>() {
+                let radii: Vec<f64> = spec.links.iter().map(|l| l.radius_m).collect();
+                for (name, st) in [("start", Some(&start)), ("goal", goal.as_ref())] {
+                    let Some(st) = st else { continue };
+                    let Ok(q) = <[f64; 2]>::try_from(st.q.as_slice()) else {
+                        continue;
+                    };
+                    let joints = chain.joint_positions(&q);
+                    for (i, o) in file.obstacles.iter().enumerate() {
+                        if o.validate("").is_err() {
+                            continue;
+                        }
+                        let c = crate::geometry::arm_clearance(
+                            &joints,
+                            &radii,
+                            std::slice::from_ref(o),
+                        )
+                        .unwrap_or(f64::INFINITY);
+                        if c < 0.0 {
+                            problems.push(format!(
+                                "field `obstacles[{i}]` = {}: overlaps the arm at the {name} \
+                                 q = {q:?} rad (clearance {c:.4} m)",
+                                serde_json::to_string(o).unwrap_or_default()
+                            ));
+                        }
+                    }
+                }
             }
         }
         let mut bad = |field: String, value: String, reason: &str| {

@@ -1,8 +1,12 @@
 //! Planners. `pmp`: the minimum principle by shooting (bang-bang); `switching`: an
 //! independent switching-time optimisation of the same problem; `map`: the global
 //! optimum over the target angle; `rigid`: the rigid-arm motion (psi held at 0), the
-//! singular limit of type 1; `structure`: goals and arc structures.
+//! singular limit of type 1; `structure`: goals and arc structures; `phase`: the
+//! phase-plane method on a given path; `grid` and `global`: the global search among
+//! obstacles (branch and bound on a grid, then B-spline local optimisation).
 
+pub mod global;
+pub mod grid;
 pub mod map;
 pub mod phase;
 pub mod pmp;
