@@ -336,7 +336,7 @@ pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan>
                 Some(State::rest(&g.goal)),
             )?;
             p.label = format!(
-                "global, {} candidates, {} control points",
+                "global, {} cand., {}-point spline",
                 g.candidates.len(),
                 g.path.control.len()
             );

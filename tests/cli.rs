@@ -387,8 +387,21 @@ fn suite_rejects_malformed_files_before_any_work() {
             );
         }
     }
+    let bad = std::fs::read_dir(format!("{root}/scenarios/malformed"))
+        .unwrap()
+        .filter(|f| {
+            f.as_ref()
+                .unwrap()
+                .path()
+                .extension()
+                .is_some_and(|x| x == "toml")
+        })
+        .count();
     assert!(
-        err.contains("8 of 9 scenario files rejected, nothing was run"),
+        err.contains(&format!(
+            "{bad} of {} scenario files rejected, nothing was run",
+            bad + 1
+        )),
         "{err}"
     );
     assert!(!out.exists(), "nothing may be written");
@@ -483,4 +496,41 @@ fn path_json_has_the_documented_fields_and_bad_paths_fail_cleanly() {
     assert_ne!(rc, 0);
     assert!(err.contains("nan.csv") && err.contains("NaN"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `toparm global --json`: the fields that issue 7 names, with both engines' clearance
+/// from their own collision detection at or above the scenario's margin (0.01 m).
+#[test]
+fn global_json_reports_the_plan_and_both_engines_clearance() {
+    let out = std::env::temp_dir().join("toparm_cli_global");
+    let (code, stdout, stderr) = toparm(&[
+        "global",
+        "scenarios/global_gap.toml",
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let t = v["T"].as_f64().unwrap();
+    assert!(t > 1.0 && t < 1.2, "T = {t}");
+    for e in ["mujoco", "rapier"] {
+        if e == "mujoco" && !cfg!(feature = "mujoco") {
+            continue;
+        }
+        let c = v["min_clearance"][e].as_f64().unwrap();
+        assert!(c >= 0.01, "{e}: {c}");
+    }
+    assert!(!v["candidates"].as_array().unwrap().is_empty());
+    assert!(v["search"]["expanded"].as_u64().unwrap() > 0);
+    assert!(v["solve_s"].as_f64().unwrap() > 0.0);
+    assert!(out.join("global_gap.rrd").is_file());
+}
+
+/// `toparm global` on a scenario with another planner: an error naming the field.
+#[test]
+fn global_needs_a_global_scenario() {
+    let (code, _, stderr) = toparm(&["global", "scenarios/paper_type3.toml"]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("planner.kind"), "{stderr}");
 }
