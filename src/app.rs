@@ -383,6 +383,32 @@ pub struct SuiteArgs {
     pub json: bool,
 }
 
+/// Turns off the engines of `s` that `--engines` (`list`) leaves out; an unknown name is
+/// an error of command `cmd`.
+fn keep_engines(s: &mut crate::scenario::Scenario, list: &[String], cmd: &str) -> Result<()> {
+    if let Some(e) = list
+        .iter()
+        .find(|e| !crate::scenario::ENGINES.contains(&e.as_str()))
+    {
+        return Err(Error::invalid(
+            cmd,
+            "--engines",
+            e,
+            "must be reference, mujoco or rapier",
+        ));
+    }
+    for e in crate::scenario::ENGINES {
+        if !list.iter().any(|x| x == e) {
+            match e {
+                "reference" => s.file.engines.reference.enabled = false,
+                "mujoco" => s.file.engines.mujoco.enabled = false,
+                _ => s.file.engines.rapier.enabled = false,
+            }
+        }
+    }
+    Ok(())
+}
+
 /// One scenario's outcome in the suite.
 #[derive(serde::Serialize)]
 pub struct SuiteRow {
@@ -416,26 +442,8 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
     }
     let mut scenarios = crate::scenario::load_all(&paths)?;
     if let Some(list) = &a.engines {
-        for e in list {
-            if !crate::scenario::ENGINES.contains(&e.as_str()) {
-                return Err(Error::invalid(
-                    "suite",
-                    "--engines",
-                    e,
-                    "must be reference, mujoco or rapier",
-                ));
-            }
-        }
         for s in &mut scenarios {
-            for e in crate::scenario::ENGINES {
-                if !list.iter().any(|x| x == e) {
-                    match e {
-                        "reference" => s.file.engines.reference.enabled = false,
-                        "mujoco" => s.file.engines.mujoco.enabled = false,
-                        _ => s.file.engines.rapier.enabled = false,
-                    }
-                }
-            }
+            keep_engines(s, list, "suite")?;
         }
     }
     for e in crate::scenario::ENGINES {
@@ -825,25 +833,7 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
         *spacing_rad = std::array::from_fn(|i| (b[i][1] - b[i][0]) / m as f64);
     }
     if let Some(list) = &a.engines {
-        for e in list {
-            if !crate::scenario::ENGINES.contains(&e.as_str()) {
-                return Err(Error::invalid(
-                    "global",
-                    "--engines",
-                    e,
-                    "must be reference, mujoco or rapier",
-                ));
-            }
-        }
-        for e in crate::scenario::ENGINES {
-            if !list.iter().any(|x| x == e) {
-                match e {
-                    "reference" => s.file.engines.reference.enabled = false,
-                    "mujoco" => s.file.engines.mujoco.enabled = false,
-                    _ => s.file.engines.rapier.enabled = false,
-                }
-            }
-        }
+        keep_engines(&mut s, list, "global")?;
     }
     crate::harness::disable_unbuilt(&mut s);
     let bar = indicatif::ProgressBar::new_spinner();

@@ -500,6 +500,22 @@ fn plan_bang_bang(s: &Scenario, chain: &Chain<2>, same_pose: bool) -> Result<Pla
     })
 }
 
+/// The smallest signed link-obstacle clearance over a plan's samples (m), exact capsule
+/// geometry; infinite without obstacles.
+fn samples_clearance(s: &Scenario, chain: &Chain<2>, samples: &[PlanSample]) -> f64 {
+    let radii: Vec<f64> = s.spec.links.iter().map(|l| l.radius_m).collect();
+    samples
+        .iter()
+        .filter_map(|x| {
+            arm_clearance(
+                &chain.joint_positions(&[x.state.q[0], x.state.q[1]]),
+                &radii,
+                s.obstacles(),
+            )
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
 /// Max excursion of any joint beyond its position limits over the states (rad, >= 0).
 fn joint_limit_excursion<'a>(chain: &Chain<2>, states: impl Iterator<Item = &'a State>) -> f64 {
     let mut worst = 0.0f64;
@@ -591,18 +607,7 @@ pub fn plan_checks(s: &Scenario, p: &Plan) -> Result<Vec<Check>> {
         "max excursion beyond the joint limits (rad)",
     ));
     if !s.obstacles().is_empty() {
-        let radii: Vec<f64> = s.spec.links.iter().map(|l| l.radius_m).collect();
-        let m = p
-            .samples
-            .iter()
-            .filter_map(|x| {
-                arm_clearance(
-                    &chain.joint_positions(&[x.state.q[0], x.state.q[1]]),
-                    &radii,
-                    s.obstacles(),
-                )
-            })
-            .fold(f64::INFINITY, f64::min);
+        let m = samples_clearance(s, &chain, &p.samples);
         c.push(Check::at_least(
             "plan_clearance",
             m,
@@ -636,18 +641,7 @@ pub fn plan_checks(s: &Scenario, p: &Plan) -> Result<Vec<Check>> {
                     c.push(k);
                 }
                 if x.free_optimum_collides {
-                    let radii: Vec<f64> = s.spec.links.iter().map(|l| l.radius_m).collect();
-                    let m = f
-                        .samples
-                        .iter()
-                        .filter_map(|x| {
-                            arm_clearance(
-                                &chain.joint_positions(&[x.state.q[0], x.state.q[1]]),
-                                &radii,
-                                s.obstacles(),
-                            )
-                        })
-                        .fold(f64::INFINITY, f64::min);
+                    let m = samples_clearance(s, &chain, &f.samples);
                     let mut k = Check::flag(
                         "free_collides",
                         m < s.file.clearance_margin_m,
