@@ -865,19 +865,17 @@ const GL: [(f64, f64); 3] = [
 /// Quadrature points (lambda, weight) for integral of g dlambda / sqrt(x) over [a, b]
 /// where x may vanish at an end: substitution lambda = a + (b - a) s^2 (or from b),
 /// which removes the 1/sqrt singularity of a motion from or to rest.
-fn quad_points(a: f64, b: f64, zero_at_a: bool, zero_at_b: bool) -> Vec<(f64, f64)> {
+fn quad_points(a: f64, b: f64, zero_at_a: bool, zero_at_b: bool) -> [(f64, f64); 3] {
     let h = b - a;
-    GL.iter()
-        .map(|&(s, w)| {
-            if zero_at_a {
-                (a + h * s * s, w * 2.0 * h * s)
-            } else if zero_at_b {
-                (b - h * s * s, w * 2.0 * h * s)
-            } else {
-                (a + h * s, w * h)
-            }
-        })
-        .collect()
+    GL.map(|(s, w)| {
+        if zero_at_a {
+            (a + h * s * s, w * 2.0 * h * s)
+        } else if zero_at_b {
+            (b - h * s * s, w * 2.0 * h * s)
+        } else {
+            (a + h * s, w * h)
+        }
+    })
 }
 
 /// Solves the path-constrained time-optimal motion.
@@ -1078,6 +1076,7 @@ fn solve_at<const N: usize>(
     let mut time = 0.0;
     let mut sat_time = 0.0;
     let mut junctions = Vec::new();
+    let mut cursor = 0usize;
     for (k, p) in pieces.iter().enumerate() {
         if k > 0 {
             junctions.push(time);
@@ -1088,22 +1087,36 @@ fn solve_at<const N: usize>(
                 continue;
             }
             samples.push((a.l, a.x.max(0.0).sqrt(), time));
-            let near_at = |n: &Node| {
-                let xm = match sv.nodes.binary_search_by(|v| v.total_cmp(&n.l)) {
-                    Ok(k) => sv.xm[k],
-                    Err(_) => sv.xmax(n.l),
+            // The grid node at n.l, if any: pieces run node to node, so look next to the
+            // last one found before searching.
+            let mut node_at = |l: f64| -> Option<usize> {
+                for k in [cursor, cursor + 1] {
+                    if sv.nodes.get(k) == Some(&l) {
+                        cursor = k;
+                        return Some(k);
+                    }
+                }
+                let k = sv.nodes.binary_search_by(|v| v.total_cmp(&l)).ok()?;
+                cursor = k;
+                Some(k)
+            };
+            let (ka, kb) = (node_at(a.l), node_at(b.l));
+            let near_at = |n: &Node, k: Option<usize>| {
+                let xm = match k {
+                    Some(k) => sv.xm[k],
+                    None => sv.xmax(n.l),
                 };
                 n.x >= (1.0 - NEAR_LIMIT) * xm
             };
-            let near = near_at(&a) || near_at(&b);
+            let near = near_at(&a, ka) || near_at(&b, kb);
             let dt: f64 = quad_points(a.l, b.l, a.x <= TINY, b.x <= TINY && a.x > TINY)
                 .iter()
                 .map(|(l, wt)| wt / profile_value(chain, path, &a, &b, *l, near).sqrt())
                 .sum();
             time += dt;
-            let c = match sv.nodes.binary_search_by(|v| v.total_cmp(&a.l)) {
-                Ok(k) => sv.cr[k],
-                Err(_) => sv.co(a.l, false),
+            let c = match ka {
+                Some(k) => sv.cr[k],
+                None => sv.co(a.l, false),
             };
             let mu = a.x.max(0.0).sqrt();
             let (lo, hi) = c.accel_bounds(&chain.umax, mu);
