@@ -893,6 +893,7 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
             "stages": g.stages,
             "solve_s": p.solve_s,
             "control_points": g.path.control,
+            "final_fallbacks": g.final_fallbacks,
             "passed": passed,
             "trials": ts,
             "recording": recording,

@@ -250,6 +250,9 @@ struct PathCost<'a> {
     evaluations: std::sync::atomic::AtomicU64,
 }
 
+/// Bisection steps of the phase plane inside the optimiser: events placed to 2^-24 of a
+/// grid step (the final solve uses the default 46).
+const OPT_BISECTIONS: usize = 24;
 /// A candidate whose first-stage cost exceeds the best one's by this factor is dropped.
 const DROP_RATIO: f64 = 1.1;
 /// The cost of a path that cannot be timed (s): far above any motion here.
@@ -309,6 +312,7 @@ impl PathCost<'_> {
             grid: self.opts.opt_grid,
             tol: f64::INFINITY,
             max_refinements: 0,
+            bisections: OPT_BISECTIONS,
             ..Default::default()
         };
         match phase::solve(self.world.chain, &path, &opts) {

@@ -28,6 +28,9 @@ pub struct PhaseOptions {
     pub mu_end: f64,
     /// Most grid doublings.
     pub max_refinements: usize,
+    /// Bisection steps that place events and switching points ([`BISECTIONS`]: 2^-46 of
+    /// a grid step); fewer are faster where T need not be exact to the last digits.
+    pub bisections: usize,
 }
 
 impl Default for PhaseOptions {
@@ -38,6 +41,7 @@ impl Default for PhaseOptions {
             mu_start: 0.0,
             mu_end: 0.0,
             max_refinements: 6,
+            bisections: BISECTIONS,
         }
     }
 }
@@ -298,6 +302,7 @@ struct Solver<'a, const N: usize> {
     cl: Vec<Coeffs<N>>,
     cm: Vec<Coeffs<N>>,
     xm: Vec<f64>,
+    bisections: usize,
 }
 
 /// Outcome of one integrated curve.
@@ -444,7 +449,7 @@ impl<'a, const N: usize> Solver<'a, N> {
             if let Some(kind) = event {
                 // Bisect the step fraction for the event's location.
                 let (mut a, mut b) = (0.0, 1.0);
-                for _ in 0..BISECTIONS {
+                for _ in 0..self.bisections {
                     let m = 0.5 * (a + b);
                     let (xm, _) = self.rk4(l, x, m * h, accel);
                     let hit = match kind {
@@ -604,7 +609,7 @@ impl<'a, const N: usize> Solver<'a, N> {
             if let Some((lp, fp, kp)) = prev {
                 if fp < 0.0 && f >= 0.0 {
                     cands.push((
-                        bisect(lp, l, |v| self.tangency(v) >= 0.0),
+                        bisect(lp, l, self.bisections, |v| self.tangency(v) >= 0.0),
                         SwitchKind::Tangent,
                     ));
                 }
@@ -613,7 +618,9 @@ impl<'a, const N: usize> Solver<'a, N> {
                     if mp != 0.0 && (mp > 0.0) != (mk > 0.0) {
                         let up = mk > 0.0;
                         cands.push((
-                            bisect(lp, l, |v| (self.co(v, false).m[i] > 0.0) == up),
+                            bisect(lp, l, self.bisections, |v| {
+                                (self.co(v, false).m[i] > 0.0) == up
+                            }),
                             SwitchKind::Singular,
                         ));
                     }
@@ -649,7 +656,7 @@ impl<'a, const N: usize> Solver<'a, N> {
                     if !self.can_switch_at(ls, 0.0, d) {
                         continue;
                     }
-                    for _ in 0..BISECTIONS {
+                    for _ in 0..self.bisections {
                         let m = 0.5 * (a + b);
                         if self.can_switch_at(ls, m, d) {
                             a = m;
@@ -804,8 +811,8 @@ fn join_deceleration(
 }
 
 /// The smallest lambda in [a, b] where `pred` turns true (pred(b) true).
-fn bisect(mut a: f64, mut b: f64, pred: impl Fn(f64) -> bool) -> f64 {
-    for _ in 0..BISECTIONS {
+fn bisect(mut a: f64, mut b: f64, steps: usize, pred: impl Fn(f64) -> bool) -> f64 {
+    for _ in 0..steps {
         let m = 0.5 * (a + b);
         if pred(m) {
             b = m;
@@ -950,7 +957,7 @@ fn solve_at<const N: usize>(
             let (a, b) = (w[0].m[i], w[1].m[i]);
             if a != 0.0 && b != 0.0 && (a > 0.0) != (b > 0.0) {
                 let up = b > 0.0;
-                let z = bisect(nodes[k], nodes[k + 1], |v| {
+                let z = bisect(nodes[k], nodes[k + 1], opts.bisections, |v| {
                     (coeffs(chain, &path.eval(v)).m[i] > 0.0) == up
                 });
                 zeros.push(z);
@@ -1044,6 +1051,7 @@ fn solve_at<const N: usize>(
         cl,
         cm,
         xm,
+        bisections: opts.bisections.max(1),
     };
     let (x0, x1) = (opts.mu_start.powi(2), opts.mu_end.powi(2));
     if x0 > sv.xmax(0.0) {
@@ -1206,7 +1214,7 @@ fn profile_value<const N: usize>(
 const ZERO_INERTIA_NODES: usize = 12;
 
 /// Bisection steps for events and switching points: 2^-46 of a grid step.
-const BISECTIONS: usize = 46;
+pub const BISECTIONS: usize = 46;
 
 /// x below this counts as rest (1/s^2).
 const TINY: f64 = 1e-14;
