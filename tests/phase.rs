@@ -56,6 +56,7 @@ fn bounds_are_ordered_and_never_below_the_free_optimum_on_random_paths() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let mut solved = 0;
     let mut failed = Vec::new();
+    let mut fallback = Vec::new();
     let mut worst = 0.0f64;
     for k in 0..N_RANDOM {
         let p = random_path(&mut rng, k % 2 == 1);
@@ -67,6 +68,19 @@ fn bounds_are_ordered_and_never_below_the_free_optimum_on_random_paths() {
             }
         };
         solved += 1;
+        if s.method == phase::Method::Reachability {
+            // First order: against the same path at 16x the grid, measured 1.6e-4 (path 45)
+            // and 2.0e-3 (path 97) relative, halving per doubling on path 97; allowed 3e-3.
+            let fine = phase::solve(&chain, p.as_ref(), &one_pass(8000)).unwrap();
+            let rel = (s.t_final - fine.t_final).abs() / fine.t_final;
+            assert!(
+                rel <= 3e-3,
+                "path {k}: fallback T {} vs {}",
+                s.t_final,
+                fine.t_final
+            );
+            fallback.push((k, rel));
+        }
         let [t1, t2, t3, t4] = lower_bounds(&chain, p.as_ref(), &s);
         assert!(
             t1 <= t2 && t2 <= t3 && t3 <= t4,
@@ -88,25 +102,26 @@ fn bounds_are_ordered_and_never_below_the_free_optimum_on_random_paths() {
             "path {k}: T {} below the free optimum {free}",
             s.t_final
         );
+        // The fallback's stages that ride the edge of the reachable set are not at a
+        // torque bound: measured 0.9895 saturated (path 97, grid 500); allowed 0.98.
+        let saturated = if s.method == phase::Method::Reachability {
+            0.98
+        } else {
+            0.99
+        };
         assert!(
-            s.saturated_fraction > 0.99,
+            s.saturated_fraction > saturated,
             "path {k}: saturated {}",
             s.saturated_fraction
         );
     }
-    println!("max |t4 - T| / T = {worst:.2e}");
-    // Known gap: 2 of these 100 paths (45 and 97, B-splines with 5 control points) end
-    // in "the final deceleration meets the velocity limit curve and no switching point
-    // was found": the switching-point search misses one near the end. Any further
-    // failure is a regression.
-    assert!(failed.len() <= 2, "{failed:#?}");
-    assert!(
-        failed
-            .iter()
-            .all(|f| f.contains("no switching point was found")),
-        "{failed:#?}"
-    );
-    assert!(solved >= N_RANDOM - 2);
+    println!("max |t4 - T| / T = {worst:.2e}; reachability fallback on {fallback:?}");
+    // Paths 45 and 97 (B-splines with 5 control points) used to end in "the final
+    // deceleration meets the velocity limit curve and no switching point was found";
+    // the reachability fallback now times them. Every path must solve.
+    assert!(failed.is_empty(), "{failed:#?}");
+    assert_eq!(solved, N_RANDOM);
+    assert!(fallback.len() <= 5, "{fallback:?}");
 }
 
 #[test]
@@ -252,4 +267,51 @@ fn infeasible_starts_and_degenerate_paths_are_clear_errors() {
         e.contains("no speed is feasible") && e.contains("holding the pose"),
         "{e}"
     );
+}
+
+/// The reachability fallback on a path where no switching point can be placed (the
+/// global search's 11-point optimum to (0.76, -2 pi); README, known gaps): T agrees with
+/// the switching-point solution that grid 150 still finds, and the fallback's torques,
+/// replayed open loop in the reference integrator, land on the goal at rest.
+#[test]
+fn the_reachability_fallback_times_a_path_without_switching_points_and_replays() {
+    use toparm::sim::{self, reference::Reference, State};
+    let chain = arm();
+    let path = BSpline::new(vec![
+        [0.0, 0.0],
+        [0.10775078631112613, -0.3538243815238348],
+        [0.2930512177469299, -0.9548890506329719],
+        [0.4574287758247866, -1.5639960869749174],
+        [0.5328692755352753, -2.0768763058354276],
+        [0.5215874694055758, -2.545018592141524],
+        [0.42676215960719294, -3.022630696901076],
+        [0.25442119818113806, -3.6228127188884764],
+        [0.22058168805353018, -4.460737118685423],
+        [0.4950658384294808, -5.416465080796584],
+        [0.76, -TAU],
+    ])
+    .unwrap();
+    let coarse = phase::solve(&chain, &path, &one_pass(150)).unwrap();
+    assert_eq!(coarse.method, phase::Method::SwitchingPoints);
+    let s = phase::solve(&chain, &path, &PhaseOptions::default()).unwrap();
+    assert_eq!(s.method, phase::Method::Reachability);
+    // Measured 0.9914573 (grid 64000) against 0.9913917: 6.6e-5 relative; allowed 2e-4.
+    let rel = (s.t_final - coarse.t_final).abs() / coarse.t_final;
+    assert!(rel < 2e-4, "{} vs {}", s.t_final, coarse.t_final);
+    // Never below the free optimum (type 3, 0.9756 s).
+    assert!(s.t_final >= type3(&chain).t_final);
+    let sched = s.schedule(&chain, &path, 1e-3).unwrap();
+    let r = sim::replay(
+        &mut Reference::new(chain.clone()),
+        &sched,
+        &State::rest(&[0.0, 0.0]),
+        1e-4,
+    )
+    .unwrap();
+    let goal = State::rest(&[0.76, -TAU]);
+    // Measured max |x(T) - goal| = 6.0e-4 (1 ms arcs, each the mean torque of 16
+    // points); allowed 1e-3, as for the global plans.
+    let e = r.final_state.max_abs_diff(&goal);
+    println!("fallback replay error {e:.2e}, T {}", s.t_final);
+    assert!(e < 1e-3, "replay lands {e} from the goal");
 }

@@ -316,8 +316,12 @@ impl PathCost<'_> {
             ..Default::default()
         };
         match phase::solve(self.world.chain, &path, &opts) {
-            Ok(sol) => (sol.t_final + pen, sol.t_final),
-            Err(_) => (UNTIMED + pen, f64::NAN),
+            // The reachability fallback is first order: at the optimiser's coarse grid its T
+            // can come out below the converged one, which the optimiser would exploit.
+            Ok(sol) if sol.method == phase::Method::SwitchingPoints => {
+                (sol.t_final + pen, sol.t_final)
+            }
+            _ => (UNTIMED + pen, f64::NAN),
         }
     }
 }

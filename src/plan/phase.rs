@@ -225,6 +225,9 @@ struct Piece {
     accel: bool,
     /// On the limit curve itself, where it is an admissible trajectory.
     slide: bool,
+    /// The acceleration is the profile's own slope (the reachability fallback's stages),
+    /// not a bound.
+    given: bool,
 }
 
 impl Piece {
@@ -282,6 +285,19 @@ pub struct PhaseSolution {
     pub bounds: [f64; 4],
     #[serde(skip)]
     pieces: Vec<Piece>,
+    /// How the final pass found the profile.
+    pub method: Method,
+}
+
+/// How a pass found the profile.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Maximum acceleration and deceleration between switching points: exact to the
+    /// integration error.
+    SwitchingPoints,
+    /// The reachability fallback (no switching point could be placed): first order.
+    Reachability,
 }
 
 /// Why a path cannot be traversed, or a solver failure, as a typed error.
@@ -501,6 +517,110 @@ impl<'a, const N: usize> Solver<'a, N> {
         }
     }
 
+    /// The fallback when no switching point can be placed: reachability analysis on the
+    /// nodes (as TOPP-RA does). Backward, the set of x at each node from which the end
+    /// can still be reached with feasible mu' (an interval, its ends found by bisection);
+    /// forward, the greatest feasible mu' that stays inside the next node's set. x is
+    /// linear between nodes, mu' constant per interval and taken at its left node: first
+    /// order in the grid, so T converges as 1/grid rather than to round-off.
+    fn reachability(&self, x_start: f64, x_end: f64) -> Result<(Vec<Piece>, Vec<SwitchPoint>)> {
+        let n = self.nodes.len();
+        let bounds = |k: usize, x: f64| self.cr[k].accel_bounds(&self.umax, x.max(0.0).sqrt());
+        let mut sets = vec![(0.0f64, 0.0f64); n];
+        sets[n - 1] = (x_end, x_end.min(self.xm[n - 1]));
+        for k in (0..n - 1).rev() {
+            let d = self.nodes[k + 1] - self.nodes[k];
+            let (a, b) = sets[k + 1];
+            let slack = 1e-12 * (1.0 + b);
+            let ok = |x: f64| {
+                let (lo, hi) = bounds(k, x);
+                lo <= hi && x + 2.0 * d * lo <= b + slack && x + 2.0 * d * hi >= a - slack
+            };
+            let top = self.xm[k].min(1e12);
+            let seed = std::iter::once(top)
+                .chain((0..=64).map(|j| top * (64 - j) as f64 / 64.0))
+                .find(|&x| ok(x));
+            let Some(seed) = seed else {
+                return Err(path_error(
+                    &self.ctx,
+                    "lambda",
+                    format!("{:.6}", self.nodes[k]),
+                    "no speed here can still reach the end (reachability analysis)".into(),
+                ));
+            };
+            let hi_x = if ok(top) {
+                top
+            } else {
+                let (mut g, mut bad) = (seed, top);
+                for _ in 0..self.bisections {
+                    let m = 0.5 * (g + bad);
+                    if ok(m) {
+                        g = m;
+                    } else {
+                        bad = m;
+                    }
+                }
+                g
+            };
+            let lo_x = if ok(0.0) {
+                0.0
+            } else {
+                let (mut bad, mut g) = (0.0, seed);
+                for _ in 0..self.bisections {
+                    let m = 0.5 * (g + bad);
+                    if ok(m) {
+                        g = m;
+                    } else {
+                        bad = m;
+                    }
+                }
+                g
+            };
+            sets[k] = (lo_x, hi_x);
+        }
+        if x_start > sets[0].1 * (1.0 + 1e-9) + 1e-15 || x_start < sets[0].0 * (1.0 - 1e-9) {
+            return Err(path_error(
+                &self.ctx,
+                "mu_start",
+                x_start.sqrt(),
+                format!(
+                    "the end cannot be reached from this start speed (reachable: mu in [{:.6}, {:.6}] 1/s)",
+                    sets[0].0.sqrt(),
+                    sets[0].1.sqrt()
+                ),
+            ));
+        }
+        let mut pieces = Vec::with_capacity(n - 1);
+        let mut x = x_start;
+        for k in 0..n - 1 {
+            let d = self.nodes[k + 1] - self.nodes[k];
+            let (lo, hi) = bounds(k, x);
+            let (a, b) = sets[k + 1];
+            let u = hi.min((b - x) / (2.0 * d)).max(lo);
+            let xn = (x + 2.0 * d * u).clamp(a, b).max(0.0);
+            let s = (xn - x) / d;
+            pieces.push(Piece {
+                nodes: vec![
+                    Node {
+                        l: self.nodes[k],
+                        x,
+                        s,
+                    },
+                    Node {
+                        l: self.nodes[k + 1],
+                        x: xn,
+                        s,
+                    },
+                ],
+                accel: u >= hi - 1e-9 * (1.0 + hi.abs()),
+                slide: false,
+                given: true,
+            });
+            x = xn;
+        }
+        Ok((pieces, Vec::new()))
+    }
+
     /// Whether from (l, x) a short deceleration backward and acceleration forward both
     /// stay under the limit curve.
     fn can_switch_at(&self, l: f64, x: f64, d: f64) -> bool {
@@ -689,6 +809,7 @@ impl<'a, const N: usize> Solver<'a, N> {
                 nodes,
                 accel: true,
                 slide: false,
+                given: false,
             });
             match stop {
                 Stop::End => break,
@@ -711,6 +832,7 @@ impl<'a, const N: usize> Solver<'a, N> {
                             nodes,
                             accel: true,
                             slide: true,
+                            given: false,
                         });
                         switches.push(SwitchPoint {
                             lambda: first.l,
@@ -807,6 +929,7 @@ fn join_deceleration(
         nodes: back,
         accel: false,
         slide: false,
+        given: false,
     });
 }
 
@@ -1076,7 +1199,14 @@ fn solve_at<const N: usize>(
             ),
         ));
     }
-    let (pieces, switches) = sv.pass(x0, x1)?;
+    let (pieces, switches, method) = match sv.pass(x0, x1) {
+        Ok((p, sw)) => (p, sw, Method::SwitchingPoints),
+        Err(Error::Invalid { reason, .. }) if reason.contains("no switching point was found") => {
+            let (p, sw) = sv.reachability(x0, x1)?;
+            (p, sw, Method::Reachability)
+        }
+        Err(e) => return Err(e),
+    };
     // T: per interval of each piece, Gauss-Legendre on the cubic Hermite of x, with
     // the square-root substitution at a rest end. Saturation at the nodes, weighted by
     // time.
@@ -1086,7 +1216,8 @@ fn solve_at<const N: usize>(
     let mut junctions = Vec::new();
     let mut cursor = 0usize;
     for (k, p) in pieces.iter().enumerate() {
-        if k > 0 {
+        // The fallback's stages join without a switch: no cut in the schedule there.
+        if k > 0 && !(p.given && pieces[k - 1].given) {
             junctions.push(time);
         }
         for w in p.nodes.windows(2) {
@@ -1128,7 +1259,9 @@ fn solve_at<const N: usize>(
             };
             let mu = a.x.max(0.0).sqrt();
             let (lo, hi) = c.accel_bounds(&chain.umax, mu);
-            let a = if p.slide {
+            let a = if p.given {
+                0.5 * a.s
+            } else if p.slide {
                 0.5 * (lo + hi)
             } else if p.accel {
                 hi
@@ -1166,6 +1299,7 @@ fn solve_at<const N: usize>(
         junctions,
         bounds: t,
         pieces,
+        method,
     };
     sol.saturated_fraction = sat_time / sol.t_final;
     Ok(sol)
@@ -1273,7 +1407,7 @@ impl PhaseSolution {
         chain: &Chain<N>,
         path: &dyn JointPath<N>,
         t: f64,
-    ) -> (f64, f64, Option<bool>) {
+    ) -> (f64, f64, Option<bool>, Option<f64>) {
         // The profile clipped to the limit curve, as T counts it.
         let xc = |a: &Node, b: &Node, v: f64| {
             let x = hermite(a, b, v).max(0.0);
@@ -1317,7 +1451,8 @@ impl PhaseSolution {
             0.5 * (lo + hi)
         };
         let x = xc(&a, &b, l);
-        (l, x.sqrt(), (!piece.slide).then_some(piece.accel))
+        let given = piece.given.then(|| 0.5 * hermite_slope(&a, &b, l));
+        (l, x.sqrt(), (!piece.slide).then_some(piece.accel), given)
     }
 
     /// The torques (N m) at time `t`: at each instant the limiting joint is exactly at its
@@ -1329,12 +1464,13 @@ impl PhaseSolution {
         path: &dyn JointPath<N>,
         t: f64,
     ) -> [f64; N] {
-        let (l, mu, accel) = self.at_time(chain, path, t.clamp(0.0, self.t_final));
+        let (l, mu, accel, given) = self.at_time(chain, path, t.clamp(0.0, self.t_final));
         let c = coeffs(chain, &path.eval(l));
         let (lo, hi) = c.accel_bounds(&chain.umax, mu);
         // On the limit curve (where the profile was clipped) the one acceleration left.
         let a = match accel {
             _ if lo >= hi => 0.5 * (lo + hi),
+            _ if given.is_some() => given.expect("given").clamp(lo, hi),
             Some(true) => hi,
             Some(false) => lo,
             None => 0.5 * (lo + hi),
@@ -1373,12 +1509,29 @@ impl PhaseSolution {
         cuts.sort_by(f64::total_cmp);
         cuts.dedup_by(|a, b| (*a - *b).abs() < 1e-12);
         cuts.push(self.t_final);
+        // The reachability fallback's mu' changes from stage to stage (it rides the edge of
+        // the reachable set): an arc takes the mean torque of 16 points, not one.
+        let points = if self.method == Method::Reachability {
+            16
+        } else {
+            1
+        };
         let arcs = cuts
             .windows(2)
-            .map(|w| Arc {
-                start: w[0],
-                end: w[1],
-                u: self.torque_at(chain, path, 0.5 * (w[0] + w[1])).to_vec(),
+            .map(|w| {
+                let mut u = [0.0; N];
+                for j in 0..points {
+                    let t = w[0] + (w[1] - w[0]) * (j as f64 + 0.5) / points as f64;
+                    let v = self.torque_at(chain, path, t);
+                    for i in 0..N {
+                        u[i] += v[i] / points as f64;
+                    }
+                }
+                Arc {
+                    start: w[0],
+                    end: w[1],
+                    u: u.to_vec(),
+                }
             })
             .collect();
         Schedule::new(arcs, &chain.umax)
