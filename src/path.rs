@@ -467,6 +467,9 @@ pub struct Sampled<const N: usize> {
     source: String,
 }
 
+/// Steps shorter than this (s) join the knot before them.
+const MERGE_STEP_S: f64 = 1e-9;
+
 /// A sampled knot: q, q', q'' just before and just after, arc length.
 type Knot = ([f64; 2], [f64; 2], [f64; 2], [f64; 2], f64);
 
@@ -500,6 +503,22 @@ impl Sampled<2> {
             let next_u = steps
                 .get(k + 1)
                 .map_or(u.clone(), |s| schedule.arcs()[s.0].u.clone());
+            // Two switches within round-off of each other (e.g. type 3's u1 and u2 at T/2,
+            // 1e-12 s apart) would leave a knot interval of zero length, across which the
+            // interpolant's curvature is unbounded: the step joins the knot before it.
+            if h < MERGE_STEP_S && raw.len() > 1 {
+                let last = raw.len() - 1;
+                let a_after = acc(&x, &next_u);
+                let knot = &mut raw[last];
+                knot.0 = [x[0], x[2]];
+                knot.1 = [x[1], x[3]];
+                knot.3 = a_after;
+                knot.4 = x[4];
+                if next_u != u && break_at.last() != Some(&last) {
+                    break_at.push(last);
+                }
+                continue;
+            }
             if next_u != u {
                 break_at.push(raw.len());
             }

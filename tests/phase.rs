@@ -129,9 +129,9 @@ fn on_the_type3_path_the_phase_plane_reproduces_the_bang_bang_optimum() {
     // The path the certified type-3 optimum traces, by arc length (knots every 2 ms or
     // 1 ms and at each switch). Along it both torques saturate all the time: the profile
     // slides along the velocity limit curve on lambda 0.15 - 0.36 and 0.64 - 0.85.
-    // Measured relative |T - T_bb| at grid 4000: 1.5e-8 (2 ms knots), 3.3e-9 (1 ms); the
+    // Measured relative |T - T_bb| at grid 4000: 1.3e-8 (2 ms knots), -6.8e-9 (1 ms); the
     // issue asks for 1e-4. The sampled path is exact only to its interpolation error, so
-    // T may come out below T_bb by as much: measured -3.3e-9; allowed -1e-7.
+    // T may come out below T_bb by as much: measured -6.8e-9; allowed -1e-7.
     let chain = arm();
     let e = type3(&chain);
     let sched = e.schedule(&chain).unwrap();
@@ -146,6 +146,15 @@ fn on_the_type3_path_the_phase_plane_reproduces_the_bang_bang_optimum() {
         );
         assert!(s.switch_points.iter().any(|x| x.kind == SwitchKind::Slide));
     }
+    // Knots every 0.5 ms at grid 16000 gave T 61 % high: u1's and u2's switches at T/2
+    // lie 1e-12 s apart, and the knot interval between them had unbounded curvature, a
+    // dip of the limit curve to 0 that only the finest grid hit. Such steps now join the
+    // knot before them. Measured +3.0e-5 relative (the reachability fallback solves this
+    // grid); allowed 1e-4, as above.
+    let p = Sampled::from_schedule(&chain, &sched, [0.0, 0.0], 5e-4).unwrap();
+    let s = phase::solve(&chain, &p, &one_pass(16000)).unwrap();
+    let rel = (s.t_final - e.t_final) / e.t_final;
+    assert!(rel.abs() < 1e-4, "knots every 0.5 ms, grid 16000: {rel:e}");
 }
 
 #[test]

@@ -786,8 +786,12 @@ impl<'a, const N: usize> Solver<'a, N> {
                     }
                     a
                 };
-                // A switching point at rest would stop the motion: not a candidate.
-                if x <= 1e-9 * top {
+                // A switching point at rest would stop the motion: not a candidate. Nor is a
+                // tangent point far below the curve: tangency is a property of the curve
+                // itself, and where no x near it is feasible both ways the sign change of
+                // the tangency function is not a switch (the type-3 path sampled every
+                // 0.5 ms has one at its middle, lambda = 0.5, feasible only at mu = 8e-5).
+                if x <= 1e-9 * top || (kind == SwitchKind::Tangent && x < TANGENT_DROP * top) {
                     continue;
                 }
                 return Some((ls, x, kind));
@@ -1346,6 +1350,10 @@ fn profile_value<const N: usize>(
 
 /// Extra nodes on each side of a zero-inertia point (at h / 2, h / 4, ...).
 const ZERO_INERTIA_NODES: usize = 12;
+
+/// A tangent switching point may sit this far below the limit curve at most (fraction of
+/// x_max), where the feasibility check fails right at the curve by round-off.
+const TANGENT_DROP: f64 = 0.5;
 
 /// Bisection steps for events and switching points: 2^-46 of a grid step.
 pub const BISECTIONS: usize = 46;
