@@ -548,10 +548,8 @@ impl<'a, const N: usize> Solver<'a, N> {
                     "no speed here can still reach the end (reachability analysis)".into(),
                 ));
             };
-            let hi_x = if ok(top) {
-                top
-            } else {
-                let (mut g, mut bad) = (seed, top);
+            // The edge of the set between a feasible x (`g`) and an infeasible one.
+            let edge = |mut g: f64, mut bad: f64| {
                 for _ in 0..self.bisections {
                     let m = 0.5 * (g + bad);
                     if ok(m) {
@@ -562,20 +560,8 @@ impl<'a, const N: usize> Solver<'a, N> {
                 }
                 g
             };
-            let lo_x = if ok(0.0) {
-                0.0
-            } else {
-                let (mut bad, mut g) = (0.0, seed);
-                for _ in 0..self.bisections {
-                    let m = 0.5 * (g + bad);
-                    if ok(m) {
-                        g = m;
-                    } else {
-                        bad = m;
-                    }
-                }
-                g
-            };
+            let hi_x = if ok(top) { top } else { edge(seed, top) };
+            let lo_x = if ok(0.0) { 0.0 } else { edge(seed, 0.0) };
             sets[k] = (lo_x, hi_x);
         }
         if x_start > sets[0].1 * (1.0 + 1e-9) + 1e-15 || x_start < sets[0].0 * (1.0 - 1e-9) {
