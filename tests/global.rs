@@ -210,3 +210,88 @@ fn a_goal_inside_an_obstacle_is_an_error() {
         .to_string();
     assert!(m.contains("goal") && m.contains("obstacles[1]"), "{m}");
 }
+
+/// The evidence behind README's "only the other winding is free" gap: 3000 random layouts
+/// of 1 - 4 discs (centres 0.25 - 0.85 m from the base, radii 0.02 - 0.12 m) and goals
+/// (phi_b, 0), phi_b in [0.4, 3], with start and goal at least 1.5 cm clear. In none is
+/// the psi_b = 0 goal unreachable while the -2 pi or +2 pi copy of it is reachable, on
+/// grids of 0.1 and 0.05 rad (any node within 0.12 rad of the goal counts). Measured: 0
+/// layouts. A measurement (about 2 minutes), not part of the default run:
+/// `cargo test --release --test global -- --ignored`.
+#[test]
+#[ignore]
+fn no_random_disc_layout_blocks_exactly_one_winding() {
+    use rand::{Rng, SeedableRng};
+    use rayon::prelude::*;
+    let (chain, radii) = arm();
+    let reach = |g: &Grid, s: usize| {
+        let mut seen = vec![false; g.count()];
+        let mut q = std::collections::VecDeque::from([s]);
+        seen[s] = true;
+        while let Some(i) = q.pop_front() {
+            for k in 0..8 {
+                if let Some(j) = g.neighbour(i, k) {
+                    if g.edge_free[8 * i + k] && !seen[j] {
+                        seen[j] = true;
+                        q.push_back(j);
+                    }
+                }
+            }
+        }
+        seen
+    };
+    let found: Vec<String> = (0..3000u64)
+        .into_par_iter()
+        .filter_map(|seed| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let n = rng.gen_range(1..=4);
+            let phib: f64 = rng.gen_range(0.4..3.0);
+            let obs: Vec<Obstacle> = (0..n)
+                .map(|_| {
+                    let r: f64 = rng.gen_range(0.25..0.85);
+                    let a: f64 = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
+                    disc(r * a.cos(), r * a.sin(), rng.gen_range(0.02..0.12))
+                })
+                .collect();
+            if clearance(&chain, &radii, &obs, [phib, 0.0]) < 0.015
+                || clearance(&chain, &radii, &obs, [0.0, 0.0]) < 0.015
+            {
+                return None;
+            }
+            let windings = |h: f64| -> Option<[bool; 3]> {
+                let g = Grid::new(
+                    &chain,
+                    &radii,
+                    &obs,
+                    [0.0, 0.0],
+                    &GridOptions {
+                        bounds: [[-4.0, 4.0], [-7.0, 7.0]],
+                        spacing: [h, h],
+                        turn_limit_deg: 180.0,
+                        margin: 0.01,
+                    },
+                );
+                let r = reach(&g, g.nearest([0.0, 0.0])?);
+                let near = |q: [f64; 2]| {
+                    (0..g.count()).any(|i| {
+                        let p = g.point(i);
+                        r[i] && ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt() <= 0.12
+                    })
+                };
+                let t = std::f64::consts::TAU;
+                Some([near([phib, 0.0]), near([phib, -t]), near([phib, t])])
+            };
+            for h in [0.1, 0.05] {
+                let [zero, minus, plus] = windings(h)?;
+                if zero || !(minus || plus) {
+                    return None;
+                }
+            }
+            Some(format!("seed {seed}: phi_b {phib}, {obs:?}"))
+        })
+        .collect();
+    assert!(
+        found.is_empty(),
+        "a layout that blocks one winding only: {found:#?}"
+    );
+}
