@@ -13,7 +13,7 @@ use toparm::plan::grid::{Grid, GridOptions, SearchStats};
 fn bench(c: &mut Criterion) {
     let spec = ArmSpec::geering();
     let chain = spec.chain::<2>().unwrap();
-    let radii: Vec<f64> = spec.links.iter().map(|l| l.radius_m).collect();
+    let radii = spec.radii();
     let obs = vec![Obstacle::Circle {
         center_m: [0.44, 0.25],
         radius_m: 0.04,

@@ -224,7 +224,7 @@ pub fn build_engine(
     engine: &str,
     setup: &EngineSetup,
 ) -> Result<Box<dyn Engine>> {
-    let radii: Vec<f64> = spec.links.iter().map(|l| l.radius_m).collect();
+    let radii = spec.radii();
     Ok(match engine {
         "reference" => Box::new(Reference::with_obstacles(
             spec.chain::<2>()?,
@@ -305,7 +305,7 @@ pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan>
             epsilon_s,
             resolution_s,
         } => {
-            let radii: Vec<f64> = s.spec.links.iter().map(|l| l.radius_m).collect();
+            let radii = s.spec.radii();
             let world = crate::plan::global::World {
                 chain: &chain,
                 radii: &radii,
@@ -503,7 +503,7 @@ fn plan_bang_bang(s: &Scenario, chain: &Chain<2>, same_pose: bool) -> Result<Pla
 /// The smallest signed link-obstacle clearance over a plan's samples (m), exact capsule
 /// geometry; infinite without obstacles.
 fn samples_clearance(s: &Scenario, chain: &Chain<2>, samples: &[PlanSample]) -> f64 {
-    let radii: Vec<f64> = s.spec.links.iter().map(|l| l.radius_m).collect();
+    let radii = s.spec.radii();
     samples
         .iter()
         .filter_map(|x| {

@@ -192,6 +192,11 @@ impl ArmSpec {
         self.links.iter().map(|l| l.torque_limit_nm).collect()
     }
 
+    /// Capsule radius per link for collision checks (m).
+    pub fn radii(&self) -> Vec<f64> {
+        self.links.iter().map(|l| l.radius_m).collect()
+    }
+
     /// The chain with `N` joints; an error if the file has another number of links.
     pub fn chain<const N: usize>(&self) -> Result<Chain<N>> {
         if self.links.len() != N {

@@ -582,7 +582,7 @@ fn write_global(
     rec.reset_time();
     if !s.obstacles().is_empty() {
         let chain = s.spec.chain::<2>()?;
-        let radii: Vec<f64> = s.spec.links.iter().map(|l| l.radius_m).collect();
+        let radii = s.spec.radii();
         for (elbow, name, c) in [
             (
                 1.0,

@@ -806,7 +806,7 @@ impl Scenario {
         // An obstacle that overlaps the arm at the start or the goal leaves no motion.
         if let Some(spec) = &spec {
             if let Ok(chain) = spec.chain::<2>() {
-                let radii: Vec<f64> = spec.links.iter().map(|l| l.radius_m).collect();
+                let radii = spec.radii();
                 for (name, st) in [("start", Some(&start)), ("goal", goal.as_ref())] {
                     let Some(st) = st else { continue };
                     let Ok(q) = <[f64; 2]>::try_from(st.q.as_slice()) else {

@@ -9,7 +9,7 @@ use toparm::plan::grid::{obstacle_shadow, Grid, GridOptions, DIRS};
 
 fn arm() -> (Chain<2>, Vec<f64>) {
     let spec = ArmSpec::geering();
-    let radii = spec.links.iter().map(|l| l.radius_m).collect();
+    let radii = spec.radii();
     (spec.chain::<2>().unwrap(), radii)
 }
 
