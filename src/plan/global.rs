@@ -160,22 +160,18 @@ impl World<'_> {
             })
             .min_by(|a, b| a.1.total_cmp(&b.1))
     }
-    /// Whether the straight joint-space segment from `a` to `b` keeps `margin` (m): sampled
-    /// finely enough that the clearance's Lipschitz bound covers the gaps.
+    /// Whether the straight joint-space segment from `a` to `b` keeps `margin` (m), by the
+    /// rule the grid's edges follow.
     fn segment_clear(&self, a: [f64; 2], b: [f64; 2], margin: f64) -> bool {
-        if self.obstacles.is_empty() {
-            return true;
-        }
-        let l = self.chain.length;
-        let lip = ((l[0] + l[1]).powi(2) + l[1].powi(2)).sqrt();
-        let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
-        let steps = (len * 50.0).ceil().max(1.0) as usize;
-        let delta = len / steps as f64;
-        (0..=steps).all(|k| {
-            let t = k as f64 / steps as f64;
-            let q = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
-            self.clearance(q) - lip * delta / 2.0 >= margin
-        })
+        self.obstacles.is_empty()
+            || crate::plan::grid::segment_keeps_margin(
+                a,
+                b,
+                [self.clearance(a), self.clearance(b)],
+                margin,
+                crate::plan::grid::clearance_lipschitz(self.chain),
+                |q| self.clearance(q),
+            )
     }
 
     /// Smallest clearance over `samples` points of a path (m).

@@ -120,8 +120,37 @@ impl Ord for Entry {
     }
 }
 
-/// Clearance samples per radian along an edge (the Lipschitz bound covers the gaps).
+/// Clearance samples per radian along a segment (the Lipschitz bound covers the gaps).
 const SAMPLES_PER_RAD: f64 = 50.0;
+
+/// Lipschitz constant of the link-obstacle clearance in q (m/rad): a point of link k moves
+/// at most (the sum of the lengths up to it) times the change of each joint angle before it.
+pub fn clearance_lipschitz(chain: &Chain<2>) -> f64 {
+    let l = chain.length;
+    ((l[0] + l[1]).powi(2) + l[1].powi(2)).sqrt()
+}
+
+/// Whether the straight joint-space segment from `a` to `b` keeps `margin` (m) along its
+/// whole length: `clear` at samples every 1/[`SAMPLES_PER_RAD`] rad, `ends` the
+/// clearances at `a` and `b` (already known to the caller), each sample less the
+/// Lipschitz bound `lip` over half a sample gap.
+pub fn segment_keeps_margin(
+    a: [f64; 2],
+    b: [f64; 2],
+    ends: [f64; 2],
+    margin: f64,
+    lip: f64,
+    clear: impl Fn([f64; 2]) -> f64,
+) -> bool {
+    let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+    let steps = (len * SAMPLES_PER_RAD).ceil().max(1.0) as usize;
+    let slack = lip * len / steps as f64 / 2.0;
+    ends[0].min(ends[1]) - slack >= margin
+        && (1..steps).all(|s| {
+            let t = s as f64 / steps as f64;
+            clear([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]) - slack >= margin
+        })
+}
 
 impl Grid {
     /// Builds the grid through `start` over `opts.bounds`, with the clearance of every
@@ -162,12 +191,7 @@ impl Grid {
             let q = g.point(i);
             g.clearance.push(clear(q));
         }
-        // Lipschitz constant of the clearance in q (m/rad): a point of link k moves at most
-        // (sum of the lengths up to it) times the change of each joint angle before it.
-        let lip = {
-            let l = chain.length;
-            ((l[0] + l[1]).powi(2) + l[1].powi(2)).sqrt()
-        };
+        let lip = clearance_lipschitz(chain);
         // mu_max along direction k at a point (1/s, per unit of the edge parameter).
         let mu_max = |q: [f64; 2], k: usize| -> f64 {
             let d = [DIRS[k][0] as f64 * h[0], DIRS[k][1] as f64 * h[1]];
@@ -183,21 +207,11 @@ impl Grid {
                     continue;
                 };
                 let (a, b) = (g.point(i), g.point(j));
-                let mut free = g.clearance[i] >= opts.margin && g.clearance[j] >= opts.margin;
-                if free && !obstacles.is_empty() {
-                    let steps = (g.edge_len[k] * SAMPLES_PER_RAD).ceil().max(1.0) as usize;
-                    let delta = g.edge_len[k] / steps as f64;
-                    for s in 1..steps {
-                        let t = s as f64 / steps as f64;
-                        let c = clear([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
-                        if c - lip * delta / 2.0 < opts.margin {
-                            free = false;
-                            break;
-                        }
-                    }
-                    // The ends are samples too: the gaps next to them need the same margin.
-                    free &= g.clearance[i].min(g.clearance[j]) - lip * delta / 2.0 >= opts.margin;
-                }
+                let ends = [g.clearance[i], g.clearance[j]];
+                let free = ends[0] >= opts.margin
+                    && ends[1] >= opts.margin
+                    && (obstacles.is_empty()
+                        || segment_keeps_margin(a, b, ends, opts.margin, lip, clear));
                 g.edge_free[8 * i + k] = free;
                 let m = [a, [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])], b];
                 let mus = m.map(|q| mu_max(q, k));
