@@ -555,30 +555,6 @@ fn path_bounds(chain: &Chain<2>, control: Vec<[f64; 2]>, grid: usize) -> Result<
     Ok(phase::lower_bounds(chain, &p, &sol))
 }
 
-/// The phase-plane solution of the final path at the default accuracy (grid 1000, T to
-/// 1e-6 s). The solver still fails on a few paths with a switching point it cannot place
-/// (issue 6's known gap, grid dependent); then coarser and finer first grids are tried,
-/// and the first that solves wins.
-fn solve_final(chain: &Chain<2>, path: &BSpline<2>) -> Result<PhaseSolution> {
-    let mut first = None;
-    for grid in [1000, 1500, 700, 2500] {
-        match phase::solve(
-            chain,
-            path,
-            &PhaseOptions {
-                grid,
-                ..Default::default()
-            },
-        ) {
-            Ok(s) => return Ok(s),
-            Err(e) => {
-                first.get_or_insert(e);
-            }
-        }
-    }
-    Err(first.expect("tried"))
-}
-
 /// The global plan from `start` to `goal` among `world`'s obstacles. `progress` hears
 /// each stage as it starts.
 pub fn plan(
@@ -841,7 +817,7 @@ pub fn plan(
         if c < opts.margin {
             continue;
         }
-        match solve_final(chain, &path) {
+        match phase::solve(chain, &path, &PhaseOptions::default()) {
             Ok(sol) => {
                 chosen = Some((k, path, sol));
                 break;
