@@ -798,9 +798,11 @@ impl Scenario {
                 );
             }
         }
+        let mut valid_obstacles = Vec::new();
         for (i, o) in file.obstacles.iter().enumerate() {
-            if let Err(e) = o.validate(&format!("obstacles[{i}]")) {
-                problems.push(e.to_string());
+            match o.validate(&format!("obstacles[{i}]")) {
+                Ok(()) => valid_obstacles.push((i, o)),
+                Err(e) => problems.push(e.to_string()),
             }
         }
         // An obstacle that overlaps the arm at the start or the goal leaves no motion.
@@ -813,10 +815,7 @@ impl Scenario {
                         continue;
                     };
                     let joints = chain.joint_positions(&q);
-                    for (i, o) in file.obstacles.iter().enumerate() {
-                        if o.validate("").is_err() {
-                            continue;
-                        }
+                    for &(i, o) in &valid_obstacles {
                         let c = crate::geometry::arm_clearance(
                             &joints,
                             &radii,
