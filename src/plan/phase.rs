@@ -1462,12 +1462,12 @@ impl PhaseSolution {
         let c = coeffs(chain, &path.eval(l));
         let (lo, hi) = c.accel_bounds(&chain.umax, mu);
         // On the limit curve (where the profile was clipped) the one acceleration left.
-        let a = match accel {
+        let a = match (given, accel) {
             _ if lo >= hi => 0.5 * (lo + hi),
-            _ if given.is_some() => given.expect("given").clamp(lo, hi),
-            Some(true) => hi,
-            Some(false) => lo,
-            None => 0.5 * (lo + hi),
+            (Some(a), _) => a.clamp(lo, hi),
+            (None, Some(true)) => hi,
+            (None, Some(false)) => lo,
+            (None, None) => 0.5 * (lo + hi),
         };
         let u = c.torque(a, mu);
         std::array::from_fn(|i| u[i].clamp(-chain.umax[i], chain.umax[i]))
