@@ -13,6 +13,11 @@
 //! - `phase/limit_curve`, `phase/profile`, `phase/switch_points` (static) and `phase/now`:
 //!   the phase plane (lambda, mu) of path plans;
 //! - `clearance/SOURCE`: the smallest signed link-obstacle distance (m);
+//! - global plans (static unless noted), in joint space (phi, psi in rad):
+//!   `cspace/obstacles` (CO(b), filled), `cspace/grid/free`, `cspace/grid/blocked`,
+//!   `cspace/candidates/K` (grid paths), `cspace/optimised`, `cspace/control_points`,
+//!   `cspace/free_optimum`, and `cspace/now` on the timeline; in the workspace
+//!   `world/shadows/elbow_left`, `world/shadows/elbow_right` (eq. 2.5);
 //! - `error/SOURCE`: max |x(T) - x_plan(T)| at the final time;
 //! - `summary` (static): the trials and their checks, as markdown.
 
@@ -299,7 +304,6 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
         "world/base",
         "world/reach",
         "world/shadows",
-        "cspace",
     ] {
         rec.log_static(branch, &Transform3D::from_scale((1.0, -1.0, 1.0)))
             .map_err(err)?;
@@ -507,6 +511,31 @@ fn write_global(
     let err = |e| rr_err(tmp, e);
     let s = run.scenario;
     let f32p = |q: &[f64]| [q[0] as f32, q[1] as f32];
+    // The view's origin is `cspace`, and a view ignores its origin's own transform: the
+    // y-up mirror goes on each branch below it.
+    for branch in [
+        "cspace/obstacles",
+        "cspace/grid",
+        "cspace/candidates",
+        "cspace/optimised",
+        "cspace/control_points",
+        "cspace/free_optimum",
+        "cspace/now",
+    ] {
+        rec.log_static(branch, &Transform3D::from_scale((1.0, -1.0, 1.0)))
+            .map_err(err)?;
+    }
+    if !s.obstacles().is_empty() {
+        let pts = cspace_obstacles(run, g)?;
+        rec.log_static(
+            "cspace/obstacles",
+            &Points2D::new(pts.iter().map(|q| f32p(q)))
+                .with_colors([Color::from_unmultiplied_rgba(200, 60, 60, 90)])
+                .with_radii([(0.55 * CSPACE_STEP_RAD) as f32])
+                .with_draw_order(1.0),
+        )
+        .map_err(err)?;
+    }
     for (free, name, c) in [
         (true, "cspace/grid/free", Color::from_rgb(110, 110, 110)),
         (false, "cspace/grid/blocked", Color::from_rgb(220, 60, 60)),
@@ -612,6 +641,40 @@ fn write_global(
         }
     }
     Ok(())
+}
+
+/// Lattice step of the drawn configuration-space obstacles (rad).
+const CSPACE_STEP_RAD: f64 = 0.05;
+
+/// CO(b) drawn filled: the configurations on a lattice of [`CSPACE_STEP_RAD`] over the
+/// grid's box that come closer to an obstacle than the margin (rad).
+fn cspace_obstacles(run: &Run, g: &crate::plan::global::GlobalPlan) -> Result<Vec<[f64; 2]>> {
+    let s = run.scenario;
+    let chain = s.spec.chain::<2>()?;
+    let radii = s.spec.radii();
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for (q, _) in &g.nodes {
+        for i in 0..2 {
+            lo[i] = lo[i].min(q[i]);
+            hi[i] = hi[i].max(q[i]);
+        }
+    }
+    let n = |i: usize| ((hi[i] - lo[i]) / CSPACE_STEP_RAD).floor().max(0.0) as usize;
+    let mut pts = Vec::new();
+    for a in 0..=n(0) {
+        for b in 0..=n(1) {
+            let q = [
+                lo[0] + a as f64 * CSPACE_STEP_RAD,
+                lo[1] + b as f64 * CSPACE_STEP_RAD,
+            ];
+            let c =
+                crate::geometry::arm_clearance(&chain.joint_positions(&q), &radii, s.obstacles());
+            if c.is_some_and(|c| c < s.file.clearance_margin_m) {
+                pts.push(q);
+            }
+        }
+    }
+    Ok(pts)
 }
 
 /// Sampling step of the obstacle shadows in the workspace (m).

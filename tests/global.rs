@@ -5,7 +5,9 @@
 use toparm::geometry::{arm_clearance, Obstacle};
 use toparm::model::{ArmSpec, Chain};
 use toparm::plan::global::{plan, GlobalOptions, World};
-use toparm::plan::grid::{obstacle_shadow, Grid, GridOptions, DIRS};
+use toparm::plan::grid::{
+    clearance_lipschitz, obstacle_shadow, segment_keeps_margin, Grid, GridOptions, DIRS,
+};
 
 fn arm() -> (Chain<2>, Vec<f64>) {
     let spec = ArmSpec::geering();
@@ -211,87 +213,124 @@ fn a_goal_inside_an_obstacle_is_an_error() {
     assert!(m.contains("goal") && m.contains("obstacles[1]"), "{m}");
 }
 
-/// The evidence behind README's "only the other winding is free" gap: 3000 random layouts
-/// of 1 - 4 discs (centres 0.25 - 0.85 m from the base, radii 0.02 - 0.12 m) and goals
-/// (phi_b, 0), phi_b in [0.4, 3], with start and goal at least 1.5 cm clear. In none is
-/// the psi_b = 0 goal unreachable while the -2 pi or +2 pi copy of it is reachable, on
-/// grids of 0.1 and 0.05 rad (any node within 0.12 rad of the goal counts). Measured: 0
-/// layouts. A measurement (about 2 minutes), not part of the default run:
-/// `cargo test --release --test global -- --ignored`.
+/// The obstacles of scenarios/global_one_winding.toml: a post at 0.47 m and two pins
+/// 10 cm from the shoulder.
+fn one_winding_layout() -> Vec<Obstacle> {
+    vec![
+        disc(0.44, 0.17, 0.015),
+        disc(0.07, -0.07, 0.015),
+        disc(0.0, 0.09, 0.01),
+    ]
+}
+
+/// scenarios/global_one_winding.toml walls off the psi_b = 0 winding and leaves -2 pi
+/// free, proved rather than sampled:
+/// - the lines phi = -0.25 and phi = 1.05 rad are blocked for every psi (link 1 alone is
+///   within the margin of a pin there);
+/// - between them, a piecewise-linear wall psi = g(phi) through the post's obstacle is
+///   blocked everywhere: each vertex p_i has clearance c_i < margin, so the ball of
+///   radius (margin - c_i) / L around it is blocked (L the clearance's Lipschitz
+///   constant), and consecutive balls overlap;
+/// - the start (0, 0) lies below the wall and the goal (0.76, 0) above it, so every
+///   motion between them crosses the wall or a blocked line;
+/// - a chain of certified grid edges (0.05 rad) joins the start to (0.76, -2 pi).
 #[test]
-#[ignore]
-fn no_random_disc_layout_blocks_exactly_one_winding() {
-    use rand::{Rng, SeedableRng};
-    use rayon::prelude::*;
+fn one_winding_layout_walls_off_psi_zero_only() {
     let (chain, radii) = arm();
-    let reach = |g: &Grid, s: usize| {
-        let mut seen = vec![false; g.count()];
-        let mut q = std::collections::VecDeque::from([s]);
-        seen[s] = true;
-        while let Some(i) = q.pop_front() {
-            for k in 0..8 {
-                if let Some(j) = g.neighbour(i, k) {
-                    if g.edge_free[8 * i + k] && !seen[j] {
-                        seen[j] = true;
-                        q.push_back(j);
-                    }
+    let obs = one_winding_layout();
+    let margin = 0.01;
+    let lip = clearance_lipschitz(&chain);
+    let cl = |q: [f64; 2]| clearance(&chain, &radii, &obs, q);
+    let link = |k: usize, q: [f64; 2]| {
+        arm_clearance(&chain.joint_positions(&q)[k..k + 2], &radii[k..k + 1], &obs).unwrap()
+    };
+    let (phi_l, phi_r) = (-0.25, 1.05);
+    for phi in [phi_l, phi_r] {
+        let c = link(0, [phi, 0.0]);
+        assert!(c < margin, "link 1 at phi {phi}: {c} m");
+    }
+    // The wall's vertices: at each phi, the psi in [-pi, pi] where link 2 comes nearest
+    // an obstacle (sampled every 1e-3 rad; any psi would do if its ball is big enough).
+    let n = 260;
+    let wall: Vec<[f64; 2]> = (0..=n)
+        .map(|i| {
+            let phi = phi_l + (phi_r - phi_l) * i as f64 / n as f64;
+            let psi = (0..=6284)
+                .map(|k| -std::f64::consts::PI + k as f64 * 1e-3)
+                .min_by(|a, b| link(1, [phi, *a]).total_cmp(&link(1, [phi, *b])))
+                .unwrap();
+            [phi, psi]
+        })
+        .collect();
+    let radius = |p: [f64; 2]| (margin - cl(p)) / lip;
+    let mut thinnest = f64::INFINITY;
+    for w in wall.windows(2) {
+        let (ra, rb) = (radius(w[0]), radius(w[1]));
+        let d = ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt();
+        assert!(
+            ra > 0.0 && rb > 0.0 && d < ra + rb,
+            "gap at {w:?}: {d} vs {ra} + {rb}"
+        );
+        thinnest = thinnest.min(ra + rb - d);
+    }
+    let g = |phi: f64| {
+        let w = wall
+            .windows(2)
+            .find(|w| w[0][0] <= phi && phi <= w[1][0])
+            .unwrap();
+        let t = (phi - w[0][0]) / (w[1][0] - w[0][0]);
+        w[0][1] + t * (w[1][1] - w[0][1])
+    };
+    assert!(
+        g(0.0) > 0.0 && g(0.76) < 0.0,
+        "g(0) {}, g(0.76) {}",
+        g(0.0),
+        g(0.76)
+    );
+    println!(
+        "wall: g(0) = {:.3}, g(0.76) = {:.3} rad, balls overlap by >= {thinnest:.2e} rad",
+        g(0.0),
+        g(0.76)
+    );
+
+    // -2 pi is reachable: breadth first over certified edges, then a certified segment.
+    let grid = Grid::new(
+        &chain,
+        &radii,
+        &obs,
+        [0.0, 0.0],
+        &GridOptions {
+            bounds: [[-4.0, 4.0], [-7.0, 7.0]],
+            spacing: [0.05, 0.05],
+            turn_limit_deg: 180.0,
+            margin,
+        },
+    );
+    let start = grid.nearest([0.0, 0.0]).unwrap();
+    assert_eq!(grid.point(start), [0.0, 0.0]);
+    let mut seen = vec![false; grid.count()];
+    let mut queue = std::collections::VecDeque::from([start]);
+    seen[start] = true;
+    while let Some(i) = queue.pop_front() {
+        for k in 0..8 {
+            if let Some(j) = grid.neighbour(i, k) {
+                if grid.edge_free[8 * i + k] && !seen[j] {
+                    seen[j] = true;
+                    queue.push_back(j);
                 }
             }
         }
-        seen
-    };
-    let found: Vec<String> = (0..3000u64)
-        .into_par_iter()
-        .filter_map(|seed| {
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-            let n = rng.gen_range(1..=4);
-            let phib: f64 = rng.gen_range(0.4..3.0);
-            let obs: Vec<Obstacle> = (0..n)
-                .map(|_| {
-                    let r: f64 = rng.gen_range(0.25..0.85);
-                    let a: f64 = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
-                    disc(r * a.cos(), r * a.sin(), rng.gen_range(0.02..0.12))
-                })
-                .collect();
-            if clearance(&chain, &radii, &obs, [phib, 0.0]) < 0.015
-                || clearance(&chain, &radii, &obs, [0.0, 0.0]) < 0.015
-            {
-                return None;
-            }
-            let windings = |h: f64| -> Option<[bool; 3]> {
-                let g = Grid::new(
-                    &chain,
-                    &radii,
-                    &obs,
-                    [0.0, 0.0],
-                    &GridOptions {
-                        bounds: [[-4.0, 4.0], [-7.0, 7.0]],
-                        spacing: [h, h],
-                        turn_limit_deg: 180.0,
-                        margin: 0.01,
-                    },
-                );
-                let r = reach(&g, g.nearest([0.0, 0.0])?);
-                let near = |q: [f64; 2]| {
-                    (0..g.count()).any(|i| {
-                        let p = g.point(i);
-                        r[i] && ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt() <= 0.12
-                    })
-                };
-                let t = std::f64::consts::TAU;
-                Some([near([phib, 0.0]), near([phib, -t]), near([phib, t])])
-            };
-            for h in [0.1, 0.05] {
-                let [zero, minus, plus] = windings(h)?;
-                if zero || !(minus || plus) {
-                    return None;
-                }
-            }
-            Some(format!("seed {seed}: phi_b {phib}, {obs:?}"))
+    }
+    let goal = [0.76, -std::f64::consts::TAU];
+    let joins = |q: [f64; 2]| {
+        (0..grid.count()).any(|i| {
+            let p = grid.point(i);
+            seen[i]
+                && (p[0] - q[0]).hypot(p[1] - q[1]) < 0.1
+                && segment_keeps_margin(p, q, [cl(p), cl(q)], margin, lip, cl)
         })
-        .collect();
-    assert!(
-        found.is_empty(),
-        "a layout that blocks one winding only: {found:#?}"
-    );
+    };
+    assert!(joins(goal), "no certified route to (0.76, -2 pi)");
+    // Consistent with the wall: the grid reaches nothing at the psi = 0 goal.
+    assert!(!joins([0.76, 0.0]));
 }

@@ -51,6 +51,21 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     let rows = toparm::record::read_back(&path)?;
     std::fs::remove_dir_all(&dir).ok();
     let p = run.plan()?;
+    // Arm frames: the first sample at or after each multiple of FRAME_S, and the last.
+    let frames = |times: &[f64]| -> usize {
+        let mut next = 0.0;
+        let mut n = 0;
+        for (k, &t) in times.iter().enumerate() {
+            if t + 1e-9 < next && k + 1 != times.len() {
+                continue;
+            }
+            while next <= t + 1e-9 {
+                next += toparm::record::FRAME_S;
+            }
+            n += 1;
+        }
+        n
+    };
     let mut want: Vec<(String, usize)> = vec![
         ("/summary".into(), 1),
         // Static shapes carry a second row: the y-up mirror transform.
@@ -84,6 +99,30 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
         }
         let _ = ph;
     }
+    if let Some(g) = &p.global {
+        // The joint-space view: each branch carries the y-up mirror as one more row.
+        let obstacles = !s.obstacles().is_empty();
+        let plan_frames = frames(&p.samples.iter().map(|x| x.t).collect::<Vec<_>>());
+        want.extend([
+            ("/cspace/grid".into(), 1),
+            ("/cspace/grid/free".into(), 1),
+            ("/cspace/grid/blocked".into(), 1),
+            ("/cspace/candidates".into(), 1),
+            ("/cspace/optimised".into(), 2),
+            ("/cspace/control_points".into(), 2),
+            ("/cspace/free_optimum".into(), 1 + p.free.is_some() as usize),
+            ("/cspace/now".into(), 1 + plan_frames),
+            ("/cspace/obstacles".into(), 1 + obstacles as usize),
+        ]);
+        for k in 0..g.candidates.len() {
+            want.push((format!("/cspace/candidates/{k}"), 1));
+        }
+        if obstacles {
+            want.push(("/world/shadows".into(), 1));
+            want.push(("/world/shadows/elbow_left".into(), 1));
+            want.push(("/world/shadows/elbow_right".into(), 1));
+        }
+    }
     if p.extremal.is_some() {
         want.push(("/switching/h1".into(), p.samples.len()));
         want.push(("/switching/h2".into(), p.samples.len()));
@@ -116,21 +155,6 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
             problems.push(format!("{e}: {got} rows, expected {expect}"));
         }
     }
-    // Arm frames: the first sample at or after each multiple of FRAME_S, and the last.
-    let frames = |times: &[f64]| -> usize {
-        let mut next = 0.0;
-        let mut n = 0;
-        for (k, &t) in times.iter().enumerate() {
-            if t + 1e-9 < next && k + 1 != times.len() {
-                continue;
-            }
-            while next <= t + 1e-9 {
-                next += toparm::record::FRAME_S;
-            }
-            n += 1;
-        }
-        n
-    };
     let mut times: Vec<(String, Vec<f64>)> =
         vec![("plan".into(), p.samples.iter().map(|x| x.t).collect())];
     for e in s.file.engines.enabled() {
