@@ -643,6 +643,46 @@ fn write_global(
     Ok(())
 }
 
+/// Switching points closer than this fraction of the path's lambda range share one
+/// label, so that clusters (common on optimised paths) stay readable.
+const LABEL_GAP: f64 = 0.15;
+
+/// One label per cluster of switching points, on its first point: the kinds, with a
+/// count where one repeats ("tangent x3, singular"); the others' labels are empty.
+fn switch_labels(ph: &crate::plan::phase::PhaseSolution) -> Vec<String> {
+    let span = ph.samples().last().map_or(1.0, |p| p.0) - ph.samples().first().map_or(0.0, |p| p.0);
+    let pts = &ph.switch_points;
+    let mut labels = vec![String::new(); pts.len()];
+    let mut i = 0;
+    while i < pts.len() {
+        let mut j = i + 1;
+        while j < pts.len() && pts[j].lambda - pts[j - 1].lambda < LABEL_GAP * span {
+            j += 1;
+        }
+        let mut kinds: Vec<(String, usize)> = Vec::new();
+        for p in &pts[i..j] {
+            let k = format!("{:?}", p.kind).to_lowercase();
+            match kinds.iter_mut().find(|(name, _)| *name == k) {
+                Some((_, n)) => *n += 1,
+                None => kinds.push((k, 1)),
+            }
+        }
+        labels[i] = kinds
+            .iter()
+            .map(|(k, n)| {
+                if *n > 1 {
+                    format!("{k} x{n}")
+                } else {
+                    k.clone()
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(", ");
+        i = j;
+    }
+    labels
+}
+
 /// Lattice step of the drawn configuration-space obstacles (rad).
 const CSPACE_STEP_RAD: f64 = 0.05;
 
@@ -737,11 +777,7 @@ fn write_phase(
                 .map(|p| (p.lambda as f32, p.mu as f32)),
         )
         .with_radii([0.015f32])
-        .with_labels(
-            ph.switch_points
-                .iter()
-                .map(|p| format!("{:?}", p.kind).to_lowercase()),
-        ),
+        .with_labels(switch_labels(ph)),
     )
     .map_err(err)?;
     let times: Vec<f64> = ph.samples().iter().map(|p| p.2).collect();
