@@ -54,8 +54,47 @@ pub fn trials(s: &Scenario) -> Vec<String> {
 pub const PREDICTION_DT: f64 = 1e-4;
 
 /// The default tolerance of a final-state check (rad, rad/s), from measurements on the
-/// paper's schedules (README, "Tolerances"); a scenario may set its own.
-pub fn default_tolerance(engine: &str, setup: &EngineSetup, _check: &str) -> f64 {
+/// paper's schedules (README, "Tolerances"), plus [`sampling_allowance`] on
+/// `final_vs_plan` and `final_vs_goal` for plans whose torques were sampled into arcs of
+/// `sampled_s` (s); a scenario may set its own.
+pub fn default_tolerance(
+    engine: &str,
+    setup: &EngineSetup,
+    check: &str,
+    sampled_s: Option<f64>,
+) -> f64 {
+    let sampling = match (sampled_s, check) {
+        (Some(h), "final_vs_plan" | "final_vs_goal") => sampling_allowance(engine, h),
+        _ => 0.0,
+    };
+    engine_tolerance(engine, setup) + sampling
+}
+
+/// The part of a path or global plan's final-state error that its torque arcs of
+/// `resolution_s` (s) make, not the engine: the plan's motion follows the continuous
+/// torque profile, the replay its arcs' midpoint torques. Measured at 1 ms arcs on the
+/// suite: reference and MuJoCo <= 3.8e-4, Rapier <= 6.8e-4 (`global_winding`); on
+/// `global_winding` at 0.5 / 1 / 2 / 4 ms arcs 1.0e-4 / 3.8e-4 / 6.9e-4 / 9.2e-4
+/// (Rapier 1.2e-3 at 4 ms). Allowed: 1e-3 (Rapier 2e-3) per ms of arc, never less than
+/// at 1 ms.
+pub fn sampling_allowance(engine: &str, resolution_s: f64) -> f64 {
+    let per_ms = if engine == "rapier" { 2e-3 } else { 1e-3 };
+    per_ms * (resolution_s / 1e-3).max(1.0)
+}
+
+/// The arc length of a plan's sampled torques (s): path and global plans; bang-bang
+/// and CSV schedules are replayed as they are.
+pub fn sampled_resolution(s: &Scenario) -> Option<f64> {
+    match &s.file.planner {
+        PlannerSpec::Path { resolution_s, .. } | PlannerSpec::Global { resolution_s, .. } => {
+            Some(*resolution_s)
+        }
+        _ => None,
+    }
+}
+
+/// The engine's own part of a final-state tolerance (rad, rad/s).
+fn engine_tolerance(engine: &str, setup: &EngineSetup) -> f64 {
     match engine {
         // RK4 at dt 1e-4 against the planner's RK6 prediction and the goal: <= 9.4e-11
         // on the suite; 1e-9 leaves a factor 10.
@@ -783,7 +822,7 @@ pub fn engine_checks(
     let setup = EngineSetup::of(engine, s.file.engines.get(engine).expect("known engine"));
     let tol = s.file.tolerances.get(engine);
     let lim = |given: Option<f64>, check: &str| {
-        given.unwrap_or_else(|| default_tolerance(engine, &setup, check))
+        given.unwrap_or_else(|| default_tolerance(engine, &setup, check, sampled_resolution(s)))
     };
     let mut c = vec![Check::at_most(
         "final_vs_plan",
