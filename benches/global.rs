@@ -4,11 +4,19 @@
 //! the t2 cost-to-go, and the branch-and-bound search for the first candidate. The
 //! search statistics go to stderr, to set against the paper's edge count
 //! q (3^n - 1) m^n (q = 3 departing edges at a 45-degree turn limit, n = 2).
+//!
+//! Also the local optimisation's unit of work, one cost evaluation's phase-plane solve
+//! (the 11-point B-spline that `global_free_type3` ends with, grid 200, one pass, events
+//! bisected 24 times), and a whole plan (search and local optimisation, no replays) on
+//! `global_around`'s layout.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use toparm::geometry::Obstacle;
 use toparm::model::ArmSpec;
+use toparm::path::BSpline;
+use toparm::plan::global::{plan, GlobalOptions, World};
 use toparm::plan::grid::{Grid, GridOptions, SearchStats};
+use toparm::plan::phase::{self, PhaseOptions};
 
 fn bench(c: &mut Criterion) {
     let spec = ArmSpec::geering();
@@ -58,6 +66,48 @@ fn bench(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::from_parameter(m), &m, |b, _| b.iter(run));
     }
     group.finish();
+
+    // The control points of global_free_type3's optimum (toparm global --json), rounded.
+    let control = vec![
+        [0.0, 0.0],
+        [0.0528, -0.1744],
+        [0.2489, -0.8122],
+        [0.4283, -1.4581],
+        [0.5154, -2.0456],
+        [0.4819, -2.6102],
+        [0.3371, -3.1573],
+        [0.1998, -3.8104],
+        [0.2502, -4.6031],
+        [0.4935, -5.4113],
+        [0.76, -std::f64::consts::TAU],
+    ];
+    let spline = BSpline::new(control).unwrap();
+    let inner = PhaseOptions {
+        grid: 200,
+        tol: f64::INFINITY,
+        max_refinements: 0,
+        bisections: 24,
+        ..Default::default()
+    };
+    c.bench_function("optimiser_phase_solve_bspline11_grid200", |b| {
+        b.iter(|| phase::solve(&chain, std::hint::black_box(&spline), &inner).unwrap())
+    });
+
+    let world = World {
+        chain: &chain,
+        radii: &radii,
+        obstacles: &obs,
+    };
+    let opts = GlobalOptions {
+        margin: 0.01,
+        ..Default::default()
+    };
+    let mut whole = c.benchmark_group("global_plan");
+    whole.sample_size(10);
+    whole.bench_function("around_disc_0.979", |b| {
+        b.iter(|| plan(&world, [0.0, 0.0], goal, &opts, &|_| {}).unwrap())
+    });
+    whole.finish();
 }
 
 criterion_group! {
