@@ -737,9 +737,15 @@ pub fn plan(
     }
     stages.search_s = t1.elapsed().as_secs_f64();
     if candidates.is_empty() {
+        let hint = if opts.same_pose {
+            "a finer `spacing_rad` may pass a narrower gap"
+        } else {
+            "a finer `spacing_rad` may pass a narrower gap; `same_pose = true` also tries \
+             the goal's psi +- 2 pi (the same arm pose)"
+        };
         return Err(Error::NoPath(format!(
             "no collision-free path at this resolution: no grid path joins the start and the \
-             goal (spacing {:?} rad, turn limit {} deg, margin {} m)",
+             goal (spacing {:?} rad, turn limit {} deg, margin {} m); {hint}",
             opts.spacing, opts.turn_limit_deg, opts.margin
         )));
     }
