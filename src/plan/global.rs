@@ -738,9 +738,10 @@ pub fn plan(
     stages.search_s = t1.elapsed().as_secs_f64();
     if candidates.is_empty() {
         let hint = if opts.same_pose {
-            "a finer `spacing_rad` may pass a narrower gap"
+            "if a gap narrower than the grid exists, a finer `spacing_rad` may pass it"
         } else {
-            "a finer `spacing_rad` may pass a narrower gap; `same_pose = true` also tries \
+            "if a gap narrower than the grid exists, a finer `spacing_rad` may pass it; \
+             `same_pose = true` also tries \
              the goal's psi +- 2 pi (the same arm pose)"
         };
         return Err(Error::NoPath(format!(
