@@ -6,7 +6,7 @@ use toparm::geometry::{arm_clearance, Obstacle};
 use toparm::model::{ArmSpec, Chain};
 use toparm::plan::global::{plan, GlobalOptions, World};
 use toparm::plan::grid::{
-    clearance_lipschitz, obstacle_shadow, segment_keeps_margin, Grid, GridOptions, DIRS,
+    clearance_lipschitz, obstacle_shadow, segment_keeps_margin, walled_off, Grid, GridOptions, DIRS,
 };
 
 fn arm() -> (Chain<2>, Vec<f64>) {
@@ -190,6 +190,20 @@ fn a_coarse_grid_reports_no_path() {
         m.contains("no collision-free path at this resolution"),
         "{m}"
     );
+    // A path exists (global_gap passes at 0.25 rad): the cell proof must never claim
+    // otherwise, at any of its cell sizes.
+    assert_eq!(
+        walled_off(
+            &chain,
+            &radii,
+            &obs,
+            0.01,
+            chain.position_limits,
+            [0.0, 0.0],
+            &[[0.979, 0.0]]
+        ),
+        None
+    );
 }
 
 /// A goal the arm cannot take without touching an obstacle: an error naming the goal
@@ -333,4 +347,24 @@ fn one_winding_layout_walls_off_psi_zero_only() {
     assert!(joins(goal), "no certified route to (0.76, -2 pi)");
     // Consistent with the wall: the grid reaches nothing at the psi = 0 goal.
     assert!(!joins([0.76, 0.0]));
+
+    // The planner's own proof (cells of 0.0125 rad within the joint limits) agrees: it
+    // walls off psi_b = 0, not -2 pi, and the planner says so.
+    let limits = chain.position_limits;
+    let wall = |g: [f64; 2]| walled_off(&chain, &radii, &obs, margin, limits, [0.0, 0.0], &[g]);
+    assert_eq!(wall([0.76, 0.0]), Some(0.0125));
+    assert_eq!(wall(goal), None);
+    let world = World {
+        chain: &chain,
+        radii: &radii,
+        obstacles: &obs,
+    };
+    let opts = GlobalOptions {
+        margin,
+        ..Default::default()
+    };
+    let m = plan(&world, [0.0, 0.0], [0.76, 0.0], &opts, &|_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(m.contains("no collision-free path exists"), "{m}");
 }

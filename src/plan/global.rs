@@ -12,7 +12,9 @@ use crate::error::{Error, Result};
 use crate::geometry::{arm_clearance, Obstacle};
 use crate::model::Chain;
 use crate::path::{bspline_basis, BSpline, JointPath};
-use crate::plan::grid::{polyline_distance, Grid, GridOptions, GridPath, SearchStats, MAX_TUBES};
+use crate::plan::grid::{
+    polyline_distance, walled_off, Grid, GridOptions, GridPath, SearchStats, MAX_TUBES,
+};
 use crate::plan::phase::{self, PhaseOptions, PhaseSolution};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -626,7 +628,7 @@ pub fn plan(
     let start_node = grid.nearest(start).ok_or_else(|| {
         Error::invalid(ctx, "start", format!("{start:?}"), "outside the grid's box")
     })?;
-    let windings: Vec<[f64; 2]> = if opts.same_pose {
+    let goals: Vec<[f64; 2]> = if opts.same_pose {
         [-1.0, 0.0, 1.0]
             .iter()
             .map(|k| [goal[0], goal[1] + k * std::f64::consts::TAU])
@@ -634,7 +636,7 @@ pub fn plan(
     } else {
         vec![goal]
     };
-    let goal_nodes: Vec<(usize, [f64; 2])> = windings
+    let goal_nodes: Vec<(usize, [f64; 2])> = goals
         .iter()
         .filter(|g| {
             (0..2)
@@ -737,6 +739,32 @@ pub fn plan(
     }
     stages.search_s = t1.elapsed().as_secs_f64();
     if candidates.is_empty() {
+        // Where the joint limits close the space, try to prove that no finer grid helps.
+        let limits = chain.position_limits;
+        if limits.iter().flatten().all(|v| v.is_finite()) {
+            let goals: Vec<[f64; 2]> = goals
+                .iter()
+                .copied()
+                .filter(|g| (0..2).all(|i| g[i] >= limits[i][0] && g[i] <= limits[i][1]))
+                .collect();
+            if let Some(cell) = walled_off(
+                chain,
+                world.radii,
+                world.obstacles,
+                opts.margin,
+                limits,
+                start,
+                &goals,
+            ) {
+                return Err(Error::NoPath(format!(
+                    "no collision-free path exists: the obstacles wall the goal{} off from \
+                     the start within the joint limits (proved on {cell} rad cells: every \
+                     motion between them crosses configurations within the margin {} m)",
+                    if goals.len() > 1 { "'s windings" } else { "" },
+                    opts.margin
+                )));
+            }
+        }
         let hint = if opts.same_pose {
             "if a gap narrower than the grid exists, a finer `spacing_rad` may pass it"
         } else {

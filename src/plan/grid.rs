@@ -130,6 +130,97 @@ pub fn clearance_lipschitz(chain: &Chain<2>) -> f64 {
     ((l[0] + l[1]).powi(2) + l[1].powi(2)).sqrt()
 }
 
+/// Cell sides (rad) at which [`walled_off`] tries to prove a goal unreachable, coarse first.
+pub const WALL_CELLS_RAD: [f64; 4] = [0.05, 0.025, 0.0125, 0.00625];
+
+/// Whether the obstacles provably wall every goal off from the start inside `bounds`
+/// (rad; the joint limits, for the proof to cover every motion): the side (rad) of the
+/// first cells of [`WALL_CELLS_RAD`] that prove it, or `None`, which proves nothing.
+///
+/// On square cells of side `cell`, a cell is surely blocked when one link's clearance at
+/// its centre plus that link's Lipschitz bound over the cell stays below `margin`: every
+/// configuration in it comes closer to an obstacle than the margin. Blocked cells are
+/// closed, so two cells that share only a corner with a blocked cell cannot be passed
+/// between there, and the cells a motion can cross are joined through shared edges. If
+/// no chain of edge-adjacent cells that are not surely blocked joins the start's cell to
+/// any goal's, no collision-free motion joins them at any resolution.
+pub fn walled_off(
+    chain: &Chain<2>,
+    radii: &[f64],
+    obstacles: &[Obstacle],
+    margin: f64,
+    bounds: [[f64; 2]; 2],
+    start: [f64; 2],
+    goals: &[[f64; 2]],
+) -> Option<f64> {
+    if obstacles.is_empty() || goals.is_empty() {
+        return None;
+    }
+    let proves = |cell: f64| -> bool {
+        let n: [usize; 2] = std::array::from_fn(|i| {
+            (((bounds[i][1] - bounds[i][0]) / cell).ceil() as usize).max(1)
+        });
+        let index = |q: [f64; 2]| -> Option<usize> {
+            let mut k = [0usize; 2];
+            for i in 0..2 {
+                if !(q[i] >= bounds[i][0] && q[i] <= bounds[i][1]) {
+                    return None;
+                }
+                k[i] = (((q[i] - bounds[i][0]) / cell) as usize).min(n[i] - 1);
+            }
+            Some(k[0] * n[1] + k[1])
+        };
+        // Per link: link 1 moves with phi alone, its points at most l1 |dphi| (half a
+        // cell side from the centre); link 2 by the whole arm's bound over the
+        // half-diagonal.
+        let slack = [
+            chain.length[0] * 0.5 * cell,
+            clearance_lipschitz(chain) * cell * std::f64::consts::FRAC_1_SQRT_2,
+        ];
+        let blocked: Vec<bool> = (0..n[0] * n[1])
+            .map(|k| {
+                let q = [
+                    bounds[0][0] + ((k / n[1]) as f64 + 0.5) * cell,
+                    bounds[1][0] + ((k % n[1]) as f64 + 0.5) * cell,
+                ];
+                let joints = chain.joint_positions(&q);
+                (0..2).any(|l| {
+                    arm_clearance(&joints[l..l + 2], &radii[l..l + 1], obstacles)
+                        .is_some_and(|c| c + slack[l] < margin)
+                })
+            })
+            .collect();
+        let Some(s) = index(start) else { return false };
+        let targets: Vec<usize> = goals.iter().filter_map(|g| index(*g)).collect();
+        if targets.len() != goals.len() || blocked[s] {
+            return false;
+        }
+        let mut seen = vec![false; blocked.len()];
+        let mut queue = std::collections::VecDeque::from([s]);
+        seen[s] = true;
+        while let Some(k) = queue.pop_front() {
+            if targets.contains(&k) {
+                return false;
+            }
+            let (a, b) = (k / n[1], k % n[1]);
+            let next = [
+                (a > 0).then(|| k - n[1]),
+                (a + 1 < n[0]).then(|| k + n[1]),
+                (b > 0).then(|| k - 1),
+                (b + 1 < n[1]).then(|| k + 1),
+            ];
+            for j in next.into_iter().flatten() {
+                if !seen[j] && !blocked[j] {
+                    seen[j] = true;
+                    queue.push_back(j);
+                }
+            }
+        }
+        true
+    };
+    WALL_CELLS_RAD.into_iter().find(|&cell| proves(cell))
+}
+
 /// Whether the straight joint-space segment from `a` to `b` keeps `margin` (m) along its
 /// whole length: `clear` at samples every 1/[`SAMPLES_PER_RAD`] rad, `ends` the
 /// clearances at `a` and `b` (already known to the caller), each sample less the
