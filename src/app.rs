@@ -483,6 +483,12 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
                     crate::record::write_csv(&a.out, &run)?;
                     Some(recording)
                 }
+                // A global search that found no path still shows why: CO(b), the
+                // shadows, the start and the goal.
+                Err(_) if matches!(s.file.planner, crate::scenario::PlannerSpec::Global { .. }) => {
+                    crate::record::write_scenario(&recording, &run, &ts)?;
+                    Some(recording)
+                }
                 Err(_) => None,
             };
             let plan = run.plan().ok();
@@ -851,22 +857,29 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
     }
     bar.finish_and_clear();
     let passed = ts.iter().all(|t| t.passed);
-    let p = match run.plan() {
-        Ok(p) => p,
-        Err(e) => {
-            if a.json {
-                let v = json!({"scenario": s.name(), "passed": false, "error": e, "trials": ts});
-                println!("{}", serde_json::to_string_pretty(&v).expect("json"));
-                return Ok(false);
-            }
-            return Err(Error::NoPath(e.clone()));
-        }
-    };
     std::fs::create_dir_all(&a.out).map_err(|source| Error::Io {
         path: a.out.clone(),
         source,
     })?;
     let recording = a.out.join(format!("{}.rrd", s.name()));
+    let p = match run.plan() {
+        Ok(p) => p,
+        Err(e) => {
+            // No path: the recording still shows why (CO(b), shadows, start and goal).
+            crate::record::write_scenario(&recording, &run, &ts)?;
+            if a.json {
+                let v = json!({"scenario": s.name(), "passed": false, "error": e,
+                    "trials": ts, "recording": recording});
+                println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+                return Ok(false);
+            }
+            eprintln!(
+                "wrote {} (joint space, obstacles and shadows)",
+                recording.display()
+            );
+            return Err(Error::NoPath(e.clone()));
+        }
+    };
     crate::record::write_scenario(&recording, &run, &ts)?;
     crate::record::write_csv(&a.out, &run)?;
     let g = p.global.as_ref().expect("a global plan");

@@ -14,7 +14,8 @@
 //!   the phase plane (lambda, mu) of path plans;
 //! - `clearance/SOURCE`: the smallest signed link-obstacle distance (m);
 //! - global plans (static unless noted), in joint space (phi, psi in rad):
-//!   `cspace/obstacles` (CO(b), filled), `cspace/grid/free`, `cspace/grid/blocked`,
+//!   `cspace/obstacles` (CO(b), filled), `cspace/start`, `cspace/goal` (these three and
+//!   the shadows also when the search found no path), `cspace/grid/free`, `cspace/grid/blocked`,
 //!   `cspace/candidates/K` (grid paths), `cspace/optimised`, `cspace/control_points`,
 //!   `cspace/free_optimum`, and `cspace/now` on the timeline; in the workspace
 //!   `world/shadows/elbow_left`, `world/shadows/elbow_right` (eq. 2.5);
@@ -151,6 +152,11 @@ fn series(rec: &RecordingStream, path: &Path, entity: &str, name: &str, c: Color
     .map_err(|e| rr_err(path, e))
 }
 
+/// Whether the scenario's planner is the global search.
+fn is_global(s: &crate::scenario::Scenario) -> bool {
+    matches!(s.file.planner, crate::scenario::PlannerSpec::Global { .. })
+}
+
 /// The default layout: the arm on the left, the time series on the right.
 fn blueprint(run: &Run) -> Blueprint {
     let mut plots: Vec<ContainerLike> = vec![
@@ -194,23 +200,33 @@ fn blueprint(run: &Run) -> Blueprint {
             .with_origin("summary")
             .into(),
     );
-    if run.plan().is_ok_and(|p| p.global.is_some()) {
+    if is_global(run.scenario) {
         // Global plans: the arm and the joint-space search side by side, large; the
-        // phase plane, torques and clearance beside them.
-        let right: Vec<ContainerLike> = vec![
-            Spatial2DView::new("Phase plane (lambda, mu in 1/s)")
-                .with_origin("phase")
-                .into(),
-            TimeSeriesView::new("Torque (N m)")
-                .with_origin("torque")
-                .into(),
-            TimeSeriesView::new("Clearance (m)")
-                .with_origin("clearance")
-                .into(),
+        // phase plane, torques and clearance beside them (only the checks where the
+        // planner found no path).
+        let mut right: Vec<ContainerLike> = Vec::new();
+        if run.plan().is_ok() {
+            right.push(
+                Spatial2DView::new("Phase plane (lambda, mu in 1/s)")
+                    .with_origin("phase")
+                    .into(),
+            );
+            right.push(
+                TimeSeriesView::new("Torque (N m)")
+                    .with_origin("torque")
+                    .into(),
+            );
+            right.push(
+                TimeSeriesView::new("Clearance (m)")
+                    .with_origin("clearance")
+                    .into(),
+            );
+        }
+        right.push(
             TextDocumentView::new("Checks")
                 .with_origin("summary")
                 .into(),
-        ];
+        );
         return Blueprint::new(Horizontal::new([
             Spatial2DView::new("Arm (m): obstacles, shadows, free optimum (red)")
                 .with_origin("world")
@@ -457,9 +473,12 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
     if let Some(ph) = run.plan().ok().and_then(|p| p.phase.as_ref()) {
         write_phase(&rec, tmp, ph)?;
     }
+    if is_global(s) {
+        write_joint_space(&rec, tmp, run)?;
+    }
     if let Ok(p) = run.plan() {
         if let Some(g) = &p.global {
-            write_global(&rec, tmp, run, p, g)?;
+            write_global(&rec, tmp, p, g)?;
         }
     }
     if let Ok(p) = run.plan() {
@@ -498,23 +517,19 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
     Ok(())
 }
 
-/// The global search: the joint-space grid (free and blocked nodes), the candidate grid
-/// paths, the optimised path, the free optimum, the plan's state on the timeline, and
-/// the obstacle shadows of eq. 2.5 in the workspace, per elbow branch.
+/// The global search's plan in joint space: the grid (free and blocked nodes), the
+/// candidate grid paths, the optimised path and its control points, the free optimum,
+/// and the plan's state on the timeline.
 fn write_global(
     rec: &RecordingStream,
     tmp: &Path,
-    run: &Run,
     p: &crate::harness::Plan,
     g: &crate::plan::global::GlobalPlan,
 ) -> Result<()> {
     let err = |e| rr_err(tmp, e);
-    let s = run.scenario;
     let f32p = |q: &[f64]| [q[0] as f32, q[1] as f32];
-    // The view's origin is `cspace`, and a view ignores its origin's own transform: the
-    // y-up mirror goes on each branch below it.
+    // The y-up mirror on each branch, as in `write_joint_space`.
     for branch in [
-        "cspace/obstacles",
         "cspace/grid",
         "cspace/candidates",
         "cspace/optimised",
@@ -524,17 +539,6 @@ fn write_global(
     ] {
         rec.log_static(branch, &Transform3D::from_scale((1.0, -1.0, 1.0)))
             .map_err(err)?;
-    }
-    if !s.obstacles().is_empty() {
-        let pts = cspace_obstacles(run, g)?;
-        rec.log_static(
-            "cspace/obstacles",
-            &Points2D::new(pts.iter().map(|q| f32p(q)))
-                .with_colors([Color::from_unmultiplied_rgba(200, 60, 60, 90)])
-                .with_radii([(0.55 * CSPACE_STEP_RAD) as f32])
-                .with_draw_order(1.0),
-        )
-        .map_err(err)?;
     }
     for (free, name, c) in [
         (true, "cspace/grid/free", Color::from_rgb(110, 110, 110)),
@@ -609,6 +613,68 @@ fn write_global(
         .map_err(err)?;
     }
     rec.reset_time();
+    Ok(())
+}
+
+/// What a global-planner scenario shows with or without a plan: the joint-space branches'
+/// y-up mirrors, CO(b) filled over the search box, the start and the goal (each winding
+/// the planner may take), and the obstacle shadows of eq. 2.5 in the workspace, per
+/// elbow branch. So a recording of "no collision-free path" shows why.
+fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()> {
+    let err = |e| rr_err(tmp, e);
+    let s = run.scenario;
+    let f32p = |q: &[f64]| [q[0] as f32, q[1] as f32];
+    // The view's origin is `cspace`, and a view ignores its origin's own transform: the
+    // y-up mirror goes on each branch below it.
+    for branch in ["cspace/obstacles", "cspace/start", "cspace/goal"] {
+        rec.log_static(branch, &Transform3D::from_scale((1.0, -1.0, 1.0)))
+            .map_err(err)?;
+    }
+    let bounds = search_box(run)?;
+    if !s.obstacles().is_empty() {
+        let pts = cspace_obstacles(run, bounds)?;
+        rec.log_static(
+            "cspace/obstacles",
+            &Points2D::new(pts.iter().map(|q| f32p(q)))
+                .with_colors([Color::from_unmultiplied_rgba(200, 60, 60, 90)])
+                .with_radii([(0.55 * CSPACE_STEP_RAD) as f32])
+                .with_draw_order(1.0),
+        )
+        .map_err(err)?;
+    }
+    let inside = |q: &[f64; 2]| (0..2).all(|i| q[i] >= bounds[i][0] && q[i] <= bounds[i][1]);
+    let same_pose = matches!(
+        s.file.planner,
+        crate::scenario::PlannerSpec::Global {
+            same_pose: true,
+            ..
+        }
+    );
+    let goals: Vec<[f64; 2]> = match &s.goal {
+        Some(g) if same_pose => [-1.0, 0.0, 1.0]
+            .iter()
+            .map(|k| [g.q[0], g.q[1] + k * std::f64::consts::TAU])
+            .filter(|q| inside(q))
+            .collect(),
+        Some(g) => vec![[g.q[0], g.q[1]]],
+        None => vec![],
+    };
+    rec.log_static(
+        "cspace/start",
+        &Points2D::new([f32p(&s.start.q)])
+            .with_colors([Color::WHITE])
+            .with_radii([0.08f32])
+            .with_labels(["start"]),
+    )
+    .map_err(err)?;
+    rec.log_static(
+        "cspace/goal",
+        &Points2D::new(goals.iter().map(|q| f32p(q)))
+            .with_colors([Color::from_rgb(255, 220, 60)])
+            .with_radii([0.08f32])
+            .with_labels(goals.iter().map(|_| "goal")),
+    )
+    .map_err(err)?;
     if !s.obstacles().is_empty() {
         let chain = s.spec.chain::<2>()?;
         let radii = s.spec.radii();
@@ -641,6 +707,18 @@ fn write_global(
         }
     }
     Ok(())
+}
+
+/// The search box of a global-planner scenario (rad): `box_rad`, else the joint limits.
+fn search_box(run: &Run) -> Result<[[f64; 2]; 2]> {
+    let s = run.scenario;
+    if let crate::scenario::PlannerSpec::Global {
+        box_rad: Some(b), ..
+    } = &s.file.planner
+    {
+        return Ok(b.map(|r| [r[0].0, r[1].0]));
+    }
+    Ok(s.spec.chain::<2>()?.position_limits)
 }
 
 /// Switching points closer than this fraction of the path's lambda range share one
@@ -687,18 +765,12 @@ fn switch_labels(ph: &crate::plan::phase::PhaseSolution) -> Vec<String> {
 const CSPACE_STEP_RAD: f64 = 0.05;
 
 /// CO(b) drawn filled: the configurations on a lattice of [`CSPACE_STEP_RAD`] over the
-/// grid's box that come closer to an obstacle than the margin (rad).
-fn cspace_obstacles(run: &Run, g: &crate::plan::global::GlobalPlan) -> Result<Vec<[f64; 2]>> {
+/// search box `bounds` (rad) that come closer to an obstacle than the margin (rad).
+fn cspace_obstacles(run: &Run, bounds: [[f64; 2]; 2]) -> Result<Vec<[f64; 2]>> {
     let s = run.scenario;
     let chain = s.spec.chain::<2>()?;
     let radii = s.spec.radii();
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for (q, _) in &g.nodes {
-        for i in 0..2 {
-            lo[i] = lo[i].min(q[i]);
-            hi[i] = hi[i].max(q[i]);
-        }
-    }
+    let (lo, hi) = ([bounds[0][0], bounds[1][0]], [bounds[0][1], bounds[1][1]]);
     let n = |i: usize| ((hi[i] - lo[i]) / CSPACE_STEP_RAD).floor().max(0.0) as usize;
     let mut pts = Vec::new();
     for a in 0..=n(0) {

@@ -534,3 +534,27 @@ fn global_needs_a_global_scenario() {
     assert_ne!(code, 0);
     assert!(stderr.contains("planner.kind"), "{stderr}");
 }
+
+/// `toparm global` where no path exists: exit 1, the proved reason on stderr, and the
+/// recording that shows the wall; with `--json` the same as an object.
+#[test]
+fn global_without_a_path_says_why_and_records_it() {
+    let out = std::env::temp_dir().join("toparm_cli_global_nopath");
+    let _ = std::fs::remove_dir_all(&out);
+    let args = [
+        "global",
+        "scenarios/global_one_winding_psi0.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let (code, stdout, stderr) = toparm(&args);
+    assert_eq!(code, 1, "{stdout}{stderr}");
+    assert!(stderr.contains("no collision-free path exists"), "{stderr}");
+    assert!(out.join("global_one_winding_psi0.rrd").is_file());
+    let (code, stdout, _) = toparm(&[&args[..], &["--json"]].concat());
+    assert_eq!(code, 1);
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(v["passed"], false);
+    assert!(v["error"].as_str().unwrap().contains("proved on"));
+    assert!(v["recording"].as_str().unwrap().ends_with(".rrd"));
+}

@@ -25,13 +25,16 @@ fn judged(run: &'static Run<'static>, trial: &str) -> Result<(), Failed> {
 /// entities with one row per sample.
 fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     let s = run.scenario;
-    // No plan, no recording: only where the scenario expects the plan to fail.
+    let global = matches!(s.file.planner, toparm::scenario::PlannerSpec::Global { .. });
+    // No plan, no recording (except the global search's, which shows why): only where
+    // the scenario expects the plan to fail.
     if let Err(e) = run.plan() {
-        return if toparm::harness::expected_failures(s, "plan").contains("plan") {
-            Ok(())
-        } else {
-            Err(format!("no plan to record: {e}").into())
-        };
+        if !toparm::harness::expected_failures(s, "plan").contains("plan") {
+            return Err(format!("no plan to record: {e}").into());
+        }
+        if !global {
+            return Ok(());
+        }
     }
     let dir = std::env::temp_dir().join(format!("toparm-rec-{}-{}", std::process::id(), s.name()));
     std::fs::create_dir_all(&dir)?;
@@ -50,7 +53,63 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     }
     let rows = toparm::record::read_back(&path)?;
     std::fs::remove_dir_all(&dir).ok();
-    let p = run.plan()?;
+    let obstacles = !s.obstacles().is_empty();
+    // The joint space, with or without a plan: each branch carries the y-up mirror as
+    // one more row.
+    let mut space: Vec<(String, usize)> = Vec::new();
+    if global {
+        space.extend([
+            ("/cspace/start".into(), 2),
+            ("/cspace/goal".into(), 2),
+            ("/cspace/obstacles".into(), 1 + obstacles as usize),
+        ]);
+        if obstacles {
+            space.push(("/world/shadows".into(), 1));
+            space.push(("/world/shadows/elbow_left".into(), 1));
+            space.push(("/world/shadows/elbow_right".into(), 1));
+        }
+    }
+    let Ok(p) = run.plan() else {
+        // A global search without a path: the joint space, the workspace and the checks,
+        // and nothing of a motion.
+        let mut want = space;
+        want.extend([
+            ("/summary".to_string(), 1),
+            ("/world/base".into(), 2),
+            ("/world/reach".into(), 2),
+            // The mirror only: no arm, no tip path.
+            ("/world/arm".into(), 1),
+            ("/world/tip_path".into(), 1),
+        ]);
+        if obstacles {
+            want.push(("/world/obstacles".into(), 2));
+        }
+        let mut problems: Vec<String> = want
+            .iter()
+            .filter(|(e, n)| rows.get(e).copied().unwrap_or(0) != *n)
+            .map(|(e, n)| {
+                format!(
+                    "{e}: {} rows, expected {n}",
+                    rows.get(e).copied().unwrap_or(0)
+                )
+            })
+            .collect();
+        problems.extend(
+            rows.keys()
+                .filter(|e| !want.iter().any(|(w, _)| w == *e) && !e.starts_with("/__"))
+                .map(|e| format!("{e}: recorded without a plan")),
+        );
+        return if problems.is_empty() {
+            Ok(())
+        } else {
+            Err(format!(
+                "{}: recording read back:\n  {}",
+                s.name(),
+                problems.join("\n  ")
+            )
+            .into())
+        };
+    };
     // Arm frames: the first sample at or after each multiple of FRAME_S, and the last.
     let frames = |times: &[f64]| -> usize {
         let mut next = 0.0;
@@ -99,9 +158,9 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
         }
         let _ = ph;
     }
+    want.extend(space);
     if let Some(g) = &p.global {
         // The joint-space view: each branch carries the y-up mirror as one more row.
-        let obstacles = !s.obstacles().is_empty();
         let plan_frames = frames(&p.samples.iter().map(|x| x.t).collect::<Vec<_>>());
         want.extend([
             ("/cspace/grid".into(), 1),
@@ -116,11 +175,6 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
         ]);
         for k in 0..g.candidates.len() {
             want.push((format!("/cspace/candidates/{k}"), 1));
-        }
-        if obstacles {
-            want.push(("/world/shadows".into(), 1));
-            want.push(("/world/shadows/elbow_left".into(), 1));
-            want.push(("/world/shadows/elbow_right".into(), 1));
         }
     }
     if p.extremal.is_some() {
