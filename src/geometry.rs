@@ -90,10 +90,20 @@ pub fn point_segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
     dot(d, d).sqrt()
 }
 
+/// Whether segments `a`-`b` and `c`-`d` share a point: a proper crossing, or an end of
+/// one lying on the other (collinear segments only where they overlap).
 fn segments_intersect(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> bool {
     let (d1, d2) = (cross(sub(b, a), sub(c, a)), cross(sub(b, a), sub(d, a)));
     let (d3, d4) = (cross(sub(d, c), sub(a, c)), cross(sub(d, c), sub(b, c)));
-    d1 * d2 <= 0.0 && d3 * d4 <= 0.0
+    // p, known to be on the line through s-t: whether it lies between them.
+    let within = |s: [f64; 2], t: [f64; 2], p: [f64; 2]| {
+        (0..2).all(|i| p[i] >= s[i].min(t[i]) && p[i] <= s[i].max(t[i]))
+    };
+    (d1 * d2 < 0.0 && d3 * d4 < 0.0)
+        || (d1 == 0.0 && within(a, b, c))
+        || (d2 == 0.0 && within(a, b, d))
+        || (d3 == 0.0 && within(c, d, a))
+        || (d4 == 0.0 && within(c, d, b))
 }
 
 /// Signed distance from the capsule of radius `r` around segment `a`-`b` to the
@@ -212,5 +222,17 @@ mod tests {
         // End point clear of a corner: distance to (0.4, 0.1) from (0.3, 0.0).
         let d = capsule_clearance([0.0, 0.0], [0.3, 0.0], 0.0, &sq);
         assert!((d - (0.01f64 + 0.01).sqrt()).abs() < 1e-12, "{d}");
+        // A segment collinear with an edge but short of it: the distance (0.1), the same
+        // as a hair off the line, not a penetration depth.
+        let tri = Obstacle::Polygon {
+            vertices_m: vec![[0.4, 0.0], [0.6, 0.0], [0.5, 0.3]],
+        };
+        for y in [0.0, -1e-12] {
+            let d = capsule_clearance([0.0, y], [0.3, y], 0.0, &tri);
+            assert!((d - 0.1).abs() < 1e-11, "y {y}: {d}");
+        }
+        // Collinear and overlapping the edge: touching, clearance 0 less the radius.
+        let d = capsule_clearance([0.3, 0.0], [0.5, 0.0], 0.01, &tri);
+        assert!((d + 0.01).abs() < 1e-12, "{d}");
     }
 }

@@ -476,6 +476,13 @@ impl<const N: usize> JointPath<N> for BSpline<N> {
             out[1][i] = c[1][i] + t * (2.0 * c[2][i] + 3.0 * t * c[3][i]);
             out[2][i] = 2.0 * c[2][i] + 6.0 * t * c[3][i];
         }
+        // The clamped spline starts and ends on its end control points; the sums may
+        // miss them by a few ulps (a goal on a joint limit would then seem to leave it).
+        if l <= 0.0 {
+            out[0] = self.control[0];
+        } else if l >= 1.0 {
+            out[0] = *self.control.last().expect("4 or more control points");
+        }
         out
     }
     fn describe(&self) -> String {

@@ -631,7 +631,8 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
             .map_err(err)?;
     }
     let bounds = search_box(run)?;
-    if !s.obstacles().is_empty() {
+    let finite = bounds.iter().flatten().all(|v| v.is_finite());
+    if !s.obstacles().is_empty() && finite {
         let pts = cspace_obstacles(run, bounds)?;
         rec.log_static(
             "cspace/obstacles",
@@ -642,7 +643,14 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
         )
         .map_err(err)?;
     }
-    let inside = |q: &[f64; 2]| (0..2).all(|i| q[i] >= bounds[i][0] && q[i] <= bounds[i][1]);
+    // The windings the planner may take: inside the joint limits (as it filters them)
+    // and the search box; the goal as given always.
+    let limits = s.spec.chain::<2>()?.position_limits;
+    let inside = |q: &[f64; 2]| {
+        (0..2).all(|i| {
+            q[i] >= bounds[i][0].max(limits[i][0]) && q[i] <= bounds[i][1].min(limits[i][1])
+        })
+    };
     let same_pose = matches!(
         s.file.planner,
         crate::scenario::PlannerSpec::Global {
@@ -654,7 +662,7 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
         Some(g) if same_pose => [-1.0, 0.0, 1.0]
             .iter()
             .map(|k| [g.q[0], g.q[1] + k * std::f64::consts::TAU])
-            .filter(|q| inside(q))
+            .filter(|q| q[1] == g.q[1] || inside(q))
             .collect(),
         Some(g) => vec![[g.q[0], g.q[1]]],
         None => vec![],
@@ -765,7 +773,7 @@ fn switch_labels(ph: &crate::plan::phase::PhaseSolution) -> Vec<String> {
 const CSPACE_STEP_RAD: f64 = 0.05;
 
 /// CO(b) drawn filled: the configurations on a lattice of [`CSPACE_STEP_RAD`] over the
-/// search box `bounds` (rad) that come closer to an obstacle than the margin (rad).
+/// search box `bounds` (rad) that come closer to an obstacle than the margin (m).
 fn cspace_obstacles(run: &Run, bounds: [[f64; 2]; 2]) -> Result<Vec<[f64; 2]>> {
     let s = run.scenario;
     let chain = s.spec.chain::<2>()?;

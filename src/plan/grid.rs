@@ -130,6 +130,12 @@ pub fn clearance_lipschitz(chain: &Chain<2>) -> f64 {
     ((l[0] + l[1]).powi(2) + l[1].powi(2)).sqrt()
 }
 
+/// Most cells [`walled_off`] lays out at one size (2.9 million at 0.00625 rad over the
+/// paper arm's limits).
+const MAX_WALL_CELLS: usize = 10_000_000;
+/// What [`walled_off`] allows for rounding in a cell's clearance and centre (m).
+const WALL_ROUNDING_M: f64 = 1e-12;
+
 /// Cell sides (rad) at which [`walled_off`] tries to prove a goal unreachable, coarse first.
 pub const WALL_CELLS_RAD: [f64; 4] = [0.05, 0.025, 0.0125, 0.00625];
 
@@ -156,10 +162,18 @@ pub fn walled_off(
     if obstacles.is_empty() || goals.is_empty() {
         return None;
     }
+    if bounds.iter().flatten().any(|v| !v.is_finite()) {
+        return None;
+    }
     let proves = |cell: f64| -> bool {
-        let n: [usize; 2] = std::array::from_fn(|i| {
-            (((bounds[i][1] - bounds[i][0]) / cell).ceil() as usize).max(1)
-        });
+        // One cell more than the box needs, so that rounding leaves no sliver of the box
+        // outside the cells (cells beyond the box only add room to pass).
+        let n: [usize; 2] =
+            std::array::from_fn(|i| ((bounds[i][1] - bounds[i][0]) / cell).ceil() as usize + 1);
+        // Too many cells to afford (wide joint limits): no proof at this size.
+        if n[0].saturating_mul(n[1]) > MAX_WALL_CELLS {
+            return false;
+        }
         let index = |q: [f64; 2]| -> Option<usize> {
             let mut k = [0usize; 2];
             for i in 0..2 {
@@ -186,7 +200,7 @@ pub fn walled_off(
                 let joints = chain.joint_positions(&q);
                 (0..2).any(|l| {
                     arm_clearance(&joints[l..l + 2], &radii[l..l + 1], obstacles)
-                        .is_some_and(|c| c + slack[l] < margin)
+                        .is_some_and(|c| c + slack[l] < margin - WALL_ROUNDING_M)
                 })
             })
             .collect();
