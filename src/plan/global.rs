@@ -742,6 +742,7 @@ pub fn plan(
         // Where the joint limits close the space, try to prove that no finer grid helps.
         let limits = chain.position_limits;
         if limits.iter().flatten().all(|v| v.is_finite()) {
+            progress("proof of no path");
             let goals: Vec<[f64; 2]> = goals
                 .iter()
                 .copied()
