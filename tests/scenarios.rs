@@ -99,16 +99,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
                 .filter(|e| !want.iter().any(|(w, _)| w == *e) && !e.starts_with("/__"))
                 .map(|e| format!("{e}: recorded without a plan")),
         );
-        return if problems.is_empty() {
-            Ok(())
-        } else {
-            Err(format!(
-                "{}: recording read back:\n  {}",
-                s.name(),
-                problems.join("\n  ")
-            )
-            .into())
-        };
+        return read_back_verdict(s.name(), &problems);
     };
     // Arm frames: the first sample at or after each multiple of FRAME_S, and the last.
     let frames = |times: &[f64]| -> usize {
@@ -229,15 +220,15 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
             ));
         }
     }
+    read_back_verdict(s.name(), &problems)
+}
+
+/// A recording trial's outcome: every problem found when reading it back, or none.
+fn read_back_verdict(name: &str, problems: &[String]) -> Result<(), Failed> {
     if problems.is_empty() {
         Ok(())
     } else {
-        Err(format!(
-            "{}: recording read back:\n  {}",
-            s.name(),
-            problems.join("\n  ")
-        )
-        .into())
+        Err(format!("{name}: recording read back:\n  {}", problems.join("\n  ")).into())
     }
 }
 
