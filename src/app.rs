@@ -485,7 +485,7 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
                 }
                 // A global search that found no path still shows why: CO(b), the
                 // shadows, the start and the goal.
-                Err(_) if matches!(s.file.planner, crate::scenario::PlannerSpec::Global { .. }) => {
+                Err(_) if s.is_global() => {
                     crate::record::write_scenario(&recording, &run, &ts)?;
                     Some(recording)
                 }
@@ -815,12 +815,8 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
     use crate::scenario::PlannerSpec;
     let mut s = crate::scenario::Scenario::from_file(&a.scenario)?;
     let ctx = a.scenario.display().to_string();
-    let PlannerSpec::Global {
-        spacing_rad,
-        box_rad,
-        ..
-    } = &mut s.file.planner
-    else {
+    let search_box = s.search_box()?;
+    let PlannerSpec::Global { spacing_rad, .. } = &mut s.file.planner else {
         return Err(Error::invalid(
             &ctx,
             "planner.kind",
@@ -832,10 +828,7 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
         if m < 2 {
             return Err(Error::invalid("global", "--cells", m, "must be >= 2"));
         }
-        let chain = s.spec.chain::<2>()?;
-        let b: [[f64; 2]; 2] = box_rad
-            .map(|b| b.map(|r| [r[0].0, r[1].0]))
-            .unwrap_or(chain.position_limits);
+        let b = search_box;
         *spacing_rad = std::array::from_fn(|i| (b[i][1] - b[i][0]) / m as f64);
     }
     if let Some(list) = &a.engines {

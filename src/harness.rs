@@ -334,7 +334,7 @@ pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan>
         }
         PlannerSpec::Global {
             spacing_rad,
-            box_rad,
+            box_rad: _,
             turn_limit_deg,
             tube_rad,
             max_candidates,
@@ -351,7 +351,7 @@ pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan>
                 obstacles: s.obstacles(),
             };
             let opts = crate::plan::global::GlobalOptions {
-                bounds: box_rad.map(|b| b.map(|r| [r[0].0, r[1].0])),
+                bounds: s.box_rad(),
                 spacing: *spacing_rad,
                 turn_limit_deg: *turn_limit_deg,
                 tube_rad: *tube_rad,

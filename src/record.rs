@@ -141,6 +141,16 @@ fn send_scalars(
     .map_err(|e| rr_err(path, e))
 }
 
+/// A static y-up mirror on each of `branches`: the data stay in the plane's (or joint
+/// space's) coordinates, y up, and Rerun's y-down 2D views draw them the right way up.
+fn mirror_y(rec: &RecordingStream, path: &Path, branches: &[&str]) -> Result<()> {
+    for branch in branches {
+        rec.log_static(*branch, &Transform3D::from_scale((1.0, -1.0, 1.0)))
+            .map_err(|e| rr_err(path, e))?;
+    }
+    Ok(())
+}
+
 fn series(rec: &RecordingStream, path: &Path, entity: &str, name: &str, c: Color) -> Result<()> {
     rec.log_static(
         entity,
@@ -150,11 +160,6 @@ fn series(rec: &RecordingStream, path: &Path, entity: &str, name: &str, c: Color
             .with_widths([1.5f32]),
     )
     .map_err(|e| rr_err(path, e))
-}
-
-/// Whether the scenario's planner is the global search.
-fn is_global(s: &crate::scenario::Scenario) -> bool {
-    matches!(s.file.planner, crate::scenario::PlannerSpec::Global { .. })
 }
 
 /// The default layout: the arm on the left, the time series on the right.
@@ -200,7 +205,7 @@ fn blueprint(run: &Run) -> Blueprint {
             .with_origin("summary")
             .into(),
     );
-    if is_global(run.scenario) {
+    if run.scenario.is_global() {
         // Global plans: the arm and the joint-space search side by side, large; the
         // phase plane, torques and clearance beside them (only the checks where the
         // planner found no path).
@@ -313,17 +318,18 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
     let err = |e| rr_err(tmp, e);
     // Rerun's 2D views point y down; the arm's plane has y up. The data stay in the
     // plane's coordinates, and a mirror on each branch draws them the right way up.
-    for branch in [
-        "world/arm",
-        "world/tip_path",
-        "world/obstacles",
-        "world/base",
-        "world/reach",
-        "world/shadows",
-    ] {
-        rec.log_static(branch, &Transform3D::from_scale((1.0, -1.0, 1.0)))
-            .map_err(err)?;
-    }
+    mirror_y(
+        &rec,
+        tmp,
+        &[
+            "world/arm",
+            "world/tip_path",
+            "world/obstacles",
+            "world/base",
+            "world/reach",
+            "world/shadows",
+        ],
+    )?;
     rec.log_static(
         "summary",
         &TextDocument::from_markdown(summary_markdown(run, trials)),
@@ -473,7 +479,7 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
     if let Some(ph) = run.plan().ok().and_then(|p| p.phase.as_ref()) {
         write_phase(&rec, tmp, ph)?;
     }
-    if is_global(s) {
+    if s.is_global() {
         write_joint_space(&rec, tmp, run)?;
     }
     if let Ok(p) = run.plan() {
@@ -529,17 +535,18 @@ fn write_global(
     let err = |e| rr_err(tmp, e);
     let f32p = |q: &[f64]| [q[0] as f32, q[1] as f32];
     // The y-up mirror on each branch, as in `write_joint_space`.
-    for branch in [
-        "cspace/grid",
-        "cspace/candidates",
-        "cspace/optimised",
-        "cspace/control_points",
-        "cspace/free_optimum",
-        "cspace/now",
-    ] {
-        rec.log_static(branch, &Transform3D::from_scale((1.0, -1.0, 1.0)))
-            .map_err(err)?;
-    }
+    mirror_y(
+        rec,
+        tmp,
+        &[
+            "cspace/grid",
+            "cspace/candidates",
+            "cspace/optimised",
+            "cspace/control_points",
+            "cspace/free_optimum",
+            "cspace/now",
+        ],
+    )?;
     for (free, name, c) in [
         (true, "cspace/grid/free", Color::from_rgb(110, 110, 110)),
         (false, "cspace/grid/blocked", Color::from_rgb(220, 60, 60)),
@@ -623,17 +630,20 @@ fn write_global(
 fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()> {
     let err = |e| rr_err(tmp, e);
     let s = run.scenario;
+    let chain = s.spec.chain::<2>()?;
+    let radii = s.spec.radii();
     let f32p = |q: &[f64]| [q[0] as f32, q[1] as f32];
     // The view's origin is `cspace`, and a view ignores its origin's own transform: the
     // y-up mirror goes on each branch below it.
-    for branch in ["cspace/obstacles", "cspace/start", "cspace/goal"] {
-        rec.log_static(branch, &Transform3D::from_scale((1.0, -1.0, 1.0)))
-            .map_err(err)?;
-    }
-    let bounds = search_box(run)?;
+    mirror_y(
+        rec,
+        tmp,
+        &["cspace/obstacles", "cspace/start", "cspace/goal"],
+    )?;
+    let bounds = s.search_box()?;
     let finite = bounds.iter().flatten().all(|v| v.is_finite());
     if !s.obstacles().is_empty() && finite {
-        let pts = cspace_obstacles(run, bounds)?;
+        let pts = cspace_obstacles(&chain, &radii, s, bounds);
         rec.log_static(
             "cspace/obstacles",
             &Points2D::new(pts.iter().map(|q| f32p(q)))
@@ -645,7 +655,7 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
     }
     // The windings the planner may take: inside the joint limits (as it filters them)
     // and the search box; the goal as given always.
-    let limits = s.spec.chain::<2>()?.position_limits;
+    let limits = chain.position_limits;
     let inside = |q: &[f64; 2]| {
         (0..2).all(|i| {
             q[i] >= bounds[i][0].max(limits[i][0]) && q[i] <= bounds[i][1].min(limits[i][1])
@@ -659,12 +669,13 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
         }
     );
     let goals: Vec<[f64; 2]> = match &s.goal {
-        Some(g) if same_pose => [-1.0, 0.0, 1.0]
-            .iter()
-            .map(|k| [g.q[0], g.q[1] + k * std::f64::consts::TAU])
-            .filter(|q| q[1] == g.q[1] || inside(q))
-            .collect(),
-        Some(g) => vec![[g.q[0], g.q[1]]],
+        Some(g) => {
+            let given = [g.q[0], g.q[1]];
+            crate::plan::global::goal_windings(given, same_pose)
+                .into_iter()
+                .filter(|q| *q == given || inside(q))
+                .collect()
+        }
         None => vec![],
     };
     rec.log_static(
@@ -684,8 +695,6 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
     )
     .map_err(err)?;
     if !s.obstacles().is_empty() {
-        let chain = s.spec.chain::<2>()?;
-        let radii = s.spec.radii();
         for (elbow, name, c) in [
             (
                 1.0,
@@ -715,18 +724,6 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
         }
     }
     Ok(())
-}
-
-/// The search box of a global-planner scenario (rad): `box_rad`, else the joint limits.
-fn search_box(run: &Run) -> Result<[[f64; 2]; 2]> {
-    let s = run.scenario;
-    if let crate::scenario::PlannerSpec::Global {
-        box_rad: Some(b), ..
-    } = &s.file.planner
-    {
-        return Ok(b.map(|r| [r[0].0, r[1].0]));
-    }
-    Ok(s.spec.chain::<2>()?.position_limits)
 }
 
 /// Switching points closer than this fraction of the path's lambda range share one
@@ -774,10 +771,12 @@ const CSPACE_STEP_RAD: f64 = 0.05;
 
 /// CO(b) drawn filled: the configurations on a lattice of [`CSPACE_STEP_RAD`] over the
 /// search box `bounds` (rad) that come closer to an obstacle than the margin (m).
-fn cspace_obstacles(run: &Run, bounds: [[f64; 2]; 2]) -> Result<Vec<[f64; 2]>> {
-    let s = run.scenario;
-    let chain = s.spec.chain::<2>()?;
-    let radii = s.spec.radii();
+fn cspace_obstacles(
+    chain: &crate::model::Chain<2>,
+    radii: &[f64],
+    s: &crate::scenario::Scenario,
+    bounds: [[f64; 2]; 2],
+) -> Vec<[f64; 2]> {
     let (lo, hi) = ([bounds[0][0], bounds[1][0]], [bounds[0][1], bounds[1][1]]);
     let n = |i: usize| ((hi[i] - lo[i]) / CSPACE_STEP_RAD).floor().max(0.0) as usize;
     let mut pts = Vec::new();
@@ -788,13 +787,13 @@ fn cspace_obstacles(run: &Run, bounds: [[f64; 2]; 2]) -> Result<Vec<[f64; 2]>> {
                 lo[1] + b as f64 * CSPACE_STEP_RAD,
             ];
             let c =
-                crate::geometry::arm_clearance(&chain.joint_positions(&q), &radii, s.obstacles());
+                crate::geometry::arm_clearance(&chain.joint_positions(&q), radii, s.obstacles());
             if c.is_some_and(|c| c < s.file.clearance_margin_m) {
                 pts.push(q);
             }
         }
     }
-    Ok(pts)
+    pts
 }
 
 /// Sampling step of the obstacle shadows in the workspace (m).

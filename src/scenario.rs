@@ -386,6 +386,27 @@ impl Scenario {
     pub fn obstacles(&self) -> &[Obstacle] {
         &self.file.obstacles
     }
+    /// Whether the planner is the global search.
+    pub fn is_global(&self) -> bool {
+        matches!(self.file.planner, PlannerSpec::Global { .. })
+    }
+    /// The global search's `box_rad` (rad), where the scenario sets one.
+    pub fn box_rad(&self) -> Option<[[f64; 2]; 2]> {
+        match &self.file.planner {
+            PlannerSpec::Global {
+                box_rad: Some(b), ..
+            } => Some(b.map(|r| [r[0].0, r[1].0])),
+            _ => None,
+        }
+    }
+    /// The joint-space box the global search covers (rad): `box_rad`, else the joint
+    /// limits.
+    pub fn search_box(&self) -> Result<[[f64; 2]; 2]> {
+        match self.box_rad() {
+            Some(b) => Ok(b),
+            None => Ok(self.spec.chain::<2>()?.position_limits),
+        }
+    }
 
     /// Reads and validates a scenario file. The error lists every problem found.
     pub fn from_file(path: &Path) -> Result<Self> {

@@ -25,7 +25,7 @@ fn judged(run: &'static Run<'static>, trial: &str) -> Result<(), Failed> {
 /// entities with one row per sample.
 fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     let s = run.scenario;
-    let global = matches!(s.file.planner, toparm::scenario::PlannerSpec::Global { .. });
+    let global = s.is_global();
     // No plan, no recording (except the global search's, which shows why): only where
     // the scenario expects the plan to fail.
     if let Err(e) = run.plan() {

@@ -557,6 +557,19 @@ fn path_bounds(chain: &Chain<2>, control: Vec<[f64; 2]>, grid: usize) -> Result<
     Ok(phase::lower_bounds(chain, &p, &sol))
 }
 
+/// The goals the search aims at (rad): `goal`, and with `same_pose` also its elbow
+/// windings psi +- 2 pi (the same arm pose).
+pub fn goal_windings(goal: [f64; 2], same_pose: bool) -> Vec<[f64; 2]> {
+    if same_pose {
+        [-1.0, 0.0, 1.0]
+            .iter()
+            .map(|k| [goal[0], goal[1] + k * std::f64::consts::TAU])
+            .collect()
+    } else {
+        vec![goal]
+    }
+}
+
 /// The global plan from `start` to `goal` among `world`'s obstacles. `progress` hears
 /// each stage as it starts.
 pub fn plan(
@@ -628,20 +641,46 @@ pub fn plan(
     let start_node = grid.nearest(start).ok_or_else(|| {
         Error::invalid(ctx, "start", format!("{start:?}"), "outside the grid's box")
     })?;
-    let goals: Vec<[f64; 2]> = if opts.same_pose {
-        [-1.0, 0.0, 1.0]
-            .iter()
-            .map(|k| [goal[0], goal[1] + k * std::f64::consts::TAU])
-            .collect()
-    } else {
-        vec![goal]
+    let limits = chain.position_limits;
+    let goals: Vec<[f64; 2]> = goal_windings(goal, opts.same_pose)
+        .into_iter()
+        .filter(|g| (0..2).all(|i| g[i] >= limits[i][0] && g[i] <= limits[i][1]))
+        .collect();
+    // No grid path: prove, where the joint limits close the space, that no finer grid
+    // would help either; else say what to try.
+    let no_path = |why: String| -> Error {
+        if limits.iter().flatten().all(|v| v.is_finite()) {
+            progress("proof of no path");
+            if let Some(cell) = walled_off(
+                chain,
+                world.radii,
+                world.obstacles,
+                opts.margin,
+                limits,
+                start,
+                &goals,
+            ) {
+                return Error::NoPath(format!(
+                    "no collision-free path exists: the obstacles wall the goal{} off from \
+                     the start within the joint limits (proved on {cell} rad cells: every \
+                     motion between them crosses configurations within the margin {} m)",
+                    if goals.len() > 1 { "'s windings" } else { "" },
+                    opts.margin
+                ));
+            }
+        }
+        let hint = if opts.same_pose {
+            "if a gap narrower than the grid exists, a finer `spacing_rad` may pass it"
+        } else {
+            "if a gap narrower than the grid exists, a finer `spacing_rad` may pass it; \
+             `same_pose = true` also tries the goal's psi +- 2 pi (the same arm pose)"
+        };
+        Error::NoPath(format!(
+            "no collision-free path at this resolution: {why}; {hint}"
+        ))
     };
     let goal_nodes: Vec<(usize, [f64; 2])> = goals
         .iter()
-        .filter(|g| {
-            (0..2)
-                .all(|i| g[i] >= chain.position_limits[i][0] && g[i] <= chain.position_limits[i][1])
-        })
         .filter_map(|&g| {
             // The goal joins the grid at the nearest free node of the 3 x 3 around it
             // whose straight segment to the goal is clear.
@@ -663,9 +702,8 @@ pub fn plan(
         })
         .collect();
     if goal_nodes.is_empty() {
-        return Err(Error::NoPath(format!(
-            "no collision-free path at this resolution: the goal {goal:?} has no free grid node \
-             within the box (spacing {:?} rad)",
+        return Err(no_path(format!(
+            "the goal {goal:?} has no free grid node within the box (spacing {:?} rad)",
             opts.spacing
         )));
     }
@@ -739,43 +777,9 @@ pub fn plan(
     }
     stages.search_s = t1.elapsed().as_secs_f64();
     if candidates.is_empty() {
-        // Where the joint limits close the space, try to prove that no finer grid helps.
-        let limits = chain.position_limits;
-        if limits.iter().flatten().all(|v| v.is_finite()) {
-            progress("proof of no path");
-            let goals: Vec<[f64; 2]> = goals
-                .iter()
-                .copied()
-                .filter(|g| (0..2).all(|i| g[i] >= limits[i][0] && g[i] <= limits[i][1]))
-                .collect();
-            if let Some(cell) = walled_off(
-                chain,
-                world.radii,
-                world.obstacles,
-                opts.margin,
-                limits,
-                start,
-                &goals,
-            ) {
-                return Err(Error::NoPath(format!(
-                    "no collision-free path exists: the obstacles wall the goal{} off from \
-                     the start within the joint limits (proved on {cell} rad cells: every \
-                     motion between them crosses configurations within the margin {} m)",
-                    if goals.len() > 1 { "'s windings" } else { "" },
-                    opts.margin
-                )));
-            }
-        }
-        let hint = if opts.same_pose {
-            "if a gap narrower than the grid exists, a finer `spacing_rad` may pass it"
-        } else {
-            "if a gap narrower than the grid exists, a finer `spacing_rad` may pass it; \
-             `same_pose = true` also tries \
-             the goal's psi +- 2 pi (the same arm pose)"
-        };
-        return Err(Error::NoPath(format!(
-            "no collision-free path at this resolution: no grid path joins the start and the \
-             goal (spacing {:?} rad, turn limit {} deg, margin {} m); {hint}",
+        return Err(no_path(format!(
+            "no grid path joins the start and the goal (spacing {:?} rad, turn limit {} deg, \
+             margin {} m)",
             opts.spacing, opts.turn_limit_deg, opts.margin
         )));
     }
