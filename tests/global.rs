@@ -2,9 +2,10 @@
 //! the ordering of the lower bounds inside the search, and its failures. The claims
 //! against the free optimum and both engines' clearance are the `global_*` scenarios.
 
+use toparm::error::Result;
 use toparm::geometry::{arm_clearance, Obstacle};
 use toparm::model::{ArmSpec, Chain};
-use toparm::plan::global::{plan, GlobalOptions, World};
+use toparm::plan::global::{plan, GlobalOptions, GlobalPlan, World};
 use toparm::plan::grid::{
     clearance_lipschitz, obstacle_shadow, segment_keeps_margin, walled_off, Grid, GridOptions, DIRS,
 };
@@ -25,6 +26,17 @@ fn disc(x: f64, y: f64, r: f64) -> Obstacle {
 /// The two discs of scenarios/global_gap.toml.
 fn gap_layout() -> Vec<Obstacle> {
     vec![disc(0.44, 0.25, 0.04), disc(0.159, 0.469, 0.043)]
+}
+
+/// The global plan on the paper's arm from rest at (0, 0) to `goal` among `obs`.
+fn plan_among(obs: &[Obstacle], goal: [f64; 2], opts: &GlobalOptions) -> Result<GlobalPlan> {
+    let (chain, radii) = arm();
+    let world = World {
+        chain: &chain,
+        radii: &radii,
+        obstacles: obs,
+    };
+    plan(&world, [0.0, 0.0], goal, opts, &|_| {})
 }
 
 fn clearance(chain: &Chain<2>, radii: &[f64], obs: &[Obstacle], q: [f64; 2]) -> f64 {
@@ -131,19 +143,12 @@ fn shadows_are_the_configuration_obstacles_seen_from_the_tip() {
 /// the same states (T = 1.0837 s, type 2', scenarios/global_around.toml).
 #[test]
 fn bounds_are_ordered_inside_the_search() {
-    let (chain, radii) = arm();
-    let obs = vec![disc(0.44, 0.25, 0.04)];
-    let world = World {
-        chain: &chain,
-        radii: &radii,
-        obstacles: &obs,
-    };
     let opts = GlobalOptions {
         margin: 0.01,
         control_points: [5, 6],
         ..Default::default()
     };
-    let p = plan(&world, [0.0, 0.0], [0.979, 0.0], &opts, &|_| {}).unwrap();
+    let p = plan_among(&[disc(0.44, 0.25, 0.04)], [0.979, 0.0], &opts).unwrap();
     assert!(p.candidates.len() >= 2);
     let mut ordered = 0;
     for c in &p.candidates {
@@ -174,17 +179,12 @@ fn bounds_are_ordered_inside_the_search() {
 fn a_coarse_grid_reports_no_path() {
     let (chain, radii) = arm();
     let obs = gap_layout();
-    let world = World {
-        chain: &chain,
-        radii: &radii,
-        obstacles: &obs,
-    };
     let opts = GlobalOptions {
         margin: 0.01,
         spacing: [0.5, 0.5],
         ..Default::default()
     };
-    let e = plan(&world, [0.0, 0.0], [0.979, 0.0], &opts, &|_| {}).unwrap_err();
+    let e = plan_among(&obs, [0.979, 0.0], &opts).unwrap_err();
     let m = e.to_string();
     assert!(
         m.contains("no collision-free path at this resolution"),
@@ -210,25 +210,19 @@ fn a_coarse_grid_reports_no_path() {
 /// and the obstacle, before any search.
 #[test]
 fn a_goal_inside_an_obstacle_is_an_error() {
-    let (chain, radii) = arm();
     let obs = vec![disc(2.0, 2.0, 0.1), disc(0.36, 0.54, 0.05)];
-    let world = World {
-        chain: &chain,
-        radii: &radii,
-        obstacles: &obs,
-    };
     let opts = GlobalOptions {
         margin: 0.01,
         ..Default::default()
     };
-    let m = plan(&world, [0.0, 0.0], [0.979, 0.0], &opts, &|_| {})
+    let m = plan_among(&obs, [0.979, 0.0], &opts)
         .unwrap_err()
         .to_string();
     assert!(m.contains("goal") && m.contains("obstacles[1]"), "{m}");
 }
 
 /// The obstacles of scenarios/global_one_winding.toml: a post at 0.47 m and two pins
-/// 10 cm from the shoulder.
+/// 9 - 10 cm from the shoulder.
 fn one_winding_layout() -> Vec<Obstacle> {
     vec![
         disc(0.44, 0.17, 0.015),
@@ -354,16 +348,11 @@ fn one_winding_layout_walls_off_psi_zero_only() {
     let wall = |g: [f64; 2]| walled_off(&chain, &radii, &obs, margin, limits, [0.0, 0.0], &[g]);
     assert_eq!(wall([0.76, 0.0]), Some(0.0125));
     assert_eq!(wall(goal), None);
-    let world = World {
-        chain: &chain,
-        radii: &radii,
-        obstacles: &obs,
-    };
     let opts = GlobalOptions {
         margin,
         ..Default::default()
     };
-    let m = plan(&world, [0.0, 0.0], [0.76, 0.0], &opts, &|_| {})
+    let m = plan_among(&obs, [0.76, 0.0], &opts)
         .unwrap_err()
         .to_string();
     assert!(m.contains("no collision-free path exists"), "{m}");
