@@ -1,5 +1,12 @@
-//! Build script: MuJoCo bindings (bindgen on the installed headers) and a small C shim
-//! that turns MuJoCo's fatal errors into return codes (see `src/sim/mujoco_ffi.rs`).
+//! Build script: IPOPT's C interface (bindgen, see `src/nlp/ipopt_ffi.rs`), MuJoCo
+//! bindings (bindgen on the installed headers) and a small C shim that turns MuJoCo's
+//! fatal errors into return codes (see `src/sim/mujoco_ffi.rs`).
+//!
+//! Where IPOPT is found, first match wins: `IPOPT_INCLUDE_DIR` (the directory that holds
+//! `IpStdCInterface.h`) and `IPOPT_LIB_DIR` (the one that holds `libipopt.so`); else
+//! Debian's `coinor-libipopt-dev`: `/usr/include/coin` and `/usr/lib`. Only `-lipopt` is
+//! linked: the shared library carries its own dependencies (MUMPS, LAPACK, BLAS), whose
+//! development links Debian does not install with it.
 //!
 //! Where MuJoCo is found, first match wins:
 //! 1. `MUJOCO_INCLUDE_DIR` (the directory that holds `mujoco.h`) and `MUJOCO_LIB_DIR`
@@ -95,19 +102,73 @@ fn env_dir(var: &str, default: &str) -> (PathBuf, bool) {
 }
 
 fn has_library(dir: &Path) -> bool {
+    has_lib(dir, "mujoco") || dir.join("libmujoco.a").is_file()
+}
+
+const IPOPT_INCLUDE_DIR: &str = "/usr/include/coin";
+const IPOPT_LIB_DIR: &str = "/usr/lib";
+const IPOPT_HINT: &str = "install IPOPT's headers and library and libclang (Debian/Ubuntu: \
+     `apt-get update && apt-get install -y coinor-libipopt-dev libclang-dev`), or point \
+     IPOPT_INCLUDE_DIR at the directory with IpStdCInterface.h and IPOPT_LIB_DIR at the one with libipopt.so";
+
+fn has_lib(dir: &Path, name: &str) -> bool {
     std::fs::read_dir(dir)
         .map(|rd| {
             rd.flatten().any(|e| {
                 let n = e.file_name();
                 let n = n.to_string_lossy();
-                n == "libmujoco.so" || n.starts_with("libmujoco.so.") || n == "libmujoco.a"
+                n == format!("lib{name}.so") || n.starts_with(&format!("lib{name}.so."))
             })
         })
         .unwrap_or(false)
 }
 
+/// Bindgen on IPOPT's C interface and the link line for `libipopt`.
+fn ipopt(out: &Path) {
+    let (include, _) = env_dir("IPOPT_INCLUDE_DIR", IPOPT_INCLUDE_DIR);
+    let (lib, overridden) = env_dir("IPOPT_LIB_DIR", IPOPT_LIB_DIR);
+    let header = include.join("IpStdCInterface.h");
+    if !header.is_file() {
+        panic!("IPOPT header {} not found: {IPOPT_HINT}", header.display());
+    }
+    if !has_lib(&lib, "ipopt") {
+        panic!(
+            "IPOPT library libipopt.so not found in {}: {IPOPT_HINT}",
+            lib.display()
+        );
+    }
+    println!("cargo:rerun-if-changed={}", header.display());
+    let builder = bindgen::Builder::default()
+        .header(header.to_string_lossy())
+        .clang_arg(format!("-I{}", include.display()))
+        .allowlist_function(
+            "CreateIpoptProblem|FreeIpoptProblem|AddIpopt(Str|Num|Int)Option|IpoptSolve|SetIntermediateCallback",
+        )
+        .allowlist_type("ApplicationReturnStatus")
+        .prepend_enum_name(false)
+        .layout_tests(false)
+        .generate_comments(false)
+        .parse_callbacks(Box::new(bindgen::CargoCallbacks::new()));
+    let bindings =
+        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || builder.generate())) {
+            Ok(Ok(b)) => b,
+            Ok(Err(e)) => panic!("bindgen failed on {}: {e}: {IPOPT_HINT}", header.display()),
+            Err(_) => panic!("bindgen could not run (is libclang installed?): {IPOPT_HINT}"),
+        };
+    bindings
+        .write_to_file(out.join("ipopt_bindings.rs"))
+        .expect("write the IPOPT bindings to OUT_DIR");
+    println!("cargo:rustc-link-search=native={}", lib.display());
+    println!("cargo:rustc-link-lib=dylib=ipopt");
+    if overridden {
+        println!("cargo:rustc-link-arg=-Wl,-rpath,{}", lib.display());
+    }
+}
+
 fn main() {
     println!("cargo:rerun-if-changed=build.rs");
+    let out = PathBuf::from(env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
+    ipopt(&out);
     if env::var_os("CARGO_FEATURE_MUJOCO").is_none() {
         return; // built without the MuJoCo engine
     }
@@ -132,7 +193,6 @@ fn main() {
         .parent()
         .map(Path::to_path_buf)
         .unwrap_or_else(|| include.clone());
-    let out = PathBuf::from(env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
 
     let builder = bindgen::Builder::default()
         .header(header.to_string_lossy())

@@ -20,6 +20,8 @@ pub trait Real:
     fn cst(v: f64) -> Self;
     fn val(self) -> f64;
     fn sin_cos(self) -> (Self, Self);
+    /// Square root (of a positive value).
+    fn sqrt(self) -> Self;
 }
 
 impl Real for f64 {
@@ -34,6 +36,10 @@ impl Real for f64 {
     #[inline]
     fn sin_cos(self) -> (Self, Self) {
         f64::sin_cos(self)
+    }
+    #[inline]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
     }
 }
 
@@ -150,6 +156,258 @@ impl<const K: usize> Real for Dual<K> {
         }
         (Dual { v: s, d: ds }, Dual { v: c, d: dc })
     }
+    #[inline]
+    fn sqrt(self) -> Self {
+        let r = self.v.sqrt();
+        let k = 0.5 / r;
+        let mut d = [0.0; K];
+        for i in 0..K {
+            d[i] = k * self.d[i];
+        }
+        Dual { v: r, d }
+    }
+}
+
+/// A value with its gradient and Hessian with respect to `K` seeded inputs: forward-mode
+/// AD of second order, for the exact Hessians of the direct transcription.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Jet<const K: usize> {
+    pub v: f64,
+    pub g: [f64; K],
+    /// Symmetric; both triangles are kept.
+    pub h: [[f64; K]; K],
+}
+
+impl<const K: usize> Jet<K> {
+    /// The `i`-th seeded input with value `v`.
+    pub fn var(v: f64, i: usize) -> Self {
+        let mut j = Self::cst(v);
+        j.g[i] = 1.0;
+        j
+    }
+    /// phi(self) for a scalar function with phi, phi', phi'' at the value given.
+    #[inline]
+    fn chain_rule(self, f: f64, f1: f64, f2: f64) -> Self {
+        let mut out = Self::cst(f);
+        for i in 0..K {
+            out.g[i] = f1 * self.g[i];
+            if self.g[i] == 0.0 {
+                for j in 0..K {
+                    out.h[i][j] = f1 * self.h[i][j];
+                }
+                continue;
+            }
+            for j in 0..K {
+                out.h[i][j] = f1 * self.h[i][j] + f2 * self.g[i] * self.g[j];
+            }
+        }
+        out
+    }
+}
+
+impl<const K: usize> Add for Jet<K> {
+    type Output = Self;
+    #[inline]
+    fn add(mut self, o: Self) -> Self {
+        self.v += o.v;
+        for i in 0..K {
+            self.g[i] += o.g[i];
+            for j in 0..K {
+                self.h[i][j] += o.h[i][j];
+            }
+        }
+        self
+    }
+}
+impl<const K: usize> Sub for Jet<K> {
+    type Output = Self;
+    #[inline]
+    fn sub(mut self, o: Self) -> Self {
+        self.v -= o.v;
+        for i in 0..K {
+            self.g[i] -= o.g[i];
+            for j in 0..K {
+                self.h[i][j] -= o.h[i][j];
+            }
+        }
+        self
+    }
+}
+impl<const K: usize> Mul for Jet<K> {
+    type Output = Self;
+    #[inline]
+    fn mul(self, o: Self) -> Self {
+        let mut out = Self::cst(self.v * o.v);
+        for i in 0..K {
+            out.g[i] = self.g[i] * o.v + self.v * o.g[i];
+            for j in 0..K {
+                out.h[i][j] = self.h[i][j] * o.v
+                    + self.v * o.h[i][j]
+                    + self.g[i] * o.g[j]
+                    + self.g[j] * o.g[i];
+            }
+        }
+        out
+    }
+}
+impl<const K: usize> Mul<f64> for Jet<K> {
+    type Output = Self;
+    #[inline]
+    fn mul(mut self, s: f64) -> Self {
+        self.v *= s;
+        for i in 0..K {
+            self.g[i] *= s;
+            for j in 0..K {
+                self.h[i][j] *= s;
+            }
+        }
+        self
+    }
+}
+impl<const K: usize> Div for Jet<K> {
+    type Output = Self;
+    #[inline]
+    fn div(self, o: Self) -> Self {
+        // a / b = a * (1 / b), with (1/b)' = -1/b^2, (1/b)'' = 2/b^3.
+        let r = 1.0 / o.v;
+        self * o.chain_rule(r, -r * r, 2.0 * r * r * r)
+    }
+}
+impl<const K: usize> Neg for Jet<K> {
+    type Output = Self;
+    #[inline]
+    fn neg(self) -> Self {
+        self * -1.0
+    }
+}
+impl<const K: usize> AddAssign for Jet<K> {
+    #[inline]
+    fn add_assign(&mut self, o: Self) {
+        *self = *self + o;
+    }
+}
+impl<const K: usize> SubAssign for Jet<K> {
+    #[inline]
+    fn sub_assign(&mut self, o: Self) {
+        *self = *self - o;
+    }
+}
+
+impl<const K: usize> Real for Jet<K> {
+    #[inline]
+    fn cst(v: f64) -> Self {
+        Jet {
+            v,
+            g: [0.0; K],
+            h: [[0.0; K]; K],
+        }
+    }
+    #[inline]
+    fn val(self) -> f64 {
+        self.v
+    }
+    #[inline]
+    fn sin_cos(self) -> (Self, Self) {
+        let (s, c) = self.v.sin_cos();
+        (self.chain_rule(s, c, -s), self.chain_rule(c, -s, -c))
+    }
+    #[inline]
+    fn sqrt(self) -> Self {
+        let r = self.v.sqrt();
+        self.chain_rule(r, 0.5 / r, -0.25 / (r * self.v))
+    }
+}
+
+/// A value and one directional derivative, over any [`Real`]: `Tangent<Dual<K>>` gives
+/// the rate d/dt of a function along q' and that rate's gradient (e.g. the clearance rate
+/// at a touch point and its derivatives with respect to switch times).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tangent<T> {
+    pub v: T,
+    pub d: T,
+}
+
+impl<T: Real> Tangent<T> {
+    /// The value `v` moving at rate `d`.
+    pub fn new(v: T, d: T) -> Self {
+        Tangent { v, d }
+    }
+}
+
+impl<T: Real> Add for Tangent<T> {
+    type Output = Self;
+    #[inline]
+    fn add(self, o: Self) -> Self {
+        Tangent::new(self.v + o.v, self.d + o.d)
+    }
+}
+impl<T: Real> Sub for Tangent<T> {
+    type Output = Self;
+    #[inline]
+    fn sub(self, o: Self) -> Self {
+        Tangent::new(self.v - o.v, self.d - o.d)
+    }
+}
+impl<T: Real> Mul for Tangent<T> {
+    type Output = Self;
+    #[inline]
+    fn mul(self, o: Self) -> Self {
+        Tangent::new(self.v * o.v, self.d * o.v + self.v * o.d)
+    }
+}
+impl<T: Real> Mul<f64> for Tangent<T> {
+    type Output = Self;
+    #[inline]
+    fn mul(self, s: f64) -> Self {
+        Tangent::new(self.v * s, self.d * s)
+    }
+}
+impl<T: Real> Div for Tangent<T> {
+    type Output = Self;
+    #[inline]
+    fn div(self, o: Self) -> Self {
+        let q = self.v / o.v;
+        Tangent::new(q, (self.d - q * o.d) / o.v)
+    }
+}
+impl<T: Real> Neg for Tangent<T> {
+    type Output = Self;
+    #[inline]
+    fn neg(self) -> Self {
+        Tangent::new(-self.v, -self.d)
+    }
+}
+impl<T: Real> AddAssign for Tangent<T> {
+    #[inline]
+    fn add_assign(&mut self, o: Self) {
+        *self = *self + o;
+    }
+}
+impl<T: Real> SubAssign for Tangent<T> {
+    #[inline]
+    fn sub_assign(&mut self, o: Self) {
+        *self = *self - o;
+    }
+}
+impl<T: Real> Real for Tangent<T> {
+    #[inline]
+    fn cst(v: f64) -> Self {
+        Tangent::new(T::cst(v), T::cst(0.0))
+    }
+    #[inline]
+    fn val(self) -> f64 {
+        self.v.val()
+    }
+    #[inline]
+    fn sin_cos(self) -> (Self, Self) {
+        let (s, c) = self.v.sin_cos();
+        (Tangent::new(s, c * self.d), Tangent::new(c, -(s * self.d)))
+    }
+    #[inline]
+    fn sqrt(self) -> Self {
+        let r = self.v.sqrt();
+        Tangent::new(r, self.d / (r * 2.0))
+    }
 }
 
 #[cfg(test)]
@@ -168,5 +426,51 @@ mod tests {
         let gx = (x.cos() * y * den - x.sin() * y * 2.0 * x) / (den * den);
         let gy = x.sin() / den;
         assert!((g.d[0] - gx).abs() < 1e-15 && (g.d[1] - gy).abs() < 1e-15);
+    }
+
+    #[test]
+    fn jet_hessian_matches_the_hand_derived_one() {
+        // g(x, y) = sqrt(x^2 + y) * sin(y) / x: its gradient and Hessian against central
+        // differences of the Dual gradient (an independent first-order AD).
+        let (x, y) = (0.8, 0.3);
+        fn g<T: Real>(x: T, y: T) -> T {
+            let (s, _) = y.sin_cos();
+            (x * x + y).sqrt() * s / x
+        }
+        let j = g(Jet::<2>::var(x, 0), Jet::<2>::var(y, 1));
+        let d = g(Dual::<2>::var(x, 0), Dual::<2>::var(y, 1));
+        assert!((j.v - d.v).abs() < 1e-15);
+        for i in 0..2 {
+            assert!((j.g[i] - d.d[i]).abs() < 1e-15, "gradient {i}");
+        }
+        let e = 1e-5;
+        for c in 0..2 {
+            let at = |s: f64| {
+                let (xx, yy) = if c == 0 { (x + s, y) } else { (x, y + s) };
+                g(Dual::<2>::var(xx, 0), Dual::<2>::var(yy, 1)).d
+            };
+            let (p, m) = (at(e), at(-e));
+            for r in 0..2 {
+                let fd = (p[r] - m[r]) / (2.0 * e);
+                // Central differences of an exact gradient: error ~ e^2 |g'''| ~ 1e-10.
+                assert!(
+                    (j.h[r][c] - fd).abs() < 1e-9,
+                    "H[{r}][{c}] {} vs {fd}",
+                    j.h[r][c]
+                );
+            }
+        }
+        assert_eq!(j.h[0][1], j.h[1][0]);
+        // A tangent over a dual: the directional derivative along (1, -2) and its gradient.
+        let t = g(
+            Tangent::new(Dual::<2>::var(x, 0), Dual::cst(1.0)),
+            Tangent::new(Dual::<2>::var(y, 1), Dual::cst(-2.0)),
+        );
+        let dir = j.g[0] - 2.0 * j.g[1];
+        assert!((t.d.v - dir).abs() < 1e-15);
+        for i in 0..2 {
+            let want = j.h[i][0] - 2.0 * j.h[i][1];
+            assert!((t.d.d[i] - want).abs() < 1e-13, "{} vs {want}", t.d.d[i]);
+        }
     }
 }

@@ -24,6 +24,14 @@ pub enum Error {
     Schedule(String),
     #[error("solver did not converge: {0}")]
     NoConvergence(String),
+    /// IPOPT ended with a status other than `Solve_Succeeded`.
+    #[error("IPOPT: {status}: {message}")]
+    Solver {
+        /// IPOPT's `ApplicationReturnStatus` name, e.g. `Maximum_Iterations_Exceeded`.
+        status: &'static str,
+        iterations: usize,
+        message: String,
+    },
     #[error("no certified solution: {0}")]
     NotCertified(String),
     #[error("engine {engine}: {message}")]

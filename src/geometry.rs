@@ -1,5 +1,6 @@
 //! Obstacles in the arm's plane (m). Engines turn them into their own colliders.
 
+use crate::dual::Real;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -67,27 +68,55 @@ impl Obstacle {
     }
 }
 
-fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+fn sub<T: Real>(a: [T; 2], b: [T; 2]) -> [T; 2] {
     [a[0] - b[0], a[1] - b[1]]
 }
-fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
+fn dot<T: Real>(a: [T; 2], b: [T; 2]) -> T {
     a[0] * b[0] + a[1] * b[1]
 }
 fn cross(a: [f64; 2], b: [f64; 2]) -> f64 {
     a[0] * b[1] - a[1] * b[0]
 }
+fn val(p: [impl Real; 2]) -> [f64; 2] {
+    [p[0].val(), p[1].val()]
+}
+fn cst<T: Real>(p: [f64; 2]) -> [T; 2] {
+    [T::cst(p[0]), T::cst(p[1])]
+}
+/// |v|, with zero derivatives at v = 0 (where the distance has a cone).
+fn norm<T: Real>(v: [T; 2]) -> T {
+    let n2 = dot(v, v);
+    if n2.val() > 0.0 {
+        n2.sqrt()
+    } else {
+        T::cst(0.0)
+    }
+}
 
 /// Distance from point `p` to segment `a`-`b` (m).
 pub fn point_segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    point_segment_distance_real(p, a, b)
+}
+
+/// [`point_segment_distance`] in any [`Real`]: the clamped projection's parameter is
+/// differentiated where it is interior and constant where clamped, which is the
+/// distance's own derivative (C1 away from the segment).
+pub fn point_segment_distance_real<T: Real>(p: [T; 2], a: [T; 2], b: [T; 2]) -> T {
     let ab = sub(b, a);
     let l2 = dot(ab, ab);
-    let t = if l2 > 0.0 {
-        (dot(sub(p, a), ab) / l2).clamp(0.0, 1.0)
+    let t = if l2.val() > 0.0 {
+        let t = dot(sub(p, a), ab) / l2;
+        if t.val() < 0.0 {
+            T::cst(0.0)
+        } else if t.val() > 1.0 {
+            T::cst(1.0)
+        } else {
+            t
+        }
     } else {
-        0.0
+        T::cst(0.0)
     };
-    let d = sub(p, [a[0] + t * ab[0], a[1] + t * ab[1]]);
-    dot(d, d).sqrt()
+    norm(sub(p, [a[0] + t * ab[0], a[1] + t * ab[1]]))
 }
 
 /// Whether segments `a`-`b` and `c`-`d` share a point: a proper crossing, or an end of
@@ -111,55 +140,90 @@ fn segments_intersect(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> boo
 /// Exact for circles; for convex polygons exact when clear and the separating-axis
 /// penetration depth when overlapping.
 pub fn capsule_clearance(a: [f64; 2], b: [f64; 2], r: f64, o: &Obstacle) -> f64 {
+    capsule_clearance_real(a, b, r, o)
+}
+
+/// [`capsule_clearance`] in any [`Real`], for exact derivatives (AD) of the clearance.
+///
+/// The value is the exact signed distance. Its witness features (which pair of features
+/// is closest, or which separating axis gives the depth) are chosen at the value, and the
+/// derivatives are those of that smooth piece: by the envelope theorem, the derivative
+/// of the distance wherever the witness is unique. For circles that is everywhere off
+/// the segment (the distance is C1 there); for polygons the pieces meet with kinks
+/// where two witnesses tie (a link parallel to an edge), which an NLP solver crosses.
+pub fn capsule_clearance_real<T: Real>(a: [T; 2], b: [T; 2], r: f64, o: &Obstacle) -> T {
     match o {
         Obstacle::Circle { center_m, radius_m } => {
-            point_segment_distance(*center_m, a, b) - radius_m - r
+            point_segment_distance_real(cst(*center_m), a, b) - T::cst(radius_m + r)
         }
         Obstacle::Polygon { vertices_m: v } => {
             let n = v.len();
+            let (af, bf) = (val(a), val(b));
             let inside =
                 |p: [f64; 2]| (0..n).all(|i| cross(sub(v[(i + 1) % n], v[i]), sub(p, v[i])) >= 0.0);
-            let crosses = (0..n).any(|i| segments_intersect(a, b, v[i], v[(i + 1) % n]));
-            if inside(a) || inside(b) || crosses {
+            let crosses = (0..n).any(|i| segments_intersect(af, bf, v[i], v[(i + 1) % n]));
+            if inside(af) || inside(bf) || crosses {
                 // Overlap along every candidate axis: the polygon's edge normals and the
                 // segment's normal; the smallest is the penetration depth.
-                let mut axes: Vec<[f64; 2]> = (0..n)
-                    .map(|i| {
-                        let e = sub(v[(i + 1) % n], v[i]);
-                        [e[1], -e[0]]
-                    })
-                    .collect();
-                let ab = sub(b, a);
-                axes.push([-ab[1], ab[0]]);
-                let mut depth = f64::INFINITY;
-                for ax in axes {
-                    let len = dot(ax, ax).sqrt();
-                    if len == 0.0 {
-                        continue;
+                let depth_along = |ax: [T; 2]| -> Option<T> {
+                    let len = norm(ax);
+                    if len.val() == 0.0 {
+                        return None;
                     }
                     let ax = [ax[0] / len, ax[1] / len];
-                    let (mut plo, mut phi) = (f64::INFINITY, f64::NEG_INFINITY);
-                    for p in v {
-                        plo = plo.min(dot(*p, ax));
-                        phi = phi.max(dot(*p, ax));
-                    }
+                    let proj: Vec<T> = v.iter().map(|p| dot(cst(*p), ax)).collect();
+                    let lo = proj
+                        .iter()
+                        .copied()
+                        .min_by(|x, y| x.val().total_cmp(&y.val()));
+                    let hi = proj
+                        .iter()
+                        .copied()
+                        .max_by(|x, y| x.val().total_cmp(&y.val()));
+                    let (plo, phi) = (lo?, hi?);
                     let (sa, sb) = (dot(a, ax), dot(b, ax));
+                    let (smin, smax) = if sa.val() <= sb.val() {
+                        (sa, sb)
+                    } else {
+                        (sb, sa)
+                    };
                     // How far the segment must move along the axis to separate.
-                    let overlap = (phi - sa.min(sb)).min(sa.max(sb) - plo);
-                    depth = depth.min(overlap);
+                    let (x, y) = (phi - smin, smax - plo);
+                    Some(if x.val() <= y.val() { x } else { y })
+                };
+                let ab = sub(b, a);
+                let mut depth: Option<T> = None;
+                let axes = (0..n)
+                    .map(|i| {
+                        let e = sub(v[(i + 1) % n], v[i]);
+                        cst([e[1], -e[0]])
+                    })
+                    .chain(std::iter::once([-ab[1], ab[0]]));
+                for ax in axes {
+                    if let Some(d) = depth_along(ax) {
+                        if depth.is_none_or(|m| d.val() < m.val()) {
+                            depth = Some(d);
+                        }
+                    }
                 }
-                -depth - r
+                -depth.unwrap_or(T::cst(f64::INFINITY)) - T::cst(r)
             } else {
-                let mut d = f64::INFINITY;
+                // Clear: the nearest of the feature pairs (segment ends to edges,
+                // vertices to the segment).
+                let mut best: Option<T> = None;
+                let mut take = |d: T| {
+                    if best.is_none_or(|m| d.val() < m.val()) {
+                        best = Some(d);
+                    }
+                };
                 for i in 0..n {
-                    let (c, e) = (v[i], v[(i + 1) % n]);
-                    d = d
-                        .min(point_segment_distance(a, c, e))
-                        .min(point_segment_distance(b, c, e))
-                        .min(point_segment_distance(c, a, b))
-                        .min(point_segment_distance(e, a, b));
+                    let (c, e) = (cst(v[i]), cst(v[(i + 1) % n]));
+                    take(point_segment_distance_real(a, c, e));
+                    take(point_segment_distance_real(b, c, e));
+                    take(point_segment_distance_real(c, a, b));
+                    take(point_segment_distance_real(e, a, b));
                 }
-                d - r
+                best.expect("a polygon has vertices") - T::cst(r)
             }
         }
     }

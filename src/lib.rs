@@ -5,6 +5,7 @@
 pub mod dual;
 pub mod error;
 pub mod model;
+pub mod nlp;
 
 pub use error::{Error, Result};
 pub mod app;

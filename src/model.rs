@@ -438,12 +438,18 @@ impl<const N: usize> Chain<N> {
 
     /// Joint positions (and the tip, last) in the plane (m).
     pub fn joint_positions(&self, q: &[f64; N]) -> Vec<[f64; 2]> {
-        let mut pts = vec![[0.0, 0.0]];
-        let (mut x, mut y, mut th) = (0.0, 0.0, 0.0);
+        self.joint_positions_real(q)
+    }
+
+    /// [`Chain::joint_positions`] in any [`Real`] (for derivatives of the geometry).
+    pub fn joint_positions_real<T: Real>(&self, q: &[T; N]) -> Vec<[T; 2]> {
+        let mut pts = vec![[T::cst(0.0), T::cst(0.0)]];
+        let (mut x, mut y, mut th) = (T::cst(0.0), T::cst(0.0), T::cst(0.0));
         for i in 0..N {
             th += q[i];
-            x += self.length[i] * th.cos();
-            y += self.length[i] * th.sin();
+            let (s, c) = th.sin_cos();
+            x += c * self.length[i];
+            y += s * self.length[i];
             pts.push([x, y]);
         }
         pts
@@ -459,6 +465,20 @@ impl<const N: usize> Chain<N> {
         qd: &[f64; N],
         u: &[f64; N],
     ) -> ([f64; N], [[f64; N]; N], [[f64; N]; N]) {
+        let (a, dq, dqd, _) = self.accel_jacobians(q, qd, u, false);
+        (a, dq, dqd)
+    }
+
+    /// As [`Chain::accel_jacobian`], and with `with_u` also dq''/du = M^-1 (from the same
+    /// inverse: d rhs_a / du_i = [a = i] - [a + 1 = i]).
+    #[allow(clippy::type_complexity)]
+    pub fn accel_jacobians(
+        &self,
+        q: &[f64; N],
+        qd: &[f64; N],
+        u: &[f64; N],
+        with_u: bool,
+    ) -> ([f64; N], [[f64; N]; N], [[f64; N]; N], [[f64; N]; N]) {
         let trig = self.absolute(q, qd);
         let (s, c, w) = trig;
         let (ma, rhs) = self.absolute_system_with(&trig, qd, u);
@@ -511,7 +531,19 @@ impl<const N: usize> Chain<N> {
                 dqd[i][k] = jv[i];
             }
         }
-        (to_joint(wd), dq, dqd)
+        let mut du = [[0.0; N]; N];
+        if with_u {
+            for k in 0..N {
+                let e: [f64; N] = std::array::from_fn(|a| {
+                    f64::from(u8::from(a == k)) - f64::from(u8::from(a + 1 == k))
+                });
+                let col = to_joint(mul(&e));
+                for i in 0..N {
+                    du[i][k] = col[i];
+                }
+            }
+        }
+        (to_joint(wd), dq, dqd, du)
     }
 
     /// As [`Chain::accel_jacobian`], by forward-mode AD of [`Chain::accel`] (slower; the

@@ -17,6 +17,32 @@ pub fn rk4<const D: usize>(
     std::array::from_fn(|i| y[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
 }
 
+/// One classical RK4 step of q'' = a(q, q') with step `h`, in any [`Real`] (for exact
+/// derivatives of a step by AD).
+#[inline]
+pub fn rk4_second_order<T: crate::dual::Real, const N: usize>(
+    q: &[T; N],
+    qd: &[T; N],
+    h: T,
+    mut a: impl FnMut(&[T; N], &[T; N]) -> [T; N],
+) -> ([T; N], [T; N]) {
+    let half = h * 0.5;
+    let axpy =
+        |x: &[T; N], s: T, y: &[T; N]| -> [T; N] { std::array::from_fn(|i| x[i] + s * y[i]) };
+    let k1v = a(q, qd);
+    let (q2, v2) = (axpy(q, half, qd), axpy(qd, half, &k1v));
+    let k2v = a(&q2, &v2);
+    let (q3, v3) = (axpy(q, half, &v2), axpy(qd, half, &k2v));
+    let k3v = a(&q3, &v3);
+    let (q4, v4) = (axpy(q, h, &v3), axpy(qd, h, &k3v));
+    let k4v = a(&q4, &v4);
+    let sixth = h * (1.0 / 6.0);
+    let qn = std::array::from_fn(|i| q[i] + sixth * (qd[i] + v2[i] * 2.0 + v3[i] * 2.0 + v4[i]));
+    let vn =
+        std::array::from_fn(|i| qd[i] + sixth * (k1v[i] + k2v[i] * 2.0 + k3v[i] * 2.0 + k4v[i]));
+    (qn, vn)
+}
+
 /// One step of Butcher's 7-stage, 6th-order explicit Runge-Kutta method (1964), for
 /// the shooting method's state-costate system: ~7x the accuracy per evaluation of RK4 at
 /// the step sizes used there.

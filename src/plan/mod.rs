@@ -5,6 +5,7 @@
 //! phase-plane method on a given path; `grid` and `global`: the global search among
 //! obstacles (branch and bound on a grid, then B-spline local optimisation).
 
+pub mod direct;
 pub mod global;
 pub mod grid;
 pub mod map;

@@ -1,0 +1,452 @@
+//! Nonlinear programs solved by IPOPT: the [`Nlp`] trait a problem implements, the
+//! solver's settings, and [`solve`], which returns the solution with its own measure of
+//! optimality (the KKT residual computed from IPOPT's multipliers, unscaled) or a typed
+//! error that carries IPOPT's status name.
+//!
+//! IPOPT's conventions hold throughout: minimise f(x) subject to g_L <= g(x) <= g_U and
+//! x_L <= x <= x_U; the Lagrangian is f + lambda^T g, so at a solution
+//! grad f + J^T lambda - z_L + z_U = 0 with z_L, z_U >= 0, and a constraint active at its
+//! lower bound has lambda <= 0. Bounds of +-1e19 or beyond are infinite.
+
+pub mod ipopt_ffi;
+
+use crate::error::{Error, Result};
+use ipopt_ffi::{OptionValue, RunError};
+use serde::Serialize;
+
+/// Variable and constraint bounds.
+#[derive(Clone, Debug, Default)]
+pub struct Bounds {
+    pub x_lower: Vec<f64>,
+    pub x_upper: Vec<f64>,
+    pub g_lower: Vec<f64>,
+    pub g_upper: Vec<f64>,
+}
+
+/// A nonlinear program with a sparse constraint Jacobian and, optionally, the exact
+/// Hessian of its Lagrangian (else IPOPT's limited-memory quasi-Newton approximation).
+pub trait Nlp {
+    /// Number of variables.
+    fn n(&self) -> usize;
+    /// Number of constraints.
+    fn m(&self) -> usize;
+    fn bounds(&self) -> Bounds;
+    fn objective(&mut self, x: &[f64]) -> f64;
+    fn gradient(&mut self, x: &[f64], grad: &mut [f64]);
+    fn constraints(&mut self, x: &[f64], g: &mut [f64]);
+    /// (row, column) of every structurally nonzero Jacobian entry, in a fixed order.
+    fn jacobian_structure(&self) -> Vec<(usize, usize)>;
+    /// The Jacobian's values in the order of [`Nlp::jacobian_structure`].
+    fn jacobian_values(&mut self, x: &[f64], values: &mut [f64]);
+    /// (row, column), row >= column, of the Lagrangian Hessian's lower triangle; `None`:
+    /// use the limited-memory approximation.
+    fn hessian_structure(&self) -> Option<Vec<(usize, usize)>> {
+        None
+    }
+    /// sigma * Hess f + sum lambda_i Hess g_i in the order of [`Nlp::hessian_structure`].
+    fn hessian_values(&mut self, _x: &[f64], _sigma: f64, _lambda: &[f64], _values: &mut [f64]) {}
+}
+
+/// Solver settings (IPOPT options of the same names).
+#[derive(Clone, Debug)]
+pub struct SolverOptions {
+    /// IPOPT's (scaled) convergence tolerance `tol`.
+    pub tol: f64,
+    /// Absolute constraint violation allowed at convergence, `constr_viol_tol`.
+    pub constraint_tol: f64,
+    pub max_iterations: usize,
+    /// The initial barrier parameter `mu_init` (small for a start close to the solution).
+    pub mu_init: f64,
+    /// Wall-clock limit `max_cpu_time` (s).
+    pub max_seconds: f64,
+}
+
+impl Default for SolverOptions {
+    fn default() -> Self {
+        SolverOptions {
+            tol: 1e-10,
+            constraint_tol: 1e-10,
+            max_iterations: 500,
+            mu_init: 1e-1,
+            max_seconds: 60.0,
+        }
+    }
+}
+
+/// A converged solution and the evidence of its optimality.
+#[derive(Clone, Debug, Serialize)]
+pub struct Solution {
+    #[serde(skip)]
+    pub x: Vec<f64>,
+    /// Constraint values at x.
+    #[serde(skip)]
+    pub g: Vec<f64>,
+    pub objective: f64,
+    /// Constraint multipliers (lambda) and bound multipliers (z_L, z_U >= 0).
+    #[serde(skip)]
+    pub mult_g: Vec<f64>,
+    #[serde(skip)]
+    pub mult_x_lower: Vec<f64>,
+    #[serde(skip)]
+    pub mult_x_upper: Vec<f64>,
+    pub iterations: usize,
+    /// max |grad f + J^T lambda - z_L + z_U| over the free variables (unscaled).
+    pub stationarity: f64,
+    /// Largest complementarity product: multiplier times distance to its bound.
+    pub complementarity: f64,
+    /// max(stationarity, complementarity).
+    pub kkt_residual: f64,
+    /// Largest violation of a constraint or variable bound (in their own units).
+    pub max_violation: f64,
+    /// Multipliers with the wrong sign for the bound they belong to, beyond 1e-8 of the
+    /// largest multiplier (should be 0).
+    pub sign_violations: usize,
+    /// IPOPT's final scaled infeasibilities (its own measure).
+    pub ipopt_inf_pr: f64,
+    pub ipopt_inf_du: f64,
+}
+
+/// IPOPT's `ApplicationReturnStatus` names, by code.
+pub fn status_name(code: i32) -> &'static str {
+    match code {
+        0 => "Solve_Succeeded",
+        1 => "Solved_To_Acceptable_Level",
+        2 => "Infeasible_Problem_Detected",
+        3 => "Search_Direction_Becomes_Too_Small",
+        4 => "Diverging_Iterates",
+        5 => "User_Requested_Stop",
+        6 => "Feasible_Point_Found",
+        -1 => "Maximum_Iterations_Exceeded",
+        -2 => "Restoration_Failed",
+        -3 => "Error_In_Step_Computation",
+        -4 => "Maximum_CpuTime_Exceeded",
+        -10 => "Not_Enough_Degrees_Of_Freedom",
+        -11 => "Invalid_Problem_Definition",
+        -12 => "Invalid_Option",
+        -13 => "Invalid_Number_Detected",
+        -100 => "Unrecoverable_Exception",
+        -101 => "NonIpopt_Exception_Thrown",
+        -102 => "Insufficient_Memory",
+        -199 => "Internal_Error",
+        _ => "Unknown_Status",
+    }
+}
+
+/// IPOPT treats bounds at or beyond this magnitude as infinite.
+const INF: f64 = 1e19;
+
+/// Solves `nlp` from `x0`. Any IPOPT status but `Solve_Succeeded` is
+/// [`Error::Solver`] with the status name.
+pub fn solve(nlp: &mut dyn Nlp, x0: &[f64], opts: &SolverOptions) -> Result<Solution> {
+    let options = [
+        ("tol", OptionValue::Num(opts.tol)),
+        ("constr_viol_tol", OptionValue::Num(opts.constraint_tol)),
+        ("max_iter", OptionValue::Int(opts.max_iterations as i32)),
+        ("mu_init", OptionValue::Num(opts.mu_init)),
+        ("max_cpu_time", OptionValue::Num(opts.max_seconds)),
+        ("mu_strategy", OptionValue::Str("adaptive".into())),
+        ("linear_solver", OptionValue::Str("mumps".into())),
+        // Bounds are honoured exactly: torques stay within their limits.
+        ("bound_relax_factor", OptionValue::Num(0.0)),
+        ("honor_original_bounds", OptionValue::Str("yes".into())),
+    ];
+    let raw = ipopt_ffi::run(nlp, x0, &options).map_err(|e| match e {
+        RunError::Create(m) => Error::Solver {
+            status: "Invalid_Problem_Definition",
+            iterations: 0,
+            message: m,
+        },
+        RunError::Option(m) => Error::Solver {
+            status: "Invalid_Option",
+            iterations: 0,
+            message: m,
+        },
+        RunError::Panic(m) => Error::Solver {
+            status: "User_Requested_Stop",
+            iterations: 0,
+            message: format!("a callback panicked: {m}"),
+        },
+    })?;
+    if raw.status != 0 {
+        return Err(Error::Solver {
+            status: status_name(raw.status),
+            iterations: raw.iterations,
+            message: format!(
+                "after {} iterations (IPOPT's scaled infeasibilities: primal {:.1e}, dual {:.1e})",
+                raw.iterations, raw.inf_pr, raw.inf_du
+            ),
+        });
+    }
+    Ok(evidence(nlp, raw))
+}
+
+/// The KKT residual, the violation and the multiplier signs at IPOPT's answer.
+fn evidence(nlp: &mut dyn Nlp, raw: ipopt_ffi::RawSolution) -> Solution {
+    let b = nlp.bounds();
+    let n = nlp.n();
+    let mut grad = vec![0.0; n];
+    nlp.gradient(&raw.x, &mut grad);
+    let mut g = vec![0.0; nlp.m()];
+    nlp.constraints(&raw.x, &mut g);
+    let structure = nlp.jacobian_structure();
+    let mut jac = vec![0.0; structure.len()];
+    nlp.jacobian_values(&raw.x, &mut jac);
+    let mut r = grad;
+    for (k, &(i, j)) in structure.iter().enumerate() {
+        r[j] += jac[k] * raw.mult_g[i];
+    }
+    let mut stationarity = 0.0f64;
+    let mut complementarity = 0.0f64;
+    let mut violation = 0.0f64;
+    let mut sign_violations = 0;
+    let scale = raw
+        .mult_g
+        .iter()
+        .chain(&raw.mult_x_lower)
+        .chain(&raw.mult_x_upper)
+        .fold(0.0f64, |m, v| m.max(v.abs()))
+        .max(1.0);
+    for j in 0..n {
+        let (lo, hi) = (b.x_lower[j], b.x_upper[j]);
+        violation = violation.max(lo - raw.x[j]).max(raw.x[j] - hi);
+        if lo == hi {
+            continue; // a fixed variable: its bound multiplier is free
+        }
+        let (zl, zu) = (raw.mult_x_lower[j], raw.mult_x_upper[j]);
+        stationarity = stationarity.max((r[j] - zl + zu).abs());
+        if lo > -INF {
+            complementarity = complementarity.max((zl * (raw.x[j] - lo)).abs());
+        }
+        if hi < INF {
+            complementarity = complementarity.max((zu * (hi - raw.x[j])).abs());
+        }
+        sign_violations += (zl < -1e-8 * scale) as usize + (zu < -1e-8 * scale) as usize;
+    }
+    for i in 0..g.len() {
+        let (lo, hi, l) = (b.g_lower[i], b.g_upper[i], raw.mult_g[i]);
+        violation = violation.max(lo - g[i]).max(g[i] - hi);
+        if lo == hi {
+            continue; // an equality: lambda of either sign
+        }
+        let mut c = f64::INFINITY;
+        if lo > -INF {
+            c = c.min((g[i] - lo).abs());
+        }
+        if hi < INF {
+            c = c.min((hi - g[i]).abs());
+        }
+        if c.is_finite() {
+            complementarity = complementarity.max((l * c).abs());
+        }
+        // Only a lower bound: lambda <= 0; only an upper bound: lambda >= 0.
+        let wrong = (hi >= INF && l > 1e-8 * scale) || (lo <= -INF && l < -1e-8 * scale);
+        sign_violations += wrong as usize;
+    }
+    Solution {
+        objective: raw.objective,
+        iterations: raw.iterations,
+        stationarity,
+        complementarity,
+        kkt_residual: stationarity.max(complementarity),
+        max_violation: violation.max(0.0),
+        sign_violations,
+        ipopt_inf_pr: raw.inf_pr,
+        ipopt_inf_du: raw.inf_du,
+        x: raw.x,
+        g,
+        mult_g: raw.mult_g,
+        mult_x_lower: raw.mult_x_lower,
+        mult_x_upper: raw.mult_x_upper,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Hock-Schittkowski problem 71, IPOPT's own example, with its exact Hessian.
+    pub(crate) struct Hs071 {
+        pub exact_hessian: bool,
+    }
+
+    impl Nlp for Hs071 {
+        fn n(&self) -> usize {
+            4
+        }
+        fn m(&self) -> usize {
+            2
+        }
+        fn bounds(&self) -> Bounds {
+            Bounds {
+                x_lower: vec![1.0; 4],
+                x_upper: vec![5.0; 4],
+                g_lower: vec![25.0, 40.0],
+                g_upper: vec![2e19, 40.0],
+            }
+        }
+        fn objective(&mut self, x: &[f64]) -> f64 {
+            x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2]
+        }
+        fn gradient(&mut self, x: &[f64], g: &mut [f64]) {
+            g[0] = x[0] * x[3] + x[3] * (x[0] + x[1] + x[2]);
+            g[1] = x[0] * x[3];
+            g[2] = x[0] * x[3] + 1.0;
+            g[3] = x[0] * (x[0] + x[1] + x[2]);
+        }
+        fn constraints(&mut self, x: &[f64], g: &mut [f64]) {
+            g[0] = x[0] * x[1] * x[2] * x[3];
+            g[1] = x.iter().map(|v| v * v).sum();
+        }
+        fn jacobian_structure(&self) -> Vec<(usize, usize)> {
+            (0..2).flat_map(|i| (0..4).map(move |j| (i, j))).collect()
+        }
+        fn jacobian_values(&mut self, x: &[f64], v: &mut [f64]) {
+            v[0] = x[1] * x[2] * x[3];
+            v[1] = x[0] * x[2] * x[3];
+            v[2] = x[0] * x[1] * x[3];
+            v[3] = x[0] * x[1] * x[2];
+            for j in 0..4 {
+                v[4 + j] = 2.0 * x[j];
+            }
+        }
+        fn hessian_structure(&self) -> Option<Vec<(usize, usize)>> {
+            self.exact_hessian
+                .then(|| (0..4).flat_map(|i| (0..=i).map(move |j| (i, j))).collect())
+        }
+        fn hessian_values(&mut self, x: &[f64], s: f64, l: &[f64], v: &mut [f64]) {
+            let mut h = [[0.0; 4]; 4];
+            h[0][0] = s * 2.0 * x[3];
+            h[1][0] = s * x[3];
+            h[2][0] = s * x[3];
+            h[3][0] = s * (2.0 * x[0] + x[1] + x[2]);
+            h[3][1] = s * x[0];
+            h[3][2] = s * x[0];
+            h[1][0] += l[0] * x[2] * x[3];
+            h[2][0] += l[0] * x[1] * x[3];
+            h[3][0] += l[0] * x[1] * x[2];
+            h[2][1] += l[0] * x[0] * x[3];
+            h[3][1] += l[0] * x[0] * x[2];
+            h[3][2] += l[0] * x[0] * x[1];
+            for i in 0..4 {
+                h[i][i] += l[1] * 2.0;
+            }
+            let mut k = 0;
+            for i in 0..4 {
+                for j in 0..=i {
+                    v[k] = h[i][j];
+                    k += 1;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn hs071_reaches_its_known_optimum_with_either_hessian() {
+        for exact in [true, false] {
+            let s = solve(
+                &mut Hs071 {
+                    exact_hessian: exact,
+                },
+                &[1.0, 5.0, 5.0, 1.0],
+                &SolverOptions::default(),
+            )
+            .unwrap();
+            // The published optimum f* = 17.0140172891 at (1, 4.743, 3.82115, 1.37941).
+            assert!(
+                (s.objective - 17.0140172891).abs() < 1e-8,
+                "{}",
+                s.objective
+            );
+            assert!(s.kkt_residual < 1e-7, "KKT {:e}", s.kkt_residual);
+            assert!(s.max_violation < 1e-9, "violation {:e}", s.max_violation);
+            assert_eq!(s.sign_violations, 0);
+            // g1 >= 25 is active: its multiplier is negative in IPOPT's convention.
+            assert!(s.mult_g[0] < -0.5, "{:?}", s.mult_g);
+        }
+    }
+
+    #[test]
+    fn a_status_other_than_success_is_an_error_with_its_name() {
+        let opts = SolverOptions {
+            max_iterations: 2,
+            ..Default::default()
+        };
+        let e = solve(
+            &mut Hs071 {
+                exact_hessian: true,
+            },
+            &[1.0, 5.0, 5.0, 1.0],
+            &opts,
+        )
+        .unwrap_err();
+        assert!(
+            matches!(
+                e,
+                Error::Solver {
+                    status: "Maximum_Iterations_Exceeded",
+                    ..
+                }
+            ),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_panicking_callback_stops_the_solve_with_an_error() {
+        struct Bad;
+        impl Nlp for Bad {
+            fn n(&self) -> usize {
+                1
+            }
+            fn m(&self) -> usize {
+                0
+            }
+            fn bounds(&self) -> Bounds {
+                Bounds {
+                    x_lower: vec![-1.0],
+                    x_upper: vec![1.0],
+                    ..Default::default()
+                }
+            }
+            fn objective(&mut self, _x: &[f64]) -> f64 {
+                panic!("objective exploded")
+            }
+            fn gradient(&mut self, _x: &[f64], g: &mut [f64]) {
+                g[0] = 0.0;
+            }
+            fn constraints(&mut self, _x: &[f64], _g: &mut [f64]) {}
+            fn jacobian_structure(&self) -> Vec<(usize, usize)> {
+                vec![]
+            }
+            fn jacobian_values(&mut self, _x: &[f64], _v: &mut [f64]) {}
+        }
+        let e = solve(&mut Bad, &[0.0], &SolverOptions::default()).unwrap_err();
+        assert!(e.to_string().contains("objective exploded"), "{e}");
+    }
+
+    #[test]
+    fn two_solves_at_once_in_two_threads_do_not_crash() {
+        // Unlocked, this aborts the process (sequential MUMPS is not thread-safe).
+        let results: Vec<f64> = std::thread::scope(|s| {
+            let hs: Vec<_> = (0..4)
+                .map(|k| {
+                    s.spawn(move || {
+                        solve(
+                            &mut Hs071 {
+                                exact_hessian: k % 2 == 0,
+                            },
+                            &[1.0, 5.0, 5.0, 1.0],
+                            &SolverOptions::default(),
+                        )
+                        .unwrap()
+                        .objective
+                    })
+                })
+                .collect();
+            hs.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        for f in results {
+            assert!((f - 17.0140172891).abs() < 1e-7);
+        }
+    }
+}
