@@ -419,6 +419,12 @@ pub struct SuiteRow {
     #[serde(rename = "paper_T")]
     pub paper_t: Option<f64>,
     pub solve_s: Option<f64>,
+    /// Global plans: T of the search's B-spline motion (s).
+    #[serde(rename = "T_search", skip_serializing_if = "Option::is_none")]
+    pub t_search: Option<f64>,
+    /// Global and optimal plans: the direct transcription's report.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refinement: Option<crate::plan::optimal::Refinement>,
     pub engines: Vec<serde_json::Value>,
     pub trials: Vec<crate::harness::Trial>,
     pub recording: Option<PathBuf>,
@@ -516,6 +522,8 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
                 t_final: plan.map(|p| p.t_final),
                 paper_t: s.file.expect.t_s,
                 solve_s: plan.map(|p| p.solve_s),
+                t_search: plan.and_then(|p| p.search_t),
+                refinement: plan.and_then(|p| p.refinement.clone()),
                 engines,
                 passed: ts.iter().all(|t| t.passed),
                 trials: ts,
@@ -886,6 +894,9 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
         let v = json!({
             "scenario": s.name(),
             "T": p.t_final,
+            "T_search": p.search_t,
+            "refinement": p.refinement,
+            "refinement_error": p.refinement_error,
             "goal": g.goal,
             "free_optimum_T": p.free.as_ref().map(|f| f.t_final),
             "min_clearance": clear,
@@ -992,5 +1003,6 @@ fn planner_kind(p: &crate::scenario::PlannerSpec) -> &'static str {
         PlannerSpec::Schedule { .. } => "schedule",
         PlannerSpec::Path { .. } => "path",
         PlannerSpec::Global { .. } => "global",
+        PlannerSpec::Optimal { .. } => "optimal",
     }
 }

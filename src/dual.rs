@@ -174,7 +174,8 @@ impl<const K: usize> Real for Dual<K> {
 pub struct Jet<const K: usize> {
     pub v: f64,
     pub g: [f64; K],
-    /// Symmetric; both triangles are kept.
+    /// Symmetric: only the lower triangle (`h[i][j]`, j <= i) is computed; the upper
+    /// stays zero.
     pub h: [[f64; K]; K],
 }
 
@@ -192,12 +193,12 @@ impl<const K: usize> Jet<K> {
         for i in 0..K {
             out.g[i] = f1 * self.g[i];
             if self.g[i] == 0.0 {
-                for j in 0..K {
+                for j in 0..=i {
                     out.h[i][j] = f1 * self.h[i][j];
                 }
                 continue;
             }
-            for j in 0..K {
+            for j in 0..=i {
                 out.h[i][j] = f1 * self.h[i][j] + f2 * self.g[i] * self.g[j];
             }
         }
@@ -212,7 +213,7 @@ impl<const K: usize> Add for Jet<K> {
         self.v += o.v;
         for i in 0..K {
             self.g[i] += o.g[i];
-            for j in 0..K {
+            for j in 0..=i {
                 self.h[i][j] += o.h[i][j];
             }
         }
@@ -226,7 +227,7 @@ impl<const K: usize> Sub for Jet<K> {
         self.v -= o.v;
         for i in 0..K {
             self.g[i] -= o.g[i];
-            for j in 0..K {
+            for j in 0..=i {
                 self.h[i][j] -= o.h[i][j];
             }
         }
@@ -240,7 +241,7 @@ impl<const K: usize> Mul for Jet<K> {
         let mut out = Self::cst(self.v * o.v);
         for i in 0..K {
             out.g[i] = self.g[i] * o.v + self.v * o.g[i];
-            for j in 0..K {
+            for j in 0..=i {
                 out.h[i][j] = self.h[i][j] * o.v
                     + self.v * o.h[i][j]
                     + self.g[i] * o.g[j]
@@ -257,7 +258,7 @@ impl<const K: usize> Mul<f64> for Jet<K> {
         self.v *= s;
         for i in 0..K {
             self.g[i] *= s;
-            for j in 0..K {
+            for j in 0..=i {
                 self.h[i][j] *= s;
             }
         }
@@ -453,14 +454,11 @@ mod tests {
             for r in 0..2 {
                 let fd = (p[r] - m[r]) / (2.0 * e);
                 // Central differences of an exact gradient: error ~ e^2 |g'''| ~ 1e-10.
-                assert!(
-                    (j.h[r][c] - fd).abs() < 1e-9,
-                    "H[{r}][{c}] {} vs {fd}",
-                    j.h[r][c]
-                );
+                let h = j.h[r.max(c)][r.min(c)];
+                assert!((h - fd).abs() < 1e-9, "H[{r}][{c}] {h} vs {fd}");
             }
         }
-        assert_eq!(j.h[0][1], j.h[1][0]);
+        assert_eq!(j.h[0][1], 0.0, "the upper triangle is left alone");
         // A tangent over a dual: the directional derivative along (1, -2) and its gradient.
         let t = g(
             Tangent::new(Dual::<2>::var(x, 0), Dual::cst(1.0)),
@@ -468,8 +466,9 @@ mod tests {
         );
         let dir = j.g[0] - 2.0 * j.g[1];
         assert!((t.d.v - dir).abs() < 1e-15);
+        let hs = |a: usize, b: usize| j.h[a.max(b)][a.min(b)];
         for i in 0..2 {
-            let want = j.h[i][0] - 2.0 * j.h[i][1];
+            let want = hs(i, 0) - 2.0 * hs(i, 1);
             assert!((t.d.d[i] - want).abs() < 1e-13, "{} vs {want}", t.d.d[i]);
         }
     }

@@ -31,6 +31,7 @@ pub const CHECKS: &[&str] = &[
     "tie",
     "vs_free_optimum",
     "free_collides",
+    "optimal",
     // each engine's trial
     "replay",
     "final_vs_plan",
@@ -80,17 +81,6 @@ pub fn default_tolerance(
 pub fn sampling_allowance(engine: &str, resolution_s: f64) -> f64 {
     let per_ms = if engine == "rapier" { 2e-3 } else { 1e-3 };
     per_ms * (resolution_s / 1e-3).max(1.0)
-}
-
-/// The arc length of a plan's sampled torques (s): path and global plans; bang-bang
-/// and CSV schedules are replayed as they are.
-pub fn sampled_resolution(s: &Scenario) -> Option<f64> {
-    match &s.file.planner {
-        PlannerSpec::Path { resolution_s, .. } | PlannerSpec::Global { resolution_s, .. } => {
-            Some(*resolution_s)
-        }
-        _ => None,
-    }
 }
 
 /// The engine's own part of a final-state tolerance (rad, rad/s).
@@ -190,6 +180,15 @@ pub struct Plan {
     /// Global plans: the certified bang-bang optimum between the same states,
     /// obstacles ignored.
     pub free: Option<Box<Plan>>,
+    /// The direct transcription's report (global and optimal plans), where it ran.
+    pub refinement: Option<crate::plan::optimal::Refinement>,
+    /// Why a refinement that was asked for failed (the plan is then the search's).
+    pub refinement_error: Option<String>,
+    /// Global plans: T of the search's own B-spline motion (s).
+    pub search_t: Option<f64>,
+    /// Arc length of torques sampled from a continuous profile (s): path plans and
+    /// unrefined global plans; the default final-state tolerances allow for it.
+    pub sampled_s: Option<f64>,
 }
 
 /// The geometric path of a `planner.kind = "path"` scenario.
@@ -343,6 +342,7 @@ pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan>
             opt_grid,
             epsilon_s,
             resolution_s,
+            ..
         } => {
             let radii = s.spec.radii();
             let world = crate::plan::global::World {
@@ -361,68 +361,67 @@ pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan>
                 margin: s.file.clearance_margin_m,
                 opt_grid: *opt_grid,
                 epsilon: *epsilon_s,
+                refine: s.file.planner.refinement(),
                 ..Default::default()
             };
             let q = |st: &State| [st.q[0], st.q[1]];
             let goal = s.goal.as_ref().expect("validated");
-            let g = crate::plan::global::plan(&world, q(&s.start), q(goal), &opts, progress)
+            let mut g = crate::plan::global::plan(&world, q(&s.start), q(goal), &opts, progress)
                 .map_err(|e| Error::Other(format!("{}: global planner: {e}", s.path.display())))?;
-            let mut p = path_plan(
-                &chain,
-                &g.path,
-                g.solution.clone(),
-                *resolution_s,
-                Some(State::rest(&g.goal)),
-            )?;
-            p.label = format!(
+            let search = format!(
                 "global, {} cand., {}-point spline",
                 g.candidates.len(),
                 g.path.control.len()
             );
-            p.global = Some(Box::new(g));
+            let mut p = match g.refined.take() {
+                Some(Ok(o)) => {
+                    let mut p = refined_plan(&chain, &s.start, o)?;
+                    p.label = format!("global, {} cand., {}", g.candidates.len(), p.label);
+                    p
+                }
+                other => {
+                    let mut p = path_plan(
+                        &chain,
+                        &g.path,
+                        g.solution.clone(),
+                        *resolution_s,
+                        Some(State::rest(&g.goal)),
+                    )?;
+                    p.label = search;
+                    p.refinement_error = other.and_then(|r| r.err());
+                    p
+                }
+            };
+            p.search_t = Some(g.solution.t_final);
             // The free optimum between the same states: what the obstacles cost, and
             // the motion that would have hit them.
-            if s.start.q.iter().chain(&s.start.qd).all(|v| *v == 0.0) {
-                p.free = plan_bang_bang(s, &chain, *same_pose).ok().map(Box::new);
-            }
+            p.free = g
+                .free_optima
+                .iter()
+                .min_by(|a, b| a.t_final.total_cmp(&b.t_final))
+                .map(|e| extremal_plan(&chain, e.clone()))
+                .transpose()?
+                .map(Box::new);
+            p.global = Some(Box::new(g));
             p
+        }
+        PlannerSpec::Optimal { same_pose, .. } => {
+            let opts = s
+                .file
+                .planner
+                .refinement()
+                .expect("an optimal planner refines");
+            plan_optimal(s, &chain, *same_pose, &opts)?
         }
         PlannerSpec::Schedule { .. } => {
             let path = s.schedule_file.as_ref().expect("validated");
             // Not clipped: the torque checks judge what the file asks for.
             let sched = Schedule::read_csv(path, &vec![f64::INFINITY; s.spec.dof()])?;
-            let r = sim::replay(
-                &mut Reference::new(chain.clone()),
-                &sched,
-                &s.start,
-                PREDICTION_DT,
-            )?;
-            let samples = r
-                .times
-                .iter()
-                .zip(&r.states)
-                .map(|(&t, st)| PlanSample {
-                    t,
-                    state: st.clone(),
-                    u: sched.at(t.min(sched.duration() * (1.0 - 1e-15))).to_vec(),
-                    h: None,
-                })
-                .collect();
-            Plan {
-                label: format!(
-                    "schedule {}",
-                    path.file_name().unwrap_or_default().to_string_lossy()
-                ),
-                t_final: sched.duration(),
-                schedule: sched,
-                goal: s.goal.clone(),
-                samples,
-                extremal: None,
-                solve_s: 0.0,
-                phase: None,
-                global: None,
-                free: None,
-            }
+            let label = format!(
+                "schedule {}",
+                path.file_name().unwrap_or_default().to_string_lossy()
+            );
+            schedule_plan(&chain, sched, &s.start, s.goal.clone(), label)?
         }
     };
     p.solve_s = t0.elapsed().as_secs_f64();
@@ -467,6 +466,10 @@ fn path_plan(
         phase: Some(sol),
         global: None,
         free: None,
+        refinement: None,
+        refinement_error: None,
+        search_t: None,
+        sampled_s: Some(resolution),
     })
 }
 
@@ -511,6 +514,12 @@ fn plan_bang_bang(s: &Scenario, chain: &Chain<2>, same_pose: bool) -> Result<Pla
             failures.join("\n  ")
         ))
     })?;
+    extremal_plan(chain, e)
+}
+
+/// The plan of a certified extremal: its bang-bang schedule and its own samples, with
+/// the switching functions.
+fn extremal_plan(chain: &Chain<2>, e: Extremal) -> Result<Plan> {
     let samples = e
         .samples(chain)
         .into_iter()
@@ -536,7 +545,160 @@ fn plan_bang_bang(s: &Scenario, chain: &Chain<2>, same_pose: bool) -> Result<Pla
         phase: None,
         global: None,
         free: None,
+        refinement: None,
+        refinement_error: None,
+        search_t: None,
+        sampled_s: None,
     })
+}
+
+/// The plan of a torque schedule as it is: its motion predicted by the reference
+/// integrator from `start`.
+fn schedule_plan(
+    chain: &Chain<2>,
+    sched: Schedule,
+    start: &State,
+    goal: Option<State>,
+    label: String,
+) -> Result<Plan> {
+    let r = sim::replay(
+        &mut Reference::new(chain.clone()),
+        &sched,
+        start,
+        PREDICTION_DT,
+    )?;
+    let samples = r
+        .times
+        .iter()
+        .zip(&r.states)
+        .map(|(&t, st)| PlanSample {
+            t,
+            state: st.clone(),
+            u: sched.at(t.min(sched.duration() * (1.0 - 1e-15))).to_vec(),
+            h: None,
+        })
+        .collect();
+    Ok(Plan {
+        label,
+        t_final: sched.duration(),
+        schedule: sched,
+        goal,
+        samples,
+        extremal: None,
+        solve_s: 0.0,
+        phase: None,
+        global: None,
+        free: None,
+        refinement: None,
+        refinement_error: None,
+        search_t: None,
+        sampled_s: None,
+    })
+}
+
+/// The direct transcription alone, seeded from the straight joint-space line to every
+/// allowed winding (each timed by the phase plane) and from the scenario's path.
+fn plan_optimal(
+    s: &Scenario,
+    chain: &Chain<2>,
+    same_pose: bool,
+    opts: &crate::plan::optimal::OptimalOptions,
+) -> Result<Plan> {
+    use crate::plan::direct::{State as S2, Trajectory};
+    use crate::plan::optimal::{optimise, pmp_free_exact, Seed, Setting};
+    use crate::plan::phase::{self, PhaseOptions};
+    let ctx = s.path.display().to_string();
+    let q = |st: &State| [st.q[0], st.q[1]];
+    let (start, goal) = (q(&s.start), q(s.goal.as_ref().expect("validated")));
+    let limits = chain.position_limits;
+    let windings = crate::plan::global::goal_windings(goal, same_pose);
+    let mut seeds = vec![];
+    let mut timed = |label: String, path: &dyn crate::path::JointPath<2>, end: [f64; 2]| {
+        let sol = phase::solve(chain, path, &PhaseOptions::default())
+            .map_err(|e| Error::Other(format!("{ctx}: timing the seed {label}: {e}")))?;
+        seeds.push(Seed {
+            label: format!("{label}, T = {:.6} s", sol.t_final),
+            goal: S2::rest(end),
+            trajectory: Trajectory::from_phase(chain, path, &sol),
+        });
+        Ok::<(), Error>(())
+    };
+    for w in windings
+        .iter()
+        .filter(|g| (0..2).all(|i| g[i] >= limits[i][0] && g[i] <= limits[i][1]))
+    {
+        let line = crate::path::Line::new(start, *w)?;
+        timed(
+            format!("straight line to psi_b = {}", fmt_angle(w[1])),
+            &line,
+            *w,
+        )?;
+    }
+    if let Some(pts) = &s.path_points {
+        if s.path_is_bspline {
+            timed(
+                "the control points' B-spline".into(),
+                &crate::path::BSpline::new(pts.clone())?,
+                goal,
+            )?;
+        } else {
+            timed(
+                "the waypoints' spline".into(),
+                &crate::path::CubicSpline::new(pts.clone(), &ctx)?,
+                goal,
+            )?;
+        }
+    }
+    let radii = s.spec.radii();
+    let setting = Setting {
+        chain,
+        radii: &radii,
+        obstacles: s.obstacles(),
+        margin: s.file.clearance_margin_m,
+        start: S2::rest(start),
+    };
+    let o = optimise(
+        &setting,
+        &seeds,
+        opts,
+        &pmp_free_exact(chain, setting.start),
+    )
+    .map_err(|e| Error::Other(format!("{ctx}: optimal planner: {e}")))?;
+    let mut p = refined_plan(chain, &s.start, o)?;
+    p.label = format!("optimal, {}", p.label);
+    Ok(p)
+}
+
+/// The plan of a refinement: the exact extremal where the minimum principle made it,
+/// else its schedule as it is.
+fn refined_plan(
+    chain: &Chain<2>,
+    start: &State,
+    o: crate::plan::optimal::Optimal<2, Extremal>,
+) -> Result<Plan> {
+    let r = &o.report;
+    let what = if r.exact {
+        if r.contacts.is_empty() {
+            "exact"
+        } else {
+            "exact with touches"
+        }
+    } else {
+        "direct"
+    };
+    let mut p = match o.free {
+        Some(e) => extremal_plan(chain, e)?,
+        None => schedule_plan(
+            chain,
+            o.schedule,
+            start,
+            Some(State::rest(&o.goal.q)),
+            String::new(),
+        )?,
+    };
+    p.label = format!("{what} {}, {} contact(s)", r.structure, r.contacts.len());
+    p.refinement = Some(o.report);
+    Ok(p)
 }
 
 /// The smallest signed link-obstacle clearance over a plan's samples (m), exact capsule
@@ -574,6 +736,64 @@ fn torque_excess(limits: &[f64], max_abs: &[f64]) -> f64 {
         .zip(limits)
         .map(|(u, l)| u - l)
         .fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// The KKT residual the `optimal` check allows (unscaled, s/rad and s per state unit):
+/// measured <= 1.5e-11 on the suite's refined plans (IPOPT tol 1e-10); 1e-8 leaves a
+/// factor of several hundred.
+pub const KKT_LIMIT: f64 = 1e-8;
+/// The constraint violation the `optimal` check allows (rad, rad/s, m): measured
+/// <= 6e-13 on the suite's refined plans.
+pub const VIOLATION_LIMIT: f64 = 1e-9;
+
+/// `optimal`: the refinement converged to a KKT point of the transcription (residual and
+/// violation within their limits, every clearance multiplier of the right sign); its
+/// detail says whether the exact structure solve made the plan. A refinement that was
+/// asked for and failed fails the check with its reason. Not reported where no
+/// refinement was asked for.
+fn optimal_check(p: &Plan) -> Option<Check> {
+    if let Some(e) = &p.refinement_error {
+        return Some(Check::flag(
+            "optimal",
+            false,
+            format!(
+                "not refined: {e}; the plan is the search's motion (T_search = {})",
+                p.search_t.map_or("-".into(), |t| format!("{t:.6} s"))
+            ),
+        ));
+    }
+    let r = p.refinement.as_ref()?;
+    let signs = &r.clearance_multipliers;
+    let exact_ok = !r.exact
+        || (r.exact_kkt_residual.is_none_or(|k| k <= KKT_LIMIT)
+            && r.exact_max_violation.is_none_or(|v| v <= VIOLATION_LIMIT));
+    let passed = r.kkt_residual <= KKT_LIMIT
+        && r.max_violation <= VIOLATION_LIMIT
+        && signs.wrong_sign == 0
+        && exact_ok;
+    let mut k = Check::flag(
+        "optimal",
+        passed,
+        format!(
+            "KKT residual {:.1e} (limit {KKT_LIMIT:.0e}), violation {:.1e} (limit \
+             {VIOLATION_LIMIT:.0e}), {} clearance multiplier(s) of the wrong sign, on {} \
+             intervals; structure {}, {} contact(s); exact: {}",
+            r.kkt_residual,
+            r.max_violation,
+            signs.wrong_sign,
+            r.intervals,
+            r.structure,
+            r.contacts.len(),
+            if r.exact {
+                format!("yes ({})", r.exact_note)
+            } else {
+                format!("no ({})", r.exact_note)
+            }
+        ),
+    );
+    k.value = r.kkt_residual;
+    k.limit = KKT_LIMIT;
+    Some(k)
 }
 
 /// The plan trial's checks.
@@ -696,6 +916,9 @@ pub fn plan_checks(s: &Scenario, p: &Plan) -> Result<Vec<Check>> {
                 }
             }
         }
+    }
+    if let Some(k) = optimal_check(p) {
+        c.push(k);
     }
     if let (Some(want), Some(tol)) = (x.t_s, x.t_tol_s) {
         let mut k = Check::at_most("T", (p.t_final - want).abs(), tol, "|T - expected T| (s)");
@@ -822,7 +1045,7 @@ pub fn engine_checks(
     let setup = EngineSetup::of(engine, s.file.engines.get(engine).expect("known engine"));
     let tol = s.file.tolerances.get(engine);
     let lim = |given: Option<f64>, check: &str| {
-        given.unwrap_or_else(|| default_tolerance(engine, &setup, check, sampled_resolution(s)))
+        given.unwrap_or_else(|| default_tolerance(engine, &setup, check, p.sampled_s))
     };
     let mut c = vec![Check::at_most(
         "final_vs_plan",

@@ -128,7 +128,88 @@ pub enum PlannerSpec {
         /// Arc length of the replayed torque schedule (s).
         #[serde(default = "default_resolution")]
         resolution_s: f64,
+        /// After the search, the direct transcription (IPOPT) and the exact structure:
+        /// the plan is then the refined motion, the B-spline motion's T stays as T_search.
+        #[serde(default = "yes")]
+        refine: bool,
+        /// Extra clearance the refined motion keeps beyond `clearance_margin_m` (m): room
+        /// for the engines' integration error.
+        #[serde(default = "default_contact_buffer")]
+        contact_buffer_m: f64,
+        /// IPOPT iterations per solve, at most.
+        #[serde(default = "default_refine_iterations")]
+        max_iterations: usize,
+        /// Pin the structure down exactly (switch and touch times) where it is bang-bang.
+        #[serde(default = "yes")]
+        exact: bool,
     },
+    /// The direct transcription alone (IPOPT, multiple shooting), point to point and rest
+    /// to rest, seeded from the straight joint-space line (and `waypoints` or
+    /// `control_points` when given, a path from the start to the goal), then pinned down
+    /// exactly where the optimum is bang-bang.
+    Optimal {
+        #[serde(default)]
+        waypoints: Option<PathBuf>,
+        #[serde(default)]
+        control_points: Option<Vec<[Angle; 2]>>,
+        /// Also plan to psi_b +- 2 pi (the same arm pose) and keep the fastest.
+        #[serde(default)]
+        same_pose: bool,
+        /// Extra clearance the refined motion keeps beyond `clearance_margin_m` (m): room
+        /// for the engines' integration error.
+        #[serde(default = "default_contact_buffer")]
+        contact_buffer_m: f64,
+        /// IPOPT iterations per solve, at most.
+        #[serde(default = "default_refine_iterations")]
+        max_iterations: usize,
+        /// Pin the structure down exactly (switch and touch times) where it is bang-bang.
+        #[serde(default = "yes")]
+        exact: bool,
+    },
+}
+
+fn default_contact_buffer() -> f64 {
+    1e-3
+}
+fn default_refine_iterations() -> usize {
+    500
+}
+
+/// The options of [`crate::plan::optimal::optimise`] from a planner's settings.
+pub fn refine_options(
+    contact_buffer_m: f64,
+    max_iterations: usize,
+    exact: bool,
+) -> crate::plan::optimal::OptimalOptions {
+    let mut o = crate::plan::optimal::OptimalOptions {
+        buffer: contact_buffer_m,
+        exact,
+        ..Default::default()
+    };
+    o.refine.direct.solver.max_iterations = max_iterations;
+    o
+}
+
+impl PlannerSpec {
+    /// The refinement options of a global or optimal planner (None: not refined).
+    pub fn refinement(&self) -> Option<crate::plan::optimal::OptimalOptions> {
+        match self {
+            PlannerSpec::Global {
+                refine: true,
+                contact_buffer_m,
+                max_iterations,
+                exact,
+                ..
+            }
+            | PlannerSpec::Optimal {
+                contact_buffer_m,
+                max_iterations,
+                exact,
+                ..
+            } => Some(refine_options(*contact_buffer_m, *max_iterations, *exact)),
+            _ => None,
+        }
+    }
 }
 
 fn default_spacing() -> [f64; 2] {
@@ -578,7 +659,8 @@ impl Scenario {
                 }
                 schedule_file = Some(p);
             }
-            PlannerSpec::Global { .. } => {} // checked below, with the obstacles
+            // Checked below, with the obstacles.
+            PlannerSpec::Global { .. } | PlannerSpec::Optimal { .. } => {}
             PlannerSpec::Path {
                 waypoints,
                 control_points,
@@ -697,6 +779,119 @@ impl Scenario {
                     if file.goal.is_none() && *mu_end == 0.0 {
                         goal = Some(crate::sim::State::rest(&f1));
                     }
+                }
+            }
+        }
+        if let PlannerSpec::Global {
+            contact_buffer_m,
+            max_iterations,
+            ..
+        }
+        | PlannerSpec::Optimal {
+            contact_buffer_m,
+            max_iterations,
+            ..
+        } = &file.planner
+        {
+            if !(contact_buffer_m.is_finite() && *contact_buffer_m >= 0.0) {
+                problems.push(format!(
+                    "field `planner.contact_buffer_m` = {contact_buffer_m}: must be finite and >= 0"
+                ));
+            }
+            if *max_iterations == 0 {
+                problems.push(
+                    "field `planner.max_iterations` = 0: IPOPT needs at least one iteration".into(),
+                );
+            }
+        }
+        if let PlannerSpec::Optimal {
+            waypoints,
+            control_points,
+            ..
+        } = &file.planner
+        {
+            let mut bad = |field: String, value: String, reason: &str| {
+                problems.push(format!("field `{field}` = {value}: {reason}"));
+            };
+            if dof != 2 {
+                bad(
+                    "planner.kind".into(),
+                    "\"optimal\"".into(),
+                    "the optimal planner serves 2-link arms in this version",
+                );
+            }
+            match &goal {
+                None => bad(
+                    "goal".into(),
+                    "(missing)".into(),
+                    "the optimal planner needs a goal",
+                ),
+                Some(g) if g.qd.iter().any(|v| *v != 0.0) => bad(
+                    "goal.qd_rad_s".into(),
+                    format!("{:?}", g.qd),
+                    "the optimal planner plans rest to rest",
+                ),
+                _ => {}
+            }
+            if start.qd.iter().any(|v| *v != 0.0) {
+                bad(
+                    "start.qd_rad_s".into(),
+                    format!("{:?}", start.qd),
+                    "the optimal planner plans rest to rest",
+                );
+            }
+            let given: Option<(Vec<[f64; 2]>, bool, &str)> = match (waypoints, control_points) {
+                (Some(_), Some(_)) => {
+                    bad(
+                        "planner".into(),
+                        "{..}".into(),
+                        "give at most one of `waypoints` and `control_points`",
+                    );
+                    None
+                }
+                (Some(w), None) => match crate::path::CubicSpline::<2>::from_csv(&dir.join(w)) {
+                    Ok(sp) => Some((sp.points().to_vec(), false, "planner.waypoints")),
+                    Err(e) => {
+                        bad(
+                            "planner.waypoints".into(),
+                            format!("{:?}", w.display().to_string()),
+                            &e.to_string(),
+                        );
+                        None
+                    }
+                },
+                (None, Some(c)) => {
+                    let c: Vec<[f64; 2]> = c.iter().map(|p| [p[0].0, p[1].0]).collect();
+                    match crate::path::BSpline::new(c.clone()) {
+                        Ok(_) => Some((c, true, "planner.control_points")),
+                        Err(e) => {
+                            bad(
+                                "planner.control_points".into(),
+                                format!("{c:?}"),
+                                &e.to_string(),
+                            );
+                            None
+                        }
+                    }
+                }
+                (None, None) => None,
+            };
+            if let (Some((pts, is_b, field)), Some(g)) = (given, &goal) {
+                let close =
+                    |a: &[f64], b: &[f64; 2]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
+                let (first, last) = (pts[0], pts[pts.len() - 1]);
+                if !close(&start.q, &first) || !close(&g.q, &last) {
+                    bad(
+                        field.into(),
+                        format!("{pts:?}"),
+                        &format!(
+                            "the seed path must run from the start {:?} to the goal {:?} (it runs from {first:?} to {last:?})",
+                            start.q, g.q
+                        ),
+                    );
+                } else {
+                    path_points = Some(pts);
+                    path_is_bspline = is_b;
                 }
             }
         }

@@ -59,6 +59,10 @@ pub struct SolverOptions {
     pub mu_init: f64,
     /// Wall-clock limit `max_cpu_time` (s).
     pub max_seconds: f64,
+    /// A start close to the solution (warm): the initial point is moved less far from
+    /// its bounds (`bound_push`, `bound_frac` 1e-8 instead of 1e-2) and the barrier
+    /// parameter falls monotonically from `mu_init` (else IPOPT's adaptive rule).
+    pub warm: bool,
 }
 
 impl Default for SolverOptions {
@@ -69,6 +73,7 @@ impl Default for SolverOptions {
             max_iterations: 500,
             mu_init: 1e-1,
             max_seconds: 60.0,
+            warm: false,
         }
     }
 }
@@ -138,13 +143,19 @@ const INF: f64 = 1e19;
 /// Solves `nlp` from `x0`. Any IPOPT status but `Solve_Succeeded` is
 /// [`Error::Solver`] with the status name.
 pub fn solve(nlp: &mut dyn Nlp, x0: &[f64], opts: &SolverOptions) -> Result<Solution> {
+    let push = if opts.warm { 1e-8 } else { 1e-2 };
     let options = [
+        ("bound_push", OptionValue::Num(push)),
+        ("bound_frac", OptionValue::Num(push)),
         ("tol", OptionValue::Num(opts.tol)),
         ("constr_viol_tol", OptionValue::Num(opts.constraint_tol)),
         ("max_iter", OptionValue::Int(opts.max_iterations as i32)),
         ("mu_init", OptionValue::Num(opts.mu_init)),
         ("max_cpu_time", OptionValue::Num(opts.max_seconds)),
-        ("mu_strategy", OptionValue::Str("adaptive".into())),
+        (
+            "mu_strategy",
+            OptionValue::Str(if opts.warm { "monotone" } else { "adaptive" }.into()),
+        ),
         ("linear_solver", OptionValue::Str("mumps".into())),
         // Bounds are honoured exactly: torques stay within their limits.
         ("bound_relax_factor", OptionValue::Num(0.0)),

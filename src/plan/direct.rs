@@ -24,6 +24,9 @@ use crate::geometry::{capsule_clearance_real, Obstacle};
 use crate::model::Chain;
 use crate::nlp::{self, Bounds, Nlp, SolverOptions};
 use crate::ode::rk4_second_order;
+use crate::path::JointPath;
+use crate::plan::phase::PhaseSolution;
+use crate::schedule::Schedule;
 use rayon::prelude::*;
 use std::collections::HashMap;
 
@@ -109,6 +112,57 @@ impl<const N: usize> Trajectory<N> {
     pub fn duration(&self) -> f64 {
         *self.times.last().expect("a trajectory has samples")
     }
+    /// The path-constrained motion of a phase-plane solution `sol` on `path`.
+    pub fn from_phase(
+        chain: &Chain<N>,
+        path: &dyn JointPath<N>,
+        sol: &PhaseSolution,
+    ) -> Trajectory<N> {
+        let pts = sol.samples();
+        let mut out = Trajectory {
+            times: vec![],
+            states: vec![],
+            torques: vec![],
+        };
+        for (i, &(l, mu, t)) in pts.iter().enumerate() {
+            let [f, fd, _] = path.eval(l);
+            out.times.push(t);
+            out.states.push(State {
+                q: f,
+                qd: fd.map(|v| v * mu),
+            });
+            if let Some(next) = pts.get(i + 1) {
+                out.torques
+                    .push(sol.torque_at(chain, path, 0.5 * (t + next.2)));
+            }
+        }
+        out
+    }
+
+    /// The motion of torque schedule `sched` from `start`: RK4 with steps of at most `dt`
+    /// (s), cut at every arc.
+    pub fn from_schedule(
+        chain: &Chain<N>,
+        sched: &Schedule,
+        start: State<N>,
+        dt: f64,
+    ) -> Trajectory<N> {
+        let mut out = Trajectory {
+            times: vec![0.0],
+            states: vec![start],
+            torques: vec![],
+        };
+        let (mut q, mut qd) = (start.q, start.qd);
+        for (arc, h, t) in sched.steps(dt) {
+            let u: [f64; N] = std::array::from_fn(|j| sched.arcs()[arc].u[j]);
+            (q, qd) = rk4_second_order(&q, &qd, h, |a, b| chain.accel(a, b, &u));
+            out.times.push(t);
+            out.states.push(State { q, qd });
+            out.torques.push(u);
+        }
+        out
+    }
+
     /// The state at `t` (s), linearly interpolated.
     pub fn state_at(&self, t: f64) -> State<N> {
         let i = self
@@ -630,7 +684,9 @@ impl<'a, const N: usize> Transcription<'a, N> {
             }
         };
         let (qe, ve) = self.interval(k, q0, v0, u, t, |j, q| {
-            let i = self.inside[k][j - 1];
+            let Some(&i) = self.inside[k].get(j - 1) else {
+                return;
+            };
             for (p, c) in self.clearances(q).iter().enumerate() {
                 add(&mut acc, c, lambda[self.clearance_row(i, p)]);
             }
@@ -881,6 +937,155 @@ pub fn solve<const N: usize>(
         samples,
         nlp: sol,
         solve_s: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// The rounds of a mesh refinement and where it ended.
+#[derive(Clone, Debug)]
+pub struct Refined<const N: usize> {
+    pub solution: DirectSolution<N>,
+    /// (intervals, T (s), IPOPT iterations) per round.
+    pub rounds: Vec<(usize, f64, usize)>,
+    /// |T - T_previous| / T of the last round.
+    pub change: f64,
+    /// The change fell below the tolerance.
+    pub converged: bool,
+    /// IPOPT iterations over all rounds.
+    pub iterations: usize,
+}
+
+/// Settings of a mesh refinement.
+#[derive(Clone, Debug)]
+pub struct RefineOptions {
+    /// Intervals of the first mesh.
+    pub intervals: usize,
+    /// Stop when T changes by less than this fraction between rounds.
+    pub rel_tol: f64,
+    pub max_rounds: usize,
+    /// Stop refining beyond this many intervals.
+    pub max_intervals: usize,
+    pub direct: DirectOptions,
+}
+
+impl Default for RefineOptions {
+    fn default() -> Self {
+        RefineOptions {
+            intervals: 40,
+            rel_tol: 1e-6,
+            max_rounds: 10,
+            max_intervals: 2000,
+            direct: DirectOptions::default(),
+        }
+    }
+}
+
+/// Whether interval k of a solution has a torque off its bounds (a switch inside it, or a
+/// non-bang arc).
+fn unsaturated<const N: usize>(s: &DirectSolution<N>, k: usize) -> bool {
+    s.scaled[k].iter().any(|v| v.abs() < 1.0 - SATURATED)
+}
+
+/// |v| within this of 1 counts as saturated: the interior point leaves 1 - |v| = mu / z,
+/// up to 6e-4 beside a switch where the bound's multiplier z (the switching function)
+/// is small, while an interval that holds a switch sits far inside (|v| <= 0.9 there on
+/// global_around).
+pub const SATURATED: f64 = 1e-3;
+
+/// Parts an interval with a switch is cut into per round: the switch is then located 4x
+/// closer (T's error falls about 10x per round on the type-3 motion).
+const SPLIT: usize = 4;
+
+/// The next mesh: every interval whose torque is off its bounds (a switch or a non-bang
+/// arc inside it) is cut in [`SPLIT`] parts; every interval gets substeps no longer than
+/// `max_h` (s) (a coarse first mesh may have had longer ones).
+pub fn refine_mesh<const N: usize>(s: &DirectSolution<N>, max_h: f64) -> Mesh {
+    let mut fractions = vec![];
+    let mut substeps = vec![];
+    for k in 0..s.mesh.intervals() {
+        let (w, m) = (s.mesh.fractions[k], s.mesh.substeps[k]);
+        if unsaturated(s, k) {
+            let part =
+                crate::ode::steps_for(w * s.t_final / SPLIT as f64, max_h).max(m.div_ceil(SPLIT));
+            fractions.extend([w / SPLIT as f64; SPLIT]);
+            substeps.extend([part; SPLIT]);
+        } else {
+            fractions.push(w);
+            substeps.push(m.max(crate::ode::steps_for(w * s.t_final, max_h)));
+        }
+    }
+    Mesh {
+        fractions,
+        substeps,
+    }
+}
+
+/// The most T may rise from one refinement round to the next (relative): the
+/// discretisation's own change is below 1e-6 on the suite's motions.
+const CLIMB: f64 = 1e-4;
+
+/// Direct solves on refined meshes from `seed` until T changes by less than
+/// `opts.rel_tol` (relative) between rounds.
+pub fn refine<const N: usize>(
+    p: &Problem<N>,
+    seed: &Trajectory<N>,
+    opts: &RefineOptions,
+) -> Result<Refined<N>> {
+    let mesh = Mesh::uniform(opts.intervals, seed.duration(), opts.direct.max_substep_s);
+    refine_from(p, solve(p, &mesh, seed, &opts.direct)?, opts)
+}
+
+/// As [`refine`], from a solution on a first mesh.
+pub fn refine_from<const N: usize>(
+    p: &Problem<N>,
+    first: DirectSolution<N>,
+    opts: &RefineOptions,
+) -> Result<Refined<N>> {
+    let h = opts.direct.max_substep_s;
+    let mut mesh = first.mesh.clone();
+    let mut sol = first;
+    let mut rounds = vec![(mesh.intervals(), sol.t_final, sol.nlp.iterations)];
+    let mut iterations = sol.nlp.iterations;
+    let mut change = f64::INFINITY;
+    let warm = DirectOptions {
+        solver: SolverOptions {
+            warm: true,
+            // From a solution of the coarser mesh: close, so the barrier starts small (with
+            // IPOPT's adaptive barrier, or a large start, the iterates left the homotopy
+            // class of the seed on global_around: T 1.85 s instead of 1.0947 s).
+            mu_init: 1e-8,
+            ..opts.direct.solver.clone()
+        },
+        ..opts.direct.clone()
+    };
+    while rounds.len() < opts.max_rounds && change > opts.rel_tol {
+        let next = refine_mesh(&sol, h);
+        if next == mesh || next.intervals() > opts.max_intervals {
+            break;
+        }
+        let guess = sol.trajectory(p.chain);
+        // A finer mesh can represent the coarser solution, so T may only fall (up to the
+        // substeps' own discretisation). A warm start that climbs out of the local optimum
+        // is retried cold; if that climbs too, the refinement stops where it was.
+        let fell = |s: &DirectSolution<N>| s.t_final <= sol.t_final * (1.0 + CLIMB);
+        let s = match solve(p, &next, &guess, &warm) {
+            Ok(s) if fell(&s) => s,
+            _ => match solve(p, &next, &guess, &opts.direct) {
+                Ok(s) if fell(&s) => s,
+                Ok(_) | Err(_) => break,
+            },
+        };
+        mesh = next;
+        change = (s.t_final - sol.t_final).abs() / s.t_final;
+        iterations += s.nlp.iterations;
+        rounds.push((mesh.intervals(), s.t_final, s.nlp.iterations));
+        sol = s;
+    }
+    Ok(Refined {
+        solution: sol,
+        rounds,
+        change,
+        converged: change <= opts.rel_tol,
+        iterations,
     })
 }
 

@@ -12,10 +12,13 @@ use crate::error::{Error, Result};
 use crate::geometry::{arm_clearance, Obstacle};
 use crate::model::Chain;
 use crate::path::{bspline_basis, BSpline, JointPath};
+use crate::plan::direct::{State, Trajectory};
 use crate::plan::grid::{
     polyline_distance, walled_off, Grid, GridOptions, GridPath, SearchStats, MAX_TUBES,
 };
+use crate::plan::optimal::{self, Optimal, OptimalOptions, Seed};
 use crate::plan::phase::{self, PhaseOptions, PhaseSolution};
+use crate::plan::pmp::{self, Extremal};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
@@ -47,6 +50,8 @@ pub struct GlobalOptions {
     pub epsilon: Option<f64>,
     /// Cost evaluations per Nelder-Mead run, at most.
     pub max_evaluations: u64,
+    /// The direct transcription after the search (None: the B-spline motion is the plan).
+    pub refine: Option<OptimalOptions>,
 }
 
 impl Default for GlobalOptions {
@@ -64,6 +69,7 @@ impl Default for GlobalOptions {
             opt_grid: 200,
             epsilon: None,
             max_evaluations: 3000,
+            refine: Some(OptimalOptions::default()),
         }
     }
 }
@@ -106,6 +112,8 @@ pub struct Stages {
     pub search_s: f64,
     pub optimise_s: f64,
     pub final_s: f64,
+    /// The certified free optima and the direct transcription with its refinement.
+    pub refine_s: f64,
 }
 
 /// The global plan and everything the search found on the way.
@@ -135,6 +143,13 @@ pub struct GlobalPlan {
     pub goal: [f64; 2],
     /// Local optima passed over because the full-accuracy solve failed on them.
     pub final_fallbacks: Vec<String>,
+    /// The certified bang-bang optimum of each allowed goal winding, obstacles ignored
+    /// (from rest at the origin).
+    #[serde(skip)]
+    pub free_optima: Vec<Extremal>,
+    /// The refined motion, or why the refinement failed (None: not asked for).
+    #[serde(skip)]
+    pub refined: Option<std::result::Result<Optimal<2, Extremal>, String>>,
 }
 
 /// The arm, its obstacles and limits: what the cost of a path needs.
@@ -570,6 +585,60 @@ pub fn goal_windings(goal: [f64; 2], same_pose: bool) -> Vec<[f64; 2]> {
     }
 }
 
+/// The direct transcription seeded by every candidate's local optimum and every free
+/// optimum, refined and pinned down ([`optimal::optimise`]).
+fn refine(
+    world: &World,
+    start: [f64; 2],
+    candidates: &[Candidate],
+    free_optima: &[Extremal],
+    margin: f64,
+    opts: &OptimalOptions,
+) -> Result<Optimal<2, Extremal>> {
+    let chain = world.chain;
+    let mut seeds = vec![];
+    for (k, c) in candidates.iter().enumerate() {
+        let Some(o) = &c.optimised else { continue };
+        let Ok(path) = BSpline::new(o.control_points.clone()) else {
+            continue;
+        };
+        if let Ok(sol) = phase::solve(chain, &path, &PhaseOptions::default()) {
+            seeds.push(Seed {
+                label: format!("candidate {k}: B-spline, T = {:.6} s", sol.t_final),
+                goal: State::rest(c.goal),
+                trajectory: Trajectory::from_phase(chain, &path, &sol),
+            });
+        }
+    }
+    for e in free_optima {
+        if let Ok(sched) = e.schedule(chain) {
+            seeds.push(Seed {
+                label: format!(
+                    "free optimum {} to psi_b = {}, T = {:.6} s",
+                    e.structure,
+                    crate::plan::structure::fmt_angle(e.goal.psi_b),
+                    e.t_final
+                ),
+                goal: State::rest([e.goal.phi_b, e.goal.psi_b]),
+                trajectory: Trajectory::from_schedule(chain, &sched, State::rest(start), 1e-3),
+            });
+        }
+    }
+    let setting = optimal::Setting {
+        chain,
+        radii: world.radii,
+        obstacles: world.obstacles,
+        margin,
+        start: State::rest(start),
+    };
+    optimal::optimise(
+        &setting,
+        &seeds,
+        opts,
+        &optimal::pmp_free_exact(chain, setting.start),
+    )
+}
+
 /// The global plan from `start` to `goal` among `world`'s obstacles. `progress` hears
 /// each stage as it starts.
 pub fn plan(
@@ -883,7 +952,31 @@ pub fn plan(
         });
     };
     stages.final_s = t3.elapsed().as_secs_f64();
+    let t4 = Instant::now();
+    // The certified free optimum of every winding seeds the refinement, collide or not.
+    let free_optima: Vec<Extremal> = if start == [0.0, 0.0] {
+        progress("free optima");
+        goals
+            .par_iter()
+            .filter_map(|g| {
+                let goal = crate::plan::structure::Goal::new(g[0], g[1]).ok()?;
+                pmp::solve_all(chain, &goal, &pmp::Options::default())
+                    .0
+                    .into_iter()
+                    .next()
+            })
+            .collect()
+    } else {
+        vec![]
+    };
+    let refined = opts.refine.as_ref().map(|ro| {
+        progress("refinement");
+        refine(world, start, &candidates, &free_optima, opts.margin, ro).map_err(|e| e.to_string())
+    });
+    stages.refine_s = t4.elapsed().as_secs_f64();
     Ok(GlobalPlan {
+        free_optima,
+        refined,
         final_fallbacks: failures,
         goal: candidates[best].goal,
         path,

@@ -6,9 +6,11 @@
 //! obstacles (branch and bound on a grid, then B-spline local optimisation).
 
 pub mod direct;
+pub mod exact;
 pub mod global;
 pub mod grid;
 pub mod map;
+pub mod optimal;
 pub mod phase;
 pub mod pmp;
 pub mod rigid;

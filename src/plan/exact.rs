@@ -1,0 +1,660 @@
+//! The structure of a converged direct solution, pinned down exactly.
+//!
+//! [`extract`] reads the bang-bang arcs of each torque and the contacts with the
+//! obstacles off a [`DirectSolution`]: touch points, where a clearance constraint is
+//! active at an isolated instant, and boundary arcs, where it stays active. Where the
+//! torques are bang-bang and the contacts are touch points, [`solve_touches`] solves for
+//! the switch and touch times exactly: minimise T over them subject to x(T) = goal and, at
+//! each touch, clearance >= margin with zero rate (the instant is the clearance's local
+//! minimum). Its derivatives are exact: the bang-bang motion is integrated on dual
+//! numbers of all the unknowns, and the clearance rate comes from a tangent over them.
+
+use crate::dual::{Dual, Real, Tangent};
+use crate::error::{Error, Result};
+use crate::geometry::{arm_clearance, capsule_clearance_real, Obstacle};
+use crate::model::Chain;
+use crate::nlp::{self, Bounds, Nlp, SolverOptions};
+use crate::ode::rk4_second_order;
+use crate::plan::direct::{DirectSolution, State, SATURATED};
+use crate::schedule::Schedule;
+use serde::Serialize;
+
+/// What kind of contact a link makes with an obstacle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ContactKind {
+    /// The clearance reaches the margin at one instant.
+    Touch,
+    /// The clearance stays at the margin over an interval.
+    BoundaryArc,
+}
+
+/// A contact of the motion with an obstacle.
+#[derive(Clone, Debug, Serialize)]
+pub struct Contact {
+    /// Time of the touch, or the start of a boundary arc (s).
+    pub time: f64,
+    /// The end of a boundary arc (s); equal to `time` for a touch.
+    pub until: f64,
+    /// The link (1-based, as u1..un) and the obstacle (0-based, as in the scenario file).
+    pub link: usize,
+    pub obstacle: usize,
+    pub kind: ContactKind,
+    /// The clearance constraint's multiplier (>= 0 on a true contact), summed over the
+    /// contact's samples (s/m: how much T would fall per metre of margin given up).
+    pub multiplier: f64,
+}
+
+/// Arcs of one joint's torque: +1 / -1 at the upper / lower limit, 0 for a non-bang
+/// (singular or boundary) arc, and the times between them (s).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct JointArcs {
+    pub signs: Vec<i8>,
+    pub switches: Vec<f64>,
+}
+
+/// The structure of a direct solution.
+#[derive(Clone, Debug)]
+pub struct Structure {
+    pub joints: Vec<JointArcs>,
+    pub contacts: Vec<Contact>,
+}
+
+impl Structure {
+    /// Every arc at a limit.
+    pub fn bang_bang(&self) -> bool {
+        self.joints.iter().all(|j| j.signs.iter().all(|s| *s != 0))
+    }
+    /// Every contact a touch point.
+    pub fn touches_only(&self) -> bool {
+        self.contacts.iter().all(|c| c.kind == ContactKind::Touch)
+    }
+    /// `u1=+-+-,u2=-+` (`~` marks a non-bang arc).
+    pub fn describe(&self) -> String {
+        self.joints
+            .iter()
+            .enumerate()
+            .map(|(j, a)| {
+                let s: String = a
+                    .signs
+                    .iter()
+                    .map(|s| match s {
+                        1 => '+',
+                        -1 => '-',
+                        _ => '~',
+                    })
+                    .collect();
+                format!("u{}={s}", j + 1)
+            })
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+}
+
+/// A stretch of intervals with the same class: (class, start, end, integral of v dt).
+type Run = (i8, f64, f64, f64);
+
+/// Arcs shorter than this fraction of T, between two arcs at a limit, hold a switch;
+/// longer ones are non-bang arcs. After refinement a switch sits in one interval of at
+/// most T / 40 / 4^r (r rounds), and non-bang arcs last longer (global_around: none).
+const SWITCH_SPAN: f64 = 0.01;
+
+/// The arcs of joint `j` from the scaled torques of each interval.
+fn joint_arcs<const N: usize>(s: &DirectSolution<N>, j: usize) -> JointArcs {
+    let times = s.times();
+    let t_final = s.t_final;
+    let mut runs: Vec<Run> = vec![];
+    for (k, v) in s.scaled.iter().enumerate() {
+        let v = v[j];
+        let class = if v >= 1.0 - SATURATED {
+            1
+        } else if v <= -1.0 + SATURATED {
+            -1
+        } else {
+            0
+        };
+        let (a, b) = (times[k], times[k + 1]);
+        match runs.last_mut() {
+            Some(r) if r.0 == class => {
+                r.2 = b;
+                r.3 += v * (b - a);
+            }
+            _ => runs.push((class, a, b, v * (b - a))),
+        }
+    }
+    let mut out = JointArcs::default();
+    let push = |out: &mut JointArcs, sign: i8, at: f64| {
+        if out.signs.last() == Some(&sign) {
+            return;
+        }
+        if !out.signs.is_empty() {
+            out.switches.push(at);
+        }
+        out.signs.push(sign);
+    };
+    for (i, &(class, a, b, integral)) in runs.iter().enumerate() {
+        if class != 0 {
+            push(&mut out, class, a);
+            continue;
+        }
+        let before = i.checked_sub(1).map(|p| runs[p].0);
+        let after = runs.get(i + 1).map(|r| r.0);
+        if b - a > SWITCH_SPAN * t_final {
+            push(&mut out, 0, a);
+            continue;
+        }
+        // A short stretch off the limits: where the torque's integral puts the switch.
+        match (before, after) {
+            (Some(x), Some(y)) if x != y => {
+                let (x, y) = (x as f64, y as f64);
+                let tau = (integral - y * b + x * a) / (x - y);
+                out.switches.push(tau.clamp(a, b));
+                out.signs.push(y as i8);
+            }
+            (Some(x), Some(_)) => {
+                // The same limit on both sides: a blip of the other sign, centred.
+                let x = x as f64;
+                let d = (x * (b - a) - integral) / (2.0 * x);
+                if d > 1e-9 * t_final {
+                    let c = 0.5 * (a + b);
+                    out.switches.push(c - 0.5 * d);
+                    out.signs.push(-x as i8);
+                    out.switches.push(c + 0.5 * d);
+                    out.signs.push(x as i8);
+                }
+            }
+            (None, Some(y)) => {
+                // At the start: a first arc of the other sign, of length d.
+                let y = y as f64;
+                let d = (y * (b - a) - integral) / (2.0 * y);
+                if d > 1e-9 * t_final {
+                    out.signs.push(-y as i8);
+                    out.switches.push(a + d);
+                }
+                push(&mut out, y as i8, a + d);
+            }
+            (Some(x), None) => {
+                let x = x as f64;
+                let d = (x * (b - a) - integral) / (2.0 * x);
+                if d > 1e-9 * t_final {
+                    out.switches.push(b - d);
+                    out.signs.push(-x as i8);
+                }
+            }
+            (None, None) => push(&mut out, 0, a),
+        }
+    }
+    out
+}
+
+/// Boundary-arc threshold: an active stretch of a clearance constraint longer than this
+/// fraction of T is a boundary arc, shorter a touch point.
+const TOUCH_SPAN: f64 = 0.01;
+
+/// The contacts: for each link-obstacle pair, the maximal runs of samples (in time) whose
+/// multiplier exceeds 1e-6 of the largest and whose clearance is within 1e-6 m of the
+/// margin.
+fn contacts<const N: usize>(s: &DirectSolution<N>, margin: f64) -> Vec<Contact> {
+    let biggest = s.samples.iter().fold(0.0f64, |m, c| m.max(c.multiplier));
+    let mut pairs: Vec<(usize, usize)> = s.samples.iter().map(|c| (c.link, c.obstacle)).collect();
+    pairs.sort();
+    pairs.dedup();
+    let mut out = vec![];
+    for (link, obstacle) in pairs {
+        let mut mine: Vec<&crate::plan::direct::ClearanceSample> = s
+            .samples
+            .iter()
+            .filter(|c| c.link == link && c.obstacle == obstacle)
+            .collect();
+        mine.sort_by(|a, b| a.t.total_cmp(&b.t));
+        let active = |c: &crate::plan::direct::ClearanceSample| {
+            biggest > 0.0 && c.multiplier > 1e-6 * biggest && c.clearance <= margin + 1e-6
+        };
+        let mut k = 0;
+        while k < mine.len() {
+            if !active(mine[k]) {
+                k += 1;
+                continue;
+            }
+            let start = k;
+            while k < mine.len() && active(mine[k]) {
+                k += 1;
+            }
+            let run = &mine[start..k];
+            let (t0, t1) = (run[0].t, run[run.len() - 1].t);
+            let total: f64 = run.iter().map(|c| c.multiplier).sum();
+            let kind = if t1 - t0 > TOUCH_SPAN * s.t_final {
+                ContactKind::BoundaryArc
+            } else {
+                ContactKind::Touch
+            };
+            let time = if kind == ContactKind::Touch {
+                run.iter().map(|c| c.multiplier * c.t).sum::<f64>() / total
+            } else {
+                t0
+            };
+            out.push(Contact {
+                time,
+                until: if kind == ContactKind::Touch { time } else { t1 },
+                link: link + 1,
+                obstacle,
+                kind,
+                multiplier: total,
+            });
+        }
+    }
+    out.sort_by(|a, b| a.time.total_cmp(&b.time));
+    out
+}
+
+/// The arcs and contacts of a direct solution (`margin`: the clearance it was solved
+/// for, m).
+pub fn extract<const N: usize>(s: &DirectSolution<N>, margin: f64) -> Structure {
+    Structure {
+        joints: (0..N).map(|j| joint_arcs(s, j)).collect(),
+        contacts: contacts(s, margin),
+    }
+}
+
+/// The bang-bang schedule of `joints` (all arcs at a limit) ending at `t_final` (s).
+pub fn bang_bang_schedule<const N: usize>(
+    chain: &Chain<N>,
+    joints: &[JointArcs],
+    t_final: f64,
+) -> Result<Schedule> {
+    let first: Vec<f64> = joints.iter().map(|j| j.signs[0] as f64).collect();
+    let switches: Vec<Vec<f64>> = joints.iter().map(|j| j.switches.clone()).collect();
+    Schedule::bang_bang(t_final, &switches, &first, &chain.umax)
+}
+
+/// A dense replay of a schedule with the model: RK4 with steps of at most `dt` (s) cut at
+/// every arc, the exact capsule clearance at every step.
+#[derive(Clone, Debug, Serialize)]
+pub struct DenseCheck {
+    /// max |x(T) - goal| (rad, rad/s).
+    pub terminal_error: f64,
+    /// Smallest clearance over the steps (m); infinite without obstacles.
+    pub min_clearance: f64,
+    /// Largest excursion beyond a joint limit (rad, 0 if none).
+    pub joint_limit_excursion: f64,
+    pub steps: usize,
+}
+
+pub fn dense_check<const N: usize>(
+    chain: &Chain<N>,
+    radii: &[f64],
+    obstacles: &[Obstacle],
+    sched: &Schedule,
+    start: State<N>,
+    goal: State<N>,
+    dt: f64,
+) -> DenseCheck {
+    let (mut q, mut qd) = (start.q, start.qd);
+    let clear = |q: &[f64; N]| {
+        arm_clearance(&chain.joint_positions(q), radii, obstacles).unwrap_or(f64::INFINITY)
+    };
+    let excursion = |q: &[f64; N]| {
+        (0..N).fold(0.0f64, |m, j| {
+            let [lo, hi] = chain.position_limits[j];
+            m.max(lo - q[j]).max(q[j] - hi)
+        })
+    };
+    let mut min_c = clear(&q);
+    let mut exc = excursion(&q);
+    let mut steps = 0;
+    for (arc, h, _) in sched.steps(dt) {
+        let u: [f64; N] = std::array::from_fn(|j| sched.arcs()[arc].u[j]);
+        (q, qd) = rk4_second_order(&q, &qd, h, |a, b| chain.accel(a, b, &u));
+        min_c = min_c.min(clear(&q));
+        exc = exc.max(excursion(&q));
+        steps += 1;
+    }
+    let terminal_error = (0..N)
+        .map(|j| (q[j] - goal.q[j]).abs().max((qd[j] - goal.qd[j]).abs()))
+        .fold(0.0, f64::max);
+    DenseCheck {
+        terminal_error,
+        min_clearance: min_c,
+        joint_limit_excursion: exc.max(0.0),
+        steps,
+    }
+}
+
+/// An exact bang-bang solution with touch points.
+#[derive(Clone, Debug, Serialize)]
+pub struct TouchSolution {
+    #[serde(rename = "T")]
+    pub t_final: f64,
+    /// Switch times per joint (s).
+    pub switches: Vec<Vec<f64>>,
+    /// Touch times (s), in the order of the touches given.
+    pub touch_times: Vec<f64>,
+    /// Clearance at each touch (m) and its multiplier (>= 0: the touch holds T back).
+    pub touch_clearance: Vec<f64>,
+    pub touch_multipliers: Vec<f64>,
+    /// The small NLP's evidence.
+    pub nlp: nlp::Solution,
+}
+
+/// Longest RK4 step of the exact solve (s): cut at every switch and touch, the type-3
+/// motion's state at T is then within ~1.4e-11 of the exact one (2.3e-10 at 1 ms,
+/// falling 16x per halving).
+pub const EXACT_DT: f64 = 5e-4;
+
+/// A touch time stays within this fraction of T of the direct solution's.
+const TOUCH_WINDOW: f64 = 0.05;
+
+/// The switch-and-touch-time problem.
+struct TouchProblem<'a, const N: usize> {
+    chain: &'a Chain<N>,
+    radii: &'a [f64],
+    obstacles: &'a [Obstacle],
+    margin: f64,
+    start: State<N>,
+    goal: State<N>,
+    first: [f64; N],
+    counts: [usize; N],
+    /// (link 0-based, obstacle) of each touch.
+    touches: Vec<(usize, usize)>,
+    /// The interval each touch time must stay in (s).
+    windows: Vec<[f64; 2]>,
+    cache_x: Vec<f64>,
+    cache_g: Vec<f64>,
+    cache_jac: Vec<f64>,
+}
+
+impl<const N: usize> TouchProblem<'_, N> {
+    fn n_switches(&self) -> usize {
+        self.counts.iter().sum()
+    }
+    fn t_index(&self) -> usize {
+        self.n_switches()
+    }
+    /// Order rows: per joint, count + 1 (first >= 0 is a bound; then differences, and
+    /// T - last); per touch: T - tau.
+    fn n_order(&self) -> usize {
+        self.counts
+            .iter()
+            .map(|&c| c.max(1) - 1 + usize::from(c > 0))
+            .sum::<usize>()
+            + self.touches.len()
+    }
+
+    /// Integrates on duals of all unknowns: x(T) - goal, then per touch the clearance and
+    /// its rate.
+    fn evaluate<const K: usize>(&self, z: &[f64]) -> Vec<Dual<K>> {
+        assert!(z.len() <= K);
+        let var = |i: usize| Dual::<K>::var(z[i], i);
+        // Events: (time, Some(joint) for a switch / None + touch index).
+        let mut events: Vec<(Dual<K>, Option<usize>, usize)> = vec![];
+        let mut i = 0;
+        for j in 0..N {
+            for _ in 0..self.counts[j] {
+                events.push((var(i), Some(j), 0));
+                i += 1;
+            }
+        }
+        let t_final = var(self.t_index());
+        for c in 0..self.touches.len() {
+            events.push((var(self.t_index() + 1 + c), None, c));
+        }
+        events.sort_by(|a, b| a.0.v.total_cmp(&b.0.v));
+        let mut sign = self.first;
+        let mut q: [Dual<K>; N] = self.start.q.map(Dual::cst);
+        let mut qd: [Dual<K>; N] = self.start.qd.map(Dual::cst);
+        let mut t = Dual::<K>::cst(0.0);
+        let mut touch_out: Vec<(Dual<K>, Dual<K>)> =
+            vec![(Dual::cst(0.0), Dual::cst(0.0)); self.touches.len()];
+        let advance = |q: &mut [Dual<K>; N],
+                       qd: &mut [Dual<K>; N],
+                       from: Dual<K>,
+                       to: Dual<K>,
+                       sign: &[f64; N]| {
+            let span = to - from;
+            if span.v <= 0.0 {
+                return;
+            }
+            let n = crate::ode::steps_for(span.v, EXACT_DT);
+            let h = span * (1.0 / n as f64);
+            let u: [Dual<K>; N] = std::array::from_fn(|j| Dual::cst(sign[j] * self.chain.umax[j]));
+            for _ in 0..n {
+                (*q, *qd) = rk4_second_order(q, qd, h, |a, b| self.chain.accel(a, b, &u));
+            }
+        };
+        for (te, kind, c) in events {
+            // Events past T (an infeasible iterate) act at T.
+            let te = if te.v > t_final.v { t_final } else { te };
+            advance(&mut q, &mut qd, t, te, &sign);
+            if te.v > t.v {
+                t = te;
+            }
+            match kind {
+                Some(j) => sign[j] = -sign[j],
+                None => {
+                    let (l, o) = self.touches[c];
+                    let qt: [Tangent<Dual<K>>; N] =
+                        std::array::from_fn(|j| Tangent::new(q[j], qd[j]));
+                    let joints = self.chain.joint_positions_real(&qt);
+                    let cl = capsule_clearance_real(
+                        joints[l],
+                        joints[l + 1],
+                        self.radii[l],
+                        &self.obstacles[o],
+                    );
+                    touch_out[c] = (cl.v, cl.d);
+                }
+            }
+        }
+        advance(&mut q, &mut qd, t, t_final, &sign);
+        let mut out = vec![];
+        for j in 0..N {
+            out.push(q[j] - Dual::cst(self.goal.q[j]));
+        }
+        for j in 0..N {
+            out.push(qd[j] - Dual::cst(self.goal.qd[j]));
+        }
+        for (c, r) in touch_out {
+            out.push(c);
+            out.push(r);
+        }
+        out
+    }
+
+    fn refresh(&mut self, z: &[f64]) {
+        if self.cache_x == z {
+            return;
+        }
+        let v = match z.len() {
+            0..=8 => flatten(&self.evaluate::<8>(z), z.len()),
+            9..=16 => flatten(&self.evaluate::<16>(z), z.len()),
+            17..=32 => flatten(&self.evaluate::<32>(z), z.len()),
+            _ => flatten(&self.evaluate::<64>(z), z.len()),
+        };
+        self.cache_g = v.0;
+        self.cache_jac = v.1;
+        self.cache_x = z.to_vec();
+    }
+}
+
+/// Values and the row-major Jacobian (n columns) of dual numbers.
+fn flatten<const K: usize>(v: &[Dual<K>], n: usize) -> (Vec<f64>, Vec<f64>) {
+    (
+        v.iter().map(|d| d.v).collect(),
+        v.iter().flat_map(|d| d.d[..n].to_vec()).collect(),
+    )
+}
+
+impl<const N: usize> Nlp for TouchProblem<'_, N> {
+    fn n(&self) -> usize {
+        self.n_switches() + 1 + self.touches.len()
+    }
+    fn m(&self) -> usize {
+        self.n_order() + 2 * N + 2 * self.touches.len()
+    }
+    fn bounds(&self) -> Bounds {
+        let n = self.n();
+        let mut xl = vec![0.0; n];
+        let mut xu = vec![1e3; n];
+        xl[self.t_index()] = 1e-3;
+        // Each touch stays near where the direct solution put it: at rest (t = 0, T) the
+        // rate vanishes too, and a touch time that slid there would hold nothing back.
+        for (c, w) in self.windows.iter().enumerate() {
+            (xl[self.t_index() + 1 + c], xu[self.t_index() + 1 + c]) = (w[0], w[1]);
+        }
+        let mut gl = vec![0.0; self.n_order()];
+        let mut gu = vec![2e19; self.n_order()];
+        gl.extend(vec![0.0; 2 * N]);
+        gu.extend(vec![0.0; 2 * N]);
+        for _ in &self.touches {
+            gl.extend([self.margin, 0.0]);
+            gu.extend([2e19, 0.0]);
+        }
+        Bounds {
+            x_lower: xl,
+            x_upper: xu,
+            g_lower: gl,
+            g_upper: gu,
+        }
+    }
+    fn objective(&mut self, z: &[f64]) -> f64 {
+        z[self.t_index()]
+    }
+    fn gradient(&mut self, _z: &[f64], g: &mut [f64]) {
+        g.fill(0.0);
+        g[self.t_index()] = 1.0;
+    }
+    fn constraints(&mut self, z: &[f64], g: &mut [f64]) {
+        let mut r = 0;
+        let mut i = 0;
+        let t = z[self.t_index()];
+        for j in 0..N {
+            for k in 1..self.counts[j] {
+                g[r] = z[i + k] - z[i + k - 1];
+                r += 1;
+            }
+            if self.counts[j] > 0 {
+                g[r] = t - z[i + self.counts[j] - 1];
+                r += 1;
+            }
+            i += self.counts[j];
+        }
+        for c in 0..self.touches.len() {
+            g[r] = t - z[self.t_index() + 1 + c];
+            r += 1;
+        }
+        self.refresh(z);
+        g[r..].copy_from_slice(&self.cache_g);
+    }
+    fn jacobian_structure(&self) -> Vec<(usize, usize)> {
+        let n = self.n();
+        (0..self.m())
+            .flat_map(|r| (0..n).map(move |c| (r, c)))
+            .collect()
+    }
+    fn jacobian_values(&mut self, z: &[f64], v: &mut [f64]) {
+        let n = self.n();
+        v.fill(0.0);
+        let mut r = 0;
+        let mut i = 0;
+        let ti = self.t_index();
+        for j in 0..N {
+            for k in 1..self.counts[j] {
+                v[r * n + i + k] = 1.0;
+                v[r * n + i + k - 1] = -1.0;
+                r += 1;
+            }
+            if self.counts[j] > 0 {
+                v[r * n + ti] = 1.0;
+                v[r * n + i + self.counts[j] - 1] = -1.0;
+                r += 1;
+            }
+            i += self.counts[j];
+        }
+        for c in 0..self.touches.len() {
+            v[r * n + ti] = 1.0;
+            v[r * n + ti + 1 + c] = -1.0;
+            r += 1;
+        }
+        self.refresh(z);
+        v[r * n..].copy_from_slice(&self.cache_jac);
+    }
+}
+
+/// Solves for the switch times of `joints` (bang-bang, starting from the signs given)
+/// and the times of `touches` ((link 1-based, obstacle, time guess)), from the guesses in
+/// `joints`, `touches` and `t_guess`.
+#[allow(clippy::too_many_arguments)]
+pub fn solve_touches<const N: usize>(
+    chain: &Chain<N>,
+    radii: &[f64],
+    obstacles: &[Obstacle],
+    margin: f64,
+    start: State<N>,
+    goal: State<N>,
+    joints: &[JointArcs],
+    touches: &[Contact],
+    t_guess: f64,
+) -> Result<TouchSolution> {
+    if joints.len() != N || joints.iter().any(|j| j.signs.contains(&0)) {
+        return Err(Error::NotCertified(
+            "the exact solve needs bang-bang arcs for every joint".into(),
+        ));
+    }
+    let mut p = TouchProblem {
+        chain,
+        radii,
+        obstacles,
+        margin,
+        start,
+        goal,
+        first: std::array::from_fn(|j| joints[j].signs[0] as f64),
+        counts: std::array::from_fn(|j| joints[j].switches.len()),
+        touches: touches.iter().map(|c| (c.link - 1, c.obstacle)).collect(),
+        windows: touches
+            .iter()
+            .map(|c| {
+                let w = TOUCH_WINDOW * t_guess;
+                [(c.time - w).max(0.0), (c.time + w).min(t_guess)]
+            })
+            .collect(),
+        cache_x: vec![],
+        cache_g: vec![],
+        cache_jac: vec![],
+    };
+    let mut z: Vec<f64> = joints.iter().flat_map(|j| j.switches.clone()).collect();
+    z.push(t_guess);
+    z.extend(touches.iter().map(|c| c.time));
+    if z.len() > 64 {
+        return Err(Error::NotCertified(format!(
+            "{} switch and touch times: more than the exact solve takes (63)",
+            z.len() - 1
+        )));
+    }
+    let opts = SolverOptions {
+        tol: 1e-10,
+        constraint_tol: 1e-12,
+        max_iterations: 200,
+        ..Default::default()
+    };
+    let sol = nlp::solve(&mut p, &z, &opts)?;
+    let mut i = 0;
+    let switches = (0..N)
+        .map(|j| {
+            let s = sol.x[i..i + p.counts[j]].to_vec();
+            i += p.counts[j];
+            s
+        })
+        .collect();
+    let ti = p.t_index();
+    let rows = p.n_order() + 2 * N;
+    Ok(TouchSolution {
+        t_final: sol.x[ti],
+        switches,
+        touch_times: sol.x[ti + 1..].to_vec(),
+        touch_clearance: (0..touches.len()).map(|c| sol.g[rows + 2 * c]).collect(),
+        touch_multipliers: (0..touches.len())
+            .map(|c| -sol.mult_g[rows + 2 * c])
+            .collect(),
+        nlp: sol,
+    })
+}

@@ -1,0 +1,497 @@
+//! The time-optimal motion among obstacles, with evidence: seeds -> direct solves on a
+//! coarse mesh -> mesh refinement of the best -> the exact structure -> a dense check.
+//!
+//! Every seed (a motion from the global search, a certified bang-bang optimum, a
+//! straight line...) is solved on a coarse mesh; the best few are refined until T
+//! settles ([`direct::refine`]). The winner's structure is read off ([`exact::extract`]).
+//! Where it is bang-bang with touch points only, the switch and touch times are solved
+//! exactly ([`exact::solve_touches`]), or, without contacts, by the caller's exact free
+//! solver (the minimum principle for the 2-link arm). A schedule is accepted only after a
+//! dense replay with the model shows it clear of every obstacle by the margin, within
+//! the joint limits and at the goal; otherwise the direct solution's own torques are the
+//! plan, and the report says why.
+
+use crate::error::{Error, Result};
+use crate::geometry::Obstacle;
+use crate::model::Chain;
+use crate::plan::direct::{self, Mesh, Problem, RefineOptions, Refined, State, Trajectory};
+use crate::plan::exact::{self, Contact, DenseCheck, Structure};
+use crate::schedule::{Arc, Schedule};
+use serde::Serialize;
+
+/// Settings of the refinement.
+#[derive(Clone, Debug)]
+pub struct OptimalOptions {
+    pub refine: RefineOptions,
+    /// Coarse solves within this fraction of the best coarse T are refined too.
+    pub keep_within: f64,
+    /// At most this many coarse solutions are refined.
+    pub max_refined: usize,
+    /// Extra clearance the plan keeps beyond the margin (m): room for the engines' own
+    /// integration error (Rapier, first order, strays up to ~2e-4 m from the plan at
+    /// its default step).
+    pub buffer: f64,
+    /// Pin the structure down exactly where it is bang-bang with touch points.
+    pub exact: bool,
+    /// Step of the dense check (s).
+    pub dense_dt: f64,
+    /// The coarse solves that rank the seeds: longest RK4 substep (s) and IPOPT
+    /// iterations at most (a seed in another homotopy class than any optimum, e.g. through
+    /// a wall, would otherwise spend the default 500).
+    pub coarse_substep_s: f64,
+    pub coarse_max_iterations: usize,
+}
+
+impl Default for OptimalOptions {
+    fn default() -> Self {
+        OptimalOptions {
+            refine: RefineOptions::default(),
+            keep_within: 5e-3,
+            max_refined: 3,
+            buffer: 1e-3,
+            exact: true,
+            dense_dt: 1e-4,
+            coarse_substep_s: 5e-3,
+            coarse_max_iterations: 150,
+        }
+    }
+}
+
+/// A motion to start from, and the goal it ends at.
+#[derive(Clone, Debug)]
+pub struct Seed<const N: usize> {
+    pub label: String,
+    pub goal: State<N>,
+    pub trajectory: Trajectory<N>,
+}
+
+/// What became of one seed.
+#[derive(Clone, Debug, Serialize)]
+pub struct SeedOutcome {
+    pub label: String,
+    /// The seed's own duration (s).
+    pub seed_t: f64,
+    /// T on the coarse mesh, and after refinement where it was refined (s).
+    pub coarse_t: Option<f64>,
+    pub refined_t: Option<f64>,
+    /// Why a solve failed.
+    pub error: Option<String>,
+}
+
+/// Signs of the clearance multipliers of the final direct solve.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct MultiplierSigns {
+    /// Largest multiplier (>= 0 is the right sign for clearance >= margin).
+    pub max: f64,
+    /// Most negative one (wrong sign where below -1e-8 of the largest).
+    pub min: f64,
+    pub wrong_sign: usize,
+}
+
+/// The refinement's report (`refinement` in the JSON outputs).
+#[derive(Clone, Debug, Serialize)]
+pub struct Refinement {
+    /// Intervals of the final mesh.
+    #[serde(rename = "N")]
+    pub intervals: usize,
+    /// IPOPT iterations over the refinement rounds of the winner.
+    pub iterations: usize,
+    /// The final direct solve's KKT residual and largest constraint violation.
+    pub kkt_residual: f64,
+    pub max_violation: f64,
+    /// Arc signs per torque, e.g. `u1=-+-,u2=+-+` (`~`: a non-bang arc).
+    pub structure: String,
+    pub contacts: Vec<Contact>,
+    /// The exact structure solve succeeded and its schedule is the plan.
+    pub exact: bool,
+    /// What the exact stage did, or why it did not.
+    pub exact_note: String,
+    /// Seconds of the whole refinement (all seeds).
+    pub solve_s: f64,
+    /// T of the plan (s), and of the final direct solve (s).
+    #[serde(rename = "T")]
+    pub t_final: f64,
+    #[serde(rename = "T_direct")]
+    pub t_direct: f64,
+    /// Mesh rounds of the winner: (intervals, T, iterations).
+    pub rounds: Vec<(usize, f64, usize)>,
+    /// |T - T_previous| / T of the last round, and whether it met the tolerance.
+    pub mesh_change: f64,
+    pub mesh_converged: bool,
+    pub seeds: Vec<SeedOutcome>,
+    /// The clearance the plan was solved for: the margin plus the buffer (m).
+    pub planned_margin_m: f64,
+    pub clearance_multipliers: MultiplierSigns,
+    /// The exact solve's own evidence, where it ran (KKT residual, violation).
+    pub exact_kkt_residual: Option<f64>,
+    pub exact_max_violation: Option<f64>,
+    /// The plan's dense replay with the model.
+    pub dense: DenseCheck,
+    /// The goal the plan ends at (rad).
+    pub goal: Vec<f64>,
+}
+
+/// The refined plan.
+#[derive(Clone, Debug)]
+pub struct Optimal<const N: usize, E> {
+    pub report: Refinement,
+    pub schedule: Schedule,
+    pub goal: State<N>,
+    /// The exact free solver's own result (e.g. a certified extremal), where it made the
+    /// plan.
+    pub free: Option<E>,
+}
+
+/// The arm and its surroundings.
+#[derive(Clone, Copy, Debug)]
+pub struct Setting<'a, const N: usize> {
+    pub chain: &'a Chain<N>,
+    pub radii: &'a [f64],
+    pub obstacles: &'a [Obstacle],
+    /// The clearance the plan must keep (m).
+    pub margin: f64,
+    pub start: State<N>,
+}
+
+/// The direct solution's torques, one arc per interval.
+pub fn direct_schedule<const N: usize>(
+    chain: &Chain<N>,
+    s: &direct::DirectSolution<N>,
+) -> Result<Schedule> {
+    let times = s.times();
+    let arcs = s
+        .torques
+        .iter()
+        .enumerate()
+        .map(|(k, u)| Arc {
+            start: times[k],
+            end: times[k + 1],
+            u: u.to_vec(),
+        })
+        .collect();
+    Schedule::new(arcs, &chain.umax)
+}
+
+/// The exact free solver's answer: its schedule, T and own result.
+pub type FreeExact<E> = Result<(Schedule, f64, E)>;
+
+/// An exact free solver: the structure, the direct T (s) and the goal in; `None` where
+/// it does not apply.
+pub type FreeSolver<'a, const N: usize, E> =
+    dyn Fn(&Structure, f64, &State<N>) -> Option<FreeExact<E>> + 'a;
+
+/// Solves from every seed, refines the best, pins the structure down. `free_exact`
+/// solves a structure without contacts exactly (the minimum principle) where it can:
+/// `None` where it does not apply.
+pub fn optimise<const N: usize, E>(
+    s: &Setting<N>,
+    seeds: &[Seed<N>],
+    opts: &OptimalOptions,
+    free_exact: &FreeSolver<N, E>,
+) -> Result<Optimal<N, E>> {
+    let t0 = std::time::Instant::now();
+    let planned = s.margin + opts.buffer;
+    let problem = |goal: State<N>| Problem {
+        chain: s.chain,
+        radii: s.radii,
+        obstacles: s.obstacles,
+        margin: planned,
+        start: s.start,
+        goal,
+    };
+    let mut outcomes: Vec<SeedOutcome> = vec![];
+    let mut coarse: Vec<(usize, direct::DirectSolution<N>)> = vec![];
+    let mut coarse_opts = opts.refine.direct.clone();
+    coarse_opts.max_substep_s = opts.coarse_substep_s;
+    coarse_opts.solver.max_iterations = coarse_opts
+        .solver
+        .max_iterations
+        .min(opts.coarse_max_iterations);
+    for (i, seed) in seeds.iter().enumerate() {
+        let p = problem(seed.goal);
+        let mesh = Mesh::uniform(
+            opts.refine.intervals,
+            seed.trajectory.duration(),
+            opts.coarse_substep_s,
+        );
+        let mut out = SeedOutcome {
+            label: seed.label.clone(),
+            seed_t: seed.trajectory.duration(),
+            coarse_t: None,
+            refined_t: None,
+            error: None,
+        };
+        match direct::solve(&p, &mesh, &seed.trajectory, &coarse_opts) {
+            Ok(sol) => {
+                out.coarse_t = Some(sol.t_final);
+                coarse.push((i, sol));
+            }
+            Err(e) => out.error = Some(e.to_string()),
+        }
+        outcomes.push(out);
+    }
+    coarse.sort_by(|a, b| a.1.t_final.total_cmp(&b.1.t_final));
+    let Some(best_coarse) = coarse.first().map(|c| c.1.t_final) else {
+        return Err(Error::NoConvergence(format!(
+            "the direct solve failed from every seed: {}",
+            outcomes
+                .iter()
+                .map(|o| format!("{}: {}", o.label, o.error.as_deref().unwrap_or("?")))
+                .collect::<Vec<_>>()
+                .join("; ")
+        )));
+    };
+    // Seeds that reach the same coarse optimum (the same goal and T to 1e-9) are one.
+    let mut distinct: Vec<(usize, direct::DirectSolution<N>)> = vec![];
+    for (i, sol) in coarse {
+        let twin = distinct.iter().any(|(j, d)| {
+            seeds[*j].goal == seeds[i].goal && (d.t_final - sol.t_final).abs() <= 1e-9 * sol.t_final
+        });
+        if !twin && sol.t_final <= best_coarse * (1.0 + opts.keep_within) {
+            distinct.push((i, sol));
+        }
+    }
+    let mut best: Option<(usize, Refined<N>)> = None;
+    for (i, sol) in distinct.into_iter().take(opts.max_refined) {
+        let p = problem(seeds[i].goal);
+        match direct::refine_from(&p, sol, &opts.refine) {
+            Ok(r) => {
+                outcomes[i].refined_t = Some(r.solution.t_final);
+                if best
+                    .as_ref()
+                    .is_none_or(|b| r.solution.t_final < b.1.solution.t_final)
+                {
+                    best = Some((i, r));
+                }
+            }
+            Err(e) => outcomes[i].error = Some(format!("refinement: {e}")),
+        }
+    }
+    let Some((winner, refined)) = best else {
+        return Err(Error::NoConvergence(format!(
+            "the mesh refinement failed from every coarse solution: {}",
+            outcomes
+                .iter()
+                .filter_map(|o| o.error.as_ref().map(|e| format!("{}: {e}", o.label)))
+                .collect::<Vec<_>>()
+                .join("; ")
+        )));
+    };
+    let goal = seeds[winner].goal;
+    let sol = &refined.solution;
+    let structure = exact::extract(sol, planned);
+    let dense = |sched: &Schedule| {
+        exact::dense_check(
+            s.chain,
+            s.radii,
+            s.obstacles,
+            sched,
+            s.start,
+            goal,
+            opts.dense_dt,
+        )
+    };
+    // What a schedule must show on the dense replay: the margin (the buffer is room for
+    // the engines), the joint limits, and the goal to `terminal` (rad, rad/s).
+    let passes = |d: &DenseCheck, terminal: f64| -> std::result::Result<(), String> {
+        if d.min_clearance < s.margin {
+            return Err(format!(
+                "comes within {:.6} m of an obstacle on the dense replay (margin {} m)",
+                d.min_clearance, s.margin
+            ));
+        }
+        if d.joint_limit_excursion > 0.0 {
+            return Err(format!(
+                "passes a joint limit by {:.2e} rad on the dense replay",
+                d.joint_limit_excursion
+            ));
+        }
+        if d.terminal_error > terminal {
+            return Err(format!(
+                "ends {:.2e} from the goal on the dense replay (allowed {terminal:.0e})",
+                d.terminal_error
+            ));
+        }
+        Ok(())
+    };
+    let direct_sched = direct_schedule(s.chain, sol)?;
+    let direct_dense = dense(&direct_sched);
+    // The direct solution's RK4 substeps of <= 2 ms land within ~4e-9 of the goal on
+    // type 3 (h^4 from 2.3e-10 at 1 ms), 1.5e-7 on a 1.85 s motion; 1e-6 leaves room.
+    passes(&direct_dense, 1e-6).map_err(|why| {
+        Error::NoPath(format!(
+            "the refined direct solution (T = {:.6} s) {why}",
+            sol.t_final
+        ))
+    })?;
+    let mut plan = (direct_sched, sol.t_final, direct_dense, None);
+    let exact_note;
+    let mut exact_ok = false;
+    let mut exact_kkt = None;
+    let mut exact_viol = None;
+    // The exact solution may differ from the direct one by the mesh's own error only.
+    let consistent = |t: f64| (t - sol.t_final).abs() <= 1e-4 * sol.t_final;
+    if !opts.exact {
+        exact_note = "not asked for (exact = false)".into();
+    } else if !structure.bang_bang() {
+        exact_note = format!(
+            "the torques have a non-bang arc ({}): the direct solution's torques are the plan",
+            structure.describe()
+        );
+    } else if !structure.touches_only() {
+        exact_note =
+            "a contact is a boundary arc: the direct solution's torques are the plan".into();
+    } else {
+        let free = if structure.contacts.is_empty() {
+            free_exact(&structure, sol.t_final, &goal)
+        } else {
+            None
+        };
+        let attempt: Result<(Schedule, f64, Option<E>, String)> = match free {
+            Some(Ok((sched, t, e))) => Ok((
+                sched,
+                t,
+                Some(e),
+                "the minimum principle's extremal of this structure".into(),
+            )),
+            Some(Err(e)) => Err(e),
+            None => exact::solve_touches(
+                s.chain,
+                s.radii,
+                s.obstacles,
+                planned,
+                s.start,
+                goal,
+                &structure.joints,
+                &structure.contacts,
+                sol.t_final,
+            )
+            .and_then(|t| {
+                exact_kkt = Some(t.nlp.kkt_residual);
+                exact_viol = Some(t.nlp.max_violation);
+                let arcs: Vec<exact::JointArcs> = structure
+                    .joints
+                    .iter()
+                    .zip(&t.switches)
+                    .map(|(j, sw)| exact::JointArcs {
+                        signs: j.signs.clone(),
+                        switches: sw.clone(),
+                    })
+                    .collect();
+                if let Some((c, m)) = t
+                    .touch_multipliers
+                    .iter()
+                    .enumerate()
+                    .find(|(_, m)| **m <= 0.0)
+                {
+                    return Err(Error::NotCertified(format!(
+                        "touch {c} has multiplier {m:.2e}: it holds nothing back"
+                    )));
+                }
+                Ok((
+                    exact::bang_bang_schedule(s.chain, &arcs, t.t_final)?,
+                    t.t_final,
+                    None,
+                    format!(
+                        "switch and touch times solved exactly ({} touch{}, multipliers {:?})",
+                        t.touch_times.len(),
+                        if t.touch_times.len() == 1 { "" } else { "es" },
+                        t.touch_multipliers
+                    ),
+                ))
+            }),
+        };
+        match attempt {
+            Ok((sched, t, e, note)) if consistent(t) => {
+                let d = dense(&sched);
+                // Exact switch times, integrated at 1e-4: within ~1e-13 of the goal.
+                match passes(&d, 1e-8) {
+                    Ok(()) => {
+                        exact_ok = true;
+                        exact_note = note;
+                        plan = (sched, t, d, e);
+                    }
+                    Err(why) => exact_note = format!("the exact solution {why}"),
+                }
+            }
+            Ok((_, t, _, _)) => {
+                exact_note = format!(
+                    "the exact solve ended at T = {t:.9} s, off the direct T = {:.9} s by more \
+                     than 1e-4: a different structure",
+                    sol.t_final
+                )
+            }
+            Err(e) => exact_note = format!("the exact solve failed: {e}"),
+        }
+    }
+    let mut signs = MultiplierSigns::default();
+    for c in &sol.samples {
+        signs.max = signs.max.max(c.multiplier);
+        signs.min = signs.min.min(c.multiplier);
+    }
+    signs.wrong_sign = sol
+        .samples
+        .iter()
+        .filter(|c| c.multiplier < -1e-8 * signs.max.max(1.0))
+        .count();
+    let (schedule, t_final, dense_check, free) = plan;
+    Ok(Optimal {
+        report: Refinement {
+            intervals: sol.mesh.intervals(),
+            iterations: refined.iterations,
+            kkt_residual: sol.nlp.kkt_residual,
+            max_violation: sol.nlp.max_violation,
+            structure: structure.describe(),
+            contacts: structure.contacts.clone(),
+            exact: exact_ok,
+            exact_note,
+            solve_s: t0.elapsed().as_secs_f64(),
+            t_final,
+            t_direct: sol.t_final,
+            rounds: refined.rounds.clone(),
+            mesh_change: refined.change,
+            mesh_converged: refined.converged,
+            seeds: outcomes,
+            planned_margin_m: planned,
+            clearance_multipliers: signs,
+            exact_kkt_residual: exact_kkt,
+            exact_max_violation: exact_viol,
+            dense: dense_check,
+            goal: goal.q.to_vec(),
+        },
+        schedule,
+        goal,
+        free,
+    })
+}
+
+/// The exact free solver of the 2-link arm: the minimum principle's extremal of the
+/// structure (shooting from costates fitted to the direct solution's switch times), for
+/// motions from rest at the origin to rest. Its certificate must hold.
+pub fn pmp_free_exact(
+    chain: &Chain<2>,
+    start: State<2>,
+) -> impl Fn(&Structure, f64, &State<2>) -> Option<FreeExact<crate::plan::pmp::Extremal>> + '_ {
+    move |st: &Structure, t_final: f64, goal: &State<2>| {
+        use crate::plan::pmp;
+        if start != State::rest([0.0, 0.0]) || goal.qd != [0.0, 0.0] {
+            return None;
+        }
+        let run = || -> FreeExact<pmp::Extremal> {
+            let s =
+                crate::plan::structure::Structure::new(&st.joints[0].signs, &st.joints[1].signs);
+            let g = crate::plan::structure::Goal::new(goal.q[0], goal.q[1])?;
+            let sw = [st.joints[0].switches.clone(), st.joints[1].switches.clone()];
+            let p0 = pmp::fit_costates(chain, &s, &sw, t_final, 1e-3)?;
+            let e = pmp::shoot(chain, &g, &s, p0, t_final, &pmp::Options::default())?;
+            if !e.certificate.optimal {
+                return Err(Error::NotCertified(format!(
+                    "{s}: the extremal's certificate fails: {:?}",
+                    e.certificate
+                )));
+            }
+            Ok((e.schedule(chain)?, e.t_final, e))
+        };
+        Some(run())
+    }
+}
