@@ -356,7 +356,10 @@ pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan>
                 turn_limit_deg: *turn_limit_deg,
                 tube_rad: *tube_rad,
                 max_candidates: *max_candidates,
-                control_points: *control_points,
+                control_points: crate::scenario::search_control_points(
+                    *control_points,
+                    s.file.planner.refinement().is_some(),
+                ),
                 same_pose: *same_pose,
                 margin: s.file.clearance_margin_m,
                 opt_grid: *opt_grid,
@@ -924,6 +927,9 @@ pub fn plan_checks(s: &Scenario, p: &Plan) -> Result<Vec<Check>> {
         let mut k = Check::at_most("T", (p.t_final - want).abs(), tol, "|T - expected T| (s)");
         k.detail += &format!(" (T = {:.10} s, expected {want} s)", p.t_final);
         c.push(k);
+    }
+    if let Some(most) = x.t_max_s {
+        c.push(Check::at_most("T", p.t_final, most, "T (s)"));
     }
     if x.switches_u1_s.is_some() || x.switches_u2_s.is_some() {
         let tol = x.switch_tol_s.expect("validated");

@@ -18,7 +18,10 @@
 //!   the shadows also when the search found no path), `cspace/grid/free`, `cspace/grid/blocked`,
 //!   `cspace/candidates/K` (grid paths), `cspace/optimised`, `cspace/control_points`,
 //!   `cspace/free_optimum`, and `cspace/now` on the timeline; in the workspace
-//!   `world/shadows/elbow_left`, `world/shadows/elbow_right` (eq. 2.5);
+//!   `world/shadows/elbow_left`, `world/shadows/elbow_right` (eq. 2.5); refined global
+//!   plans also `cspace/search` and `world/tip_path/search` (the search's B-spline
+//!   motion, faint) and, where the motion touches an obstacle, `world/contacts/arm`,
+//!   `world/contacts/points` and `cspace/contacts` (labelled with time, link and kind);
 //! - `error/SOURCE`: max |x(T) - x_plan(T)| at the final time;
 //! - `summary` (static): the trials and their checks, as markdown.
 
@@ -210,11 +213,15 @@ fn blueprint(run: &Run) -> Blueprint {
         // phase plane, torques and clearance beside them (only the checks where the
         // planner found no path).
         let mut right: Vec<ContainerLike> = Vec::new();
-        if run.plan().is_ok() {
+        if let Ok(p) = run.plan() {
             right.push(
-                Spatial2DView::new("Phase plane (lambda, mu in 1/s)")
-                    .with_origin("phase")
-                    .into(),
+                Spatial2DView::new(if p.refinement.is_some() {
+                    "Phase plane of the search's B-spline (lambda, mu in 1/s)"
+                } else {
+                    "Phase plane (lambda, mu in 1/s)"
+                })
+                .with_origin("phase")
+                .into(),
             );
             right.push(
                 TimeSeriesView::new("Torque (N m)")
@@ -233,12 +240,17 @@ fn blueprint(run: &Run) -> Blueprint {
                 .into(),
         );
         return Blueprint::new(Horizontal::new([
-            Spatial2DView::new("Arm (m): obstacles, shadows, free optimum (red)")
-                .with_origin("world")
-                .into(),
-            Spatial2DView::new("Joint space (phi, psi in rad): grid, candidates, plan (green)")
-                .with_origin("cspace")
-                .into(),
+            Spatial2DView::new(
+                "Arm (m): obstacles, shadows, free optimum (red), contacts (yellow)",
+            )
+            .with_origin("world")
+            .into(),
+            Spatial2DView::new(
+                "Joint space (phi, psi in rad): grid, candidates, plan (green), search (faint), \
+                 contacts (yellow)",
+            )
+            .with_origin("cspace")
+            .into(),
             Vertical::new(right).into(),
         ]))
         .with_auto_views(false);
@@ -476,7 +488,12 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
             send_scalars(&rec, tmp, &e, &[t_end], vec![last.max_abs_diff(pf)])?;
         }
     }
-    if let Some(ph) = run.plan().ok().and_then(|p| p.phase.as_ref()) {
+    // A refined global plan has no phase plane of its own: the search's is shown.
+    if let Some(ph) = run
+        .plan()
+        .ok()
+        .and_then(|p| p.phase.as_ref().or(p.global.as_ref().map(|g| &g.solution)))
+    {
         write_phase(&rec, tmp, ph)?;
     }
     if s.is_global() {
@@ -484,7 +501,7 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
     }
     if let Ok(p) = run.plan() {
         if let Some(g) = &p.global {
-            write_global(&rec, tmp, p, g)?;
+            write_global(&rec, tmp, &chain, &s.spec.radii(), s.obstacles(), p, g)?;
         }
     }
     if let Ok(p) = run.plan() {
@@ -526,9 +543,13 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
 /// The global search's plan in joint space: the grid (free and blocked nodes), the
 /// candidate grid paths, the optimised path and its control points, the free optimum,
 /// and the plan's state on the timeline.
+#[allow(clippy::too_many_arguments)]
 fn write_global(
     rec: &RecordingStream,
     tmp: &Path,
+    chain: &crate::model::Chain<2>,
+    radii: &[f64],
+    obstacles: &[crate::geometry::Obstacle],
     p: &crate::harness::Plan,
     g: &crate::plan::global::GlobalPlan,
 ) -> Result<()> {
@@ -545,6 +566,8 @@ fn write_global(
             "cspace/control_points",
             "cspace/free_optimum",
             "cspace/now",
+            "cspace/search",
+            "cspace/contacts",
         ],
     )?;
     for (free, name, c) in [
@@ -608,6 +631,9 @@ fn write_global(
         )
         .map_err(err)?;
     }
+    if let Some(r) = &p.refinement {
+        write_refinement(rec, tmp, chain, radii, obstacles, p, g, r)?;
+    }
     let times: Vec<f64> = p.samples.iter().map(|x| x.t).collect();
     for k in thinned(&times, FRAME_S) {
         rec.set_duration_secs(TIMELINE, times[k]);
@@ -620,6 +646,130 @@ fn write_global(
         .map_err(err)?;
     }
     rec.reset_time();
+    Ok(())
+}
+
+/// A refined global plan: the search's B-spline motion drawn faintly (its tip path in
+/// the workspace, its path in joint space), and each contact marked in both views: the
+/// arm's pose at the contact, the point of the link nearest the obstacle, and the state
+/// in joint space, labelled with the time, link and kind.
+#[allow(clippy::too_many_arguments)]
+fn write_refinement(
+    rec: &RecordingStream,
+    tmp: &Path,
+    chain: &crate::model::Chain<2>,
+    radii: &[f64],
+    obstacles: &[crate::geometry::Obstacle],
+    p: &crate::harness::Plan,
+    g: &crate::plan::global::GlobalPlan,
+    r: &crate::plan::optimal::Refinement,
+) -> Result<()> {
+    use crate::path::JointPath;
+    let err = |e| rr_err(tmp, e);
+    let faint = Color::from_unmultiplied_rgba(200, 200, 120, 110);
+    let search: Vec<[f64; 2]> = (0..=400)
+        .map(|k| g.path.eval(k as f64 / 400.0)[0])
+        .collect();
+    rec.log_static(
+        "cspace/search",
+        &LineStrips2D::new([search
+            .iter()
+            .map(|q| [q[0] as f32, q[1] as f32])
+            .collect::<Vec<_>>()])
+        .with_colors([faint])
+        .with_radii([0.02f32]),
+    )
+    .map_err(err)?;
+    let tip: Vec<[f32; 2]> = search
+        .iter()
+        .map(|q| {
+            let t = *chain.joint_positions(q).last().expect("tip");
+            [t[0] as f32, t[1] as f32]
+        })
+        .collect();
+    rec.log_static(
+        "world/tip_path/search",
+        &LineStrips2D::new([tip])
+            .with_colors([faint])
+            .with_radii([0.002f32]),
+    )
+    .map_err(err)?;
+    if r.contacts.is_empty() {
+        return Ok(());
+    }
+    mirror_y(rec, tmp, &["world/contacts"])?;
+    let mark = Color::from_rgb(255, 220, 60);
+    let mut poses = vec![];
+    let mut points = vec![];
+    let mut states = vec![];
+    let mut labels = vec![];
+    for c in &r.contacts {
+        let k = p
+            .samples
+            .partition_point(|x| x.t < c.time)
+            .min(p.samples.len() - 1);
+        let q = [p.samples[k].state.q[0], p.samples[k].state.q[1]];
+        let joints = chain.joint_positions(&q);
+        poses.push(
+            joints
+                .iter()
+                .map(|j| [j[0] as f32, j[1] as f32])
+                .collect::<Vec<_>>(),
+        );
+        // The point of the link nearest the obstacle, by 200 samples along the link.
+        let (a, b) = (joints[c.link - 1], joints[c.link]);
+        let at = |u: f64| [a[0] + u * (b[0] - a[0]), a[1] + u * (b[1] - a[1])];
+        let near = (0..=200)
+            .map(|i| i as f64 / 200.0)
+            .min_by(|&u, &v| {
+                let d = |u: f64| {
+                    crate::geometry::capsule_clearance(
+                        at(u),
+                        at(u),
+                        radii[c.link - 1],
+                        &obstacles[c.obstacle],
+                    )
+                };
+                d(u).total_cmp(&d(v))
+            })
+            .map(at)
+            .expect("samples");
+        points.push([near[0] as f32, near[1] as f32]);
+        states.push([q[0] as f32, q[1] as f32]);
+        labels.push(format!(
+            "{} t = {:.3} s, link {}, obstacle {}",
+            match c.kind {
+                crate::plan::exact::ContactKind::Touch => "touch",
+                crate::plan::exact::ContactKind::BoundaryArc => "boundary arc",
+            },
+            c.time,
+            c.link,
+            c.obstacle
+        ));
+    }
+    rec.log_static(
+        "world/contacts/arm",
+        &LineStrips2D::new(poses)
+            .with_colors([Color::from_unmultiplied_rgba(255, 220, 60, 140)])
+            .with_radii([0.004f32]),
+    )
+    .map_err(err)?;
+    rec.log_static(
+        "world/contacts/points",
+        &Points2D::new(points)
+            .with_colors([mark])
+            .with_radii([0.012f32])
+            .with_labels(labels.clone()),
+    )
+    .map_err(err)?;
+    rec.log_static(
+        "cspace/contacts",
+        &Points2D::new(states)
+            .with_colors([mark])
+            .with_radii([0.08f32])
+            .with_labels(labels),
+    )
+    .map_err(err)?;
     Ok(())
 }
 

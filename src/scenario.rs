@@ -113,9 +113,10 @@ pub enum PlannerSpec {
         /// Most candidates searched for (at most 7).
         #[serde(default = "default_candidates")]
         max_candidates: usize,
-        /// B-spline control points: the first and the last stage.
-        #[serde(default = "default_control_points")]
-        control_points: [usize; 2],
+        /// B-spline control points: the first and the last stage. Default [5, 11]; with
+        /// `refine` [5, 5] (one stage: the B-spline motions only seed the refinement).
+        #[serde(default)]
+        control_points: Option<[usize; 2]>,
         /// Also accept the goal with psi_b +- 2 pi (the same arm pose).
         #[serde(default)]
         same_pose: bool,
@@ -224,8 +225,10 @@ fn default_tube() -> f64 {
 fn default_candidates() -> usize {
     4
 }
-fn default_control_points() -> [usize; 2] {
-    [5, 11]
+/// The B-spline stages of a global search: as given, else [5, 11], or [5, 5] where the
+/// refinement follows (its seeds need the homotopy class, not the last per cent).
+pub fn search_control_points(given: Option<[usize; 2]>, refine: bool) -> [usize; 2] {
+    given.unwrap_or(if refine { [5, 5] } else { [5, 11] })
 }
 fn default_opt_grid() -> usize {
     200
@@ -383,6 +386,9 @@ pub struct Expect {
     pub t_s: Option<f64>,
     #[serde(default, rename = "T_tol_s")]
     pub t_tol_s: Option<f64>,
+    /// T must not exceed this (s): a claim of speed, e.g. against another planner's T.
+    #[serde(default, rename = "T_max_s")]
+    pub t_max_s: Option<f64>,
     /// The paper's printed switch times (s), per control, and the allowed error (s).
     #[serde(default)]
     pub switches_u1_s: Option<Vec<f64>>,
@@ -983,6 +989,7 @@ impl Scenario {
                     "must be within 1..=7",
                 );
             }
+            let control_points = search_control_points(*control_points, true);
             if control_points[0] < 4 || control_points[1] < control_points[0] {
                 bad(
                     "planner.control_points".into(),
@@ -1125,6 +1132,7 @@ impl Scenario {
         for (k, v) in [
             ("expect.T_s", x.t_s),
             ("expect.T_tol_s", x.t_tol_s),
+            ("expect.T_max_s", x.t_max_s),
             ("expect.switch_tol_s", x.switch_tol_s),
         ] {
             if let Some(v) = v {

@@ -138,7 +138,8 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     if !s.obstacles().is_empty() {
         want.push(("/world/obstacles".into(), 2));
     }
-    if let Some(ph) = &p.phase {
+    // Path plans' own phase plane, or a refined global plan's search's.
+    if p.phase.is_some() || p.global.is_some() {
         // Static phase-plane shapes carry the mirror transform as a second row.
         for e in [
             "/phase/limit_curve",
@@ -147,7 +148,6 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
         ] {
             want.push((e.into(), 2));
         }
-        let _ = ph;
     }
     want.extend(space);
     if let Some(g) = &p.global {
@@ -167,6 +167,17 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
         for k in 0..g.candidates.len() {
             want.push((format!("/cspace/candidates/{k}"), 1));
         }
+        // A refined plan: the search's motion, faint, and the contacts marked.
+        let refined = p.refinement.as_ref();
+        let contacts = refined.is_some_and(|r| !r.contacts.is_empty()) as usize;
+        want.extend([
+            ("/cspace/search".into(), 1 + refined.is_some() as usize),
+            ("/world/tip_path/search".into(), refined.is_some() as usize),
+            ("/cspace/contacts".into(), 1 + contacts),
+            ("/world/contacts".into(), contacts),
+            ("/world/contacts/arm".into(), contacts),
+            ("/world/contacts/points".into(), contacts),
+        ]);
     }
     if p.extremal.is_some() {
         want.push(("/switching/h1".into(), p.samples.len()));

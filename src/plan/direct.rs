@@ -275,6 +275,9 @@ impl<const N: usize> DirectSolution<N> {
     }
 }
 
+/// T may grow to this many times its guess within one solve.
+const MAX_STRETCH: f64 = 3.0;
+
 /// Settings of one direct solve.
 #[derive(Clone, Debug)]
 pub struct DirectOptions {
@@ -368,6 +371,8 @@ struct Transcription<'a, const N: usize> {
     /// Cached closed-form evaluation at `cache_x`.
     cache_x: Vec<f64>,
     cache: Vec<IntervalEval>,
+    /// The guess's duration (s): the substeps were sized for it.
+    t_guess: f64,
 }
 
 /// One interval evaluated with its sensitivities to its local variables
@@ -385,7 +390,7 @@ impl<'a, const N: usize> Transcription<'a, N> {
     /// Local variables of an interval: q (N), q' (N), v (N), T.
     const L: usize = 3 * N + 1;
 
-    fn new(p: Problem<'a, N>, mesh: Mesh) -> Self {
+    fn new(p: Problem<'a, N>, mesh: Mesh, t_guess: f64) -> Self {
         let pairs = reachable_pairs(p.chain, p.radii, p.obstacles, p.margin);
         let kk = mesh.intervals();
         let mut samples = vec![];
@@ -415,6 +420,7 @@ impl<'a, const N: usize> Transcription<'a, N> {
             hess_map: vec![],
             cache_x: vec![],
             cache: vec![],
+            t_guess,
         };
         t.jac = t.build_jacobian_structure();
         t.build_hessian_structure();
@@ -736,9 +742,10 @@ impl<const N: usize> Nlp for Transcription<'_, N> {
         let kk = self.mesh.intervals();
         let mut xl = vec![-2e19; n];
         let mut xu = vec![2e19; n];
-        // T: positive, and short of absurd.
+        // T: positive, and at most MAX_STRETCH times the guess the substeps were sized for
+        // (beyond it they would grow past their bound, and the clearance samples apart).
         xl[0] = 1e-3;
-        xu[0] = 1e3;
+        xu[0] = MAX_STRETCH * self.t_guess;
         let lim = self.p.chain.position_limits;
         for k in 0..=kk {
             let i = self.x_index(k);
@@ -878,7 +885,7 @@ pub fn solve<const N: usize>(
         ));
     }
     let t0 = std::time::Instant::now();
-    let mut tr = Transcription::new(*p, mesh.clone());
+    let mut tr = Transcription::new(*p, mesh.clone(), guess.duration());
     let kk = mesh.intervals();
     let t_guess = guess.duration();
     let mut z = vec![0.0; tr.n_vars()];
@@ -1115,7 +1122,7 @@ mod tests {
         }];
         let p = problem(&chain, &radii, &obs);
         let mesh = Mesh::uniform(3, 1.0, 0.05);
-        let tr = Transcription::new(p, mesh);
+        let tr = Transcription::new(p, mesh, 1.0);
         let x = State {
             q: [0.3, -1.2],
             qd: [1.1, -4.0],

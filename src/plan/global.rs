@@ -611,6 +611,12 @@ fn refine(
         }
     }
     for e in free_optima {
+        // A winding that no grid path reaches is walled off (or beyond this grid): its
+        // free optimum cannot lead to a clear motion there.
+        let g = [e.goal.phi_b, e.goal.psi_b];
+        if !candidates.iter().any(|c| c.goal == g) {
+            continue;
+        }
         if let Ok(sched) = e.schedule(chain) {
             seeds.push(Seed {
                 label: format!(

@@ -40,6 +40,10 @@ pub struct OptimalOptions {
     /// a wall, would otherwise spend the default 500).
     pub coarse_substep_s: f64,
     pub coarse_max_iterations: usize,
+    /// Wall-clock limit of each coarse solve, and of each retry with the full iteration
+    /// budget when every coarse solve failed (s).
+    pub coarse_max_seconds: f64,
+    pub retry_max_seconds: f64,
 }
 
 impl Default for OptimalOptions {
@@ -53,6 +57,8 @@ impl Default for OptimalOptions {
             dense_dt: 1e-4,
             coarse_substep_s: 5e-3,
             coarse_max_iterations: 150,
+            coarse_max_seconds: 2.0,
+            retry_max_seconds: 10.0,
         }
     }
 }
@@ -74,6 +80,8 @@ pub struct SeedOutcome {
     /// T on the coarse mesh, and after refinement where it was refined (s).
     pub coarse_t: Option<f64>,
     pub refined_t: Option<f64>,
+    /// IPOPT iterations of the coarse solve.
+    pub coarse_iterations: Option<usize>,
     /// Why a solve failed.
     pub error: Option<String>,
 }
@@ -207,6 +215,7 @@ pub fn optimise<const N: usize, E>(
         .solver
         .max_iterations
         .min(opts.coarse_max_iterations);
+    coarse_opts.solver.max_seconds = opts.coarse_max_seconds;
     for (i, seed) in seeds.iter().enumerate() {
         let p = problem(seed.goal);
         let mesh = Mesh::uniform(
@@ -219,16 +228,40 @@ pub fn optimise<const N: usize, E>(
             seed_t: seed.trajectory.duration(),
             coarse_t: None,
             refined_t: None,
+            coarse_iterations: None,
             error: None,
         };
         match direct::solve(&p, &mesh, &seed.trajectory, &coarse_opts) {
             Ok(sol) => {
                 out.coarse_t = Some(sol.t_final);
+                out.coarse_iterations = Some(sol.nlp.iterations);
                 coarse.push((i, sol));
             }
             Err(e) => out.error = Some(e.to_string()),
         }
         outcomes.push(out);
+    }
+    // If the capped coarse solves all failed, each seed gets the full iteration budget.
+    if coarse.is_empty() {
+        let mut full = opts.refine.direct.clone();
+        full.max_substep_s = opts.coarse_substep_s;
+        full.solver.max_seconds = opts.retry_max_seconds;
+        for (i, seed) in seeds.iter().enumerate() {
+            let mesh = Mesh::uniform(
+                opts.refine.intervals,
+                seed.trajectory.duration(),
+                opts.coarse_substep_s,
+            );
+            match direct::solve(&problem(seed.goal), &mesh, &seed.trajectory, &full) {
+                Ok(sol) => {
+                    outcomes[i].coarse_t = Some(sol.t_final);
+                    outcomes[i].coarse_iterations = Some(sol.nlp.iterations);
+                    outcomes[i].error = None;
+                    coarse.push((i, sol));
+                }
+                Err(e) => outcomes[i].error = Some(e.to_string()),
+            }
+        }
     }
     coarse.sort_by(|a, b| a.1.t_final.total_cmp(&b.1.t_final));
     let Some(best_coarse) = coarse.first().map(|c| c.1.t_final) else {
@@ -329,6 +362,7 @@ pub fn optimise<const N: usize, E>(
     let mut exact_ok = false;
     let mut exact_kkt = None;
     let mut exact_viol = None;
+    let mut touch_times: Vec<f64> = vec![];
     // The exact solution may differ from the direct one by the mesh's own error only.
     let consistent = |t: f64| (t - sol.t_final).abs() <= 1e-4 * sol.t_final;
     if !opts.exact {
@@ -388,6 +422,7 @@ pub fn optimise<const N: usize, E>(
                         "touch {c} has multiplier {m:.2e}: it holds nothing back"
                     )));
                 }
+                touch_times = t.touch_times.clone();
                 Ok((
                     exact::bang_bang_schedule(s.chain, &arcs, t.t_final)?,
                     t.t_final,
@@ -435,6 +470,13 @@ pub fn optimise<const N: usize, E>(
         .filter(|c| c.multiplier < -1e-8 * signs.max.max(1.0))
         .count();
     let (schedule, t_final, dense_check, free) = plan;
+    // An exact plan reports its own touch times.
+    let mut contacts = structure.contacts.clone();
+    if exact_ok && touch_times.len() == contacts.len() {
+        for (c, &t) in contacts.iter_mut().zip(&touch_times) {
+            (c.time, c.until) = (t, t);
+        }
+    }
     Ok(Optimal {
         report: Refinement {
             intervals: sol.mesh.intervals(),
@@ -442,7 +484,7 @@ pub fn optimise<const N: usize, E>(
             kkt_residual: sol.nlp.kkt_residual,
             max_violation: sol.nlp.max_violation,
             structure: structure.describe(),
-            contacts: structure.contacts.clone(),
+            contacts,
             exact: exact_ok,
             exact_note,
             solve_s: t0.elapsed().as_secs_f64(),
