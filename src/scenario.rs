@@ -170,7 +170,7 @@ pub enum PlannerSpec {
 }
 
 fn default_contact_buffer() -> f64 {
-    1e-3
+    crate::plan::optimal::OptimalOptions::default().buffer
 }
 fn default_refine_iterations() -> usize {
     500

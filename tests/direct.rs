@@ -170,7 +170,7 @@ fn a_touch_point_is_a_local_minimum_of_the_clearance_at_the_planned_margin() {
         .map(|(k, m)| (k, *m))
         .unwrap();
     let t_min = rep.times[k + 1];
-    // The minimum sits at the planned margin (0.011 m): measured 0.0110000005 at the
+    // The minimum sits at the planned margin (0.0101 m): measured +5e-10 from it at the
     // 1e-5 s samples (the touch falls between two of them), at the exact touch time.
     assert!((m - r.planned_margin_m).abs() < 1e-8, "min clearance {m}");
     assert!(
@@ -180,4 +180,188 @@ fn a_touch_point_is_a_local_minimum_of_the_clearance_at_the_planned_margin() {
     );
     // And the goal is reached: measured 1.9e-11.
     assert!(r.dense.terminal_error < 1e-9);
+}
+
+/// A seeded random layout in the annulus that only link 2 reaches (beyond link 1's
+/// capsule and the margin): 1 to 3 discs or small convex polygons, start and goal clear.
+fn random_layout(rng: &mut rand_chacha::ChaCha8Rng) -> (Vec<toparm::geometry::Obstacle>, [f64; 2]) {
+    use rand::Rng;
+    use toparm::geometry::{arm_clearance, Obstacle};
+    let spec = ArmSpec::geering();
+    let chain = spec.chain::<2>().unwrap();
+    let radii = spec.radii();
+    loop {
+        let goal = [rng.gen_range(0.3..2.6), 0.0];
+        let n = rng.gen_range(1..=3);
+        let obs: Vec<Obstacle> = (0..n)
+            .map(|_| {
+                let size = rng.gen_range(0.02..0.05);
+                let rho = rng.gen_range(0.43 + size + 0.005..0.65 - 0.3 * size);
+                let a = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
+                let c = [rho * a.cos(), rho * a.sin()];
+                if rng.gen_bool(0.5) {
+                    Obstacle::Circle {
+                        center_m: c,
+                        radius_m: size,
+                    }
+                } else {
+                    let k = rng.gen_range(3..=5);
+                    let phase = rng.gen_range(0.0..std::f64::consts::TAU);
+                    Obstacle::Polygon {
+                        vertices_m: (0..k)
+                            .map(|i| {
+                                let t = phase + std::f64::consts::TAU * i as f64 / k as f64;
+                                [c[0] + size * t.cos(), c[1] + size * t.sin()]
+                            })
+                            .collect(),
+                    }
+                }
+            })
+            .collect();
+        let clearance =
+            |q: [f64; 2]| arm_clearance(&chain.joint_positions(&q), &radii, &obs).unwrap();
+        if clearance([0.0, 0.0]) < 0.03 || clearance(goal) < 0.03 {
+            continue;
+        }
+        // Only layouts that matter: the free optimum (any winding) hits an obstacle.
+        let free = toparm::plan::global::goal_windings(goal, true)
+            .into_iter()
+            .filter_map(|w| {
+                let g = Goal::new(w[0], w[1]).ok()?;
+                pmp::solve_all(&chain, &g, &pmp::Options::default())
+                    .0
+                    .into_iter()
+                    .next()
+            })
+            .min_by(|a, b| a.t_final.total_cmp(&b.t_final));
+        let Some(free) = free else { continue };
+        let hits = free
+            .samples(&chain)
+            .iter()
+            .any(|x| clearance([x.x[0], x.x[2]]) < 0.01);
+        if hits {
+            return (obs, goal);
+        }
+    }
+}
+
+#[test]
+#[ignore = "measurement (minutes): the planner against a multi-start direct solve on 24 random layouts"]
+fn random_layouts_against_multi_start() {
+    use rand::{Rng, SeedableRng};
+    use toparm::plan::global::{self, GlobalOptions, World};
+    use toparm::plan::optimal::{self, OptimalOptions, Seed, Setting};
+    let spec = ArmSpec::geering();
+    let chain = spec.chain::<2>().unwrap();
+    let radii = spec.radii();
+    let margin = 0.01;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2026);
+    let mut worst: f64 = f64::NEG_INFINITY;
+    let mut rows = vec![];
+    for layout in 0..24 {
+        let (obs, goal) = random_layout(&mut rng);
+        let world = World {
+            chain: &chain,
+            radii: &radii,
+            obstacles: &obs,
+        };
+        let opts = GlobalOptions {
+            margin,
+            same_pose: true,
+            ..Default::default()
+        };
+        let t0 = std::time::Instant::now();
+        let plan = global::plan(&world, [0.0, 0.0], goal, &opts, &|_| {});
+        let wall = t0.elapsed().as_secs_f64();
+        let planned = match &plan {
+            Ok(g) => match &g.refined {
+                Some(Ok(o)) => Ok((
+                    o.report.t_final,
+                    o.report.exact,
+                    o.report.contacts.len(),
+                    g.solution.t_final,
+                )),
+                Some(Err(e)) => Err(format!("refinement: {e}")),
+                None => Err("not refined".into()),
+            },
+            Err(e) => Err(e.to_string()),
+        };
+        // Naive seeds: the straight line to each winding and 8 random B-splines, each
+        // timed by the phase plane.
+        let mut seeds = vec![];
+        for w in global::goal_windings(goal, true) {
+            if !(chain.position_limits[1][0]..=chain.position_limits[1][1]).contains(&w[1]) {
+                continue;
+            }
+            let mut paths: Vec<Box<dyn toparm::path::JointPath<2>>> =
+                vec![Box::new(Line::new([0.0, 0.0], w).unwrap())];
+            for _ in 0..8 {
+                let mut c = vec![[0.0, 0.0]];
+                for k in 1..4 {
+                    let f = k as f64 / 4.0;
+                    c.push([
+                        f * w[0] + rng.gen_range(-1.0..1.0),
+                        f * w[1] + rng.gen_range(-2.0..2.0),
+                    ]);
+                }
+                c.push(w);
+                paths.push(Box::new(toparm::path::BSpline::new(c).unwrap()));
+            }
+            for (k, path) in paths.iter().enumerate() {
+                if let Ok(sol) = phase::solve(&chain, path.as_ref(), &PhaseOptions::default()) {
+                    seeds.push(Seed {
+                        label: format!("naive {k} to psi_b {}", w[1]),
+                        goal: State::rest(w),
+                        trajectory: Trajectory::from_phase(&chain, path.as_ref(), &sol),
+                    });
+                }
+            }
+        }
+        let setting = Setting {
+            chain: &chain,
+            radii: &radii,
+            obstacles: &obs,
+            margin,
+            start: State::rest([0.0, 0.0]),
+        };
+        let ms = optimal::optimise(
+            &setting,
+            &seeds,
+            &OptimalOptions {
+                max_refined: 5,
+                keep_within: 0.05,
+                ..Default::default()
+            },
+            &optimal::pmp_free_exact(&chain, setting.start),
+        )
+        .map(|o| o.report.t_final);
+        let gap = match (&planned, &ms) {
+            (Ok((t, ..)), Ok(m)) => Some(t / m - 1.0),
+            _ => None,
+        };
+        let search_gap = match (&planned, &ms) {
+            (Ok((.., ts)), Ok(m)) => format!("{:+.2} %", 100.0 * (ts / m - 1.0)),
+            _ => "-".into(),
+        };
+        if let Some(g) = gap {
+            worst = worst.max(g);
+        }
+        let row = format!(
+            "layout {layout:2}: {} obstacles, goal {goal:.3?}: plan (T, exact, contacts, T_search) {:?} in {wall:.2} s, multi-start ({} seeds) {:?}, plan vs multi-start {}, B-spline search vs multi-start {search_gap}",
+            obs.len(),
+            planned,
+            seeds.len(),
+            ms.as_ref().map_err(|e| e.to_string()),
+            gap.map_or("-".into(), |g| format!("{:+.3} %", 100.0 * g))
+        );
+        println!("{row}");
+        rows.push((gap, row));
+    }
+    println!("worst plan vs multi-start: {:+.4} %", 100.0 * worst);
+    // The plan must be at least as fast as the best naive multi-start on every layout
+    // (1e-6: the exact solves agree to round-off where they find the same optimum).
+    assert!(
+        rows.iter().all(|(g, _)| g.is_none_or(|g| g <= 1e-6)),
+        "worst {worst:e}"
+    );
 }

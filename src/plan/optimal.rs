@@ -28,8 +28,9 @@ pub struct OptimalOptions {
     /// At most this many coarse solutions are refined.
     pub max_refined: usize,
     /// Extra clearance the plan keeps beyond the margin (m): room for the engines' own
-    /// integration error (Rapier, first order, strays up to ~2e-4 m from the plan at
-    /// its default step).
+    /// integration error. Rapier (first order) strays 2.0e-6 m from the plan's clearance
+    /// at the touch points of the suite at its default step (MuJoCo 3.9e-9); 1e-4 leaves
+    /// a factor 50, at a cost of about 3e-5 of T.
     pub buffer: f64,
     /// Pin the structure down exactly where it is bang-bang with touch points.
     pub exact: bool,
@@ -52,7 +53,7 @@ impl Default for OptimalOptions {
             refine: RefineOptions::default(),
             keep_within: 5e-3,
             max_refined: 3,
-            buffer: 1e-3,
+            buffer: 1e-4,
             exact: true,
             dense_dt: 1e-4,
             coarse_substep_s: 5e-3,
@@ -216,6 +217,13 @@ pub fn optimise<const N: usize, E>(
         .max_iterations
         .min(opts.coarse_max_iterations);
     coarse_opts.solver.max_seconds = opts.coarse_max_seconds;
+    // Each seed stays in its own homotopy class: a monotone barrier from 1e-3 and the
+    // start moved little off its bounds. IPOPT's adaptive barrier from its default start
+    // sent the B-spline seeds of global_narrow and global_around round the other side of
+    // the disc (T = 1.85 s); with mu from 1e-1 all three seeds of global_narrow went there,
+    // from 1e-2 one did, from 1e-3 none.
+    coarse_opts.solver.warm = true;
+    coarse_opts.solver.mu_init = 1e-3;
     for (i, seed) in seeds.iter().enumerate() {
         let p = problem(seed.goal);
         let mesh = Mesh::uniform(
