@@ -122,7 +122,15 @@ fn every_obstacle_layout_refines_to_what_a_fine_uniform_mesh_confirms() {
             .unwrap_or_else(|| panic!("{}: not refined: {:?}", s.name(), p.refinement_error));
         assert!(r.exact, "{}: {}", s.name(), r.exact_note);
         let gap = coarse_fine_gap(s, p);
-        // Measured +2.0e-6 (no contacts) to +7.8e-6 (global_around's touch).
+        eprintln!(
+            "{}: refined T = {:.9} s, N = 400: {gap:+.2e}, {} contact(s), KKT {:.1e}",
+            s.name(),
+            p.t_final,
+            r.contacts.len(),
+            r.kkt_residual
+        );
+        // Measured +2.0e-6 (no contacts) to +9.2e-6 (global_around's touch): the bound is
+        // the one asked of the refinement, met with 8 % to spare on the touching layouts.
         assert!(
             (0.0..1e-5).contains(&gap),
             "{}: N = 400 vs refined {gap:+e}",

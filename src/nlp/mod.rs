@@ -79,7 +79,7 @@ impl Default for SolverOptions {
 }
 
 /// A converged solution and the evidence of its optimality.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Default, Serialize)]
 pub struct Solution {
     #[serde(skip)]
     pub x: Vec<f64>,

@@ -658,3 +658,92 @@ pub fn solve_touches<const N: usize>(
         nlp: sol,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plan::direct::{ClearanceSample, Mesh};
+
+    /// A direct solution on `k` equal intervals of T = 1 s with the given scaled torques
+    /// of one joint and clearance samples (t, clearance, multiplier) of link 2.
+    fn solution(v: &[f64], samples: &[(f64, f64, f64)]) -> DirectSolution<1> {
+        let k = v.len();
+        DirectSolution {
+            t_final: 1.0,
+            mesh: Mesh {
+                fractions: vec![1.0 / k as f64; k],
+                substeps: vec![1; k],
+            },
+            nodes: vec![State::rest([0.0]); k + 1],
+            torques: v.iter().map(|x| [*x]).collect(),
+            scaled: v.iter().map(|x| [*x]).collect(),
+            samples: samples
+                .iter()
+                .map(|&(t, clearance, multiplier)| ClearanceSample {
+                    t,
+                    link: 1,
+                    obstacle: 0,
+                    clearance,
+                    multiplier,
+                })
+                .collect(),
+            nlp: nlp::Solution::default(),
+            solve_s: 0.0,
+        }
+    }
+
+    #[test]
+    fn a_switch_inside_an_interval_sits_where_the_torque_integral_puts_it() {
+        // 200 intervals of 5 ms; interval 80 holds v = 0.2: a + to - switch 60 % into it.
+        let mut v = vec![1.0; 80];
+        v.push(0.2);
+        v.extend(vec![-1.0; 119]);
+        let a = joint_arcs(&solution(&v, &[]), 0);
+        assert_eq!(a.signs, vec![1, -1]);
+        assert!(
+            (a.switches[0] - (0.4 + 0.6 * 0.005)).abs() < 1e-15,
+            "{:?}",
+            a.switches
+        );
+        // A long stretch off the limits (10 % of T) is a non-bang arc.
+        let mut v = vec![1.0; 80];
+        v.extend(vec![0.3; 20]);
+        v.extend(vec![-1.0; 100]);
+        let a = joint_arcs(&solution(&v, &[]), 0);
+        assert_eq!(a.signs, vec![1, 0, -1]);
+        assert!((a.switches[0] - 0.4).abs() < 1e-12 && (a.switches[1] - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn an_isolated_active_stretch_is_a_touch_and_a_long_one_a_boundary_arc() {
+        let v = vec![1.0; 100];
+        let margin = 0.01;
+        let mut smp: Vec<(f64, f64, f64)> =
+            (0..100).map(|i| (i as f64 / 100.0, 0.05, 0.0)).collect();
+        // Two adjacent samples at the margin with multipliers: a touch between them,
+        // at the multiplier-weighted time.
+        smp[40] = (0.40, margin, 0.3);
+        smp[41] = (0.41, margin, 0.1);
+        let c = contacts(&solution(&v, &smp), margin);
+        assert_eq!(c.len(), 1);
+        assert_eq!(c[0].kind, ContactKind::Touch);
+        assert!((c[0].time - 0.4025).abs() < 1e-12, "{}", c[0].time);
+        assert_eq!((c[0].link, c[0].obstacle), (2, 0));
+        // Active from 0.60 to 0.70: a boundary arc of 10 % of T.
+        for s in &mut smp[60..=70] {
+            (s.1, s.2) = (margin, 0.05);
+        }
+        let c = contacts(&solution(&v, &smp), margin);
+        assert_eq!(c.len(), 2);
+        assert_eq!(c[1].kind, ContactKind::BoundaryArc);
+        assert_eq!((c[1].time, c[1].until), (0.6, 0.7));
+        // A sample at the margin whose multiplier is zero holds nothing: no contact.
+        let mut quiet = smp.clone();
+        for s in &mut quiet {
+            s.2 = 0.0;
+        }
+        quiet[0].2 = 1e-3;
+        quiet[0].1 = 0.05;
+        assert!(contacts(&solution(&v, &quiet), margin).is_empty());
+    }
+}

@@ -151,6 +151,9 @@ pub struct Optimal<const N: usize, E> {
     pub free: Option<E>,
 }
 
+/// Longest RK4 substep of a direct solution that becomes the plan itself (s).
+pub const POLISH_SUBSTEP_S: f64 = 2.5e-4;
+
 /// The arm and its surroundings.
 #[derive(Clone, Copy, Debug)]
 pub struct Setting<'a, const N: usize> {
@@ -355,17 +358,7 @@ pub fn optimise<const N: usize, E>(
         }
         Ok(())
     };
-    let direct_sched = direct_schedule(s.chain, sol)?;
-    let direct_dense = dense(&direct_sched);
-    // The direct solution's RK4 substeps of <= 2 ms land within ~4e-9 of the goal on
-    // type 3 (h^4 from 2.3e-10 at 1 ms), 1.5e-7 on a 1.85 s motion; 1e-6 leaves room.
-    passes(&direct_dense, 1e-6).map_err(|why| {
-        Error::NoPath(format!(
-            "the refined direct solution (T = {:.6} s) {why}",
-            sol.t_final
-        ))
-    })?;
-    let mut plan = (direct_sched, sol.t_final, direct_dense, None);
+    let mut plan: Option<(Schedule, f64, DenseCheck, Option<E>)> = None;
     let exact_note;
     let mut exact_ok = false;
     let mut exact_kkt = None;
@@ -452,7 +445,7 @@ pub fn optimise<const N: usize, E>(
                     Ok(()) => {
                         exact_ok = true;
                         exact_note = note;
-                        plan = (sched, t, d, e);
+                        plan = Some((sched, t, d, e));
                     }
                     Err(why) => exact_note = format!("the exact solution {why}"),
                 }
@@ -477,6 +470,43 @@ pub fn optimise<const N: usize, E>(
         .iter()
         .filter(|c| c.multiplier < -1e-8 * signs.max.max(1.0))
         .count();
+    // Without an exact plan, the direct solution's own torques are the plan: solved once
+    // more on the final mesh with substeps of POLISH_SUBSTEP_S, so that its RK4 lands on
+    // the goal as closely as the engines are judged (2 ms substeps: 4e-9 on type 3,
+    // 1.5e-7 on a 1.85 s motion; 0.25 ms: ~4e-12 times those ratios).
+    let mut polished = None;
+    let plan = match plan {
+        Some(p) => p,
+        None => {
+            let mut fine = opts.refine.direct.clone();
+            fine.max_substep_s = POLISH_SUBSTEP_S;
+            fine.solver.warm = true;
+            fine.solver.mu_init = 1e-8;
+            let mesh =
+                Mesh::from_fractions(sol.mesh.fractions.clone(), sol.t_final, POLISH_SUBSTEP_S);
+            let d = direct::solve(&problem(goal), &mesh, &sol.trajectory(s.chain), &fine).map_err(
+                |e| {
+                    Error::NoConvergence(format!(
+                        "polishing the direct solution on {} intervals: {e}",
+                        mesh.intervals()
+                    ))
+                },
+            )?;
+            let sched = direct_schedule(s.chain, &d)?;
+            let check = dense(&sched);
+            // Measured: 1e-12 on global_around's direct solution.
+            passes(&check, 1e-9).map_err(|why| {
+                Error::NoPath(format!(
+                    "the refined direct solution (T = {:.6} s) {why}",
+                    d.t_final
+                ))
+            })?;
+            let t = d.t_final;
+            polished = Some(d);
+            (sched, t, check, None)
+        }
+    };
+    let sol = polished.as_ref().unwrap_or(sol);
     let (schedule, t_final, dense_check, free) = plan;
     // An exact plan reports its own touch times.
     let mut contacts = structure.contacts.clone();
