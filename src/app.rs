@@ -810,8 +810,8 @@ pub struct GlobalArgs {
     /// Output folder for the recording and the CSV files.
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
-    /// One JSON object on stdout: `T`, `min_clearance` per engine, `candidates`,
-    /// `search`, `solve_s`, and the checks.
+    /// One JSON object on stdout: `T`, `T_search`, `refinement`, `min_clearance` per
+    /// engine, `candidates`, `search`, `solve_s`, and the checks.
     #[arg(long)]
     pub json: bool,
 }
@@ -977,9 +977,36 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
     }
     let sg = &g.stages;
     println!(
-        "stages: grid {:.3} s, branch and bound {:.3} s, local optimisation {:.3} s, final {:.3} s",
-        sg.grid_s, sg.search_s, sg.optimise_s, sg.final_s
+        "stages: grid {:.3} s, branch and bound {:.3} s, local optimisation {:.3} s, final {:.3} s, refinement {:.3} s",
+        sg.grid_s, sg.search_s, sg.optimise_s, sg.final_s, sg.refine_s
     );
+    if let Some(r) = &p.refinement {
+        println!(
+            "refinement: T = {:.9} s ({:.2} % below the search's B-spline motion, T_search = {:.6} s); \
+             {} on {} intervals ({} IPOPT iterations), KKT residual {:.1e}, violation {:.1e}",
+            r.t_final,
+            100.0 * (1.0 - r.t_final / g.solution.t_final),
+            g.solution.t_final,
+            r.structure,
+            r.intervals,
+            r.iterations,
+            r.kkt_residual,
+            r.max_violation
+        );
+        for c in &r.contacts {
+            println!(
+                "  {:?} of link {} with obstacles[{}] at t = {:.6} s (multiplier {:.3})",
+                c.kind, c.link, c.obstacle, c.time, c.multiplier
+            );
+        }
+        println!(
+            "  exact: {} ({})",
+            if r.exact { "yes" } else { "no" },
+            r.exact_note
+        );
+    } else if let Some(e) = &p.refinement_error {
+        println!("refinement failed, the plan is the search's motion: {e}");
+    }
     for (e, c) in &clear {
         println!("{e}: min clearance {c}");
     }

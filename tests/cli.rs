@@ -525,6 +525,26 @@ fn global_json_reports_the_plan_and_both_engines_clearance() {
     assert!(v["search"]["expanded"].as_u64().unwrap() > 0);
     assert!(v["solve_s"].as_f64().unwrap() > 0.0);
     assert!(out.join("global_gap.rrd").is_file());
+    // The refinement (issue 13): the plan is faster than the search's own B-spline
+    // motion, and the report carries the fields users' scripts read.
+    let ts = v["T_search"].as_f64().unwrap();
+    assert!(t < 0.99 * ts, "T {t} against T_search {ts}");
+    let r = &v["refinement"];
+    assert!(r["N"].as_u64().unwrap() >= 40);
+    assert!(r["iterations"].as_u64().unwrap() > 0);
+    assert!(r["kkt_residual"].as_f64().unwrap() < 1e-8);
+    assert!(r["max_violation"].as_f64().unwrap() < 1e-9);
+    assert_eq!(r["structure"], "u1=-+-,u2=+-+");
+    assert_eq!(r["exact"], true);
+    assert!(r["solve_s"].as_f64().unwrap() > 0.0);
+    let c = &r["contacts"][0];
+    assert_eq!(
+        (c["link"].as_u64(), c["obstacle"].as_u64()),
+        (Some(2), Some(0))
+    );
+    assert_eq!(c["kind"], "touch");
+    let tc = c["time"].as_f64().unwrap();
+    assert!(tc > 0.0 && tc < t, "{tc}");
 }
 
 /// `toparm global` on a scenario with another planner: an error naming the field.
