@@ -1,5 +1,7 @@
 //! `toparm`: the command line. With no arguments it runs the built-in paper suite.
 
+#![forbid(unsafe_code)]
+
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -16,6 +16,8 @@
 //! - Every pointer IPOPT hands a callback is valid for the lengths it passes with it, for
 //!   the duration of that call.
 
+#![allow(unsafe_code)]
+
 use super::Nlp;
 use std::ffi::{c_void, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};

@@ -30,6 +30,8 @@
 //!   ...) turns the step into an error and marks the data broken.
 //! - `mj_version()` must equal the headers' `mjVERSION_HEADER`, or [`init`] refuses.
 
+#![allow(unsafe_code)]
+
 use crate::error::{Error, Result};
 use std::ffi::{c_char, c_int, c_ulong, CStr, CString};
 use std::path::{Path, PathBuf};
@@ -200,14 +202,12 @@ pub struct Sim {
     query: NonNull<sys::mjData>,
     /// Set when a MuJoCo error or bad-state warning interrupted `data`; cleared by reset.
     broken: Option<String>,
+    /// Set when resetting `query` after an error failed too: the query copy refuses
+    /// every question until [`Sim::reset`] succeeds. (`&self` methods use the query
+    /// copy, so this is a cell; `Sim` is not `Sync`.)
+    query_broken: std::cell::RefCell<Option<String>>,
     source: PathBuf,
 }
-
-// SAFETY: mjModel and mjData are plain heap memory with no thread affinity, owned
-// exclusively by this value; MuJoCo functions may run on any thread as long as one
-// mjData is not used by two threads at once, which `&mut`/`!Sync` guarantee. The shim's
-// jump target and message buffers are thread-local and live only during one call.
-unsafe impl Send for Sim {}
 
 macro_rules! model_array {
     ($($(#[$doc:meta])* $name:ident: $t:ty, $count:ident * $width:expr;)*) => {
@@ -320,6 +320,7 @@ impl Sim {
             data,
             query,
             broken: None,
+            query_broken: std::cell::RefCell::new(None),
             source: path.to_path_buf(),
         })
     }
@@ -459,6 +460,7 @@ impl Sim {
             }
         }
         self.broken = None;
+        *self.query_broken.borrow_mut() = None;
         Ok(())
     }
 
@@ -632,30 +634,41 @@ impl Sim {
         what: &str,
         call: unsafe extern "C" fn(*const sys::mjModel, *mut sys::mjData) -> c_int,
     ) -> Result<()> {
+        if let Some(b) = self.query_broken.borrow().as_ref() {
+            return Err(self.fail(
+                what,
+                &format!("the query copy is broken ({b}); reset the simulation first"),
+            ));
+        }
         // SAFETY: see `load_query`; the shim turns MuJoCo errors into rc 1.
         let before = unsafe { (*self.query.as_ptr()).warning.map(|w| w.number) };
         let rc = unsafe { call(self.model.as_ptr(), self.query.as_ptr()) };
         if rc != 0 {
             let e = last_error();
-            // SAFETY: as above; resetting clears the stack mark the error may have left.
-            unsafe { toparm_mj_reset_data(self.model.as_ptr(), self.query.as_ptr()) };
+            self.reset_query(what);
             return Err(self.fail(what, &format!("MuJoCo error: {e}")));
         }
         // SAFETY: as above.
         let after = unsafe { (*self.query.as_ptr()).warning.map(|w| w.number) };
         if let Some(i) = (0..after.len()).find(|&i| after[i] != before[i]) {
-            // SAFETY: as above.
-            unsafe { toparm_mj_reset_data(self.model.as_ptr(), self.query.as_ptr()) };
+            let w = last_warning();
+            self.reset_query(what);
             return Err(self.fail(
                 what,
-                &format!(
-                    "MuJoCo warning mjWARN_{}: {}",
-                    WARNING_NAMES[i],
-                    last_warning()
-                ),
+                &format!("MuJoCo warning mjWARN_{}: {w}", WARNING_NAMES[i]),
             ));
         }
         Ok(())
+    }
+
+    /// Resets the query copy after `what` failed on it (clearing the stack mark an error
+    /// may have left); if the reset fails too, the copy is marked broken.
+    fn reset_query(&self, what: &str) {
+        // SAFETY: see `load_query`; the shim turns MuJoCo errors into rc 1.
+        if unsafe { toparm_mj_reset_data(self.model.as_ptr(), self.query.as_ptr()) } != 0 {
+            *self.query_broken.borrow_mut() =
+                Some(format!("mj_resetData after {what}: {}", last_error()));
+        }
     }
 
     /// `mj_forward` at (qpos, qvel, ctrl) on the query copy: accelerations, the dense
