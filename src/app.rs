@@ -911,6 +911,8 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
             "solve_s": p.solve_s,
             "control_points": g.path.control,
             "final_fallbacks": g.final_fallbacks,
+            "spacing_rad": g.spacing,
+            "coarser_spacings_rad": g.coarser_spacings,
             "passed": passed,
             "trials": ts,
             "recording": recording,

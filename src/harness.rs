@@ -342,6 +342,7 @@ pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan>
             opt_grid,
             epsilon_s,
             resolution_s,
+            grid_halvings,
             ..
         } => {
             let radii = s.spec.radii();
@@ -365,6 +366,7 @@ pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan>
                 opt_grid: *opt_grid,
                 epsilon: *epsilon_s,
                 refine: s.file.planner.refinement(),
+                grid_halvings: *grid_halvings,
                 ..Default::default()
             };
             let q = |st: &State| [st.q[0], st.q[1]];

@@ -131,6 +131,10 @@ pub enum PlannerSpec {
         resolution_s: f64,
         /// After the search, the direct transcription (IPOPT) and the exact structure:
         /// the plan is then the refined motion, the B-spline motion's T stays as T_search.
+        /// Halvings of `spacing_rad` tried where no grid path exists and none is proved
+        /// impossible (0: report "no collision-free path at this resolution" at once).
+        #[serde(default = "default_halvings")]
+        grid_halvings: usize,
         #[serde(default = "yes")]
         refine: bool,
         /// Extra clearance the refined motion keeps beyond `clearance_margin_m` (m): room
@@ -169,6 +173,9 @@ pub enum PlannerSpec {
     },
 }
 
+fn default_halvings() -> usize {
+    2
+}
 fn default_contact_buffer() -> f64 {
     crate::plan::optimal::OptimalOptions::default().buffer
 }
@@ -911,6 +918,7 @@ impl Scenario {
             opt_grid,
             epsilon_s,
             resolution_s,
+            grid_halvings,
             ..
         } = &file.planner
         {
@@ -987,6 +995,13 @@ impl Scenario {
                     "planner.max_candidates".into(),
                     max_candidates.to_string(),
                     "must be within 1..=7",
+                );
+            }
+            if *grid_halvings > 4 {
+                bad(
+                    "planner.grid_halvings".into(),
+                    grid_halvings.to_string(),
+                    "must be at most 4 (each halving makes the grid 4x larger)",
                 );
             }
             let control_points = search_control_points(*control_points, true);

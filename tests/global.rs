@@ -182,6 +182,8 @@ fn a_coarse_grid_reports_no_path() {
     let opts = GlobalOptions {
         margin: 0.01,
         spacing: [0.5, 0.5],
+        grid_halvings: 0,
+        refine: None,
         ..Default::default()
     };
     let e = plan_among(&obs, [0.979, 0.0], &opts).unwrap_err();
@@ -189,6 +191,20 @@ fn a_coarse_grid_reports_no_path() {
     assert!(
         m.contains("no collision-free path at this resolution"),
         "{m}"
+    );
+    // Allowed one halving, the planner gets through at 0.25 rad itself.
+    let g = plan_among(
+        &obs,
+        [0.979, 0.0],
+        &GlobalOptions {
+            grid_halvings: 1,
+            ..opts.clone()
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        (g.spacing, g.coarser_spacings.clone()),
+        ([0.25, 0.25], vec![[0.5, 0.5]])
     );
     // A path exists (global_gap passes at 0.25 rad): the cell proof must never claim
     // otherwise, at any of its cell sizes.

@@ -52,6 +52,9 @@ pub struct GlobalOptions {
     pub max_evaluations: u64,
     /// The direct transcription after the search (None: the B-spline motion is the plan).
     pub refine: Option<OptimalOptions>,
+    /// Halvings of the grid spacing tried where no grid path exists and none is proved
+    /// impossible.
+    pub grid_halvings: usize,
 }
 
 impl Default for GlobalOptions {
@@ -70,6 +73,7 @@ impl Default for GlobalOptions {
             epsilon: None,
             max_evaluations: 3000,
             refine: Some(OptimalOptions::default()),
+            grid_halvings: 2,
         }
     }
 }
@@ -150,6 +154,10 @@ pub struct GlobalPlan {
     /// The refined motion, or why the refinement failed (None: not asked for).
     #[serde(skip)]
     pub refined: Option<std::result::Result<Optimal<2, Extremal>, String>>,
+    /// The grid spacing that found the candidates (rad), and the coarser ones that found
+    /// no path before it.
+    pub spacing: [f64; 2],
+    pub coarser_spacings: Vec<[f64; 2]>,
 }
 
 /// The arm, its obstacles and limits: what the cost of a path needs.
@@ -646,13 +654,52 @@ fn refine(
 }
 
 /// The global plan from `start` to `goal` among `world`'s obstacles. `progress` hears
-/// each stage as it starts.
+/// each stage as it starts. Where no grid path exists at `opts.spacing` and no proof
+/// shows that none exists at all, the grid is halved up to `opts.grid_halvings` times.
 pub fn plan(
     world: &World,
     start: [f64; 2],
     goal: [f64; 2],
     opts: &GlobalOptions,
     progress: &(dyn Fn(&str) + Sync),
+) -> Result<GlobalPlan> {
+    let mut o = opts.clone();
+    let mut coarser: Vec<[f64; 2]> = vec![];
+    loop {
+        match plan_at(world, start, goal, &o, progress, coarser.is_empty()) {
+            Err(Error::NoPath(m))
+                if m.contains(AT_THIS_RESOLUTION) && coarser.len() < opts.grid_halvings =>
+            {
+                coarser.push(o.spacing);
+                o.spacing = o.spacing.map(|h| 0.5 * h);
+                progress("grid (halved)");
+            }
+            Err(Error::NoPath(m)) if !coarser.is_empty() => {
+                return Err(Error::NoPath(format!(
+                    "{m} (also tried the coarser spacings {coarser:?} rad)"
+                )))
+            }
+            Ok(mut g) => {
+                g.spacing = o.spacing;
+                g.coarser_spacings = coarser;
+                return Ok(g);
+            }
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+/// The words of the "no path at this resolution" error (a finer grid may find one).
+const AT_THIS_RESOLUTION: &str = "no collision-free path at this resolution";
+
+/// [`plan`] at one grid spacing; `prove`: on failure, try to prove that no path exists.
+fn plan_at(
+    world: &World,
+    start: [f64; 2],
+    goal: [f64; 2],
+    opts: &GlobalOptions,
+    progress: &(dyn Fn(&str) + Sync),
+    prove: bool,
 ) -> Result<GlobalPlan> {
     let chain = world.chain;
     let ctx = "global planner";
@@ -724,7 +771,7 @@ pub fn plan(
     // No grid path: prove, where the joint limits close the space, that no finer grid
     // would help either; else say what to try.
     let no_path = |why: String| -> Error {
-        if limits.iter().flatten().all(|v| v.is_finite()) {
+        if prove && limits.iter().flatten().all(|v| v.is_finite()) {
             progress("proof of no path");
             if let Some(cell) = walled_off(
                 chain,
@@ -750,9 +797,7 @@ pub fn plan(
             "if a gap narrower than the grid exists, a finer `spacing_rad` may pass it; \
              `same_pose = true` also tries the goal's psi +- 2 pi (the same arm pose)"
         };
-        Error::NoPath(format!(
-            "no collision-free path at this resolution: {why}; {hint}"
-        ))
+        Error::NoPath(format!("{AT_THIS_RESOLUTION}: {why}; {hint}"))
     };
     let goal_nodes: Vec<(usize, [f64; 2])> = goals
         .iter()
@@ -983,6 +1028,8 @@ pub fn plan(
     Ok(GlobalPlan {
         free_optima,
         refined,
+        spacing: opts.spacing,
+        coarser_spacings: vec![],
         final_fallbacks: failures,
         goal: candidates[best].goal,
         path,
