@@ -1,6 +1,6 @@
 //! Speed of the phase-plane solver: the straight joint-space line from (0, 0) to
 //! (0.76, -2 pi) on the paper's arm, rest to rest, at 1000 grid steps (one pass), the
-//! case toppra takes 14 ms for at 1000 grid points (facts.md); and to 1e-9 s.
+//! case toppra 0.6 takes 14 ms for at 1000 grid points (docs/speed.md); and to 1e-9 s.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;

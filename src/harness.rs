@@ -51,11 +51,11 @@ pub fn trials(s: &Scenario) -> Vec<String> {
 }
 
 /// Step of the reference integrator that predicts a schedule's motion (s): RK4 with
-/// steps cut at every switch agrees with dt = 1e-5 to 6e-14 (facts.md).
+/// steps cut at every switch agrees with dt = 1e-5 to 6e-14 (measured on type 3).
 pub const PREDICTION_DT: f64 = 1e-4;
 
 /// The default tolerance of a final-state check (rad, rad/s), from measurements on the
-/// paper's schedules (README, "Tolerances"), plus [`sampling_allowance`] on
+/// paper's schedules (docs/testing.md, "Default tolerances"), plus [`sampling_allowance`] on
 /// `final_vs_plan` and `final_vs_goal` for plans whose torques were sampled into arcs of
 /// `sampled_s` (s); a scenario may set its own.
 pub fn default_tolerance(

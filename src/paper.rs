@@ -1,7 +1,7 @@
 //! The paper's four printed examples (section 4, figures 1-4), as printed.
 //!
 //! These are the regression targets and the anchors the planner's continuation starts
-//! from; the planner's own digits are the truth (see the README for the comparison).
+//! from; the planner's own digits are the truth (docs/results.md compares them).
 
 use crate::schedule::Schedule;
 

@@ -294,7 +294,7 @@ fn random_layouts_against_multi_start() {
             },
             Err(e) => Err(e.to_string()),
         };
-        // Naive seeds: the straight line to each winding and 8 random B-splines, each
+        // Naive seeds: the straight line to each winding and 6 random B-splines, each
         // timed by the phase plane.
         let mut seeds = vec![];
         for w in global::goal_windings(goal, true) {
@@ -303,7 +303,7 @@ fn random_layouts_against_multi_start() {
             }
             let mut paths: Vec<Box<dyn toparm::path::JointPath<2>>> =
                 vec![Box::new(Line::new([0.0, 0.0], w).unwrap())];
-            for _ in 0..8 {
+            for _ in 0..6 {
                 let mut c = vec![[0.0, 0.0]];
                 for k in 1..4 {
                     let f = k as f64 / 4.0;

@@ -157,7 +157,7 @@ fn rk4_reproduces_the_reference_on_the_papers_schedules() {
         );
         worst_fine = worst_fine.max(err);
     }
-    // Measured: 2.3e-10 for type 3 (as facts.md), 1.1e-9 worst (type 4).
+    // Measured: 2.3e-10 for type 3, 1.1e-9 worst (type 4).
     assert!(worst_fine <= 1e-8, "{worst_fine:e}");
 }
 

@@ -279,7 +279,7 @@ fn infeasible_starts_and_degenerate_paths_are_clear_errors() {
 }
 
 /// The reachability fallback on a path where no switching point can be placed (the
-/// global search's 11-point optimum to (0.76, -2 pi); README, known gaps): T agrees with
+/// global search's 11-point optimum to (0.76, -2 pi); docs/results.md, known gaps): T agrees with
 /// the switching-point solution that grid 150 still finds, and the fallback's torques,
 /// replayed open loop in the reference integrator, land on the goal at rest.
 #[test]

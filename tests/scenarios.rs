@@ -305,6 +305,24 @@ fn main() {
             recording(run)
         }));
     }
+    // CI sets TOPARM_REQUIRE_ENGINES (e.g. "reference,mujoco,rapier"): an engine it
+    // names that this build lacks is a failure, not a row of ignored trials.
+    if let Ok(list) = std::env::var("TOPARM_REQUIRE_ENGINES") {
+        for e in list.split(',').map(str::trim).filter(|e| !e.is_empty()) {
+            let e = e.to_string();
+            trials.push(Trial::test(format!("engines/{e}_built"), move || {
+                if toparm::sim::built(&e) {
+                    Ok(())
+                } else {
+                    Err(format!(
+                        "TOPARM_REQUIRE_ENGINES names `{e}`, which this build lacks \
+                         (MuJoCo: the cargo feature `mujoco`)"
+                    )
+                    .into())
+                }
+            }));
+        }
+    }
     for p in collect(&[root().join("scenarios/malformed")]).expect("malformed/") {
         let name = format!("malformed/{}", p.file_stem().unwrap().to_string_lossy());
         trials.push(Trial::test(name, move || malformed(&p)));
