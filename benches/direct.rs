@@ -6,14 +6,14 @@
 //! of the free type-3 problem from the straight joint-space line.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use toparm::geometry::Obstacle;
-use toparm::model::ArmSpec;
-use toparm::path::{BSpline, JointPath, Line};
+use toparm::base::geometry::Obstacle;
+use toparm::base::model::ArmSpec;
+use toparm::base::path::{BSpline, JointPath, Line};
 use toparm::plan::direct::{self, DirectOptions, Mesh, Problem, State, Trajectory};
 use toparm::plan::optimal::{self, OptimalOptions, Seed, Setting};
 use toparm::plan::phase::{self, PhaseOptions};
 
-fn timed(chain: &toparm::model::Chain<2>, p: &dyn JointPath<2>) -> Trajectory<2> {
+fn timed(chain: &toparm::base::model::Chain<2>, p: &dyn JointPath<2>) -> Trajectory<2> {
     let sol = phase::solve(chain, p, &PhaseOptions::default()).unwrap();
     Trajectory::from_phase(chain, p, &sol)
 }

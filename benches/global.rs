@@ -11,9 +11,9 @@
 //! `global_around`'s layout.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use toparm::geometry::Obstacle;
-use toparm::model::ArmSpec;
-use toparm::path::BSpline;
+use toparm::base::geometry::Obstacle;
+use toparm::base::model::ArmSpec;
+use toparm::base::path::BSpline;
 use toparm::plan::global::{plan, GlobalOptions, World};
 use toparm::plan::grid::{Grid, GridOptions, SearchStats};
 use toparm::plan::phase::{self, PhaseOptions};

@@ -4,8 +4,8 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
-use toparm::model::ArmSpec;
-use toparm::path::Line;
+use toparm::base::model::ArmSpec;
+use toparm::base::path::Line;
 use toparm::plan::phase::{self, PhaseOptions};
 
 fn bench(c: &mut Criterion) {

@@ -2,7 +2,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
-use toparm::model::ArmSpec;
+use toparm::base::model::ArmSpec;
 use toparm::plan::structure::{paper_structures, Goal};
 use toparm::plan::{map, pmp};
 

@@ -4,9 +4,9 @@
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use std::path::Path;
+use toparm::base::schedule::Schedule;
 use toparm::harness::{make_engine, EngineSetup};
 use toparm::scenario::Scenario;
-use toparm::schedule::Schedule;
 use toparm::sim::{self, State};
 
 fn bench(c: &mut Criterion) {

@@ -1,12 +1,12 @@
 //! What the commands do, behind the thin CLI in `main.rs`.
 
+use crate::base::model::{ArmSpec, Chain};
+use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
-use crate::model::{ArmSpec, Chain};
 use crate::plan::map;
 use crate::plan::pmp::{self, Extremal, Options};
 use crate::plan::structure::{candidates, fmt_angle, paper_type, Goal, Structure};
 use crate::report::{extremal_json, map_csv, map_json, map_png, write_atomic};
-use crate::schedule::Schedule;
 use crate::sim::{self, reference::Reference, Engine, State};
 use serde_json::json;
 use std::f64::consts::TAU;
@@ -739,8 +739,8 @@ pub struct PathArgs {
 pub fn path(spec: &ArmSpec, a: &PathArgs) -> Result<()> {
     use crate::plan::phase::{self, PhaseOptions};
     let chain = spec.chain::<2>()?;
-    let p = crate::path::CubicSpline::<2>::from_csv(&a.path)?;
-    crate::path::check_limits(&p, &chain.position_limits, &a.path.display().to_string())?;
+    let p = crate::base::path::CubicSpline::<2>::from_csv(&a.path)?;
+    crate::base::path::check_limits(&p, &chain.position_limits, &a.path.display().to_string())?;
     let opts = PhaseOptions {
         grid: a.grid,
         tol: a.tol,
@@ -765,10 +765,10 @@ pub fn path(spec: &ArmSpec, a: &PathArgs) -> Result<()> {
     if a.json {
         let mut v = serde_json::to_value(&s).expect("json");
         v["solve_s"] = json!(solve_s);
-        v["path"] = json!(crate::path::JointPath::describe(&p));
+        v["path"] = json!(crate::base::path::JointPath::describe(&p));
         println!("{}", serde_json::to_string_pretty(&v).expect("json"));
     } else {
-        println!("path: {}", crate::path::JointPath::describe(&p));
+        println!("path: {}", crate::base::path::JointPath::describe(&p));
         println!(
             "T = {:.10} s  (grid {}, |T - T(grid/2)| = {:.1e} s, tol {:e} s; solved in {:.3} ms)",
             s.t_final,

@@ -2,13 +2,13 @@
 //! replay by named checks. One [`Run`] per scenario computes the plan and each
 //! engine's replay once (on first use), so the suite and the test runner share it.
 
+use crate::base::geometry::arm_clearance;
+use crate::base::model::Chain;
+use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
-use crate::geometry::arm_clearance;
-use crate::model::Chain;
 use crate::plan::pmp::{self, Extremal, Options};
 use crate::plan::structure::{candidates, fmt_angle, paper_type, Goal};
 use crate::scenario::{EngineSpec, PlannerSpec, Scenario};
-use crate::schedule::Schedule;
 use crate::sim::{self, reference::Reference, Engine, Replay, State, TORQUE_TOL};
 use serde::Serialize;
 use std::collections::BTreeSet;
@@ -192,12 +192,12 @@ pub struct Plan {
 }
 
 /// The geometric path of a `planner.kind = "path"` scenario.
-pub fn scenario_path(s: &Scenario) -> Result<Box<dyn crate::path::JointPath<2>>> {
+pub fn scenario_path(s: &Scenario) -> Result<Box<dyn crate::base::path::JointPath<2>>> {
     let pts = s.path_points.clone().expect("validated");
     Ok(if s.path_is_bspline {
-        Box::new(crate::path::BSpline::new(pts)?)
+        Box::new(crate::base::path::BSpline::new(pts)?)
     } else {
-        Box::new(crate::path::CubicSpline::new(
+        Box::new(crate::base::path::CubicSpline::new(
             pts,
             &s.path.display().to_string(),
         )?)
@@ -256,9 +256,9 @@ pub fn make_engine(s: &Scenario, engine: &str, setup: &EngineSetup) -> Result<Bo
 /// Builds an engine for an arm (`mjcf`: MuJoCo's model of it) among `obstacles`; the
 /// one constructor behind the suite and `toparm replay`.
 pub fn build_engine(
-    spec: &crate::model::ArmSpec,
+    spec: &crate::base::model::ArmSpec,
     mjcf: &std::path::Path,
-    obstacles: &[crate::geometry::Obstacle],
+    obstacles: &[crate::base::geometry::Obstacle],
     engine: &str,
     setup: &EngineSetup,
 ) -> Result<Box<dyn Engine>> {
@@ -437,7 +437,7 @@ pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan>
 /// of arcs of `resolution` (s), and its samples.
 fn path_plan(
     chain: &Chain<2>,
-    path: &dyn crate::path::JointPath<2>,
+    path: &dyn crate::base::path::JointPath<2>,
     mut sol: crate::plan::phase::PhaseSolution,
     resolution: f64,
     goal: Option<State>,
@@ -618,7 +618,7 @@ fn plan_optimal(
     let limits = chain.position_limits;
     let windings = crate::plan::global::goal_windings(goal, same_pose);
     let mut seeds = vec![];
-    let mut timed = |label: String, path: &dyn crate::path::JointPath<2>, end: [f64; 2]| {
+    let mut timed = |label: String, path: &dyn crate::base::path::JointPath<2>, end: [f64; 2]| {
         let sol = phase::solve(chain, path, &PhaseOptions::default())
             .map_err(|e| Error::Other(format!("{ctx}: timing the seed {label}: {e}")))?;
         seeds.push(Seed {
@@ -632,7 +632,7 @@ fn plan_optimal(
         .iter()
         .filter(|g| (0..2).all(|i| g[i] >= limits[i][0] && g[i] <= limits[i][1]))
     {
-        let line = crate::path::Line::new(start, *w)?;
+        let line = crate::base::path::Line::new(start, *w)?;
         timed(
             format!("straight line to psi_b = {}", fmt_angle(w[1])),
             &line,
@@ -643,13 +643,13 @@ fn plan_optimal(
         if s.path_is_bspline {
             timed(
                 "the control points' B-spline".into(),
-                &crate::path::BSpline::new(pts.clone())?,
+                &crate::base::path::BSpline::new(pts.clone())?,
                 goal,
             )?;
         } else {
             timed(
                 "the waypoints' spline".into(),
-                &crate::path::CubicSpline::new(pts.clone(), &ctx)?,
+                &crate::base::path::CubicSpline::new(pts.clone(), &ctx)?,
                 goal,
             )?;
         }

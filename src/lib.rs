@@ -4,22 +4,15 @@
 // Raw FFI lives in two modules only (sim::mujoco_ffi, nlp::ipopt_ffi), which allow it.
 #![deny(unsafe_code)]
 
-pub mod dual;
+pub mod base;
 pub mod error;
-pub mod model;
 pub mod nlp;
 
 pub use error::{Error, Result};
 pub mod app;
-pub mod geometry;
 pub mod harness;
-pub mod ode;
-pub mod output;
-pub mod paper;
-pub mod path;
 pub mod plan;
 pub mod record;
 pub mod report;
 pub mod scenario;
-pub mod schedule;
 pub mod sim;

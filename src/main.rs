@@ -5,7 +5,7 @@
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use toparm::model::ArmSpec;
+use toparm::base::model::ArmSpec;
 use toparm::plan::structure::{parse_angle, Goal, Structure};
 
 #[derive(Parser)]

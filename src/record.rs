@@ -25,9 +25,9 @@
 //! - `error/SOURCE`: max |x(T) - x_plan(T)| at the final time;
 //! - `summary` (static): the trials and their checks, as markdown.
 
+use crate::base::atomic::{commit_temp, temp_path, write_atomic};
 use crate::error::{Error, Result};
 use crate::harness::{Run, Trial};
-use crate::output::{commit_temp, temp_path, write_atomic};
 use crate::sim::State;
 use rerun::blueprint::{
     Blueprint, BlueprintActivation, ContainerLike, Horizontal, Spatial2DView, TextDocumentView,
@@ -350,7 +350,7 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
     // The arm's reach (links plus capsule radius), for scale.
     let reach: f64 = s.spec.links.iter().map(|l| l.length_m).sum::<f64>()
         + s.spec.links.last().map_or(0.0, |l| l.radius_m);
-    let circle = crate::geometry::outline(&crate::geometry::Obstacle::Circle {
+    let circle = crate::base::geometry::outline(&crate::base::geometry::Obstacle::Circle {
         center_m: [0.0, 0.0],
         radius_m: reach,
     });
@@ -374,7 +374,7 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
             .obstacles()
             .iter()
             .map(|o| {
-                crate::geometry::outline(o)
+                crate::base::geometry::outline(o)
                     .iter()
                     .map(|p| [p[0] as f32, p[1] as f32])
                     .collect()
@@ -547,9 +547,9 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
 fn write_global(
     rec: &RecordingStream,
     tmp: &Path,
-    chain: &crate::model::Chain<2>,
+    chain: &crate::base::model::Chain<2>,
     radii: &[f64],
-    obstacles: &[crate::geometry::Obstacle],
+    obstacles: &[crate::base::geometry::Obstacle],
     p: &crate::harness::Plan,
     g: &crate::plan::global::GlobalPlan,
 ) -> Result<()> {
@@ -657,14 +657,14 @@ fn write_global(
 fn write_refinement(
     rec: &RecordingStream,
     tmp: &Path,
-    chain: &crate::model::Chain<2>,
+    chain: &crate::base::model::Chain<2>,
     radii: &[f64],
-    obstacles: &[crate::geometry::Obstacle],
+    obstacles: &[crate::base::geometry::Obstacle],
     p: &crate::harness::Plan,
     g: &crate::plan::global::GlobalPlan,
     r: &crate::plan::optimal::Refinement,
 ) -> Result<()> {
-    use crate::path::JointPath;
+    use crate::base::path::JointPath;
     let err = |e| rr_err(tmp, e);
     let faint = Color::from_unmultiplied_rgba(200, 200, 120, 110);
     let search: Vec<[f64; 2]> = (0..=400)
@@ -723,7 +723,7 @@ fn write_refinement(
             .map(|i| i as f64 / 200.0)
             .min_by(|&u, &v| {
                 let d = |u: f64| {
-                    crate::geometry::capsule_clearance(
+                    crate::base::geometry::capsule_clearance(
                         at(u),
                         at(u),
                         radii[c.link - 1],
@@ -922,7 +922,7 @@ const CSPACE_STEP_RAD: f64 = 0.05;
 /// CO(b) drawn filled: the configurations on a lattice of [`CSPACE_STEP_RAD`] over the
 /// search box `bounds` (rad) that come closer to an obstacle than the margin (m).
 fn cspace_obstacles(
-    chain: &crate::model::Chain<2>,
+    chain: &crate::base::model::Chain<2>,
     radii: &[f64],
     s: &crate::scenario::Scenario,
     bounds: [[f64; 2]; 2],
@@ -936,8 +936,11 @@ fn cspace_obstacles(
                 lo[0] + a as f64 * CSPACE_STEP_RAD,
                 lo[1] + b as f64 * CSPACE_STEP_RAD,
             ];
-            let c =
-                crate::geometry::arm_clearance(&chain.joint_positions(&q), radii, s.obstacles());
+            let c = crate::base::geometry::arm_clearance(
+                &chain.joint_positions(&q),
+                radii,
+                s.obstacles(),
+            );
             if c.is_some_and(|c| c < s.file.clearance_margin_m) {
                 pts.push(q);
             }

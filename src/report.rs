@@ -1,14 +1,14 @@
 //! Output files: JSON views of plans, the map's CSV/JSON, and its picture (PNG).
 
+use crate::base::model::Chain;
 use crate::error::{Error, Result};
-use crate::model::Chain;
 use crate::plan::map::OptimumMap;
 use crate::plan::pmp::Extremal;
 use crate::plan::structure::paper_type;
 use serde_json::{json, Value};
 use std::path::Path;
 
-pub use crate::output::write_atomic;
+pub use crate::base::atomic::write_atomic;
 
 /// The JSON object of one extremal (the `solve --json` contract).
 pub fn extremal_json(e: &Extremal) -> Value {
@@ -108,7 +108,7 @@ fn write_png(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Result<()> 
         .map_or_else(|| "plot".into(), |n| n.to_string_lossy().into_owned());
     let tmp = path.with_file_name(format!(".{stem}.tmp{}.png", std::process::id()));
     match draw(&tmp) {
-        Ok(()) => crate::output::commit_temp(&tmp, path),
+        Ok(()) => crate::base::atomic::commit_temp(&tmp, path),
         Err(e) => {
             let _ = std::fs::remove_file(&tmp);
             Err(e)

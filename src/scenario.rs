@@ -4,40 +4,14 @@
 //! Loading collects every problem of a file before it fails, so a user fixes them all
 //! at once; `load_all` does the same across files.
 
+use crate::base::geometry::Obstacle;
+use crate::base::model::ArmSpec;
+use crate::base::units::Angle;
 use crate::error::{Error, Result};
-use crate::geometry::Obstacle;
-use crate::model::ArmSpec;
-use crate::plan::structure::{parse_angle, Structure};
-use serde::de::{self, Deserializer, Visitor};
+use crate::plan::structure::Structure;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-
-/// An angle in a scenario file: a number (rad) or a multiple of pi such as `"-2pi"`.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct Angle(pub f64);
-
-impl<'de> Deserialize<'de> for Angle {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
-        struct V;
-        impl Visitor<'_> for V {
-            type Value = Angle;
-            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-                f.write_str("an angle in radians: a number or a string such as \"-2pi\"")
-            }
-            fn visit_f64<E: de::Error>(self, v: f64) -> std::result::Result<Angle, E> {
-                Ok(Angle(v))
-            }
-            fn visit_i64<E: de::Error>(self, v: i64) -> std::result::Result<Angle, E> {
-                Ok(Angle(v as f64))
-            }
-            fn visit_str<E: de::Error>(self, v: &str) -> std::result::Result<Angle, E> {
-                parse_angle(v).map(Angle).map_err(E::custom)
-            }
-        }
-        d.deserialize_any(V)
-    }
-}
 
 /// A joint-space state: angles (rad) and rates (rad/s, default zero: at rest).
 #[derive(Clone, Debug, Deserialize, Serialize)]
@@ -706,7 +680,7 @@ impl Scenario {
                 let pts: Option<Vec<[f64; 2]>> = match (waypoints, control_points) {
                     (Some(w), None) => {
                         let p = dir.join(w);
-                        match crate::path::CubicSpline::<2>::from_csv(&p) {
+                        match crate::base::path::CubicSpline::<2>::from_csv(&p) {
                             Ok(sp) => Some(sp.points().to_vec()),
                             Err(e) => {
                                 bad(
@@ -720,7 +694,7 @@ impl Scenario {
                     }
                     (None, Some(c)) => {
                         let c: Vec<[f64; 2]> = c.iter().map(|p| [p[0].0, p[1].0]).collect();
-                        match crate::path::BSpline::new(c.clone()) {
+                        match crate::base::path::BSpline::new(c.clone()) {
                             Ok(_) => Some(c),
                             Err(e) => {
                                 bad(
@@ -743,13 +717,16 @@ impl Scenario {
                 };
                 if let (Some(pts), Some(spec)) = (&pts, &spec) {
                     let is_b = control_points.is_some();
-                    let path: Box<dyn crate::path::JointPath<2>> = if is_b {
-                        Box::new(crate::path::BSpline::new(pts.clone()).expect("checked"))
+                    let path: Box<dyn crate::base::path::JointPath<2>> = if is_b {
+                        Box::new(crate::base::path::BSpline::new(pts.clone()).expect("checked"))
                     } else {
-                        Box::new(crate::path::CubicSpline::new(pts.clone(), &ctx).expect("checked"))
+                        Box::new(
+                            crate::base::path::CubicSpline::new(pts.clone(), &ctx)
+                                .expect("checked"),
+                        )
                     };
                     if let Ok(chain) = spec.chain::<2>() {
-                        if let Err(e) = crate::path::check_limits(
+                        if let Err(e) = crate::base::path::check_limits(
                             path.as_ref(),
                             &chain.position_limits,
                             "planner path",
@@ -862,20 +839,22 @@ impl Scenario {
                     );
                     None
                 }
-                (Some(w), None) => match crate::path::CubicSpline::<2>::from_csv(&dir.join(w)) {
-                    Ok(sp) => Some((sp.points().to_vec(), false, "planner.waypoints")),
-                    Err(e) => {
-                        bad(
-                            "planner.waypoints".into(),
-                            format!("{:?}", w.display().to_string()),
-                            &e.to_string(),
-                        );
-                        None
+                (Some(w), None) => {
+                    match crate::base::path::CubicSpline::<2>::from_csv(&dir.join(w)) {
+                        Ok(sp) => Some((sp.points().to_vec(), false, "planner.waypoints")),
+                        Err(e) => {
+                            bad(
+                                "planner.waypoints".into(),
+                                format!("{:?}", w.display().to_string()),
+                                &e.to_string(),
+                            );
+                            None
+                        }
                     }
-                },
+                }
                 (None, Some(c)) => {
                     let c: Vec<[f64; 2]> = c.iter().map(|p| [p[0].0, p[1].0]).collect();
-                    match crate::path::BSpline::new(c.clone()) {
+                    match crate::base::path::BSpline::new(c.clone()) {
                         Ok(_) => Some((c, true, "planner.control_points")),
                         Err(e) => {
                             bad(
@@ -1054,7 +1033,7 @@ impl Scenario {
                     };
                     let joints = chain.joint_positions(&q);
                     for &(i, o) in &valid_obstacles {
-                        let c = crate::geometry::arm_clearance(
+                        let c = crate::base::geometry::arm_clearance(
                             &joints,
                             &radii,
                             std::slice::from_ref(o),

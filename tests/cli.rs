@@ -327,9 +327,11 @@ fn suite_writes_recordings_csv_and_summary() {
         }
     }
     // The schedule reads back in the replay format.
-    let s =
-        toparm::schedule::Schedule::read_csv(&out.join("paper_type3.schedule.csv"), &[25.0, 9.0])
-            .unwrap();
+    let s = toparm::base::schedule::Schedule::read_csv(
+        &out.join("paper_type3.schedule.csv"),
+        &[25.0, 9.0],
+    )
+    .unwrap();
     assert!((s.duration() - 0.975644430).abs() < 1e-8);
     // The summary CSV: one row per scenario.
     let summary = std::fs::read_to_string(out.join("suite.csv")).unwrap();

@@ -4,8 +4,8 @@
 
 use std::f64::consts::TAU;
 use std::path::Path;
-use toparm::model::ArmSpec;
-use toparm::path::Line;
+use toparm::base::model::ArmSpec;
+use toparm::base::path::Line;
 use toparm::plan::direct::{self, DirectOptions, Mesh, Problem, State, Trajectory};
 use toparm::plan::phase::{self, PhaseOptions};
 use toparm::plan::pmp;
@@ -192,9 +192,11 @@ fn a_touch_point_is_a_local_minimum_of_the_clearance_at_the_planned_margin() {
 
 /// A seeded random layout in the annulus that only link 2 reaches (beyond link 1's
 /// capsule and the margin): 1 to 3 discs or small convex polygons, start and goal clear.
-fn random_layout(rng: &mut rand_chacha::ChaCha8Rng) -> (Vec<toparm::geometry::Obstacle>, [f64; 2]) {
+fn random_layout(
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> (Vec<toparm::base::geometry::Obstacle>, [f64; 2]) {
     use rand::Rng;
-    use toparm::geometry::{arm_clearance, Obstacle};
+    use toparm::base::geometry::{arm_clearance, Obstacle};
     let spec = ArmSpec::geering();
     let chain = spec.chain::<2>().unwrap();
     let radii = spec.radii();
@@ -301,7 +303,7 @@ fn random_layouts_against_multi_start() {
             if !(chain.position_limits[1][0]..=chain.position_limits[1][1]).contains(&w[1]) {
                 continue;
             }
-            let mut paths: Vec<Box<dyn toparm::path::JointPath<2>>> =
+            let mut paths: Vec<Box<dyn toparm::base::path::JointPath<2>>> =
                 vec![Box::new(Line::new([0.0, 0.0], w).unwrap())];
             for _ in 0..6 {
                 let mut c = vec![[0.0, 0.0]];
@@ -313,7 +315,7 @@ fn random_layouts_against_multi_start() {
                     ]);
                 }
                 c.push(w);
-                paths.push(Box::new(toparm::path::BSpline::new(c).unwrap()));
+                paths.push(Box::new(toparm::base::path::BSpline::new(c).unwrap()));
             }
             for (k, path) in paths.iter().enumerate() {
                 if let Ok(sol) = phase::solve(&chain, path.as_ref(), &PhaseOptions::default()) {

@@ -2,9 +2,9 @@
 //! the ordering of the lower bounds inside the search, and its failures. The claims
 //! against the free optimum and both engines' clearance are the `global_*` scenarios.
 
+use toparm::base::geometry::{arm_clearance, Obstacle};
+use toparm::base::model::{ArmSpec, Chain};
 use toparm::error::Result;
-use toparm::geometry::{arm_clearance, Obstacle};
-use toparm::model::{ArmSpec, Chain};
 use toparm::plan::global::{plan, GlobalOptions, GlobalPlan, World};
 use toparm::plan::grid::{
     clearance_lipschitz, obstacle_shadow, segment_keeps_margin, walled_off, Grid, GridOptions, DIRS,

@@ -6,9 +6,9 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
-use toparm::geometry::Obstacle;
-use toparm::model::{ArmSpec, Chain};
-use toparm::schedule::{Arc, Schedule};
+use toparm::base::geometry::Obstacle;
+use toparm::base::model::{ArmSpec, Chain};
+use toparm::base::schedule::{Arc, Schedule};
 use toparm::sim::mujoco::{Integrator, MujocoEngine};
 use toparm::sim::{self, reference::Reference, Engine, State};
 use toparm::Error;
@@ -107,7 +107,7 @@ fn paper_replays(integrator: Integrator, dt: f64) -> (f64, f64) {
     let umax = [25.0, 9.0];
     let mut worst = 0.0f64;
     let (mut steps, mut wall) = (0usize, 0.0f64);
-    for ex in toparm::paper::examples() {
+    for ex in toparm::plan::paper::examples() {
         let s = ex.printed_schedule(&umax);
         let x0 = State::rest(&[0.0, 0.0]);
         let mut reference = Reference::new(chain());
@@ -146,7 +146,7 @@ fn rk4_reproduces_the_reference_on_the_papers_schedules() {
     // truncation error of RK4 at dt 1e-3.
     let x0 = State::rest(&[0.0, 0.0]);
     let mut worst_fine = 0.0f64;
-    for ex in toparm::paper::examples() {
+    for ex in toparm::plan::paper::examples() {
         let s = ex.printed_schedule(&[25.0, 9.0]);
         let fine = sim::replay(&mut Reference::new(chain()), &s, &x0, 1e-5).unwrap();
         let m = sim::replay(&mut engine(&[], Integrator::Rk4), &s, &x0, 1e-3).unwrap();
@@ -170,7 +170,7 @@ fn euler_is_first_order_on_the_papers_schedules() {
     assert!(worst <= 5e-3, "{worst:e}");
 
     // First order: the error falls by ~10 when dt does.
-    let s = toparm::paper::examples()[2].printed_schedule(&[25.0, 9.0]);
+    let s = toparm::plan::paper::examples()[2].printed_schedule(&[25.0, 9.0]);
     let x0 = State::rest(&[0.0, 0.0]);
     let r = sim::replay(&mut Reference::new(chain()), &s, &x0, 1e-4).unwrap();
     let e3 = sim::replay(&mut engine(&[], Integrator::Euler), &s, &x0, 1e-3)
@@ -191,7 +191,7 @@ fn euler_is_first_order_on_the_papers_schedules() {
 
 #[test]
 fn implicit_integrator_runs_and_is_first_order() {
-    let s = toparm::paper::examples()[2].printed_schedule(&[25.0, 9.0]);
+    let s = toparm::plan::paper::examples()[2].printed_schedule(&[25.0, 9.0]);
     let x0 = State::rest(&[0.0, 0.0]);
     let r = sim::replay(&mut Reference::new(chain()), &s, &x0, 1e-3).unwrap();
     let m = sim::replay(&mut engine(&[], Integrator::Implicit), &s, &x0, 1e-4).unwrap();
@@ -374,7 +374,7 @@ fn a_mujoco_warning_fails_the_step_and_the_replay() {
     let err = e.step(&[0.0, 0.0], 1e-3).unwrap_err();
     println!("{err}");
     assert!(err.to_string().contains("BADQVEL"), "{err}");
-    let s = toparm::paper::examples()[0].printed_schedule(&[25.0, 9.0]);
+    let s = toparm::plan::paper::examples()[0].printed_schedule(&[25.0, 9.0]);
     let err = sim::replay(
         &mut e,
         &s,
@@ -455,7 +455,7 @@ fn arm_polygon_distance(q: &[f64], v: &[[f64; 2]]) -> f64 {
 fn obstacles_give_exact_signed_clearance() {
     // Paper type 1 sweeps phi from 0 to 0.979 with psi moving little: the tip circles
     // through (0.5, 0.3); a disc there is hit, one at (1.2, 0.9) is 0.4+ m away.
-    let s = toparm::paper::examples()[0].printed_schedule(&[25.0, 9.0]);
+    let s = toparm::plan::paper::examples()[0].printed_schedule(&[25.0, 9.0]);
     let x0 = State::rest(&[0.0, 0.0]);
     let hit = Obstacle::Circle {
         center_m: [0.45, 0.35],
@@ -515,7 +515,7 @@ fn obstacles_give_exact_signed_clearance() {
 
 #[test]
 fn polygon_clearance_is_exact_outside_and_negative_inside() {
-    let s = toparm::paper::examples()[0].printed_schedule(&[25.0, 9.0]);
+    let s = toparm::plan::paper::examples()[0].printed_schedule(&[25.0, 9.0]);
     let x0 = State::rest(&[0.0, 0.0]);
     // A triangle beyond the reach of the type-1 sweep.
     let tri = vec![[0.5, 0.5], [0.9, 0.6], [0.6, 0.9]];
@@ -586,7 +586,7 @@ fn obstacle_input_is_validated() {
 #[test]
 fn torques_at_the_limit_are_applied_exactly() {
     // |u2| = 9 exactly in every arc of the paper's schedules: no violation.
-    let s = toparm::paper::examples()[3].printed_schedule(&[25.0, 9.0]);
+    let s = toparm::plan::paper::examples()[3].printed_schedule(&[25.0, 9.0]);
     let r = sim::replay(
         &mut engine(&[], Integrator::Rk4),
         &s,
@@ -657,7 +657,7 @@ fn a_request_beyond_the_limit_is_reported_not_clamped_silently() {
 #[test]
 fn time_per_step() {
     // Wall-clock numbers for the report; nothing is asserted (the machine may be shared).
-    let s = toparm::paper::examples()[2].printed_schedule(&[25.0, 9.0]);
+    let s = toparm::plan::paper::examples()[2].printed_schedule(&[25.0, 9.0]);
     let x0 = State::rest(&[0.0, 0.0]);
     let obstacles = [
         Obstacle::Circle {

@@ -4,8 +4,8 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::f64::consts::{PI, TAU};
-use toparm::model::{ArmSpec, Chain};
-use toparm::path::{BSpline, CubicSpline, JointPath, Line, Sampled};
+use toparm::base::model::{ArmSpec, Chain};
+use toparm::base::path::{BSpline, CubicSpline, JointPath, Line, Sampled};
 use toparm::plan::phase::{self, lower_bounds, PhaseOptions, SwitchKind};
 use toparm::plan::pmp::{self, Options};
 use toparm::plan::structure::{paper_structures, Goal};
@@ -258,7 +258,7 @@ fn infeasible_starts_and_degenerate_paths_are_clear_errors() {
     assert!(e.contains("waypoint 1") && e.contains("NaN"), "{e}");
     // A spline that swings out of the joint limits (|phi| <= 4 rad).
     let wide = CubicSpline::new(vec![[0.0, 0.0], [3.9, 0.0], [-3.9, 0.0]], "wide.csv").unwrap();
-    let e = toparm::path::check_limits(&wide, &chain.position_limits, "wide.csv")
+    let e = toparm::base::path::check_limits(&wide, &chain.position_limits, "wide.csv")
         .unwrap_err()
         .to_string();
     assert!(

@@ -4,7 +4,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
-use toparm::model::{ArmSpec, Chain};
+use toparm::base::model::{ArmSpec, Chain};
 use toparm::plan::structure::{paper_structures, Goal};
 use toparm::plan::{pmp, switching};
 use toparm::sim::{self, reference::Reference, State};
@@ -90,7 +90,7 @@ fn energy_is_conserved_without_torque() {
     let mut x = [0.3, 2.0, -1.0, -3.0];
     let e0 = ch.energy(&[x[0], x[2]], &[x[1], x[3]]);
     for _ in 0..2000 {
-        x = toparm::ode::rk4(&x, 5e-4, |x| sim::reference::xdot(&ch, x, &[0.0, 0.0]));
+        x = toparm::base::ode::rk4(&x, 5e-4, |x| toparm::base::model::xdot(&ch, x, &[0.0, 0.0]));
     }
     let e1 = ch.energy(&[x[0], x[2]], &[x[1], x[3]]);
     println!("relative energy drift {:e}", (e1 - e0) / e0);
@@ -193,14 +193,14 @@ struct Solved {
     kind: u8,
     mirror: bool,
     e: pmp::Extremal,
-    paper: toparm::paper::PaperExample,
+    paper: toparm::plan::paper::PaperExample,
 }
 
 fn solve_examples() -> Vec<Solved> {
     let ch = chain();
     let opts = pmp::Options::default();
     let mut out = Vec::new();
-    for ex in toparm::paper::examples() {
+    for ex in toparm::plan::paper::examples() {
         let base = paper_structures()[(ex.kind - 1) as usize].1.clone();
         for (mirror, s) in [(false, base.clone()), (true, base.mirror())] {
             if mirror && s == base {

@@ -16,10 +16,10 @@
 //! 1 substep at 1e-5 for the same error. Re-measure with
 //! `cargo test --release --test rapier -- --ignored --nocapture`.
 
-use toparm::geometry::Obstacle;
-use toparm::model::ArmSpec;
-use toparm::paper;
-use toparm::schedule::{Arc, Schedule};
+use toparm::base::geometry::Obstacle;
+use toparm::base::model::ArmSpec;
+use toparm::base::schedule::{Arc, Schedule};
+use toparm::plan::paper;
 use toparm::sim::rapier::{RapierEngine, RapierOptions, TorqueMode, DEFAULT_DT};
 use toparm::sim::reference::Reference;
 use toparm::sim::{replay, Engine, Replay, State};

@@ -18,15 +18,15 @@
 //! interval's RK4 map and its clearance samples evaluated on second-order jets ([`Jet`])
 //! of its 3N + 1 local variables.
 
-use crate::dual::{Dual, Jet, Real};
+use crate::base::dual::{Dual, Jet, Real};
+use crate::base::geometry::{capsule_clearance_real, Obstacle};
+use crate::base::model::Chain;
+use crate::base::ode::rk4_second_order;
+use crate::base::path::JointPath;
+use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
-use crate::geometry::{capsule_clearance_real, Obstacle};
-use crate::model::Chain;
 use crate::nlp::{self, Bounds, Nlp, SolverOptions};
-use crate::ode::rk4_second_order;
-use crate::path::JointPath;
 use crate::plan::phase::PhaseSolution;
-use crate::schedule::Schedule;
 use rayon::prelude::*;
 use std::collections::HashMap;
 
@@ -77,7 +77,7 @@ impl Mesh {
         let fractions: Vec<f64> = fractions.iter().map(|w| w / sum).collect();
         let substeps = fractions
             .iter()
-            .map(|w| crate::ode::steps_for(w * t_guess, max_h))
+            .map(|w| crate::base::ode::steps_for(w * t_guess, max_h))
             .collect();
         Mesh {
             fractions,
@@ -326,7 +326,7 @@ pub fn reachable_pairs<const N: usize>(
                     } else {
                         (0..n)
                             .map(|i| {
-                                crate::geometry::point_segment_distance(
+                                crate::base::geometry::point_segment_distance(
                                     [0.0, 0.0],
                                     vertices_m[i],
                                     vertices_m[(i + 1) % n],
@@ -1011,13 +1011,13 @@ pub fn refine_mesh<const N: usize>(s: &DirectSolution<N>, max_h: f64) -> Mesh {
     for k in 0..s.mesh.intervals() {
         let (w, m) = (s.mesh.fractions[k], s.mesh.substeps[k]);
         if unsaturated(s, k) {
-            let part =
-                crate::ode::steps_for(w * s.t_final / SPLIT as f64, max_h).max(m.div_ceil(SPLIT));
+            let part = crate::base::ode::steps_for(w * s.t_final / SPLIT as f64, max_h)
+                .max(m.div_ceil(SPLIT));
             fractions.extend([w / SPLIT as f64; SPLIT]);
             substeps.extend([part; SPLIT]);
         } else {
             fractions.push(w);
-            substeps.push(m.max(crate::ode::steps_for(w * s.t_final, max_h)));
+            substeps.push(m.max(crate::base::ode::steps_for(w * s.t_final, max_h)));
         }
     }
     Mesh {
@@ -1099,7 +1099,7 @@ pub fn refine_from<const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::ArmSpec;
+    use crate::base::model::ArmSpec;
 
     fn problem<'a>(chain: &'a Chain<2>, radii: &'a [f64], obs: &'a [Obstacle]) -> Problem<'a, 2> {
         Problem {

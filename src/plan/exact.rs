@@ -9,14 +9,14 @@
 //! minimum). Its derivatives are exact: the bang-bang motion is integrated on dual
 //! numbers of all the unknowns, and the clearance rate comes from a tangent over them.
 
-use crate::dual::{Dual, Real, Tangent};
+use crate::base::dual::{Dual, Real, Tangent};
+use crate::base::geometry::{arm_clearance, capsule_clearance_real, Obstacle};
+use crate::base::model::Chain;
+use crate::base::ode::rk4_second_order;
+use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
-use crate::geometry::{arm_clearance, capsule_clearance_real, Obstacle};
-use crate::model::Chain;
 use crate::nlp::{self, Bounds, Nlp, SolverOptions};
-use crate::ode::rk4_second_order;
 use crate::plan::direct::{DirectSolution, State, SATURATED};
-use crate::schedule::Schedule;
 use serde::Serialize;
 
 /// What kind of contact a link makes with an obstacle.
@@ -414,7 +414,7 @@ impl<const N: usize> TouchProblem<'_, N> {
             if span.v <= 0.0 {
                 return;
             }
-            let n = crate::ode::steps_for(span.v, EXACT_DT);
+            let n = crate::base::ode::steps_for(span.v, EXACT_DT);
             let h = span * (1.0 / n as f64);
             let u: [Dual<K>; N] = std::array::from_fn(|j| Dual::cst(sign[j] * self.chain.umax[j]));
             for _ in 0..n {

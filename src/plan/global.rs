@@ -8,10 +8,10 @@
 //! control points increased until T stops improving. The best clear local optimum is
 //! the plan.
 
+use crate::base::geometry::{arm_clearance, Obstacle};
+use crate::base::model::Chain;
+use crate::base::path::{bspline_basis, BSpline, JointPath};
 use crate::error::{Error, Result};
-use crate::geometry::{arm_clearance, Obstacle};
-use crate::model::Chain;
-use crate::path::{bspline_basis, BSpline, JointPath};
 use crate::plan::direct::{State, Trajectory};
 use crate::plan::grid::{
     polyline_distance, walled_off, Grid, GridOptions, GridPath, SearchStats, MAX_TUBES,

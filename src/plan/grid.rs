@@ -14,8 +14,8 @@
 //! completion, so pruning a prefix whose bound exceeds the upper bound loses no grid
 //! path below it.
 
-use crate::geometry::{arm_clearance, Obstacle};
-use crate::model::Chain;
+use crate::base::geometry::{arm_clearance, Obstacle};
+use crate::base::model::Chain;
 use crate::plan::phase::coeffs;
 use serde::Serialize;
 use std::cmp::Ordering;
@@ -547,7 +547,7 @@ pub fn polyline_distance(q: [f64; 2], pts: &[[f64; 2]]) -> f64 {
         return ((q[0] - pts[0][0]).powi(2) + (q[1] - pts[0][1]).powi(2)).sqrt();
     }
     pts.windows(2)
-        .map(|w| crate::geometry::point_segment_distance(q, w[0], w[1]))
+        .map(|w| crate::base::geometry::point_segment_distance(q, w[0], w[1]))
         .fold(f64::INFINITY, f64::min)
 }
 

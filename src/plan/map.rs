@@ -4,8 +4,8 @@
 
 use super::pmp::{self, Extremal, Options};
 use super::structure::{candidates, paper_type, Goal, Structure};
+use crate::base::model::Chain;
 use crate::error::Result;
-use crate::model::Chain;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::f64::consts::{PI, TAU};

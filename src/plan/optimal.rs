@@ -11,12 +11,12 @@
 //! the joint limits and at the goal; otherwise the direct solution's own torques are the
 //! plan, and the report says why.
 
+use crate::base::geometry::Obstacle;
+use crate::base::model::Chain;
+use crate::base::schedule::{Arc, Schedule};
 use crate::error::{Error, Result};
-use crate::geometry::Obstacle;
-use crate::model::Chain;
 use crate::plan::direct::{self, Mesh, Problem, RefineOptions, Refined, State, Trajectory};
 use crate::plan::exact::{self, Contact, DenseCheck, Structure};
-use crate::schedule::{Arc, Schedule};
 use serde::Serialize;
 
 /// Settings of the refinement.

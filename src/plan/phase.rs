@@ -9,10 +9,10 @@
 //! takes the profile that these curves bound. T = integral of dlambda / mu (eq. 3.9).
 //! The grid is refined until T changes by less than the tolerance.
 
+use crate::base::model::Chain;
+use crate::base::path::JointPath;
+use crate::base::schedule::{Arc, Schedule};
 use crate::error::{Error, Result};
-use crate::model::Chain;
-use crate::path::JointPath;
-use crate::schedule::{Arc, Schedule};
 use serde::Serialize;
 
 /// Solver settings.
@@ -1540,14 +1540,17 @@ impl PhaseSolution {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::ArmSpec;
-    use crate::path::Line;
+    use crate::base::model::ArmSpec;
+    use crate::base::path::Line;
 
     #[test]
     fn coefficients_reproduce_the_inverse_dynamics() {
         let chain = ArmSpec::geering().chain::<2>().unwrap();
-        let p = crate::path::CubicSpline::new(vec![[0.0, 0.0], [0.5, -1.0], [0.76, -6.0]], "test")
-            .unwrap();
+        let p = crate::base::path::CubicSpline::new(
+            vec![[0.0, 0.0], [0.5, -1.0], [0.76, -6.0]],
+            "test",
+        )
+        .unwrap();
         for &l in &[0.1, 0.5, 0.9] {
             let d = p.eval(l);
             let c = coeffs(&chain, &d);

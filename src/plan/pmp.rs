@@ -7,10 +7,10 @@
 //! a fixed RK6 grid). Unknowns: p(0) and T; conditions: x(T) = goal and H(0) = 0.
 
 use super::structure::{candidates, paper_structures, Goal, Structure};
+use crate::base::model::Chain;
+use crate::base::ode::{rk4, rk6};
+use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
-use crate::model::Chain;
-use crate::ode::{rk4, rk6};
-use crate::schedule::Schedule;
 use nalgebra::{SMatrix, SVector};
 use serde::Serialize;
 
@@ -355,7 +355,7 @@ fn residual(
 }
 
 fn norm_inf(r: &[f64]) -> f64 {
-    crate::ode::max_abs(r)
+    crate::base::ode::max_abs(r)
 }
 
 type Jac = SMatrix<f64, 5, 5>;
@@ -476,18 +476,18 @@ fn prop_empty() -> Propagation {
 /// Steps of the fine grid: dt, and at least 160 steps (short motions are fast ones:
 /// T ~ sqrt(phi_b), costates ~ 1/sqrt(phi_b)).
 fn fine_steps(t_final: f64, opts: &Options) -> usize {
-    crate::ode::steps_for(t_final, opts.dt).max(160)
+    crate::base::ode::steps_for(t_final, opts.dt).max(160)
 }
 
 /// Steps of the grid for finite-difference Jacobians: an eighth of the fine one, at
 /// least 24.
 fn jacobian_steps(t_final: f64, opts: &Options) -> usize {
-    crate::ode::steps_for(t_final, 8.0 * opts.dt).max(24)
+    crate::base::ode::steps_for(t_final, 8.0 * opts.dt).max(24)
 }
 
 /// Steps of the coarse grid: a quarter of the fine one, and at least 40.
 fn coarse_steps(t_final: f64, opts: &Options) -> usize {
-    crate::ode::steps_for(t_final, 4.0 * opts.dt).max(40)
+    crate::base::ode::steps_for(t_final, 4.0 * opts.dt).max(40)
 }
 
 /// Solves the boundary value problem for structure `s` from a guess of p(0) and T.
@@ -601,15 +601,15 @@ fn certify_propagation(chain: &Chain<2>, e: &Extremal, prop: &Propagation) -> Ce
     let g = e.goal.state();
     // NaN-aware maxima: a non-finite value anywhere reads as infinity and fails.
     let terminal_error =
-        crate::ode::max_abs(&std::array::from_fn::<f64, 4, _>(|i| prop.y[i] - g[i]));
-    let hmax = crate::ode::max_abs(
+        crate::base::ode::max_abs(&std::array::from_fn::<f64, 4, _>(|i| prop.y[i] - g[i]));
+    let hmax = crate::base::ode::max_abs(
         &prop
             .samples
             .iter()
             .map(|s| s.hamiltonian)
             .collect::<Vec<_>>(),
     );
-    let switch_residual_max = crate::ode::max_abs(&prop.switch_h);
+    let switch_residual_max = crate::base::ode::max_abs(&prop.switch_h);
     let mut sign_violations = 0;
     let mut near_singular = 0;
     for i in 0..2 {
@@ -699,7 +699,7 @@ pub fn fit_costates(
     let arcs = sched.arcs();
     for (k, a) in arcs.iter().enumerate() {
         let u = [a.u[0], a.u[1]];
-        let n = crate::ode::steps_for(a.end - a.start, dt);
+        let n = crate::base::ode::steps_for(a.end - a.start, dt);
         let h = (a.end - a.start) / n as f64;
         for _ in 0..n {
             y = rk4(&y, h, |y| rhs(y, &u));
@@ -746,7 +746,7 @@ pub fn fit_costates(
 /// A starting point for a structure: a goal, switch times and T, from the paper's
 /// printed examples (mirrored in time or negated for the twin structures).
 pub fn anchor(s: &Structure) -> Option<(Goal, [Vec<f64>; 2], f64)> {
-    for e in crate::paper::examples() {
+    for e in crate::plan::paper::examples() {
         let base = &paper_structures()[(e.kind - 1) as usize].1;
         let t = e.t_final;
         let printed = [e.switches_u1.clone(), e.switches_u2.clone()];

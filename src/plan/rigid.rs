@@ -2,9 +2,9 @@
 //! bang-bang about T/2. Feasible (not bang-bang in u2: a singular arc) where the model
 //! has no gravity and no friction; the limit that type 1 tends to as phi_b -> 0.
 
+use crate::base::model::Chain;
+use crate::base::schedule::{Arc, Schedule};
 use crate::error::Result;
-use crate::model::Chain;
-use crate::schedule::{Arc, Schedule};
 
 /// The largest joint-1 acceleration with psi held at 0 (rad/s^2), or None where the
 /// motion is not rest-to-rest feasible this way (gravity or friction in the model).

@@ -2,7 +2,9 @@
 
 use crate::error::{Error, Result};
 use serde::Serialize;
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::TAU;
+
+pub use crate::base::units::{fmt_angle, parse_angle};
 use std::fmt;
 
 /// Rest-to-rest goal from (0, 0): joint 1 to `phi_b`, joint 2 to `psi_b` (rad).
@@ -32,41 +34,6 @@ impl Goal {
     /// Goal state [phi, phi', psi, psi'].
     pub fn state(&self) -> [f64; 4] {
         [self.phi_b, 0.0, self.psi_b, 0.0]
-    }
-}
-
-/// Parses an angle in radians, accepting multiples of pi: `0.76`, `-2pi`, `pi/2`, `2*pi`, `-pi`.
-pub fn parse_angle(s: &str) -> std::result::Result<f64, String> {
-    let t = s.trim().to_ascii_lowercase().replace(' ', "");
-    if let Ok(v) = t.parse::<f64>() {
-        return Ok(v);
-    }
-    let bad = || format!("`{s}` is not an angle: use radians such as 0.76, -2pi, pi/2");
-    let (num, den) = match t.split_once('/') {
-        Some((a, b)) => (a.to_string(), b.parse::<f64>().map_err(|_| bad())?),
-        None => (t.clone(), 1.0),
-    };
-    let coef = num.strip_suffix("pi").ok_or_else(bad)?;
-    let coef = coef.strip_suffix('*').unwrap_or(coef);
-    let c = match coef {
-        "" | "+" => 1.0,
-        "-" => -1.0,
-        c => c.parse::<f64>().map_err(|_| bad())?,
-    };
-    Ok(c * PI / den)
-}
-
-/// Formats an angle, as a multiple of pi where it is one.
-pub fn fmt_angle(v: f64) -> String {
-    let k = v / PI;
-    if (k - k.round()).abs() < 1e-12 && k.round() != 0.0 {
-        match k.round() as i64 {
-            1 => "pi".into(),
-            -1 => "-pi".into(),
-            n => format!("{n}pi"),
-        }
-    } else {
-        format!("{v}")
     }
 }
 
@@ -213,16 +180,6 @@ pub fn candidates(psi_b: f64) -> Vec<Structure> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn angles_parse_multiples_of_pi() {
-        assert_eq!(parse_angle("-2pi").unwrap(), -TAU);
-        assert_eq!(parse_angle("pi").unwrap(), PI);
-        assert_eq!(parse_angle("pi/2").unwrap(), PI / 2.0);
-        assert_eq!(parse_angle("2*pi").unwrap(), TAU);
-        assert_eq!(parse_angle("0.76").unwrap(), 0.76);
-        assert!(parse_angle("two").is_err());
-    }
 
     #[test]
     fn structures_parse_print_and_mirror() {

@@ -9,9 +9,9 @@
 //! code with the shooting method but the model and RK4.
 
 use super::structure::{Goal, Structure};
+use crate::base::model::Chain;
+use crate::base::ode::rk4;
 use crate::error::{Error, Result};
-use crate::model::Chain;
-use crate::ode::rk4;
 use nalgebra::{DMatrix, DVector, Matrix4};
 
 /// Default RK4 step (s): the state error at T is ~1e-11 (RK4 with steps cut at the
@@ -67,7 +67,7 @@ impl Problem<'_> {
         let mut t = 0.0;
         let mut ev = events.iter().peekable();
         let h = t_final / self.n as f64;
-        let f = |x: &[f64; 4], u: &[f64; 2]| crate::sim::reference::xdot(self.chain, x, u);
+        let f = |x: &[f64; 4], u: &[f64; 2]| crate::base::model::xdot(self.chain, x, u);
         for k in 0..self.n {
             let t_end = if k + 1 == self.n {
                 t_final
@@ -156,7 +156,7 @@ pub fn solve(
         chain,
         s,
         goal: goal.state(),
-        n: crate::ode::steps_for(t_final, dt),
+        n: crate::base::ode::steps_for(t_final, dt),
     };
     let mut z: Vec<f64> = switches
         .iter()
@@ -171,7 +171,7 @@ pub fn solve(
     let mut iterations = 0;
     // Stop at 1e-12 on x(T) and the normalised determinant (Newton converges
     // quadratically here; the last step typically lands below 1e-13).
-    while crate::ode::max_abs(&r) > 1e-12 {
+    while crate::base::ode::max_abs(&r) > 1e-12 {
         iterations += 1;
         if iterations > 30 {
             return Err(bad(&format!("no convergence, residual {:?}", r)));
@@ -192,7 +192,7 @@ pub fn solve(
             .lu()
             .solve(&(-DVector::from_vec(r.clone())))
             .ok_or_else(|| bad("singular Jacobian"))?;
-        let r0 = crate::ode::max_abs(&r);
+        let r0 = crate::base::ode::max_abs(&r);
         let mut alpha = 1.0;
         loop {
             let zt: Vec<f64> = z
@@ -201,7 +201,7 @@ pub fn solve(
                 .map(|(a, b)| a + alpha * b)
                 .collect();
             if let Some(rt) = p.equations(&zt) {
-                if crate::ode::max_abs(&rt) < r0 {
+                if crate::base::ode::max_abs(&rt) < r0 {
                     z = zt;
                     r = rt;
                     break;
@@ -215,7 +215,7 @@ pub fn solve(
     }
     let (sw, t) = p.split(&z);
     let terminal_error = p.g(&z).expect("converged point is valid").to_vec();
-    let terminal_error = crate::ode::max_abs(&terminal_error);
+    let terminal_error = crate::base::ode::max_abs(&terminal_error);
     Ok(SwitchingSolution {
         t_final: t,
         switches: sw,

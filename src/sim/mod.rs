@@ -11,8 +11,8 @@ pub mod mujoco_ffi;
 pub mod rapier;
 pub mod reference;
 
+use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
-use crate::schedule::Schedule;
 use serde::Serialize;
 
 /// Whether an engine is compiled into this build (MuJoCo is the cargo feature `mujoco`).

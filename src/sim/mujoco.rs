@@ -42,9 +42,9 @@
 
 use super::mujoco_ffi::{sys, Obj, Sim};
 use super::{Engine, State, StepReport, TORQUE_TOL};
+use crate::base::geometry::Obstacle;
+use crate::base::model::{ArmSpec, Chain};
 use crate::error::{Error, Result};
-use crate::geometry::Obstacle;
-use crate::model::{ArmSpec, Chain};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

@@ -9,7 +9,7 @@
 //! sleeps.
 //!
 //! Obstacles are real colliders on the base; each link carries a capsule collider
-//! (radius [`LinkSpec::radius_m`](crate::model::LinkSpec), from its joint to the next joint or
+//! (radius [`LinkSpec::radius_m`](crate::base::model::LinkSpec), from its joint to the next joint or
 //! the tip) with zero density, as a sensor and in no collision group, so no contact force
 //! ever acts and the bodies' mass properties stay exactly the model's. The signed distance
 //! between every link and every obstacle comes from parry's contact query (negative on
@@ -19,9 +19,9 @@
 //! in dt: see [`DEFAULT_DT`] and the measured table in `tests/rapier.rs`.
 
 use super::{Engine, State, StepReport};
+use crate::base::geometry::Obstacle;
+use crate::base::model::{body_mass_properties, ArmSpec};
 use crate::error::{Error, Result};
-use crate::geometry::Obstacle;
-use crate::model::{body_mass_properties, ArmSpec};
 use rapier2d_f64::parry;
 use rapier2d_f64::prelude::*;
 

@@ -1,14 +1,14 @@
 //! The reference engine: RK4 of the model's own dynamics.
 
 use super::{Engine, State, StepReport};
+use crate::base::geometry::{arm_clearance, Obstacle};
+use crate::base::model::{xdot, Chain};
+use crate::base::ode::rk4;
 use crate::error::Result;
-use crate::geometry::{arm_clearance, Obstacle};
-use crate::model::Chain;
-use crate::ode::rk4;
 
 /// RK4 on the analytic model; exact to round-off when steps end at every switch.
 /// With obstacles, its clearance is the exact geometry of the link capsules
-/// ([`crate::geometry::arm_clearance`]), a third opinion beside the engines' own.
+/// ([`crate::base::geometry::arm_clearance`]), a third opinion beside the engines' own.
 pub struct Reference {
     chain: Chain<2>,
     x: [f64; 4],
@@ -37,13 +37,6 @@ impl Reference {
         let joints = self.chain.joint_positions(&[self.x[0], self.x[2]]);
         arm_clearance(&joints, &self.radii, &self.obstacles)
     }
-}
-
-/// State derivative of the 2-link arm, x = [phi, phi', psi, psi'].
-#[inline]
-pub fn xdot(chain: &Chain<2>, x: &[f64; 4], u: &[f64; 2]) -> [f64; 4] {
-    let a = chain.accel(&[x[0], x[2]], &[x[1], x[3]], u);
-    [x[1], a[0], x[3], a[1]]
 }
 
 impl Engine for Reference {

@@ -1,8 +1,8 @@
 //! Geometric paths q = f(lambda) in joint space, lambda in [0, 1] (rad), with their
 //! first two derivatives: what the phase-plane planner times.
 
+use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
-use crate::schedule::Schedule;
 use std::path::Path;
 
 /// A joint-space path on lambda in [0, 1].
@@ -192,7 +192,7 @@ impl<const N: usize> CubicSpline<N> {
             })?;
             let mut p = [0.0; 2];
             for (j, f) in rec.iter().enumerate() {
-                p[j] = crate::plan::structure::parse_angle(f).map_err(|why| Error::Parse {
+                p[j] = crate::base::units::parse_angle(f).map_err(|why| Error::Parse {
                     path: path.to_path_buf(),
                     message: format!("line {}: field `{}` = `{f}`: {why}", k + 2, header[j]),
                 })?;
@@ -519,7 +519,7 @@ impl Sampled<2> {
     /// parametrised by arc length (lambda = s / S, so df/dlambda never vanishes, not even
     /// at the rest ends); a knot at every step of at most `dt` and at every switch.
     pub fn from_schedule(
-        chain: &crate::model::Chain<2>,
+        chain: &crate::base::model::Chain<2>,
         schedule: &Schedule,
         q0: [f64; 2],
         dt: f64,
@@ -536,9 +536,8 @@ impl Sampled<2> {
         let steps: Vec<(usize, f64, f64)> = schedule.steps(dt).collect();
         for (k, &(arc, h, _)) in steps.iter().enumerate() {
             let u = schedule.arcs()[arc].u.clone();
-            x = crate::ode::rk4(&x, h, |y| {
-                let v =
-                    crate::sim::reference::xdot(chain, &[y[0], y[1], y[2], y[3]], &[u[0], u[1]]);
+            x = crate::base::ode::rk4(&x, h, |y| {
+                let v = crate::base::model::xdot(chain, &[y[0], y[1], y[2], y[3]], &[u[0], u[1]]);
                 [v[0], v[1], v[2], v[3], (y[1] * y[1] + y[3] * y[3]).sqrt()]
             });
             let next_u = steps

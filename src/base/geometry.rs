@@ -1,6 +1,6 @@
 //! Obstacles in the arm's plane (m). Engines turn them into their own colliders.
 
-use crate::dual::Real;
+use crate::base::dual::Real;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 

@@ -3,7 +3,7 @@
 //! These are the regression targets and the anchors the planner's continuation starts
 //! from; the planner's own digits are the truth (docs/results.md compares them).
 
-use crate::schedule::Schedule;
+use crate::base::schedule::Schedule;
 
 /// One printed example: goal, arc signs and the printed switch times (s).
 #[derive(Clone, Debug)]

@@ -20,7 +20,7 @@ pub fn rk4<const D: usize>(
 /// One classical RK4 step of q'' = a(q, q') with step `h`, in any [`Real`] (for exact
 /// derivatives of a step by AD).
 #[inline]
-pub fn rk4_second_order<T: crate::dual::Real, const N: usize>(
+pub fn rk4_second_order<T: crate::base::dual::Real, const N: usize>(
     q: &[T; N],
     qd: &[T; N],
     h: T,

@@ -148,7 +148,7 @@ impl Schedule {
     /// the end of the step), the last step of an arc ending exactly at the arc's end.
     pub fn steps(&self, dt: f64) -> impl Iterator<Item = (usize, f64, f64)> + '_ {
         self.arcs.iter().enumerate().flat_map(move |(i, a)| {
-            let n = crate::ode::steps_for(a.end - a.start, dt);
+            let n = crate::base::ode::steps_for(a.end - a.start, dt);
             let h = (a.end - a.start) / n as f64;
             (0..n).map(move |k| {
                 (
@@ -262,7 +262,7 @@ impl Schedule {
             let us: Vec<String> = a.u.iter().map(|u| format!("{u}")).collect();
             text += &format!("{},{},{}\n", a.start, a.end, us.join(","));
         }
-        crate::output::write_atomic(path, text.as_bytes())
+        crate::base::atomic::write_atomic(path, text.as_bytes())
     }
 }
 

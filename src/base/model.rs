@@ -8,7 +8,7 @@
 //! `sum_b K_ab cos(theta_ab) w'_b + K_ab sin(theta_ab) w_b^2 = tau_a + gravity_a`,
 //! with `tau = S^-T (u - R q')`. Everything below follows from that.
 
-use crate::dual::{Dual, Real};
+use crate::base::dual::{Dual, Real};
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -96,7 +96,7 @@ impl ArmSpec {
             env!("CARGO_MANIFEST_DIR"),
             "/models/geering_arm.toml"
         ));
-        Self::from_toml(include_str!("../models/geering_arm.toml"), &path)
+        Self::from_toml(include_str!("../../models/geering_arm.toml"), &path)
             .expect("the shipped model file is valid")
     }
 
@@ -569,6 +569,13 @@ impl<const N: usize> Chain<N> {
     pub fn mass_matrix_inverse(&self, q: &[f64; N]) -> [[f64; N]; N] {
         inverse_spd(self.mass_matrix(q))
     }
+}
+
+/// State derivative of the 2-link arm, x = [phi, phi', psi, psi'].
+#[inline]
+pub fn xdot(chain: &Chain<2>, x: &[f64; 4], u: &[f64; 2]) -> [f64; 4] {
+    let a = chain.accel(&[x[0], x[2]], &[x[1], x[3]], u);
+    [x[1], a[0], x[3], a[1]]
 }
 
 /// The inverse of a symmetric positive definite matrix, column by column.
