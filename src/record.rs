@@ -28,7 +28,7 @@
 use crate::base::atomic::{commit_temp, temp_path, write_atomic};
 use crate::error::{Error, Result};
 use crate::harness::{Run, Trial};
-use crate::sim::State;
+use crate::base::model::State;
 use rerun::blueprint::{
     Blueprint, BlueprintActivation, ContainerLike, Horizontal, Spatial2DView, TextDocumentView,
     TimeSeriesView, Vertical,

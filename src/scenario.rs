@@ -23,10 +23,10 @@ pub struct StateSpec {
 }
 
 impl StateSpec {
-    pub fn state(&self) -> crate::sim::State {
+    pub fn state(&self) -> crate::base::model::State {
         let q: Vec<f64> = self.q_rad.iter().map(|a| a.0).collect();
         let qd = self.qd_rad_s.clone().unwrap_or_else(|| vec![0.0; q.len()]);
-        crate::sim::State { q, qd }
+        crate::base::model::State { q, qd }
     }
 }
 
@@ -436,8 +436,8 @@ pub struct Scenario {
     pub file: ScenarioFile,
     pub spec: ArmSpec,
     pub mjcf: PathBuf,
-    pub start: crate::sim::State,
-    pub goal: Option<crate::sim::State>,
+    pub start: crate::base::model::State,
+    pub goal: Option<crate::base::model::State>,
     pub structure: Option<Structure>,
     pub tie_structure: Option<Structure>,
     /// For `planner.kind = "schedule"`: the file, resolved.
@@ -590,7 +590,7 @@ impl Scenario {
         let mut start = file
             .start
             .as_ref()
-            .map_or_else(|| crate::sim::State::rest(&vec![0.0; dof]), |s| s.state());
+            .map_or_else(|| crate::base::model::State::rest(&vec![0.0; dof]), |s| s.state());
         let mut goal = file.goal.as_ref().map(|g| g.state());
         let mut structure = None;
         let mut schedule_file = None;
@@ -761,13 +761,13 @@ impl Scenario {
                     // is given: then the goal is the end pose and the engines' speeds
                     // are compared with the plan's).
                     if file.start.is_none() {
-                        start = crate::sim::State::rest(&f0);
+                        start = crate::base::model::State::rest(&f0);
                         if let Some(d) = Some(path.eval(0.0)[1]) {
                             start.qd = d.iter().map(|v| v * mu_start).collect();
                         }
                     }
                     if file.goal.is_none() && *mu_end == 0.0 {
-                        goal = Some(crate::sim::State::rest(&f1));
+                        goal = Some(crate::base::model::State::rest(&f1));
                     }
                 }
             }

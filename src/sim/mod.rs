@@ -11,53 +11,199 @@ pub mod mujoco_ffi;
 pub mod rapier;
 pub mod reference;
 
+/// The joint-space state engines are reset to and report (the model's).
+pub use crate::base::model::State;
 use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
-/// Whether an engine is compiled into this build (MuJoCo is the cargo feature `mujoco`).
-pub fn built(engine: &str) -> bool {
-    matches!(engine, "reference" | "rapier") || (engine == "mujoco" && cfg!(feature = "mujoco"))
+/// The three engines of the harness, in its order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EngineKind {
+    /// RK4 of the model itself.
+    Reference,
+    /// MuJoCo 2.2.2 (the cargo feature `mujoco`).
+    Mujoco,
+    /// Rapier (rapier2d-f64).
+    Rapier,
 }
 
-/// The error for an engine this build lacks.
-pub fn not_built(engine: &str) -> Error {
-    Error::Engine {
-        engine: engine.into(),
-        message: "not built into this binary (build with the cargo feature `mujoco`)".into(),
-    }
-}
+impl EngineKind {
+    pub const ALL: [EngineKind; 3] = [EngineKind::Reference, EngineKind::Mujoco, EngineKind::Rapier];
 
-/// Joint positions (rad) and rates (rad/s).
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct State {
-    pub q: Vec<f64>,
-    pub qd: Vec<f64>,
-}
-
-impl State {
-    /// At rest at `q`.
-    pub fn rest(q: &[f64]) -> Self {
-        State {
-            q: q.to_vec(),
-            qd: vec![0.0; q.len()],
+    /// The name users write (`reference`, `mujoco`, `rapier`).
+    pub fn name(self) -> &'static str {
+        match self {
+            EngineKind::Reference => "reference",
+            EngineKind::Mujoco => "mujoco",
+            EngineKind::Rapier => "rapier",
         }
     }
-    /// The paper's order: [q1, q1', q2, q2', ...] (for the 2-link arm [phi, phi', psi, psi']).
-    pub fn interleaved(&self) -> Vec<f64> {
-        self.q
-            .iter()
-            .zip(&self.qd)
-            .flat_map(|(a, b)| [*a, *b])
-            .collect()
+
+    /// The engine of a name, if it is one.
+    pub fn parse(name: &str) -> Option<EngineKind> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
     }
-    /// Max abs difference of all components.
-    pub fn max_abs_diff(&self, o: &State) -> f64 {
-        self.interleaved()
-            .iter()
-            .zip(o.interleaved())
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max)
+
+    /// Whether this build has the engine (MuJoCo is the cargo feature `mujoco`).
+    pub fn built(self) -> bool {
+        self != EngineKind::Mujoco || cfg!(feature = "mujoco")
+    }
+
+    /// Its position in [`EngineKind::ALL`].
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The error for an engine this build lacks.
+    pub fn not_built(self) -> Error {
+        Error::Engine {
+            engine: self.name().into(),
+            message: "not built into this binary (build with the cargo feature `mujoco`)".into(),
+        }
+    }
+}
+
+impl std::fmt::Display for EngineKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Whether an engine of this name is compiled into this build.
+pub fn built(engine: &str) -> bool {
+    EngineKind::parse(engine).is_some_and(EngineKind::built)
+}
+
+/// MuJoCo's integrators (`opt.integrator`); the MJCF's own setting is overridden.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Integrator {
+    /// 4th-order Runge-Kutta: reproduces the analytic model to round-off with split steps.
+    Rk4,
+    /// Semi-implicit Euler: first order in dt.
+    Euler,
+    /// Implicit in velocity (2.2.2's `implicit`): first order in dt.
+    Implicit,
+}
+
+impl std::str::FromStr for Integrator {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "rk4" => Ok(Integrator::Rk4),
+            "euler" => Ok(Integrator::Euler),
+            "implicit" => Ok(Integrator::Implicit),
+            _ => Err(Error::invalid(
+                "mujoco",
+                "integrator",
+                format!("{s:?}"),
+                "expected one of rk4, euler, implicit",
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Integrator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Integrator::Rk4 => "rk4",
+            Integrator::Euler => "euler",
+            Integrator::Implicit => "implicit",
+        })
+    }
+}
+
+/// One engine as configured: its step, and MuJoCo's integrator or Rapier's substeps.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct EngineConfig {
+    pub kind: EngineKind,
+    /// Largest step (s); steps are cut at every switch.
+    pub dt: f64,
+    /// MuJoCo only.
+    pub integrator: Option<Integrator>,
+    /// Rapier only: solver substeps per step.
+    pub substeps: Option<usize>,
+}
+
+impl EngineConfig {
+    /// Each engine's defaults, the one place they live (the suite and `toparm replay`
+    /// alike):
+    /// - reference: RK4 at 1e-4 s. RK4 with steps cut at every switch agrees with 1e-5 s
+    ///   to 6e-14 on type 3 at a tenth of a microsecond per step; the suite's tolerances
+    ///   were measured at this step, so `toparm replay` uses it too (it used 1e-3 s).
+    /// - MuJoCo: RK4 at 1e-3 s (2.3e-10 from the reference on type 3).
+    /// - Rapier: [`rapier::DEFAULT_DT`] with 10 substeps, the measured best.
+    pub fn defaults(kind: EngineKind) -> EngineConfig {
+        match kind {
+            EngineKind::Reference => EngineConfig {
+                kind,
+                dt: 1e-4,
+                integrator: None,
+                substeps: None,
+            },
+            EngineKind::Mujoco => EngineConfig {
+                kind,
+                dt: 1e-3,
+                integrator: Some(Integrator::Rk4),
+                substeps: None,
+            },
+            EngineKind::Rapier => EngineConfig {
+                kind,
+                dt: rapier::DEFAULT_DT,
+                integrator: None,
+                substeps: Some(rapier::RapierOptions::default().substeps),
+            },
+        }
+    }
+
+    /// E.g. "dt 1e-3 s, rk4".
+    pub fn describe(&self) -> String {
+        let mut s = format!("dt {:e} s", self.dt);
+        if let Some(i) = &self.integrator {
+            s += &format!(", {i}");
+        }
+        if let Some(n) = self.substeps {
+            s += &format!(", {n} substeps");
+        }
+        s
+    }
+
+    /// Builds the engine for an arm (`mjcf`: MuJoCo's model of it) among `obstacles`:
+    /// the one constructor behind the suite and `toparm replay`.
+    pub fn build(
+        &self,
+        spec: &crate::base::model::ArmSpec,
+        mjcf: &std::path::Path,
+        obstacles: &[crate::base::geometry::Obstacle],
+    ) -> Result<Box<dyn Engine>> {
+        Ok(match self.kind {
+            EngineKind::Reference => Box::new(reference::Reference::with_obstacles(
+                spec.chain::<2>()?,
+                &spec.radii(),
+                obstacles,
+            )),
+            #[cfg(not(feature = "mujoco"))]
+            EngineKind::Mujoco => {
+                let _ = mjcf;
+                return Err(self.kind.not_built());
+            }
+            #[cfg(feature = "mujoco")]
+            EngineKind::Mujoco => Box::new(mujoco::MujocoEngine::new(
+                spec,
+                mjcf,
+                obstacles,
+                self.integrator.unwrap_or(Integrator::Rk4),
+            )?),
+            EngineKind::Rapier => {
+                let mut o = rapier::RapierOptions::default();
+                if let Some(n) = self.substeps {
+                    o.substeps = n;
+                }
+                Box::new(rapier::RapierEngine::new(spec, obstacles, o)?)
+            }
+        })
     }
 }
 

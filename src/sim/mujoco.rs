@@ -45,57 +45,17 @@ use super::{Engine, State, StepReport, TORQUE_TOL};
 use crate::base::geometry::Obstacle;
 use crate::base::model::{ArmSpec, Chain};
 use crate::error::{Error, Result};
-use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 
-/// MuJoCo's integrators (`opt.integrator`); the MJCF's own setting is overridden.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Integrator {
-    /// 4th-order Runge-Kutta: reproduces the analytic model to round-off with split steps.
-    Rk4,
-    /// Semi-implicit Euler: first order in dt.
-    Euler,
-    /// Implicit in velocity (2.2.2's `implicit`): first order in dt.
-    Implicit,
-}
+pub use super::Integrator;
 
-impl Integrator {
-    fn code(self) -> sys::mjtIntegrator {
-        match self {
-            Integrator::Rk4 => sys::mjINT_RK4,
-            Integrator::Euler => sys::mjINT_EULER,
-            Integrator::Implicit => sys::mjINT_IMPLICIT,
-        }
-    }
-}
-
-impl FromStr for Integrator {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s.trim().to_ascii_lowercase().as_str() {
-            "rk4" => Ok(Integrator::Rk4),
-            "euler" => Ok(Integrator::Euler),
-            "implicit" => Ok(Integrator::Implicit),
-            _ => Err(Error::invalid(
-                "mujoco",
-                "integrator",
-                format!("{s:?}"),
-                "expected one of rk4, euler, implicit",
-            )),
-        }
-    }
-}
-
-impl std::fmt::Display for Integrator {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Integrator::Rk4 => "rk4",
-            Integrator::Euler => "euler",
-            Integrator::Implicit => "implicit",
-        })
+/// MuJoCo's code of an integrator.
+fn integrator_code(i: Integrator) -> sys::mjtIntegrator {
+    match i {
+        Integrator::Rk4 => sys::mjINT_RK4,
+        Integrator::Euler => sys::mjINT_EULER,
+        Integrator::Implicit => sys::mjINT_IMPLICIT,
     }
 }
 
@@ -172,7 +132,7 @@ impl MujocoEngine {
                 geom_obstacle[g] = Some(i);
             }
         }
-        sim.set_integrator(integrator.code());
+        sim.set_integrator(integrator_code(integrator));
         sim.reset()?;
         Ok(MujocoEngine {
             sim,
