@@ -5,7 +5,6 @@
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use std::path::Path;
 use toparm::base::schedule::Schedule;
-use toparm::harness::{make_engine, EngineSetup};
 use toparm::scenario::Scenario;
 use toparm::sim::{self, State};
 
@@ -19,18 +18,16 @@ fn bench(c: &mut Criterion) {
     .expect("schedule");
     let x0 = State::rest(&[0.0, 0.0]);
     let mut g = c.benchmark_group("replay_type3");
-    for engine in toparm::scenario::ENGINES
-        .into_iter()
-        .filter(|e| sim::built(e))
-    {
-        let setup = EngineSetup::of(engine, s.file.engines.get(engine).expect("engine"));
-        let mut e = make_engine(&s, engine, &setup).expect("engine");
+    for setup in s.built_engines_only().engines() {
+        let mut e = setup
+            .build(s.spec(), s.mjcf(), s.obstacles())
+            .expect("engine");
         let steps = sim::replay(e.as_mut(), &sched, &x0, setup.dt)
             .expect("replay")
             .steps;
         g.throughput(Throughput::Elements(steps as u64));
         g.bench_function(
-            format!("{engine} ({}, {steps} steps)", setup.describe()),
+            format!("{} ({}, {steps} steps)", setup.kind, setup.describe()),
             |b| b.iter(|| sim::replay(e.as_mut(), &sched, &x0, setup.dt).expect("replay")),
         );
     }

@@ -7,7 +7,7 @@ use crate::plan::map;
 use crate::plan::pmp::{self, Extremal, Options};
 use crate::plan::structure::{candidates, fmt_angle, paper_type, Goal, Structure};
 use crate::report::{extremal_json, map_csv, map_json, map_png, write_atomic};
-use crate::sim::{self, reference::Reference, Engine, State};
+use crate::sim::{self, reference::Reference, Engine, EngineConfig, EngineKind, Integrator, State};
 use serde_json::json;
 use std::f64::consts::TAU;
 use std::path::{Path, PathBuf};
@@ -335,20 +335,18 @@ pub fn replay(spec: &ArmSpec, a: &ReplayArgs) -> Result<()> {
 }
 
 fn make_engine(spec: &ArmSpec, a: &ReplayArgs) -> Result<(Box<dyn Engine>, f64)> {
-    let default_dt = match a.engine.as_str() {
-        "reference" | "mujoco" => 1e-3,
-        "rapier" => crate::sim::rapier::DEFAULT_DT,
-        other => {
-            return Err(Error::invalid(
-                "replay",
-                "--engine",
-                other,
-                "must be reference, mujoco or rapier",
-            ))
-        }
-    };
+    let kind = EngineKind::parse(&a.engine).ok_or_else(|| {
+        Error::invalid(
+            "replay",
+            "--engine",
+            &a.engine,
+            "must be reference, mujoco or rapier",
+        )
+    })?;
     let obstacles = match &a.scenario {
-        Some(p) => crate::scenario::Scenario::from_file(p)?.file.obstacles,
+        Some(p) => crate::scenario::Scenario::from_file(p)?
+            .obstacles()
+            .to_vec(),
         None => Vec::new(),
     };
     let xml = a.mjcf.clone().unwrap_or_else(|| {
@@ -357,13 +355,17 @@ fn make_engine(spec: &ArmSpec, a: &ReplayArgs) -> Result<(Box<dyn Engine>, f64)>
             "/models/geering_arm.xml"
         ))
     });
-    let setup = crate::harness::EngineSetup {
-        dt: a.dt.unwrap_or(default_dt),
-        integrator: Some(a.integrator.clone()),
-        substeps: a.substeps,
-    };
-    let engine = crate::harness::build_engine(spec, &xml, &obstacles, &a.engine, &setup)?;
-    Ok((engine, setup.dt))
+    let mut cfg = EngineConfig::defaults(kind);
+    if let Some(dt) = a.dt {
+        cfg.dt = dt;
+    }
+    if kind == EngineKind::Mujoco {
+        cfg.integrator = Some(a.integrator.parse::<Integrator>()?);
+    }
+    if let (EngineKind::Rapier, Some(n)) = (kind, a.substeps) {
+        cfg.substeps = Some(n);
+    }
+    Ok((cfg.build(spec, &xml, &obstacles)?, cfg.dt))
 }
 
 /// `toparm suite` arguments.
@@ -383,30 +385,15 @@ pub struct SuiteArgs {
     pub json: bool,
 }
 
-/// Turns off the engines of `s` that `--engines` (`list`) leaves out; an unknown name is
-/// an error of command `cmd`.
-fn keep_engines(s: &mut crate::scenario::Scenario, list: &[String], cmd: &str) -> Result<()> {
-    if let Some(e) = list
-        .iter()
-        .find(|e| !crate::scenario::ENGINES.contains(&e.as_str()))
-    {
-        return Err(Error::invalid(
-            cmd,
-            "--engines",
-            e,
-            "must be reference, mujoco or rapier",
-        ));
-    }
-    for e in crate::scenario::ENGINES {
-        if !list.iter().any(|x| x == e) {
-            match e {
-                "reference" => s.file.engines.reference.enabled = false,
-                "mujoco" => s.file.engines.mujoco.enabled = false,
-                _ => s.file.engines.rapier.enabled = false,
-            }
-        }
-    }
-    Ok(())
+/// The engines `--engines` names; an unknown name is an error of command `cmd`.
+fn engine_list(list: &[String], cmd: &str) -> Result<Vec<EngineKind>> {
+    list.iter()
+        .map(|e| {
+            EngineKind::parse(e).ok_or_else(|| {
+                Error::invalid(cmd, "--engines", e, "must be reference, mujoco or rapier")
+            })
+        })
+        .collect()
 }
 
 /// One scenario's outcome in the suite.
@@ -448,18 +435,15 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
     }
     let mut scenarios = crate::scenario::load_all(&paths)?;
     if let Some(list) = &a.engines {
-        for s in &mut scenarios {
-            keep_engines(s, list, "suite")?;
-        }
+        let keep = engine_list(list, "suite")?;
+        scenarios = scenarios.iter().map(|s| s.with_engines(&keep)).collect();
     }
-    for e in crate::scenario::ENGINES {
-        if !crate::sim::built(e) {
+    for e in EngineKind::ALL {
+        if !e.built() {
             eprintln!("note: engine {e} is not built into this binary: its trials are skipped");
         }
     }
-    scenarios
-        .iter_mut()
-        .for_each(crate::harness::disable_unbuilt);
+    let scenarios: Vec<_> = scenarios.iter().map(|s| s.built_engines_only()).collect();
     std::fs::create_dir_all(&a.out).map_err(|source| Error::Io {
         path: a.out.clone(),
         source,
@@ -499,14 +483,12 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
             };
             let plan = run.plan().ok();
             let engines = s
-                .file
-                .engines
-                .enabled()
-                .into_iter()
+                .engines()
+                .iter()
                 .filter_map(|e| {
-                    let r = run.replay(e)?.ok()?;
+                    let r = run.replay(e.kind)?.ok()?;
                     Some(json!({
-                        "engine": e,
+                        "engine": e.kind.name(),
                         "final_state": r.final_state.interleaved(),
                         "error_vs_plan": plan.map(|p| r.final_state.max_abs_diff(p.predicted_final())),
                         "max_abs_torque": r.max_abs_torque,
@@ -520,10 +502,10 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
                 scenario: s.name().to_string(),
                 plan: plan.map(|p| p.label.clone()),
                 t_final: plan.map(|p| p.t_final),
-                paper_t: s.file.expect.t_s,
+                paper_t: s.expect().t_s,
                 solve_s: plan.map(|p| p.solve_s),
-                t_search: plan.and_then(|p| p.search_t),
-                refinement: plan.and_then(|p| p.refinement.clone()),
+                t_search: plan.and_then(|p| p.search_t()),
+                refinement: plan.and_then(|p| p.refinement().cloned()),
                 engines,
                 passed: ts.iter().all(|t| t.passed),
                 trials: ts,
@@ -820,29 +802,22 @@ pub struct GlobalArgs {
 /// the engines and their checks. Returns whether every check passed.
 pub fn global(a: &GlobalArgs) -> Result<bool> {
     use crate::harness::{plan_with, trials, Run};
-    use crate::scenario::PlannerSpec;
     let mut s = crate::scenario::Scenario::from_file(&a.scenario)?;
-    let ctx = a.scenario.display().to_string();
-    let search_box = s.search_box()?;
-    let PlannerSpec::Global { spacing_rad, .. } = &mut s.file.planner else {
+    if !s.is_global() {
         return Err(Error::invalid(
-            &ctx,
+            a.scenario.display().to_string(),
             "planner.kind",
-            format!("{:?}", planner_kind(&s.file.planner)),
+            format!("{:?}", s.planner().kind()),
             "`toparm global` needs planner.kind = \"global\"",
         ));
-    };
+    }
     if let Some(m) = a.cells {
-        if m < 2 {
-            return Err(Error::invalid("global", "--cells", m, "must be >= 2"));
-        }
-        let b = search_box;
-        *spacing_rad = std::array::from_fn(|i| (b[i][1] - b[i][0]) / m as f64);
+        s = s.with_grid_cells(m)?;
     }
     if let Some(list) = &a.engines {
-        keep_engines(&mut s, list, "global")?;
+        s = s.with_engines(&engine_list(list, "global")?);
     }
-    crate::harness::disable_unbuilt(&mut s);
+    let s = s.built_engines_only();
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_style(
         indicatif::ProgressStyle::with_template("global {spinner} {elapsed_precise}  {msg}")
@@ -883,22 +858,27 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
     };
     crate::record::write_scenario(&recording, &run, &ts)?;
     crate::record::write_csv(&a.out, &run)?;
-    let g = p.global.as_ref().expect("a global plan");
+    let Some(g) = p.global().map(|o| &o.search) else {
+        return Err(Error::Other(format!(
+            "{}: the plan is not a global search's",
+            s.name()
+        )));
+    };
     let mut clear = serde_json::Map::new();
-    for e in s.file.engines.enabled() {
-        if let Some(Ok(r)) = run.replay(e) {
-            clear.insert(e.to_string(), json!(r.min_clearance));
+    for e in s.engines() {
+        if let Some(Ok(r)) = run.replay(e.kind) {
+            clear.insert(e.kind.to_string(), json!(r.min_clearance));
         }
     }
     if a.json {
         let v = json!({
             "scenario": s.name(),
             "T": p.t_final,
-            "T_search": p.search_t,
-            "refinement": p.refinement,
-            "refinement_error": p.refinement_error,
+            "T_search": p.search_t(),
+            "refinement": p.refinement(),
+            "refinement_error": p.refinement_error(),
             "goal": g.goal,
-            "free_optimum_T": p.free.as_ref().map(|f| f.t_final),
+            "free_optimum_T": p.free().map(|f| f.t_final),
             "min_clearance": clear,
             "candidates": g.candidates,
             "best": g.best,
@@ -926,7 +906,7 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
         p.t_final,
         g.goal,
         g.path.control.len(),
-        p.free.as_ref().map_or(String::new(), |f| format!(
+        p.free().map_or(String::new(), |f| format!(
             "; free optimum {:.6} s (+{:.2} %)",
             f.t_final,
             100.0 * (p.t_final / f.t_final - 1.0)
@@ -982,7 +962,7 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
         "stages: grid {:.3} s, branch and bound {:.3} s, local optimisation {:.3} s, final {:.3} s, refinement {:.3} s",
         sg.grid_s, sg.search_s, sg.optimise_s, sg.final_s, sg.refine_s
     );
-    if let Some(r) = &p.refinement {
+    if let Some(r) = p.refinement() {
         println!(
             "refinement: T = {:.9} s ({:.2} % below the search's B-spline motion, T_search = {:.6} s); \
              {} on {} intervals ({} IPOPT iterations), KKT residual {:.1e}, violation {:.1e}",
@@ -1006,7 +986,7 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
             if r.exact { "yes" } else { "no" },
             r.exact_note
         );
-    } else if let Some(e) = &p.refinement_error {
+    } else if let Some(e) = p.refinement_error() {
         println!("refinement failed, the plan is the search's motion: {e}");
     }
     for (e, c) in &clear {
@@ -1023,15 +1003,4 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
         recording.display()
     );
     Ok(passed)
-}
-
-fn planner_kind(p: &crate::scenario::PlannerSpec) -> &'static str {
-    use crate::scenario::PlannerSpec;
-    match p {
-        PlannerSpec::BangBang { .. } => "bang_bang",
-        PlannerSpec::Schedule { .. } => "schedule",
-        PlannerSpec::Path { .. } => "path",
-        PlannerSpec::Global { .. } => "global",
-        PlannerSpec::Optimal { .. } => "optimal",
-    }
 }

@@ -5,6 +5,7 @@
 #![deny(unsafe_code)]
 
 pub mod base;
+pub mod check;
 pub mod error;
 pub mod nlp;
 

@@ -26,9 +26,9 @@
 //! - `summary` (static): the trials and their checks, as markdown.
 
 use crate::base::atomic::{commit_temp, temp_path, write_atomic};
+use crate::base::model::State;
 use crate::error::{Error, Result};
 use crate::harness::{Run, Trial};
-use crate::base::model::State;
 use rerun::blueprint::{
     Blueprint, BlueprintActivation, ContainerLike, Horizontal, Spatial2DView, TextDocumentView,
     TimeSeriesView, Vertical,
@@ -97,7 +97,7 @@ fn tracks<'a>(run: &'a Run) -> Vec<Track<'a>> {
             torques: p.samples.iter().map(|s| s.u.clone()).collect(),
             clearance: Vec::new(),
         });
-        if let Some(f) = &p.free {
+        if let Some(f) = &p.free() {
             v.push(Track {
                 source: "free",
                 times: f.samples.iter().map(|s| s.t).collect(),
@@ -107,8 +107,8 @@ fn tracks<'a>(run: &'a Run) -> Vec<Track<'a>> {
             });
         }
     }
-    for e in run.scenario.file.engines.enabled() {
-        if let Some(Ok(r)) = run.replay(e) {
+    for e in run.scenario.engines() {
+        if let Some(Ok(r)) = run.replay(e.kind) {
             // Step k applies applied[k] from times[k] to times[k + 1]; the last state
             // repeats the last torque.
             let mut torques = r.applied.clone();
@@ -116,7 +116,7 @@ fn tracks<'a>(run: &'a Run) -> Vec<Track<'a>> {
                 torques.push(last);
             }
             v.push(Track {
-                source: e,
+                source: e.kind.name(),
                 times: r.times.clone(),
                 states: r.states.iter().collect(),
                 torques,
@@ -178,7 +178,7 @@ fn blueprint(run: &Run) -> Blueprint {
             .with_origin("rate")
             .into(),
     ];
-    if run.plan().is_ok_and(|p| p.extremal.is_some()) {
+    if run.plan().is_ok_and(|p| p.extremal().is_some()) {
         plots.push(
             TimeSeriesView::new("Switching functions")
                 .with_origin("switching")
@@ -196,7 +196,7 @@ fn blueprint(run: &Run) -> Blueprint {
         Spatial2DView::new("Arm (m)").with_origin("world"),
     )];
 
-    if run.plan().is_ok_and(|p| p.phase.is_some()) {
+    if run.plan().is_ok_and(|p| p.phase().is_some()) {
         left.push(
             Spatial2DView::new("Phase plane (lambda, mu in 1/s)")
                 .with_origin("phase")
@@ -215,7 +215,7 @@ fn blueprint(run: &Run) -> Blueprint {
         let mut right: Vec<ContainerLike> = Vec::new();
         if let Ok(p) = run.plan() {
             right.push(
-                Spatial2DView::new(if p.refinement.is_some() {
+                Spatial2DView::new(if p.refinement().is_some() {
                     "Phase plane of the search's B-spline (lambda, mu in 1/s)"
                 } else {
                     "Phase plane (lambda, mu in 1/s)"
@@ -264,7 +264,7 @@ fn blueprint(run: &Run) -> Blueprint {
 
 fn summary_markdown(run: &Run, trials: &[Trial]) -> String {
     let s = run.scenario;
-    let mut m = format!("# {}\n\n{}\n\n", s.name(), s.file.description);
+    let mut m = format!("# {}\n\n{}\n\n", s.name(), s.description());
     if let Ok(p) = run.plan() {
         m += &format!(
             "**Plan:** {}, T = {:.10} s (solved in {:.3} s)\n\n",
@@ -312,7 +312,7 @@ pub fn write_scenario(path: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
 
 fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
     let s = run.scenario;
-    let chain = s.spec.chain::<2>()?;
+    let chain = s.spec().chain::<2>()?;
     let rec = rerun::RecordingStreamBuilder::new("toparm")
         .recording_name(s.name())
         .save(tmp)
@@ -348,8 +348,8 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
     )
     .map_err(err)?;
     // The arm's reach (links plus capsule radius), for scale.
-    let reach: f64 = s.spec.links.iter().map(|l| l.length_m).sum::<f64>()
-        + s.spec.links.last().map_or(0.0, |l| l.radius_m);
+    let reach: f64 = s.spec().links.iter().map(|l| l.length_m).sum::<f64>()
+        + s.spec().links.last().map_or(0.0, |l| l.radius_m);
     let circle = crate::base::geometry::outline(&crate::base::geometry::Obstacle::Circle {
         center_m: [0.0, 0.0],
         radius_m: reach,
@@ -390,7 +390,7 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
     }
     // The plan is drawn as the links' capsules, translucent; each engine as a thin line
     // on top, so that any divergence shows.
-    let capsule = s.spec.links.first().map_or(0.03, |l| l.radius_m) as f32;
+    let capsule = s.spec().links.first().map_or(0.03, |l| l.radius_m) as f32;
     let plan_t = run.plan().ok().map(|p| p.predicted_final().clone());
     for tr in tracks(run) {
         let c = colour(tr.source);
@@ -492,7 +492,7 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
     if let Some(ph) = run
         .plan()
         .ok()
-        .and_then(|p| p.phase.as_ref().or(p.global.as_ref().map(|g| &g.solution)))
+        .and_then(|p| p.phase().or(p.global().map(|g| &g.search.solution)))
     {
         write_phase(&rec, tmp, ph)?;
     }
@@ -500,12 +500,20 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
         write_joint_space(&rec, tmp, run)?;
     }
     if let Ok(p) = run.plan() {
-        if let Some(g) = &p.global {
-            write_global(&rec, tmp, &chain, &s.spec.radii(), s.obstacles(), p, g)?;
+        if let Some(g) = p.global() {
+            write_global(
+                &rec,
+                tmp,
+                &chain,
+                &s.spec().radii(),
+                s.obstacles(),
+                p,
+                &g.search,
+            )?;
         }
     }
     if let Ok(p) = run.plan() {
-        if p.extremal.is_some() {
+        if p.extremal().is_some() {
             let t: Vec<f64> = p.samples.iter().map(|x| x.t).collect();
             for (j, name) in ["h1", "h2"].into_iter().enumerate() {
                 let e = format!("switching/{name}");
@@ -550,7 +558,7 @@ fn write_global(
     chain: &crate::base::model::Chain<2>,
     radii: &[f64],
     obstacles: &[crate::base::geometry::Obstacle],
-    p: &crate::harness::Plan,
+    p: &crate::plan::outcome::Plan,
     g: &crate::plan::global::GlobalPlan,
 ) -> Result<()> {
     let err = |e| rr_err(tmp, e);
@@ -605,7 +613,7 @@ fn write_global(
         )
         .map_err(err)?;
     }
-    let strip = |samples: &[crate::harness::PlanSample]| -> Vec<[f32; 2]> {
+    let strip = |samples: &[crate::plan::outcome::PlanSample]| -> Vec<[f32; 2]> {
         samples.iter().map(|x| f32p(&x.state.q)).collect()
     };
     rec.log_static(
@@ -622,7 +630,7 @@ fn write_global(
             .with_radii([0.07f32]),
     )
     .map_err(err)?;
-    if let Some(f) = &p.free {
+    if let Some(f) = &p.free() {
         rec.log_static(
             "cspace/free_optimum",
             &LineStrips2D::new([strip(&f.samples)])
@@ -631,7 +639,7 @@ fn write_global(
         )
         .map_err(err)?;
     }
-    if let Some(r) = &p.refinement {
+    if let Some(r) = &p.refinement() {
         write_refinement(rec, tmp, chain, radii, obstacles, p, g, r)?;
     }
     let times: Vec<f64> = p.samples.iter().map(|x| x.t).collect();
@@ -660,7 +668,7 @@ fn write_refinement(
     chain: &crate::base::model::Chain<2>,
     radii: &[f64],
     obstacles: &[crate::base::geometry::Obstacle],
-    p: &crate::harness::Plan,
+    p: &crate::plan::outcome::Plan,
     g: &crate::plan::global::GlobalPlan,
     r: &crate::plan::optimal::Refinement,
 ) -> Result<()> {
@@ -780,8 +788,8 @@ fn write_refinement(
 fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()> {
     let err = |e| rr_err(tmp, e);
     let s = run.scenario;
-    let chain = s.spec.chain::<2>()?;
-    let radii = s.spec.radii();
+    let chain = s.spec().chain::<2>()?;
+    let radii = s.spec().radii();
     let f32p = |q: &[f64]| [q[0] as f32, q[1] as f32];
     // The view's origin is `cspace`, and a view ignores its origin's own transform: the
     // y-up mirror goes on each branch below it.
@@ -790,7 +798,7 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
         tmp,
         &["cspace/obstacles", "cspace/start", "cspace/goal"],
     )?;
-    let bounds = s.search_box()?;
+    let bounds = s.search_box();
     let finite = bounds.iter().flatten().all(|v| v.is_finite());
     if !s.obstacles().is_empty() && finite {
         let pts = cspace_obstacles(&chain, &radii, s, bounds);
@@ -812,13 +820,10 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
         })
     };
     let same_pose = matches!(
-        s.file.planner,
-        crate::scenario::PlannerSpec::Global {
-            same_pose: true,
-            ..
-        }
+        s.planner(),
+        crate::scenario::Planner::Global { options, .. } if options.same_pose
     );
-    let goals: Vec<[f64; 2]> = match &s.goal {
+    let goals: Vec<[f64; 2]> = match s.goal() {
         Some(g) => {
             let given = [g.q[0], g.q[1]];
             crate::plan::global::goal_windings(given, same_pose)
@@ -830,7 +835,7 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
     };
     rec.log_static(
         "cspace/start",
-        &Points2D::new([f32p(&s.start.q)])
+        &Points2D::new([f32p(&s.start().q)])
             .with_colors([Color::WHITE])
             .with_radii([0.08f32])
             .with_labels(["start"]),
@@ -941,7 +946,7 @@ fn cspace_obstacles(
                 radii,
                 s.obstacles(),
             );
-            if c.is_some_and(|c| c < s.file.clearance_margin_m) {
+            if c.is_some_and(|c| c < s.margin()) {
                 pts.push(q);
             }
         }
@@ -1070,7 +1075,7 @@ pub fn write_csv(out: &Path, run: &Run) -> Result<()> {
     if let Ok(p) = run.plan() {
         p.schedule
             .write_csv(&out.join(format!("{}.schedule.csv", s.name())))?;
-        if let Some(ph) = &p.phase {
+        if let Some(ph) = &p.phase() {
             crate::report::phase_png(
                 ph,
                 &format!("{}: phase plane", s.name()),

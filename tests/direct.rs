@@ -72,10 +72,10 @@ fn direct_refinement_from_a_straight_line_reaches_the_type3_extremal() {
 /// margin, the same goal), seeded by the plan: the refined plan is exact where the
 /// structure was pinned down, so the uniform mesh, which cannot place switches between
 /// its nodes, may only be slower, by its own discretisation error.
-fn coarse_fine_gap(s: &Scenario, p: &toparm::harness::Plan) -> f64 {
-    let r = p.refinement.as_ref().expect("refined");
-    let chain = s.spec.chain::<2>().unwrap();
-    let radii = s.spec.radii();
+fn coarse_fine_gap(s: &Scenario, p: &toparm::plan::outcome::Plan) -> f64 {
+    let r = p.refinement().expect("refined");
+    let chain = s.spec().chain::<2>().unwrap();
+    let radii = s.spec().radii();
     let prob = Problem {
         chain: &chain,
         radii: &radii,
@@ -102,7 +102,7 @@ fn every_obstacle_layout_refines_to_what_a_fine_uniform_mesh_confirms() {
     ];
     // All at once, each on its own thread: the refinements' IPOPT solves overlap in
     // time, which without the solver lock aborts the process (sequential MUMPS).
-    let plans: Vec<(Scenario, toparm::harness::Plan)> = std::thread::scope(|t| {
+    let plans: Vec<(Scenario, toparm::plan::outcome::Plan)> = std::thread::scope(|t| {
         let hs: Vec<_> = names
             .iter()
             .map(|n| {
@@ -117,9 +117,8 @@ fn every_obstacle_layout_refines_to_what_a_fine_uniform_mesh_confirms() {
     });
     for (s, p) in &plans {
         let r = p
-            .refinement
-            .as_ref()
-            .unwrap_or_else(|| panic!("{}: not refined: {:?}", s.name(), p.refinement_error));
+            .refinement()
+            .unwrap_or_else(|| panic!("{}: not refined: {:?}", s.name(), p.refinement_error()));
         assert!(r.exact, "{}: {}", s.name(), r.exact_note);
         let gap = coarse_fine_gap(s, p);
         eprintln!(
@@ -151,7 +150,7 @@ fn every_obstacle_layout_refines_to_what_a_fine_uniform_mesh_confirms() {
 fn a_touch_point_is_a_local_minimum_of_the_clearance_at_the_planned_margin() {
     let s = scenario("global_around");
     let p = toparm::harness::plan(&s).unwrap();
-    let r = p.refinement.as_ref().unwrap();
+    let r = p.refinement().unwrap();
     assert!(r.exact, "{}", r.exact_note);
     assert_eq!(r.structure, "u1=-+-,u2=+-+");
     assert_eq!(r.contacts.len(), 1);
@@ -166,10 +165,10 @@ fn a_touch_point_is_a_local_minimum_of_the_clearance_at_the_planned_margin() {
         c.multiplier
     );
     // Independently: the reference RK4 at 1e-5 s over the emitted bang-bang schedule.
-    let chain = s.spec.chain::<2>().unwrap();
-    let radii = s.spec.radii();
+    let chain = s.spec().chain::<2>().unwrap();
+    let radii = s.spec().radii();
     let mut e = toparm::sim::reference::Reference::with_obstacles(chain, &radii, s.obstacles());
-    let rep = toparm::sim::replay(&mut e, &p.schedule, &s.start, 1e-5).unwrap();
+    let rep = toparm::sim::replay(&mut e, &p.schedule, s.start(), 1e-5).unwrap();
     let (k, m) = rep
         .clearances
         .iter()

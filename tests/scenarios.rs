@@ -123,7 +123,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
         ("/world/reach".into(), 2),
     ];
     let mut sources = vec![("plan".to_string(), p.samples.len())];
-    for e in s.file.engines.enabled() {
+    for e in s.engines().iter().map(|e| e.kind) {
         let r = run.replay(e).expect("enabled")?;
         sources.push((e.to_string(), r.steps + 1));
         want.push((format!("/error/{e}"), 1));
@@ -139,7 +139,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
         want.push(("/world/obstacles".into(), 2));
     }
     // Path plans' own phase plane, or a refined global plan's search's.
-    if p.phase.is_some() || p.global.is_some() {
+    if p.phase().is_some() || p.global().is_some() {
         // Static phase-plane shapes carry the mirror transform as a second row.
         for e in [
             "/phase/limit_curve",
@@ -150,7 +150,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
         }
     }
     want.extend(space);
-    if let Some(g) = &p.global {
+    if let Some(g) = p.global().map(|o| &o.search) {
         // The joint-space view: each branch carries the y-up mirror as one more row.
         let plan_frames = frames(&p.samples.iter().map(|x| x.t).collect::<Vec<_>>());
         want.extend([
@@ -160,7 +160,10 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
             ("/cspace/candidates".into(), 1),
             ("/cspace/optimised".into(), 2),
             ("/cspace/control_points".into(), 2),
-            ("/cspace/free_optimum".into(), 1 + p.free.is_some() as usize),
+            (
+                "/cspace/free_optimum".into(),
+                1 + p.free().is_some() as usize,
+            ),
             ("/cspace/now".into(), 1 + plan_frames),
             ("/cspace/obstacles".into(), 1 + obstacles as usize),
         ]);
@@ -168,7 +171,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
             want.push((format!("/cspace/candidates/{k}"), 1));
         }
         // A refined plan: the search's motion, faint, and the contacts marked.
-        let refined = p.refinement.as_ref();
+        let refined = p.refinement();
         let contacts = refined.is_some_and(|r| !r.contacts.is_empty()) as usize;
         want.extend([
             ("/cspace/search".into(), 1 + refined.is_some() as usize),
@@ -179,7 +182,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
             ("/world/contacts/points".into(), contacts),
         ]);
     }
-    if p.extremal.is_some() {
+    if p.extremal().is_some() {
         want.push(("/switching/h1".into(), p.samples.len()));
         want.push(("/switching/h2".into(), p.samples.len()));
     }
@@ -213,7 +216,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     }
     let mut times: Vec<(String, Vec<f64>)> =
         vec![("plan".into(), p.samples.iter().map(|x| x.t).collect())];
-    for e in s.file.engines.enabled() {
+    for e in s.engines().iter().map(|e| e.kind) {
         times.push((
             e.to_string(),
             run.replay(e).expect("enabled")?.times.clone(),
@@ -277,8 +280,11 @@ fn malformed(path: &Path) -> Result<(), Failed> {
 fn main() {
     let args = Arguments::from_args();
     let paths = collect(&[root().join("scenarios")]).expect("scenarios/");
-    let mut loaded = load_all(&paths).expect("the suite loads");
-    loaded.iter_mut().for_each(toparm::harness::disable_unbuilt);
+    let loaded: Vec<Scenario> = load_all(&paths)
+        .expect("the suite loads")
+        .iter()
+        .map(Scenario::built_engines_only)
+        .collect();
     let scenarios: &'static [Scenario] = Box::leak(loaded.into_boxed_slice());
     let runs: &'static [Run<'static>] = Box::leak(
         scenarios
@@ -293,8 +299,8 @@ fn main() {
         for t in ["plan", "reference", "mujoco", "rapier"] {
             // An engine this build lacks is ignored, never passed.
             let enabled = t == "plan"
-                || (toparm::sim::built(t)
-                    && run.scenario.file.engines.get(t).is_some_and(|e| e.enabled));
+                || toparm::sim::EngineKind::parse(t)
+                    .is_some_and(|k| run.scenario.engine(k).is_some());
             let tn = t.to_string();
             trials.push(
                 Trial::test(format!("{name}/{t}"), move || judged(run, &tn))

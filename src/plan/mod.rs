@@ -11,6 +11,7 @@ pub mod global;
 pub mod grid;
 pub mod map;
 pub mod optimal;
+pub mod outcome;
 pub mod paper;
 pub mod phase;
 pub mod pmp;

@@ -30,7 +30,11 @@ pub enum EngineKind {
 }
 
 impl EngineKind {
-    pub const ALL: [EngineKind; 3] = [EngineKind::Reference, EngineKind::Mujoco, EngineKind::Rapier];
+    pub const ALL: [EngineKind; 3] = [
+        EngineKind::Reference,
+        EngineKind::Mujoco,
+        EngineKind::Rapier,
+    ];
 
     /// The name users write (`reference`, `mujoco`, `rapier`).
     pub fn name(self) -> &'static str {

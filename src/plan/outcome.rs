@@ -1,0 +1,299 @@
+//! What a planner hands on: the torque schedule, the motion it predicts, and what the
+//! planner knows about it ([`Planned`], one variant per planner).
+
+use crate::base::model::{xdot, Chain, State};
+use crate::base::ode::rk4;
+use crate::base::path::JointPath;
+use crate::base::schedule::Schedule;
+use crate::error::Result;
+use crate::plan::global::GlobalPlan;
+use crate::plan::optimal::{Optimal, Refinement};
+use crate::plan::phase::PhaseSolution;
+use crate::plan::pmp::Extremal;
+use crate::plan::structure::paper_type;
+
+/// Step of the integrator that predicts a schedule's motion (s): RK4 with steps cut at
+/// every switch agrees with dt = 1e-5 to 6e-14 on type 3.
+pub const PREDICTION_DT: f64 = 1e-4;
+
+/// One sample of the plan's own predicted motion.
+#[derive(Clone, Debug)]
+pub struct PlanSample {
+    pub t: f64,
+    pub state: State,
+    pub u: Vec<f64>,
+    /// Switching functions h1, h2 (bang-bang plans).
+    pub h: Option<[f64; 2]>,
+}
+
+/// What each planner knows about its plan.
+#[derive(Clone, Debug)]
+pub enum Planned {
+    /// A certified bang-bang extremal of the minimum principle.
+    BangBang { extremal: Box<Extremal> },
+    /// A schedule file, replayed as given.
+    Schedule,
+    /// The phase-plane solution along the scenario's path.
+    Path { phase: Box<PhaseSolution> },
+    /// The global search, and its refinement.
+    Global(Box<GlobalOutcome>),
+    /// The direct transcription alone.
+    Optimal {
+        refinement: Box<Refinement>,
+        /// The exact extremal, where the minimum principle made the plan.
+        extremal: Option<Box<Extremal>>,
+    },
+}
+
+/// What the global search found and what became of its refinement.
+#[derive(Clone, Debug)]
+pub struct GlobalOutcome {
+    /// The search: candidates, statistics, the grid, the B-spline motion.
+    pub search: GlobalPlan,
+    /// The refinement's report where it made the plan; `Err`: why it failed and the
+    /// B-spline motion is the plan; `None`: no refinement was asked for.
+    pub refinement: Option<std::result::Result<Refinement, String>>,
+    /// The exact extremal, where the minimum principle made the refined plan.
+    pub extremal: Option<Extremal>,
+    /// The certified bang-bang optimum between the same states, obstacles ignored.
+    pub free: Option<Plan>,
+}
+
+/// Independent answers that checks compare the plan with, solved in the plan stage.
+#[derive(Clone, Debug, Default)]
+pub struct Evidence {
+    /// The switching-time method's T (s), where the plan's goal is the paper's.
+    pub second_method: Option<std::result::Result<f64, String>>,
+    /// The tie's other extremal: (T in s, its description), or why it was not found.
+    pub tie: Option<std::result::Result<(f64, String), String>>,
+}
+
+/// A plan: the schedule the engines replay, its predicted motion, and its planner's
+/// knowledge.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    pub label: String,
+    pub schedule: Schedule,
+    pub t_final: f64,
+    /// The goal the plan ends at (for `same_pose`, the winding that won).
+    pub goal: Option<State>,
+    pub samples: Vec<PlanSample>,
+    pub solve_s: f64,
+    /// Arc length of torques sampled from a continuous profile (s): path plans and
+    /// unrefined global plans; the default final-state tolerances allow for it.
+    pub sampled_s: Option<f64>,
+    pub planned: Planned,
+    pub evidence: Evidence,
+}
+
+impl Plan {
+    /// The plan's predicted final state.
+    pub fn predicted_final(&self) -> &State {
+        &self.samples.last().expect("a plan has samples").state
+    }
+    /// The certified extremal behind a bang-bang plan, refined plans included.
+    pub fn extremal(&self) -> Option<&Extremal> {
+        match &self.planned {
+            Planned::BangBang { extremal } => Some(extremal),
+            Planned::Global(g) => g.extremal.as_ref(),
+            Planned::Optimal { extremal, .. } => extremal.as_deref(),
+            _ => None,
+        }
+    }
+    /// A path plan's phase plane.
+    pub fn phase(&self) -> Option<&PhaseSolution> {
+        match &self.planned {
+            Planned::Path { phase } => Some(phase),
+            _ => None,
+        }
+    }
+    pub fn global(&self) -> Option<&GlobalOutcome> {
+        match &self.planned {
+            Planned::Global(g) => Some(g),
+            _ => None,
+        }
+    }
+    /// A global plan's free optimum.
+    pub fn free(&self) -> Option<&Plan> {
+        self.global().and_then(|g| g.free.as_ref())
+    }
+    /// The refinement's report, where one made the plan.
+    pub fn refinement(&self) -> Option<&Refinement> {
+        match &self.planned {
+            Planned::Global(g) => g.refinement.as_ref().and_then(|r| r.as_ref().ok()),
+            Planned::Optimal { refinement, .. } => Some(refinement),
+            _ => None,
+        }
+    }
+    /// Why a refinement that was asked for failed.
+    pub fn refinement_error(&self) -> Option<&str> {
+        self.global()
+            .and_then(|g| g.refinement.as_ref())
+            .and_then(|r| r.as_ref().err())
+            .map(String::as_str)
+    }
+    /// A global plan's search: T of its B-spline motion (s).
+    pub fn search_t(&self) -> Option<f64> {
+        self.global().map(|g| g.search.solution.t_final)
+    }
+
+    fn new(
+        label: String,
+        schedule: Schedule,
+        goal: Option<State>,
+        samples: Vec<PlanSample>,
+        planned: Planned,
+    ) -> Plan {
+        Plan {
+            label,
+            t_final: schedule.duration(),
+            schedule,
+            goal,
+            samples,
+            solve_s: 0.0,
+            sampled_s: None,
+            planned,
+            evidence: Evidence::default(),
+        }
+    }
+}
+
+/// The plan of a certified extremal: its bang-bang schedule and its own samples, with
+/// the switching functions.
+pub fn extremal_plan(chain: &Chain<2>, e: Extremal) -> Result<Plan> {
+    let samples = e
+        .samples(chain)
+        .into_iter()
+        .map(|x| PlanSample {
+            t: x.t,
+            state: State {
+                q: vec![x.x[0], x.x[2]],
+                qd: vec![x.x[1], x.x[3]],
+            },
+            u: x.u.to_vec(),
+            h: Some(x.h),
+        })
+        .collect();
+    let ty = paper_type(&e.structure).map_or(String::new(), |t| format!("type {t}, "));
+    let mut p = Plan::new(
+        format!("{ty}{}", e.structure),
+        e.schedule(chain)?,
+        Some(State::rest(&[e.goal.phi_b, e.goal.psi_b])),
+        samples,
+        Planned::Schedule,
+    );
+    p.t_final = e.t_final;
+    p.planned = Planned::BangBang {
+        extremal: Box::new(e),
+    };
+    Ok(p)
+}
+
+/// The motion of a schedule from `start`, predicted by the model's RK4 with steps of at
+/// most [`PREDICTION_DT`] cut at every arc (the reference engine's own integration).
+pub fn predict(chain: &Chain<2>, sched: &Schedule, start: &State) -> Vec<PlanSample> {
+    let mut x = [start.q[0], start.qd[0], start.q[1], start.qd[1]];
+    let sample = |t: f64, x: &[f64; 4]| PlanSample {
+        t,
+        state: State {
+            q: vec![x[0], x[2]],
+            qd: vec![x[1], x[3]],
+        },
+        u: sched.at(t.min(sched.duration() * (1.0 - 1e-15))).to_vec(),
+        h: None,
+    };
+    let mut out = vec![sample(0.0, &x)];
+    for (arc, h, t) in sched.steps(PREDICTION_DT) {
+        let u = &sched.arcs()[arc].u;
+        let uu = [u[0], u[1]];
+        x = rk4(&x, h, |y| xdot(chain, y, &uu));
+        out.push(sample(t, &x));
+    }
+    out
+}
+
+/// The plan of a torque schedule as it is, its motion predicted from `start`.
+pub fn schedule_plan(
+    chain: &Chain<2>,
+    sched: Schedule,
+    start: &State,
+    goal: Option<State>,
+    label: String,
+) -> Plan {
+    let samples = predict(chain, &sched, start);
+    Plan::new(label, sched, goal, samples, Planned::Schedule)
+}
+
+/// A plan from a phase-plane solution on `path`: its bounds, its torques as a schedule of
+/// arcs of `resolution` (s), and its samples.
+pub fn path_plan(
+    chain: &Chain<2>,
+    path: &dyn JointPath<2>,
+    mut sol: PhaseSolution,
+    resolution: f64,
+    goal: Option<State>,
+) -> Result<Plan> {
+    sol.bounds = crate::plan::phase::lower_bounds(chain, path, &sol);
+    let schedule = sol.schedule(chain, path, resolution)?;
+    let samples = sol
+        .samples()
+        .iter()
+        .map(|&(l, mu, t)| {
+            let [f, fd, _] = path.eval(l);
+            PlanSample {
+                t,
+                state: State {
+                    q: f.to_vec(),
+                    qd: fd.iter().map(|v| v * mu).collect(),
+                },
+                u: sol.torque_at(chain, path, t).to_vec(),
+                h: None,
+            }
+        })
+        .collect();
+    let mut p = Plan::new(
+        format!("path, {} switch points", sol.switch_points.len()),
+        schedule,
+        goal,
+        samples,
+        Planned::Schedule,
+    );
+    p.t_final = sol.t_final;
+    p.sampled_s = Some(resolution);
+    p.planned = Planned::Path {
+        phase: Box::new(sol),
+    };
+    Ok(p)
+}
+
+/// The plan of a refinement, its report and its extremal: the exact extremal's plan
+/// where the minimum principle made it, else its schedule as it is. The caller sets
+/// [`Plan::planned`].
+pub fn refined_plan(
+    chain: &Chain<2>,
+    start: &State,
+    o: Optimal<2, Extremal>,
+) -> Result<(Plan, Refinement, Option<Extremal>)> {
+    let r = o.report;
+    let what = match (r.exact, r.contacts.is_empty()) {
+        (true, true) => "exact",
+        (true, false) => "exact with touches",
+        _ => "direct",
+    };
+    let mut p = match o.free {
+        Some(e) => extremal_plan(chain, e)?,
+        None => schedule_plan(
+            chain,
+            o.schedule,
+            start,
+            Some(State::rest(&o.goal.q)),
+            String::new(),
+        ),
+    };
+    let extremal = match std::mem::replace(&mut p.planned, Planned::Schedule) {
+        Planned::BangBang { extremal } => Some(*extremal),
+        _ => None,
+    };
+    p.label = format!("{what} {}, {} contact(s)", r.structure, r.contacts.len());
+    Ok((p, r, extremal))
+}

@@ -1,0 +1,291 @@
+//! Scenarios: what to plan, which engines replay it, and how to judge it.
+//!
+//! A file (`file`, serde) is parsed once into a [`Scenario`] (`parse`): every setting
+//! checked, every path resolved and built, the planner one resolved [`Planner`], the
+//! engines their [`EngineConfig`]s. A `Scenario` cannot be changed; choosing engines from
+//! the command line makes a new one ([`Scenario::with_engines`]). Paths inside a scenario
+//! (model, MJCF, schedule, waypoints) are relative to the scenario file. Parsing collects
+//! every problem of a file before it fails, so a user fixes them all at once; [`load_all`]
+//! does the same across files.
+
+pub mod file;
+mod parse;
+
+pub use file::*;
+
+use crate::base::geometry::Obstacle;
+use crate::base::model::{ArmSpec, Chain, State};
+use crate::base::path::{BSpline, CubicSpline, JointPath};
+use crate::error::{Error, Result};
+use crate::plan::global::GlobalOptions;
+use crate::plan::optimal::OptimalOptions;
+use crate::plan::phase::PhaseOptions;
+use crate::plan::structure::Structure;
+use crate::sim::{EngineConfig, EngineKind};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// A path given in a scenario, built once: a cubic spline through waypoints, or a
+/// clamped cubic B-spline by control points.
+#[derive(Clone, Debug)]
+pub enum GivenPath {
+    Spline(CubicSpline<2>),
+    BSpline(BSpline<2>),
+}
+
+impl GivenPath {
+    pub fn get(&self) -> &dyn JointPath<2> {
+        match self {
+            GivenPath::Spline(p) => p,
+            GivenPath::BSpline(p) => p,
+        }
+    }
+}
+
+/// The planner of a scenario, resolved: its settings checked once, its paths built.
+#[derive(Clone, Debug)]
+pub enum Planner {
+    /// Certified bang-bang extremals by shooting, rest to rest from the origin.
+    BangBang {
+        structure: Option<Structure>,
+        same_pose: bool,
+    },
+    /// A schedule CSV replayed as given.
+    Schedule { file: PathBuf },
+    /// The phase plane along a given path; torques sampled into arcs of `resolution_s`.
+    Path {
+        path: GivenPath,
+        options: PhaseOptions,
+        resolution_s: f64,
+    },
+    /// The global search (and its refinement); unrefined plans' torques are sampled into
+    /// arcs of `resolution_s`.
+    Global {
+        options: GlobalOptions,
+        resolution_s: f64,
+    },
+    /// The direct transcription alone, from the straight line (and `seed` when given).
+    Optimal {
+        seed: Option<GivenPath>,
+        same_pose: bool,
+        options: OptimalOptions,
+    },
+}
+
+impl Planner {
+    /// The kind's name as scenario files write it.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Planner::BangBang { .. } => "bang_bang",
+            Planner::Schedule { .. } => "schedule",
+            Planner::Path { .. } => "path",
+            Planner::Global { .. } => "global",
+            Planner::Optimal { .. } => "optimal",
+        }
+    }
+}
+
+/// A check that must fail, parsed: where, and optionally why.
+#[derive(Clone, Debug)]
+pub struct MustFailCheck {
+    pub check: String,
+    /// The trials it must fail in (`plan` or engine names); None: its default.
+    pub trials: Option<Vec<String>>,
+    pub reason: Option<String>,
+}
+
+/// A parsed scenario: immutable, every setting checked.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    path: PathBuf,
+    name: String,
+    description: String,
+    spec: ArmSpec,
+    chain: Chain<2>,
+    mjcf: PathBuf,
+    start: State,
+    goal: Option<State>,
+    planner: Planner,
+    obstacles: Vec<Obstacle>,
+    margin: f64,
+    engines: Vec<EngineConfig>,
+    tolerances: Tolerances,
+    expect: Expect,
+    tie_structure: Option<Structure>,
+    must_fail: Vec<MustFailCheck>,
+}
+
+impl Scenario {
+    /// The scenario file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    pub fn description(&self) -> &str {
+        &self.description
+    }
+    /// The arm model as read.
+    pub fn spec(&self) -> &ArmSpec {
+        &self.spec
+    }
+    /// The arm's dynamics.
+    pub fn chain(&self) -> &Chain<2> {
+        &self.chain
+    }
+    /// MuJoCo's model of the arm.
+    pub fn mjcf(&self) -> &Path {
+        &self.mjcf
+    }
+    pub fn start(&self) -> &State {
+        &self.start
+    }
+    pub fn goal(&self) -> Option<&State> {
+        self.goal.as_ref()
+    }
+    pub fn planner(&self) -> &Planner {
+        &self.planner
+    }
+    pub fn obstacles(&self) -> &[Obstacle] {
+        &self.obstacles
+    }
+    /// The smallest signed link-obstacle distance a motion may reach (m).
+    pub fn margin(&self) -> f64 {
+        self.margin
+    }
+    /// The engines that replay the plan, in the harness's order.
+    pub fn engines(&self) -> &[EngineConfig] {
+        &self.engines
+    }
+    pub fn engine(&self, kind: EngineKind) -> Option<&EngineConfig> {
+        self.engines.iter().find(|e| e.kind == kind)
+    }
+    pub fn tolerances(&self, kind: EngineKind) -> &EngineTolerances {
+        self.tolerances.get(kind)
+    }
+    pub fn expect(&self) -> &Expect {
+        &self.expect
+    }
+    /// The tie's other structure, where the scenario expects one.
+    pub fn tie_structure(&self) -> Option<&Structure> {
+        self.tie_structure.as_ref()
+    }
+    pub fn must_fail(&self) -> &[MustFailCheck] {
+        &self.must_fail
+    }
+    /// Whether the planner is the global search.
+    pub fn is_global(&self) -> bool {
+        matches!(self.planner, Planner::Global { .. })
+    }
+    /// The joint-space box the global search covers (rad): `box_rad`, else the joint
+    /// limits.
+    pub fn search_box(&self) -> [[f64; 2]; 2] {
+        match &self.planner {
+            Planner::Global { options, .. } => options.bounds.unwrap_or(self.chain.position_limits),
+            _ => self.chain.position_limits,
+        }
+    }
+
+    /// The same scenario replayed only by the engines in `keep` (of those it has).
+    pub fn with_engines(&self, keep: &[EngineKind]) -> Scenario {
+        let mut s = self.clone();
+        s.engines.retain(|e| keep.contains(&e.kind));
+        s
+    }
+
+    /// The same scenario without the engines this build lacks (their trials then do not
+    /// run).
+    pub fn built_engines_only(&self) -> Scenario {
+        let kinds: Vec<EngineKind> = self
+            .engines
+            .iter()
+            .map(|e| e.kind)
+            .filter(|k| k.built())
+            .collect();
+        self.with_engines(&kinds)
+    }
+
+    /// The same global search on a grid of `cells` cells per joint over its box.
+    pub fn with_grid_cells(&self, cells: usize) -> Result<Scenario> {
+        if cells < 2 {
+            return Err(Error::invalid("global", "--cells", cells, "must be >= 2"));
+        }
+        let b = self.search_box();
+        let mut s = self.clone();
+        match &mut s.planner {
+            Planner::Global { options, .. } => {
+                options.spacing = std::array::from_fn(|i| (b[i][1] - b[i][0]) / cells as f64);
+                Ok(s)
+            }
+            p => Err(Error::invalid(
+                self.path.display().to_string(),
+                "planner.kind",
+                format!("{:?}", p.kind()),
+                "`toparm global` needs planner.kind = \"global\"",
+            )),
+        }
+    }
+}
+
+/// The scenario files named by `inputs`: files as given, folders' `*.toml` (not
+/// recursive), sorted by path.
+pub fn collect(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for p in inputs {
+        if p.is_dir() {
+            let rd = std::fs::read_dir(p).map_err(|source| Error::Io {
+                path: p.clone(),
+                source,
+            })?;
+            let mut v: Vec<PathBuf> = rd
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| f.is_file() && f.extension().is_some_and(|x| x == "toml"))
+                .collect();
+            v.sort();
+            out.extend(v);
+        } else if p.is_file() {
+            out.push(p.clone());
+        } else {
+            return Err(Error::Io {
+                path: p.clone(),
+                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or folder"),
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Loads every scenario; on any problem, one error listing every file's problems.
+/// Scenario names must be unique (they name the output files).
+pub fn load_all(paths: &[PathBuf]) -> Result<Vec<Scenario>> {
+    let mut ok = Vec::new();
+    let mut problems = Vec::new();
+    let mut names: BTreeMap<String, PathBuf> = BTreeMap::new();
+    for p in paths {
+        match Scenario::from_file(p) {
+            Ok(s) => {
+                if let Some(prev) = names.insert(s.name().to_string(), p.clone()) {
+                    problems.push(format!(
+                        "{}: field `name` = {:?}: already used by {}",
+                        p.display(),
+                        s.name(),
+                        prev.display()
+                    ));
+                }
+                ok.push(s);
+            }
+            Err(e) => problems.push(e.to_string()),
+        }
+    }
+    if problems.is_empty() {
+        Ok(ok)
+    } else {
+        Err(Error::Other(format!(
+            "{} of {} scenario files rejected, nothing was run:\n{}",
+            problems.len(),
+            paths.len(),
+            problems.join("\n")
+        )))
+    }
+}

@@ -1,0 +1,824 @@
+//! From a scenario file to a [`Scenario`]: one function per section, each returning what
+//! it parsed and adding what is wrong to one list of problems, so that a user sees every
+//! problem of a file at once.
+
+use super::file::*;
+use super::{GivenPath, MustFailCheck, Planner, Scenario};
+use crate::base::geometry::{arm_clearance, Obstacle};
+use crate::base::model::{ArmSpec, Chain, State};
+use crate::base::path::{check_limits, BSpline, CubicSpline};
+use crate::error::{Error, Result};
+use crate::plan::global::GlobalOptions;
+use crate::plan::phase::PhaseOptions;
+use crate::plan::structure::Structure;
+use crate::sim::{EngineConfig, EngineKind, Integrator};
+use std::path::Path;
+
+/// The problems of one file: `field `F` = V: why`, and free-form lines.
+#[derive(Default)]
+struct Problems(Vec<String>);
+
+impl Problems {
+    fn bad(&mut self, field: impl std::fmt::Display, value: impl std::fmt::Display, why: &str) {
+        self.0.push(format!("field `{field}` = {value}: {why}"));
+    }
+    fn push(&mut self, line: String) {
+        self.0.push(line);
+    }
+    /// Each number that must be finite and > 0.
+    fn positive(&mut self, items: &[(&str, f64)]) {
+        for (k, v) in items {
+            if !(v.is_finite() && *v > 0.0) {
+                self.bad(k, v, "must be finite and > 0");
+            }
+        }
+    }
+}
+
+impl Scenario {
+    /// Reads and parses a scenario file. The error lists every problem found.
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let file: ScenarioFile = toml::from_str(&text).map_err(|e| Error::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        parse(path, file)
+    }
+}
+
+fn parse(path: &Path, file: ScenarioFile) -> Result<Scenario> {
+    let mut p = Problems::default();
+    let dir = path.parent().unwrap_or(Path::new("."));
+    name(&file.name, &mut p);
+    let model_path = dir.join(&file.model);
+    let spec = match ArmSpec::from_file(&model_path) {
+        Ok(s) => Some(s),
+        Err(e) => {
+            p.bad(
+                "model",
+                format!("{:?}", file.model.display().to_string()),
+                &format!("cannot load the model: {e}"),
+            );
+            None
+        }
+    };
+    let mjcf = match &file.mjcf {
+        Some(m) => dir.join(m),
+        None => model_path.with_extension("xml"),
+    };
+    if file.engines.mujoco.enabled && !mjcf.is_file() {
+        p.bad(
+            "mjcf",
+            format!("{:?}", mjcf.display().to_string()),
+            "no such file (MuJoCo needs the arm's MJCF; set `mjcf` or disable engines.mujoco)",
+        );
+    }
+    let dof = spec.as_ref().map_or(2, |s| s.dof());
+    if dof != 2 {
+        p.bad(
+            "model",
+            format!("{:?}", file.model.display().to_string()),
+            &format!("has {dof} links; this version's planners and engines take 2"),
+        );
+    }
+    for (name, st) in [("start", &file.start), ("goal", &file.goal)] {
+        if let Some(st) = st {
+            state(name, st, dof, spec.as_ref(), &mut p);
+        }
+    }
+    let start = file
+        .start
+        .as_ref()
+        .map_or_else(|| State::rest(&vec![0.0; dof]), |s| s.state());
+    let goal = file.goal.as_ref().map(|g| g.state());
+    let chain = spec.as_ref().and_then(|s| s.chain::<2>().ok());
+    let margin = file.clearance_margin_m;
+    if !(margin.is_finite() && margin >= 0.0) {
+        p.bad("clearance_margin_m", margin, "must be finite and >= 0");
+    }
+    let planned = planner(&file, dir, dof, chain.as_ref(), start, goal, &mut p);
+    let obstacles = obstacles(&file.obstacles, &mut p);
+    let (start, goal) = planned.as_ref().map_or(
+        (
+            file_start(&file, dof),
+            file.goal.as_ref().map(|g| g.state()),
+        ),
+        |x| (x.1.clone(), x.2.clone()),
+    );
+    if let (Some(spec), Some(chain)) = (&spec, &chain) {
+        overlaps(spec, chain, &file.obstacles, &start, goal.as_ref(), &mut p);
+    }
+    let engines = engines(&file, &mut p);
+    let tie_structure = expect(&file, &mut p);
+    let must_fail = must_fail(&file.expect, &engines, &mut p);
+    if !p.0.is_empty() {
+        return Err(Error::Other(format!(
+            "{}: {} problem{}:\n  {}",
+            path.display(),
+            p.0.len(),
+            if p.0.len() == 1 { "" } else { "s" },
+            p.0.join("\n  ")
+        )));
+    }
+    // No problems: the model loaded and has 2 links, and the planner resolved.
+    let (Some(spec), Some(chain), Some((planner, _, _))) = (spec, chain, planned) else {
+        return Err(Error::Other(format!(
+            "{}: the model must have 2 links for this version's planners",
+            path.display()
+        )));
+    };
+    Ok(Scenario {
+        path: path.to_path_buf(),
+        name: file.name.clone(),
+        description: file.description.clone(),
+        spec,
+        chain,
+        mjcf,
+        start,
+        goal,
+        planner,
+        obstacles,
+        margin,
+        engines,
+        tolerances: file.tolerances.clone(),
+        expect: file.expect.clone(),
+        tie_structure,
+        must_fail,
+    })
+}
+
+fn file_start(file: &ScenarioFile, dof: usize) -> State {
+    file.start
+        .as_ref()
+        .map_or_else(|| State::rest(&vec![0.0; dof]), |s| s.state())
+}
+
+fn name(name: &str, p: &mut Problems) {
+    if name.trim().is_empty()
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        p.bad(
+            "name",
+            format!("{name:?}"),
+            "must be non-empty and use only letters, digits, _ and - (it names the output files)",
+        );
+    }
+}
+
+/// A start or goal state: its lengths, finiteness and the model's joint limits.
+fn state(name: &str, s: &StateSpec, dof: usize, spec: Option<&ArmSpec>, p: &mut Problems) {
+    if s.q_rad.len() != dof {
+        p.bad(
+            format!("{name}.q_rad"),
+            format!("{:?}", s.q_rad.iter().map(|a| a.0).collect::<Vec<_>>()),
+            &format!("needs {dof} joint angles"),
+        );
+    }
+    for (i, a) in s.q_rad.iter().enumerate() {
+        if !a.0.is_finite() {
+            p.bad(format!("{name}.q_rad[{i}]"), a.0, "must be finite");
+        }
+    }
+    if let Some(qd) = &s.qd_rad_s {
+        if qd.len() != dof {
+            p.bad(
+                format!("{name}.qd_rad_s"),
+                format!("{qd:?}"),
+                &format!("needs {dof} joint rates"),
+            );
+        }
+        for (i, v) in qd.iter().enumerate() {
+            if !v.is_finite() {
+                p.bad(format!("{name}.qd_rad_s[{i}]"), v, "must be finite");
+            }
+        }
+    }
+    if let Some(spec) = spec {
+        for (i, (a, l)) in s.q_rad.iter().zip(&spec.links).enumerate() {
+            if let Some([lo, hi]) = l.position_limits_rad {
+                if a.0.is_finite() && !(lo..=hi).contains(&a.0) {
+                    p.bad(
+                        format!("{name}.q_rad[{i}]"),
+                        a.0,
+                        &format!(
+                            "outside the model's joint limits [{lo}, {hi}] rad (links[{i}].position_limits_rad)"
+                        ),
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// A planner that plans rest to rest: a goal, and both ends at rest.
+fn rest_to_rest(who: &str, start: &State, goal: Option<&State>, p: &mut Problems) {
+    match goal {
+        None => p.bad("goal", "(missing)", &format!("the {who} needs a goal")),
+        Some(g) if g.qd.iter().any(|v| *v != 0.0) => p.bad(
+            "goal.qd_rad_s",
+            format!("{:?}", g.qd),
+            &format!("the {who} plans rest to rest"),
+        ),
+        _ => {}
+    }
+    if start.qd.iter().any(|v| *v != 0.0) {
+        p.bad(
+            "start.qd_rad_s",
+            format!("{:?}", start.qd),
+            &format!("the {who} plans rest to rest"),
+        );
+    }
+}
+
+/// A path by `waypoints` (a CSV) or `control_points`: built, or the problem.
+fn given_path(
+    dir: &Path,
+    waypoints: &Option<std::path::PathBuf>,
+    control_points: &Option<Vec<[crate::base::units::Angle; 2]>>,
+    p: &mut Problems,
+) -> Option<(GivenPath, &'static str)> {
+    match (waypoints, control_points) {
+        (Some(w), None) => match CubicSpline::<2>::from_csv(&dir.join(w)) {
+            Ok(sp) => Some((GivenPath::Spline(sp), "planner.waypoints")),
+            Err(e) => {
+                p.bad(
+                    "planner.waypoints",
+                    format!("{:?}", w.display().to_string()),
+                    &e.to_string(),
+                );
+                None
+            }
+        },
+        (None, Some(c)) => {
+            let c: Vec<[f64; 2]> = c.iter().map(|q| [q[0].0, q[1].0]).collect();
+            match BSpline::new(c.clone()) {
+                Ok(b) => Some((GivenPath::BSpline(b), "planner.control_points")),
+                Err(e) => {
+                    p.bad("planner.control_points", format!("{c:?}"), &e.to_string());
+                    None
+                }
+            }
+        }
+        _ => None,
+    }
+}
+
+/// The planner, resolved, and the start and goal it implies (a path planner's ends).
+fn planner(
+    file: &ScenarioFile,
+    dir: &Path,
+    dof: usize,
+    chain: Option<&Chain<2>>,
+    start: State,
+    goal: Option<State>,
+    p: &mut Problems,
+) -> Option<(Planner, State, Option<State>)> {
+    let two_link = |p: &mut Problems, kind: &str, what: &str| {
+        if dof != 2 {
+            p.bad("planner.kind", format!("\"{kind}\""), what);
+        }
+    };
+    let refinement = |p: &mut Problems, buffer: f64, iterations: usize| {
+        if !(buffer.is_finite() && buffer >= 0.0) {
+            p.push(format!(
+                "field `planner.contact_buffer_m` = {buffer}: must be finite and >= 0"
+            ));
+        }
+        if iterations == 0 {
+            p.push("field `planner.max_iterations` = 0: IPOPT needs at least one iteration".into());
+        }
+    };
+    match &file.planner {
+        PlannerSpec::BangBang {
+            structure,
+            same_pose,
+        } => {
+            two_link(p, "bang_bang", "the bang-bang planner is for 2-link arms");
+            match &goal {
+                None => p.bad("goal", "(missing)", "the bang-bang planner needs a goal"),
+                Some(g) if g.qd.iter().any(|v| *v != 0.0) => p.bad(
+                    "goal.qd_rad_s",
+                    format!("{:?}", g.qd),
+                    "the bang-bang planner plans rest to rest",
+                ),
+                _ => {}
+            }
+            if start.q.iter().chain(&start.qd).any(|v| *v != 0.0) {
+                p.bad(
+                    "start",
+                    format!("{:?}", start.interleaved()),
+                    "the bang-bang planner starts at rest at the origin",
+                );
+            }
+            let structure = match structure.as_deref().map(Structure::parse) {
+                Some(Ok(s)) => Some(s),
+                Some(Err(e)) => {
+                    p.bad(
+                        "planner.structure",
+                        format!("{:?}", structure.as_deref().unwrap_or("")),
+                        &e.to_string(),
+                    );
+                    return None;
+                }
+                None => None,
+            };
+            Some((
+                Planner::BangBang {
+                    structure,
+                    same_pose: *same_pose,
+                },
+                start,
+                goal,
+            ))
+        }
+        PlannerSpec::Schedule { file: f } => {
+            let path = dir.join(f);
+            if !path.is_file() {
+                p.bad(
+                    "planner.file",
+                    format!("{:?}", f.display().to_string()),
+                    "no such file",
+                );
+            }
+            Some((Planner::Schedule { file: path }, start, goal))
+        }
+        PlannerSpec::Path {
+            waypoints,
+            control_points,
+            grid,
+            tol_s,
+            resolution_s,
+            mu_start,
+            mu_end,
+        } => {
+            if *grid < 4 {
+                p.bad("planner.grid", grid, "needs at least 4 steps");
+            }
+            p.positive(&[
+                ("planner.tol_s", *tol_s),
+                ("planner.resolution_s", *resolution_s),
+            ]);
+            for (k, v) in [("planner.mu_start", *mu_start), ("planner.mu_end", *mu_end)] {
+                if !(v.is_finite() && v >= 0.0) {
+                    p.bad(k, v, "must be finite and >= 0");
+                }
+            }
+            if waypoints.is_some() == control_points.is_some() {
+                p.bad(
+                    "planner",
+                    "{..}",
+                    "a path planner needs exactly one of `waypoints` and `control_points`",
+                );
+                return None;
+            }
+            let (path, _) = given_path(dir, waypoints, control_points, p)?;
+            let chain = chain?;
+            let f = path.get();
+            if let Err(e) = check_limits(f, &chain.position_limits, "planner path") {
+                p.push(e.to_string());
+            }
+            let [f0, d0, _] = f.eval(0.0);
+            let [f1, ..] = f.eval(1.0);
+            let close =
+                |a: &[f64], b: &[f64; 2]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
+            if let Some(st) = &file.start {
+                if !close(&st.state().q, &f0) {
+                    p.push(format!(
+                        "field `start.q_rad` = {:?}: the path starts at {f0:?}",
+                        st.state().q
+                    ));
+                }
+            }
+            if let Some(g) = &file.goal {
+                if !close(&g.state().q, &f1) {
+                    p.push(format!(
+                        "field `goal.q_rad` = {:?}: the path ends at {f1:?}",
+                        g.state().q
+                    ));
+                }
+            }
+            // The path's ends are the start and the goal (at rest unless a speed is
+            // given: then the goal is the end pose, and the engines' speeds are compared
+            // with the plan's).
+            let start = if file.start.is_none() {
+                State {
+                    q: f0.to_vec(),
+                    qd: d0.iter().map(|v| v * mu_start).collect(),
+                }
+            } else {
+                start
+            };
+            let goal = if file.goal.is_none() && *mu_end == 0.0 {
+                Some(State::rest(&f1))
+            } else {
+                goal
+            };
+            Some((
+                Planner::Path {
+                    path,
+                    options: PhaseOptions {
+                        grid: *grid,
+                        tol: *tol_s,
+                        mu_start: *mu_start,
+                        mu_end: *mu_end,
+                        ..Default::default()
+                    },
+                    resolution_s: *resolution_s,
+                },
+                start,
+                goal,
+            ))
+        }
+        PlannerSpec::Global {
+            spacing_rad,
+            box_rad,
+            turn_limit_deg,
+            tube_rad,
+            max_candidates,
+            control_points,
+            same_pose,
+            opt_grid,
+            epsilon_s,
+            resolution_s,
+            grid_halvings,
+            refine,
+            contact_buffer_m,
+            max_iterations,
+            exact,
+        } => {
+            refinement(p, *contact_buffer_m, *max_iterations);
+            two_link(p, "global", "the global search is for 2-link arms");
+            rest_to_rest("global search", &start, goal.as_ref(), p);
+            if !spacing_rad.iter().all(|h| h.is_finite() && *h > 0.0) {
+                p.bad(
+                    "planner.spacing_rad",
+                    format!("{spacing_rad:?}"),
+                    "must be finite and > 0",
+                );
+            }
+            let bounds = box_rad.map(|b| b.map(|r| [r[0].0, r[1].0]));
+            for (i, r) in bounds.iter().flatten().enumerate() {
+                if !(r[0].is_finite() && r[1].is_finite() && r[0] < r[1]) {
+                    p.bad(
+                        format!("planner.box_rad[{i}]"),
+                        format!("[{}, {}]", r[0], r[1]),
+                        "must be finite with lo < hi",
+                    );
+                } else if start.q.get(i).is_some_and(|q| !(r[0] <= *q && *q <= r[1])) {
+                    p.bad(
+                        format!("planner.box_rad[{i}]"),
+                        format!("[{}, {}]", r[0], r[1]),
+                        "must contain the start",
+                    );
+                }
+            }
+            if !(turn_limit_deg.is_finite() && (0.0..=180.0).contains(turn_limit_deg)) {
+                p.bad(
+                    "planner.turn_limit_deg",
+                    turn_limit_deg,
+                    "must be within [0, 180]",
+                );
+            }
+            if !(tube_rad.is_finite() && *tube_rad > 0.0) {
+                p.bad("planner.tube_rad", tube_rad, "must be > 0");
+            }
+            if !(1..=crate::plan::grid::MAX_TUBES + 1).contains(max_candidates) {
+                p.bad(
+                    "planner.max_candidates",
+                    max_candidates,
+                    "must be within 1..=7",
+                );
+            }
+            if *grid_halvings > 4 {
+                p.bad(
+                    "planner.grid_halvings",
+                    grid_halvings,
+                    "must be at most 4 (each halving makes the grid 4x larger)",
+                );
+            }
+            let stages = search_control_points(*control_points, *refine);
+            if stages[0] < 4 || stages[1] < stages[0] {
+                p.bad(
+                    "planner.control_points",
+                    format!("{stages:?}"),
+                    "must be [first, last] with 4 <= first <= last",
+                );
+            }
+            if *opt_grid < 4 {
+                p.bad("planner.opt_grid", opt_grid, "needs at least 4 steps");
+            }
+            if let Some(e) = epsilon_s {
+                if !(e.is_finite() && *e >= 0.0) {
+                    p.bad("planner.epsilon_s", e, "must be finite and >= 0");
+                }
+            }
+            p.positive(&[("planner.resolution_s", *resolution_s)]);
+            let options = GlobalOptions {
+                bounds,
+                spacing: *spacing_rad,
+                turn_limit_deg: *turn_limit_deg,
+                tube_rad: *tube_rad,
+                max_candidates: *max_candidates,
+                control_points: stages,
+                same_pose: *same_pose,
+                margin: file.clearance_margin_m,
+                opt_grid: *opt_grid,
+                epsilon: *epsilon_s,
+                refine: refine.then(|| refine_options(*contact_buffer_m, *max_iterations, *exact)),
+                grid_halvings: *grid_halvings,
+                ..Default::default()
+            };
+            Some((
+                Planner::Global {
+                    options,
+                    resolution_s: *resolution_s,
+                },
+                start,
+                goal,
+            ))
+        }
+        PlannerSpec::Optimal {
+            waypoints,
+            control_points,
+            same_pose,
+            contact_buffer_m,
+            max_iterations,
+            exact,
+        } => {
+            refinement(p, *contact_buffer_m, *max_iterations);
+            two_link(
+                p,
+                "optimal",
+                "the optimal planner serves 2-link arms in this version",
+            );
+            match &goal {
+                None => p.bad("goal", "(missing)", "the optimal planner needs a goal"),
+                Some(g) if g.qd.iter().any(|v| *v != 0.0) => p.bad(
+                    "goal.qd_rad_s",
+                    format!("{:?}", g.qd),
+                    "the optimal planner plans rest to rest",
+                ),
+                _ => {}
+            }
+            if start.qd.iter().any(|v| *v != 0.0) {
+                p.bad(
+                    "start.qd_rad_s",
+                    format!("{:?}", start.qd),
+                    "the optimal planner plans rest to rest",
+                );
+            }
+            if waypoints.is_some() && control_points.is_some() {
+                p.bad(
+                    "planner",
+                    "{..}",
+                    "give at most one of `waypoints` and `control_points`",
+                );
+                return None;
+            }
+            let seed = given_path(dir, waypoints, control_points, p);
+            let mut kept = None;
+            if let (Some((path, field)), Some(g)) = (seed, &goal) {
+                let f = path.get();
+                let (first, last) = (f.eval(0.0)[0], f.eval(1.0)[0]);
+                let close =
+                    |a: &[f64], b: &[f64; 2]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
+                if !close(&start.q, &first) || !close(&g.q, &last) {
+                    let pts: Vec<[f64; 2]> = match &path {
+                        GivenPath::Spline(s) => s.points().to_vec(),
+                        GivenPath::BSpline(b) => b.control.clone(),
+                    };
+                    p.bad(
+                        field,
+                        format!("{pts:?}"),
+                        &format!(
+                            "the seed path must run from the start {:?} to the goal {:?} (it runs from {first:?} to {last:?})",
+                            start.q, g.q
+                        ),
+                    );
+                } else {
+                    kept = Some(path);
+                }
+            }
+            let options = refine_options(*contact_buffer_m, *max_iterations, *exact);
+            Some((
+                Planner::Optimal {
+                    seed: kept,
+                    same_pose: *same_pose,
+                    options,
+                },
+                start,
+                goal,
+            ))
+        }
+    }
+}
+
+/// Each obstacle's shape; the valid ones.
+fn obstacles(obs: &[Obstacle], p: &mut Problems) -> Vec<Obstacle> {
+    let mut valid = vec![];
+    for (i, o) in obs.iter().enumerate() {
+        match o.validate(&format!("obstacles[{i}]")) {
+            Ok(()) => valid.push(o.clone()),
+            Err(e) => p.push(e.to_string()),
+        }
+    }
+    valid
+}
+
+/// An obstacle that overlaps the arm at the start or the goal leaves no motion.
+fn overlaps(
+    spec: &ArmSpec,
+    chain: &Chain<2>,
+    obs: &[Obstacle],
+    start: &State,
+    goal: Option<&State>,
+    p: &mut Problems,
+) {
+    let radii = spec.radii();
+    for (name, st) in [("start", Some(start)), ("goal", goal)] {
+        let Some(st) = st else { continue };
+        let Ok(q) = <[f64; 2]>::try_from(st.q.as_slice()) else {
+            continue;
+        };
+        let joints = chain.joint_positions(&q);
+        for (i, o) in obs.iter().enumerate() {
+            if o.validate("").is_err() {
+                continue;
+            }
+            let c =
+                arm_clearance(&joints, &radii, std::slice::from_ref(o)).unwrap_or(f64::INFINITY);
+            if c < 0.0 {
+                p.push(format!(
+                    "field `obstacles[{i}]` = {}: overlaps the arm at the {name} q = {q:?} rad \
+                     (clearance {c:.4} m)",
+                    serde_json::to_string(o).unwrap_or_default()
+                ));
+            }
+        }
+    }
+}
+
+/// The enabled engines with their settings, and each engine's tolerances checked.
+fn engines(file: &ScenarioFile, p: &mut Problems) -> Vec<EngineConfig> {
+    let mut out = vec![];
+    for kind in EngineKind::ALL {
+        let e = kind.name();
+        let s = file.engines.get(kind);
+        let mut cfg = EngineConfig::defaults(kind);
+        if let Some(dt) = s.dt_s {
+            if !(dt.is_finite() && dt > 0.0 && dt <= 0.1) {
+                p.bad(
+                    format!("engines.{e}.dt_s"),
+                    dt,
+                    "must be finite, > 0 and <= 0.1 s",
+                );
+            }
+            cfg.dt = dt;
+        }
+        if let Some(i) = &s.integrator {
+            if kind != EngineKind::Mujoco {
+                p.bad(
+                    format!("engines.{e}.integrator"),
+                    format!("{:?}", s.integrator),
+                    "only MuJoCo has an integrator choice",
+                );
+            } else {
+                match i.parse::<Integrator>() {
+                    Ok(v) => cfg.integrator = Some(v),
+                    Err(_) => p.bad(
+                        format!("engines.{e}.integrator"),
+                        format!("{i:?}"),
+                        "must be rk4, euler or implicit",
+                    ),
+                }
+            }
+        }
+        if let Some(n) = s.substeps {
+            if kind != EngineKind::Rapier {
+                p.bad(
+                    format!("engines.{e}.substeps"),
+                    n,
+                    "only Rapier has substeps",
+                );
+            } else if !(1..=1000).contains(&n) {
+                p.bad(format!("engines.{e}.substeps"), n, "must be 1 ..= 1000");
+            } else {
+                cfg.substeps = Some(n);
+            }
+        }
+        let t = file.tolerances.get(kind);
+        for (k, v) in [
+            ("final_vs_plan", t.final_vs_plan),
+            ("final_vs_goal", t.final_vs_goal),
+            ("final_vs_reference", t.final_vs_reference),
+            ("final_vs_mujoco", t.final_vs_mujoco),
+        ] {
+            if let Some(v) = v {
+                if !(v.is_finite() && v > 0.0) {
+                    p.bad(format!("tolerances.{e}.{k}"), v, "must be finite and > 0");
+                }
+            }
+        }
+        if s.enabled {
+            out.push(cfg);
+        }
+    }
+    out
+}
+
+/// The expectations; the tie's structure, parsed.
+fn expect(file: &ScenarioFile, p: &mut Problems) -> Option<Structure> {
+    let x = &file.expect;
+    for (k, v) in [
+        ("expect.T_s", x.t_s),
+        ("expect.T_tol_s", x.t_tol_s),
+        ("expect.T_max_s", x.t_max_s),
+        ("expect.switch_tol_s", x.switch_tol_s),
+    ] {
+        if let Some(v) = v {
+            p.positive(&[(k, v)]);
+        }
+    }
+    if x.t_s.is_some() != x.t_tol_s.is_some() {
+        p.bad(
+            "expect.T_tol_s",
+            format!("{:?}", x.t_tol_s),
+            "expect.T_s and expect.T_tol_s go together",
+        );
+    }
+    if (x.switches_u1_s.is_some() || x.switches_u2_s.is_some()) && x.switch_tol_s.is_none() {
+        p.bad(
+            "expect.switch_tol_s",
+            "(missing)",
+            "expected switch times need a tolerance",
+        );
+    }
+    for (k, v) in [
+        ("expect.switches_u1_s", &x.switches_u1_s),
+        ("expect.switches_u2_s", &x.switches_u2_s),
+    ] {
+        for (i, t) in v.iter().flatten().enumerate() {
+            if !(t.is_finite() && *t > 0.0) {
+                p.bad(format!("{k}[{i}]"), t, "must be finite and > 0");
+            }
+        }
+    }
+    let t = x.tie.as_ref()?;
+    p.positive(&[("expect.tie.tol_s", t.tol_s)]);
+    if !matches!(file.planner, PlannerSpec::BangBang { .. }) {
+        p.bad(
+            "expect.tie",
+            "{..}",
+            "a tie compares bang-bang extremals: needs planner.kind = \"bang_bang\"",
+        );
+    }
+    match Structure::parse(&t.structure) {
+        Ok(s) => Some(s),
+        Err(e) => {
+            p.bad(
+                "expect.tie.structure",
+                format!("{:?}", t.structure),
+                &e.to_string(),
+            );
+            None
+        }
+    }
+}
+
+/// The checks that must fail: known names, trials of this scenario.
+fn must_fail(x: &Expect, engines: &[EngineConfig], p: &mut Problems) -> Vec<MustFailCheck> {
+    let checks = crate::check::names();
+    let mut trials: Vec<String> = vec!["plan".into()];
+    trials.extend(engines.iter().map(|e| e.kind.name().to_string()));
+    let mut out = vec![];
+    for (i, m) in x.must_fail.iter().enumerate() {
+        if !checks.contains(&m.check.as_str()) {
+            p.bad(
+                format!("expect.must_fail[{i}].check"),
+                format!("{:?}", m.check),
+                &format!("unknown check; one of {}", checks.join(", ")),
+            );
+        }
+        for t in m.trials.iter().flatten() {
+            if !trials.contains(t) {
+                p.bad(
+                    format!("expect.must_fail[{i}].trials"),
+                    format!("{t:?}"),
+                    &format!("not a trial of this scenario; one of {}", trials.join(", ")),
+                );
+            }
+        }
+        out.push(MustFailCheck {
+            check: m.check.clone(),
+            trials: m.trials.clone(),
+            reason: m.reason.clone(),
+        });
+    }
+    out
+}
