@@ -169,150 +169,175 @@ impl<const K: usize> Real for Dual<K> {
 }
 
 /// A value with its gradient and Hessian with respect to `K` seeded inputs: forward-mode
-/// AD of second order, for the exact Hessians of the direct transcription.
+/// AD of second order, for the exact Hessians of the direct transcription. The Hessian's
+/// lower triangle is packed row by row into `H = K (K + 1) / 2` entries ([`Jet::hess`]);
+/// `H` is a parameter of its own because stable Rust cannot compute it from `K`.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Jet<const K: usize> {
+pub struct Jet<const K: usize, const H: usize> {
     pub v: f64,
     pub g: [f64; K],
-    /// Symmetric: only the lower triangle (`h[i][j]`, j <= i) is computed; the upper
-    /// stays zero.
-    pub h: [[f64; K]; K],
+    pub h: [f64; H],
 }
 
-impl<const K: usize> Jet<K> {
+/// Index of (i, j), j <= i, in a packed lower triangle.
+#[inline(always)]
+const fn tri(i: usize, j: usize) -> usize {
+    i * (i + 1) / 2 + j
+}
+
+impl<const K: usize, const H: usize> Jet<K, H> {
     /// The `i`-th seeded input with value `v`.
     pub fn var(v: f64, i: usize) -> Self {
         let mut j = Self::cst(v);
         j.g[i] = 1.0;
         j
     }
-    /// phi(self) for a scalar function with phi, phi', phi'' at the value given.
+    /// d2/dx_a dx_b (either order).
     #[inline]
+    pub fn hess(&self, a: usize, b: usize) -> f64 {
+        self.h[tri(a.max(b), a.min(b))]
+    }
+    /// phi(self) for a scalar function with phi, phi', phi'' at the value given.
+    #[inline(always)]
     fn chain_rule(self, f: f64, f1: f64, f2: f64) -> Self {
         let mut out = Self::cst(f);
         for i in 0..K {
             out.g[i] = f1 * self.g[i];
-            if self.g[i] == 0.0 {
-                for j in 0..=i {
-                    out.h[i][j] = f1 * self.h[i][j];
-                }
-                continue;
-            }
+        }
+        let mut k = 0;
+        for i in 0..K {
+            let gi = f2 * self.g[i];
             for j in 0..=i {
-                out.h[i][j] = f1 * self.h[i][j] + f2 * self.g[i] * self.g[j];
+                out.h[k] = f1 * self.h[k] + gi * self.g[j];
+                k += 1;
             }
         }
         out
     }
 }
 
-impl<const K: usize> Add for Jet<K> {
+impl<const K: usize, const H: usize> Add for Jet<K, H> {
     type Output = Self;
-    #[inline]
+    #[inline(always)]
     fn add(mut self, o: Self) -> Self {
         self.v += o.v;
         for i in 0..K {
             self.g[i] += o.g[i];
-            for j in 0..=i {
-                self.h[i][j] += o.h[i][j];
-            }
+        }
+        for k in 0..H {
+            self.h[k] += o.h[k];
         }
         self
     }
 }
-impl<const K: usize> Sub for Jet<K> {
+impl<const K: usize, const H: usize> Sub for Jet<K, H> {
     type Output = Self;
-    #[inline]
+    #[inline(always)]
     fn sub(mut self, o: Self) -> Self {
         self.v -= o.v;
         for i in 0..K {
             self.g[i] -= o.g[i];
-            for j in 0..=i {
-                self.h[i][j] -= o.h[i][j];
-            }
+        }
+        for k in 0..H {
+            self.h[k] -= o.h[k];
         }
         self
     }
 }
-impl<const K: usize> Mul for Jet<K> {
+impl<const K: usize, const H: usize> Mul for Jet<K, H> {
     type Output = Self;
-    #[inline]
+    #[inline(always)]
     fn mul(self, o: Self) -> Self {
         let mut out = Self::cst(self.v * o.v);
         for i in 0..K {
             out.g[i] = self.g[i] * o.v + self.v * o.g[i];
+        }
+        let mut k = 0;
+        for i in 0..K {
+            let (a, b) = (self.g[i], o.g[i]);
             for j in 0..=i {
-                out.h[i][j] = self.h[i][j] * o.v
-                    + self.v * o.h[i][j]
-                    + self.g[i] * o.g[j]
-                    + self.g[j] * o.g[i];
+                out.h[k] = self.h[k] * o.v + self.v * o.h[k] + a * o.g[j] + self.g[j] * b;
+                k += 1;
             }
         }
         out
     }
 }
-impl<const K: usize> Mul<f64> for Jet<K> {
+impl<const K: usize, const H: usize> Mul<f64> for Jet<K, H> {
     type Output = Self;
-    #[inline]
+    #[inline(always)]
     fn mul(mut self, s: f64) -> Self {
         self.v *= s;
         for i in 0..K {
             self.g[i] *= s;
-            for j in 0..=i {
-                self.h[i][j] *= s;
-            }
+        }
+        for k in 0..H {
+            self.h[k] *= s;
         }
         self
     }
 }
-impl<const K: usize> Div for Jet<K> {
+impl<const K: usize, const H: usize> Div for Jet<K, H> {
     type Output = Self;
-    #[inline]
+    #[inline(always)]
     fn div(self, o: Self) -> Self {
         // a / b = a * (1 / b), with (1/b)' = -1/b^2, (1/b)'' = 2/b^3.
         let r = 1.0 / o.v;
         self * o.chain_rule(r, -r * r, 2.0 * r * r * r)
     }
 }
-impl<const K: usize> Neg for Jet<K> {
+impl<const K: usize, const H: usize> Neg for Jet<K, H> {
     type Output = Self;
-    #[inline]
+    #[inline(always)]
     fn neg(self) -> Self {
         self * -1.0
     }
 }
-impl<const K: usize> AddAssign for Jet<K> {
-    #[inline]
+impl<const K: usize, const H: usize> AddAssign for Jet<K, H> {
+    #[inline(always)]
     fn add_assign(&mut self, o: Self) {
-        *self = *self + o;
+        self.v += o.v;
+        for i in 0..K {
+            self.g[i] += o.g[i];
+        }
+        for k in 0..H {
+            self.h[k] += o.h[k];
+        }
     }
 }
-impl<const K: usize> SubAssign for Jet<K> {
-    #[inline]
+impl<const K: usize, const H: usize> SubAssign for Jet<K, H> {
+    #[inline(always)]
     fn sub_assign(&mut self, o: Self) {
-        *self = *self - o;
+        self.v -= o.v;
+        for i in 0..K {
+            self.g[i] -= o.g[i];
+        }
+        for k in 0..H {
+            self.h[k] -= o.h[k];
+        }
     }
 }
 
-impl<const K: usize> Real for Jet<K> {
-    #[inline]
+impl<const K: usize, const H: usize> Real for Jet<K, H> {
+    #[inline(always)]
     fn cst(v: f64) -> Self {
+        debug_assert_eq!(H, K * (K + 1) / 2, "Jet<K, H> needs H = K (K + 1) / 2");
         Jet {
             v,
             g: [0.0; K],
-            h: [[0.0; K]; K],
+            h: [0.0; H],
         }
     }
-    #[inline]
+    #[inline(always)]
     fn val(self) -> f64 {
         self.v
     }
-    #[inline]
+    #[inline(always)]
     fn sin_cos(self) -> (Self, Self) {
         let (s, c) = self.v.sin_cos();
         (self.chain_rule(s, c, -s), self.chain_rule(c, -s, -c))
     }
-    #[inline]
+    #[inline(always)]
     fn sqrt(self) -> Self {
         let r = self.v.sqrt();
         self.chain_rule(r, 0.5 / r, -0.25 / (r * self.v))
@@ -438,7 +463,7 @@ mod tests {
             let (s, _) = y.sin_cos();
             (x * x + y).sqrt() * s / x
         }
-        let j = g(Jet::<2>::var(x, 0), Jet::<2>::var(y, 1));
+        let j = g(Jet::<2, 3>::var(x, 0), Jet::<2, 3>::var(y, 1));
         let d = g(Dual::<2>::var(x, 0), Dual::<2>::var(y, 1));
         assert!((j.v - d.v).abs() < 1e-15);
         for i in 0..2 {
@@ -454,11 +479,11 @@ mod tests {
             for r in 0..2 {
                 let fd = (p[r] - m[r]) / (2.0 * e);
                 // Central differences of an exact gradient: error ~ e^2 |g'''| ~ 1e-10.
-                let h = j.h[r.max(c)][r.min(c)];
+                let h = j.hess(r, c);
                 assert!((h - fd).abs() < 1e-9, "H[{r}][{c}] {h} vs {fd}");
             }
         }
-        assert_eq!(j.h[0][1], 0.0, "the upper triangle is left alone");
+
         // A tangent over a dual: the directional derivative along (1, -2) and its gradient.
         let t = g(
             Tangent::new(Dual::<2>::var(x, 0), Dual::cst(1.0)),
@@ -466,7 +491,7 @@ mod tests {
         );
         let dir = j.g[0] - 2.0 * j.g[1];
         assert!((t.d.v - dir).abs() < 1e-15);
-        let hs = |a: usize, b: usize| j.h[a.max(b)][a.min(b)];
+        let hs = |a: usize, b: usize| j.hess(a, b);
         for i in 0..2 {
             let want = hs(i, 0) - 2.0 * hs(i, 1);
             assert!((t.d.d[i] - want).abs() < 1e-13, "{} vs {want}", t.d.d[i]);

@@ -290,8 +290,10 @@ impl Default for DirectOptions {
     fn default() -> Self {
         DirectOptions {
             // RK4 cut at the mesh: the state error at T of the type-3 motion is 2.3e-10 at
-            // 1 ms steps and grows as h^4 (3.7e-9 at 2 ms).
-            max_substep_s: 2e-3,
+            // 1 ms steps and grows as h^4 (1.9e-8 at 3 ms): far below what moves the
+            // structure; the exact stage and the polish integrate finer. 3 ms instead of
+            // 2 ms: one refinement of global_around's candidate in 0.49 s instead of 0.59 s.
+            max_substep_s: 3e-3,
             solver: SolverOptions::default(),
         }
     }
@@ -670,22 +672,26 @@ impl<'a, const N: usize> Transcription<'a, N> {
     }
 
     /// The exact Hessian contribution of interval k with jets of its K = 3N + 1 locals.
-    fn interval_hessian<const K: usize>(&self, k: usize, z: &[f64], lambda: &[f64]) -> Vec<f64> {
+    fn interval_hessian<const K: usize, const H: usize>(
+        &self,
+        k: usize,
+        z: &[f64],
+        lambda: &[f64],
+    ) -> Vec<f64> {
         assert_eq!(K, Self::L, "jets need K = 3N + 1");
+        assert_eq!(H, K * (K + 1) / 2, "and H = K (K + 1) / 2");
         let xi = self.x_index(k);
         let vi = self.v_index(k);
-        let q0: [Jet<K>; N] = std::array::from_fn(|i| Jet::var(z[xi + i], i));
-        let v0: [Jet<K>; N] = std::array::from_fn(|i| Jet::var(z[xi + N + i], N + i));
-        let u: [Jet<K>; N] =
+        let q0: [Jet<K, H>; N] = std::array::from_fn(|i| Jet::var(z[xi + i], i));
+        let v0: [Jet<K, H>; N] = std::array::from_fn(|i| Jet::var(z[xi + N + i], N + i));
+        let u: [Jet<K, H>; N] =
             std::array::from_fn(|i| Jet::var(z[vi + i], 2 * N + i) * self.p.chain.umax[i]);
         let t = Jet::var(z[0], 3 * N);
-        let mut acc = [[0.0; K]; K];
-        let add = |acc: &mut [[f64; K]; K], j: &Jet<K>, w: f64| {
+        let mut acc = [0.0; H];
+        let add = |acc: &mut [f64; H], j: &Jet<K, H>, w: f64| {
             if w != 0.0 {
-                for a in 0..K {
-                    for b in 0..=a {
-                        acc[a][b] += w * j.h[a][b];
-                    }
+                for (a, h) in acc.iter_mut().zip(&j.h) {
+                    *a += w * h;
                 }
             }
         };
@@ -703,28 +709,29 @@ impl<'a, const N: usize> Transcription<'a, N> {
         }
         // The clearance at this interval's start node belongs to its q_k block.
         if let Some(i) = self.node_sample[k] {
-            let q: [Jet<K>; N] = std::array::from_fn(|j| Jet::var(z[xi + j], j));
+            let q: [Jet<K, H>; N] = std::array::from_fn(|j| Jet::var(z[xi + j], j));
             for (p, c) in self.clearances(&q).iter().enumerate() {
                 add(&mut acc, c, lambda[self.clearance_row(i, p)]);
             }
         }
         self.hess_map[k]
             .iter()
-            .map(|&(a, b, _)| acc[a][b])
+            .map(|&(a, b, _)| acc[a * (a + 1) / 2 + b])
             .collect()
     }
 }
 
-/// Dispatches a const-generic jet width K = 3N + 1 for N = 1..=6.
+/// Dispatches the const-generic jet width K = 3N + 1 (and its packed Hessian's
+/// K (K + 1) / 2) for N = 1..=6.
 macro_rules! with_jets {
     ($self:ident, $k:expr, $z:expr, $l:expr) => {
         match N {
-            1 => $self.interval_hessian::<4>($k, $z, $l),
-            2 => $self.interval_hessian::<7>($k, $z, $l),
-            3 => $self.interval_hessian::<10>($k, $z, $l),
-            4 => $self.interval_hessian::<13>($k, $z, $l),
-            5 => $self.interval_hessian::<16>($k, $z, $l),
-            6 => $self.interval_hessian::<19>($k, $z, $l),
+            1 => $self.interval_hessian::<4, 10>($k, $z, $l),
+            2 => $self.interval_hessian::<7, 28>($k, $z, $l),
+            3 => $self.interval_hessian::<10, 55>($k, $z, $l),
+            4 => $self.interval_hessian::<13, 91>($k, $z, $l),
+            5 => $self.interval_hessian::<16, 136>($k, $z, $l),
+            6 => $self.interval_hessian::<19, 190>($k, $z, $l),
             _ => unreachable!("chains have 1 to 6 links"),
         }
     };
@@ -1138,14 +1145,14 @@ mod tests {
         z[xi + 2..xi + 4].copy_from_slice(&x.qd);
         let vi = tr.v_index(1);
         z[vi..vi + 2].copy_from_slice(&v);
-        let q0: [Jet<7>; 2] = std::array::from_fn(|i| Jet::var(x.q[i], i));
-        let v0: [Jet<7>; 2] = std::array::from_fn(|i| Jet::var(x.qd[i], 2 + i));
-        let u: [Jet<7>; 2] = std::array::from_fn(|i| Jet::var(v[i], 4 + i) * chain.umax[i]);
+        let q0: [Jet<7, 28>; 2] = std::array::from_fn(|i| Jet::var(x.q[i], i));
+        let v0: [Jet<7, 28>; 2] = std::array::from_fn(|i| Jet::var(x.qd[i], 2 + i));
+        let u: [Jet<7, 28>; 2] = std::array::from_fn(|i| Jet::var(v[i], 4 + i) * chain.umax[i]);
         let mut jet_samples = vec![];
         let (qe, ve) = tr.interval(1, q0, v0, u, Jet::var(t, 6), |_, q| {
             jet_samples.push(tr.clearances(q))
         });
-        let ends: Vec<Jet<7>> = qe.iter().chain(&ve).copied().collect();
+        let ends: Vec<Jet<7, 28>> = qe.iter().chain(&ve).copied().collect();
         for (r, j) in ends.iter().enumerate() {
             assert!((e.end[r] - j.v).abs() < 1e-14);
             for c in 0..7 {
@@ -1171,7 +1178,7 @@ mod tests {
         let lambda: Vec<f64> = (0..tr.m())
             .map(|i| ((i * 7919) % 13) as f64 / 13.0 - 0.4)
             .collect();
-        let hb = tr.interval_hessian::<7>(1, &z, &lambda);
+        let hb = tr.interval_hessian::<7, 28>(1, &z, &lambda);
         let grad_l = |z: &[f64]| -> Vec<f64> {
             let (tt, nodes, vv) = tr.unpack(z);
             let e = tr.eval_interval(1, tt, &nodes[1], &vv[1]);

@@ -472,8 +472,8 @@ pub fn optimise<const N: usize, E>(
         .count();
     // Without an exact plan, the direct solution's own torques are the plan: solved once
     // more on the final mesh with substeps of POLISH_SUBSTEP_S, so that its RK4 lands on
-    // the goal as closely as the engines are judged (2 ms substeps: 4e-9 on type 3,
-    // 1.5e-7 on a 1.85 s motion; 0.25 ms: ~4e-12 times those ratios).
+    // the goal as closely as the engines are judged (3 ms substeps: 1.9e-8 on type 3;
+    // 0.25 ms: 1.1e-12 on global_around_direct).
     let mut polished = None;
     let plan = match plan {
         Some(p) => p,
