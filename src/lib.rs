@@ -4,16 +4,25 @@
 // Raw FFI lives in two modules only (sim::mujoco_ffi, nlp::ipopt_ffi), which allow it.
 #![deny(unsafe_code)]
 
+// The layers, bottom up: each module imports only those listed before it (tests/layers.rs).
+/// Core maths: the model, integrators, paths, geometry, schedules, units.
 pub mod base;
+/// The checks, one type each.
 pub mod check;
+/// What the commands do (the clap front end is `main.rs`).
+pub mod cli;
 pub mod error;
+/// Nonlinear programming: IPOPT.
 pub mod nlp;
+/// Recordings, CSV files and reports.
+pub mod output;
+/// Plan, replay, judge.
+pub mod pipeline;
+/// The planners.
+pub mod plan;
+/// The scenario format, parsed.
+pub mod scenario;
+/// The engines that replay a plan.
+pub mod sim;
 
 pub use error::{Error, Result};
-pub mod app;
-pub mod harness;
-pub mod plan;
-pub mod record;
-pub mod report;
-pub mod scenario;
-pub mod sim;

@@ -54,14 +54,14 @@ enum Cmd {
         out: PathBuf,
     },
     /// Replay a torque schedule open loop in an engine.
-    Replay(toparm::app::ReplayArgs),
+    Replay(toparm::cli::ReplayArgs),
     /// Plan every scenario, replay it in every engine, check it, record it (the default job).
-    Suite(toparm::app::SuiteArgs),
+    Suite(toparm::cli::SuiteArgs),
     /// Time-optimal motion along a given path (phase-plane method), rest to rest.
-    Path(toparm::app::PathArgs),
+    Path(toparm::cli::PathArgs),
     /// Global search among obstacles (grid branch and bound, B-spline local optimisation),
     /// replayed and checked in every engine.
-    Global(toparm::app::GlobalArgs),
+    Global(toparm::cli::GlobalArgs),
 }
 
 fn main() -> ExitCode {
@@ -87,7 +87,7 @@ fn run(cli: Cli) -> toparm::Result<bool> {
                 "each scenario names its own model file",
             ));
         }
-        return toparm::app::suite(args);
+        return toparm::cli::suite(args);
     }
     if let Some(Cmd::Global(args)) = &cli.cmd {
         if let Some(m) = &cli.model {
@@ -98,7 +98,7 @@ fn run(cli: Cli) -> toparm::Result<bool> {
                 "the scenario names its own model file",
             ));
         }
-        return toparm::app::global(args);
+        return toparm::cli::global(args);
     }
     let spec = match &cli.model {
         Some(p) => ArmSpec::from_file(p)?,
@@ -107,7 +107,7 @@ fn run(cli: Cli) -> toparm::Result<bool> {
     match cli.cmd {
         None => {
             // The main job: the scenario suite in the crate's scenarios/ folder.
-            let args = toparm::app::SuiteArgs {
+            let args = toparm::cli::SuiteArgs {
                 inputs: vec![PathBuf::from(concat!(
                     env!("CARGO_MANIFEST_DIR"),
                     "/scenarios"
@@ -116,7 +116,7 @@ fn run(cli: Cli) -> toparm::Result<bool> {
                 out: PathBuf::from("out"),
                 json: false,
             };
-            toparm::app::suite(&args)
+            toparm::cli::suite(&args)
         }
         Some(Cmd::Solve {
             phi_b,
@@ -128,12 +128,12 @@ fn run(cli: Cli) -> toparm::Result<bool> {
         }) => {
             let goal = Goal::new(phi_b, psi_b)?;
             let structure = structure.as_deref().map(Structure::parse).transpose()?;
-            toparm::app::solve(&spec, &goal, structure, all, json, schedule_out.as_deref())
+            toparm::cli::solve(&spec, &goal, structure, all, json, schedule_out.as_deref())
                 .map(|()| true)
         }
-        Some(Cmd::Map { json, out }) => toparm::app::map(&spec, json, &out).map(|()| true),
-        Some(Cmd::Replay(args)) => toparm::app::replay(&spec, &args).map(|()| true),
-        Some(Cmd::Path(args)) => toparm::app::path(&spec, &args).map(|()| true),
+        Some(Cmd::Map { json, out }) => toparm::cli::map(&spec, json, &out).map(|()| true),
+        Some(Cmd::Replay(args)) => toparm::cli::replay(&spec, &args).map(|()| true),
+        Some(Cmd::Path(args)) => toparm::cli::path(&spec, &args).map(|()| true),
         Some(Cmd::Suite(_)) | Some(Cmd::Global(_)) => unreachable!("handled above"),
     }
 }

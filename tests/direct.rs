@@ -108,7 +108,7 @@ fn every_obstacle_layout_refines_to_what_a_fine_uniform_mesh_confirms() {
             .map(|n| {
                 t.spawn(move || {
                     let s = scenario(n);
-                    let p = toparm::harness::plan(&s).unwrap();
+                    let p = toparm::pipeline::plan(&s).unwrap();
                     (s, p)
                 })
             })
@@ -136,9 +136,9 @@ fn every_obstacle_layout_refines_to_what_a_fine_uniform_mesh_confirms() {
             s.name()
         );
         // Measured <= 5.3e-11 and 5.5e-13.
-        assert!(r.kkt_residual < toparm::harness::KKT_LIMIT, "{}", s.name());
+        assert!(r.kkt_residual < toparm::pipeline::KKT_LIMIT, "{}", s.name());
         assert!(
-            r.max_violation < toparm::harness::VIOLATION_LIMIT,
+            r.max_violation < toparm::pipeline::VIOLATION_LIMIT,
             "{}",
             s.name()
         );
@@ -149,7 +149,7 @@ fn every_obstacle_layout_refines_to_what_a_fine_uniform_mesh_confirms() {
 #[test]
 fn a_touch_point_is_a_local_minimum_of_the_clearance_at_the_planned_margin() {
     let s = scenario("global_around");
-    let p = toparm::harness::plan(&s).unwrap();
+    let p = toparm::pipeline::plan(&s).unwrap();
     let r = p.refinement().unwrap();
     assert!(r.exact, "{}", r.exact_note);
     assert_eq!(r.structure, "u1=-+-,u2=+-+");

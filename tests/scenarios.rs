@@ -4,7 +4,7 @@
 
 use libtest_mimic::{Arguments, Failed, Trial};
 use std::path::{Path, PathBuf};
-use toparm::harness::Run;
+use toparm::pipeline::Run;
 use toparm::scenario::{collect, load_all, Scenario};
 
 fn root() -> PathBuf {
@@ -29,7 +29,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     // No plan, no recording (except the global search's, which shows why): only where
     // the scenario expects the plan to fail.
     if let Err(e) = run.plan() {
-        if !toparm::harness::expected_failures(s, "plan").contains("plan") {
+        if !toparm::pipeline::expected_failures(s, "plan").contains("plan") {
             return Err(format!("no plan to record: {e}").into());
         }
         if !global {
@@ -39,11 +39,11 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     let dir = std::env::temp_dir().join(format!("toparm-rec-{}-{}", std::process::id(), s.name()));
     std::fs::create_dir_all(&dir)?;
     let path = dir.join(format!("{}.rrd", s.name()));
-    let trials: Vec<_> = toparm::harness::trials(s)
+    let trials: Vec<_> = toparm::pipeline::trials(s)
         .iter()
         .map(|t| run.trial(t))
         .collect();
-    toparm::record::write_scenario(&path, run, &trials)?;
+    toparm::output::record::write_scenario(&path, run, &trials)?;
     let leftovers: Vec<_> = std::fs::read_dir(&dir)?
         .filter_map(|e| e.ok())
         .filter(|e| e.path() != path)
@@ -51,7 +51,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     if !leftovers.is_empty() {
         return Err(format!("temporary files left beside the recording: {leftovers:?}").into());
     }
-    let rows = toparm::record::read_back(&path)?;
+    let rows = toparm::output::record::read_back(&path)?;
     std::fs::remove_dir_all(&dir).ok();
     let obstacles = !s.obstacles().is_empty();
     // The joint space, with or without a plan: each branch carries the y-up mirror as
@@ -110,7 +110,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
                 continue;
             }
             while next <= t + 1e-9 {
-                next += toparm::record::FRAME_S;
+                next += toparm::output::record::FRAME_S;
             }
             n += 1;
         }
@@ -227,7 +227,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
         let got = rows.get(&e).copied().unwrap_or(0);
         let want = frames(t);
         // At most one frame per FRAME_S of motion, plus the final pose.
-        if got != want || got as f64 > p.t_final / toparm::record::FRAME_S + 2.0 {
+        if got != want || got as f64 > p.t_final / toparm::output::record::FRAME_S + 2.0 {
             problems.push(format!(
                 "{e}: {got} frames, expected {want} for T = {} s",
                 p.t_final

@@ -28,7 +28,7 @@
 use crate::base::atomic::{commit_temp, temp_path, write_atomic};
 use crate::base::model::State;
 use crate::error::{Error, Result};
-use crate::harness::{Run, Trial};
+use crate::pipeline::{Run, Trial};
 use rerun::blueprint::{
     Blueprint, BlueprintActivation, ContainerLike, Horizontal, Spatial2DView, TextDocumentView,
     TimeSeriesView, Vertical,
@@ -273,7 +273,7 @@ fn summary_markdown(run: &Run, trials: &[Trial]) -> String {
     }
     m += "| trial | check | result | measured |\n|---|---|---|---|\n";
     for t in trials {
-        let expected = crate::harness::expected_failures(s, &t.trial);
+        let expected = crate::pipeline::expected_failures(s, &t.trial);
         for c in &t.checks {
             m += &format!(
                 "| {} | {} | {} | {} |\n",
@@ -983,10 +983,11 @@ fn write_phase(
             .map_err(err)?;
     }
     let peak = ph.samples().iter().map(|p| p.1).fold(0.0, f64::max);
-    let runs: Vec<Vec<[f32; 2]>> = crate::report::limit_curve_runs(ph, 2.0 * peak.max(1e-6))
-        .into_iter()
-        .map(|r| r.into_iter().map(|(l, m)| [l as f32, m as f32]).collect())
-        .collect();
+    let runs: Vec<Vec<[f32; 2]>> =
+        crate::output::report::limit_curve_runs(ph, 2.0 * peak.max(1e-6))
+            .into_iter()
+            .map(|r| r.into_iter().map(|(l, m)| [l as f32, m as f32]).collect())
+            .collect();
     rec.log_static(
         "phase/limit_curve",
         &LineStrips2D::new(runs)
@@ -1076,7 +1077,7 @@ pub fn write_csv(out: &Path, run: &Run) -> Result<()> {
         p.schedule
             .write_csv(&out.join(format!("{}.schedule.csv", s.name())))?;
         if let Some(ph) = &p.phase() {
-            crate::report::phase_png(
+            crate::output::report::phase_png(
                 ph,
                 &format!("{}: phase plane", s.name()),
                 &out.join(format!("{}.phase.png", s.name())),

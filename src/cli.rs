@@ -3,10 +3,10 @@
 use crate::base::model::{ArmSpec, Chain};
 use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
+use crate::output::report::{extremal_json, map_csv, map_json, map_png, write_atomic};
 use crate::plan::map;
 use crate::plan::pmp::{self, Extremal, Options};
 use crate::plan::structure::{candidates, fmt_angle, paper_type, Goal, Structure};
-use crate::report::{extremal_json, map_csv, map_json, map_png, write_atomic};
 use crate::sim::{self, reference::Reference, Engine, EngineConfig, EngineKind, Integrator, State};
 use serde_json::json;
 use std::f64::consts::TAU;
@@ -158,7 +158,7 @@ pub fn run_map(chain: &Chain<2>) -> Result<map::OptimumMap> {
 /// `toparm map`.
 pub fn map(spec: &ArmSpec, json_out: bool, out: &Path) -> Result<()> {
     let chain = spec.chain::<2>()?;
-    crate::report::load_font()?;
+    crate::output::report::load_font()?;
     let t0 = std::time::Instant::now();
     let m = run_map(&chain)?;
     let wall = t0.elapsed().as_secs_f64();
@@ -413,7 +413,7 @@ pub struct SuiteRow {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub refinement: Option<crate::plan::optimal::Refinement>,
     pub engines: Vec<serde_json::Value>,
-    pub trials: Vec<crate::harness::Trial>,
+    pub trials: Vec<crate::pipeline::Trial>,
     pub recording: Option<PathBuf>,
     pub passed: bool,
 }
@@ -421,7 +421,7 @@ pub struct SuiteRow {
 /// `toparm suite`: plans and replays every scenario, writes `out`, prints the table.
 /// Returns whether every trial passed.
 pub fn suite(a: &SuiteArgs) -> Result<bool> {
-    use crate::harness::{trials, Run};
+    use crate::pipeline::{trials, Run};
     use rayon::prelude::*;
     let t0 = std::time::Instant::now();
     let paths = crate::scenario::collect(&a.inputs)?;
@@ -469,14 +469,14 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
             let recording = a.out.join(format!("{}.rrd", s.name()));
             let wrote = match run.plan() {
                 Ok(_) => {
-                    crate::record::write_scenario(&recording, &run, &ts)?;
-                    crate::record::write_csv(&a.out, &run)?;
+                    crate::output::record::write_scenario(&recording, &run, &ts)?;
+                    crate::output::record::write_csv(&a.out, &run)?;
                     Some(recording)
                 }
                 // A global search that found no path still shows why: CO(b), the
                 // shadows, the start and the goal.
                 Err(_) if s.is_global() => {
-                    crate::record::write_scenario(&recording, &run, &ts)?;
+                    crate::output::record::write_scenario(&recording, &run, &ts)?;
                     Some(recording)
                 }
                 Err(_) => None,
@@ -668,7 +668,7 @@ fn print_suite_table(rows: &[SuiteRow], wall: f64, out: &Path) {
             }
         );
     }
-    let bad: Vec<&crate::harness::Trial> = rows
+    let bad: Vec<&crate::pipeline::Trial> = rows
         .iter()
         .flat_map(|r| &r.trials)
         .filter(|t| !t.passed)
@@ -801,7 +801,7 @@ pub struct GlobalArgs {
 /// `toparm global`: the global search among the scenario's obstacles, its replays in
 /// the engines and their checks. Returns whether every check passed.
 pub fn global(a: &GlobalArgs) -> Result<bool> {
-    use crate::harness::{plan_with, trials, Run};
+    use crate::pipeline::{plan_with, trials, Run};
     let mut s = crate::scenario::Scenario::from_file(&a.scenario)?;
     if !s.is_global() {
         return Err(Error::invalid(
@@ -842,7 +842,7 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
         Ok(p) => p,
         Err(e) => {
             // No path: the recording still shows why (CO(b), shadows, start and goal).
-            crate::record::write_scenario(&recording, &run, &ts)?;
+            crate::output::record::write_scenario(&recording, &run, &ts)?;
             if a.json {
                 let v = json!({"scenario": s.name(), "passed": false, "error": e,
                     "trials": ts, "recording": recording});
@@ -856,8 +856,8 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
             return Err(Error::NoPath(e.clone()));
         }
     };
-    crate::record::write_scenario(&recording, &run, &ts)?;
-    crate::record::write_csv(&a.out, &run)?;
+    crate::output::record::write_scenario(&recording, &run, &ts)?;
+    crate::output::record::write_csv(&a.out, &run)?;
     let Some(g) = p.global().map(|o| &o.search) else {
         return Err(Error::Other(format!(
             "{}: the plan is not a global search's",
