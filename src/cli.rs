@@ -420,6 +420,45 @@ pub struct SuiteRow {
 
 /// `toparm suite`: plans and replays every scenario, writes `out`, prints the table.
 /// Returns whether every trial passed.
+/// Runs and judges every trial of `run` (telling `trial` as each starts), then writes the
+/// recording and the CSV files to `out`: the one path of the suite and `toparm global`.
+/// A global search that found no path still gets its recording, to show why (CO(b), the
+/// shadows, the start and the goal); any other scenario without a plan gets none.
+pub fn run_and_record<'a>(
+    run: crate::pipeline::Run<'a>,
+    out: &Path,
+    trial: &(dyn Fn(&str) + Sync),
+) -> Result<(
+    crate::pipeline::Run<'a>,
+    Vec<crate::pipeline::Trial>,
+    Option<PathBuf>,
+)> {
+    let s = run.scenario;
+    let mut ts = Vec::new();
+    for t in crate::pipeline::trials(s) {
+        trial(&t);
+        ts.push(run.trial(&t));
+    }
+    std::fs::create_dir_all(out).map_err(|source| Error::Io {
+        path: out.to_path_buf(),
+        source,
+    })?;
+    let recording = out.join(format!("{}.rrd", s.name()));
+    let wrote = match run.plan() {
+        Ok(_) => {
+            crate::output::record::write_scenario(&recording, &run, &ts)?;
+            crate::output::record::write_csv(out, &run)?;
+            Some(recording)
+        }
+        Err(_) if s.is_global() => {
+            crate::output::record::write_scenario(&recording, &run, &ts)?;
+            Some(recording)
+        }
+        Err(_) => None,
+    };
+    Ok((run, ts, wrote))
+}
+
 pub fn suite(a: &SuiteArgs) -> Result<bool> {
     use crate::pipeline::{trials, Run};
     use rayon::prelude::*;
@@ -459,28 +498,10 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
     let rows: Vec<Result<SuiteRow>> = scenarios
         .par_iter()
         .map(|s| {
-            let run = Run::new(s);
-            let mut ts = Vec::new();
-            for t in trials(s) {
+            let (run, ts, wrote) = run_and_record(Run::new(s), &a.out, &|t| {
                 bar.set_message(format!("{}/{t}", s.name()));
-                ts.push(run.trial(&t));
                 bar.inc(1);
-            }
-            let recording = a.out.join(format!("{}.rrd", s.name()));
-            let wrote = match run.plan() {
-                Ok(_) => {
-                    crate::output::record::write_scenario(&recording, &run, &ts)?;
-                    crate::output::record::write_csv(&a.out, &run)?;
-                    Some(recording)
-                }
-                // A global search that found no path still shows why: CO(b), the
-                // shadows, the start and the goal.
-                Err(_) if s.is_global() => {
-                    crate::output::record::write_scenario(&recording, &run, &ts)?;
-                    Some(recording)
-                }
-                Err(_) => None,
-            };
+            })?;
             let plan = run.plan().ok();
             let engines = s
                 .engines()
@@ -801,7 +822,7 @@ pub struct GlobalArgs {
 /// `toparm global`: the global search among the scenario's obstacles, its replays in
 /// the engines and their checks. Returns whether every check passed.
 pub fn global(a: &GlobalArgs) -> Result<bool> {
-    use crate::pipeline::{plan_with, trials, Run};
+    use crate::pipeline::{plan_with, Run};
     let mut s = crate::scenario::Scenario::from_file(&a.scenario)?;
     if !s.is_global() {
         return Err(Error::invalid(
@@ -825,39 +846,33 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
     );
     bar.enable_steady_tick(std::time::Duration::from_millis(100));
     let plan = plan_with(&s, &|stage| bar.set_message(stage.to_string()));
-    let run = Run::with_plan(&s, plan);
-    let mut ts = Vec::new();
-    for t in trials(&s) {
-        bar.set_message(format!("trial {t}"));
-        ts.push(run.trial(&t));
-    }
+    let (run, ts, wrote) = run_and_record(Run::with_plan(&s, plan), &a.out, &|t| {
+        bar.set_message(format!("trial {t}"))
+    })?;
     bar.finish_and_clear();
     let passed = ts.iter().all(|t| t.passed);
-    std::fs::create_dir_all(&a.out).map_err(|source| Error::Io {
-        path: a.out.clone(),
-        source,
-    })?;
-    let recording = a.out.join(format!("{}.rrd", s.name()));
-    let p = match run.plan() {
-        Ok(p) => p,
-        Err(e) => {
-            // No path: the recording still shows why (CO(b), shadows, start and goal).
-            crate::output::record::write_scenario(&recording, &run, &ts)?;
-            if a.json {
-                let v = json!({"scenario": s.name(), "passed": false, "error": e,
-                    "trials": ts, "recording": recording});
-                println!("{}", serde_json::to_string_pretty(&v).expect("json"));
-                return Ok(false);
-            }
-            eprintln!(
-                "wrote {} (joint space, obstacles and shadows)",
-                recording.display()
-            );
-            return Err(Error::NoPath(e.clone()));
+    let recording = wrote.unwrap_or_else(|| a.out.join(format!("{}.rrd", s.name())));
+    if run.plan().is_err() {
+        // The plan's own error, of its own kind.
+        let e = run
+            .into_plan()
+            .err()
+            .unwrap_or_else(|| Error::Other("no plan".into()));
+        if a.json {
+            let v = json!({"scenario": s.name(), "passed": false, "error": e.to_string(),
+                "trials": ts, "recording": recording});
+            println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+            return Ok(false);
         }
+        eprintln!(
+            "wrote {} (joint space, obstacles and shadows)",
+            recording.display()
+        );
+        return Err(e);
+    }
+    let Ok(p) = run.plan() else {
+        return Ok(false);
     };
-    crate::output::record::write_scenario(&recording, &run, &ts)?;
-    crate::output::record::write_csv(&a.out, &run)?;
     let Some(g) = p.global().map(|o| &o.search) else {
         return Err(Error::Other(format!(
             "{}: the plan is not a global search's",

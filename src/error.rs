@@ -46,6 +46,28 @@ pub enum Error {
 pub type Result<T> = std::result::Result<T, Error>;
 
 impl Error {
+    /// The same error, its message prefixed with `ctx` (a file, a planner): the kind
+    /// stays, so a caller can still tell "no path" from "did not converge".
+    pub fn in_context(self, ctx: &str) -> Error {
+        match self {
+            Error::NoPath(m) => Error::NoPath(format!("{ctx}: {m}")),
+            Error::NoConvergence(m) => Error::NoConvergence(format!("{ctx}: {m}")),
+            Error::NotCertified(m) => Error::NotCertified(format!("{ctx}: {m}")),
+            Error::Other(m) => Error::Other(format!("{ctx}: {m}")),
+            Error::Schedule(m) => Error::Schedule(format!("{ctx}: {m}")),
+            Error::Solver {
+                status,
+                iterations,
+                message,
+            } => Error::Solver {
+                status,
+                iterations,
+                message: format!("{ctx}: {message}"),
+            },
+            e => e,
+        }
+    }
+
     /// A field that failed validation.
     pub fn invalid(
         context: impl Into<String>,

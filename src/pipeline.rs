@@ -63,7 +63,7 @@ pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan>
             resolution_s,
         } => {
             let sol = crate::plan::phase::solve(chain, path.get(), options)
-                .map_err(|e| Error::Other(format!("{ctx}: phase-plane planner: {e}")))?;
+                .map_err(|e| e.in_context(&format!("{ctx}: phase-plane planner")))?;
             path_plan(chain, path.get(), sol, *resolution_s, s.goal().cloned())?
         }
         Planner::Global {
@@ -99,7 +99,7 @@ fn plan_global(
     // A global planner has a goal: its parse refuses one without.
     let goal = s.goal().map_or([0.0, 0.0], q);
     let mut g = crate::plan::global::plan(&world, q(s.start()), goal, options, progress)
-        .map_err(|e| Error::Other(format!("{}: global planner: {e}", s.path().display())))?;
+        .map_err(|e| e.in_context(&format!("{}: global planner", s.path().display())))?;
     let refinement;
     let mut extremal = None;
     let mut p = match g.refined.take() {
@@ -417,10 +417,11 @@ fn verdict(s: &Scenario, trial: &str, checks: Vec<Outcome>) -> Trial {
 
 type Shared<T> = OnceLock<std::result::Result<T, String>>;
 
-/// A scenario's plan and replays, each computed once on first use (thread-safe).
+/// A scenario's plan and replays, each computed once on first use (thread-safe). The
+/// plan keeps its own error, so a caller can tell its kind.
 pub struct Run<'a> {
     pub scenario: &'a Scenario,
-    plan: Shared<Plan>,
+    plan: OnceLock<Result<Plan>>,
     replays: [Shared<Replay>; 3],
 }
 
@@ -435,14 +436,19 @@ impl<'a> Run<'a> {
     /// A run whose plan is already made (e.g. with a progress bar).
     pub fn with_plan(scenario: &'a Scenario, plan: Result<Plan>) -> Self {
         let run = Run::new(scenario);
-        let _ = run.plan.set(plan.map_err(|e| e.to_string()));
+        let _ = run.plan.set(plan);
         run
     }
-    pub fn plan(&self) -> std::result::Result<&Plan, String> {
+    /// The plan (computing it if needed), taking the run apart.
+    pub fn into_plan(self) -> Result<Plan> {
+        let _ = self.plan();
         self.plan
-            .get_or_init(|| plan(self.scenario).map_err(|e| e.to_string()))
-            .as_ref()
-            .map_err(Clone::clone)
+            .into_inner()
+            .unwrap_or_else(|| Err(Error::Other("no plan".into())))
+    }
+    /// The plan, or why there is none.
+    pub fn plan(&self) -> std::result::Result<&Plan, &Error> {
+        self.plan.get_or_init(|| plan(self.scenario)).as_ref()
     }
     /// The engine's replay, if the scenario has that engine.
     pub fn replay(&self, engine: EngineKind) -> Option<std::result::Result<&Replay, String>> {
@@ -461,7 +467,7 @@ impl<'a> Run<'a> {
     pub fn trial(&self, trial: &str) -> Trial {
         let s = self.scenario;
         let checks = match self.plan() {
-            Err(e) => vec![PlanMade::outcome(Err(&e))],
+            Err(e) => vec![PlanMade::outcome(Err(&e.to_string()))],
             Ok(p) if trial == "plan" => {
                 let mut c = vec![PlanMade::outcome(Ok(p))];
                 c.extend(check::plan_outcomes(&PlanCtx {

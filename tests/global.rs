@@ -5,7 +5,7 @@
 use toparm::base::geometry::{arm_clearance, Obstacle};
 use toparm::base::model::{ArmSpec, Chain};
 use toparm::error::Result;
-use toparm::plan::global::{plan, GlobalOptions, GlobalPlan, World};
+use toparm::plan::global::{plan, GlobalOptions, GlobalPlan, Verdict, World};
 use toparm::plan::grid::{
     clearance_lipschitz, obstacle_shadow, segment_keeps_margin, walled_off, Grid, GridOptions, DIRS,
 };
@@ -158,9 +158,9 @@ fn bounds_are_ordered_inside_the_search() {
             assert!(b[0] <= b[1] && b[1] <= b[2] && b[2] <= b[3], "{b:?}");
             ordered += 1;
         }
-        match c.verdict.as_str() {
-            "bounded_t3" => assert!(b[2] > p.upper_bound, "{b:?} vs {}", p.upper_bound),
-            "bounded_t4" => assert!(b[3] > p.upper_bound, "{b:?} vs {}", p.upper_bound),
+        match c.verdict {
+            Verdict::BoundedT3 => assert!(b[2] > p.upper_bound, "{b:?} vs {}", p.upper_bound),
+            Verdict::BoundedT4 => assert!(b[3] > p.upper_bound, "{b:?} vs {}", p.upper_bound),
             _ => {}
         }
     }

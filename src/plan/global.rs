@@ -78,6 +78,46 @@ impl Default for GlobalOptions {
     }
 }
 
+/// What the search made of a candidate (in reports, `kept`, `bounded_t3`, `bounded_t4`,
+/// `not timed: ...`, `merged into candidate K`, `dropped: ...`).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Verdict {
+    /// Kept: its winding's first, or under the upper bound.
+    Kept,
+    /// Bounded out: its t3 exceeds the upper bound.
+    BoundedT3,
+    /// Bounded out: its t4 exceeds the upper bound.
+    BoundedT4,
+    /// The phase plane could not time its smoothed path.
+    NotTimed(String),
+    /// Its first local optimum lies in the tube of candidate K's.
+    MergedInto(usize),
+    /// Its first local optimum (s) is over [`DROP_RATIO`] times the best's.
+    Dropped(f64),
+}
+
+impl std::fmt::Display for Verdict {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Verdict::Kept => f.write_str("kept"),
+            Verdict::BoundedT3 => f.write_str("bounded_t3"),
+            Verdict::BoundedT4 => f.write_str("bounded_t4"),
+            Verdict::NotTimed(e) => write!(f, "not timed: {e}"),
+            Verdict::MergedInto(j) => write!(f, "merged into candidate {j}"),
+            Verdict::Dropped(c) => write!(
+                f,
+                "dropped: {c:.4} s after the first stage, over {DROP_RATIO} x the best"
+            ),
+        }
+    }
+}
+
+impl Serialize for Verdict {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
 /// What became of a candidate grid path.
 #[derive(Clone, Debug, Serialize)]
 pub struct Candidate {
@@ -85,8 +125,8 @@ pub struct Candidate {
     pub grid_path: GridPath,
     /// t1 <= t2 <= t3 <= t4 on the smoothed grid path (B-spline through its nodes) (s).
     pub bounds: [f64; 4],
-    /// `kept`, `bounded_t3`, `bounded_t4`, or why it could not be timed.
-    pub verdict: String,
+    /// What the search made of it.
+    pub verdict: Verdict,
     /// The goal this candidate ends at (rad).
     pub goal: [f64; 2],
     pub optimised: Option<Optimised>,
@@ -478,7 +518,7 @@ impl Local {
         self.stalls = if gain < 1e-3 * c { self.stalls + 1 } else { 0 };
         // The next stage starts from the best optimum so far, sampled at equal lambda
         // steps (its own parameter, which the next spline's uniform knots follow).
-        if let Ok(p) = BSpline::new(self.best.as_ref().expect("set").0.clone()) {
+        if let Some(Ok(p)) = self.best.as_ref().map(|b| BSpline::new(b.0.clone())) {
             self.target = (0..=200).map(|k| p.eval(k as f64 / 200.0)[0]).collect();
         }
         self.next += 1;
@@ -489,19 +529,20 @@ impl Local {
         self.best.as_ref().map_or(f64::INFINITY, |b| b.1)
     }
 
-    fn finish(self, world: &World) -> Optimised {
-        let (control_points, _, t) = self.best.expect("at least one stage");
+    /// The best stage's optimum (None before any stage ran).
+    fn finish(self, world: &World) -> Option<Optimised> {
+        let (control_points, _, t) = self.best?;
         let min_clearance = BSpline::new(control_points.clone())
             .map(|p| world.path_clearance(&p, 4000))
             .unwrap_or(f64::NEG_INFINITY);
-        Optimised {
+        Some(Optimised {
             control_points,
             t,
             stages: self.stages,
             history: self.history,
             evaluations: self.evaluations,
             min_clearance,
-        }
+        })
     }
 }
 
@@ -692,7 +733,8 @@ pub fn plan(
 /// The words of the "no path at this resolution" error (a finer grid may find one).
 const AT_THIS_RESOLUTION: &str = "no collision-free path at this resolution";
 
-/// [`plan`] at one grid spacing; `prove`: on failure, try to prove that no path exists.
+/// [`plan`] at one grid spacing, stage by stage; `prove`: on failure, try to prove that
+/// no path exists.
 fn plan_at(
     world: &World,
     start: [f64; 2],
@@ -702,41 +744,7 @@ fn plan_at(
     prove: bool,
 ) -> Result<GlobalPlan> {
     let chain = world.chain;
-    let ctx = "global planner";
-    for (name, q) in [("start", start), ("goal", goal)] {
-        if let Some((k, c)) = world.nearest_obstacle(q) {
-            if c < opts.margin {
-                return Err(Error::invalid(
-                    ctx,
-                    name,
-                    format!("{q:?} rad"),
-                    format!(
-                        "the arm there is {c:.4} m from obstacles[{k}], inside the margin {} m",
-                        opts.margin
-                    ),
-                ));
-            }
-        }
-    }
-    if !(opts.spacing.iter().all(|h| h.is_finite() && *h > 0.0)) {
-        return Err(Error::invalid(
-            ctx,
-            "spacing_rad",
-            format!("{:?}", opts.spacing),
-            "must be > 0",
-        ));
-    }
-    let bounds = opts
-        .bounds
-        .unwrap_or(std::array::from_fn(|i| chain.position_limits[i]));
-    if bounds.iter().flatten().any(|v| !v.is_finite()) {
-        return Err(Error::invalid(
-            ctx,
-            "box_rad",
-            format!("{bounds:?}"),
-            "needs a finite box where the model has no joint limits",
-        ));
-    }
+    let bounds = check_inputs(world, start, goal, opts)?;
     let t0 = Instant::now();
     progress("grid");
     let grid = Grid::new(
@@ -761,66 +769,15 @@ fn plan_at(
         ..Default::default()
     };
     let start_node = grid.nearest(start).ok_or_else(|| {
-        Error::invalid(ctx, "start", format!("{start:?}"), "outside the grid's box")
+        Error::invalid(CTX, "start", format!("{start:?}"), "outside the grid's box")
     })?;
     let limits = chain.position_limits;
     let goals: Vec<[f64; 2]> = goal_windings(goal, opts.same_pose)
         .into_iter()
         .filter(|g| (0..2).all(|i| g[i] >= limits[i][0] && g[i] <= limits[i][1]))
         .collect();
-    // No grid path: prove, where the joint limits close the space, that no finer grid
-    // would help either; else say what to try.
-    let no_path = |why: String| -> Error {
-        if prove && limits.iter().flatten().all(|v| v.is_finite()) {
-            progress("proof of no path");
-            if let Some(cell) = walled_off(
-                chain,
-                world.radii,
-                world.obstacles,
-                opts.margin,
-                limits,
-                start,
-                &goals,
-            ) {
-                return Error::NoPath(format!(
-                    "no collision-free path exists: the obstacles wall the goal{} off from \
-                     the start within the joint limits (proved on {cell} rad cells: every \
-                     motion between them crosses configurations within the margin {} m)",
-                    if goals.len() > 1 { "'s windings" } else { "" },
-                    opts.margin
-                ));
-            }
-        }
-        let hint = if opts.same_pose {
-            "if a gap narrower than the grid exists, a finer `spacing_rad` may pass it"
-        } else {
-            "if a gap narrower than the grid exists, a finer `spacing_rad` may pass it; \
-             `same_pose = true` also tries the goal's psi +- 2 pi (the same arm pose)"
-        };
-        Error::NoPath(format!("{AT_THIS_RESOLUTION}: {why}; {hint}"))
-    };
-    let goal_nodes: Vec<(usize, [f64; 2])> = goals
-        .iter()
-        .filter_map(|&g| {
-            // The goal joins the grid at the nearest free node of the 3 x 3 around it
-            // whose straight segment to the goal is clear.
-            let c = grid.nearest(g)?;
-            let mut around: Vec<usize> = (0..8).filter_map(|k| grid.neighbour(c, k)).collect();
-            around.push(c);
-            around
-                .into_iter()
-                .filter(|&n| grid.clearance[n] >= opts.margin)
-                .filter(|&n| world.segment_clear(grid.point(n), g, opts.margin))
-                .min_by(|&a, &b| {
-                    let d = |n: usize| {
-                        let p = grid.point(n);
-                        (p[0] - g[0]).powi(2) + (p[1] - g[1]).powi(2)
-                    };
-                    d(a).total_cmp(&d(b))
-                })
-                .map(|n| (n, g))
-        })
-        .collect();
+    let no_path = |why: String| no_path(world, start, &goals, opts, prove, why, progress);
+    let goal_nodes = join_goals(world, &grid, &goals, opts.margin);
     if goal_nodes.is_empty() {
         return Err(no_path(format!(
             "the goal {goal:?} has no free grid node within the box (spacing {:?} rad)",
@@ -829,72 +786,15 @@ fn plan_at(
     }
     let t1 = Instant::now();
     progress("branch and bound");
-    let mut upper = f64::INFINITY;
-    let mut epsilon = opts.epsilon;
-    let mut candidates: Vec<Candidate> = vec![];
-    let max_candidates = opts.max_candidates.clamp(1, MAX_TUBES + 1);
-    // Each goal winding is its own region: its grid paths never lie in another's tube.
-    // The cheapest winding (by its t2 cost-to-go) goes first, for an early upper bound.
-    let mut windings: Vec<(usize, [f64; 2], Vec<f64>)> = goal_nodes
-        .iter()
-        .map(|&(n, q)| (n, q, grid.cost_to_go(&[n])))
-        .collect();
-    windings.sort_by(|a, b| a.2[start_node].total_cmp(&b.2[start_node]));
-    for (goal_node, goal_q, h2) in &windings {
-        let mut tubes: Vec<Vec<bool>> = vec![];
-        for _ in 0..max_candidates {
-            let Some(gp) = grid.search(
-                start_node,
-                &[*goal_node],
-                &[*goal_q],
-                h2,
-                &tubes,
-                upper,
-                &mut stats,
-            ) else {
-                break; // every remaining grid path is bounded out, or none is left
-            };
-            let cand_goal = *goal_q;
-            let control = smoothed(&gp.points, start, cand_goal);
-            let (bounds4, verdict) = match path_bounds(chain, control.clone(), 1000) {
-                Ok(b) => {
-                    if epsilon.is_none() {
-                        epsilon = Some(sensitivity(chain, &control, b[3], opts.spacing));
-                    }
-                    // The best path of each winding is that region's candidate (section
-                    // 2.6); the bound discards the other paths.
-                    let v = if tubes.is_empty() {
-                        "kept"
-                    } else if b[2] > upper {
-                        "bounded_t3"
-                    } else if b[3] > upper {
-                        "bounded_t4"
-                    } else {
-                        "kept"
-                    };
-                    (b, v.to_string())
-                }
-                Err(e) => ([f64::NAN; 4], format!("not timed: {e}")),
-            };
-            if verdict == "kept" {
-                upper = upper.min(bounds4[3] + epsilon.unwrap_or(0.0));
-            }
-            if tubes.len() < MAX_TUBES {
-                tubes.push(
-                    (0..grid.count())
-                        .map(|i| polyline_distance(grid.point(i), &gp.points) <= opts.tube_rad)
-                        .collect(),
-                );
-            }
-            candidates.push(Candidate {
-                grid_path: gp,
-                bounds: bounds4,
-                verdict,
-                goal: cand_goal,
-                optimised: None,
-            });
-        }
-    }
+    let (mut candidates, upper, epsilon) = branch_and_bound(
+        chain,
+        &grid,
+        start,
+        start_node,
+        &goal_nodes,
+        opts,
+        &mut stats,
+    );
     stages.search_s = t1.elapsed().as_secs_f64();
     if candidates.is_empty() {
         return Err(no_path(format!(
@@ -905,118 +805,17 @@ fn plan_at(
     }
     let t2 = Instant::now();
     progress("local optimisation");
-    let mut locals: Vec<(usize, Local)> = candidates
-        .iter()
-        .enumerate()
-        .filter(|(_, c)| c.verdict == "kept")
-        .map(|(k, c)| {
-            (
-                k,
-                Local::new(&polyline(&c.grid_path.points, start, c.goal), opts),
-            )
-        })
-        .collect();
-    locals
-        .par_iter_mut()
-        .for_each(|(_, l)| l.stage(world, opts));
-    // The tube rule on the optimised paths: candidates whose first local optimum lies
-    // within D_max of a better one converge to the same optimum; only the best goes on.
-    locals.sort_by(|a, b| a.1.cost().total_cmp(&b.1.cost()));
-    let mut distinct: Vec<(usize, Local)> = vec![];
-    for (k, l) in locals {
-        let mine = &l.best.as_ref().expect("staged").0;
-        let twin = distinct.iter().find(|(_, d)| {
-            d.goal == l.goal && path_gap(mine, &d.best.as_ref().expect("staged").0) <= opts.tube_rad
-        });
-        let best_cost = distinct.first().map_or(f64::INFINITY, |d| d.1.cost());
-        if let Some((j, _)) = twin {
-            candidates[k].verdict = format!("merged into candidate {j}");
-            candidates[k].optimised = Some(l.finish(world));
-        } else if l.cost() > DROP_RATIO * best_cost {
-            // Later stages gained at most 8 % on the suite's paths (e.g. type 3: 1.0656 at
-            // 4 control points, 0.9914 at 9); a first optimum this far behind stays behind.
-            candidates[k].verdict = format!(
-                "dropped: {:.4} s after the first stage, over {DROP_RATIO} x the best",
-                l.cost()
-            );
-            candidates[k].optimised = Some(l.finish(world));
-        } else {
-            distinct.push((k, l));
-        }
-    }
-    while distinct.iter().any(|(_, l)| l.active(opts)) {
-        distinct
-            .par_iter_mut()
-            .filter(|(_, l)| l.active(opts))
-            .for_each(|(_, l)| l.stage(world, opts));
-    }
-    for (k, l) in distinct {
-        candidates[k].optimised = Some(l.finish(world));
-    }
+    local_optimisation(world, start, &mut candidates, opts);
     stages.optimise_s = t2.elapsed().as_secs_f64();
     let t3 = Instant::now();
     progress("final solve");
-    // The fastest clear local optimum wins; if the full-accuracy solve fails on it (the
-    // phase plane's known gap), the next fastest stage optimum is taken, and said.
-    let mut options: Vec<(usize, Vec<[f64; 2]>, f64)> = candidates
-        .iter()
-        .enumerate()
-        .filter(|(_, c)| c.verdict == "kept")
-        .filter_map(|(k, c)| c.optimised.as_ref().map(|o| (k, o)))
-        .flat_map(|(k, o)| o.history.iter().map(move |(c, t)| (k, c.clone(), *t)))
-        .filter(|(_, _, t)| t.is_finite())
-        .collect();
-    options.sort_by(|a, b| a.2.total_cmp(&b.2));
-    let mut worst_clear = f64::NEG_INFINITY;
-    let mut failures = vec![];
-    let mut chosen = None;
-    for (k, control, _) in options {
-        let path = BSpline::new(control)?;
-        let c = world.path_clearance(&path, 4000);
-        worst_clear = worst_clear.max(c);
-        if c < opts.margin {
-            continue;
-        }
-        match phase::solve(chain, &path, &PhaseOptions::default()) {
-            Ok(sol) => {
-                chosen = Some((k, path, sol));
-                break;
-            }
-            Err(e) => failures.push(format!(
-                "candidate {k} with {} control points: {e}",
-                path.control.len()
-            )),
-        }
-    }
-    let Some((best, path, solution)) = chosen else {
-        return Err(if failures.is_empty() {
-            Error::NoPath(format!(
-                "no collision-free path found: the best local optimum comes within \
-                 {worst_clear:.4} m of an obstacle, below the margin {} m",
-                opts.margin
-            ))
-        } else {
-            Error::NoConvergence(format!(
-                "the phase plane could not time any clear local optimum: {}",
-                failures.join("; ")
-            ))
-        });
-    };
+    let (best, path, solution, failures) = final_solve(world, &candidates, opts)?;
     stages.final_s = t3.elapsed().as_secs_f64();
     let t4 = Instant::now();
     // The certified free optimum of every winding seeds the refinement, collide or not.
-    let free_optima: Vec<Extremal> = if start == [0.0, 0.0] {
+    let free_optima = if start == [0.0, 0.0] {
         progress("free optima");
-        goals
-            .par_iter()
-            .filter_map(|g| {
-                let goal = crate::plan::structure::Goal::new(g[0], g[1]).ok()?;
-                pmp::solve_all(chain, &goal, &pmp::Options::default())
-                    .0
-                    .into_iter()
-                    .next()
-            })
-            .collect()
+        free_optima(chain, &goals)
     } else {
         vec![]
     };
@@ -1046,4 +845,322 @@ fn plan_at(
             .collect(),
         candidates,
     })
+}
+
+/// Errors name the global planner.
+const CTX: &str = "global planner";
+
+/// The start and the goal clear of the obstacles, the spacing positive; the grid's box.
+fn check_inputs(
+    world: &World,
+    start: [f64; 2],
+    goal: [f64; 2],
+    opts: &GlobalOptions,
+) -> Result<[[f64; 2]; 2]> {
+    for (name, q) in [("start", start), ("goal", goal)] {
+        if let Some((k, c)) = world.nearest_obstacle(q) {
+            if c < opts.margin {
+                return Err(Error::invalid(
+                    CTX,
+                    name,
+                    format!("{q:?} rad"),
+                    format!(
+                        "the arm there is {c:.4} m from obstacles[{k}], inside the margin {} m",
+                        opts.margin
+                    ),
+                ));
+            }
+        }
+    }
+    if !(opts.spacing.iter().all(|h| h.is_finite() && *h > 0.0)) {
+        return Err(Error::invalid(
+            CTX,
+            "spacing_rad",
+            format!("{:?}", opts.spacing),
+            "must be > 0",
+        ));
+    }
+    let bounds = opts.bounds.unwrap_or(world.chain.position_limits);
+    if bounds.iter().flatten().any(|v| !v.is_finite()) {
+        return Err(Error::invalid(
+            CTX,
+            "box_rad",
+            format!("{bounds:?}"),
+            "needs a finite box where the model has no joint limits",
+        ));
+    }
+    Ok(bounds)
+}
+
+/// No grid path: prove, where the joint limits close the space (and `prove`), that no
+/// finer grid would help either; else say what to try.
+fn no_path(
+    world: &World,
+    start: [f64; 2],
+    goals: &[[f64; 2]],
+    opts: &GlobalOptions,
+    prove: bool,
+    why: String,
+    progress: &(dyn Fn(&str) + Sync),
+) -> Error {
+    let limits = world.chain.position_limits;
+    if prove && limits.iter().flatten().all(|v| v.is_finite()) {
+        progress("proof of no path");
+        if let Some(cell) = walled_off(
+            world.chain,
+            world.radii,
+            world.obstacles,
+            opts.margin,
+            limits,
+            start,
+            goals,
+        ) {
+            return Error::NoPath(format!(
+                "no collision-free path exists: the obstacles wall the goal{} off from \
+                 the start within the joint limits (proved on {cell} rad cells: every \
+                 motion between them crosses configurations within the margin {} m)",
+                if goals.len() > 1 { "'s windings" } else { "" },
+                opts.margin
+            ));
+        }
+    }
+    let hint = if opts.same_pose {
+        "if a gap narrower than the grid exists, a finer `spacing_rad` may pass it"
+    } else {
+        "if a gap narrower than the grid exists, a finer `spacing_rad` may pass it; \
+         `same_pose = true` also tries the goal's psi +- 2 pi (the same arm pose)"
+    };
+    Error::NoPath(format!("{AT_THIS_RESOLUTION}: {why}; {hint}"))
+}
+
+/// Each goal winding joins the grid at the nearest free node of the 3 x 3 around it
+/// whose straight segment to the goal is clear: (node, goal).
+fn join_goals(
+    world: &World,
+    grid: &Grid,
+    goals: &[[f64; 2]],
+    margin: f64,
+) -> Vec<(usize, [f64; 2])> {
+    goals
+        .iter()
+        .filter_map(|&g| {
+            let c = grid.nearest(g)?;
+            let mut around: Vec<usize> = (0..8).filter_map(|k| grid.neighbour(c, k)).collect();
+            around.push(c);
+            around
+                .into_iter()
+                .filter(|&n| grid.clearance[n] >= margin)
+                .filter(|&n| world.segment_clear(grid.point(n), g, margin))
+                .min_by(|&a, &b| {
+                    let d = |n: usize| {
+                        let p = grid.point(n);
+                        (p[0] - g[0]).powi(2) + (p[1] - g[1]).powi(2)
+                    };
+                    d(a).total_cmp(&d(b))
+                })
+                .map(|n| (n, g))
+        })
+        .collect()
+}
+
+/// Branch and bound over the grid's paths, winding by winding (the cheapest first, for an
+/// early upper bound), each new candidate in a tube of its own: the candidates with
+/// their verdicts, the final upper bound t_u (s) and the slack epsilon (s).
+fn branch_and_bound(
+    chain: &Chain<2>,
+    grid: &Grid,
+    start: [f64; 2],
+    start_node: usize,
+    goal_nodes: &[(usize, [f64; 2])],
+    opts: &GlobalOptions,
+    stats: &mut SearchStats,
+) -> (Vec<Candidate>, f64, Option<f64>) {
+    let mut upper = f64::INFINITY;
+    let mut epsilon = opts.epsilon;
+    let mut candidates: Vec<Candidate> = vec![];
+    let max_candidates = opts.max_candidates.clamp(1, MAX_TUBES + 1);
+    // Each goal winding is its own region: its grid paths never lie in another's tube.
+    let mut windings: Vec<(usize, [f64; 2], Vec<f64>)> = goal_nodes
+        .iter()
+        .map(|&(n, q)| (n, q, grid.cost_to_go(&[n])))
+        .collect();
+    windings.sort_by(|a, b| a.2[start_node].total_cmp(&b.2[start_node]));
+    for (goal_node, goal_q, h2) in &windings {
+        let mut tubes: Vec<Vec<bool>> = vec![];
+        for _ in 0..max_candidates {
+            let Some(gp) = grid.search(
+                start_node,
+                &[*goal_node],
+                &[*goal_q],
+                h2,
+                &tubes,
+                upper,
+                stats,
+            ) else {
+                break; // every remaining grid path is bounded out, or none is left
+            };
+            let control = smoothed(&gp.points, start, *goal_q);
+            let (bounds4, verdict) = match path_bounds(chain, control.clone(), 1000) {
+                Ok(b) => {
+                    if epsilon.is_none() {
+                        epsilon = Some(sensitivity(chain, &control, b[3], opts.spacing));
+                    }
+                    // The best path of each winding is that region's candidate (section
+                    // 2.6); the bound discards the other paths.
+                    let v = if tubes.is_empty() {
+                        Verdict::Kept
+                    } else if b[2] > upper {
+                        Verdict::BoundedT3
+                    } else if b[3] > upper {
+                        Verdict::BoundedT4
+                    } else {
+                        Verdict::Kept
+                    };
+                    (b, v)
+                }
+                Err(e) => ([f64::NAN; 4], Verdict::NotTimed(e.to_string())),
+            };
+            if verdict == Verdict::Kept {
+                upper = upper.min(bounds4[3] + epsilon.unwrap_or(0.0));
+            }
+            if tubes.len() < MAX_TUBES {
+                tubes.push(
+                    (0..grid.count())
+                        .map(|i| polyline_distance(grid.point(i), &gp.points) <= opts.tube_rad)
+                        .collect(),
+                );
+            }
+            candidates.push(Candidate {
+                grid_path: gp,
+                bounds: bounds4,
+                verdict,
+                goal: *goal_q,
+                optimised: None,
+            });
+        }
+    }
+    (candidates, upper, epsilon)
+}
+
+/// The local optimisation of every kept candidate, with the tube rule on the optimised
+/// paths: candidates whose first local optimum lies within D_max of a better one
+/// converge to the same optimum (merged); one far behind the best is dropped; the
+/// others go on stage by stage.
+fn local_optimisation(
+    world: &World,
+    start: [f64; 2],
+    candidates: &mut [Candidate],
+    opts: &GlobalOptions,
+) {
+    let mut locals: Vec<(usize, Local)> = candidates
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.verdict == Verdict::Kept)
+        .map(|(k, c)| {
+            (
+                k,
+                Local::new(&polyline(&c.grid_path.points, start, c.goal), opts),
+            )
+        })
+        .collect();
+    locals
+        .par_iter_mut()
+        .for_each(|(_, l)| l.stage(world, opts));
+    locals.sort_by(|a, b| a.1.cost().total_cmp(&b.1.cost()));
+    let mut distinct: Vec<(usize, Local)> = vec![];
+    for (k, l) in locals {
+        let Some(mine) = l.best.as_ref().map(|b| &b.0) else {
+            continue;
+        };
+        let twin = distinct.iter().find(|(_, d)| {
+            d.goal == l.goal
+                && d.best
+                    .as_ref()
+                    .is_some_and(|b| path_gap(mine, &b.0) <= opts.tube_rad)
+        });
+        let best_cost = distinct.first().map_or(f64::INFINITY, |d| d.1.cost());
+        if let Some((j, _)) = twin {
+            candidates[k].verdict = Verdict::MergedInto(*j);
+            candidates[k].optimised = l.finish(world);
+        } else if l.cost() > DROP_RATIO * best_cost {
+            // Later stages gained at most 8 % on the suite's paths (e.g. type 3: 1.0656 at
+            // 4 control points, 0.9914 at 9); a first optimum this far behind stays behind.
+            candidates[k].verdict = Verdict::Dropped(l.cost());
+            candidates[k].optimised = l.finish(world);
+        } else {
+            distinct.push((k, l));
+        }
+    }
+    while distinct.iter().any(|(_, l)| l.active(opts)) {
+        distinct
+            .par_iter_mut()
+            .filter(|(_, l)| l.active(opts))
+            .for_each(|(_, l)| l.stage(world, opts));
+    }
+    for (k, l) in distinct {
+        candidates[k].optimised = l.finish(world);
+    }
+}
+
+/// The fastest clear local optimum, timed at full accuracy; if that solve fails on it
+/// (the phase plane's known gap), the next fastest stage optimum, and the failures said.
+#[allow(clippy::type_complexity)]
+fn final_solve(
+    world: &World,
+    candidates: &[Candidate],
+    opts: &GlobalOptions,
+) -> Result<(usize, BSpline<2>, PhaseSolution, Vec<String>)> {
+    let mut options: Vec<(usize, Vec<[f64; 2]>, f64)> = candidates
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.verdict == Verdict::Kept)
+        .filter_map(|(k, c)| c.optimised.as_ref().map(|o| (k, o)))
+        .flat_map(|(k, o)| o.history.iter().map(move |(c, t)| (k, c.clone(), *t)))
+        .filter(|(_, _, t)| t.is_finite())
+        .collect();
+    options.sort_by(|a, b| a.2.total_cmp(&b.2));
+    let mut worst_clear = f64::NEG_INFINITY;
+    let mut failures = vec![];
+    for (k, control, _) in options {
+        let path = BSpline::new(control)?;
+        let c = world.path_clearance(&path, 4000);
+        worst_clear = worst_clear.max(c);
+        if c < opts.margin {
+            continue;
+        }
+        match phase::solve(world.chain, &path, &PhaseOptions::default()) {
+            Ok(sol) => return Ok((k, path, sol, failures)),
+            Err(e) => failures.push(format!(
+                "candidate {k} with {} control points: {e}",
+                path.control.len()
+            )),
+        }
+    }
+    Err(if failures.is_empty() {
+        Error::NoPath(format!(
+            "no collision-free path found: the best local optimum comes within \
+             {worst_clear:.4} m of an obstacle, below the margin {} m",
+            opts.margin
+        ))
+    } else {
+        Error::NoConvergence(format!(
+            "the phase plane could not time any clear local optimum: {}",
+            failures.join("; ")
+        ))
+    })
+}
+
+/// The certified bang-bang optimum to each goal winding from rest at the origin,
+/// obstacles ignored.
+fn free_optima(chain: &Chain<2>, goals: &[[f64; 2]]) -> Vec<Extremal> {
+    goals
+        .par_iter()
+        .filter_map(|g| {
+            let goal = crate::plan::structure::Goal::new(g[0], g[1]).ok()?;
+            pmp::solve_all(chain, &goal, &pmp::Options::default())
+                .0
+                .into_iter()
+                .next()
+        })
+        .collect()
 }
