@@ -447,7 +447,7 @@ pub fn run_and_record<'a>(
     let wrote = match run.plan() {
         Ok(_) => {
             crate::output::record::write_scenario(&recording, &run, &ts)?;
-            crate::output::record::write_csv(out, &run)?;
+            crate::output::write_files(out, &run)?;
             Some(recording)
         }
         Err(_) if s.is_global() => {

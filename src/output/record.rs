@@ -25,7 +25,8 @@
 //! - `error/SOURCE`: max |x(T) - x_plan(T)| at the final time;
 //! - `summary` (static): the trials and their checks, as markdown.
 
-use crate::base::atomic::{commit_temp, temp_path, write_atomic};
+use super::{thinned, tracks, Track};
+use crate::base::atomic::{commit_temp, temp_path};
 use crate::base::model::State;
 use crate::error::{Error, Result};
 use crate::pipeline::{Run, Trial};
@@ -59,72 +60,6 @@ pub fn colour(source: &str) -> Color {
 
 fn rr_err(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::Other(format!("{}: recording: {e}", path.display()))
-}
-
-/// Indices of `times` (ascending, s) kept at `spacing`: the first sample at or after each
-/// multiple of `spacing`, and the last one.
-fn thinned(times: &[f64], spacing: f64) -> Vec<usize> {
-    let mut next = 0.0;
-    let mut keep = Vec::new();
-    for (k, &t) in times.iter().enumerate() {
-        if t + 1e-9 < next && k + 1 != times.len() {
-            continue;
-        }
-        while next <= t + 1e-9 {
-            next += spacing;
-        }
-        keep.push(k);
-    }
-    keep
-}
-
-/// One source's motion: times (s), states, torques (N m) from each time on.
-struct Track<'a> {
-    source: &'a str,
-    times: Vec<f64>,
-    states: Vec<&'a State>,
-    torques: Vec<Vec<f64>>,
-    clearance: Vec<f64>,
-}
-
-fn tracks<'a>(run: &'a Run) -> Vec<Track<'a>> {
-    let mut v = Vec::new();
-    if let Ok(p) = run.plan() {
-        v.push(Track {
-            source: "plan",
-            times: p.samples.iter().map(|s| s.t).collect(),
-            states: p.samples.iter().map(|s| &s.state).collect(),
-            torques: p.samples.iter().map(|s| s.u.clone()).collect(),
-            clearance: Vec::new(),
-        });
-        if let Some(f) = &p.free() {
-            v.push(Track {
-                source: "free",
-                times: f.samples.iter().map(|s| s.t).collect(),
-                states: f.samples.iter().map(|s| &s.state).collect(),
-                torques: f.samples.iter().map(|s| s.u.clone()).collect(),
-                clearance: Vec::new(),
-            });
-        }
-    }
-    for e in run.scenario.engines() {
-        if let Some(Ok(r)) = run.replay(e.kind) {
-            // Step k applies applied[k] from times[k] to times[k + 1]; the last state
-            // repeats the last torque.
-            let mut torques = r.applied.clone();
-            if let Some(last) = torques.last().cloned() {
-                torques.push(last);
-            }
-            v.push(Track {
-                source: e.kind.name(),
-                times: r.times.clone(),
-                states: r.states.iter().collect(),
-                torques,
-                clearance: r.clearances.clone(),
-            });
-        }
-    }
-    v
 }
 
 fn send_scalars(
@@ -312,7 +247,27 @@ pub fn write_scenario(path: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
 
 fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
     let s = run.scenario;
-    let chain = s.spec().chain::<2>()?;
+    let rec = open_sink(tmp, run, trials)?;
+    write_world(&rec, tmp, s)?;
+    // The plan is drawn as the links' capsules, translucent; each engine as a thin line
+    // on top, so that any divergence shows.
+    let capsule = s.spec().links.first().map_or(0.03, |l| l.radius_m) as f32;
+    let plan_final = run.plan().ok().map(|p| p.predicted_final());
+    for tr in tracks(run) {
+        write_track(&rec, tmp, s.chain(), capsule, plan_final, &tr)?;
+    }
+    write_views(&rec, tmp, run)?;
+    // Every strong handle must go before the file is complete (the footer is written
+    // when the file sink drops).
+    rec.flush_blocking().map_err(|e| rr_err(tmp, e))?;
+    drop(rec);
+    Ok(())
+}
+
+/// The sink: the file's stream with its layout, the y-up mirrors of the workspace
+/// branches and the checks' summary.
+fn open_sink(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<RecordingStream> {
+    let s = run.scenario;
     let rec = rerun::RecordingStreamBuilder::new("toparm")
         .recording_name(s.name())
         .save(tmp)
@@ -347,6 +302,12 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
         &TextDocument::from_markdown(summary_markdown(run, trials)),
     )
     .map_err(err)?;
+    Ok(rec)
+}
+
+/// The workspace's static shapes: the arm's reach, the base, the obstacles.
+fn write_world(rec: &RecordingStream, tmp: &Path, s: &crate::scenario::Scenario) -> Result<()> {
+    let err = |e| rr_err(tmp, e);
     // The arm's reach (links plus capsule radius), for scale.
     let reach: f64 = s.spec().links.iter().map(|l| l.length_m).sum::<f64>()
         + s.spec().links.last().map_or(0.0, |l| l.radius_m);
@@ -388,123 +349,139 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
         )
         .map_err(err)?;
     }
-    // The plan is drawn as the links' capsules, translucent; each engine as a thin line
-    // on top, so that any divergence shows.
-    let capsule = s.spec().links.first().map_or(0.03, |l| l.radius_m) as f32;
-    let plan_t = run.plan().ok().map(|p| p.predicted_final().clone());
-    for tr in tracks(run) {
-        let c = colour(tr.source);
-        let pts = |st: &State| -> Vec<[f32; 2]> {
-            chain
-                .joint_positions(&[st.q[0], st.q[1]])
-                .iter()
-                .map(|p| [p[0] as f32, p[1] as f32])
-                .collect()
-        };
-        let tip: Vec<[f32; 2]> = tr
-            .states
+    Ok(())
+}
+
+/// One source's motion: its tip path and arm frames, its torques, joint angles and
+/// rates, its clearance, and its final error against the plan's prediction.
+fn write_track(
+    rec: &RecordingStream,
+    tmp: &Path,
+    chain: &crate::base::model::Chain<2>,
+    capsule: f32,
+    plan_final: Option<&State>,
+    tr: &Track,
+) -> Result<()> {
+    let err = |e| rr_err(tmp, e);
+    let c = colour(tr.source);
+    let pts = |st: &State| -> Vec<[f32; 2]> {
+        chain
+            .joint_positions(&[st.q[0], st.q[1]])
             .iter()
-            .map(|st| *pts(st).last().expect("tip"))
-            .collect();
-        rec.log_static(
-            format!("world/tip_path/{}", tr.source),
-            &LineStrips2D::new([tip])
-                .with_colors([c])
-                .with_radii([0.002f32]),
+            .map(|p| [p[0] as f32, p[1] as f32])
+            .collect()
+    };
+    let tip: Vec<[f32; 2]> = tr
+        .states
+        .iter()
+        .map(|st| *pts(st).last().expect("tip"))
+        .collect();
+    rec.log_static(
+        format!("world/tip_path/{}", tr.source),
+        &LineStrips2D::new([tip])
+            .with_colors([c])
+            .with_radii([0.002f32]),
+    )
+    .map_err(err)?;
+    for k in thinned(&tr.times, FRAME_S) {
+        let (t, st) = (tr.times[k], tr.states[k]);
+        rec.set_duration_secs(TIMELINE, t);
+        rec.log(
+            format!("world/arm/{}", tr.source),
+            &if tr.source == "plan" {
+                LineStrips2D::new([pts(st)])
+                    .with_colors([Color::from_unmultiplied_rgba(230, 230, 230, 90)])
+                    .with_radii([capsule])
+            } else {
+                LineStrips2D::new([pts(st)])
+                    .with_colors([c])
+                    .with_radii([0.006f32])
+            },
         )
         .map_err(err)?;
-        for k in thinned(&tr.times, FRAME_S) {
-            let (t, st) = (tr.times[k], tr.states[k]);
-            rec.set_duration_secs(TIMELINE, t);
-            rec.log(
-                format!("world/arm/{}", tr.source),
-                &if tr.source == "plan" {
-                    LineStrips2D::new([pts(st)])
-                        .with_colors([Color::from_unmultiplied_rgba(230, 230, 230, 90)])
-                        .with_radii([capsule])
-                } else {
-                    LineStrips2D::new([pts(st)])
-                        .with_colors([c])
-                        .with_radii([0.006f32])
-                },
-            )
-            .map_err(err)?;
-        }
-        rec.reset_time();
-        for (j, name) in ["u1", "u2"].into_iter().enumerate() {
-            let e = format!("torque/{}/{name}", tr.source);
-            series(&rec, tmp, &e, &format!("{} {name}", tr.source), c)?;
-            send_scalars(
-                &rec,
-                tmp,
-                &e,
-                &tr.times,
-                tr.torques.iter().map(|u| u[j]).collect(),
-            )?;
-        }
-        for (j, name) in ["phi", "psi"].into_iter().enumerate() {
-            let e = format!("joint/{}/{name}", tr.source);
-            series(&rec, tmp, &e, &format!("{} {name}", tr.source), c)?;
-            send_scalars(
-                &rec,
-                tmp,
-                &e,
-                &tr.times,
-                tr.states.iter().map(|x| x.q[j]).collect(),
-            )?;
-            let e = format!("rate/{}/{name}_dot", tr.source);
-            series(&rec, tmp, &e, &format!("{} {name}'", tr.source), c)?;
-            send_scalars(
-                &rec,
-                tmp,
-                &e,
-                &tr.times,
-                tr.states.iter().map(|x| x.qd[j]).collect(),
-            )?;
-        }
-        if !tr.clearance.is_empty() {
-            let e = format!("clearance/{}", tr.source);
-            series(&rec, tmp, &e, &format!("{} clearance", tr.source), c)?;
-            // clearance[k] is after step k, at times[k + 1].
-            send_scalars(
-                &rec,
-                tmp,
-                &e,
-                &tr.times[1..=tr.clearance.len()],
-                tr.clearance.clone(),
-            )?;
-        }
-        if let (Some(pf), true) = (&plan_t, tr.source != "plan") {
-            let e = format!("error/{}", tr.source);
-            series(
-                &rec,
-                tmp,
-                &e,
-                &format!("{} max |x(T) - x_plan(T)|", tr.source),
-                c,
-            )?;
-            let t_end = *tr.times.last().expect("times");
-            let last = tr.states.last().expect("states");
-            send_scalars(&rec, tmp, &e, &[t_end], vec![last.max_abs_diff(pf)])?;
-        }
     }
+    rec.reset_time();
+    for (j, name) in ["u1", "u2"].into_iter().enumerate() {
+        let e = format!("torque/{}/{name}", tr.source);
+        series(rec, tmp, &e, &format!("{} {name}", tr.source), c)?;
+        send_scalars(
+            rec,
+            tmp,
+            &e,
+            &tr.times,
+            tr.torques.iter().map(|u| u[j]).collect(),
+        )?;
+    }
+    for (j, name) in ["phi", "psi"].into_iter().enumerate() {
+        let e = format!("joint/{}/{name}", tr.source);
+        series(rec, tmp, &e, &format!("{} {name}", tr.source), c)?;
+        send_scalars(
+            rec,
+            tmp,
+            &e,
+            &tr.times,
+            tr.states.iter().map(|x| x.q[j]).collect(),
+        )?;
+        let e = format!("rate/{}/{name}_dot", tr.source);
+        series(rec, tmp, &e, &format!("{} {name}'", tr.source), c)?;
+        send_scalars(
+            rec,
+            tmp,
+            &e,
+            &tr.times,
+            tr.states.iter().map(|x| x.qd[j]).collect(),
+        )?;
+    }
+    if !tr.clearance.is_empty() {
+        let e = format!("clearance/{}", tr.source);
+        series(rec, tmp, &e, &format!("{} clearance", tr.source), c)?;
+        // clearance[k] is after step k, at times[k + 1].
+        send_scalars(
+            rec,
+            tmp,
+            &e,
+            &tr.times[1..=tr.clearance.len()],
+            tr.clearance.clone(),
+        )?;
+    }
+    if let (Some(pf), true) = (plan_final, tr.source != "plan") {
+        let e = format!("error/{}", tr.source);
+        series(
+            rec,
+            tmp,
+            &e,
+            &format!("{} max |x(T) - x_plan(T)|", tr.source),
+            c,
+        )?;
+        let t_end = *tr.times.last().expect("times");
+        let last = tr.states.last().expect("states");
+        send_scalars(rec, tmp, &e, &[t_end], vec![last.max_abs_diff(pf)])?;
+    }
+    Ok(())
+}
+
+/// The planner's own views: the phase plane, the joint-space search, the switching
+/// functions.
+fn write_views(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()> {
+    let s = run.scenario;
+    let chain = s.chain();
     // A refined global plan has no phase plane of its own: the search's is shown.
     if let Some(ph) = run
         .plan()
         .ok()
         .and_then(|p| p.phase().or(p.global().map(|g| &g.search.solution)))
     {
-        write_phase(&rec, tmp, ph)?;
+        write_phase(rec, tmp, ph)?;
     }
     if s.is_global() {
-        write_joint_space(&rec, tmp, run)?;
+        write_joint_space(rec, tmp, run)?;
     }
     if let Ok(p) = run.plan() {
         if let Some(g) = p.global() {
             write_global(
-                &rec,
+                rec,
                 tmp,
-                &chain,
+                chain,
                 &s.spec().radii(),
                 s.obstacles(),
                 p,
@@ -518,7 +495,7 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
             for (j, name) in ["h1", "h2"].into_iter().enumerate() {
                 let e = format!("switching/{name}");
                 series(
-                    &rec,
+                    rec,
                     tmp,
                     &e,
                     name,
@@ -529,7 +506,7 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
                     },
                 )?;
                 send_scalars(
-                    &rec,
+                    rec,
                     tmp,
                     &e,
                     &t,
@@ -541,10 +518,6 @@ fn write_rrd(tmp: &Path, run: &Run, trials: &[Trial]) -> Result<()> {
             }
         }
     }
-    // Every strong handle must go before the file is complete (the footer is written
-    // when the file sink drops).
-    rec.flush_blocking().map_err(|e| rr_err(tmp, e))?;
-    drop(rec);
     Ok(())
 }
 
@@ -1029,61 +1002,6 @@ fn write_phase(
         .map_err(err)?;
     }
     rec.reset_time();
-    Ok(())
-}
-
-/// Trajectory CSV columns, one row per sample of each source.
-pub const TRAJECTORY_HEADER: [&str; 8] = [
-    "source",
-    "t_s",
-    "u1_Nm",
-    "u2_Nm",
-    "phi_rad",
-    "phi_dot_rad_s",
-    "psi_rad",
-    "psi_dot_rad_s",
-];
-
-/// Spacing of the trajectory CSV's rows (s): every step of a source with steps of at
-/// least this, every 1 ms otherwise, and always the final state.
-pub const CSV_SPACING_S: f64 = 1e-3;
-
-/// Writes `OUT/<scenario>.trajectory.csv` (plan and every engine, a `source` column; u is
-/// the torque applied from t_s on) and `OUT/<scenario>.schedule.csv` (the replay format).
-pub fn write_csv(out: &Path, run: &Run) -> Result<()> {
-    let s = run.scenario;
-    let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record(TRAJECTORY_HEADER).expect("csv");
-    for tr in tracks(run) {
-        for k in thinned(&tr.times, CSV_SPACING_S) {
-            let (t, st) = (tr.times[k], tr.states[k]);
-            let u = &tr.torques[k.min(tr.torques.len() - 1)];
-            let row = [
-                tr.source.to_string(),
-                format!("{t}"),
-                format!("{}", u[0]),
-                format!("{}", u[1]),
-                format!("{}", st.q[0]),
-                format!("{}", st.qd[0]),
-                format!("{}", st.q[1]),
-                format!("{}", st.qd[1]),
-            ];
-            w.write_record(row).expect("csv");
-        }
-    }
-    let bytes = w.into_inner().expect("csv");
-    write_atomic(&out.join(format!("{}.trajectory.csv", s.name())), &bytes)?;
-    if let Ok(p) = run.plan() {
-        p.schedule
-            .write_csv(&out.join(format!("{}.schedule.csv", s.name())))?;
-        if let Some(ph) = &p.phase() {
-            crate::output::report::phase_png(
-                ph,
-                &format!("{}: phase plane", s.name()),
-                &out.join(format!("{}.phase.png", s.name())),
-            )?;
-        }
-    }
     Ok(())
 }
 
