@@ -19,7 +19,6 @@ use crate::scenario::{GivenPath, Planner, Scenario};
 use crate::sim::{self, EngineKind, Replay};
 use serde::Serialize;
 use std::collections::BTreeSet;
-use std::f64::consts::TAU;
 use std::sync::OnceLock;
 
 pub use crate::check::plan::{KKT_LIMIT, VIOLATION_LIMIT};
@@ -161,22 +160,19 @@ fn best_extremal(
         )
     })?;
     let (phi, psi) = (g.q[0], g.q[1]);
-    let mut windings = vec![psi];
-    if same_pose {
-        let [lo, hi] = chain.position_limits[1];
-        windings.extend(
-            [psi - TAU, psi + TAU]
-                .into_iter()
-                .filter(|v| (lo..=hi).contains(v)),
-        );
-    }
+    let windings: Vec<f64> =
+        crate::plan::structure::windings([phi, psi], same_pose, chain.position_limits)
+            .into_iter()
+            .map(|w| w[1])
+            .collect();
     let opts = Options::default();
     let mut best: Option<Extremal> = None;
     let mut failures = Vec::new();
-    for (k, &w) in windings.iter().enumerate() {
+    for &w in &windings {
         let goal = Goal::new(phi, w)?;
-        let list = match (structure, k) {
-            (Some(st), 0) => vec![st.clone()],
+        // The structure asked for is the goal's own winding's; the others try every one.
+        let list = match structure {
+            Some(st) if w == psi => vec![st.clone()],
             _ => candidates(w),
         };
         let (ok, failed) = pmp::solve_these(chain, &goal, &list, &opts);
@@ -229,10 +225,7 @@ fn plan_optimal(
         });
         Ok::<(), Error>(())
     };
-    for w in crate::plan::global::goal_windings(goal, same_pose)
-        .iter()
-        .filter(|g| (0..2).all(|i| g[i] >= limits[i][0] && g[i] <= limits[i][1]))
-    {
+    for w in &crate::plan::structure::windings(goal, same_pose, limits) {
         let line = crate::base::path::Line::new(start, *w)?;
         timed(
             format!("straight line to psi_b = {}", fmt_angle(w[1])),

@@ -233,7 +233,7 @@ fn random_layout(
             continue;
         }
         // Only layouts that matter: the free optimum (any winding) hits an obstacle.
-        let free = toparm::plan::global::goal_windings(goal, true)
+        let free = toparm::plan::structure::windings(goal, true, chain.position_limits)
             .into_iter()
             .filter_map(|w| {
                 let g = Goal::new(w[0], w[1]).ok()?;
@@ -298,7 +298,7 @@ fn random_layouts_against_multi_start() {
         // Naive seeds: the straight line to each winding and 6 random B-splines, each
         // timed by the phase plane.
         let mut seeds = vec![];
-        for w in global::goal_windings(goal, true) {
+        for w in toparm::plan::structure::windings(goal, true, chain.position_limits) {
             if !(chain.position_limits[1][0]..=chain.position_limits[1][1]).contains(&w[1]) {
                 continue;
             }

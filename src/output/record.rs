@@ -787,25 +787,20 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
     // The windings the planner may take: inside the joint limits (as it filters them)
     // and the search box; the goal as given always.
     let limits = chain.position_limits;
-    let inside = |q: &[f64; 2]| {
-        (0..2).all(|i| {
-            q[i] >= bounds[i][0].max(limits[i][0]) && q[i] <= bounds[i][1].min(limits[i][1])
-        })
-    };
+    let within: [[f64; 2]; 2] = std::array::from_fn(|i| {
+        [
+            bounds[i][0].max(limits[i][0]),
+            bounds[i][1].min(limits[i][1]),
+        ]
+    });
     let same_pose = matches!(
         s.planner(),
         crate::scenario::Planner::Global { options, .. } if options.same_pose
     );
-    let goals: Vec<[f64; 2]> = match s.goal() {
-        Some(g) => {
-            let given = [g.q[0], g.q[1]];
-            crate::plan::global::goal_windings(given, same_pose)
-                .into_iter()
-                .filter(|q| *q == given || inside(q))
-                .collect()
-        }
-        None => vec![],
-    };
+    let goals: Vec<[f64; 2]> = s.goal().map_or(vec![], |g| {
+        crate::plan::structure::windings([g.q[0], g.q[1]], same_pose, within)
+    });
+
     rec.log_static(
         "cspace/start",
         &Points2D::new([f32p(&s.start().q)])

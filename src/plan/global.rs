@@ -621,19 +621,6 @@ fn path_bounds(chain: &Chain<2>, control: Vec<[f64; 2]>, grid: usize) -> Result<
     Ok(phase::lower_bounds(chain, &p, &sol))
 }
 
-/// The goals the search aims at (rad): `goal`, and with `same_pose` also its elbow
-/// windings psi +- 2 pi (the same arm pose).
-pub fn goal_windings(goal: [f64; 2], same_pose: bool) -> Vec<[f64; 2]> {
-    if same_pose {
-        [-1.0, 0.0, 1.0]
-            .iter()
-            .map(|k| [goal[0], goal[1] + k * std::f64::consts::TAU])
-            .collect()
-    } else {
-        vec![goal]
-    }
-}
-
 /// The direct transcription seeded by every candidate's local optimum and every free
 /// optimum, refined and pinned down ([`optimal::optimise`]).
 fn refine(
@@ -772,10 +759,7 @@ fn plan_at(
         Error::invalid(CTX, "start", format!("{start:?}"), "outside the grid's box")
     })?;
     let limits = chain.position_limits;
-    let goals: Vec<[f64; 2]> = goal_windings(goal, opts.same_pose)
-        .into_iter()
-        .filter(|g| (0..2).all(|i| g[i] >= limits[i][0] && g[i] <= limits[i][1]))
-        .collect();
+    let goals = crate::plan::structure::windings(goal, opts.same_pose, limits);
     let no_path = |why: String| no_path(world, start, &goals, opts, prove, why, progress);
     let goal_nodes = join_goals(world, &grid, &goals, opts.margin);
     if goal_nodes.is_empty() {

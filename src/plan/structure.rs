@@ -37,6 +37,19 @@ impl Goal {
     }
 }
 
+/// The goals that reach `goal`'s arm pose: with `same_pose`, psi_b - 2 pi, psi_b and
+/// psi_b + 2 pi (the elbow's windings), those inside `limits` (rad); `goal` itself always.
+pub fn windings(goal: [f64; 2], same_pose: bool, limits: [[f64; 2]; 2]) -> Vec<[f64; 2]> {
+    if !same_pose {
+        return vec![goal];
+    }
+    [-1.0, 0.0, 1.0]
+        .iter()
+        .map(|k| [goal[0], goal[1] + k * TAU])
+        .filter(|g| *g == goal || (0..2).all(|i| g[i] >= limits[i][0] && g[i] <= limits[i][1]))
+        .collect()
+}
+
 /// Signs of the arcs of each control (+1: +u_max, -1: -u_max), in time order.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
 pub struct Structure {
