@@ -1,5 +1,8 @@
 //! The command line as a user runs it: JSON contracts, schedules, errors and exit codes.
 
+mod common;
+
+use common::Scratch;
 use serde_json::Value;
 use std::process::Command;
 
@@ -24,7 +27,7 @@ fn solve_json_has_the_documented_fields() {
     assert_eq!(v["structure"]["u1"], "+-+-");
     assert_eq!(v["structure"]["u2"], "-+");
     assert_eq!(v["switches_u1"].as_array().unwrap().len(), 3);
-    assert!(v["psi_b"].as_f64().unwrap() + std::f64::consts::TAU < 1e-12);
+    assert!((v["psi_b"].as_f64().unwrap() + std::f64::consts::TAU).abs() < 1e-12);
     assert!(v["terminal_error"].as_f64().unwrap() < 1e-9);
     assert!(v["certificate"]["hamiltonian_max_abs"].as_f64().unwrap() < 1e-8);
     assert_eq!(v["certificate"]["consistent"], true);
@@ -55,8 +58,7 @@ fn solve_all_lists_both_twins_and_flags_a_faster_pose() {
 
 #[test]
 fn solve_writes_a_schedule_that_replays_to_the_goal() {
-    let dir = std::env::temp_dir().join(format!("toparm-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = Scratch::new("cli-solve");
     let path = dir.join("t4.csv");
     let (rc, _, err) = toparm(&[
         "solve",
@@ -122,13 +124,11 @@ fn solve_writes_a_schedule_that_replays_to_the_goal() {
     let v: Value = serde_json::from_str(&out).unwrap();
     assert!(v["error_vs_predicted"].as_f64().unwrap() < 1e-8, "{v}");
     assert!(v["error_vs_goal"].as_f64().unwrap() < 1e-8, "{v}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn bad_input_gives_a_clear_error_and_nonzero_exit() {
-    let dir = std::env::temp_dir().join(format!("toparm-bad-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = Scratch::new("cli-bad");
     let model = dir.join("arm.toml");
     std::fs::write(
         &model,
@@ -189,13 +189,11 @@ fn bad_input_gives_a_clear_error_and_nonzero_exit() {
     ]);
     assert_ne!(rc, 0, "{err}");
     assert!(!out_json.exists());
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn replay_through_an_obstacle_fails_in_both_engines() {
-    let dir = std::env::temp_dir().join(format!("toparm-obst-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = Scratch::new("cli-obst");
     let sched = dir.join("t3.csv");
     let (rc, _, err) = toparm(&[
         "solve",
@@ -244,19 +242,13 @@ fn replay_through_an_obstacle_fails_in_both_engines() {
         let c = v["min_clearance"].as_f64().unwrap();
         assert!((c - 0.77).abs() < 1e-6, "{engine}: min clearance {c}");
     }
-    std::fs::remove_dir_all(&dir).ok();
-}
-
-fn scratch(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("toparm-cli-{}-{name}", std::process::id()));
-    std::fs::remove_dir_all(&d).ok();
-    d
 }
 
 #[test]
 fn suite_writes_recordings_csv_and_summary() {
     let root = env!("CARGO_MANIFEST_DIR");
-    let out = scratch("suite");
+    let scratch = Scratch::new("cli-suite");
+    let out = scratch.join("out");
     let (rc, text, err) = toparm(&[
         "suite",
         &format!("{root}/scenarios/paper_type3.toml"),
@@ -337,14 +329,12 @@ fn suite_writes_recordings_csv_and_summary() {
     let summary = std::fs::read_to_string(out.join("suite.csv")).unwrap();
     assert!(summary.starts_with("scenario,plan,T_s,paper_T_s,"));
     assert_eq!(summary.lines().count(), 3);
-    std::fs::remove_dir_all(&out).ok();
 }
 
 #[test]
 fn suite_exits_nonzero_and_names_the_failed_check() {
     let root = env!("CARGO_MANIFEST_DIR");
-    let dir = scratch("failing");
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = Scratch::new("cli-failing");
     // The paper's type 3 with a wrong expected T: the T check must fail, with its value.
     let text = format!(
         "name = \"wrong_T\"\nmodel = \"{root}/models/geering_arm.toml\"\n\
@@ -362,13 +352,13 @@ fn suite_exits_nonzero_and_names_the_failed_check() {
         text.contains("check `T` failed: |T - expected T| (s) = 7.564e-2"),
         "{text}"
     );
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn suite_rejects_malformed_files_before_any_work() {
     let root = env!("CARGO_MANIFEST_DIR");
-    let out = scratch("malformed");
+    let scratch = Scratch::new("cli-malformed");
+    let out = scratch.join("out");
     let (rc, text, err) = toparm(&[
         "suite",
         &format!("{root}/scenarios/paper_type3.toml"),
@@ -412,7 +402,8 @@ fn suite_rejects_malformed_files_before_any_work() {
 #[test]
 fn suite_engine_filter_runs_only_those() {
     let root = env!("CARGO_MANIFEST_DIR");
-    let out = scratch("filter");
+    let scratch = Scratch::new("cli-filter");
+    let out = scratch.join("out");
     let (rc, text, err) = toparm(&[
         "suite",
         &format!("{root}/scenarios/paper_type4.toml"),
@@ -440,7 +431,6 @@ fn suite_engine_filter_runs_only_those() {
     ]);
     assert_ne!(rc, 0);
     assert!(err.contains("field `--engines` = bullet"), "{err}");
-    std::fs::remove_dir_all(&out).ok();
 }
 
 #[test]
@@ -473,8 +463,7 @@ fn path_json_has_the_documented_fields_and_bad_paths_fail_cleanly() {
         .collect();
     assert!(b[0] <= b[1] && b[1] <= b[2] && b[2] <= b[3], "{b:?}");
     // Bad input: a repeated waypoint and a wrong header name the file, line and value.
-    let dir = scratch("paths");
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = Scratch::new("cli-paths");
     let rep = dir.join("rep.csv");
     std::fs::write(&rep, "phi_rad,psi_rad\n0,0\n0.5,0.5\n0.5,0.5\n").unwrap();
     let (rc, out, err) = toparm(&["path", rep.to_str().unwrap()]);
@@ -497,14 +486,14 @@ fn path_json_has_the_documented_fields_and_bad_paths_fail_cleanly() {
     let (rc, _, err) = toparm(&["path", nan.to_str().unwrap()]);
     assert_ne!(rc, 0);
     assert!(err.contains("nan.csv") && err.contains("NaN"), "{err}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// `toparm global --json`: the fields that issue 7 names, with both engines' clearance
 /// from their own collision detection at or above the scenario's margin (0.01 m).
 #[test]
 fn global_json_reports_the_plan_and_both_engines_clearance() {
-    let out = std::env::temp_dir().join("toparm_cli_global");
+    let scratch = Scratch::new("cli-global");
+    let out = scratch.join("out");
     let (code, stdout, stderr) = toparm(&[
         "global",
         "scenarios/global_gap.toml",
@@ -561,8 +550,8 @@ fn global_needs_a_global_scenario() {
 /// recording that shows the wall; with `--json` the same as an object.
 #[test]
 fn global_without_a_path_says_why_and_records_it() {
-    let out = std::env::temp_dir().join("toparm_cli_global_nopath");
-    let _ = std::fs::remove_dir_all(&out);
+    let scratch = Scratch::new("cli-global-nopath");
+    let out = scratch.join("out");
     let args = [
         "global",
         "scenarios/global_one_winding_psi0.toml",

@@ -3,6 +3,9 @@
 //! comes from a measured error (written next to it) with margin.
 #![cfg(feature = "mujoco")]
 
+mod common;
+
+use common::Scratch;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
@@ -29,13 +32,13 @@ fn engine(obstacles: &[Obstacle], integrator: Integrator) -> MujocoEngine {
     MujocoEngine::new(&spec(), &xml(), obstacles, integrator).unwrap()
 }
 
-/// A file under the system temp dir, unique to this test process and `name`.
-fn temp_file(name: &str, text: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("toparm-mujoco-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+/// A file `name` holding `text` in a fresh scratch folder, removed when the returned
+/// folder is dropped.
+fn temp_file(name: &str, text: &str) -> (Scratch, PathBuf) {
+    let dir = Scratch::new("mujoco");
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
-    p
+    (dir, p)
 }
 
 fn shipped_xml_text() -> String {
@@ -222,7 +225,7 @@ fn missing_xml_is_an_io_error_naming_the_file() {
 #[test]
 fn malformed_xml_gives_mujocos_message_and_the_file_name() {
     let text = shipped_xml_text().replace("</worldbody>", "</worldbod>");
-    let p = temp_file("malformed_arm.xml", &text);
+    let (_dir, p) = temp_file("malformed_arm.xml", &text);
     let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
     println!("{e}");
     let Error::Parse { path, message } = &e else {
@@ -240,7 +243,7 @@ fn malformed_xml_gives_mujocos_message_and_the_file_name() {
         r#"<joint name="psi"/>"#,
         r#"<joint name="psi" stiffnes="3"/>"#,
     );
-    let p = temp_file("schema_error_arm.xml", &text);
+    let (_dir, p) = temp_file("schema_error_arm.xml", &text);
     let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
     println!("{e}");
     assert!(
@@ -253,7 +256,7 @@ fn malformed_xml_gives_mujocos_message_and_the_file_name() {
 #[test]
 fn ctrlrange_that_differs_from_the_torque_limit_is_refused() {
     let text = shipped_xml_text().replace(r#"ctrlrange="-9 9""#, r#"ctrlrange="-8 8""#);
-    let p = temp_file("wrong_ctrlrange_arm.xml", &text);
+    let (_dir, p) = temp_file("wrong_ctrlrange_arm.xml", &text);
     let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
     println!("{e}");
     let Error::Invalid {
@@ -277,7 +280,7 @@ fn ctrlrange_that_differs_from_the_torque_limit_is_refused() {
         r#"<motor gear="1" ctrllimited="true"/>"#,
         r#"<motor gear="1" ctrllimited="false"/>"#,
     );
-    let p = temp_file("unlimited_ctrl_arm.xml", &text);
+    let (_dir, p) = temp_file("unlimited_ctrl_arm.xml", &text);
     let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
     println!("{e}");
     assert!(
@@ -291,7 +294,7 @@ fn wrong_joint_count_is_refused() {
     let third = r#"<body name="hand" pos="0.25 0 0">
           <joint name="wrist"/>"#;
     let text = shipped_xml_text().replace(r#"<body name="hand" pos="0.25 0 0">"#, third);
-    let p = temp_file("three_joints_arm.xml", &text);
+    let (_dir, p) = temp_file("three_joints_arm.xml", &text);
     let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
     println!("{e}");
     let Error::Invalid {
@@ -310,7 +313,7 @@ fn wrong_joint_count_is_refused() {
 #[test]
 fn inertia_that_differs_from_the_toml_is_refused() {
     let text = shipped_xml_text().replace(r#"mass="15""#, r#"mass="14""#);
-    let p = temp_file("wrong_mass_arm.xml", &text);
+    let (_dir, p) = temp_file("wrong_mass_arm.xml", &text);
     let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
     println!("{e}");
     assert!(
@@ -337,7 +340,7 @@ fn a_mujoco_runtime_error_is_an_error_not_an_exit() {
     // nstack 76 fits RK4 (the compiler's own check passes) but not the implicit integrator:
     // 2.2.2 calls mju_error("Stack overflow") inside mj_step, whose default handler exits.
     let text = shipped_xml_text().replace("<compiler", "<size nstack=\"76\"/>\n  <compiler");
-    let p = temp_file("small_stack_arm.xml", &text);
+    let (_dir, p) = temp_file("small_stack_arm.xml", &text);
     let mut e = MujocoEngine::new(&spec(), &p, &[], Integrator::Implicit).unwrap();
     e.reset(&State::rest(&[0.0, 0.0])).unwrap();
     let err = e.step(&[1.0, 1.0], 1e-3).unwrap_err();
@@ -650,56 +653,4 @@ fn a_request_beyond_the_limit_is_reported_not_clamped_silently() {
     assert_eq!(e.clamped_steps(), 100);
     // The replay counts violations against the engine's own limits too.
     assert_eq!(r.torque_violations, 100);
-}
-
-// ---------------------------------------------------------------- cost
-
-#[test]
-fn time_per_step() {
-    // Wall-clock numbers for the report; nothing is asserted (the machine may be shared).
-    let s = toparm::plan::paper::examples()[2].printed_schedule(&[25.0, 9.0]);
-    let x0 = State::rest(&[0.0, 0.0]);
-    let obstacles = [
-        Obstacle::Circle {
-            center_m: [1.2, 0.9],
-            radius_m: 0.1,
-        },
-        Obstacle::Polygon {
-            vertices_m: vec![[1.0, -1.0], [1.4, -1.0], [1.2, -0.6]],
-        },
-    ];
-    let mut reference = Reference::new(chain());
-    let r = sim::replay(&mut reference, &s, &x0, 1e-3).unwrap();
-    println!(
-        "time per step: reference RK4 dt 1e-3: {:.2} us/step (replay)",
-        1e6 * r.wall_s / r.steps as f64
-    );
-    for (integrator, dt, obs) in [
-        (Integrator::Rk4, 1e-3, &[][..]),
-        (Integrator::Euler, 1e-4, &[][..]),
-        (Integrator::Rk4, 1e-3, &obstacles[..]),
-    ] {
-        let mut e = engine(obs, integrator);
-        let (mut best_replay, mut best_step) = (f64::INFINITY, f64::INFINITY);
-        let mut steps = 0;
-        for _ in 0..5 {
-            let r = sim::replay(&mut e, &s, &x0, dt).unwrap();
-            best_replay = best_replay.min(r.wall_s / r.steps as f64);
-            steps = r.steps;
-            // The engine alone: the same steps without the replay's bookkeeping.
-            e.reset(&x0).unwrap();
-            let t = std::time::Instant::now();
-            for (arc, h, _) in s.steps(dt) {
-                std::hint::black_box(e.step(&s.arcs()[arc].u, h).unwrap());
-            }
-            best_step = best_step.min(t.elapsed().as_secs_f64() / steps as f64);
-        }
-        println!(
-            "time per step: MuJoCo {integrator} dt {dt:e}, {} obstacles: {:.2} us/step (Engine::step), {:.2} us/step \
-             (replay); best of 5 runs of {steps} steps",
-            obs.len(),
-            1e6 * best_step,
-            1e6 * best_replay
-        );
-    }
 }

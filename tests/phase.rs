@@ -129,9 +129,10 @@ fn on_the_type3_path_the_phase_plane_reproduces_the_bang_bang_optimum() {
     // The path the certified type-3 optimum traces, by arc length (knots every 2 ms or
     // 1 ms and at each switch). Along it both torques saturate all the time: the profile
     // slides along the velocity limit curve on lambda 0.15 - 0.36 and 0.64 - 0.85.
-    // Measured relative |T - T_bb| at grid 4000: 1.3e-8 (2 ms knots), -6.8e-9 (1 ms); the
-    // issue asks for 1e-4. The sampled path is exact only to its interpolation error, so
-    // T may come out below T_bb by as much: measured -6.8e-9; allowed -1e-7.
+    // Measured relative T - T_bb at grid 4000: 1.3e-8 (2 ms knots), -6.8e-9 (1 ms); the
+    // paper-level requirement is 1e-4, allowed here 1e-7 (the measurement with 7x margin).
+    // The sampled path is exact only to its interpolation error, so T may come out below
+    // T_bb by as much: measured -6.8e-9, allowed -1e-7.
     let chain = arm();
     let e = type3(&chain);
     let sched = e.schedule(&chain).unwrap();
@@ -139,7 +140,7 @@ fn on_the_type3_path_the_phase_plane_reproduces_the_bang_bang_optimum() {
         let p = Sampled::from_schedule(&chain, &sched, [0.0, 0.0], dt).unwrap();
         let s = phase::solve(&chain, &p, &one_pass(4000)).unwrap();
         let rel = (s.t_final - e.t_final) / e.t_final;
-        assert!(rel.abs() < 1e-4, "knots every {dt} s: relative gap {rel:e}");
+        assert!(rel.abs() < 1e-7, "knots every {dt} s: relative gap {rel:e}");
         assert!(
             rel > -1e-7,
             "knots every {dt} s: below the free optimum by {rel:e}"

@@ -254,9 +254,10 @@ fn a_far_circle_gives_the_hand_computed_clearance() {
         .map(|x| capsules_to_circle(&spec, &x.q, c, r))
         .fold(f64::INFINITY, f64::min);
     let min = rep.min_clearance.unwrap();
-    // Measured 0 off (min over the replay) and 2.2e-16 (at the reset state below).
+    // Measured 0 off (min over the replay) and 2.2e-16 (at the reset state below); 1e-13
+    // leaves a few hundred ulps for another libm's rounding.
     assert!(
-        min > 0.0 && (min - by_hand).abs() < 1e-6,
+        min > 0.0 && (min - by_hand).abs() < 1e-13,
         "min clearance {min}, by hand {by_hand}"
     );
     assert_eq!(e.contact_steps(), 0);
@@ -265,7 +266,10 @@ fn a_far_circle_gives_the_hand_computed_clearance() {
     e.reset(&State::rest(&q)).unwrap();
     let want = capsules_to_circle(&spec, &q, c, r);
     let got = e.clearance().unwrap();
-    assert!((got - want).abs() < 1e-6, "clearance {got}, by hand {want}");
+    assert!(
+        (got - want).abs() < 1e-13,
+        "clearance {got}, by hand {want}"
+    );
 }
 
 #[test]
@@ -515,56 +519,21 @@ fn the_engine_can_move_between_threads() {
     send(&RapierEngine::new(&ArmSpec::geering(), &[], RapierOptions::default()).unwrap());
 }
 
+/// The default's claim: 10 substeps at dt = 1e-4 are as accurate as 1 substep at 1e-5
+/// (and cost a third as much; see benches/replay.rs). Worst of the four paper examples.
 #[test]
-#[ignore = "measurement: cargo test --release --test rapier -- --ignored --nocapture"]
-fn measure_accuracy_and_cost() {
-    for mode in [TorqueMode::BodyTorques, TorqueMode::Motors] {
-        for substeps in [1, 10] {
-            for dt in [1e-3, 1e-4, 1e-5] {
-                if substeps > 1 && dt < 1e-4 {
-                    continue;
-                }
-                let errs = paper_errors(
-                    RapierOptions {
-                        substeps,
-                        torque_mode: mode,
-                    },
-                    dt,
-                );
-                let worst = errs.iter().copied().fold(0.0, f64::max);
-                println!(
-                    "{mode:?} substeps {substeps:2} dt {dt:.0e}: max {worst:.2e} (types 1-4: {})",
-                    sci(&errs)
-                );
-            }
-        }
-    }
-    let spec = ArmSpec::geering();
-    let s = paper::examples()[3].printed_schedule(&UMAX);
-    let far = [Obstacle::Circle {
-        center_m: [5.0, 5.0],
-        radius_m: 0.1,
-    }];
-    for mode in [TorqueMode::BodyTorques, TorqueMode::Motors] {
-        for substeps in [1, 2, 4, 10, 16] {
-            for obs in [&far[..0], &far[..]] {
-                let mut e = RapierEngine::new(
-                    &spec,
-                    obs,
-                    RapierOptions {
-                        substeps,
-                        torque_mode: mode,
-                    },
-                )
-                .unwrap();
-                let best = (0..3)
-                    .map(|_| {
-                        let rep = replay(&mut e, &s, &rest(), DEFAULT_DT).unwrap();
-                        rep.wall_s / rep.steps as f64 * 1e6
-                    })
-                    .fold(f64::INFINITY, f64::min);
-                println!("{mode:?} substeps {substeps:2}, {} obstacles: {best:.2} us/step (type 4, dt {DEFAULT_DT:.0e})", obs.len());
-            }
-        }
-    }
+fn ten_substeps_are_as_accurate_as_a_tenth_of_the_step() {
+    let worst = |substeps, dt| {
+        let opts = RapierOptions {
+            substeps,
+            ..RapierOptions::default()
+        };
+        paper_errors(opts, dt).into_iter().fold(0.0, f64::max)
+    };
+    let (sub, fine) = (worst(10, 1e-4), worst(1, 1e-5));
+    // Measured 3.167e-4 and 3.168e-4 (ratio 0.9997); 1 % allowed.
+    assert!(
+        (sub / fine - 1.0).abs() < 1e-2,
+        "10 substeps at 1e-4: {sub:.3e}, 1 substep at 1e-5: {fine:.3e}"
+    );
 }
