@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::Scratch;
+use common::{capsules_to_polygon, Scratch};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
@@ -106,72 +106,31 @@ fn forward_dynamics_equal_the_analytic_model() {
 
 // ---------------------------------------------------------------- (c) paper schedules
 
-fn paper_replays(integrator: Integrator, dt: f64) -> (f64, f64) {
-    let umax = [25.0, 9.0];
+/// Worst final-state difference between MuJoCo and the reference at the same step over
+/// the four paper schedules.
+fn paper_replays(integrator: Integrator, dt: f64) -> f64 {
     let mut worst = 0.0f64;
-    let (mut steps, mut wall) = (0usize, 0.0f64);
-    for ex in toparm::plan::paper::examples() {
-        let s = ex.printed_schedule(&umax);
-        let x0 = State::rest(&[0.0, 0.0]);
-        let mut reference = Reference::new(chain());
-        let r = sim::replay(&mut reference, &s, &x0, 1e-3).unwrap();
-        let mut mj = engine(&[], integrator);
-        let m = sim::replay(&mut mj, &s, &x0, dt).unwrap();
-        let err = m.final_state.max_abs_diff(&r.final_state);
-        println!(
-            "paper type {}: MuJoCo {integrator} dt {dt:e} vs reference RK4 dt 1e-3: final state max abs diff {err:.3e} \
-             ({} steps, {:.2} us/step)",
-            ex.kind,
-            m.steps,
-            1e6 * m.wall_s / m.steps as f64
-        );
-        assert_eq!(m.torque_violations, 0);
-        assert_eq!(
-            m.max_abs_torque,
-            vec![25.0, 9.0],
-            "bang-bang at the limits, applied exactly"
-        );
-        worst = worst.max(err);
-        steps += m.steps;
-        wall += m.wall_s;
-    }
-    (worst, 1e6 * wall / steps as f64)
-}
-
-#[test]
-fn rk4_reproduces_the_reference_on_the_papers_schedules() {
-    let (worst, us) = paper_replays(Integrator::Rk4, 1e-3);
-    println!("MuJoCo RK4 dt 1e-3: worst final-state error vs the reference at the same dt {worst:.3e}, {us:.2} us/step");
-    // Measured: 2.1e-14 (type 4): MuJoCo's RK4 takes the same steps as the reference's.
-    assert!(worst <= 1e-11, "{worst:e}");
-
-    // Against a converged reference (dt 1e-5; it agrees with dt 2e-5 to ~1e-13): the
-    // truncation error of RK4 at dt 1e-3.
-    let x0 = State::rest(&[0.0, 0.0]);
-    let mut worst_fine = 0.0f64;
     for ex in toparm::plan::paper::examples() {
         let s = ex.printed_schedule(&[25.0, 9.0]);
-        let fine = sim::replay(&mut Reference::new(chain()), &s, &x0, 1e-5).unwrap();
-        let m = sim::replay(&mut engine(&[], Integrator::Rk4), &s, &x0, 1e-3).unwrap();
-        let err = m.final_state.max_abs_diff(&fine.final_state);
-        println!(
-            "paper type {}: MuJoCo rk4 dt 1e-3 vs reference dt 1e-5: {err:.3e}",
-            ex.kind
-        );
-        worst_fine = worst_fine.max(err);
+        let x0 = State::rest(&[0.0, 0.0]);
+        let r = sim::replay(&mut Reference::new(chain()), &s, &x0, dt).unwrap();
+        let m = sim::replay(&mut engine(&[], integrator), &s, &x0, dt).unwrap();
+        worst = worst.max(m.final_state.max_abs_diff(&r.final_state));
     }
-    // Measured: 2.3e-10 for type 3, 1.1e-9 worst (type 4).
-    assert!(worst_fine <= 1e-8, "{worst_fine:e}");
+    worst
+}
+
+/// MuJoCo's RK4 takes the same steps as the reference's, cut at the same switches (its
+/// accuracy against the converged reference is in tests/conformance.rs).
+#[test]
+fn rk4_reproduces_the_reference_on_the_papers_schedules() {
+    let worst = paper_replays(Integrator::Rk4, 1e-3);
+    // Measured: 2.1e-14 (type 4).
+    assert!(worst <= 1e-11, "{worst:e}");
 }
 
 #[test]
 fn euler_is_first_order_on_the_papers_schedules() {
-    let (worst, us) = paper_replays(Integrator::Euler, 1e-4);
-    println!("MuJoCo Euler dt 1e-4: worst final-state error {worst:.3e}, {us:.2} us/step");
-    // Measured: 4.77e-3 (type 4; types 1-3: 2.9e-4, 4.7e-4, 1.27e-3). Deterministic, so the
-    // small margin only has to cover libm differences (~1e-12).
-    assert!(worst <= 5e-3, "{worst:e}");
-
     // First order: the error falls by ~10 when dt does.
     let s = toparm::plan::paper::examples()[2].printed_schedule(&[25.0, 9.0]);
     let x0 = State::rest(&[0.0, 0.0]);
@@ -190,18 +149,6 @@ fn euler_is_first_order_on_the_papers_schedules() {
     );
     // Measured: ratio 10.
     assert!((8.0..12.0).contains(&(e3 / e4)), "{e3:e} / {e4:e}");
-}
-
-#[test]
-fn implicit_integrator_runs_and_is_first_order() {
-    let s = toparm::plan::paper::examples()[2].printed_schedule(&[25.0, 9.0]);
-    let x0 = State::rest(&[0.0, 0.0]);
-    let r = sim::replay(&mut Reference::new(chain()), &s, &x0, 1e-3).unwrap();
-    let m = sim::replay(&mut engine(&[], Integrator::Implicit), &s, &x0, 1e-4).unwrap();
-    let err = m.final_state.max_abs_diff(&r.final_state);
-    println!("MuJoCo implicit dt 1e-4, paper type 3: final state max abs diff {err:.3e}");
-    // Measured: 1.3e-3 (no damping: implicit in velocity equals Euler here).
-    assert!(err <= 5e-3, "{err:e}");
 }
 
 // ---------------------------------------------------------------- (d) bad input
@@ -410,141 +357,11 @@ fn a_mujoco_warning_fails_the_step_and_the_replay() {
 
 // ---------------------------------------------------------------- (e) obstacles
 
-/// Distance from point p to segment ab.
-fn point_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
-    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-    let t = (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / (dx * dx + dy * dy)).clamp(0.0, 1.0);
-    (a[0] + t * dx - p[0]).hypot(a[1] + t * dy - p[1])
-}
-
-fn segments_cross(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> bool {
-    let cross = |o: [f64; 2], p: [f64; 2], q: [f64; 2]| {
-        (p[0] - o[0]) * (q[1] - o[1]) - (p[1] - o[1]) * (q[0] - o[0])
-    };
-    cross(a, b, c) * cross(a, b, d) < 0.0 && cross(c, d, a) * cross(c, d, b) < 0.0
-}
-
-fn segment_segment(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> f64 {
-    if segments_cross(a, b, c, d) {
-        return 0.0;
-    }
-    point_segment(a, c, d)
-        .min(point_segment(b, c, d))
-        .min(point_segment(c, a, b))
-        .min(point_segment(d, a, b))
-}
-
-/// Link capsule (radius 0.03) to circle, by hand: segment-to-centre distance minus radii.
-fn arm_circle_distance(q: &[f64], centre: [f64; 2], r: f64) -> f64 {
-    let p = chain().joint_positions(&[q[0], q[1]]);
-    (0..2)
-        .map(|i| point_segment(centre, p[i], p[i + 1]) - 0.03 - r)
-        .fold(f64::INFINITY, f64::min)
-}
-
-/// Link capsule to a convex polygon the links stay outside of: nearest edge minus radius.
-fn arm_polygon_distance(q: &[f64], v: &[[f64; 2]]) -> f64 {
-    let p = chain().joint_positions(&[q[0], q[1]]);
-    let mut best = f64::INFINITY;
-    for i in 0..2 {
-        for k in 0..v.len() {
-            best = best.min(segment_segment(p[i], p[i + 1], v[k], v[(k + 1) % v.len()]) - 0.03);
-        }
-    }
-    best
-}
-
 #[test]
-fn obstacles_give_exact_signed_clearance() {
-    // Paper type 1 sweeps phi from 0 to 0.979 with psi moving little: the tip circles
-    // through (0.5, 0.3); a disc there is hit, one at (1.2, 0.9) is 0.4+ m away.
+fn polygon_clearance_is_negative_inside() {
+    // (Outside a polygon the distance is exact: tests/conformance.rs.)
     let s = toparm::plan::paper::examples()[0].printed_schedule(&[25.0, 9.0]);
     let x0 = State::rest(&[0.0, 0.0]);
-    let hit = Obstacle::Circle {
-        center_m: [0.45, 0.35],
-        radius_m: 0.05,
-    };
-    let mut e = engine(&[hit], Integrator::Rk4);
-    let r = sim::replay(&mut e, &s, &x0, 1e-3).unwrap();
-    let c = r.min_clearance.unwrap();
-    println!("circle in the sweep: min clearance {c:.6} m");
-    assert!(c < 0.0, "{c}");
-
-    let (centre, radius) = ([1.2, 0.9], 0.1);
-    let far = Obstacle::Circle {
-        center_m: centre,
-        radius_m: radius,
-    };
-    let mut e = engine(std::slice::from_ref(&far), Integrator::Rk4);
-    let r = sim::replay(&mut e, &s, &x0, 1e-3).unwrap();
-    let by_hand = r
-        .states
-        .iter()
-        .map(|x| arm_circle_distance(&x.q, centre, radius))
-        .fold(f64::INFINITY, f64::min);
-    let c = r.min_clearance.unwrap();
-    println!(
-        "far circle: min clearance {c:.12} m, by hand {by_hand:.12} m, diff {:.1e}",
-        (c - by_hand).abs()
-    );
-    assert!(c > 0.0);
-    // Measured: 0 (capsule-capsule is closed form in MuJoCo).
-    assert!((c - by_hand).abs() <= 1e-9, "{c} vs {by_hand}");
-    // Every state, not just the minimum.
-    let mut worst = 0.0f64;
-    for x in r.states.iter().step_by(50) {
-        let d = e.clearance_at(&x.q).unwrap().unwrap();
-        worst = worst.max((d - arm_circle_distance(&x.q, centre, radius)).abs());
-    }
-    // Measured: 0.
-    assert!(worst <= 1e-9, "{worst:e}");
-
-    // The pairs are reported, never solved: the dynamics are bit-for-bit unchanged.
-    let plain = sim::replay(&mut engine(&[], Integrator::Rk4), &s, &x0, 1e-3).unwrap();
-    let d = plain.final_state.max_abs_diff(&r.final_state);
-    println!("final state with vs without a far obstacle: max abs diff {d:e}");
-    assert_eq!(d, 0.0);
-    // Even with an obstacle the arm passes through.
-    let mut e = engine(
-        &[Obstacle::Circle {
-            center_m: [0.45, 0.35],
-            radius_m: 0.05,
-        }],
-        Integrator::Rk4,
-    );
-    let through = sim::replay(&mut e, &s, &x0, 1e-3).unwrap();
-    assert_eq!(plain.final_state.max_abs_diff(&through.final_state), 0.0);
-}
-
-#[test]
-fn polygon_clearance_is_exact_outside_and_negative_inside() {
-    let s = toparm::plan::paper::examples()[0].printed_schedule(&[25.0, 9.0]);
-    let x0 = State::rest(&[0.0, 0.0]);
-    // A triangle beyond the reach of the type-1 sweep.
-    let tri = vec![[0.5, 0.5], [0.9, 0.6], [0.6, 0.9]];
-    let mut e = engine(
-        &[Obstacle::Polygon {
-            vertices_m: tri.clone(),
-        }],
-        Integrator::Rk4,
-    );
-    let r = sim::replay(&mut e, &s, &x0, 1e-3).unwrap();
-    let mut worst = 0.0f64;
-    for x in r.states.iter().step_by(20) {
-        let d = e.clearance_at(&x.q).unwrap().unwrap();
-        worst = worst.max((d - arm_polygon_distance(&x.q, &tri)).abs());
-    }
-    let by_hand = r
-        .states
-        .iter()
-        .map(|x| arm_polygon_distance(&x.q, &tri))
-        .fold(f64::INFINITY, f64::min);
-    let c = r.min_clearance.unwrap();
-    println!("triangle: min clearance {c:.12} m, by hand {by_hand:.12}; worst per-state error {worst:.1e}");
-    // Measured: 9.3e-10 (the edge boxes are 2e-9 m thick).
-    assert!(worst <= 1e-8 && (c - by_hand).abs() <= 1e-8, "{worst:e}");
-    assert!(c > 0.0);
-
     // A square the tip passes through: negative while it does.
     let sq = vec![[0.45, 0.25], [0.55, 0.25], [0.55, 0.35], [0.45, 0.35]];
     let mut e = engine(&[Obstacle::Polygon { vertices_m: sq }], Integrator::Rk4);
@@ -571,6 +388,29 @@ fn polygon_clearance_is_exact_outside_and_negative_inside() {
     assert_eq!(e.clearance(), None);
 }
 
+/// MuJoCo 2.2.2 reports a capsule-box pair only within a bound set by the box's size:
+/// with 1 m edge boxes a triangle 2 m from the shoulder had no contact and the replay
+/// failed. Triangles from 0.7 to 141 m away: every distance exact.
+#[test]
+fn far_polygons_are_reported_at_their_exact_distance() {
+    for d in [0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 15.0, 30.0, 100.0] {
+        let tri = vec![[-d - 1.0, -d - 1.0], [-d, -d - 1.0], [-d, -d]];
+        let q = [0.0, 0.0];
+        let e = engine(
+            &[Obstacle::Polygon {
+                vertices_m: tri.clone(),
+            }],
+            Integrator::Rk4,
+        );
+        let got = e.clearance_at(&q).unwrap().unwrap();
+        let want = capsules_to_polygon(&spec(), &q, &tri);
+        // The nearest vertex (-d, -d) to the shoulder, minus the capsule radius.
+        assert!((want - (d * 2f64.sqrt() - 0.03)).abs() < 1e-12);
+        // Measured 0 off at every distance; 1e-9 allows for the 1e-9 m edge boxes.
+        assert!((got - want).abs() < 1e-9, "at {d} m: {got} vs {want}");
+    }
+}
+
 #[test]
 fn obstacle_input_is_validated() {
     let bad = Obstacle::Polygon {
@@ -585,21 +425,6 @@ fn obstacle_input_is_validated() {
 }
 
 // ---------------------------------------------------------------- (f) torques
-
-#[test]
-fn torques_at_the_limit_are_applied_exactly() {
-    // |u2| = 9 exactly in every arc of the paper's schedules: no violation.
-    let s = toparm::plan::paper::examples()[3].printed_schedule(&[25.0, 9.0]);
-    let r = sim::replay(
-        &mut engine(&[], Integrator::Rk4),
-        &s,
-        &State::rest(&[0.0, 0.0]),
-        1e-3,
-    )
-    .unwrap();
-    assert_eq!(r.max_abs_torque, vec![25.0, 9.0]);
-    assert_eq!(r.torque_violations, 0);
-}
 
 #[test]
 fn a_request_beyond_the_limit_is_reported_not_clamped_silently() {

@@ -17,7 +17,8 @@
 //!   through libccd's MPR, whose distances within a large margin are off by up to 6 cm
 //!   (measured: 0.057 m reported for a true 0.12 m at margin 5).
 //! - A convex polygon is (a) one thin box per edge (half-width 1e-9 m inside the edge,
-//!   outer face on the edge's line): capsule-box is closed form in 2.2.2, so outside the
+//!   outer face on the edge's line, tall enough for MuJoCo to report it at any distance,
+//!   see [`edge_half_height`]): capsule-box is closed form in 2.2.2, so outside the
 //!   polygon the distance to the nearest edge box is the exact distance (measured error
 //!   <= 2e-9 m); and (b) a convex mesh prism of the vertices with margin 0, which MuJoCo
 //!   reports only while the link overlaps the polygon, so that a link wholly inside still
@@ -72,6 +73,18 @@ pub struct PairClearance {
 
 /// Half-length along z of the capsules, boxes and prisms that stand for obstacles (m).
 const OBSTACLE_HALF_HEIGHT: f64 = 1.0;
+/// Half-height along z of a polygon's edge boxes at pair margin `margin` (m). MuJoCo
+/// 2.2.2's capsule-box collision reports nothing for a capsule farther from the box than
+/// a bound that grows with the box's size, whatever the pair's margin: with 1 m boxes an
+/// edge 2 m from the shoulder was never reported. The measured cut-offs (boxes of
+/// half-height h = 8, 46 and 58 m lost edges at 4.8, above 7.0 and at 11.3 m) fit a
+/// squared distance compared with a linear bound, distance < sqrt(2 (sizes)). Boxes
+/// (margin + 1)^2 tall keep every link-obstacle distance (< margin) inside it; their
+/// section in the arm's plane, and so every distance, is unchanged (tests/mujoco.rs
+/// sweeps polygons out to 140 m).
+fn edge_half_height(margin: f64) -> f64 {
+    OBSTACLE_HALF_HEIGHT.max((margin + 1.0).powi(2))
+}
 /// Half-width of the thin box along each polygon edge (m); distances are exact to ~2x this.
 const EDGE_HALF_WIDTH: f64 = 1e-9;
 /// `gap - margin` of every generated pair (m): contacts enter the solver only below -this.
@@ -402,10 +415,11 @@ fn with_obstacles(
                     let name = format!("{base}_edge{k}");
                     let _ = writeln!(
                         geoms,
-                        r#"    <geom name="{name}" type="box" pos="{cx} {cy} 0" quat="{} 0 0 {}" size="{} {w} {h}" contype="0" conaffinity="0"/>"#,
+                        r#"    <geom name="{name}" type="box" pos="{cx} {cy} 0" quat="{} 0 0 {}" size="{} {w} {}" contype="0" conaffinity="0"/>"#,
                         half.cos(),
                         half.sin(),
-                        0.5 * len
+                        0.5 * len,
+                        edge_half_height(margin)
                     );
                     pair(&mut pairs, &name, margin, gap);
                     mine.push(name);
