@@ -1,0 +1,362 @@
+//! Engine conformance as data: one table of engine set-ups ([`rows`]), each with the
+//! errors it is measured to reach, and one test per property that runs every row. A new
+//! engine or setting is a new row; a new property is a new test over all rows.
+//!
+//! The truth each engine is judged against is independent of it: the reference
+//! integrator converged at dt = 1e-5 s (it agrees with 2e-5 s to ~1e-13), the model's
+//! own acceleration, and closed-form capsule geometry (tests/common). Engine-specific
+//! behaviour (MuJoCo's error handling and clamping, Rapier's contact counts and torque
+//! modes) stays in tests/mujoco.rs and tests/rapier.rs.
+
+mod common;
+
+use common::{capsules_to_circle, capsules_to_polygon};
+use std::path::{Path, PathBuf};
+use toparm::base::geometry::Obstacle;
+use toparm::base::model::ArmSpec;
+use toparm::base::schedule::{Arc, Schedule};
+use toparm::plan::paper;
+use toparm::sim::reference::Reference;
+use toparm::sim::{replay, Engine, EngineConfig, EngineKind, Replay, State};
+
+const UMAX: [f64; 2] = [25.0, 9.0];
+
+/// Builds an engine for an arm, its MJCF and obstacles.
+type Build = fn(&ArmSpec, &Path, &[Obstacle]) -> toparm::Result<Box<dyn Engine>>;
+
+/// One engine set-up and the errors it is measured to reach (each limit is the
+/// measurement with the margin written next to it).
+struct Row {
+    label: &'static str,
+    dt: f64,
+    build: Build,
+    /// Worst final-state error on the four paper schedules against the converged
+    /// reference (rad, rad/s).
+    final_state: f64,
+    /// Worst |clearance - closed form| over a replay's states, circle and polygon (m).
+    clearance: f64,
+    /// |qd / dt - model acceleration| / |acceleration| after one 1e-6 s step from rest.
+    accel_rel: f64,
+}
+
+fn config(kind: EngineKind) -> EngineConfig {
+    EngineConfig::defaults(kind)
+}
+
+/// The rows, with each limit's measurement (2-core VM, December 2026). Measured values
+/// are deterministic up to libm rounding, so the margins are small: 2 - 5x.
+fn rows() -> Vec<Row> {
+    let mut v = vec![Row {
+        label: "reference, RK4 (default)",
+        dt: config(EngineKind::Reference).dt,
+        build: |s, m, o| config(EngineKind::Reference).build(s, m, o),
+        // Measured 5.4e-13 (type 4).
+        final_state: 1e-12,
+        // Measured 2.2e-16: toparm's geometry against the test's.
+        clearance: 1e-13,
+        // Measured 1.1e-11 (RK4's O(dt) velocity terms).
+        accel_rel: 1e-10,
+    }];
+    #[cfg(feature = "mujoco")]
+    {
+        use toparm::sim::mujoco::{Integrator, MujocoEngine};
+        v.push(Row {
+            label: "MuJoCo, RK4 (default)",
+            dt: config(EngineKind::Mujoco).dt,
+            build: |s, m, o| config(EngineKind::Mujoco).build(s, m, o),
+            // Measured 1.09e-9 (type 4; types 1-3: 5.9e-11, 1.5e-10, 2.3e-10).
+            final_state: 3e-9,
+            // Measured 9.4e-10 (the triangle's 1e-9 m edge boxes; the circle exact).
+            clearance: 2e-9,
+            // Measured 1.1e-11.
+            accel_rel: 1e-10,
+        });
+        v.push(Row {
+            label: "MuJoCo, Euler",
+            dt: 1e-4,
+            build: |s, m, o| Ok(Box::new(MujocoEngine::new(s, m, o, Integrator::Euler)?)),
+            // Measured 4.76e-3 (type 4; first order, see tests/mujoco.rs).
+            final_state: 5e-3,
+            clearance: 2e-9,
+            // Measured 1.1e-15: one Euler step from rest is exactly a dt.
+            accel_rel: 1e-13,
+        });
+        v.push(Row {
+            label: "MuJoCo, implicit",
+            dt: 1e-4,
+            build: |s, m, o| Ok(Box::new(MujocoEngine::new(s, m, o, Integrator::Implicit)?)),
+            // Measured 4.78e-3 (no damping: the same as Euler to 2e-5).
+            final_state: 5e-3,
+            clearance: 2e-9,
+            // Measured 1.1e-15.
+            accel_rel: 1e-13,
+        });
+    }
+    v.push(Row {
+        label: "Rapier, body torques, 10 substeps (default)",
+        dt: config(EngineKind::Rapier).dt,
+        build: |s, m, o| config(EngineKind::Rapier).build(s, m, o),
+        // Measured 3.17e-4 (type 3; types 1, 2, 4: 7.4e-5, 1.5e-4, 2.1e-4): first order.
+        final_state: 5e-4,
+        // Measured 1.2e-8 (parry's GJK on the triangle; the circle 0 off).
+        clearance: 5e-8,
+        // Measured 1.2e-11.
+        accel_rel: 1e-10,
+    });
+    v.push(Row {
+        label: "Rapier, joint motors, 10 substeps",
+        dt: config(EngineKind::Rapier).dt,
+        build: |s, _, o| {
+            use toparm::sim::rapier::{RapierEngine, RapierOptions, TorqueMode};
+            let opts = RapierOptions {
+                torque_mode: TorqueMode::Motors,
+                ..RapierOptions::default()
+            };
+            Ok(Box::new(RapierEngine::new(s, o, opts)?))
+        },
+        // Measured 5.16e-4 (type 4; types 1-3: 1.7e-5, 3.6e-5, 1.3e-4).
+        final_state: 1e-3,
+        // Measured 1.2e-8.
+        clearance: 5e-8,
+        // Measured 1.0e-11.
+        accel_rel: 1e-10,
+    });
+    v
+}
+
+fn spec() -> ArmSpec {
+    ArmSpec::geering()
+}
+
+fn mjcf() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("models/geering_arm.xml")
+}
+
+fn rest() -> State {
+    State::rest(&[0.0, 0.0])
+}
+
+fn engine(row: &Row, obstacles: &[Obstacle]) -> Box<dyn Engine> {
+    (row.build)(&spec(), &mjcf(), obstacles).unwrap_or_else(|e| panic!("{}: {e}", row.label))
+}
+
+fn run(row: &Row, obstacles: &[Obstacle], s: &Schedule) -> Replay {
+    replay(engine(row, obstacles).as_mut(), s, &rest(), row.dt)
+        .unwrap_or_else(|e| panic!("{}: {e}", row.label))
+}
+
+/// Runs `case` on every row and fails with every row's problem at once, after printing
+/// the measured table.
+fn over_rows(what: &str, case: impl Fn(&Row) -> Result<String, String>) {
+    let mut failed = Vec::new();
+    for row in rows() {
+        match case(&row) {
+            Ok(m) => println!("{what} | {} | {m}", row.label),
+            Err(e) => {
+                println!("{what} | {} | FAILED: {e}", row.label);
+                failed.push(format!("{}: {e}", row.label));
+            }
+        }
+    }
+    assert!(failed.is_empty(), "{what}:\n  {}", failed.join("\n  "));
+}
+
+#[test]
+fn paper_schedules_land_on_the_converged_reference_with_exact_torques() {
+    let schedules: Vec<_> = paper::examples()
+        .iter()
+        .map(|ex| ex.printed_schedule(&UMAX))
+        .collect();
+    let truth: Vec<State> = schedules
+        .iter()
+        .map(|s| {
+            let mut r = Reference::new(spec().chain::<2>().unwrap());
+            replay(&mut r, s, &rest(), 1e-5).unwrap().final_state
+        })
+        .collect();
+    over_rows("final state vs converged reference", |row| {
+        let mut errs = Vec::new();
+        for (s, t) in schedules.iter().zip(&truth) {
+            let r = run(row, &[], s);
+            // Bang-bang at the limits: applied exactly, no violation.
+            if r.max_abs_torque != UMAX || r.torque_violations != 0 {
+                return Err(format!(
+                    "max |u| {:?}, {} violations",
+                    r.max_abs_torque, r.torque_violations
+                ));
+            }
+            errs.push(r.final_state.max_abs_diff(t));
+        }
+        let worst = errs.iter().copied().fold(0.0, f64::max);
+        let each: Vec<String> = errs.iter().map(|e| format!("{e:.2e}")).collect();
+        let m = format!("worst {worst:.2e} (types 1-4: {})", each.join(" / "));
+        if worst <= row.final_state {
+            Ok(m)
+        } else {
+            Err(format!("{m} exceeds {:.0e}", row.final_state))
+        }
+    });
+}
+
+#[test]
+fn clearance_equals_closed_form_capsule_geometry() {
+    // Type 1 sweeps the tip through (0.5, 0.3): the circle and the triangle stay clear.
+    let s = paper::examples()[0].printed_schedule(&UMAX);
+    let (c, r) = ([1.2, 0.9], 0.1);
+    let circle = Obstacle::Circle {
+        center_m: c,
+        radius_m: r,
+    };
+    let tri = vec![[0.5, 0.5], [0.9, 0.6], [0.6, 0.9]];
+    let triangle = Obstacle::Polygon {
+        vertices_m: tri.clone(),
+    };
+    let sp = spec();
+    over_rows("clearance vs closed form", |row| {
+        let mut worst = 0.0f64;
+        for (o, hand) in [
+            (
+                &circle,
+                &(|q: &[f64]| capsules_to_circle(&sp, q, c, r)) as &dyn Fn(&[f64]) -> f64,
+            ),
+            (&triangle, &|q: &[f64]| capsules_to_polygon(&sp, q, &tri)),
+        ] {
+            let rep = run(row, std::slice::from_ref(o), &s);
+            // clearances[k] is the clearance after step k, at states[k + 1].
+            if rep.clearances.len() != rep.steps {
+                return Err(format!(
+                    "{} clearances for {} steps",
+                    rep.clearances.len(),
+                    rep.steps
+                ));
+            }
+            for (d, x) in rep.clearances.iter().zip(&rep.states[1..]) {
+                worst = worst.max((d - hand(&x.q)).abs());
+            }
+            let min = rep.min_clearance.unwrap_or(f64::NAN);
+            if min.is_nan() || min <= 0.0 {
+                return Err(format!(
+                    "min clearance {min} for an obstacle the arm misses"
+                ));
+            }
+            // At a state set by reset, not reached by stepping.
+            let mut e = engine(row, std::slice::from_ref(o));
+            let q = [0.3, -1.1];
+            e.reset(&State::rest(&q)).map_err(|e| e.to_string())?;
+            let d = e.clearance().unwrap_or(f64::NAN);
+            worst = worst.max((d - hand(&q)).abs());
+        }
+        let m = format!("worst {worst:.1e} m");
+        if worst <= row.clearance {
+            Ok(m)
+        } else {
+            Err(format!("{m} exceeds {:.0e}", row.clearance))
+        }
+    });
+}
+
+#[test]
+fn obstacles_are_reported_never_solved() {
+    // Type 3: link 1 passes over this circle at phi = 0.4, and far away a circle and a
+    // triangle: overlap and distance alike leave the motion bit-for-bit unchanged.
+    let s = paper::examples()[2].printed_schedule(&UMAX);
+    let (r, a) = (0.05, 0.4f64);
+    let swept = Obstacle::Circle {
+        center_m: [0.3 * a.cos(), 0.3 * a.sin()],
+        radius_m: r,
+    };
+    let far = [
+        Obstacle::Circle {
+            center_m: [5.0, 5.0],
+            radius_m: 0.1,
+        },
+        Obstacle::Polygon {
+            vertices_m: vec![[-5.0, -5.0], [-4.0, -5.0], [-4.0, -4.0]],
+        },
+    ];
+    let deepest = -(r + spec().links[0].radius_m);
+    over_rows("obstacles do not act", |row| {
+        let bare = run(row, &[], &s);
+        let far_run = run(row, &far, &s);
+        let through = run(row, std::slice::from_ref(&swept), &s);
+        if bare.min_clearance.is_some() {
+            return Err("a clearance without obstacles".into());
+        }
+        for (what, x) in [("far", &far_run), ("swept", &through)] {
+            if x.final_state != bare.final_state {
+                return Err(format!(
+                    "{what} obstacles moved the final state by {:.1e}",
+                    x.final_state.max_abs_diff(&bare.final_state)
+                ));
+            }
+        }
+        let (f, t) = (
+            far_run.min_clearance.unwrap(),
+            through.min_clearance.unwrap(),
+        );
+        // The deepest overlap is link 1's axis through the centre, missed only by the
+        // step sampling: measured 6e-6 - 1.1e-5 m off (every row); allowed 5e-5 m.
+        let m = format!("far {f:.3} m; swept {t:.6} m (deepest {deepest})");
+        if f > 4.0 && (t - deepest).abs() < 5e-5 {
+            Ok(m)
+        } else {
+            Err(m)
+        }
+    });
+}
+
+#[test]
+fn one_step_from_rest_gives_the_model_acceleration() {
+    let sp = spec();
+    let chain = sp.chain::<2>().unwrap();
+    let q = [0.3, 0.5];
+    let u = [20.0, -9.0];
+    let acc = chain.accel(&q, &[0.0, 0.0], &u);
+    let dt = 1e-6;
+    over_rows("one step from rest", |row| {
+        let mut e = engine(row, &[]);
+        e.reset(&State::rest(&q)).map_err(|e| e.to_string())?;
+        e.step(&u, dt).map_err(|e| e.to_string())?;
+        let qd = e.state().qd;
+        let rel = (0..2)
+            .map(|i| (qd[i] / dt - acc[i]).abs() / acc[i].abs())
+            .fold(0.0, f64::max);
+        let m = format!("relative error {rel:.1e}");
+        if rel <= row.accel_rel {
+            Ok(m)
+        } else {
+            Err(format!("{m} exceeds {:.0e}", row.accel_rel))
+        }
+    });
+}
+
+#[test]
+fn a_request_beyond_the_limits_is_reported_as_requested() {
+    // A schedule written for stronger motors: the replay must see the request, so the
+    // torque check can fail it, whatever the engine then applies.
+    let arcs = vec![
+        Arc {
+            start: 0.0,
+            end: 0.1,
+            u: vec![30.0, 9.5],
+        },
+        Arc {
+            start: 0.1,
+            end: 0.2,
+            u: vec![-25.0, -12.0],
+        },
+    ];
+    let s = Schedule::new(arcs, &[30.0, 12.0]).unwrap();
+    over_rows("torque beyond the limits", |row| {
+        let r = run(row, &[], &s);
+        let m = format!(
+            "max |u| {:?}, {} of {} steps over the limits",
+            r.max_abs_torque, r.torque_violations, r.steps
+        );
+        if r.max_abs_torque == [30.0, 12.0] && r.torque_violations == r.steps {
+            Ok(m)
+        } else {
+            Err(m)
+        }
+    });
+}
