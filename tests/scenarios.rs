@@ -2,6 +2,9 @@
 //! `scenario/trial` (`plan`, `reference`, `mujoco`, `rapier`, `recording`), so
 //! `cargo test --release -- mujoco` filters. Malformed files are trials `malformed/NAME`.
 
+mod common;
+
+use common::Scratch;
 use libtest_mimic::{Arguments, Failed, Trial};
 use std::path::{Path, PathBuf};
 use toparm::pipeline::Run;
@@ -36,9 +39,9 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
             return Ok(());
         }
     }
-    let dir = std::env::temp_dir().join(format!("toparm-rec-{}-{}", std::process::id(), s.name()));
-    std::fs::create_dir_all(&dir)?;
-    let path = dir.join(format!("{}.rrd", s.name()));
+    let scratch = Scratch::new(&format!("rec-{}", s.name()));
+    let dir = scratch.join("");
+    let path = scratch.join(&format!("{}.rrd", s.name()));
     let trials: Vec<_> = toparm::pipeline::trials(s)
         .iter()
         .map(|t| run.trial(t))
@@ -52,7 +55,6 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
         return Err(format!("temporary files left beside the recording: {leftovers:?}").into());
     }
     let rows = toparm::output::record::read_back(&path)?;
-    std::fs::remove_dir_all(&dir).ok();
     let obstacles = !s.obstacles().is_empty();
     // The joint space, with or without a plan: each branch carries the y-up mirror as
     // one more row.
@@ -124,7 +126,14 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     ];
     let mut sources = vec![("plan".to_string(), p.samples.len())];
     for e in s.engines().iter().map(|e| e.kind) {
-        let r = run.replay(e).expect("enabled")?;
+        let r = match run.replay(e).expect("enabled") {
+            Ok(r) => r,
+            // An engine that must fail to replay records nothing of a motion.
+            Err(_) if toparm::pipeline::expected_failures(s, e.name()).contains("replay") => {
+                continue
+            }
+            Err(err) => return Err(err.into()),
+        };
         sources.push((e.to_string(), r.steps + 1));
         want.push((format!("/error/{e}"), 1));
         if s.obstacles().is_empty() {
@@ -217,10 +226,9 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     let mut times: Vec<(String, Vec<f64>)> =
         vec![("plan".into(), p.samples.iter().map(|x| x.t).collect())];
     for e in s.engines().iter().map(|e| e.kind) {
-        times.push((
-            e.to_string(),
-            run.replay(e).expect("enabled")?.times.clone(),
-        ));
+        if let Some(Ok(r)) = run.replay(e) {
+            times.push((e.to_string(), r.times.clone()));
+        }
     }
     for (src, t) in &times {
         let e = format!("/world/arm/{src}");

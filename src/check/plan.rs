@@ -81,12 +81,18 @@ impl Check for Certificate {
             "certificate",
             k.optimal,
             format!(
-                "max |H| {:.1e}, switch residual {:.1e}, sign violations {}, terminal error {:.1e}: {}",
+                "max |H| {:.1e}, switch residual {:.1e}, sign violations {}, joint-limit \
+                 violations {}, terminal error {:.1e}: {}",
                 k.hamiltonian_max_abs,
                 k.switch_residual_max,
                 k.sign_violations,
+                k.joint_limit_violations,
                 k.terminal_error,
-                if k.optimal { "certified extremal" } else { "NOT certified" }
+                if k.optimal {
+                    "certified extremal"
+                } else {
+                    "NOT certified"
+                }
             ),
         ))
     }
