@@ -223,3 +223,92 @@ fn must_fail_fails_the_trial_when_the_check_does_not_run() {
         t.problems
     );
 }
+
+/// The default final-state limits come from each engine's own convergence: they pass a
+/// replay that agrees with the reference to its order, and fail one of a wrong model or
+/// a wrong schedule, whose own convergence is just as good.
+#[test]
+fn default_limits_pass_agreement_and_fail_a_wrong_model_or_schedule() {
+    use toparm::check::expect::EngineTolerances;
+    use toparm::check::{richardson_estimate, EngineCtx};
+    use toparm::sim::{EngineKind, Replay};
+
+    let s = scenario("paper_type3.toml");
+    let run = toparm::pipeline::Run::new(&s);
+    let plan = run.plan().unwrap();
+    let reference = run.replay(EngineKind::Reference).unwrap().unwrap();
+    let estimates = EngineKind::ALL.map(|k| run.estimate(k).and_then(|e| e.ok()));
+    let cfg = *s.engine(EngineKind::Rapier).unwrap();
+    let none = EngineTolerances::default();
+    // `name`'s outcome on a Rapier replay with its own step-error estimate.
+    let judge = |name: &str, replay: &Replay, own: f64| {
+        let mut est = estimates;
+        est[EngineKind::Rapier.index()] = Some(own);
+        let ctx = EngineCtx {
+            setting: Setting {
+                spec: s.spec(),
+                chain: s.chain(),
+                obstacles: s.obstacles(),
+                margin: s.margin(),
+                expect: s.expect(),
+            },
+            plan,
+            engine: &cfg,
+            tolerances: &none,
+            replay,
+            reference: Some(reference),
+            mujoco: None,
+            estimates: est,
+        };
+        check::find(name).unwrap().measure_engine(&ctx).unwrap()
+    };
+    // Rapier's replay at dt and 2 dt of `sched` on `spec`, and its estimate.
+    let rapier = |spec: &toparm::base::model::ArmSpec, sched: &toparm::base::schedule::Schedule| {
+        let at = |dt: f64| {
+            let mut e = cfg.build(spec, s.mjcf(), &[]).unwrap();
+            toparm::sim::replay(e.as_mut(), sched, s.start(), dt).unwrap()
+        };
+        let (fine, coarse) = (at(cfg.dt), at(2.0 * cfg.dt));
+        let est = richardson_estimate(cfg.order(), &fine.final_state, &coarse.final_state);
+        (fine, est)
+    };
+
+    // Agreement: Rapier's own replay (3.2e-4 off, estimate 3.2e-4).
+    let own = run.replay(EngineKind::Rapier).unwrap().unwrap();
+    let est = estimates[EngineKind::Rapier.index()].unwrap();
+    for name in ["final_vs_plan", "final_vs_goal", "final_vs_reference"] {
+        let k = judge(name, own, est);
+        assert!(k.passed, "{}", k.detail);
+        assert!(
+            k.detail.contains("from replays at dt and 2 dt"),
+            "{}",
+            k.detail
+        );
+    }
+
+    // A wrong model: link 2 is 2 % heavier in Rapier's arm than in everybody else's.
+    let mut heavy = s.spec().clone();
+    heavy.links[1].mass_kg *= 1.02;
+    heavy.validate("heavier link 2").unwrap();
+    let (r, est) = rapier(&heavy, &plan.schedule);
+    assert!(
+        est < 1e-3,
+        "a wrong model converges as well: estimate {est}"
+    );
+    let k = judge("final_vs_reference", &r, est);
+    println!("heavier link 2: {}", k.detail);
+    assert!(!k.passed, "{}", k.detail);
+
+    // A wrong schedule: the first switch 1 ms late.
+    let mut arcs = plan.schedule.arcs().to_vec();
+    arcs[0].end += 1e-3;
+    arcs[1].start += 1e-3;
+    let late = toparm::base::schedule::Schedule::new(arcs, &s.spec().torque_limits()).unwrap();
+    let (r, est) = rapier(s.spec(), &late);
+    assert!(est < 1e-3, "estimate {est}");
+    for name in ["final_vs_plan", "final_vs_goal", "final_vs_reference"] {
+        let k = judge(name, &r, est);
+        println!("switch 1 ms late: {}", k.detail);
+        assert!(!k.passed, "{name}: {}", k.detail);
+    }
+}

@@ -29,13 +29,27 @@ impl Check for Replayed {
     }
 }
 
-/// A final-state check's limit: the scenario's, else the default.
-fn limit(check: &dyn Check, given: Option<f64>, ctx: &EngineCtx) -> f64 {
-    given.unwrap_or_else(|| check.default_limit(ctx).unwrap_or(0.0))
+/// A final-state check's limit: the scenario's, else the default (with how it was made).
+fn limit(
+    given: Option<f64>,
+    name: &str,
+    partner: Option<EngineKind>,
+    ctx: &EngineCtx,
+) -> (f64, Option<String>) {
+    if let Some(l) = given {
+        return (l, None);
+    }
+    let own = ctx.estimates[ctx.engine.kind.index()];
+    let other = match partner {
+        Some(k) => ctx.estimates[k.index()],
+        None => Some(0.0),
+    };
+    let d = default_tolerance(ctx.engine, name, ctx.plan.sampled_s, own, other);
+    (d.limit, Some(d.how))
 }
 
 macro_rules! final_state_check {
-    ($(#[$doc:meta])* $ty:ident, $name:literal, $field:ident, $what:literal, |$ctx:ident| $other:expr) => {
+    ($(#[$doc:meta])* $ty:ident, $name:literal, $field:ident, $what:literal, $partner:expr, |$ctx:ident| $other:expr) => {
         $(#[$doc])*
         pub struct $ty;
         impl Check for $ty {
@@ -46,17 +60,21 @@ macro_rules! final_state_check {
                 Judges::Engine
             }
             fn default_limit(&self, ctx: &EngineCtx) -> Option<f64> {
-                Some(default_tolerance(ctx.engine, $name, ctx.plan.sampled_s))
+                Some(limit(None, $name, $partner, ctx).0)
             }
             fn measure_engine(&self, $ctx: &EngineCtx) -> Option<Outcome> {
                 let other: Option<&crate::sim::State> = $other;
-                let lim = limit(self, $ctx.tolerances.$field, $ctx);
-                Some(Outcome::at_most(
+                let (lim, how) = limit($ctx.tolerances.$field, $name, $partner, $ctx);
+                let mut k = Outcome::at_most(
                     $name,
                     $ctx.replay.final_state.max_abs_diff(other?),
                     lim,
                     $what,
-                ))
+                );
+                if let Some(h) = how {
+                    k.detail += &format!(" ({h})");
+                }
+                Some(k)
             }
         }
     };
@@ -68,6 +86,7 @@ final_state_check!(
     "final_vs_plan",
     final_vs_plan,
     "max |x(T) - x_plan(T)|",
+    None,
     |ctx| Some(ctx.plan.predicted_final())
 );
 final_state_check!(
@@ -76,6 +95,7 @@ final_state_check!(
     "final_vs_goal",
     final_vs_goal,
     "max |x(T) - goal|",
+    None,
     |ctx| ctx.plan.goal.as_ref()
 );
 final_state_check!(
@@ -84,6 +104,7 @@ final_state_check!(
     "final_vs_reference",
     final_vs_reference,
     "max |x(T) - x_reference(T)|",
+    Some(EngineKind::Reference),
     |ctx| (ctx.engine.kind != EngineKind::Reference)
         .then_some(ctx.reference)
         .flatten()
@@ -95,6 +116,7 @@ final_state_check!(
     "final_vs_mujoco",
     final_vs_mujoco,
     "max |x(T) - x_mujoco(T)|",
+    Some(EngineKind::Mujoco),
     |ctx| (ctx.engine.kind == EngineKind::Rapier)
         .then_some(ctx.mujoco)
         .flatten()

@@ -111,6 +111,10 @@ pub struct EngineCtx<'a> {
     pub replay: &'a Replay,
     pub reference: Option<&'a Replay>,
     pub mujoco: Option<&'a Replay>,
+    /// Each engine's estimated final-state error from its own convergence (rad, rad/s),
+    /// by [`EngineKind::index`], where the pipeline could make one (see
+    /// [`richardson_estimate`]).
+    pub estimates: [Option<f64>; 3],
 }
 
 /// One check.
@@ -192,16 +196,74 @@ pub fn trial_name(engine: Option<EngineKind>) -> &'static str {
     engine.map_or("plan", EngineKind::name)
 }
 
-/// The default tolerance of a final-state check (rad, rad/s): the engine's own part,
-/// plus [`sampling_allowance`] on `final_vs_plan` and `final_vs_goal` for plans whose
-/// torques were sampled into arcs of `sampled_s` (s). From measurements on the suite
-/// (`docs/testing.md`, "Default tolerances"); a scenario may set its own.
-pub fn default_tolerance(engine: &EngineConfig, check: &str, sampled_s: Option<f64>) -> f64 {
+/// The factor on the step-error estimates in a default final-state limit. The estimate
+/// is the leading term of the error; the factor covers what it misses (higher-order
+/// terms, the steps cut at switches). On the suite the measured error against the
+/// reference (itself within 1e-12 of its dt = 1e-5 s limit) was 0.98 - 1.02 times the
+/// estimate for Rapier and 0.95 - 1.38 times for MuJoCo's RK4 (docs/testing.md, "Default
+/// tolerances"); 3 leaves a factor of 2.2.
+pub const RICHARDSON_FACTOR: f64 = 3.0;
+
+/// The part of every default final-state limit that is not a step error (rad, rad/s):
+/// the planners' own prediction and terminal accuracy (<= 9.4e-11 on the suite) and
+/// round-off.
+pub const LIMIT_FLOOR: f64 = 1e-9;
+
+/// The estimated error of an engine's final state at step dt from its replays at dt and
+/// 2 dt (rad, rad/s): Richardson's |x_dt - x_2dt| / (2^p - 1) for an integrator of
+/// order p ([`EngineConfig::order`]).
+pub fn richardson_estimate(
+    order: i32,
+    at_dt: &crate::sim::State,
+    at_2dt: &crate::sim::State,
+) -> f64 {
+    at_dt.max_abs_diff(at_2dt) / (2f64.powi(order) - 1.0)
+}
+
+/// A default final-state limit, and how it was made (for the check's detail).
+#[derive(Clone, Debug)]
+pub struct DefaultLimit {
+    pub limit: f64,
+    pub how: String,
+}
+
+/// The default limit of a final-state check (rad, rad/s) where the scenario sets none:
+/// [`RICHARDSON_FACTOR`] x (this engine's estimated step error + its partner's) +
+/// [`LIMIT_FLOOR`], plus [`sampling_allowance`] on `final_vs_plan` and `final_vs_goal`
+/// for plans whose torques were sampled into arcs of `sampled_s` (s). The partner is the
+/// reference or MuJoCo for `final_vs_reference` and `final_vs_mujoco`, nothing for the
+/// plan and the goal. So the limit grows with what each engine's own convergence says its
+/// error is on this motion, not with a fixed guess. Without an estimate (a failed
+/// replay at 2 dt) the fixed measured default ([`fixed_tolerance`]) stands in.
+pub fn default_tolerance(
+    engine: &EngineConfig,
+    check: &str,
+    sampled_s: Option<f64>,
+    own: Option<f64>,
+    partner: Option<f64>,
+) -> DefaultLimit {
     let sampling = match (sampled_s, check) {
         (Some(h), "final_vs_plan" | "final_vs_goal") => sampling_allowance(engine.kind, h),
         _ => 0.0,
     };
-    engine_tolerance(engine) + sampling
+    let arcs = if sampling > 0.0 {
+        format!(" + {sampling:.0e} for the sampled torque arcs")
+    } else {
+        String::new()
+    };
+    match (own, partner) {
+        (Some(a), Some(b)) => DefaultLimit {
+            limit: RICHARDSON_FACTOR * (a + b) + LIMIT_FLOOR + sampling,
+            how: format!(
+                "default limit {RICHARDSON_FACTOR} x (step error {a:.1e} + {b:.1e}, from replays \
+                 at dt and 2 dt) + {LIMIT_FLOOR:.0e}{arcs}"
+            ),
+        },
+        _ => DefaultLimit {
+            limit: fixed_tolerance(engine) + sampling,
+            how: format!("fixed default limit (no step-error estimate){arcs}"),
+        },
+    }
 }
 
 /// The part of a path or unrefined global plan's final-state error that its torque arcs
@@ -220,8 +282,9 @@ pub fn sampling_allowance(engine: EngineKind, resolution_s: f64) -> f64 {
     per_ms * (resolution_s / 1e-3).max(1.0)
 }
 
-/// The engine's own part of a final-state tolerance (rad, rad/s).
-fn engine_tolerance(e: &EngineConfig) -> f64 {
+/// The fixed final-state tolerance of an engine (rad, rad/s), measured on the suite:
+/// used where no step-error estimate could be made.
+pub fn fixed_tolerance(e: &EngineConfig) -> f64 {
     use crate::sim::Integrator;
     match e.kind {
         // RK4 at dt 1e-4 against the planner's RK6 prediction and the goal: <= 9.4e-11
@@ -238,5 +301,46 @@ fn engine_tolerance(e: &EngineConfig) -> f64 {
         // Rapier is first order: <= 3.2e-4 at dt 1e-4 with 10 substeps on the suite
         // (3.2 dt); 10 dt leaves a factor 3.
         EngineKind::Rapier => 10.0 * e.dt,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_default_limit_is_the_estimates_times_the_factor_plus_the_floor() {
+        let rapier = EngineConfig::defaults(EngineKind::Rapier);
+        let d = default_tolerance(&rapier, "final_vs_reference", None, Some(3e-4), Some(1e-13));
+        assert!((d.limit - (RICHARDSON_FACTOR * (3e-4 + 1e-13) + LIMIT_FLOOR)).abs() < 1e-18);
+        assert!(
+            d.how.contains("3e-4") || d.how.contains("3.0e-4"),
+            "{}",
+            d.how
+        );
+        // Sampled torques add their allowance to the plan and goal checks only.
+        let sampled =
+            default_tolerance(&rapier, "final_vs_plan", Some(1e-3), Some(3e-4), Some(0.0));
+        assert!((sampled.limit - (RICHARDSON_FACTOR * 3e-4 + LIMIT_FLOOR + 2e-3)).abs() < 1e-15);
+        let not = default_tolerance(
+            &rapier,
+            "final_vs_mujoco",
+            Some(1e-3),
+            Some(3e-4),
+            Some(0.0),
+        );
+        assert!((not.limit - (RICHARDSON_FACTOR * 3e-4 + LIMIT_FLOOR)).abs() < 1e-15);
+        // Without an estimate the fixed measured default stands in.
+        let f = default_tolerance(&rapier, "final_vs_plan", None, None, Some(0.0));
+        assert_eq!(f.limit, fixed_tolerance(&rapier));
+        assert!(f.how.contains("fixed"), "{}", f.how);
+    }
+
+    #[test]
+    fn richardson_divides_the_difference_by_two_to_the_order_minus_one() {
+        let a = crate::sim::State::rest(&[1.0, 0.0]);
+        let b = crate::sim::State::rest(&[1.0 + 1.5e-3, 0.0]);
+        assert!((richardson_estimate(1, &a, &b) - 1.5e-3).abs() < 1e-15);
+        assert!((richardson_estimate(4, &a, &b) - 1e-4).abs() < 1e-15);
     }
 }

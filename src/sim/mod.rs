@@ -162,6 +162,20 @@ impl EngineConfig {
         }
     }
 
+    /// The order of the engine's integrator in dt: 4 for RK4 (the reference, MuJoCo's
+    /// default), 1 for Euler, implicit Euler and Rapier's semi-implicit Euler (each
+    /// measured: tests/mujoco.rs, tests/rapier.rs).
+    pub fn order(&self) -> i32 {
+        match self.kind {
+            EngineKind::Reference => 4,
+            EngineKind::Mujoco => match self.integrator.unwrap_or(Integrator::Rk4) {
+                Integrator::Rk4 => 4,
+                _ => 1,
+            },
+            EngineKind::Rapier => 1,
+        }
+    }
+
     /// E.g. "dt 1e-3 s, rk4".
     pub fn describe(&self) -> String {
         let mut s = format!("dt {:e} s", self.dt);
