@@ -5,9 +5,9 @@
 //! control points, timed by the phase plane); and one coarse direct solve (40 intervals)
 //! of the free type-3 problem from the straight joint-space line.
 
+mod common;
+
 use criterion::{criterion_group, criterion_main, Criterion};
-use toparm::base::geometry::Obstacle;
-use toparm::base::model::ArmSpec;
 use toparm::base::path::{BSpline, JointPath, Line};
 use toparm::plan::direct::{self, DirectOptions, Mesh, Problem, State, Trajectory};
 use toparm::plan::optimal::{self, OptimalOptions, Seed, Setting};
@@ -19,14 +19,7 @@ fn timed(chain: &toparm::base::model::Chain<2>, p: &dyn JointPath<2>) -> Traject
 }
 
 fn bench(c: &mut Criterion) {
-    let spec = ArmSpec::geering();
-    let chain = spec.chain::<2>().unwrap();
-    let radii = spec.radii();
-    let obs = vec![Obstacle::Circle {
-        center_m: [0.44, 0.25],
-        radius_m: 0.04,
-    }];
-    let goal = [0.979, 0.0];
+    let (chain, radii, obs, goal) = common::around();
     let path = BSpline::new(vec![
         [0.0, 0.0],
         [-0.57, 1.85],

@@ -10,24 +10,17 @@
 //! bisected 24 times), and a whole plan (search and local optimisation, no replays) on
 //! `global_around`'s layout.
 
+mod common;
+
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use toparm::base::geometry::Obstacle;
-use toparm::base::model::ArmSpec;
 use toparm::base::path::BSpline;
 use toparm::plan::global::{plan, GlobalOptions, World};
 use toparm::plan::grid::{Grid, GridOptions, SearchStats};
 use toparm::plan::phase::{self, PhaseOptions};
 
 fn bench(c: &mut Criterion) {
-    let spec = ArmSpec::geering();
-    let chain = spec.chain::<2>().unwrap();
-    let radii = spec.radii();
-    let obs = vec![Obstacle::Circle {
-        center_m: [0.44, 0.25],
-        radius_m: 0.04,
-    }];
+    let (chain, radii, obs, goal) = common::around();
     let bounds = [[-4.0, 4.0], [-7.0, 7.0]];
-    let goal = [0.979, 0.0];
     let mut group = c.benchmark_group("global_search");
     for m in [16usize, 32, 64, 128] {
         let opts = GridOptions {

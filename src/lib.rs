@@ -4,7 +4,9 @@
 // Raw FFI lives in two modules only (sim::mujoco_ffi, nlp::ipopt_ffi), which allow it.
 #![deny(unsafe_code)]
 
-// The layers, bottom up: each module imports only those listed before it (tests/layers.rs).
+// The layers, bottom up: error, base, nlp, plan, sim, check, scenario, pipeline, output,
+// cli. Each module imports only those before it in that order (tests/layers.rs checks).
+// The declarations below are alphabetical, as rustfmt keeps them.
 /// Core maths: the model, integrators, paths, geometry, schedules, units.
 pub mod base;
 /// The checks, one type each.

@@ -4,6 +4,7 @@ mod common;
 
 use common::Scratch;
 use serde_json::Value;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn toparm(args: &[&str]) -> (i32, String, String) {
@@ -18,11 +19,81 @@ fn toparm(args: &[&str]) -> (i32, String, String) {
     )
 }
 
+/// Runs toparm, which must exit 0; its stdout.
+fn succeeds(args: &[&str]) -> String {
+    let (rc, out, err) = toparm(args);
+    assert_eq!(rc, 0, "toparm {}: {err}\n{out}", args.join(" "));
+    out
+}
+
+/// Runs toparm (with `--json` among `args`), which must exit 0; its report.
+fn succeeds_json(args: &[&str]) -> Value {
+    json(&succeeds(args))
+}
+
+/// Runs toparm, which must exit nonzero; its stdout and stderr.
+fn fails(args: &[&str]) -> (String, String) {
+    let (rc, out, err) = toparm(args);
+    assert_ne!(rc, 0, "toparm {} must fail: {err}\n{out}", args.join(" "));
+    (out, err)
+}
+
+fn json(text: &str) -> Value {
+    serde_json::from_str(text).unwrap()
+}
+
+/// The JSON array `v` as numbers.
+fn numbers(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+/// Field `key` of each object in the JSON array `v`, as strings.
+fn strings<'a>(v: &'a Value, key: &str) -> Vec<&'a str> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e[key].as_str().unwrap())
+        .collect()
+}
+
+/// The path of the shipped file `name` under scenarios/.
+fn scenario(name: &str) -> String {
+    format!("{}/scenarios/{name}", env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A fresh scratch folder `name` and the path `out` inside it, which does not exist yet.
+fn out_dir(name: &str) -> (Scratch, PathBuf) {
+    let scratch = Scratch::new(name);
+    let out = scratch.join("out");
+    (scratch, out)
+}
+
+fn path_str(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// `toparm solve` with `args`, writing its schedule to `path`; it must succeed.
+fn solve_schedule(path: &Path, args: &[&str]) {
+    succeeds(&[&["solve"], args, &["--schedule-out", path_str(path)]].concat());
+}
+
+/// The arguments of `toparm suite` with `args`, writing to `out`.
+fn suite<'a>(out: &'a Path, args: &[&'a str]) -> Vec<&'a str> {
+    [&["suite"], args, &["--out", path_str(out)]].concat()
+}
+
+/// The arguments of `toparm replay` of the schedule at `path` on `engine`, then `more`.
+fn replay<'a>(path: &'a Path, engine: &'a str, more: &[&'a str]) -> Vec<&'a str> {
+    [&["replay", path_str(path), "--engine", engine], more].concat()
+}
+
 #[test]
 fn solve_json_has_the_documented_fields() {
-    let (rc, out, err) = toparm(&["solve", "--phi-b", "0.76", "--psi-b=-2pi", "--json"]);
-    assert_eq!(rc, 0, "{err}");
-    let v: Value = serde_json::from_str(&out).unwrap();
+    let v = succeeds_json(&["solve", "--phi-b", "0.76", "--psi-b=-2pi", "--json"]);
     assert!((v["T"].as_f64().unwrap() - 0.9755).abs() < 1e-3);
     assert_eq!(v["structure"]["u1"], "+-+-");
     assert_eq!(v["structure"]["u2"], "-+");
@@ -35,11 +106,9 @@ fn solve_json_has_the_documented_fields() {
 
 #[test]
 fn solve_all_lists_both_twins_and_flags_a_faster_pose() {
-    let (rc, out, err) = toparm(&[
+    let v = succeeds_json(&[
         "solve", "--phi-b", "0.979", "--psi-b", "0", "--all", "--json",
     ]);
-    assert_eq!(rc, 0, "{err}");
-    let v: Value = serde_json::from_str(&out).unwrap();
     let c = v["candidates"].as_array().unwrap();
     let t1: Vec<f64> = c
         .iter()
@@ -60,38 +129,24 @@ fn solve_all_lists_both_twins_and_flags_a_faster_pose() {
 fn solve_writes_a_schedule_that_replays_to_the_goal() {
     let dir = Scratch::new("cli-solve");
     let path = dir.join("t4.csv");
-    let (rc, _, err) = toparm(&[
-        "solve",
-        "--phi-b",
-        "pi",
-        "--psi-b=-2pi",
-        "--structure",
-        "u1=+-,u2=-+-+",
-        "--schedule-out",
-        path.to_str().unwrap(),
-    ]);
-    assert_eq!(rc, 0, "{err}");
+    solve_schedule(
+        &path,
+        &[
+            "--phi-b",
+            "pi",
+            "--psi-b=-2pi",
+            "--structure",
+            "u1=+-,u2=-+-+",
+        ],
+    );
     let text = std::fs::read_to_string(&path).unwrap();
     assert!(text.starts_with("start_s,end_s,u1_Nm,u2_Nm\n"));
-    let (rc, out, err) = toparm(&[
-        "replay",
-        path.to_str().unwrap(),
-        "--engine",
+    let v = succeeds_json(&replay(
+        &path,
         "reference",
-        "--dt",
-        "1e-4",
-        "--goal",
-        "pi,-2pi",
-        "--json",
-    ]);
-    assert_eq!(rc, 0, "{err}");
-    let v: Value = serde_json::from_str(&out).unwrap();
-    let x: Vec<f64> = v["final_state"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|a| a.as_f64().unwrap())
-        .collect();
+        &["--dt", "1e-4", "--goal", "pi,-2pi", "--json"],
+    ));
+    let x = numbers(&v["final_state"]);
     let goal = [std::f64::consts::PI, 0.0, -std::f64::consts::TAU, 0.0];
     let err = x
         .iter()
@@ -111,17 +166,7 @@ fn solve_writes_a_schedule_that_replays_to_the_goal() {
         return;
     }
     // MuJoCo RK4 at its default dt 1e-3 against the prediction: measured 1.1e-9 (type 4).
-    let (rc, out, err) = toparm(&[
-        "replay",
-        path.to_str().unwrap(),
-        "--engine",
-        "mujoco",
-        "--goal",
-        "pi,-2pi",
-        "--json",
-    ]);
-    assert_eq!(rc, 0, "{err}");
-    let v: Value = serde_json::from_str(&out).unwrap();
+    let v = succeeds_json(&replay(&path, "mujoco", &["--goal", "pi,-2pi", "--json"]));
     assert!(v["error_vs_predicted"].as_f64().unwrap() < 1e-8, "{v}");
     assert!(v["error_vs_goal"].as_f64().unwrap() < 1e-8, "{v}");
 }
@@ -135,14 +180,7 @@ fn bad_input_gives_a_clear_error_and_nonzero_exit() {
         include_str!("../models/geering_arm.toml").replacen("length_m = 0.25", "length_m = 0.0", 1),
     )
     .unwrap();
-    let (rc, out, err) = toparm(&[
-        "--model",
-        model.to_str().unwrap(),
-        "solve",
-        "--phi-b",
-        "0.76",
-    ]);
-    assert_ne!(rc, 0);
+    let (out, err) = fails(&["--model", path_str(&model), "solve", "--phi-b", "0.76"]);
     assert!(
         out.is_empty()
             && err.contains("arm.toml")
@@ -150,17 +188,14 @@ fn bad_input_gives_a_clear_error_and_nonzero_exit() {
             && err.contains('0'),
         "{err}"
     );
-    let (rc, _, err) = toparm(&["solve", "--phi-b", "0.76", "--structure", "u1=+x,u2=-+"]);
-    assert_ne!(rc, 0);
+    let (_, err) = fails(&["solve", "--phi-b", "0.76", "--structure", "u1=+x,u2=-+"]);
     assert!(err.contains("structure") && err.contains("+x"), "{err}");
-    let (rc, _, err) = toparm(&["solve", "--phi-b", "5"]);
-    assert_ne!(rc, 0);
+    let (_, err) = fails(&["solve", "--phi-b", "5"]);
     assert!(
         err.contains("phi_b") && err.contains("joint limits"),
         "{err}"
     );
-    let (rc, _, err) = toparm(&["solve", "--phi-b", "zero"]);
-    assert_ne!(rc, 0);
+    let (_, err) = fails(&["solve", "--phi-b", "zero"]);
     assert!(err.contains("zero"), "{err}");
     let sched = dir.join("s.csv");
     let out_json = dir.join("never.csv");
@@ -169,14 +204,13 @@ fn bad_input_gives_a_clear_error_and_nonzero_exit() {
         "start_s,end_s,u1_Nm,u2_Nm\n0,0.5,25,9\n0.5,1.0,-30,9\n",
     )
     .unwrap();
-    let (rc, _, err) = toparm(&["replay", sched.to_str().unwrap(), "--engine", "reference"]);
-    assert_ne!(rc, 0);
+    let (_, err) = fails(&replay(&sched, "reference", &[]));
     assert!(
         err.contains("s.csv") && err.contains("line 3") && err.contains("-30"),
         "{err}"
     );
     // A goal the solver cannot certify: an error, nothing written.
-    let (rc, _, err) = toparm(&[
+    fails(&[
         "solve",
         "--phi-b",
         "0.76",
@@ -185,9 +219,8 @@ fn bad_input_gives_a_clear_error_and_nonzero_exit() {
         "--structure",
         "u1=+-+-,u2=-+",
         "--schedule-out",
-        out_json.to_str().unwrap(),
+        path_str(&out_json),
     ]);
-    assert_ne!(rc, 0, "{err}");
     assert!(!out_json.exists());
 }
 
@@ -195,49 +228,26 @@ fn bad_input_gives_a_clear_error_and_nonzero_exit() {
 fn replay_through_an_obstacle_fails_in_both_engines() {
     let dir = Scratch::new("cli-obst");
     let sched = dir.join("t3.csv");
-    let (rc, _, err) = toparm(&[
-        "solve",
-        "--phi-b",
-        "0.76",
-        "--psi-b=-2pi",
-        "--schedule-out",
-        sched.to_str().unwrap(),
-    ]);
-    assert_eq!(rc, 0, "{err}");
-    let root = env!("CARGO_MANIFEST_DIR");
+    solve_schedule(&sched, &["--phi-b", "0.76", "--psi-b=-2pi"]);
     for engine in ["mujoco", "rapier"]
         .into_iter()
         .filter(|e| toparm::sim::built(e))
     {
-        let blocking = format!("{root}/scenarios/obstacle_blocking.toml");
-        let (rc, out, err) = toparm(&[
-            "replay",
-            sched.to_str().unwrap(),
-            "--engine",
+        // A penetrating replay must fail.
+        let blocking = scenario("obstacle_blocking.toml");
+        let (out, err) = fails(&replay(
+            &sched,
             engine,
-            "--scenario",
-            &blocking,
-            "--json",
-        ]);
-        assert_ne!(rc, 0, "{engine}: a penetrating replay must fail");
+            &["--scenario", &blocking, "--json"],
+        ));
         assert!(err.contains("penetrated"), "{err}");
-        let v: Value = serde_json::from_str(&out).unwrap();
+        let v = json(&out);
         // Link 1 passes through the disc's centre: depth = disc radius + capsule radius =
         // 0.06 m; measured -0.05998 (MuJoCo), -0.059995 (Rapier, sampled every 1e-4 s).
         let c = v["min_clearance"].as_f64().unwrap();
         assert!((c + 0.06).abs() < 1e-3, "{engine}: min clearance {c}");
-        let clear = format!("{root}/scenarios/obstacle_clear.toml");
-        let (rc, out, err) = toparm(&[
-            "replay",
-            sched.to_str().unwrap(),
-            "--engine",
-            engine,
-            "--scenario",
-            &clear,
-            "--json",
-        ]);
-        assert_eq!(rc, 0, "{engine}: {err}");
-        let v: Value = serde_json::from_str(&out).unwrap();
+        let clear = scenario("obstacle_clear.toml");
+        let v = succeeds_json(&replay(&sched, engine, &["--scenario", &clear, "--json"]));
         // The disc's edge is 0.8 m from the base; the arm reaches 0.65 m + 0.03 m.
         let c = v["min_clearance"].as_f64().unwrap();
         assert!((c - 0.77).abs() < 1e-6, "{engine}: min clearance {c}");
@@ -246,31 +256,19 @@ fn replay_through_an_obstacle_fails_in_both_engines() {
 
 #[test]
 fn suite_writes_recordings_csv_and_summary() {
-    let root = env!("CARGO_MANIFEST_DIR");
-    let scratch = Scratch::new("cli-suite");
-    let out = scratch.join("out");
-    let (rc, text, err) = toparm(&[
-        "suite",
-        &format!("{root}/scenarios/paper_type3.toml"),
-        &format!("{root}/scenarios/obstacle_blocking.toml"),
-        "--out",
-        out.to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(rc, 0, "{err}\n{text}");
-    let v: Value = serde_json::from_str(&text).unwrap();
+    let (_scratch, out) = out_dir("cli-suite");
+    let files = [
+        scenario("paper_type3.toml"),
+        scenario("obstacle_blocking.toml"),
+    ];
+    let v = succeeds_json(&suite(&out, &[&files[0], &files[1], "--json"]));
     assert_eq!(v["passed"], true);
     let rows = v["scenarios"].as_array().unwrap();
     assert_eq!(rows.len(), 2);
     let t3 = &rows[0];
     assert_eq!(t3["scenario"], "paper_type3");
     assert!((t3["T"].as_f64().unwrap() - 0.975644430).abs() < 1e-8);
-    let engines: Vec<&str> = t3["engines"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|e| e["engine"].as_str().unwrap())
-        .collect();
+    let engines = strings(&t3["engines"], "engine");
     let mut want = vec!["reference", "rapier"];
     if toparm::sim::built("mujoco") {
         want.insert(1, "mujoco");
@@ -345,8 +343,7 @@ fn suite_exits_nonzero_and_names_the_failed_check() {
     let f = dir.join("wrong_T.toml");
     std::fs::write(&f, text).unwrap();
     let out = dir.join("out");
-    let (rc, text, err) = toparm(&["suite", f.to_str().unwrap(), "--out", out.to_str().unwrap()]);
-    assert_ne!(rc, 0, "{text}");
+    let (text, err) = fails(&suite(&out, &[path_str(&f)]));
     assert!(text.contains("FAILED wrong_T/plan"), "{text}\n{err}");
     assert!(
         text.contains("check `T` failed: |T - expected T| (s) = 7.564e-2"),
@@ -356,43 +353,28 @@ fn suite_exits_nonzero_and_names_the_failed_check() {
 
 #[test]
 fn suite_rejects_malformed_files_before_any_work() {
-    let root = env!("CARGO_MANIFEST_DIR");
-    let scratch = Scratch::new("cli-malformed");
-    let out = scratch.join("out");
-    let (rc, text, err) = toparm(&[
-        "suite",
-        &format!("{root}/scenarios/paper_type3.toml"),
-        &format!("{root}/scenarios/malformed"),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_ne!(rc, 0);
+    let (_scratch, out) = out_dir("cli-malformed");
+    let malformed = scenario("malformed");
+    let (text, err) = fails(&suite(&out, &[&scenario("paper_type3.toml"), &malformed]));
     assert!(text.is_empty(), "{text}");
     // Every malformed file is listed, not just the first.
-    for f in std::fs::read_dir(format!("{root}/scenarios/malformed")).unwrap() {
-        let p = f.unwrap().path();
-        if p.extension().is_some_and(|x| x == "toml") {
-            assert!(
-                err.contains(&p.display().to_string()),
-                "{} missing from:\n{err}",
-                p.display()
-            );
-        }
-    }
-    let bad = std::fs::read_dir(format!("{root}/scenarios/malformed"))
+    let bad: Vec<_> = std::fs::read_dir(&malformed)
         .unwrap()
-        .filter(|f| {
-            f.as_ref()
-                .unwrap()
-                .path()
-                .extension()
-                .is_some_and(|x| x == "toml")
-        })
-        .count();
+        .map(|f| f.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    for p in &bad {
+        assert!(
+            err.contains(&p.display().to_string()),
+            "{} missing from:\n{err}",
+            p.display()
+        );
+    }
     assert!(
         err.contains(&format!(
-            "{bad} of {} scenario files rejected, nothing was run",
-            bad + 1
+            "{} of {} scenario files rejected, nothing was run",
+            bad.len(),
+            bad.len() + 1
         )),
         "{err}"
     );
@@ -401,90 +383,51 @@ fn suite_rejects_malformed_files_before_any_work() {
 
 #[test]
 fn suite_engine_filter_runs_only_those() {
-    let root = env!("CARGO_MANIFEST_DIR");
-    let scratch = Scratch::new("cli-filter");
-    let out = scratch.join("out");
-    let (rc, text, err) = toparm(&[
-        "suite",
-        &format!("{root}/scenarios/paper_type4.toml"),
-        "--engines",
-        "reference",
-        "--out",
-        out.to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(rc, 0, "{err}");
-    let v: Value = serde_json::from_str(&text).unwrap();
-    let trials: Vec<&str> = v["scenarios"][0]["trials"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|t| t["trial"].as_str().unwrap())
-        .collect();
+    let (_scratch, out) = out_dir("cli-filter");
+    let t4 = scenario("paper_type4.toml");
+    let v = succeeds_json(&suite(&out, &[&t4, "--engines", "reference", "--json"]));
+    let trials = strings(&v["scenarios"][0]["trials"], "trial");
     assert_eq!(trials, ["plan", "reference"]);
-    let (rc, _, err) = toparm(&[
-        "suite",
-        "--engines",
-        "bullet",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_ne!(rc, 0);
+    let (_, err) = fails(&suite(&out, &["--engines", "bullet"]));
     assert!(err.contains("field `--engines` = bullet"), "{err}");
 }
 
 #[test]
 fn path_json_has_the_documented_fields_and_bad_paths_fail_cleanly() {
-    let root = env!("CARGO_MANIFEST_DIR");
-    let line = format!("{root}/scenarios/paths/line_0.76_-2pi.csv");
-    let (rc, out, err) = toparm(&["path", &line, "--grid", "1000", "--json"]);
-    assert_eq!(rc, 0, "{err}");
-    let v: Value = serde_json::from_str(&out).unwrap();
+    let line = scenario("paths/line_0.76_-2pi.csv");
+    let v = succeeds_json(&["path", &line, "--grid", "1000", "--json"]);
     // Converged T on this line: 1.5070144 s (tests/phase.rs); tol 1e-6 by default.
     assert!((v["T"].as_f64().unwrap() - 1.5070144).abs() < 2e-6, "{v}");
     assert_eq!(v["grid"], 2000);
-    let kinds: Vec<&str> = v["switch_points"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|p| p["kind"].as_str().unwrap())
-        .collect();
+    let kinds = strings(&v["switch_points"], "kind");
     assert!(
         kinds.contains(&"singular") && kinds.contains(&"crossing"),
         "{kinds:?}"
     );
     assert!(v["saturated_fraction"].as_f64().unwrap() > 0.99);
     assert!(v["solve_s"].as_f64().unwrap() > 0.0);
-    let b: Vec<f64> = v["bounds"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
+    let b = numbers(&v["bounds"]);
     assert!(b[0] <= b[1] && b[1] <= b[2] && b[2] <= b[3], "{b:?}");
     // Bad input: a repeated waypoint and a wrong header name the file, line and value.
     let dir = Scratch::new("cli-paths");
-    let rep = dir.join("rep.csv");
-    std::fs::write(&rep, "phi_rad,psi_rad\n0,0\n0.5,0.5\n0.5,0.5\n").unwrap();
-    let (rc, out, err) = toparm(&["path", rep.to_str().unwrap()]);
-    assert_ne!(rc, 0);
+    // `toparm path` on a file `name` holding `text`, which must fail.
+    let bad_path = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        fails(&["path", path_str(&p)])
+    };
+    let (out, err) = bad_path("rep.csv", "phi_rad,psi_rad\n0,0\n0.5,0.5\n0.5,0.5\n");
     assert!(out.is_empty());
     assert!(
         err.contains("rep.csv") && err.contains("waypoint 2") && err.contains("repeats waypoint 1"),
         "{err}"
     );
-    let hdr = dir.join("hdr.csv");
-    std::fs::write(&hdr, "phi,psi\n0,0\n1,1\n").unwrap();
-    let (rc, _, err) = toparm(&["path", hdr.to_str().unwrap()]);
-    assert_ne!(rc, 0);
+    let (_, err) = bad_path("hdr.csv", "phi,psi\n0,0\n1,1\n");
     assert!(
         err.contains("hdr.csv") && err.contains("must be `phi_rad,psi_rad`"),
         "{err}"
     );
-    let nan = dir.join("nan.csv");
-    std::fs::write(&nan, "phi_rad,psi_rad\n0,0\nNaN,1\n").unwrap();
-    let (rc, _, err) = toparm(&["path", nan.to_str().unwrap()]);
-    assert_ne!(rc, 0);
+    let (_, err) = bad_path("nan.csv", "phi_rad,psi_rad\n0,0\nNaN,1\n");
     assert!(err.contains("nan.csv") && err.contains("NaN"), "{err}");
 }
 
@@ -492,17 +435,14 @@ fn path_json_has_the_documented_fields_and_bad_paths_fail_cleanly() {
 /// from their own collision detection at or above the scenario's margin (0.01 m).
 #[test]
 fn global_json_reports_the_plan_and_both_engines_clearance() {
-    let scratch = Scratch::new("cli-global");
-    let out = scratch.join("out");
-    let (code, stdout, stderr) = toparm(&[
+    let (_scratch, out) = out_dir("cli-global");
+    let v = succeeds_json(&[
         "global",
         "scenarios/global_gap.toml",
         "--json",
         "--out",
-        out.to_str().unwrap(),
+        path_str(&out),
     ]);
-    assert_eq!(code, 0, "{stderr}");
-    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     let t = v["T"].as_f64().unwrap();
     assert!(t > 1.0 && t < 1.2, "T = {t}");
     for e in ["mujoco", "rapier"] {
@@ -541,8 +481,7 @@ fn global_json_reports_the_plan_and_both_engines_clearance() {
 /// `toparm global` on a scenario with another planner: an error naming the field.
 #[test]
 fn global_needs_a_global_scenario() {
-    let (code, _, stderr) = toparm(&["global", "scenarios/paper_type3.toml"]);
-    assert_ne!(code, 0);
+    let (_, stderr) = fails(&["global", "scenarios/paper_type3.toml"]);
     assert!(stderr.contains("planner.kind"), "{stderr}");
 }
 
@@ -550,13 +489,12 @@ fn global_needs_a_global_scenario() {
 /// recording that shows the wall; with `--json` the same as an object.
 #[test]
 fn global_without_a_path_says_why_and_records_it() {
-    let scratch = Scratch::new("cli-global-nopath");
-    let out = scratch.join("out");
+    let (_scratch, out) = out_dir("cli-global-nopath");
     let args = [
         "global",
         "scenarios/global_one_winding_psi0.toml",
         "--out",
-        out.to_str().unwrap(),
+        path_str(&out),
     ];
     let (code, stdout, stderr) = toparm(&args);
     assert_eq!(code, 1, "{stdout}{stderr}");
@@ -564,7 +502,7 @@ fn global_without_a_path_says_why_and_records_it() {
     assert!(out.join("global_one_winding_psi0.rrd").is_file());
     let (code, stdout, _) = toparm(&[&args[..], &["--json"]].concat());
     assert_eq!(code, 1);
-    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let v = json(&stdout);
     assert_eq!(v["passed"], false);
     assert!(v["error"].as_str().unwrap().contains("proved on"));
     assert!(v["recording"].as_str().unwrap().ends_with(".rrd"));

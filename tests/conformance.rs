@@ -24,12 +24,19 @@ const UMAX: [f64; 2] = [25.0, 9.0];
 /// Builds an engine for an arm, its MJCF and obstacles.
 type Build = fn(&ArmSpec, &Path, &[Obstacle]) -> toparm::Result<Box<dyn Engine>>;
 
+/// How a row's engine is built and how long its steps are.
+enum Setup {
+    /// As a scenario file configures it.
+    Config(EngineConfig),
+    /// In code, for what a configuration cannot say, stepped at `dt`.
+    Code { dt: f64, build: Build },
+}
+
 /// One engine set-up and the errors it is measured to reach (each limit is the
 /// measurement with the margin written next to it).
 struct Row {
     label: &'static str,
-    dt: f64,
-    build: Build,
+    setup: Setup,
     /// Worst final-state error on the four paper schedules against the converged
     /// reference (rad, rad/s).
     final_state: f64,
@@ -39,88 +46,129 @@ struct Row {
     accel_rel: f64,
 }
 
-fn config(kind: EngineKind) -> EngineConfig {
-    EngineConfig::defaults(kind)
+impl Row {
+    fn dt(&self) -> f64 {
+        match &self.setup {
+            Setup::Config(c) => c.dt,
+            Setup::Code { dt, .. } => *dt,
+        }
+    }
+
+    fn build(
+        &self,
+        spec: &ArmSpec,
+        mjcf: &Path,
+        obstacles: &[Obstacle],
+    ) -> toparm::Result<Box<dyn Engine>> {
+        match &self.setup {
+            Setup::Config(c) => c.build(spec, mjcf, obstacles),
+            Setup::Code { build, .. } => build(spec, mjcf, obstacles),
+        }
+    }
+}
+
+/// A row of the table: `label`, its set-up, then its limits in the order of [`Row`]'s
+/// fields (final state, clearance, one step's acceleration).
+fn row(label: &'static str, setup: Setup, final_state: f64, clearance: f64, accel_rel: f64) -> Row {
+    Row {
+        label,
+        setup,
+        final_state,
+        clearance,
+        accel_rel,
+    }
+}
+
+/// `kind`'s default configuration.
+fn defaults(kind: EngineKind) -> Setup {
+    Setup::Config(EngineConfig::defaults(kind))
 }
 
 /// The rows, with each limit's measurement (2-core VM, December 2026). Measured values
 /// are deterministic up to libm rounding, so the margins are small: 2 - 5x.
 fn rows() -> Vec<Row> {
-    let mut v = vec![Row {
-        label: "reference, RK4 (default)",
-        dt: config(EngineKind::Reference).dt,
-        build: |s, m, o| config(EngineKind::Reference).build(s, m, o),
-        // Measured 5.4e-13 (type 4).
-        final_state: 1e-12,
-        // Measured 2.2e-16: toparm's geometry against the test's.
-        clearance: 1e-13,
-        // Measured 1.1e-11 (RK4's O(dt) velocity terms).
-        accel_rel: 1e-10,
-    }];
+    let mut v = vec![row(
+        "reference, RK4 (default)",
+        defaults(EngineKind::Reference),
+        // Final state: measured 5.4e-13 (type 4).
+        1e-12,
+        // Clearance: measured 2.2e-16, toparm's geometry against the test's.
+        1e-13,
+        // One step: measured 1.1e-11 (RK4's O(dt) velocity terms).
+        1e-10,
+    )];
     #[cfg(feature = "mujoco")]
     {
-        use toparm::sim::mujoco::{Integrator, MujocoEngine};
-        v.push(Row {
-            label: "MuJoCo, RK4 (default)",
-            dt: config(EngineKind::Mujoco).dt,
-            build: |s, m, o| config(EngineKind::Mujoco).build(s, m, o),
-            // Measured 1.09e-9 (type 4; types 1-3: 5.9e-11, 1.5e-10, 2.3e-10).
-            final_state: 3e-9,
-            // Measured 9.4e-10 (the triangle's 1e-9 m edge boxes; the circle exact).
-            clearance: 2e-9,
-            // Measured 1.1e-11.
-            accel_rel: 1e-10,
-        });
-        v.push(Row {
-            label: "MuJoCo, Euler",
-            dt: 1e-4,
-            build: |s, m, o| Ok(Box::new(MujocoEngine::new(s, m, o, Integrator::Euler)?)),
-            // Measured 4.76e-3 (type 4; first order, see tests/mujoco.rs).
-            final_state: 5e-3,
-            clearance: 2e-9,
-            // Measured 1.1e-15: one Euler step from rest is exactly a dt.
-            accel_rel: 1e-13,
-        });
-        v.push(Row {
-            label: "MuJoCo, implicit",
-            dt: 1e-4,
-            build: |s, m, o| Ok(Box::new(MujocoEngine::new(s, m, o, Integrator::Implicit)?)),
-            // Measured 4.78e-3 (no damping: the same as Euler to 2e-5).
-            final_state: 5e-3,
-            clearance: 2e-9,
-            // Measured 1.1e-15.
-            accel_rel: 1e-13,
-        });
+        use toparm::sim::Integrator;
+        // MuJoCo with another integrator, at a smaller step.
+        let mujoco = |integrator| {
+            Setup::Config(EngineConfig {
+                dt: 1e-4,
+                integrator: Some(integrator),
+                ..EngineConfig::defaults(EngineKind::Mujoco)
+            })
+        };
+        v.push(row(
+            "MuJoCo, RK4 (default)",
+            defaults(EngineKind::Mujoco),
+            // Final state: measured 1.09e-9 (type 4; types 1-3: 5.9e-11, 1.5e-10, 2.3e-10).
+            3e-9,
+            // Clearance: measured 9.4e-10 (the triangle's 1e-9 m edge boxes; the circle exact).
+            2e-9,
+            // One step: measured 1.1e-11.
+            1e-10,
+        ));
+        v.push(row(
+            "MuJoCo, Euler",
+            mujoco(Integrator::Euler),
+            // Final state: measured 4.76e-3 (type 4; first order, see tests/mujoco.rs).
+            5e-3,
+            2e-9,
+            // One step: measured 1.1e-15, one Euler step from rest is exactly a dt.
+            1e-13,
+        ));
+        v.push(row(
+            "MuJoCo, implicit",
+            mujoco(Integrator::Implicit),
+            // Final state: measured 4.78e-3 (no damping: the same as Euler to 2e-5).
+            5e-3,
+            2e-9,
+            // One step: measured 1.1e-15.
+            1e-13,
+        ));
     }
-    v.push(Row {
-        label: "Rapier, body torques, 10 substeps (default)",
-        dt: config(EngineKind::Rapier).dt,
-        build: |s, m, o| config(EngineKind::Rapier).build(s, m, o),
-        // Measured 3.17e-4 (type 3; types 1, 2, 4: 7.4e-5, 1.5e-4, 2.1e-4): first order.
-        final_state: 5e-4,
-        // Measured 1.2e-8 (parry's GJK on the triangle; the circle 0 off).
-        clearance: 5e-8,
-        // Measured 1.2e-11.
-        accel_rel: 1e-10,
-    });
-    v.push(Row {
-        label: "Rapier, joint motors, 10 substeps",
-        dt: config(EngineKind::Rapier).dt,
-        build: |s, _, o| {
-            use toparm::sim::rapier::{RapierEngine, RapierOptions, TorqueMode};
-            let opts = RapierOptions {
-                torque_mode: TorqueMode::Motors,
-                ..RapierOptions::default()
-            };
-            Ok(Box::new(RapierEngine::new(s, o, opts)?))
+    v.push(row(
+        "Rapier, body torques, 10 substeps (default)",
+        defaults(EngineKind::Rapier),
+        // Final state: measured 3.17e-4 (type 3; types 1, 2, 4: 7.4e-5, 1.5e-4, 2.1e-4):
+        // first order.
+        5e-4,
+        // Clearance: measured 1.2e-8 (parry's GJK on the triangle; the circle 0 off).
+        5e-8,
+        // One step: measured 1.2e-11.
+        1e-10,
+    ));
+    let motors: Build = |s, _, o| {
+        use toparm::sim::rapier::{RapierEngine, RapierOptions, TorqueMode};
+        let opts = RapierOptions {
+            torque_mode: TorqueMode::Motors,
+            ..RapierOptions::default()
+        };
+        Ok(Box::new(RapierEngine::new(s, o, opts)?))
+    };
+    v.push(row(
+        "Rapier, joint motors, 10 substeps",
+        Setup::Code {
+            dt: EngineConfig::defaults(EngineKind::Rapier).dt,
+            build: motors,
         },
-        // Measured 5.16e-4 (type 4; types 1-3: 1.7e-5, 3.6e-5, 1.3e-4).
-        final_state: 1e-3,
-        // Measured 1.2e-8.
-        clearance: 5e-8,
-        // Measured 1.0e-11.
-        accel_rel: 1e-10,
-    });
+        // Final state: measured 5.16e-4 (type 4; types 1-3: 1.7e-5, 3.6e-5, 1.3e-4).
+        1e-3,
+        // Clearance: measured 1.2e-8.
+        5e-8,
+        // One step: measured 1.0e-11.
+        1e-10,
+    ));
     v
 }
 
@@ -137,11 +185,12 @@ fn rest() -> State {
 }
 
 fn engine(row: &Row, obstacles: &[Obstacle]) -> Box<dyn Engine> {
-    (row.build)(&spec(), &mjcf(), obstacles).unwrap_or_else(|e| panic!("{}: {e}", row.label))
+    row.build(&spec(), &mjcf(), obstacles)
+        .unwrap_or_else(|e| panic!("{}: {e}", row.label))
 }
 
 fn run(row: &Row, obstacles: &[Obstacle], s: &Schedule) -> Replay {
-    replay(engine(row, obstacles).as_mut(), s, &rest(), row.dt)
+    replay(engine(row, obstacles).as_mut(), s, &rest(), row.dt())
         .unwrap_or_else(|e| panic!("{}: {e}", row.label))
 }
 
@@ -159,6 +208,15 @@ fn over_rows(what: &str, case: impl Fn(&Row) -> Result<String, String>) {
         }
     }
     assert!(failed.is_empty(), "{what}:\n  {}", failed.join("\n  "));
+}
+
+/// `m` where `value` is within `limit`, else `m` with the limit as the error.
+fn within(m: String, value: f64, limit: f64) -> Result<String, String> {
+    if value <= limit {
+        Ok(m)
+    } else {
+        Err(format!("{m} exceeds {limit:.0e}"))
+    }
 }
 
 #[test]
@@ -190,11 +248,7 @@ fn paper_schedules_land_on_the_converged_reference_with_exact_torques() {
         let worst = errs.iter().copied().fold(0.0, f64::max);
         let each: Vec<String> = errs.iter().map(|e| format!("{e:.2e}")).collect();
         let m = format!("worst {worst:.2e} (types 1-4: {})", each.join(" / "));
-        if worst <= row.final_state {
-            Ok(m)
-        } else {
-            Err(format!("{m} exceeds {:.0e}", row.final_state))
-        }
+        within(m, worst, row.final_state)
     });
 }
 
@@ -247,11 +301,7 @@ fn clearance_equals_closed_form_capsule_geometry() {
             worst = worst.max((d - hand(&q)).abs());
         }
         let m = format!("worst {worst:.1e} m");
-        if worst <= row.clearance {
-            Ok(m)
-        } else {
-            Err(format!("{m} exceeds {:.0e}", row.clearance))
-        }
+        within(m, worst, row.clearance)
     });
 }
 
@@ -322,11 +372,7 @@ fn one_step_from_rest_gives_the_model_acceleration() {
             .map(|i| (qd[i] / dt - acc[i]).abs() / acc[i].abs())
             .fold(0.0, f64::max);
         let m = format!("relative error {rel:.1e}");
-        if rel <= row.accel_rel {
-            Ok(m)
-        } else {
-            Err(format!("{m} exceeds {:.0e}", row.accel_rel))
-        }
+        within(m, rel, row.accel_rel)
     });
 }
 

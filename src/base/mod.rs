@@ -4,6 +4,8 @@
 
 pub mod atomic;
 pub mod dual;
+/// Macros the two FFI modules share (safe code only).
+pub mod ffi;
 pub mod geometry;
 pub mod model;
 pub mod ode;

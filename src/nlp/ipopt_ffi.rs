@@ -24,16 +24,9 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::ptr::NonNull;
 use std::sync::Mutex;
 
-/// Raw bindgen output for `IpStdCInterface.h` (only the items we use are allowlisted).
-#[allow(
-    non_snake_case,
-    non_camel_case_types,
-    non_upper_case_globals,
-    dead_code,
-    clippy::all
-)]
-pub mod sys {
-    include!(concat!(env!("OUT_DIR"), "/ipopt_bindings.rs"));
+crate::base::ffi::bindgen_sys! {
+    /// Raw bindgen output for `IpStdCInterface.h` (only the items we use are allowlisted).
+    "ipopt_bindings.rs"
 }
 
 /// Held for the whole life of every IPOPT problem in this process (see the module doc).
@@ -145,6 +138,62 @@ fn finite(v: &[f64]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
+/// The body of `eval_grad_f` and `eval_g`: `f` fills `out` (length `len`) at `x` (length
+/// `n`), and the callback succeeds where every value it wrote is finite.
+///
+/// # Safety
+/// `x` must be valid for `n` reads and `out` for `len` writes for the duration of the call.
+unsafe fn dense(
+    user: sys::UserDataPtr,
+    (x, n): (*const f64, sys::Index),
+    (out, len): (*mut f64, sys::Index),
+    f: impl FnOnce(&mut dyn Nlp, &[f64], &mut [f64]),
+) -> sys::Bool {
+    guarded(user, |ctx| {
+        let (x, out) = (slice(x, n), slice_mut(out, len));
+        f(&mut *ctx.nlp, x, out);
+        finite(out)
+    })
+}
+
+/// The sparse-matrix arguments of `eval_jac_g` and `eval_h`: `nele`, the row and column
+/// arrays, and the values (NULL when IPOPT asks for the structure).
+type Triplets = (
+    sys::Index,
+    *mut sys::Index,
+    *mut sys::Index,
+    *mut sys::Number,
+);
+
+/// The body of `eval_jac_g` and `eval_h`, which IPOPT calls in two modes: with `values`
+/// NULL, `structure`'s (row, column) pairs go to the row and column arrays and the callback
+/// succeeds; else `fill` writes the values, and the callback succeeds where they are finite.
+///
+/// # Safety
+/// With `values` NULL, `rows` and `cols` must be valid for `nele` writes; else `values`
+/// must be, and so must whatever `fill` reads, for the duration of the call.
+unsafe fn sparse(
+    user: sys::UserDataPtr,
+    (nele, rows, cols, values): Triplets,
+    structure: impl FnOnce(&dyn Nlp) -> Vec<(usize, usize)>,
+    fill: impl FnOnce(&mut dyn Nlp, &mut [f64]),
+) -> sys::Bool {
+    guarded(user, |ctx| {
+        if values.is_null() {
+            let (r, c) = (slice_mut(rows, nele), slice_mut(cols, nele));
+            for (k, (i, j)) in structure(&*ctx.nlp).into_iter().enumerate() {
+                r[k] = i as sys::Index;
+                c[k] = j as sys::Index;
+            }
+            true
+        } else {
+            let v = slice_mut(values, nele);
+            fill(&mut *ctx.nlp, v);
+            finite(v)
+        }
+    })
+}
+
 extern "C" fn eval_f(
     n: sys::Index,
     x: *mut sys::Number,
@@ -169,12 +218,8 @@ extern "C" fn eval_grad_f(
     grad: *mut sys::Number,
     user: sys::UserDataPtr,
 ) -> sys::Bool {
-    guarded(user, |ctx| {
-        // SAFETY: x and grad both have length n.
-        let (x, g) = unsafe { (slice(x, n), slice_mut(grad, n)) };
-        ctx.nlp.gradient(x, g);
-        finite(g)
-    })
+    // SAFETY: x and grad both have length n.
+    unsafe { dense(user, (x, n), (grad, n), |nlp, x, g| nlp.gradient(x, g)) }
 }
 
 extern "C" fn eval_g(
@@ -185,12 +230,8 @@ extern "C" fn eval_g(
     g: *mut sys::Number,
     user: sys::UserDataPtr,
 ) -> sys::Bool {
-    guarded(user, |ctx| {
-        // SAFETY: x has length n, g length m.
-        let (x, g) = unsafe { (slice(x, n), slice_mut(g, m)) };
-        ctx.nlp.constraints(x, g);
-        finite(g)
-    })
+    // SAFETY: x has length n, g length m.
+    unsafe { dense(user, (x, n), (g, m), |nlp, x, g| nlp.constraints(x, g)) }
 }
 
 extern "C" fn eval_jac_g(
@@ -204,22 +245,16 @@ extern "C" fn eval_jac_g(
     values: *mut sys::Number,
     user: sys::UserDataPtr,
 ) -> sys::Bool {
-    guarded(user, |ctx| {
-        if values.is_null() {
-            // SAFETY: rows and cols have nele entries when values is NULL.
-            let (r, c) = unsafe { (slice_mut(rows, nele), slice_mut(cols, nele)) };
-            for (k, (i, j)) in ctx.nlp.jacobian_structure().into_iter().enumerate() {
-                r[k] = i as sys::Index;
-                c[k] = j as sys::Index;
-            }
-            true
-        } else {
-            // SAFETY: x has length n, values nele entries.
-            let (x, v) = unsafe { (slice(x, n), slice_mut(values, nele)) };
-            ctx.nlp.jacobian_values(x, v);
-            finite(v)
-        }
-    })
+    // SAFETY: rows and cols have nele entries when values is NULL; else values has nele
+    // entries and x length n.
+    unsafe {
+        sparse(
+            user,
+            (nele, rows, cols, values),
+            |nlp| nlp.jacobian_structure(),
+            |nlp, v| nlp.jacobian_values(slice(x, n), v),
+        )
+    }
 }
 
 extern "C" fn eval_h(
@@ -236,28 +271,16 @@ extern "C" fn eval_h(
     values: *mut sys::Number,
     user: sys::UserDataPtr,
 ) -> sys::Bool {
-    guarded(user, |ctx| {
-        if values.is_null() {
-            // SAFETY: rows and cols have nele entries when values is NULL.
-            let (r, c) = unsafe { (slice_mut(rows, nele), slice_mut(cols, nele)) };
-            for (k, (i, j)) in ctx
-                .nlp
-                .hessian_structure()
-                .unwrap_or_default()
-                .into_iter()
-                .enumerate()
-            {
-                r[k] = i as sys::Index;
-                c[k] = j as sys::Index;
-            }
-            true
-        } else {
-            // SAFETY: x has length n, lambda length m, values nele entries.
-            let (x, l, v) = unsafe { (slice(x, n), slice(lambda, m), slice_mut(values, nele)) };
-            ctx.nlp.hessian_values(x, obj_factor, l, v);
-            finite(v)
-        }
-    })
+    // SAFETY: rows and cols have nele entries when values is NULL; else values has nele
+    // entries, x length n and lambda length m.
+    unsafe {
+        sparse(
+            user,
+            (nele, rows, cols, values),
+            |nlp| nlp.hessian_structure().unwrap_or_default(),
+            |nlp, v| nlp.hessian_values(slice(x, n), obj_factor, slice(lambda, m), v),
+        )
+    }
 }
 
 extern "C" fn intermediate(

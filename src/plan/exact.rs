@@ -493,27 +493,28 @@ impl<const N: usize> Nlp for TouchProblem<'_, N> {
     }
     fn bounds(&self) -> Bounds {
         let n = self.n();
-        let mut xl = vec![0.0; n];
-        let mut xu = vec![1e3; n];
-        xl[self.t_index()] = 1e-3;
+        let mut x_lower = vec![0.0; n];
+        let mut x_upper = vec![1e3; n];
+        let t = self.t_index();
+        x_lower[t] = 1e-3;
         // Each touch stays near where the direct solution put it: at rest (t = 0, T) the
         // rate vanishes too, and a touch time that slid there would hold nothing back.
         for (c, w) in self.windows.iter().enumerate() {
-            (xl[self.t_index() + 1 + c], xu[self.t_index() + 1 + c]) = (w[0], w[1]);
+            (x_lower[t + 1 + c], x_upper[t + 1 + c]) = (w[0], w[1]);
         }
-        let mut gl = vec![0.0; self.n_order()];
-        let mut gu = vec![2e19; self.n_order()];
-        gl.extend(vec![0.0; 2 * N]);
-        gu.extend(vec![0.0; 2 * N]);
+        let mut g_lower = vec![0.0; self.n_order()];
+        let mut g_upper = vec![2e19; self.n_order()];
+        g_lower.extend(vec![0.0; 2 * N]);
+        g_upper.extend(vec![0.0; 2 * N]);
         for _ in &self.touches {
-            gl.extend([self.margin, 0.0]);
-            gu.extend([2e19, 0.0]);
+            g_lower.extend([self.margin, 0.0]);
+            g_upper.extend([2e19, 0.0]);
         }
         Bounds {
-            x_lower: xl,
-            x_upper: xu,
-            g_lower: gl,
-            g_upper: gu,
+            x_lower,
+            x_upper,
+            g_lower,
+            g_upper,
         }
     }
     fn objective(&mut self, z: &[f64]) -> f64 {

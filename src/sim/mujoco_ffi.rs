@@ -38,16 +38,9 @@ use std::path::{Path, PathBuf};
 use std::ptr::NonNull;
 use std::sync::{Mutex, OnceLock};
 
-/// Raw bindgen output for the MuJoCo headers (only the items we use are allowlisted).
-#[allow(
-    non_snake_case,
-    non_camel_case_types,
-    non_upper_case_globals,
-    dead_code,
-    clippy::all
-)]
-pub mod sys {
-    include!(concat!(env!("OUT_DIR"), "/mujoco_bindings.rs"));
+crate::base::ffi::bindgen_sys! {
+    /// Raw bindgen output for the MuJoCo headers (only the items we use are allowlisted).
+    "mujoco_bindings.rs"
 }
 
 // The C shim from build.rs (libtoparm_mujoco_shim.a). Each `toparm_mj_*` call returns 0
@@ -227,6 +220,17 @@ macro_rules! model_array {
     };
 }
 
+macro_rules! model_size {
+    ($($(#[$doc:meta])* $name:ident;)*) => {
+        $(
+            $(#[$doc])*
+            pub fn $name(&self) -> usize {
+                self.m().$name as usize
+            }
+        )*
+    };
+}
+
 macro_rules! data_vec {
     ($d:expr, $field:ident, $len:expr) => {{
         let len = $len;
@@ -344,26 +348,21 @@ impl Sim {
         engine_error(format!("{}: {what}: {msg}", self.source.display()))
     }
 
-    pub fn nq(&self) -> usize {
-        self.m().nq as usize
-    }
-    pub fn nv(&self) -> usize {
-        self.m().nv as usize
-    }
-    pub fn nu(&self) -> usize {
-        self.m().nu as usize
-    }
-    pub fn njnt(&self) -> usize {
-        self.m().njnt as usize
-    }
-    pub fn ngeom(&self) -> usize {
-        self.m().ngeom as usize
-    }
-    pub fn npair(&self) -> usize {
-        self.m().npair as usize
-    }
-    pub fn nconmax(&self) -> usize {
-        self.m().nconmax as usize
+    model_size! {
+        /// Generalised coordinates (`nq`).
+        nq;
+        /// Degrees of freedom (`nv`).
+        nv;
+        /// Actuators (`nu`).
+        nu;
+        /// Joints (`njnt`).
+        njnt;
+        /// Geoms (`ngeom`).
+        ngeom;
+        /// Explicit contact pairs (`npair`).
+        npair;
+        /// The contact list's capacity (`nconmax`).
+        nconmax;
     }
 
     model_array! {
