@@ -144,25 +144,33 @@ fn ipopt(out: &Path) {
         .allowlist_function(
             "CreateIpoptProblem|FreeIpoptProblem|AddIpopt(Str|Num|Int)Option|IpoptSolve|SetIntermediateCallback",
         )
-        .allowlist_type("ApplicationReturnStatus")
-        .prepend_enum_name(false)
-        .layout_tests(false)
-        .generate_comments(false)
-        .parse_callbacks(Box::new(bindgen::CargoCallbacks::new()));
-    let bindings =
-        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || builder.generate())) {
-            Ok(Ok(b)) => b,
-            Ok(Err(e)) => panic!("bindgen failed on {}: {e}: {IPOPT_HINT}", header.display()),
-            Err(_) => panic!("bindgen could not run (is libclang installed?): {IPOPT_HINT}"),
-        };
-    bindings
-        .write_to_file(out.join("ipopt_bindings.rs"))
-        .expect("write the IPOPT bindings to OUT_DIR");
+        .allowlist_type("ApplicationReturnStatus");
+    generate(builder, &header, IPOPT_HINT, &out.join("ipopt_bindings.rs"));
     println!("cargo:rustc-link-search=native={}", lib.display());
     println!("cargo:rustc-link-lib=dylib=ipopt");
     if overridden {
         println!("cargo:rustc-link-arg=-Wl,-rpath,{}", lib.display());
     }
+}
+
+/// Runs `builder` (its header and allowlists set) with the options both bindings share,
+/// and writes the result to `file`. A failure panics with `hint`, the package to install.
+fn generate(builder: bindgen::Builder, header: &Path, hint: &str, file: &Path) {
+    let builder = builder
+        .prepend_enum_name(false)
+        .layout_tests(false)
+        .generate_comments(false)
+        .parse_callbacks(Box::new(bindgen::CargoCallbacks::new()));
+    // bindgen panics (rather than erring) when it cannot load libclang: name the package.
+    let bindings =
+        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || builder.generate())) {
+            Ok(Ok(b)) => b,
+            Ok(Err(e)) => panic!("bindgen failed on {}: {e}: {hint}", header.display()),
+            Err(_) => panic!("bindgen could not run (is libclang installed?): {hint}"),
+        };
+    bindings
+        .write_to_file(file)
+        .unwrap_or_else(|e| panic!("write {}: {e}", file.display()));
 }
 
 fn main() {
@@ -204,24 +212,13 @@ fn main() {
         .allowlist_var("mju_user_.*")
         .allowlist_var("mjVERSION_HEADER")
         .allowlist_var("mjNWARNING|mjMAXVFS|mjMAXVFSNAME|mjNGAIN|mjNBIAS")
-        .allowlist_type("mjModel|mjData|mjContact|mjVFS|mjtObj|mjtJoint|mjtIntegrator|mjtWarning|mjtGeom|mjtTrn|mjtDyn|mjtGain|mjtBias|mjtDisableBit")
-        .prepend_enum_name(false)
-        .layout_tests(false)
-        .generate_comments(false)
-        .parse_callbacks(Box::new(bindgen::CargoCallbacks::new()));
-    // bindgen panics (rather than erring) when it cannot load libclang: name the package.
-    let bindings =
-        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || builder.generate())) {
-            Ok(Ok(b)) => b,
-            Ok(Err(e)) => panic!(
-                "bindgen failed on {}: {e}: {INSTALL_HINT}",
-                header.display()
-            ),
-            Err(_) => panic!("bindgen could not run (is libclang installed?): {INSTALL_HINT}"),
-        };
-    bindings
-        .write_to_file(out.join("mujoco_bindings.rs"))
-        .expect("write the MuJoCo bindings to OUT_DIR");
+        .allowlist_type("mjModel|mjData|mjContact|mjVFS|mjtObj|mjtJoint|mjtIntegrator|mjtWarning|mjtGeom|mjtTrn|mjtDyn|mjtGain|mjtBias|mjtDisableBit");
+    generate(
+        builder,
+        &header,
+        INSTALL_HINT,
+        &out.join("mujoco_bindings.rs"),
+    );
 
     build_shim(&out, &parent, &include);
 

@@ -368,18 +368,41 @@ fn make_engine(spec: &ArmSpec, a: &ReplayArgs) -> Result<(Box<dyn Engine>, f64)>
     Ok((cfg.build(spec, &xml, &obstacles)?, cfg.dt))
 }
 
+/// The options `suite` and `global` share: which engines replay, and where the files go.
+#[derive(clap::Args, Debug)]
+pub struct RunArgs {
+    /// Only these engines, comma separated: reference,mujoco,rapier.
+    #[arg(long, value_delimiter = ',')]
+    pub engines: Option<Vec<String>>,
+    /// Output folder: one .rrd recording and CSV files per scenario (and for `suite`,
+    /// suite.csv and suite.json).
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
+}
+
+impl RunArgs {
+    /// `scenario` with only the engines `--engines` names, if it names any (an unknown
+    /// name is an error of command `cmd`).
+    fn select(
+        &self,
+        scenario: &crate::scenario::Scenario,
+        cmd: &str,
+    ) -> Result<crate::scenario::Scenario> {
+        Ok(match &self.engines {
+            Some(list) => scenario.with_engines(&engine_list(list, cmd)?),
+            None => scenario.clone(),
+        })
+    }
+}
+
 /// `toparm suite` arguments.
 #[derive(clap::Args, Debug)]
 pub struct SuiteArgs {
     /// Scenario files or folders of them (`*.toml`, not recursive).
     #[arg(default_value = "scenarios")]
     pub inputs: Vec<PathBuf>,
-    /// Only these engines, comma separated: reference,mujoco,rapier.
-    #[arg(long, value_delimiter = ',')]
-    pub engines: Option<Vec<String>>,
-    /// Output folder: one .rrd recording and CSV files per scenario, suite.csv, suite.json.
-    #[arg(long, default_value = "out")]
-    pub out: PathBuf,
+    #[command(flatten)]
+    pub run: RunArgs,
     /// The whole result as one JSON object on stdout (instead of the table).
     #[arg(long)]
     pub json: bool,
@@ -472,19 +495,17 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
             "no scenario files (*.toml) found",
         ));
     }
-    let mut scenarios = crate::scenario::load_all(&paths)?;
-    if let Some(list) = &a.engines {
-        let keep = engine_list(list, "suite")?;
-        scenarios = scenarios.iter().map(|s| s.with_engines(&keep)).collect();
-    }
+    let scenarios = crate::scenario::load_all(&paths)?;
+    let scenarios =
+        (scenarios.iter().map(|s| a.run.select(s, "suite"))).collect::<Result<Vec<_>>>()?;
     for e in EngineKind::ALL {
         if !e.built() {
             eprintln!("note: engine {e} is not built into this binary: its trials are skipped");
         }
     }
     let scenarios: Vec<_> = scenarios.iter().map(|s| s.built_engines_only()).collect();
-    std::fs::create_dir_all(&a.out).map_err(|source| Error::Io {
-        path: a.out.clone(),
+    std::fs::create_dir_all(&a.run.out).map_err(|source| Error::Io {
+        path: a.run.out.clone(),
         source,
     })?;
     let n_trials: usize = scenarios.iter().map(|s| trials(s).len()).sum();
@@ -498,7 +519,7 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
     let rows: Vec<Result<SuiteRow>> = scenarios
         .par_iter()
         .map(|s| {
-            let (run, ts, wrote) = run_and_record(Run::new(s), &a.out, &|t| {
+            let (run, ts, wrote) = run_and_record(Run::new(s), &a.run.out, &|t| {
                 bar.set_message(format!("{}/{t}", s.name()));
                 bar.inc(1);
             })?;
@@ -538,14 +559,14 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
     let rows: Vec<SuiteRow> = rows.into_iter().collect::<Result<_>>()?;
     let passed = rows.iter().all(|r| r.passed);
     let wall = t0.elapsed().as_secs_f64();
-    write_atomic(&a.out.join("suite.csv"), suite_csv(&rows).as_bytes())?;
+    write_atomic(&a.run.out.join("suite.csv"), suite_csv(&rows).as_bytes())?;
     let v = json!({"passed": passed, "wall_s": wall, "scenarios": rows});
     let text = serde_json::to_string_pretty(&v).expect("json");
-    write_atomic(&a.out.join("suite.json"), text.as_bytes())?;
+    write_atomic(&a.run.out.join("suite.json"), text.as_bytes())?;
     if a.json {
         println!("{text}");
     } else {
-        print_suite_table(&rows, wall, &a.out);
+        print_suite_table(&rows, wall, &a.run.out);
     }
     Ok(passed)
 }
@@ -807,12 +828,8 @@ pub struct GlobalArgs {
     /// Override the grid: this many cells per joint over the search box (m = 16, 32, ...).
     #[arg(long)]
     pub cells: Option<usize>,
-    /// Only these engines, comma separated: reference,mujoco,rapier.
-    #[arg(long, value_delimiter = ',')]
-    pub engines: Option<Vec<String>>,
-    /// Output folder for the recording and the CSV files.
-    #[arg(long, default_value = "out")]
-    pub out: PathBuf,
+    #[command(flatten)]
+    pub run: RunArgs,
     /// One JSON object on stdout: `T`, `T_search`, `refinement`, `min_clearance` per
     /// engine, `candidates`, `search`, `solve_s`, and the checks.
     #[arg(long)]
@@ -835,10 +852,7 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
     if let Some(m) = a.cells {
         s = s.with_grid_cells(m)?;
     }
-    if let Some(list) = &a.engines {
-        s = s.with_engines(&engine_list(list, "global")?);
-    }
-    let s = s.built_engines_only();
+    let s = a.run.select(&s, "global")?.built_engines_only();
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_style(
         indicatif::ProgressStyle::with_template("global {spinner} {elapsed_precise}  {msg}")
@@ -846,12 +860,12 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
     );
     bar.enable_steady_tick(std::time::Duration::from_millis(100));
     let plan = plan_with(&s, &|stage| bar.set_message(stage.to_string()));
-    let (run, ts, wrote) = run_and_record(Run::with_plan(&s, plan), &a.out, &|t| {
+    let (run, ts, wrote) = run_and_record(Run::with_plan(&s, plan), &a.run.out, &|t| {
         bar.set_message(format!("trial {t}"))
     })?;
     bar.finish_and_clear();
     let passed = ts.iter().all(|t| t.passed);
-    let recording = wrote.unwrap_or_else(|| a.out.join(format!("{}.rrd", s.name())));
+    let recording = wrote.unwrap_or_else(|| a.run.out.join(format!("{}.rrd", s.name())));
     if run.plan().is_err() {
         // The plan's own error, of its own kind.
         let e = run

@@ -78,27 +78,24 @@ fn main() -> ExitCode {
 
 /// Ok(false): the command ran and a check failed.
 fn run(cli: Cli) -> toparm::Result<bool> {
-    if let Some(Cmd::Suite(args)) = &cli.cmd {
-        if let Some(m) = &cli.model {
-            return Err(toparm::Error::invalid(
-                "suite",
-                "--model",
-                m.display(),
-                "each scenario names its own model file",
-            ));
-        }
-        return toparm::cli::suite(args);
+    // The scenario commands take their model from each scenario file.
+    let scenario_cmd = match &cli.cmd {
+        Some(Cmd::Suite(_)) => Some("suite"),
+        Some(Cmd::Global(_)) => Some("global"),
+        _ => None,
+    };
+    if let (Some(cmd), Some(m)) = (scenario_cmd, &cli.model) {
+        return Err(toparm::Error::invalid(
+            cmd,
+            "--model",
+            m.display(),
+            "each scenario names its own model file",
+        ));
     }
-    if let Some(Cmd::Global(args)) = &cli.cmd {
-        if let Some(m) = &cli.model {
-            return Err(toparm::Error::invalid(
-                "global",
-                "--model",
-                m.display(),
-                "the scenario names its own model file",
-            ));
-        }
-        return toparm::cli::global(args);
+    match &cli.cmd {
+        Some(Cmd::Suite(args)) => return toparm::cli::suite(args),
+        Some(Cmd::Global(args)) => return toparm::cli::global(args),
+        _ => {}
     }
     let spec = match &cli.model {
         Some(p) => ArmSpec::from_file(p)?,
@@ -112,8 +109,10 @@ fn run(cli: Cli) -> toparm::Result<bool> {
                     env!("CARGO_MANIFEST_DIR"),
                     "/scenarios"
                 ))],
-                engines: None,
-                out: PathBuf::from("out"),
+                run: toparm::cli::RunArgs {
+                    engines: None,
+                    out: PathBuf::from("out"),
+                },
                 json: false,
             };
             toparm::cli::suite(&args)

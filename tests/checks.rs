@@ -159,74 +159,57 @@ fn temp_scenario(dir: &Scratch, name: &str, expect: &str) -> Scenario {
     Scenario::from_file(&p).unwrap()
 }
 
-fn plan_trial(s: &Scenario) -> toparm::pipeline::Trial {
-    toparm::pipeline::Run::new(s).trial("plan")
+/// The plan trial of a scenario with `expect` (see [`temp_scenario`]).
+fn plan_trial(name: &str, expect: &str) -> toparm::pipeline::Trial {
+    let dir = Scratch::new("checks");
+    let s = temp_scenario(&dir, name, expect);
+    toparm::pipeline::Run::new(&s).trial("plan")
+}
+
+/// `t` failed, with a problem that says `why`.
+fn assert_fails_because(t: &toparm::pipeline::Trial, why: &str) {
+    assert!(!t.passed);
+    assert!(
+        t.problems.iter().any(|p| p.contains(why)),
+        "{:?}",
+        t.problems
+    );
 }
 
 #[test]
 fn must_fail_fails_the_trial_when_the_check_passes() {
-    let dir = Scratch::new("checks");
-    let s = temp_scenario(
-        &dir,
+    let t = plan_trial(
         "passes_anyway",
         "type = \"3\"\nmust_fail = [{ check = \"type\" }]",
     );
-    let t = plan_trial(&s);
-    assert!(!t.passed);
-    assert!(
-        t.problems
-            .iter()
-            .any(|p| p.contains("check `type` was expected to fail but passed")),
-        "{:?}",
-        t.problems
-    );
+    assert_fails_because(&t, "check `type` was expected to fail but passed");
 }
 
 #[test]
 fn must_fail_fails_the_trial_when_the_reason_is_another() {
-    let dir = Scratch::new("checks");
-    let s = temp_scenario(
-        &dir,
+    let t = plan_trial(
         "other_reason",
         "type = \"4\"\nmust_fail = [{ check = \"type\", reason = \"expected type 2\" }]",
     );
-    let t = plan_trial(&s);
-    assert!(!t.passed);
-    assert!(
-        t.problems.iter().any(|p| p
-            .contains("check `type` failed, but not for the expected reason `expected type 2`")),
-        "{:?}",
-        t.problems
+    assert_fails_because(
+        &t,
+        "check `type` failed, but not for the expected reason `expected type 2`",
     );
     // The right reason passes the trial: the check failed as it was expected to.
-    let s = temp_scenario(
-        &dir,
+    let t = plan_trial(
         "right_reason",
         "type = \"4\"\nmust_fail = [{ check = \"type\", reason = \"expected type 4\" }]",
     );
-    let t = plan_trial(&s);
     assert!(t.passed, "{:?}", t.problems);
 }
 
 #[test]
 fn must_fail_fails_the_trial_when_the_check_does_not_run() {
-    let dir = Scratch::new("checks");
     // No `expect.tie`, so the tie check has nothing to judge.
-    let s = temp_scenario(&dir, "never_runs", "must_fail = [{ check = \"tie\" }]");
-    let t = plan_trial(&s);
-    assert!(!t.passed);
-    assert!(
-        t.problems
-            .iter()
-            .any(|p| p.contains("check `tie` was expected to fail but did not run")),
-        "{:?}",
-        t.problems
-    );
+    let t = plan_trial("never_runs", "must_fail = [{ check = \"tie\" }]");
+    assert_fails_because(&t, "check `tie` was expected to fail but did not run");
 }
 
-/// The default final-state limits come from each engine's own convergence: they pass a
-/// replay that agrees with the reference to its order, and fail one of a wrong model or
-/// a wrong schedule, whose own convergence is just as good.
 #[test]
 fn default_limits_pass_agreement_and_fail_a_wrong_model_or_schedule() {
     use toparm::check::expect::EngineTolerances;

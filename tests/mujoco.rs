@@ -169,12 +169,37 @@ fn missing_xml_is_an_io_error_naming_the_file() {
     assert!(e.to_string().contains("no_such_arm.xml"));
 }
 
-#[test]
-fn malformed_xml_gives_mujocos_message_and_the_file_name() {
-    let text = shipped_xml_text().replace("</worldbody>", "</worldbod>");
-    let (_dir, p) = temp_file("malformed_arm.xml", &text);
+/// The error the engine gives for the shipped MJCF with `from` replaced by `to`, written
+/// as `file`, and that file's path (its folder is gone by then).
+fn edited_xml_error(file: &str, from: &str, to: &str) -> (Error, PathBuf) {
+    let text = shipped_xml_text().replace(from, to);
+    assert_ne!(
+        text,
+        shipped_xml_text(),
+        "{from:?} is not in the shipped file"
+    );
+    let (_dir, p) = temp_file(file, &text);
     let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
     println!("{e}");
+    (e, p)
+}
+
+/// An `Error::Invalid`'s context, field, value and reason.
+fn invalid(e: &Error) -> [&str; 4] {
+    match e {
+        Error::Invalid {
+            context,
+            field,
+            value,
+            reason,
+        } => [context, field, value, reason],
+        _ => panic!("{e:?}"),
+    }
+}
+
+#[test]
+fn malformed_xml_gives_mujocos_message_and_the_file_name() {
+    let (e, p) = edited_xml_error("malformed_arm.xml", "</worldbody>", "</worldbod>");
     let Error::Parse { path, message } = &e else {
         panic!("{e:?}")
     };
@@ -186,13 +211,11 @@ fn malformed_xml_gives_mujocos_message_and_the_file_name() {
     assert!(e.to_string().contains("malformed_arm.xml"));
 
     // A schema error (unknown attribute) comes from MuJoCo's MJCF reader, with its line.
-    let text = shipped_xml_text().replace(
+    let (e, _) = edited_xml_error(
+        "schema_error_arm.xml",
         r#"<joint name="psi"/>"#,
         r#"<joint name="psi" stiffnes="3"/>"#,
     );
-    let (_dir, p) = temp_file("schema_error_arm.xml", &text);
-    let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
-    println!("{e}");
     assert!(
         matches!(&e, Error::Parse { message, .. } if message.contains("stiffnes")),
         "{e:?}"
@@ -202,19 +225,12 @@ fn malformed_xml_gives_mujocos_message_and_the_file_name() {
 
 #[test]
 fn ctrlrange_that_differs_from_the_torque_limit_is_refused() {
-    let text = shipped_xml_text().replace(r#"ctrlrange="-9 9""#, r#"ctrlrange="-8 8""#);
-    let (_dir, p) = temp_file("wrong_ctrlrange_arm.xml", &text);
-    let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
-    println!("{e}");
-    let Error::Invalid {
-        context,
-        field,
-        value,
-        reason,
-    } = &e
-    else {
-        panic!("{e:?}")
-    };
+    let (e, _) = edited_xml_error(
+        "wrong_ctrlrange_arm.xml",
+        r#"ctrlrange="-9 9""#,
+        r#"ctrlrange="-8 8""#,
+    );
+    let [context, field, value, reason] = invalid(&e);
     assert!(context.contains("wrong_ctrlrange_arm.xml"));
     assert!(
         field.contains("u2") && field.contains("ctrlrange"),
@@ -223,50 +239,28 @@ fn ctrlrange_that_differs_from_the_torque_limit_is_refused() {
     assert_eq!(value, "-8 8");
     assert!(reason.contains("torque_limit_Nm = 9"), "{reason}");
 
-    let text = shipped_xml_text().replace(
+    let (e, _) = edited_xml_error(
+        "unlimited_ctrl_arm.xml",
         r#"<motor gear="1" ctrllimited="true"/>"#,
         r#"<motor gear="1" ctrllimited="false"/>"#,
     );
-    let (_dir, p) = temp_file("unlimited_ctrl_arm.xml", &text);
-    let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
-    println!("{e}");
-    assert!(
-        matches!(&e, Error::Invalid { value, .. } if value == "unlimited"),
-        "{e:?}"
-    );
+    assert_eq!(invalid(&e)[2], "unlimited");
 }
 
 #[test]
 fn wrong_joint_count_is_refused() {
-    let third = r#"<body name="hand" pos="0.25 0 0">
-          <joint name="wrist"/>"#;
-    let text = shipped_xml_text().replace(r#"<body name="hand" pos="0.25 0 0">"#, third);
-    let (_dir, p) = temp_file("three_joints_arm.xml", &text);
-    let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
-    println!("{e}");
-    let Error::Invalid {
-        context,
-        field,
-        value,
-        ..
-    } = &e
-    else {
-        panic!("{e:?}")
-    };
+    let hand = r#"<body name="hand" pos="0.25 0 0">"#;
+    let third = format!("{hand}\n          <joint name=\"wrist\"/>");
+    let (e, _) = edited_xml_error("three_joints_arm.xml", hand, &third);
+    let [context, field, value, _] = invalid(&e);
     assert!(context.contains("three_joints_arm.xml"));
-    assert_eq!((field.as_str(), value.as_str()), ("nq", "3"));
+    assert_eq!((field, value), ("nq", "3"));
 }
 
 #[test]
 fn inertia_that_differs_from_the_toml_is_refused() {
-    let text = shipped_xml_text().replace(r#"mass="15""#, r#"mass="14""#);
-    let (_dir, p) = temp_file("wrong_mass_arm.xml", &text);
-    let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
-    println!("{e}");
-    assert!(
-        matches!(&e, Error::Invalid { field, .. } if field.contains("mass matrix")),
-        "{e:?}"
-    );
+    let (e, _) = edited_xml_error("wrong_mass_arm.xml", r#"mass="15""#, r#"mass="14""#);
+    assert!(invalid(&e)[1].contains("mass matrix"), "{e:?}");
 }
 
 #[test]

@@ -44,40 +44,29 @@ impl Outcome {
     /// Passes when `value <= limit`.
     pub fn at_most(name: &'static str, value: f64, limit: f64, what: &str) -> Outcome {
         let passed = value <= limit;
-        Outcome {
-            name,
-            value,
-            limit,
-            passed,
-            detail: format!(
-                "{what} = {value:.3e} {} {limit:.3e}",
-                if passed { "<=" } else { "exceeds the limit" }
-            ),
-        }
+        let verdict = if passed { "<=" } else { "exceeds the limit" };
+        let detail = format!("{what} = {value:.3e} {verdict} {limit:.3e}");
+        Outcome::compared(name, value, limit, passed, detail)
     }
     /// Passes when `value >= limit`.
     pub fn at_least(name: &'static str, value: f64, limit: f64, what: &str) -> Outcome {
         let passed = value >= limit;
+        let verdict = if passed { ">=" } else { "is below the limit" };
+        let detail = format!("{what} = {value:.6} {verdict} {limit:.6}");
+        Outcome::compared(name, value, limit, passed, detail)
+    }
+    fn compared(name: &'static str, value: f64, limit: f64, passed: bool, detail: String) -> Self {
         Outcome {
             name,
             value,
             limit,
             passed,
-            detail: format!(
-                "{what} = {value:.6} {} {limit:.6}",
-                if passed { ">=" } else { "is below the limit" }
-            ),
+            detail,
         }
     }
     /// A yes/no outcome (value 0 when passed, 1 when not).
     pub fn flag(name: &'static str, passed: bool, detail: String) -> Outcome {
-        Outcome {
-            name,
-            value: if passed { 0.0 } else { 1.0 },
-            limit: 0.0,
-            passed,
-            detail,
-        }
+        Outcome::compared(name, if passed { 0.0 } else { 1.0 }, 0.0, passed, detail)
     }
 }
 

@@ -89,6 +89,55 @@ fn mirror_y(rec: &RecordingStream, path: &Path, branches: &[&str]) -> Result<()>
     Ok(())
 }
 
+/// Logs `strips` once at `entity`, coloured `c`, with line radius `radius` (view units).
+fn static_strips(
+    rec: &RecordingStream,
+    path: &Path,
+    entity: impl Into<rerun::EntityPath>,
+    strips: impl IntoIterator<Item = Vec<[f32; 2]>>,
+    c: Color,
+    radius: f32,
+) -> Result<()> {
+    let strips = LineStrips2D::new(strips)
+        .with_colors([c])
+        .with_radii([radius]);
+    rec.log_static(entity, &strips).map_err(|e| rr_err(path, e))
+}
+
+/// Logs `points` once at `entity`, coloured `c`, with radius `radius` (view units).
+fn static_points(
+    rec: &RecordingStream,
+    path: &Path,
+    entity: impl Into<rerun::EntityPath>,
+    points: impl IntoIterator<Item = [f32; 2]>,
+    c: Color,
+    radius: f32,
+) -> Result<()> {
+    let points = Points2D::new(points).with_colors([c]).with_radii([radius]);
+    rec.log_static(entity, &points).map_err(|e| rr_err(path, e))
+}
+
+/// A point of the plane or of joint space, as the viewer takes it.
+fn f32xy(p: &[f64]) -> [f32; 2] {
+    [p[0] as f32, p[1] as f32]
+}
+
+/// One time series at `entity`: its style (legend `name`, colour `c`), then values `v` at
+/// times `t` (s).
+#[allow(clippy::too_many_arguments)]
+fn plot(
+    rec: &RecordingStream,
+    path: &Path,
+    entity: &str,
+    name: &str,
+    c: Color,
+    t: &[f64],
+    v: Vec<f64>,
+) -> Result<()> {
+    series(rec, path, entity, name, c)?;
+    send_scalars(rec, path, entity, t, v)
+}
+
 fn series(rec: &RecordingStream, path: &Path, entity: &str, name: &str, c: Color) -> Result<()> {
     rec.log_static(
         entity,
@@ -315,16 +364,15 @@ fn write_world(rec: &RecordingStream, tmp: &Path, s: &crate::scenario::Scenario)
         center_m: [0.0, 0.0],
         radius_m: reach,
     });
-    rec.log_static(
+    let circle = circle.iter().map(|p| f32xy(p)).collect();
+    static_strips(
+        rec,
+        tmp,
         "world/reach",
-        &LineStrips2D::new([circle
-            .iter()
-            .map(|p| [p[0] as f32, p[1] as f32])
-            .collect::<Vec<_>>()])
-        .with_colors([Color::from_rgb(90, 90, 90)])
-        .with_radii([0.002f32]),
-    )
-    .map_err(err)?;
+        [circle],
+        Color::from_rgb(90, 90, 90),
+        0.002,
+    )?;
     rec.log_static(
         "world/base",
         &Points2D::new([(0.0f32, 0.0f32)]).with_radii([0.02f32]),
@@ -337,17 +385,12 @@ fn write_world(rec: &RecordingStream, tmp: &Path, s: &crate::scenario::Scenario)
             .map(|o| {
                 crate::base::geometry::outline(o)
                     .iter()
-                    .map(|p| [p[0] as f32, p[1] as f32])
+                    .map(|p| f32xy(p))
                     .collect()
             })
             .collect();
-        rec.log_static(
-            "world/obstacles",
-            &LineStrips2D::new(strips)
-                .with_colors([Color::from_rgb(220, 60, 60)])
-                .with_radii([0.004f32]),
-        )
-        .map_err(err)?;
+        let red = Color::from_rgb(220, 60, 60);
+        static_strips(rec, tmp, "world/obstacles", strips, red, 0.004)?;
     }
     Ok(())
 }
@@ -376,13 +419,14 @@ fn write_track(
         .iter()
         .map(|st| *pts(st).last().expect("tip"))
         .collect();
-    rec.log_static(
+    static_strips(
+        rec,
+        tmp,
         format!("world/tip_path/{}", tr.source),
-        &LineStrips2D::new([tip])
-            .with_colors([c])
-            .with_radii([0.002f32]),
-    )
-    .map_err(err)?;
+        [tip],
+        c,
+        0.002,
+    )?;
     for k in thinned(&tr.times, FRAME_S) {
         let (t, st) = (tr.times[k], tr.states[k]);
         rec.set_duration_secs(TIMELINE, t);
@@ -401,61 +445,43 @@ fn write_track(
         .map_err(err)?;
     }
     rec.reset_time();
+    let src = &tr.source;
+    let line = |e: String, label: String, v: Vec<f64>| plot(rec, tmp, &e, &label, c, &tr.times, v);
     for (j, name) in ["u1", "u2"].into_iter().enumerate() {
-        let e = format!("torque/{}/{name}", tr.source);
-        series(rec, tmp, &e, &format!("{} {name}", tr.source), c)?;
-        send_scalars(
-            rec,
-            tmp,
-            &e,
-            &tr.times,
-            tr.torques.iter().map(|u| u[j]).collect(),
-        )?;
+        let u = tr.torques.iter().map(|u| u[j]).collect();
+        line(format!("torque/{src}/{name}"), format!("{src} {name}"), u)?;
     }
     for (j, name) in ["phi", "psi"].into_iter().enumerate() {
-        let e = format!("joint/{}/{name}", tr.source);
-        series(rec, tmp, &e, &format!("{} {name}", tr.source), c)?;
-        send_scalars(
-            rec,
-            tmp,
-            &e,
-            &tr.times,
-            tr.states.iter().map(|x| x.q[j]).collect(),
-        )?;
-        let e = format!("rate/{}/{name}_dot", tr.source);
-        series(rec, tmp, &e, &format!("{} {name}'", tr.source), c)?;
-        send_scalars(
-            rec,
-            tmp,
-            &e,
-            &tr.times,
-            tr.states.iter().map(|x| x.qd[j]).collect(),
+        let q = tr.states.iter().map(|x| x.q[j]).collect();
+        line(format!("joint/{src}/{name}"), format!("{src} {name}"), q)?;
+        let qd = tr.states.iter().map(|x| x.qd[j]).collect();
+        line(
+            format!("rate/{src}/{name}_dot"),
+            format!("{src} {name}'"),
+            qd,
         )?;
     }
     if !tr.clearance.is_empty() {
         let e = format!("clearance/{}", tr.source);
-        series(rec, tmp, &e, &format!("{} clearance", tr.source), c)?;
         // clearance[k] is after step k, at times[k + 1].
-        send_scalars(
-            rec,
-            tmp,
-            &e,
-            &tr.times[1..=tr.clearance.len()],
-            tr.clearance.clone(),
-        )?;
+        let t = &tr.times[1..=tr.clearance.len()];
+        let label = format!("{} clearance", tr.source);
+        plot(rec, tmp, &e, &label, c, t, tr.clearance.clone())?;
     }
     if let (Some(pf), true) = (plan_final, tr.source != "plan") {
         let e = format!("error/{}", tr.source);
-        series(
+        let t_end = *tr.times.last().expect("times");
+        let last = tr.states.last().expect("states");
+        let label = format!("{} max |x(T) - x_plan(T)|", tr.source);
+        plot(
             rec,
             tmp,
             &e,
-            &format!("{} max |x(T) - x_plan(T)|", tr.source),
+            &label,
             c,
+            &[t_end],
+            vec![last.max_abs_diff(pf)],
         )?;
-        let t_end = *tr.times.last().expect("times");
-        let last = tr.states.last().expect("states");
-        send_scalars(rec, tmp, &e, &[t_end], vec![last.max_abs_diff(pf)])?;
     }
     Ok(())
 }
@@ -478,15 +504,14 @@ fn write_views(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()> {
     }
     if let Ok(p) = run.plan() {
         if let Some(g) = p.global() {
-            write_global(
-                rec,
-                tmp,
+            let scene = GlobalScene {
                 chain,
-                &s.spec().radii(),
-                s.obstacles(),
-                p,
-                &g.search,
-            )?;
+                radii: &s.spec().radii(),
+                obstacles: s.obstacles(),
+                plan: p,
+                global: &g.search,
+            };
+            write_global(rec, tmp, scene)?;
         }
     }
     if let Ok(p) = run.plan() {
@@ -494,48 +519,32 @@ fn write_views(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()> {
             let t: Vec<f64> = p.samples.iter().map(|x| x.t).collect();
             for (j, name) in ["h1", "h2"].into_iter().enumerate() {
                 let e = format!("switching/{name}");
-                series(
-                    rec,
-                    tmp,
-                    &e,
-                    name,
-                    if j == 0 {
-                        colour("mujoco")
-                    } else {
-                        colour("rapier")
-                    },
-                )?;
-                send_scalars(
-                    rec,
-                    tmp,
-                    &e,
-                    &t,
-                    p.samples
-                        .iter()
-                        .map(|x| x.h.map_or(f64::NAN, |h| h[j]))
-                        .collect(),
-                )?;
+                let c = colour(if j == 0 { "mujoco" } else { "rapier" });
+                let h = p.samples.iter().map(|x| x.h.map_or(f64::NAN, |h| h[j]));
+                plot(rec, tmp, &e, name, c, &t, h.collect())?;
             }
         }
     }
     Ok(())
 }
 
+/// What the global planner's views are drawn from.
+#[derive(Clone, Copy)]
+struct GlobalScene<'a> {
+    chain: &'a crate::base::model::Chain<2>,
+    /// Capsule radius of each link (m).
+    radii: &'a [f64],
+    obstacles: &'a [crate::base::geometry::Obstacle],
+    plan: &'a crate::plan::outcome::Plan,
+    global: &'a crate::plan::global::GlobalPlan,
+}
+
 /// The global search's plan in joint space: the grid (free and blocked nodes), the
 /// candidate grid paths, the optimised path and its control points, the free optimum,
 /// and the plan's state on the timeline.
-#[allow(clippy::too_many_arguments)]
-fn write_global(
-    rec: &RecordingStream,
-    tmp: &Path,
-    chain: &crate::base::model::Chain<2>,
-    radii: &[f64],
-    obstacles: &[crate::base::geometry::Obstacle],
-    p: &crate::plan::outcome::Plan,
-    g: &crate::plan::global::GlobalPlan,
-) -> Result<()> {
+fn write_global(rec: &RecordingStream, tmp: &Path, scene: GlobalScene) -> Result<()> {
+    let (p, g) = (scene.plan, scene.global);
     let err = |e| rr_err(tmp, e);
-    let f32p = |q: &[f64]| [q[0] as f32, q[1] as f32];
     // The y-up mirror on each branch, as in `write_joint_space`.
     mirror_y(
         rec,
@@ -559,13 +568,9 @@ fn write_global(
             .nodes
             .iter()
             .filter(|n| n.1 == free)
-            .map(|n| f32p(&n.0))
+            .map(|n| f32xy(&n.0))
             .collect();
-        rec.log_static(
-            name,
-            &Points2D::new(pts).with_colors([c]).with_radii([0.03f32]),
-        )
-        .map_err(err)?;
+        static_points(rec, tmp, name, pts, c, 0.03)?;
     }
     for (k, c) in g.candidates.iter().enumerate() {
         let colour = if k == g.best {
@@ -573,54 +578,43 @@ fn write_global(
         } else {
             Color::from_rgb(170, 140, 255)
         };
-        rec.log_static(
+        let strip = c.grid_path.points.iter().map(|q| f32xy(q)).collect();
+        static_strips(
+            rec,
+            tmp,
             format!("cspace/candidates/{k}"),
-            &LineStrips2D::new([c
-                .grid_path
-                .points
-                .iter()
-                .map(|q| f32p(q))
-                .collect::<Vec<_>>()])
-            .with_colors([colour])
-            .with_radii([0.025f32]),
-        )
-        .map_err(err)?;
+            [strip],
+            colour,
+            0.025,
+        )?;
     }
     let strip = |samples: &[crate::plan::outcome::PlanSample]| -> Vec<[f32; 2]> {
-        samples.iter().map(|x| f32p(&x.state.q)).collect()
+        samples.iter().map(|x| f32xy(&x.state.q)).collect()
     };
-    rec.log_static(
+    let green = Color::from_rgb(80, 200, 120);
+    static_strips(
+        rec,
+        tmp,
         "cspace/optimised",
-        &LineStrips2D::new([strip(&p.samples)])
-            .with_colors([Color::from_rgb(80, 200, 120)])
-            .with_radii([0.04f32]),
-    )
-    .map_err(err)?;
-    rec.log_static(
-        "cspace/control_points",
-        &Points2D::new(g.path.control.iter().map(|q| f32p(q)))
-            .with_colors([Color::from_rgb(80, 200, 120)])
-            .with_radii([0.07f32]),
-    )
-    .map_err(err)?;
+        [strip(&p.samples)],
+        green,
+        0.04,
+    )?;
+    let control = g.path.control.iter().map(|q| f32xy(q));
+    static_points(rec, tmp, "cspace/control_points", control, green, 0.07)?;
     if let Some(f) = &p.free() {
-        rec.log_static(
-            "cspace/free_optimum",
-            &LineStrips2D::new([strip(&f.samples)])
-                .with_colors([colour("free")])
-                .with_radii([0.03f32]),
-        )
-        .map_err(err)?;
+        let free = [strip(&f.samples)];
+        static_strips(rec, tmp, "cspace/free_optimum", free, colour("free"), 0.03)?;
     }
     if let Some(r) = &p.refinement() {
-        write_refinement(rec, tmp, chain, radii, obstacles, p, g, r)?;
+        write_refinement(rec, tmp, scene, r)?;
     }
     let times: Vec<f64> = p.samples.iter().map(|x| x.t).collect();
     for k in thinned(&times, FRAME_S) {
         rec.set_duration_secs(TIMELINE, times[k]);
         rec.log(
             "cspace/now",
-            &Points2D::new([f32p(&p.samples[k].state.q)])
+            &Points2D::new([f32xy(&p.samples[k].state.q)])
                 .with_colors([Color::WHITE])
                 .with_radii([0.09f32]),
         )
@@ -634,47 +628,32 @@ fn write_global(
 /// the workspace, its path in joint space), and each contact marked in both views: the
 /// arm's pose at the contact, the point of the link nearest the obstacle, and the state
 /// in joint space, labelled with the time, link and kind.
-#[allow(clippy::too_many_arguments)]
 fn write_refinement(
     rec: &RecordingStream,
     tmp: &Path,
-    chain: &crate::base::model::Chain<2>,
-    radii: &[f64],
-    obstacles: &[crate::base::geometry::Obstacle],
-    p: &crate::plan::outcome::Plan,
-    g: &crate::plan::global::GlobalPlan,
+    scene: GlobalScene,
     r: &crate::plan::optimal::Refinement,
 ) -> Result<()> {
+    let GlobalScene {
+        chain,
+        radii,
+        obstacles,
+        plan: p,
+        global: g,
+    } = scene;
     use crate::base::path::JointPath;
     let err = |e| rr_err(tmp, e);
     let faint = Color::from_unmultiplied_rgba(200, 200, 120, 110);
     let search: Vec<[f64; 2]> = (0..=400)
         .map(|k| g.path.eval(k as f64 / 400.0)[0])
         .collect();
-    rec.log_static(
-        "cspace/search",
-        &LineStrips2D::new([search
-            .iter()
-            .map(|q| [q[0] as f32, q[1] as f32])
-            .collect::<Vec<_>>()])
-        .with_colors([faint])
-        .with_radii([0.02f32]),
-    )
-    .map_err(err)?;
+    let strip = search.iter().map(|q| f32xy(q)).collect();
+    static_strips(rec, tmp, "cspace/search", [strip], faint, 0.02)?;
     let tip: Vec<[f32; 2]> = search
         .iter()
-        .map(|q| {
-            let t = *chain.joint_positions(q).last().expect("tip");
-            [t[0] as f32, t[1] as f32]
-        })
+        .map(|q| f32xy(chain.joint_positions(q).last().expect("tip")))
         .collect();
-    rec.log_static(
-        "world/tip_path/search",
-        &LineStrips2D::new([tip])
-            .with_colors([faint])
-            .with_radii([0.002f32]),
-    )
-    .map_err(err)?;
+    static_strips(rec, tmp, "world/tip_path/search", [tip], faint, 0.002)?;
     if r.contacts.is_empty() {
         return Ok(());
     }
@@ -728,13 +707,8 @@ fn write_refinement(
             c.obstacle
         ));
     }
-    rec.log_static(
-        "world/contacts/arm",
-        &LineStrips2D::new(poses)
-            .with_colors([Color::from_unmultiplied_rgba(255, 220, 60, 140)])
-            .with_radii([0.004f32]),
-    )
-    .map_err(err)?;
+    let yellow = Color::from_unmultiplied_rgba(255, 220, 60, 140);
+    static_strips(rec, tmp, "world/contacts/arm", poses, yellow, 0.004)?;
     rec.log_static(
         "world/contacts/points",
         &Points2D::new(points)
@@ -763,7 +737,6 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
     let s = run.scenario;
     let chain = s.spec().chain::<2>()?;
     let radii = s.spec().radii();
-    let f32p = |q: &[f64]| [q[0] as f32, q[1] as f32];
     // The view's origin is `cspace`, and a view ignores its origin's own transform: the
     // y-up mirror goes on each branch below it.
     mirror_y(
@@ -777,7 +750,7 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
         let pts = cspace_obstacles(&chain, &radii, s, bounds);
         rec.log_static(
             "cspace/obstacles",
-            &Points2D::new(pts.iter().map(|q| f32p(q)))
+            &Points2D::new(pts.iter().map(|q| f32xy(q)))
                 .with_colors([Color::from_unmultiplied_rgba(200, 60, 60, 90)])
                 .with_radii([(0.55 * CSPACE_STEP_RAD) as f32])
                 .with_draw_order(1.0),
@@ -803,7 +776,7 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
 
     rec.log_static(
         "cspace/start",
-        &Points2D::new([f32p(&s.start().q)])
+        &Points2D::new([f32xy(&s.start().q)])
             .with_colors([Color::WHITE])
             .with_radii([0.08f32])
             .with_labels(["start"]),
@@ -811,7 +784,7 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
     .map_err(err)?;
     rec.log_static(
         "cspace/goal",
-        &Points2D::new(goals.iter().map(|q| f32p(q)))
+        &Points2D::new(goals.iter().map(|q| f32xy(q)))
             .with_colors([Color::from_rgb(255, 220, 60)])
             .with_radii([0.08f32])
             .with_labels(goals.iter().map(|_| "goal")),
@@ -837,13 +810,8 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
                 elbow,
                 SHADOW_STEP_M,
             );
-            rec.log_static(
-                name,
-                &Points2D::new(pts.iter().map(|q| f32p(q)))
-                    .with_colors([c])
-                    .with_radii([(SHADOW_STEP_M * 0.5) as f32]),
-            )
-            .map_err(err)?;
+            let pts = pts.iter().map(|q| f32xy(q));
+            static_points(rec, tmp, name, pts, c, (SHADOW_STEP_M * 0.5) as f32)?;
         }
     }
     Ok(())
@@ -956,25 +924,15 @@ fn write_phase(
             .into_iter()
             .map(|r| r.into_iter().map(|(l, m)| [l as f32, m as f32]).collect())
             .collect();
-    rec.log_static(
-        "phase/limit_curve",
-        &LineStrips2D::new(runs)
-            .with_colors([Color::from_rgb(214, 39, 40)])
-            .with_radii([0.004f32]),
-    )
-    .map_err(err)?;
+    let red = Color::from_rgb(214, 39, 40);
+    static_strips(rec, tmp, "phase/limit_curve", runs, red, 0.004)?;
     let prof: Vec<[f32; 2]> = ph
         .samples()
         .iter()
         .map(|p| [p.0 as f32, p.1 as f32])
         .collect();
-    rec.log_static(
-        "phase/profile",
-        &LineStrips2D::new([prof])
-            .with_colors([Color::from_rgb(31, 119, 180)])
-            .with_radii([0.005f32]),
-    )
-    .map_err(err)?;
+    let blue = Color::from_rgb(31, 119, 180);
+    static_strips(rec, tmp, "phase/profile", [prof], blue, 0.005)?;
     rec.log_static(
         "phase/switch_points",
         &Points2D::new(

@@ -5,6 +5,9 @@ use crate::error::{Error, Result};
 use crate::plan::map::OptimumMap;
 use crate::plan::pmp::Extremal;
 use crate::plan::structure::paper_type;
+use plotters::prelude::{
+    ChartContext, Color as _, DrawingArea, DrawingBackend, SeriesLabelPosition, BLACK, WHITE,
+};
 use serde_json::{json, Value};
 use std::path::Path;
 
@@ -225,14 +228,7 @@ fn draw_map(m: &OptimumMap, chain: &Chain<2>, path: &Path, tmp: &Path) -> Result
             )))
             .map_err(|e| err(e.to_string()))?;
         }
-        ch.configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 16))
-            .position(SeriesLabelPosition::LowerRight)
-            .draw()
-            .map_err(|e| err(e.to_string()))?;
-        root.present().map_err(|e| err(e.to_string()))?;
+        legend_and_present(&mut ch, &root, SeriesLabelPosition::LowerRight).map_err(err)?;
     }
     Ok(())
 }
@@ -348,14 +344,27 @@ fn draw_phase(
                 .label(format!("{kind:?} switching point").to_lowercase())
                 .legend(move |(x, y)| Circle::new((x + 10, y), 6, c.filled()));
         }
-        ch.configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 16))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(|e| err(e.to_string()))?;
-        root.present().map_err(|e| err(e.to_string()))?;
+        legend_and_present(&mut ch, &root, SeriesLabelPosition::UpperRight).map_err(err)?;
     }
     Ok(())
+}
+
+/// Draws `ch`'s series legend at `pos` on a white box, then writes `root` out.
+fn legend_and_present<'a, DB, CT>(
+    ch: &mut ChartContext<'a, DB, CT>,
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    pos: SeriesLabelPosition,
+) -> std::result::Result<(), String>
+where
+    DB: DrawingBackend + 'a,
+    CT: plotters::coord::CoordTranslate,
+{
+    ch.configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 16))
+        .position(pos)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    root.present().map_err(|e| e.to_string())
 }

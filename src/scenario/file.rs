@@ -128,17 +128,21 @@ pub enum PlannerSpec {
         /// Also plan to psi_b +- 2 pi (the same arm pose) and keep the fastest.
         #[serde(default)]
         same_pose: bool,
+        /// Pin the structure down exactly (switch and touch times) where it is bang-bang.
+        #[serde(default = "yes")]
+        exact: bool,
+        /// IPOPT iterations per solve, at most.
+        #[serde(default = "default_refine_iterations")]
+        max_iterations: usize,
         /// Extra clearance the refined motion keeps beyond `clearance_margin_m` (m): room
         /// for the engines' integration error.
         #[serde(default = "default_contact_buffer")]
         contact_buffer_m: f64,
-        /// IPOPT iterations per solve, at most.
-        #[serde(default = "default_refine_iterations")]
-        max_iterations: usize,
-        /// Pin the structure down exactly (switch and touch times) where it is bang-bang.
-        #[serde(default = "yes")]
-        exact: bool,
     },
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn default_halvings() -> usize {
@@ -219,25 +223,18 @@ fn default_resolution() -> f64 {
     1e-3
 }
 
-/// One engine's replay settings; `enabled = false` leaves it out of the scenario.
+/// One engine's replay settings; `enabled = false` leaves it out of the scenario. A field
+/// left out takes its value from [`EngineSpec::default`].
 #[derive(Clone, Debug, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct EngineSpec {
-    #[serde(default = "yes")]
     pub enabled: bool,
     /// Largest step (s); steps are cut at every switch. Default: the engine's own.
-    #[serde(default)]
     pub dt_s: Option<f64>,
     /// MuJoCo only: rk4 | euler | implicit.
-    #[serde(default)]
     pub integrator: Option<String>,
     /// Rapier only: solver substeps.
-    #[serde(default)]
     pub substeps: Option<usize>,
-}
-
-fn yes() -> bool {
-    true
 }
 
 impl Default for EngineSpec {
@@ -253,13 +250,10 @@ impl Default for EngineSpec {
 
 /// Which engines replay the plan; each defaults to on with its own defaults.
 #[derive(Clone, Debug, Default, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct EnginesSpec {
-    #[serde(default)]
     pub reference: EngineSpec,
-    #[serde(default)]
     pub mujoco: EngineSpec,
-    #[serde(default)]
     pub rapier: EngineSpec,
 }
 

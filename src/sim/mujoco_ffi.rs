@@ -687,16 +687,24 @@ impl Sim {
         })
     }
 
-    /// `mj_kinematics` + `mj_collision` at `qpos` on the query copy: the contact list of
-    /// that state. The simulation is not touched.
-    pub fn query_contacts(&self, qpos: &[f64]) -> Result<Vec<Contact>> {
+    /// The query copy after `mj_kinematics` + `mj_collision` at `qpos`.
+    fn query_kinematics(&self, qpos: &[f64]) -> Result<&sys::mjData> {
         self.load_query(qpos, None, None)?;
         self.run_on_query(
             "mj_kinematics + mj_collision (query copy)",
             toparm_mj_kinematics_collision,
         )?;
-        // SAFETY: see `load_query`; `contact` holds `ncon` valid entries.
-        let d = unsafe { &*self.query.as_ptr() };
+        // SAFETY: see `load_query`; the copy lives as long as `self`. The next query
+        // writes it through `&self`, so each caller (both in this impl) reads what it
+        // needs and drops the borrow before any other query.
+        Ok(unsafe { &*self.query.as_ptr() })
+    }
+
+    /// `mj_kinematics` + `mj_collision` at `qpos` on the query copy: the contact list of
+    /// that state. The simulation is not touched.
+    pub fn query_contacts(&self, qpos: &[f64]) -> Result<Vec<Contact>> {
+        let d = self.query_kinematics(qpos)?;
+        // SAFETY: `contact` holds `ncon` valid entries.
         let n = d.ncon.max(0) as usize;
         let list = if n == 0 {
             &[][..]
@@ -725,13 +733,8 @@ impl Sim {
                 format!("the model has {} geoms", self.ngeom()),
             ));
         }
-        self.load_query(qpos, None, None)?;
-        self.run_on_query(
-            "mj_kinematics + mj_collision (query copy)",
-            toparm_mj_kinematics_collision,
-        )?;
-        // SAFETY: see `load_query`; geom_xpos has 3*ngeom and geom_xmat 9*ngeom elements.
-        let d = unsafe { &*self.query.as_ptr() };
+        let d = self.query_kinematics(qpos)?;
+        // SAFETY: geom_xpos has 3*ngeom and geom_xmat 9*ngeom elements.
         let pos = unsafe { std::slice::from_raw_parts(d.geom_xpos.add(3 * g), 3) };
         let mat = unsafe { std::slice::from_raw_parts(d.geom_xmat.add(9 * g), 9) };
         Ok((
