@@ -135,12 +135,12 @@ impl ArmSpec {
 
     /// Checks that every parameter is physical; errors name the field and value.
     pub fn validate(&self, ctx: &str) -> Result<()> {
-        if self.links.is_empty() {
+        if !(1..=MAX_LINKS).contains(&self.links.len()) {
             return Err(Error::invalid(
                 ctx,
                 "links",
-                "[]",
-                "an arm needs at least one link",
+                format!("{} [[links]] tables", self.links.len()),
+                format!("an arm has 1 to {MAX_LINKS} links"),
             ));
         }
         for (i, g) in self.gravity_mps2.iter().enumerate() {
@@ -228,6 +228,26 @@ impl ArmSpec {
     /// Capsule radius per link for collision checks (m).
     pub fn radii(&self) -> Vec<f64> {
         self.links.iter().map(|l| l.radius_m).collect()
+    }
+
+    /// The chain with as many joints as the file has links.
+    pub fn any_chain(&self) -> Result<AnyChain> {
+        Ok(match self.links.len() {
+            1 => AnyChain::C1(Chain::from_spec(self)),
+            2 => AnyChain::C2(Chain::from_spec(self)),
+            3 => AnyChain::C3(Chain::from_spec(self)),
+            4 => AnyChain::C4(Chain::from_spec(self)),
+            5 => AnyChain::C5(Chain::from_spec(self)),
+            6 => AnyChain::C6(Chain::from_spec(self)),
+            n => {
+                return Err(Error::invalid(
+                    &self.name,
+                    "links",
+                    n,
+                    format!("an arm has 1 to {MAX_LINKS} links"),
+                ))
+            }
+        })
     }
 
     /// The chain with `N` joints; an error if the file has another number of links.
@@ -601,6 +621,101 @@ impl<const N: usize> Chain<N> {
     /// The inverse of the joint-space mass matrix, M^-1(q) (1 / (kg m^2)).
     pub fn mass_matrix_inverse(&self, q: &[f64; N]) -> [[f64; N]; N] {
         inverse_spd(self.mass_matrix(q))
+    }
+}
+
+/// The most links an arm model may have.
+pub const MAX_LINKS: usize = 6;
+
+/// A chain of 1 to [`MAX_LINKS`] joints whose number is known at run time: what the
+/// engines and the checks use, through slices. Planners take the typed [`Chain`] inside
+/// (see [`with_chain`](crate::with_chain)).
+#[derive(Clone, Debug)]
+pub enum AnyChain {
+    C1(Chain<1>),
+    C2(Chain<2>),
+    C3(Chain<3>),
+    C4(Chain<4>),
+    C5(Chain<5>),
+    C6(Chain<6>),
+}
+
+/// Evaluates `$body` with `$c` bound to the typed `&Chain<N>` inside the
+/// [`AnyChain`] `$any`, for each N; `$body` is compiled once per N.
+#[macro_export]
+macro_rules! with_chain {
+    ($any:expr, $c:ident => $body:expr) => {
+        match $any {
+            $crate::base::model::AnyChain::C1($c) => $body,
+            $crate::base::model::AnyChain::C2($c) => $body,
+            $crate::base::model::AnyChain::C3($c) => $body,
+            $crate::base::model::AnyChain::C4($c) => $body,
+            $crate::base::model::AnyChain::C5($c) => $body,
+            $crate::base::model::AnyChain::C6($c) => $body,
+        }
+    };
+}
+
+macro_rules! any_chain_from {
+    ($($n:literal => $v:ident),*) => {
+        $(impl From<Chain<$n>> for AnyChain {
+            fn from(c: Chain<$n>) -> Self {
+                AnyChain::$v(c)
+            }
+        })*
+    };
+}
+any_chain_from!(1 => C1, 2 => C2, 3 => C3, 4 => C4, 5 => C5, 6 => C6);
+
+/// The first `N` entries of `v` as an array (`v` has at least `N`).
+pub fn to_array<const N: usize>(v: &[f64]) -> [f64; N] {
+    std::array::from_fn(|i| v[i])
+}
+
+impl AnyChain {
+    /// Number of joints.
+    pub fn dof(&self) -> usize {
+        with_chain!(self, c => c.umax.len())
+    }
+    /// Torque limits per joint (N m).
+    pub fn umax(&self) -> Vec<f64> {
+        with_chain!(self, c => c.umax.to_vec())
+    }
+    /// Joint position limits [min, max] per joint (rad).
+    pub fn position_limits(&self) -> Vec<[f64; 2]> {
+        with_chain!(self, c => c.position_limits.to_vec())
+    }
+    /// The joint-space mass matrix M(q), row by row (kg m^2).
+    pub fn mass_matrix(&self, q: &[f64]) -> Vec<Vec<f64>> {
+        with_chain!(self, c => c.mass_matrix(&to_array(q)).iter().map(|r| r.to_vec()).collect())
+    }
+    /// Joint accelerations at state (q, qd) under torques u (rad/s^2).
+    pub fn accel(&self, q: &[f64], qd: &[f64], u: &[f64]) -> Vec<f64> {
+        with_chain!(self, c => c.accel(&to_array(q), &to_array(qd), &to_array(u)).to_vec())
+    }
+    /// The base, each joint and the tip in the plane (m).
+    pub fn joint_positions(&self, q: &[f64]) -> Vec<[f64; 2]> {
+        with_chain!(self, c => c.joint_positions(&to_array(q)))
+    }
+    /// One RK4 step of length `h` (s) from (q, qd) under constant torques `u`.
+    pub fn rk4_step(&self, q: &[f64], qd: &[f64], u: &[f64], h: f64) -> (Vec<f64>, Vec<f64>) {
+        with_chain!(self, c => {
+            let u = to_array(u);
+            let (q, qd) = crate::base::ode::rk4_second_order(
+                &to_array(q),
+                &to_array(qd),
+                h,
+                |q, qd| c.accel(q, qd, &u),
+            );
+            (q.to_vec(), qd.to_vec())
+        })
+    }
+    /// The 2-link chain, where this is one.
+    pub fn two(&self) -> Option<&Chain<2>> {
+        match self {
+            AnyChain::C2(c) => Some(c),
+            _ => None,
+        }
     }
 }
 

@@ -198,7 +198,7 @@ impl EngineConfig {
     ) -> Result<Box<dyn Engine>> {
         Ok(match self.kind {
             EngineKind::Reference => Box::new(reference::Reference::with_obstacles(
-                spec.chain::<2>()?,
+                spec.any_chain()?,
                 &spec.radii(),
                 obstacles,
             )),
