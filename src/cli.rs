@@ -243,7 +243,7 @@ pub struct ReplayArgs {
     /// Scenario file with obstacles (TOML).
     #[arg(long)]
     pub scenario: Option<PathBuf>,
-    /// MJCF of the arm for MuJoCo.
+    /// MJCF of the arm for MuJoCo; default: generated from the arm model (`toparm mjcf`).
     #[arg(long)]
     pub mjcf: Option<PathBuf>,
     /// Goal joint angles `PHI,PSI` (rad, multiples of pi accepted) to check the final
@@ -349,12 +349,6 @@ fn make_engine(spec: &ArmSpec, a: &ReplayArgs) -> Result<(Box<dyn Engine>, f64)>
             .to_vec(),
         None => Vec::new(),
     };
-    let xml = a.mjcf.clone().unwrap_or_else(|| {
-        PathBuf::from(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/models/geering_arm.xml"
-        ))
-    });
     let mut cfg = EngineConfig::defaults(kind);
     if let Some(dt) = a.dt {
         cfg.dt = dt;
@@ -365,7 +359,8 @@ fn make_engine(spec: &ArmSpec, a: &ReplayArgs) -> Result<(Box<dyn Engine>, f64)>
     if let (EngineKind::Rapier, Some(n)) = (kind, a.substeps) {
         cfg.substeps = Some(n);
     }
-    Ok((cfg.build(spec, &xml, &obstacles)?, cfg.dt))
+    // Without --mjcf, MuJoCo gets the model generated from --model's file.
+    Ok((cfg.build(spec, a.mjcf.as_deref(), &obstacles)?, cfg.dt))
 }
 
 /// The options `suite` and `global` share: which engines replay, and where the files go.
@@ -1032,4 +1027,21 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
         recording.display()
     );
     Ok(passed)
+}
+
+/// `toparm mjcf MODEL.toml [-o FILE]`: MuJoCo's model of the arm in `model`, generated
+/// (checked by loading it in MuJoCo where the engine is built), on stdout or written
+/// atomically to `out`.
+pub fn mjcf(model: &Path, out: Option<&Path>) -> Result<()> {
+    let spec = ArmSpec::from_file(model)?;
+    let text = crate::sim::mjcf::generate(&spec, &model.display().to_string());
+    #[cfg(feature = "mujoco")]
+    crate::sim::mujoco::MujocoEngine::generated(&spec, &[], Integrator::Rk4)?;
+    match out {
+        Some(path) => write_atomic(path, text.as_bytes()),
+        None => {
+            print!("{text}");
+            Ok(())
+        }
+    }
 }

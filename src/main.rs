@@ -62,6 +62,16 @@ enum Cmd {
     /// Global search among obstacles (grid branch and bound, B-spline local optimisation),
     /// replayed and checked in every engine.
     Global(toparm::cli::GlobalArgs),
+    /// MuJoCo's model (MJCF) of an arm, generated from its parameter file: on stdout, or
+    /// written atomically with -o.
+    Mjcf {
+        /// The arm model (TOML), 1 to 6 links.
+        #[arg(value_name = "MODEL.toml")]
+        arm: PathBuf,
+        /// Write the MJCF to this file instead of stdout.
+        #[arg(short = 'o', long = "out")]
+        out: Option<PathBuf>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -82,6 +92,7 @@ fn run(cli: Cli) -> toparm::Result<bool> {
     let scenario_cmd = match &cli.cmd {
         Some(Cmd::Suite(_)) => Some("suite"),
         Some(Cmd::Global(_)) => Some("global"),
+        Some(Cmd::Mjcf { .. }) => Some("mjcf"),
         _ => None,
     };
     if let (Some(cmd), Some(m)) = (scenario_cmd, &cli.model) {
@@ -89,12 +100,15 @@ fn run(cli: Cli) -> toparm::Result<bool> {
             cmd,
             "--model",
             m.display(),
-            "each scenario names its own model file",
+            "the command names its model file itself",
         ));
     }
     match &cli.cmd {
         Some(Cmd::Suite(args)) => return toparm::cli::suite(args),
         Some(Cmd::Global(args)) => return toparm::cli::global(args),
+        Some(Cmd::Mjcf { arm, out }) => {
+            return toparm::cli::mjcf(arm, out.as_deref()).map(|()| true)
+        }
         _ => {}
     }
     let spec = match &cli.model {
@@ -133,6 +147,8 @@ fn run(cli: Cli) -> toparm::Result<bool> {
         Some(Cmd::Map { json, out }) => toparm::cli::map(&spec, json, &out).map(|()| true),
         Some(Cmd::Replay(args)) => toparm::cli::replay(&spec, &args).map(|()| true),
         Some(Cmd::Path(args)) => toparm::cli::path(&spec, &args).map(|()| true),
-        Some(Cmd::Suite(_)) | Some(Cmd::Global(_)) => unreachable!("handled above"),
+        Some(Cmd::Suite(_)) | Some(Cmd::Global(_)) | Some(Cmd::Mjcf { .. }) => {
+            unreachable!("handled above")
+        }
     }
 }

@@ -507,3 +507,44 @@ fn global_without_a_path_says_why_and_records_it() {
     assert!(v["error"].as_str().unwrap().contains("proved on"));
     assert!(v["recording"].as_str().unwrap().ends_with(".rrd"));
 }
+
+/// The MJCF text without its header comment.
+fn without_header(xml: &str) -> String {
+    let end = xml.find("-->").map_or(0, |i| i + 3);
+    xml[end..].trim_start().to_string()
+}
+
+#[test]
+fn mjcf_generates_the_shipped_models_and_writes_atomically() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    // The shipped 2-link files are the generated ones, apart from their header comment.
+    for m in ["geering_arm", "geering_arm_friction", "geering_arm_tilted"] {
+        let toml = root.join(format!("models/{m}.toml"));
+        let out = succeeds(&["mjcf", toml.to_str().unwrap()]);
+        let shipped = std::fs::read_to_string(root.join(format!("models/{m}.xml"))).unwrap();
+        assert_eq!(without_header(&out), without_header(&shipped), "{m}");
+    }
+    // -o writes the same text, and MuJoCo loads it as a model file.
+    let dir = Scratch::new("cli-mjcf");
+    let file = dir.join("planar3.xml");
+    let toml = root.join("models/planar3.toml");
+    let printed = succeeds(&["mjcf", toml.to_str().unwrap()]);
+    assert!(printed.contains(r#"<joint name="q3"/>"#), "{printed}");
+    assert!(printed.contains(r#"<motor name="u3" joint="q3" ctrlrange="-8 8"/>"#));
+    succeeds(&["mjcf", toml.to_str().unwrap(), "-o", file.to_str().unwrap()]);
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), printed);
+    // A 7-link model: refused with the file, field and value, and nothing written.
+    let bad = root.join("scenarios/malformed/models/seven_link_arm.toml");
+    let target = dir.join("seven.xml");
+    let (_, err) = fails(&[
+        "mjcf",
+        bad.to_str().unwrap(),
+        "-o",
+        target.to_str().unwrap(),
+    ]);
+    assert!(
+        err.contains("seven_link_arm.toml") && err.contains("field `links` = 7"),
+        "{err}"
+    );
+    assert!(!target.exists());
+}

@@ -61,7 +61,7 @@ impl Row {
         obstacles: &[Obstacle],
     ) -> toparm::Result<Box<dyn Engine>> {
         match &self.setup {
-            Setup::Config(c) => c.build(spec, mjcf, obstacles),
+            Setup::Config(c) => c.build(spec, Some(mjcf), obstacles),
             Setup::Code { build, .. } => build(spec, mjcf, obstacles),
         }
     }
@@ -405,4 +405,170 @@ fn a_request_beyond_the_limits_is_reported_as_requested() {
             Err(m)
         }
     });
+}
+
+// ------------------------------------------------------------------ arms of 2, 3, 6 links
+
+/// The arms the engines are held to: the paper's (2 links) and the shipped 3- and 6-link
+/// models, each with MuJoCo's model generated from its file.
+fn arms() -> Vec<ArmSpec> {
+    ["geering_arm", "planar3", "planar6"]
+        .iter()
+        .map(|n| {
+            let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("models/{n}.toml"));
+            ArmSpec::from_file(&p).unwrap_or_else(|e| panic!("{e}"))
+        })
+        .collect()
+}
+
+/// A bang-bang schedule over 0.5 s: four arcs, joint j's sign alternating from arc to
+/// arc and starting with (-1)^j, at `BANG_FRACTION` of each limit (at the full limits the
+/// light outer links of the 6-link chain spin up to chaos within 0.5 s).
+fn bang_bang(spec: &ArmSpec) -> Schedule {
+    let umax: Vec<f64> = spec
+        .torque_limits()
+        .iter()
+        .map(|m| BANG_FRACTION * m)
+        .collect();
+    let ends = [0.0, 0.12, 0.27, 0.39, 0.5];
+    let arcs = (0..4)
+        .map(|k| Arc {
+            start: ends[k],
+            end: ends[k + 1],
+            u: (umax.iter().enumerate())
+                .map(|(j, m)| if (k + j) % 2 == 0 { *m } else { -m })
+                .collect(),
+        })
+        .collect();
+    Schedule::new(arcs, &spec.torque_limits()).unwrap()
+}
+
+/// The fraction of each torque limit [`bang_bang`] applies.
+const BANG_FRACTION: f64 = 0.1;
+
+/// Each built engine's final-state error on each arm's bang-bang schedule against the
+/// reference converged at dt = 1e-5 s, at its default step, with MuJoCo's generated model.
+/// `limit(arm, engine)` gives each measured value with its margin.
+#[test]
+fn every_arm_lands_on_the_converged_reference_in_every_engine() {
+    // (arm, engine) -> limit: the measurement (2-core VM, December 2026) with a margin
+    // of 3 - 5x. The reference's own step error grows with the motion's speed (max |qd|
+    // 0.7, 11.7 and 12.9 rad/s on the three arms); MuJoCo's RK4 at dt 1e-3 meets 1e-8 on
+    // the 2- and 3-link arms, 9.5e-8 on the 6-link chain's faster outer links.
+    let limit = |arm: &str, kind: EngineKind| match (kind, arm) {
+        // Measured 2.1e-15, 4.2e-13, 9.2e-12.
+        (EngineKind::Reference, "geering_arm") => 1e-14,
+        (EngineKind::Reference, "planar3") => 2e-12,
+        (EngineKind::Reference, _) => 4e-11,
+        // Measured 8.8e-14, 4.2e-9, 9.5e-8.
+        (EngineKind::Mujoco, "geering_arm") => 4e-13,
+        (EngineKind::Mujoco, "planar3") => 2e-8,
+        (EngineKind::Mujoco, _) => 4e-7,
+        // First order (see the next test). Measured 5.5e-7, 4.8e-5, 8.1e-5.
+        (EngineKind::Rapier, "geering_arm") => 2e-6,
+        (EngineKind::Rapier, "planar3") => 2e-4,
+        (EngineKind::Rapier, _) => 3e-4,
+    };
+    let mut failed = Vec::new();
+    for arm in arms() {
+        let s = bang_bang(&arm);
+        let x0 = State::rest(&vec![0.0; arm.dof()]);
+        let mut truth = Reference::new(arm.any_chain().unwrap());
+        let truth = replay(&mut truth, &s, &x0, 1e-5).unwrap().final_state;
+        for kind in EngineKind::ALL.into_iter().filter(|k| k.built()) {
+            let cfg = EngineConfig::defaults(kind);
+            let mut e = cfg.build(&arm, None, &[]).unwrap();
+            let r = replay(e.as_mut(), &s, &x0, cfg.dt).unwrap();
+            let err = r.final_state.max_abs_diff(&truth);
+            let ok = err <= limit(&arm.name, kind) && r.torque_violations == 0;
+            let fastest = r
+                .states
+                .iter()
+                .flat_map(|x| &x.qd)
+                .fold(0.0f64, |a, b| a.max(b.abs()));
+            println!(
+                "{} ({} links) | {kind} dt {:.0e} | final state error {err:.2e} | max |qd| {fastest:.1} rad/s",
+                arm.name,
+                arm.dof(),
+                cfg.dt,
+            );
+            if !ok {
+                failed.push(format!("{} {kind}: {err:.2e}", arm.name));
+            }
+        }
+    }
+    assert!(failed.is_empty(), "{failed:?}");
+}
+
+/// Rapier is first order on every arm: its error falls about 10x when dt does.
+#[test]
+fn rapier_converges_at_first_order_on_every_arm() {
+    for arm in arms() {
+        let s = bang_bang(&arm);
+        let x0 = State::rest(&vec![0.0; arm.dof()]);
+        let mut truth = Reference::new(arm.any_chain().unwrap());
+        let truth = replay(&mut truth, &s, &x0, 1e-5).unwrap().final_state;
+        let cfg = EngineConfig::defaults(EngineKind::Rapier);
+        let err = |dt: f64| {
+            let mut e = cfg.build(&arm, None, &[]).unwrap();
+            let r = replay(e.as_mut(), &s, &x0, dt).unwrap();
+            r.final_state.max_abs_diff(&truth)
+        };
+        let (e3, e4) = (err(1e-3), err(1e-4));
+        println!(
+            "{} ({} links) | Rapier error {e3:.2e} at dt 1e-3, {e4:.2e} at 1e-4, ratio {:.2}",
+            arm.name,
+            arm.dof(),
+            e3 / e4
+        );
+        // Measured 10.00, 10.07, 10.10.
+        assert!(
+            (9.0..11.0).contains(&(e3 / e4)),
+            "{}: {e3:e} / {e4:e}",
+            arm.name
+        );
+    }
+}
+
+/// MuJoCo's mass matrix (`mj_fullM`) and accelerations (`qacc`) equal the model's on
+/// every arm, at random states and torques.
+#[cfg(feature = "mujoco")]
+#[test]
+fn mujoco_mass_matrix_and_acceleration_equal_the_model_on_every_arm() {
+    use rand::{Rng, SeedableRng};
+    use toparm::sim::mujoco::{Integrator, MujocoEngine};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(15);
+    for arm in arms() {
+        let n = arm.dof();
+        let chain = arm.any_chain().unwrap();
+        let e = MujocoEngine::generated(&arm, &[], Integrator::Rk4).unwrap();
+        let umax = arm.torque_limits();
+        let (mut worst_m, mut worst_a) = (0.0f64, 0.0f64);
+        for _ in 0..50 {
+            let q: Vec<f64> = (0..n).map(|_| rng.gen_range(-3.0..3.0)).collect();
+            let qd: Vec<f64> = (0..n).map(|_| rng.gen_range(-5.0..5.0)).collect();
+            let u: Vec<f64> = umax.iter().map(|m| rng.gen_range(-*m..*m)).collect();
+            let (mj, an) = (e.mass_matrix(&q).unwrap(), chain.mass_matrix(&q));
+            let scale = an.iter().flatten().fold(0.0f64, |a, b| a.max(b.abs()));
+            for (r, a) in mj.iter().flatten().zip(an.iter().flatten()) {
+                worst_m = worst_m.max((r - a).abs() / scale);
+            }
+            let x = State {
+                q: q.clone(),
+                qd: qd.clone(),
+            };
+            let (mj, an) = (e.forward_accel(&x, &u).unwrap(), chain.accel(&q, &qd, &u));
+            let scale = an.iter().fold(1.0f64, |a, b| a.max(b.abs()));
+            for (r, a) in mj.iter().zip(&an) {
+                worst_a = worst_a.max((r - a).abs() / scale);
+            }
+        }
+        println!(
+            "{} ({n} links) | mj_fullM vs model {worst_m:.1e} | qacc vs model {worst_a:.1e} \
+             (relative to the largest entry)",
+            arm.name
+        );
+        // Measured up to 1.3e-15 (mass matrix) and 1.1e-14 (qacc, 6 links).
+        assert!(worst_m <= 1e-14 && worst_a <= 1e-13, "{}", arm.name);
+    }
 }

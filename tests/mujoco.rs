@@ -6,8 +6,6 @@
 mod common;
 
 use common::{capsules_to_polygon, Scratch};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
 use toparm::base::geometry::Obstacle;
 use toparm::base::model::{ArmSpec, Chain};
@@ -58,51 +56,8 @@ fn library_version_matches_the_headers_and_the_shipped_mjcf_matches_the_toml() {
 
 // ---------------------------------------------------------------- (a), (b) dynamics
 
-#[test]
-fn mass_matrix_equals_the_analytic_model() {
-    let e = engine(&[], Integrator::Rk4);
-    let ch = chain();
-    let mut rng = ChaCha8Rng::seed_from_u64(11);
-    let mut worst = 0.0f64;
-    for _ in 0..50 {
-        let q = [rng.gen_range(-7.0..7.0), rng.gen_range(-7.0..7.0)];
-        let m = e.mass_matrix(&q).unwrap();
-        let a = ch.mass_matrix(&q);
-        for r in 0..2 {
-            for c in 0..2 {
-                worst = worst.max((m[r][c] - a[r][c]).abs());
-            }
-        }
-    }
-    println!(
-        "mass matrix: max |mj_fullM - Chain::mass_matrix| = {worst:e} (entries up to 7.7 kg m^2)"
-    );
-    // Measured: 5.3e-15.
-    assert!(worst <= 1e-12, "{worst:e}");
-}
-
-#[test]
-fn forward_dynamics_equal_the_analytic_model() {
-    let e = engine(&[], Integrator::Rk4);
-    let ch = chain();
-    let mut rng = ChaCha8Rng::seed_from_u64(12);
-    let mut worst = 0.0f64;
-    for _ in 0..200 {
-        let q = [rng.gen_range(-7.0..7.0), rng.gen_range(-7.0..7.0)];
-        let qd = [rng.gen_range(-10.0..10.0), rng.gen_range(-10.0..10.0)];
-        let u = [rng.gen_range(-25.0..25.0), rng.gen_range(-9.0..9.0)];
-        let x = State {
-            q: q.to_vec(),
-            qd: qd.to_vec(),
-        };
-        let mj = e.forward_accel(&x, &u).unwrap();
-        let an = ch.accel(&q, &qd, &u);
-        worst = worst.max((mj[0] - an[0]).abs()).max((mj[1] - an[1]).abs());
-    }
-    println!("forward dynamics: max |qacc - Chain::accel| = {worst:e} (|qacc| up to ~300 rad/s^2)");
-    // Measured: 2.7e-13.
-    assert!(worst <= 1e-10, "{worst:e}");
-}
+// mj_fullM and qacc against the model: tests/conformance.rs, on the 2-, 3- and 6-link
+// arms.
 
 // ---------------------------------------------------------------- (c) paper schedules
 
@@ -472,4 +427,31 @@ fn a_request_beyond_the_limit_is_reported_not_clamped_silently() {
     assert_eq!(e.clamped_steps(), 100);
     // The replay counts violations against the engine's own limits too.
     assert_eq!(r.torque_violations, 100);
+}
+
+#[test]
+fn generated_models_pass_the_model_check_and_a_wrong_link_count_is_refused() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    for m in [
+        "geering_arm",
+        "geering_arm_friction",
+        "geering_arm_tilted",
+        "planar3",
+        "planar6",
+    ] {
+        let spec = ArmSpec::from_file(root.join(format!("models/{m}.toml"))).unwrap();
+        let e = MujocoEngine::generated(&spec, &[], Integrator::Rk4)
+            .unwrap_or_else(|e| panic!("{m}: {e}"));
+        assert_eq!(e.sim().nq(), spec.dof(), "{m}");
+    }
+    // The 3-link model's MJCF checked against the 2-link arm: refused by joint count.
+    let three = ArmSpec::from_file(root.join("models/planar3.toml")).unwrap();
+    let (_dir, p) = temp_file(
+        "planar3.xml",
+        &toparm::sim::mjcf::generate(&three, "models/planar3.toml"),
+    );
+    let e = expect_err(MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4));
+    println!("{e}");
+    let [_, field, value, reason] = invalid(&e);
+    assert_eq!((field, value), ("nq", "3"), "{reason}");
 }

@@ -219,18 +219,25 @@ fn bodies_follow_the_joint_coordinates() {
 fn bad_input_is_an_error_not_a_panic() {
     let spec = ArmSpec::geering();
     let opts = RapierOptions::default();
-    let mut three = spec.clone();
-    three.links.push(spec.links[1].clone());
-    assert!(matches!(
-        RapierEngine::new(&three, &[], opts),
-        Err(Error::Invalid { .. })
-    ));
-    let mut one = spec.clone();
-    one.links.pop();
-    assert!(matches!(
-        RapierEngine::new(&one, &[], opts),
-        Err(Error::Invalid { .. })
-    ));
+    // 1 to 6 links build; 0 and 7 are refused.
+    for n in [0, 7] {
+        let mut arm = spec.clone();
+        arm.links = vec![spec.links[1].clone(); n];
+        let e = RapierEngine::new(&arm, &[], opts).err().expect("refused");
+        assert!(
+            matches!(&e, Error::Invalid { field, .. } if field == "links"),
+            "{e:?}"
+        );
+    }
+    for n in [1, 3, 6] {
+        let mut arm = spec.clone();
+        arm.links = vec![spec.links[1].clone(); n];
+        let mut e = RapierEngine::new(&arm, &[], opts).unwrap();
+        assert!(
+            e.step(&[0.0; 2], 1e-3).is_err() || n == 2,
+            "{n} links, 2 torques"
+        );
+    }
     let mut heavy = spec.clone();
     heavy.links[0].mass_kg = -1.0;
     assert!(matches!(

@@ -139,7 +139,7 @@ impl ArmSpec {
             return Err(Error::invalid(
                 ctx,
                 "links",
-                format!("{} [[links]] tables", self.links.len()),
+                self.links.len(),
                 format!("an arm has 1 to {MAX_LINKS} links"),
             ));
         }

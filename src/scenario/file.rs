@@ -279,7 +279,7 @@ pub struct ScenarioFile {
     pub description: String,
     /// Arm model (TOML), relative to the scenario file.
     pub model: PathBuf,
-    /// MJCF for MuJoCo; default: the model's path with `.xml`.
+    /// MJCF for MuJoCo; default: generated from the model (`toparm mjcf`).
     #[serde(default)]
     pub mjcf: Option<PathBuf>,
     /// Default: at rest at the origin.

@@ -102,7 +102,8 @@ pub struct Scenario {
     description: String,
     spec: ArmSpec,
     chain: Chain<2>,
-    mjcf: PathBuf,
+    /// MuJoCo's model file; None: generated from the arm model.
+    mjcf: Option<PathBuf>,
     start: State,
     goal: Option<State>,
     planner: Planner,
@@ -135,8 +136,8 @@ impl Scenario {
         &self.chain
     }
     /// MuJoCo's model of the arm.
-    pub fn mjcf(&self) -> &Path {
-        &self.mjcf
+    pub fn mjcf(&self) -> Option<&Path> {
+        self.mjcf.as_deref()
     }
     pub fn start(&self) -> &State {
         &self.start

@@ -66,16 +66,17 @@ fn parse(path: &Path, file: ScenarioFile) -> Result<Scenario> {
             None
         }
     };
-    let mjcf = match &file.mjcf {
-        Some(m) => dir.join(m),
-        None => model_path.with_extension("xml"),
-    };
-    if file.engines.mujoco.enabled && !mjcf.is_file() {
-        p.bad(
-            "mjcf",
-            format!("{:?}", mjcf.display().to_string()),
-            "no such file (MuJoCo needs the arm's MJCF; set `mjcf` or disable engines.mujoco)",
-        );
+    // Without `mjcf`, MuJoCo gets the model generated from the arm's file.
+    let mjcf = file.mjcf.as_ref().map(|m| dir.join(m));
+    if let Some(m) = mjcf.as_ref().filter(|m| !m.is_file()) {
+        if file.engines.mujoco.enabled {
+            p.bad(
+                "mjcf",
+                format!("{:?}", m.display().to_string()),
+                "no such file (MuJoCo needs the arm's MJCF; leave `mjcf` out to generate it \
+                 from the model, or disable engines.mujoco)",
+            );
+        }
     }
     let dof = spec.as_ref().map_or(2, |s| s.dof());
     if dof != 2 {

@@ -1,6 +1,8 @@
 //! Engines that replay a torque schedule open loop, behind one trait, and the replay
 //! loop they share: steps cut exactly at every switch, torques and clearance checked.
 
+/// MuJoCo's model of an arm, generated from its parameter file (plain text, no FFI).
+pub mod mjcf;
 /// MuJoCo 2.2.2 through FFI: the engine (safe code only).
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
@@ -188,12 +190,13 @@ impl EngineConfig {
         s
     }
 
-    /// Builds the engine for an arm (`mjcf`: MuJoCo's model of it) among `obstacles`:
-    /// the one constructor behind the suite and `toparm replay`.
+    /// Builds the engine for an arm among `obstacles`: the one constructor behind the
+    /// suite and `toparm replay`. `mjcf`: MuJoCo's model file of the arm; None: the model
+    /// generated from `spec` ([`mjcf::generate`]).
     pub fn build(
         &self,
         spec: &crate::base::model::ArmSpec,
-        mjcf: &std::path::Path,
+        mjcf: Option<&std::path::Path>,
         obstacles: &[crate::base::geometry::Obstacle],
     ) -> Result<Box<dyn Engine>> {
         Ok(match self.kind {
@@ -208,12 +211,13 @@ impl EngineConfig {
                 return Err(self.kind.not_built());
             }
             #[cfg(feature = "mujoco")]
-            EngineKind::Mujoco => Box::new(mujoco::MujocoEngine::new(
-                spec,
-                mjcf,
-                obstacles,
-                self.integrator.unwrap_or(Integrator::Rk4),
-            )?),
+            EngineKind::Mujoco => {
+                let integrator = self.integrator.unwrap_or(Integrator::Rk4);
+                Box::new(match mjcf {
+                    Some(file) => mujoco::MujocoEngine::new(spec, file, obstacles, integrator)?,
+                    None => mujoco::MujocoEngine::generated(spec, obstacles, integrator)?,
+                })
+            }
             EngineKind::Rapier => {
                 let mut o = rapier::RapierOptions::default();
                 if let Some(n) = self.substeps {

@@ -44,7 +44,7 @@
 use super::mujoco_ffi::{sys, Obj, Sim};
 use super::{Engine, State, StepReport, TORQUE_TOL};
 use crate::base::geometry::Obstacle;
-use crate::base::model::{ArmSpec, Chain};
+use crate::base::model::{AnyChain, ArmSpec};
 use crate::error::{Error, Result};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -97,9 +97,10 @@ pub struct MujocoEngine {
     sim: Sim,
     xml_path: PathBuf,
     integrator: Integrator,
-    limits: [f64; 2],
+    /// The motors' |u| limits (N m).
+    limits: Vec<f64>,
     /// Geom id of each link's capsule.
-    link_geoms: [usize; 2],
+    link_geoms: Vec<usize>,
     /// For each geom id: the obstacle it stands for, if any.
     geom_obstacle: Vec<Option<usize>>,
     n_obstacles: usize,
@@ -107,7 +108,7 @@ pub struct MujocoEngine {
 }
 
 impl MujocoEngine {
-    /// Loads `xml_path`, checks it against `spec` (2 hinge joints about z, motors with
+    /// Loads `xml_path`, checks it against `spec` (one hinge joint about z per link, motors with
     /// gear 1 and ctrlrange = the torque limits, damping = viscous friction, no armature
     /// or friction loss, gravity, link capsules, and the mass matrix at 8 configurations),
     /// adds `obstacles` and selects `integrator`.
@@ -117,7 +118,7 @@ impl MujocoEngine {
         obstacles: &[Obstacle],
         integrator: Integrator,
     ) -> Result<Self> {
-        let chain: Chain<2> = spec.chain::<2>()?;
+        spec.validate(&spec.name)?;
         for (i, o) in obstacles.iter().enumerate() {
             o.validate(&format!("obstacles[{i}]"))?;
         }
@@ -125,11 +126,36 @@ impl MujocoEngine {
             path: xml_path.to_path_buf(),
             source,
         })?;
+        Self::from_text(spec, xml_path, &text, obstacles, integrator)
+    }
+
+    /// As [`MujocoEngine::new`], for the model generated from `spec` itself
+    /// ([`super::mjcf::generate`]); messages name it `generated_<model name>.xml`.
+    pub fn generated(
+        spec: &ArmSpec,
+        obstacles: &[Obstacle],
+        integrator: Integrator,
+    ) -> Result<Self> {
+        spec.validate(&spec.name)?;
+        let text = super::mjcf::generate(spec, &format!("the arm model {:?}", spec.name));
+        let path = PathBuf::from(format!("generated_{}.xml", spec.name));
+        Self::from_text(spec, &path, &text, obstacles, integrator)
+    }
+
+    /// As [`MujocoEngine::new`], for the model `text` of the file `xml_path`.
+    fn from_text(
+        spec: &ArmSpec,
+        xml_path: &Path,
+        text: &str,
+        obstacles: &[Obstacle],
+        integrator: Integrator,
+    ) -> Result<Self> {
+        let chain = spec.any_chain()?;
         let link_names: Vec<&str> = spec.links.iter().map(|l| l.name.as_str()).collect();
         let reach: f64 = spec.links.iter().map(|l| l.length_m).sum::<f64>()
             + spec.links.iter().map(|l| l.radius_m).fold(0.0, f64::max);
         let (model_text, obstacle_names) =
-            with_obstacles(&text, xml_path, &link_names, obstacles, reach)?;
+            with_obstacles(text, xml_path, &link_names, obstacles, reach)?;
         let mut sim = Sim::load_xml(xml_path, Some(&model_text))?;
         let link_geoms = check_against_spec(&sim, spec, &chain, xml_path)?;
         let mut geom_obstacle = vec![None; sim.ngeom()];
@@ -151,7 +177,7 @@ impl MujocoEngine {
             sim,
             xml_path: xml_path.to_path_buf(),
             integrator,
-            limits: [spec.links[0].torque_limit_nm, spec.links[1].torque_limit_nm],
+            limits: spec.torque_limits(),
             link_geoms,
             geom_obstacle,
             n_obstacles: obstacles.len(),
@@ -169,8 +195,8 @@ impl MujocoEngine {
     }
 
     /// The motors' |u| limits, equal to the model file's (N m).
-    pub fn torque_limits(&self) -> [f64; 2] {
-        self.limits
+    pub fn torque_limits(&self) -> Vec<f64> {
+        self.limits.clone()
     }
 
     /// Steps since construction whose request exceeded a limit (reported, not clamped).
@@ -184,19 +210,17 @@ impl MujocoEngine {
     }
 
     /// MuJoCo's joint-space mass matrix (`mj_fullM` after `mj_forward`) at `q` (kg m^2).
-    pub fn mass_matrix(&self, q: &[f64; 2]) -> Result<[[f64; 2]; 2]> {
-        let f = self.sim.query_forward(q, &[0.0; 2], &[0.0; 2])?;
-        Ok([
-            [f.mass_matrix[0], f.mass_matrix[1]],
-            [f.mass_matrix[2], f.mass_matrix[3]],
-        ])
+    pub fn mass_matrix(&self, q: &[f64]) -> Result<Vec<Vec<f64>>> {
+        let n = self.limits.len();
+        let f = self.sim.query_forward(q, &vec![0.0; n], &vec![0.0; n])?;
+        Ok(f.mass_matrix.chunks(n).map(<[f64]>::to_vec).collect())
     }
 
     /// MuJoCo's joint accelerations (`qacc` after `mj_forward`) at state `x` with ctrl `u`
     /// (rad/s^2). MuJoCo clamps `u` to ctrlrange here.
-    pub fn forward_accel(&self, x: &State, u: &[f64]) -> Result<[f64; 2]> {
+    pub fn forward_accel(&self, x: &State, u: &[f64]) -> Result<Vec<f64>> {
         let f = self.sim.query_forward(&x.q, &x.qd, u)?;
-        Ok([f.qacc[0], f.qacc[1]])
+        Ok(f.qacc)
     }
 
     /// Signed distance of every (link, obstacle) pair at joint angles `q` (m), from
@@ -264,16 +288,17 @@ impl Engine for MujocoEngine {
         "mujoco".into()
     }
     fn torque_limits(&self) -> Option<Vec<f64>> {
-        Some(MujocoEngine::torque_limits(self).to_vec())
+        Some(MujocoEngine::torque_limits(self))
     }
 
     fn reset(&mut self, x: &State) -> Result<()> {
-        if x.q.len() != 2 || x.qd.len() != 2 {
+        let n = self.limits.len();
+        if x.q.len() != n || x.qd.len() != n {
             return Err(Error::invalid(
                 "mujoco reset",
                 "state",
                 format!("{x:?}"),
-                "needs 2 joint angles and 2 rates",
+                format!("needs {n} joint angles and {n} rates"),
             ));
         }
         if let Some(v) = x.interleaved().iter().find(|v| !v.is_finite()) {
@@ -284,12 +309,12 @@ impl Engine for MujocoEngine {
     }
 
     fn step(&mut self, u: &[f64], dt: f64) -> Result<StepReport> {
-        if u.len() != 2 {
+        if u.len() != self.limits.len() {
             return Err(Error::invalid(
                 "mujoco step",
                 "u",
                 format!("{u:?}"),
-                "needs 2 torques",
+                format!("needs {} torques", self.limits.len()),
             ));
         }
         if let Some(v) = u.iter().find(|v| !v.is_finite()) {
@@ -314,7 +339,7 @@ impl Engine for MujocoEngine {
         // Obstacle pairs never act on the arm; they are evaluated on the query copy only.
         self.sim.step_without_contacts()?;
         let force = self.sim.actuator_force();
-        let applied: Vec<f64> = (0..2)
+        let applied: Vec<f64> = (0..u.len())
             .map(|j| if over[j] { u[j] } else { force[j] })
             .collect();
         if over.iter().any(|&o| o) {
@@ -471,9 +496,10 @@ fn with_obstacles(
 fn check_against_spec(
     sim: &Sim,
     spec: &ArmSpec,
-    chain: &Chain<2>,
+    chain: &AnyChain,
     path: &Path,
-) -> Result<[usize; 2]> {
+) -> Result<Vec<usize>> {
+    let dof = spec.dof();
     let ctx = format!("{} (vs arm model {})", path.display(), spec.name);
     let bad =
         |field: String, value: String, reason: String| Error::invalid(&ctx, field, value, reason);
@@ -484,15 +510,18 @@ fn check_against_spec(
         ("njnt", sim.njnt()),
         ("nu", sim.nu()),
     ] {
-        if n != 2 {
+        if n != dof {
             return Err(bad(
                 field.into(),
                 n.to_string(),
-                "must be 2: two hinge joints, each with one motor, as in the arm model".into(),
+                format!(
+                    "must be {dof}: one hinge joint per link, each with one motor, as in the \
+                     arm model's {dof} links"
+                ),
             ));
         }
     }
-    let mut link_geoms = [0usize; 2];
+    let mut link_geoms = vec![0usize; dof];
     for (j, link) in spec.links.iter().enumerate() {
         let jname = sim
             .id2name(Obj::Joint, j)
@@ -516,7 +545,7 @@ fn check_against_spec(
             return Err(bad(
                 format!("joint {jname}: order"),
                 j.to_string(),
-                "joints must be phi then psi, one dof each".into(),
+                "joints must be in the links' order, one dof each".into(),
             ));
         }
         if sim.jnt_limited()[j] != 0 {
@@ -635,7 +664,11 @@ fn check_against_spec(
         link_geoms[j] = g;
     }
     // Link capsules lie joint to joint: centre and axis at two configurations.
-    for q in [[0.0, 0.0], [0.7, -1.9]] {
+    let poses = [
+        vec![0.0; dof],
+        (0..dof).map(|j| 0.7 - 2.6 * j as f64).collect(),
+    ];
+    for q in poses {
         let joints = chain.joint_positions(&q);
         for (j, &g) in link_geoms.iter().enumerate() {
             let (pos, mat) = sim.query_geom_pose(&q, g)?;
@@ -674,16 +707,25 @@ fn check_against_spec(
             format!("must be {want:?} (gravity_mps2 in the plane, 0 along z)"),
         ));
     }
-    // Masses, centres, inertias and lengths all show in M(q), which depends on psi only.
-    for psi in [0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, -2.0] {
-        let q = [0.3, psi];
-        let f = sim.query_forward(&q, &[0.0; 2], &[0.0; 2])?;
+    // Masses, centres, inertias and lengths all show in M(q), which depends on the
+    // relative angles only: 8 configurations, each relative angle swept.
+    for k in 0..8 {
+        let q: Vec<f64> = (0..dof)
+            .map(|j| {
+                if j == 0 {
+                    0.3
+                } else {
+                    -2.0 + 0.5 * ((k + 3 * j) % 8) as f64
+                }
+            })
+            .collect();
+        let f = sim.query_forward(&q, &vec![0.0; dof], &vec![0.0; dof])?;
         let m = chain.mass_matrix(&q);
         let scale = m.iter().flatten().fold(0.0f64, |a, &b| a.max(b.abs()));
-        for (k, (&got, &want)) in f.mass_matrix.iter().zip(m.iter().flatten()).enumerate() {
+        for (e, (&got, &want)) in f.mass_matrix.iter().zip(m.iter().flatten()).enumerate() {
             if (got - want).abs() > MATCH_TOL * scale {
                 return Err(bad(
-                    format!("mass matrix M[{}][{}] at psi = {psi}", k / 2, k % 2),
+                    format!("mass matrix M[{}][{}] at q = {q:?}", e / dof, e % dof),
                     got.to_string(),
                     format!(
                         "the arm model gives {want} (check the bodies' <inertial> and positions)"

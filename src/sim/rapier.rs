@@ -87,9 +87,9 @@ const MOTOR_DAMPING: f64 = 1.0e12;
 /// The arm in Rapier; see the module docs.
 pub struct RapierEngine {
     world: PhysicsWorld,
-    links: [RigidBodyHandle; 2],
+    links: Vec<RigidBodyHandle>,
     /// Joint handles; joint `i` drives link `i`.
-    joints: [MultibodyJointHandle; 2],
+    joints: Vec<MultibodyJointHandle>,
     link_colliders: Vec<ColliderHandle>,
     obstacle_colliders: Vec<ColliderHandle>,
     opts: RapierOptions,
@@ -100,11 +100,10 @@ pub struct RapierEngine {
 }
 
 impl RapierEngine {
-    /// Builds the arm of `spec` (exactly 2 links) and the `obstacles` in a Rapier world.
+    /// Builds the arm of `spec` (1 to 6 links) and the `obstacles` in a Rapier world.
     pub fn new(spec: &ArmSpec, obstacles: &[Obstacle], opts: RapierOptions) -> Result<Self> {
         spec.validate(&spec.name)?;
-        // The typed error for any other number of links.
-        spec.chain::<2>()?;
+        let n = spec.dof();
         if opts.substeps == 0 {
             return Err(Error::invalid(
                 "rapier options",
@@ -122,9 +121,9 @@ impl RapierEngine {
         world.integration_parameters.num_solver_iterations = opts.substeps;
 
         let base = world.insert_body(RigidBodyBuilder::fixed());
-        let mut links = Vec::with_capacity(2);
-        let mut joints = Vec::with_capacity(2);
-        let mut link_colliders = Vec::with_capacity(2);
+        let mut links = Vec::with_capacity(n);
+        let mut joints = Vec::with_capacity(n);
+        let mut link_colliders = Vec::with_capacity(n);
         let mut parent = base;
         let mut anchor = Vector::ZERO; // joint position on the parent body
         let mut x = 0.0; // joint position in the initial (q = 0) pose, along +x
@@ -190,8 +189,8 @@ impl RapierEngine {
 
         let mut engine = RapierEngine {
             world,
-            links: [links[0], links[1]],
-            joints: [joints[0], joints[1]],
+            links,
+            joints,
             link_colliders,
             obstacle_colliders,
             opts,
@@ -208,11 +207,11 @@ impl RapierEngine {
             .get_mut(engine.joints[0])
             .expect("joint just inserted");
         mb.forward_kinematics(bodies, true);
-        if mb.ndofs() != 2 {
+        if mb.ndofs() != n {
             return Err(Error::Engine {
                 engine: "rapier".into(),
                 message: format!(
-                    "the multibody has {} DoFs, expected 2 (fixed base, two revolute joints)",
+                    "the multibody has {} DoFs, expected {n} (fixed base, {n} revolute joints)",
                     mb.ndofs()
                 ),
             });
@@ -226,7 +225,7 @@ impl RapierEngine {
                 .expect("joint exists");
             mb.damping_mut()[dof] = l.viscous_friction_nms;
         }
-        engine.reset(&State::rest(&[0.0, 0.0]))?;
+        engine.reset(&State::rest(&vec![0.0; n]))?;
         Ok(engine)
     }
 
@@ -280,11 +279,14 @@ impl RapierEngine {
 
     /// World poses of the link bodies (joint position (m) and absolute angle (rad)), as
     /// Rapier has them.
-    pub fn link_poses(&self) -> [([f64; 2], f64); 2] {
-        self.links.map(|h| {
-            let p = self.world.bodies[h].position();
-            ([p.translation.x, p.translation.y], p.rotation.angle())
-        })
+    pub fn link_poses(&self) -> Vec<([f64; 2], f64)> {
+        self.links
+            .iter()
+            .map(|&h| {
+                let p = self.world.bodies[h].position();
+                ([p.translation.x, p.translation.y], p.rotation.angle())
+            })
+            .collect()
     }
 
     fn engine_err(&self, message: String) -> Error {
@@ -319,9 +321,10 @@ impl Engine for RapierEngine {
     }
 
     fn reset(&mut self, x: &State) -> Result<()> {
-        if x.q.len() != 2 || x.qd.len() != 2 {
+        let n = self.joints.len();
+        if x.q.len() != n || x.qd.len() != n {
             return Err(self.engine_err(format!(
-                "reset: state has {} positions and {} rates, expected 2 and 2",
+                "reset: state has {} positions and {} rates, expected {n} and {n}",
                 x.q.len(),
                 x.qd.len()
             )));
@@ -332,19 +335,10 @@ impl Engine for RapierEngine {
                 x.interleaved()
             )));
         }
-        let dofs = [self.dof_index(0), self.dof_index(1)];
-        let links = [
-            self.world
-                .multibody_joints
-                .get(self.joints[0])
-                .expect("joint exists")
-                .1,
-            self.world
-                .multibody_joints
-                .get(self.joints[1])
-                .expect("joint exists")
-                .1,
-        ];
+        let dofs: Vec<usize> = (0..n).map(|i| self.dof_index(i)).collect();
+        let links: Vec<_> = (self.joints.iter())
+            .map(|&j| self.world.multibody_joints.get(j).expect("joint exists").1)
+            .collect();
         let (mb, _) = self
             .world
             .multibody_joints
@@ -353,7 +347,7 @@ impl Engine for RapierEngine {
         // Coordinates: subtract the current value (exactly 0), then add the target (exact).
         let mut back = vec![0.0; mb.ndofs()];
         let mut to = vec![0.0; mb.ndofs()];
-        for i in 0..2 {
+        for i in 0..n {
             back[dofs[i]] = -mb.link(links[i]).expect("link exists").joint().coords()[DIM];
             to[dofs[i]] = x.q[i];
         }
@@ -361,13 +355,13 @@ impl Engine for RapierEngine {
         mb.apply_displacements(&to);
         {
             let mut v = mb.generalized_velocity_mut();
-            for i in 0..2 {
+            for i in 0..n {
                 v[dofs[i]] = x.qd[i];
             }
         }
         mb.forward_kinematics(&self.world.bodies, false);
         mb.update_rigid_bodies(&mut self.world.bodies, true);
-        for h in self.links {
+        for &h in &self.links {
             let rb = &mut self.world.bodies[h];
             rb.reset_torques(false);
             rb.reset_forces(false);
@@ -378,8 +372,12 @@ impl Engine for RapierEngine {
     }
 
     fn step(&mut self, u: &[f64], dt: f64) -> Result<StepReport> {
-        if u.len() != 2 {
-            return Err(self.engine_err(format!("step: {} torques for 2 joints", u.len())));
+        if u.len() != self.joints.len() {
+            return Err(self.engine_err(format!(
+                "step: {} torques for {} joints",
+                u.len(),
+                self.joints.len()
+            )));
         }
         if let Some(bad) = u.iter().position(|v| !v.is_finite()) {
             return Err(self.engine_err(format!(
@@ -396,7 +394,7 @@ impl Engine for RapierEngine {
             TorqueMode::BodyTorques => {
                 // Joint i's torque acts +u_i on link i and -u_i on link i-1 (the base for
                 // joint 1, which is fixed).
-                let net = [u[0] - u[1], u[1]];
+                let net = (0..u.len()).map(|i| u[i] - u.get(i + 1).copied().unwrap_or(0.0));
                 for (h, t) in self.links.iter().zip(net) {
                     let rb = &mut self.world.bodies[*h];
                     rb.reset_torques(false);
@@ -448,9 +446,10 @@ impl Engine for RapierEngine {
             .get(self.joints[0])
             .expect("joint exists");
         let v = mb.generalized_velocity();
-        let mut q = vec![0.0; 2];
-        let mut qd = vec![0.0; 2];
-        for i in 0..2 {
+        let n = self.joints.len();
+        let mut q = vec![0.0; n];
+        let mut qd = vec![0.0; n];
+        for i in 0..n {
             let (mb, link) = self
                 .world
                 .multibody_joints
