@@ -40,13 +40,17 @@ pub fn plan(s: &Scenario) -> Result<Plan> {
 /// independent answers the checks compare with are solved here too.
 pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan> {
     let t0 = std::time::Instant::now();
-    let chain = s.chain();
     let ctx = s.path().display().to_string();
+    let dof = s.spec().dof();
+    let bad_dof = || Error::invalid(&ctx, "model", dof, "an arm has 1 to 6 links");
     let mut p = match s.planner() {
         Planner::BangBang {
             structure,
             same_pose,
-        } => extremal_plan(chain, best_extremal(s, structure.as_ref(), *same_pose)?)?,
+        } => extremal_plan(
+            s.chain2()?,
+            best_extremal(s, structure.as_ref(), *same_pose)?,
+        )?,
         Planner::Schedule { file } => {
             // Not clipped: the torque checks judge what the file asks for.
             let sched = Schedule::read_csv(file, &vec![f64::INFINITY; s.spec().dof()])?;
@@ -54,16 +58,21 @@ pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan>
                 "schedule {}",
                 file.file_name().unwrap_or_default().to_string_lossy()
             );
-            schedule_plan(chain, sched, s.start(), s.goal().cloned(), label)
+            let goal = s.goal().cloned();
+            crate::with_dof!(dof, N => schedule_plan(s.typed_chain::<N>()?, sched, s.start(), goal, label), else return Err(bad_dof()))
         }
         Planner::Path {
             path,
             options,
             resolution_s,
         } => {
-            let sol = crate::plan::phase::solve(chain, path.get(), options)
-                .map_err(|e| e.in_context(&format!("{ctx}: phase-plane planner")))?;
-            path_plan(chain, path.get(), sol, *resolution_s, s.goal().cloned())?
+            crate::with_dof!(dof, N => {
+                let chain = s.typed_chain::<N>()?;
+                let path = path.get::<N>().ok_or_else(bad_dof)?;
+                let sol = crate::plan::phase::solve(chain, path, options)
+                    .map_err(|e| e.in_context(&format!("{ctx}: phase-plane planner")))?;
+                path_plan(chain, path, sol, *resolution_s, s.goal().cloned())?
+            }, else return Err(bad_dof()))
         }
         Planner::Global {
             options,
@@ -87,7 +96,7 @@ fn plan_global(
     resolution_s: f64,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<Plan> {
-    let chain = s.chain();
+    let chain = s.chain2()?;
     let radii = s.spec().radii();
     let world = crate::plan::global::World {
         chain,
@@ -150,7 +159,7 @@ fn best_extremal(
     structure: Option<&crate::plan::Structure>,
     same_pose: bool,
 ) -> Result<Extremal> {
-    let chain = s.chain();
+    let chain = s.chain2()?;
     let g = s.goal().ok_or_else(|| {
         Error::invalid(
             s.path().display().to_string(),
@@ -208,7 +217,7 @@ fn plan_optimal(
     use crate::plan::direct::{State as S2, Trajectory};
     use crate::plan::optimal::{optimise, pmp_free_exact, Seed, Setting};
     use crate::plan::phase::{self, PhaseOptions};
-    let chain = s.chain();
+    let chain = s.chain2()?;
     let ctx = s.path().display().to_string();
     let q = |st: &State| [st.q[0], st.q[1]];
     let start = q(s.start());
@@ -234,11 +243,10 @@ fn plan_optimal(
         )?;
     }
     if let Some(path) = seed {
-        let label = match path {
-            GivenPath::BSpline(_) => "the control points' B-spline",
-            GivenPath::Spline(_) => "the waypoints' spline",
-        };
-        timed(label.into(), path.get(), goal)?;
+        let p2 = path.get::<2>().ok_or_else(|| {
+            Error::invalid(&ctx, "planner", path.dof(), "the seed path needs 2 joints")
+        })?;
+        timed(path.describe().into(), p2, goal)?;
     }
     let radii = s.spec().radii();
     let setting = Setting {
@@ -267,8 +275,11 @@ fn plan_optimal(
 /// The independent answers: the switching-time method from the paper's printed
 /// schedule, where the plan's goal is the paper's; the tie's other extremal.
 fn evidence(s: &Scenario, p: &Plan) -> Evidence {
-    let chain = s.chain();
     let mut ev = Evidence::default();
+    // Both answers are the 2-link minimum principle's.
+    let Some(chain) = s.chain().two() else {
+        return ev;
+    };
     if let Some(e) = p.extremal() {
         if let Some((g, sw, t)) = pmp::anchor(&e.structure).filter(|(g, ..)| *g == e.goal) {
             ev.second_method = Some(

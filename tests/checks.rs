@@ -66,7 +66,7 @@ fn certificate_fails_for_an_extremal_that_misses_the_goal() {
         panic!("a bang-bang plan")
     };
     extremal.p0[3] *= 1.01;
-    extremal.certificate = pmp::certify(s.chain(), extremal);
+    extremal.certificate = pmp::certify(s.chain2().unwrap(), extremal);
     let missed = extremal.certificate.terminal_error;
     assert!(missed > 1e-4, "terminal error {missed}");
     fails(
@@ -85,7 +85,7 @@ fn second_method_fails_when_the_independent_method_disagrees() {
     // discretisation error moves T by far more than the check's 1e-9 s.
     let e = plan.extremal().unwrap();
     let (goal, sw, t) = pmp::anchor(&e.structure).unwrap();
-    let coarse = switching::solve(s.chain(), &goal, &e.structure, &sw, t, 2e-2)
+    let coarse = switching::solve(s.chain2().unwrap(), &goal, &e.structure, &sw, t, 2e-2)
         .unwrap()
         .t_final;
     let mut bad = plan.clone();

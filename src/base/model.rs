@@ -656,6 +656,42 @@ macro_rules! with_chain {
     };
 }
 
+/// Evaluates `$body` with the const `$N` set to the run-time joint count `$n` (1 to
+/// [`MAX_LINKS`]); `$body` is compiled once per N, and `$fallback` is its value outside
+/// that range.
+#[macro_export]
+macro_rules! with_dof {
+    ($n:expr, $N:ident => $body:expr, else $fallback:expr) => {
+        match $n {
+            1 => {
+                const $N: usize = 1;
+                $body
+            }
+            2 => {
+                const $N: usize = 2;
+                $body
+            }
+            3 => {
+                const $N: usize = 3;
+                $body
+            }
+            4 => {
+                const $N: usize = 4;
+                $body
+            }
+            5 => {
+                const $N: usize = 5;
+                $body
+            }
+            6 => {
+                const $N: usize = 6;
+                $body
+            }
+            _ => $fallback,
+        }
+    };
+}
+
 macro_rules! any_chain_from {
     ($($n:literal => $v:ident),*) => {
         $(impl From<Chain<$n>> for AnyChain {
@@ -709,6 +745,10 @@ impl AnyChain {
             );
             (q.to_vec(), qd.to_vec())
         })
+    }
+    /// The chain as its typed `Chain<N>`, where it has `N` joints.
+    pub fn typed<const N: usize>(&self) -> Option<&Chain<N>> {
+        with_chain!(self, c => (c as &dyn std::any::Any).downcast_ref::<Chain<N>>())
     }
     /// The 2-link chain, where this is one.
     pub fn two(&self) -> Option<&Chain<2>> {

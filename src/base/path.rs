@@ -156,8 +156,9 @@ impl<const N: usize> CubicSpline<N> {
         })
     }
 
-    /// Reads waypoints from CSV with the header `phi_rad,psi_rad` (2 joints).
-    pub fn from_csv(path: &Path) -> Result<CubicSpline<2>> {
+    /// Reads waypoints from CSV with one angle column per joint: the header is
+    /// `phi_rad,psi_rad` for 2 joints (or `q1_rad,q2_rad`), `q1_rad,...,qN_rad` otherwise.
+    pub fn from_csv(path: &Path) -> Result<CubicSpline<N>> {
         let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
             path: path.to_path_buf(),
             source,
@@ -175,12 +176,18 @@ impl<const N: usize> CubicSpline<N> {
             .iter()
             .map(str::to_string)
             .collect();
-        if header != ["phi_rad", "psi_rad"] {
+        if !crate::base::units::is_joint_header(&header, N, "_rad") {
+            let want: Vec<String> = (crate::base::units::joint_names(N).iter())
+                .map(|j| format!("{j}_rad"))
+                .collect();
             return Err(Error::Parse {
                 path: path.to_path_buf(),
                 message: format!(
-                    "line 1: header `{}` must be `phi_rad,psi_rad`",
-                    header.join(",")
+                    "line 1: header `{}` ({} columns) must be `{}`: one angle per joint of \
+                     the {N}-joint arm",
+                    header.join(","),
+                    header.len(),
+                    want.join(","),
                 ),
             });
         }
@@ -190,7 +197,13 @@ impl<const N: usize> CubicSpline<N> {
                 path: path.to_path_buf(),
                 message: format!("line {}: {e}", k + 2),
             })?;
-            let mut p = [0.0; 2];
+            let mut p = [0.0; N];
+            if rec.len() != N {
+                return Err(Error::Parse {
+                    path: path.to_path_buf(),
+                    message: format!("line {}: {} values for {N} joints", k + 2, rec.len()),
+                });
+            }
             for (j, f) in rec.iter().enumerate() {
                 p[j] = crate::base::units::parse_angle(f).map_err(|why| Error::Parse {
                     path: path.to_path_buf(),

@@ -39,6 +39,26 @@ pub fn fmt_angle(v: f64) -> String {
     }
 }
 
+/// The names of an n-joint arm's joints in files and recordings: the paper's `phi`, `psi`
+/// for 2 joints (the names users' scripts know), `q1..qn` otherwise.
+pub fn joint_names(n: usize) -> Vec<String> {
+    if n == 2 {
+        vec!["phi".into(), "psi".into()]
+    } else {
+        (1..=n).map(|j| format!("q{j}")).collect()
+    }
+}
+
+/// Whether `header` names an n-joint arm's joint columns with `suffix` (e.g. `_rad`):
+/// [`joint_names`], or `q1..qn` for 2 joints too.
+pub fn is_joint_header(header: &[String], n: usize, suffix: &str) -> bool {
+    let with = |names: Vec<String>| -> Vec<String> {
+        names.into_iter().map(|j| format!("{j}{suffix}")).collect()
+    };
+    let generic: Vec<String> = (1..=n).map(|j| format!("q{j}")).collect();
+    header == with(joint_names(n)).as_slice() || header == with(generic).as_slice()
+}
+
 /// An angle in a scenario file: a number (rad) or a multiple of pi such as `"-2pi"`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Angle(pub f64);

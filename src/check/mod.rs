@@ -15,7 +15,7 @@ pub mod expect;
 pub mod plan;
 
 use crate::base::geometry::Obstacle;
-use crate::base::model::{ArmSpec, Chain};
+use crate::base::model::{AnyChain, ArmSpec};
 use crate::plan::outcome::Plan;
 use crate::sim::{EngineConfig, EngineKind, Replay};
 use expect::{EngineTolerances, Expect};
@@ -74,7 +74,7 @@ impl Outcome {
 #[derive(Clone, Copy, Debug)]
 pub struct Setting<'a> {
     pub spec: &'a ArmSpec,
-    pub chain: &'a Chain<2>,
+    pub chain: &'a AnyChain,
     pub obstacles: &'a [Obstacle],
     /// The smallest signed link-obstacle distance allowed (m).
     pub margin: f64,

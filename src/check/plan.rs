@@ -3,7 +3,7 @@
 
 use super::{Check, Judges, Outcome, PlanCtx, Setting};
 use crate::base::geometry::arm_clearance;
-use crate::base::model::{Chain, State};
+use crate::base::model::{AnyChain, State};
 use crate::base::units::fmt_angle;
 use crate::plan::outcome::{Plan, PlanSample};
 use crate::plan::structure::paper_type;
@@ -15,22 +15,17 @@ pub fn samples_clearance(s: &Setting, samples: &[PlanSample]) -> f64 {
     let radii = s.spec.radii();
     samples
         .iter()
-        .filter_map(|x| {
-            arm_clearance(
-                &s.chain.joint_positions(&[x.state.q[0], x.state.q[1]]),
-                &radii,
-                s.obstacles,
-            )
-        })
+        .filter_map(|x| arm_clearance(&s.chain.joint_positions(&x.state.q), &radii, s.obstacles))
         .fold(f64::INFINITY, f64::min)
 }
 
 /// Max excursion of any joint beyond its position limits over the states (rad, >= 0).
-pub fn joint_limit_excursion<'a>(chain: &Chain<2>, states: impl Iterator<Item = &'a State>) -> f64 {
+pub fn joint_limit_excursion<'a>(chain: &AnyChain, states: impl Iterator<Item = &'a State>) -> f64 {
+    let limits = chain.position_limits();
     let mut worst = 0.0f64;
     for st in states {
         for (j, q) in st.q.iter().enumerate() {
-            let [lo, hi] = chain.position_limits[j];
+            let [lo, hi] = limits[j];
             worst = worst.max(lo - q).max(q - hi);
         }
     }

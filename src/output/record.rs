@@ -400,7 +400,7 @@ fn write_world(rec: &RecordingStream, tmp: &Path, s: &crate::scenario::Scenario)
 fn write_track(
     rec: &RecordingStream,
     tmp: &Path,
-    chain: &crate::base::model::Chain<2>,
+    chain: &crate::base::model::AnyChain,
     capsule: f32,
     plan_final: Option<&State>,
     tr: &Track,
@@ -409,7 +409,7 @@ fn write_track(
     let c = colour(tr.source);
     let pts = |st: &State| -> Vec<[f32; 2]> {
         chain
-            .joint_positions(&[st.q[0], st.q[1]])
+            .joint_positions(&st.q)
             .iter()
             .map(|p| [p[0] as f32, p[1] as f32])
             .collect()
@@ -502,7 +502,7 @@ fn write_views(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()> {
     if s.is_global() {
         write_joint_space(rec, tmp, run)?;
     }
-    if let Ok(p) = run.plan() {
+    if let (Ok(p), Some(chain)) = (run.plan(), chain.two()) {
         if let Some(g) = p.global() {
             let scene = GlobalScene {
                 chain,

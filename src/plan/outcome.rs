@@ -1,8 +1,8 @@
 //! What a planner hands on: the torque schedule, the motion it predicts, and what the
 //! planner knows about it ([`Planned`], one variant per planner).
 
-use crate::base::model::{xdot, Chain, State};
-use crate::base::ode::rk4;
+use crate::base::model::{to_array, Chain, State};
+use crate::base::ode::rk4_second_order;
 use crate::base::path::JointPath;
 use crate::base::schedule::Schedule;
 use crate::error::Result;
@@ -191,30 +191,33 @@ pub fn extremal_plan(chain: &Chain<2>, e: Extremal) -> Result<Plan> {
 
 /// The motion of a schedule from `start`, predicted by the model's RK4 with steps of at
 /// most [`PREDICTION_DT`] cut at every arc (the reference engine's own integration).
-pub fn predict(chain: &Chain<2>, sched: &Schedule, start: &State) -> Vec<PlanSample> {
-    let mut x = [start.q[0], start.qd[0], start.q[1], start.qd[1]];
-    let sample = |t: f64, x: &[f64; 4]| PlanSample {
+pub fn predict<const N: usize>(
+    chain: &Chain<N>,
+    sched: &Schedule,
+    start: &State,
+) -> Vec<PlanSample> {
+    let (mut q, mut qd): ([f64; N], [f64; N]) = (to_array(&start.q), to_array(&start.qd));
+    let sample = |t: f64, q: &[f64; N], qd: &[f64; N]| PlanSample {
         t,
         state: State {
-            q: vec![x[0], x[2]],
-            qd: vec![x[1], x[3]],
+            q: q.to_vec(),
+            qd: qd.to_vec(),
         },
         u: sched.at(t.min(sched.duration() * (1.0 - 1e-15))).to_vec(),
         h: None,
     };
-    let mut out = vec![sample(0.0, &x)];
+    let mut out = vec![sample(0.0, &q, &qd)];
     for (arc, h, t) in sched.steps(PREDICTION_DT) {
-        let u = &sched.arcs()[arc].u;
-        let uu = [u[0], u[1]];
-        x = rk4(&x, h, |y| xdot(chain, y, &uu));
-        out.push(sample(t, &x));
+        let u: [f64; N] = to_array(&sched.arcs()[arc].u);
+        (q, qd) = rk4_second_order(&q, &qd, h, |q, qd| chain.accel(q, qd, &u));
+        out.push(sample(t, &q, &qd));
     }
     out
 }
 
 /// The plan of a torque schedule as it is, its motion predicted from `start`.
-pub fn schedule_plan(
-    chain: &Chain<2>,
+pub fn schedule_plan<const N: usize>(
+    chain: &Chain<N>,
     sched: Schedule,
     start: &State,
     goal: Option<State>,
@@ -226,9 +229,9 @@ pub fn schedule_plan(
 
 /// A plan from a phase-plane solution on `path`: its bounds, its torques as a schedule of
 /// arcs of `resolution` (s), and its samples.
-pub fn path_plan(
-    chain: &Chain<2>,
-    path: &dyn JointPath<2>,
+pub fn path_plan<const N: usize>(
+    chain: &Chain<N>,
+    path: &dyn JointPath<N>,
     mut sol: PhaseSolution,
     resolution: f64,
     goal: Option<State>,

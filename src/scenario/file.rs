@@ -47,7 +47,7 @@ pub enum PlannerSpec {
         #[serde(default)]
         waypoints: Option<PathBuf>,
         #[serde(default)]
-        control_points: Option<Vec<[Angle; 2]>>,
+        control_points: Option<Vec<Vec<Angle>>>,
         /// Integration steps over lambda on the first pass.
         #[serde(default = "default_grid")]
         grid: usize,
@@ -124,7 +124,7 @@ pub enum PlannerSpec {
         #[serde(default)]
         waypoints: Option<PathBuf>,
         #[serde(default)]
-        control_points: Option<Vec<[Angle; 2]>>,
+        control_points: Option<Vec<Vec<Angle>>>,
         /// Also plan to psi_b +- 2 pi (the same arm pose) and keep the fastest.
         #[serde(default)]
         same_pose: bool,

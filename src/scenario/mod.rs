@@ -14,7 +14,7 @@ mod parse;
 pub use file::*;
 
 use crate::base::geometry::Obstacle;
-use crate::base::model::{ArmSpec, Chain, State};
+use crate::base::model::{AnyChain, ArmSpec, Chain, State};
 use crate::base::path::{BSpline, CubicSpline, JointPath};
 use crate::error::{Error, Result};
 use crate::plan::global::GlobalOptions;
@@ -22,23 +22,77 @@ use crate::plan::optimal::OptimalOptions;
 use crate::plan::phase::PhaseOptions;
 use crate::plan::structure::Structure;
 use crate::sim::{EngineConfig, EngineKind};
+use std::any::Any;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
-/// A path given in a scenario, built once: a cubic spline through waypoints, or a
-/// clamped cubic B-spline by control points.
-#[derive(Clone, Debug)]
-pub enum GivenPath {
-    Spline(CubicSpline<2>),
-    BSpline(BSpline<2>),
+/// A path given in a scenario, built once for the arm's number of joints: a cubic spline
+/// through waypoints, or a clamped cubic B-spline by control points.
+#[derive(Clone)]
+pub struct GivenPath {
+    /// Whether it is the B-spline of control points (else the waypoints' spline).
+    bspline: bool,
+    /// The waypoints or control points (rad), one per row.
+    points: Vec<Vec<f64>>,
+    /// The built path: a `Built<N>` for the arm's N.
+    built: Arc<dyn Any + Send + Sync>,
+}
+
+/// A built path of `N` joints.
+enum Built<const N: usize> {
+    Spline(CubicSpline<N>),
+    BSpline(BSpline<N>),
 }
 
 impl GivenPath {
-    pub fn get(&self) -> &dyn JointPath<2> {
-        match self {
-            GivenPath::Spline(p) => p,
-            GivenPath::BSpline(p) => p,
+    /// The spline through waypoints.
+    pub fn spline<const N: usize>(s: CubicSpline<N>) -> Self {
+        GivenPath {
+            bspline: false,
+            points: s.points().iter().map(|p| p.to_vec()).collect(),
+            built: Arc::new(Built::Spline(s)),
         }
+    }
+    /// The B-spline of control points.
+    pub fn bspline<const N: usize>(b: BSpline<N>) -> Self {
+        GivenPath {
+            bspline: true,
+            points: b.control.iter().map(|p| p.to_vec()).collect(),
+            built: Arc::new(Built::BSpline(b)),
+        }
+    }
+    /// The path as an `N`-joint path, where it has `N` joints.
+    pub fn get<const N: usize>(&self) -> Option<&dyn JointPath<N>> {
+        match self.built.downcast_ref::<Built<N>>()? {
+            Built::Spline(p) => Some(p),
+            Built::BSpline(p) => Some(p),
+        }
+    }
+    /// Its number of joints.
+    pub fn dof(&self) -> usize {
+        self.points.first().map_or(0, Vec::len)
+    }
+    /// The waypoints or control points (rad).
+    pub fn points(&self) -> &[Vec<f64>] {
+        &self.points
+    }
+    /// What it is, for labels: the waypoints' spline or the control points' B-spline.
+    pub fn describe(&self) -> &'static str {
+        if self.bspline {
+            "the control points' B-spline"
+        } else {
+            "the waypoints' spline"
+        }
+    }
+}
+
+impl std::fmt::Debug for GivenPath {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GivenPath")
+            .field("bspline", &self.bspline)
+            .field("points", &self.points)
+            .finish()
     }
 }
 
@@ -101,7 +155,7 @@ pub struct Scenario {
     name: String,
     description: String,
     spec: ArmSpec,
-    chain: Chain<2>,
+    chain: AnyChain,
     /// MuJoCo's model file; None: generated from the arm model.
     mjcf: Option<PathBuf>,
     start: State,
@@ -132,8 +186,31 @@ impl Scenario {
         &self.spec
     }
     /// The arm's dynamics.
-    pub fn chain(&self) -> &Chain<2> {
+    pub fn chain(&self) -> &AnyChain {
         &self.chain
+    }
+    /// The arm's dynamics as the typed `Chain<N>` of its `N` joints.
+    pub fn typed_chain<const N: usize>(&self) -> Result<&Chain<N>> {
+        self.chain.typed::<N>().ok_or_else(|| {
+            Error::invalid(
+                self.path.display().to_string(),
+                "model",
+                format!("{} links", self.chain.dof()),
+                format!("{N} expected here"),
+            )
+        })
+    }
+    /// The 2-link arm's dynamics, for the planners that serve only the paper's kind of
+    /// arm (parsing refuses them for others, so the error is a backstop).
+    pub fn chain2(&self) -> Result<&Chain<2>> {
+        self.chain.two().ok_or_else(|| {
+            Error::invalid(
+                self.path.display().to_string(),
+                "model",
+                format!("{} links", self.chain.dof()),
+                format!("the {} planner serves 2-link arms", self.planner.kind()),
+            )
+        })
     }
     /// MuJoCo's model of the arm.
     pub fn mjcf(&self) -> Option<&Path> {
@@ -183,9 +260,15 @@ impl Scenario {
     /// limits.
     pub fn search_box(&self) -> [[f64; 2]; 2] {
         match &self.planner {
-            Planner::Global { options, .. } => options.bounds.unwrap_or(self.chain.position_limits),
-            _ => self.chain.position_limits,
+            Planner::Global { options, .. } => options.bounds.unwrap_or(self.first_two_limits()),
+            _ => self.first_two_limits(),
         }
+    }
+
+    /// The position limits of joints 1 and 2 (joint 1's twice for a 1-link arm).
+    fn first_two_limits(&self) -> [[f64; 2]; 2] {
+        let l = self.chain.position_limits();
+        [l[0], *l.get(1).unwrap_or(&l[0])]
     }
 
     /// The same scenario replayed only by the engines in `keep` (of those it has).

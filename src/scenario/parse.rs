@@ -5,8 +5,9 @@
 use super::file::*;
 use super::{GivenPath, MustFailCheck, Planner, Scenario};
 use crate::base::geometry::{arm_clearance, Obstacle};
-use crate::base::model::{ArmSpec, Chain, State};
+use crate::base::model::{AnyChain, ArmSpec, State};
 use crate::base::path::{check_limits, BSpline, CubicSpline};
+use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
 use crate::plan::global::GlobalOptions;
 use crate::plan::phase::PhaseOptions;
@@ -79,13 +80,6 @@ fn parse(path: &Path, file: ScenarioFile) -> Result<Scenario> {
         }
     }
     let dof = spec.as_ref().map_or(2, |s| s.dof());
-    if dof != 2 {
-        p.bad(
-            "model",
-            format!("{:?}", file.model.display().to_string()),
-            &format!("has {dof} links; this version's planners and engines take 2"),
-        );
-    }
     for (name, st) in [("start", &file.start), ("goal", &file.goal)] {
         if let Some(st) = st {
             state(name, st, dof, spec.as_ref(), &mut p);
@@ -96,7 +90,7 @@ fn parse(path: &Path, file: ScenarioFile) -> Result<Scenario> {
         .as_ref()
         .map_or_else(|| State::rest(&vec![0.0; dof]), |s| s.state());
     let goal = file.goal.as_ref().map(|g| g.state());
-    let chain = spec.as_ref().and_then(|s| s.chain::<2>().ok());
+    let chain = spec.as_ref().and_then(|s| s.any_chain().ok());
     let margin = file.clearance_margin_m;
     if !(margin.is_finite() && margin >= 0.0) {
         p.bad("clearance_margin_m", margin, "must be finite and >= 0");
@@ -125,10 +119,10 @@ fn parse(path: &Path, file: ScenarioFile) -> Result<Scenario> {
             p.0.join("\n  ")
         )));
     }
-    // No problems: the model loaded and has 2 links, and the planner resolved.
+    // No problems: the model loaded and the planner resolved.
     let (Some(spec), Some(chain), Some((planner, _, _))) = (spec, chain, planned) else {
         return Err(Error::Other(format!(
-            "{}: the model must have 2 links for this version's planners",
+            "{}: the model or the planner did not resolve",
             path.display()
         )));
     };
@@ -237,16 +231,16 @@ fn rest_to_rest(who: &str, start: &State, goal: Option<&State>, p: &mut Problems
     }
 }
 
-/// A path by `waypoints` (a CSV) or `control_points`: built, or the problem.
-fn given_path(
+/// A path of `N` joints by `waypoints` (a CSV) or `control_points`: built, or the problem.
+fn given_path<const N: usize>(
     dir: &Path,
     waypoints: &Option<std::path::PathBuf>,
-    control_points: &Option<Vec<[crate::base::units::Angle; 2]>>,
+    control_points: &Option<Vec<Vec<crate::base::units::Angle>>>,
     p: &mut Problems,
 ) -> Option<(GivenPath, &'static str)> {
     match (waypoints, control_points) {
-        (Some(w), None) => match CubicSpline::<2>::from_csv(&dir.join(w)) {
-            Ok(sp) => Some((GivenPath::Spline(sp), "planner.waypoints")),
+        (Some(w), None) => match CubicSpline::<N>::from_csv(&dir.join(w)) {
+            Ok(sp) => Some((GivenPath::spline(sp), "planner.waypoints")),
             Err(e) => {
                 p.bad(
                     "planner.waypoints",
@@ -257,9 +251,18 @@ fn given_path(
             }
         },
         (None, Some(c)) => {
-            let c: Vec<[f64; 2]> = c.iter().map(|q| [q[0].0, q[1].0]).collect();
+            if let Some((k, row)) = c.iter().enumerate().find(|(_, q)| q.len() != N) {
+                let row: Vec<f64> = row.iter().map(|a| a.0).collect();
+                p.bad(
+                    format!("planner.control_points[{k}]"),
+                    format!("{row:?}"),
+                    &format!("needs {N} joint angles, one per joint of the arm"),
+                );
+                return None;
+            }
+            let c: Vec<[f64; N]> = c.iter().map(|q| std::array::from_fn(|j| q[j].0)).collect();
             match BSpline::new(c.clone()) {
-                Ok(b) => Some((GivenPath::BSpline(b), "planner.control_points")),
+                Ok(b) => Some((GivenPath::bspline(b), "planner.control_points")),
                 Err(e) => {
                     p.bad("planner.control_points", format!("{c:?}"), &e.to_string());
                     None
@@ -270,19 +273,86 @@ fn given_path(
     }
 }
 
+/// A path planner's path for an `N`-joint arm, checked against the joint limits and the
+/// scenario's start and goal, and the start and goal it implies: the path's ends, at the
+/// path speeds `mu` (start, end) unless the file gives them.
+#[allow(clippy::too_many_arguments)]
+fn path_ends<const N: usize>(
+    file: &ScenarioFile,
+    dir: &Path,
+    (waypoints, control_points): (
+        &Option<std::path::PathBuf>,
+        &Option<Vec<Vec<crate::base::units::Angle>>>,
+    ),
+    chain: &AnyChain,
+    (start, goal): (State, Option<State>),
+    mu: (f64, f64),
+    p: &mut Problems,
+) -> Option<(GivenPath, State, Option<State>)> {
+    let (path, _) = given_path::<N>(dir, waypoints, control_points, p)?;
+    let chain = chain.typed::<N>()?;
+    let f = path.get::<N>()?;
+    if let Err(e) = check_limits(f, &chain.position_limits, "planner path") {
+        p.push(e.to_string());
+    }
+    let [f0, d0, _] = f.eval(0.0);
+    let [f1, ..] = f.eval(1.0);
+    let close = |a: &[f64], b: &[f64; N]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
+    if let Some(st) = &file.start {
+        if !close(&st.state().q, &f0) {
+            p.push(format!(
+                "field `start.q_rad` = {:?}: the path starts at {f0:?}",
+                st.state().q
+            ));
+        }
+    }
+    if let Some(g) = &file.goal {
+        if !close(&g.state().q, &f1) {
+            p.push(format!(
+                "field `goal.q_rad` = {:?}: the path ends at {f1:?}",
+                g.state().q
+            ));
+        }
+    }
+    // The path's ends are the start and the goal (at rest unless a speed is
+    // given: then the goal is the end pose, and the engines' speeds are compared
+    // with the plan's).
+    let start = if file.start.is_none() {
+        State {
+            q: f0.to_vec(),
+            qd: d0.iter().map(|v| v * mu.0).collect(),
+        }
+    } else {
+        start
+    };
+    let goal = if file.goal.is_none() && mu.1 == 0.0 {
+        Some(State::rest(&f1))
+    } else {
+        goal
+    };
+    Some((path, start, goal))
+}
+
 /// The planner, resolved, and the start and goal it implies (a path planner's ends).
 fn planner(
     file: &ScenarioFile,
     dir: &Path,
     dof: usize,
-    chain: Option<&Chain<2>>,
+    chain: Option<&AnyChain>,
     start: State,
     goal: Option<State>,
     p: &mut Problems,
 ) -> Option<(Planner, State, Option<State>)> {
     let two_link = |p: &mut Problems, kind: &str, what: &str| {
         if dof != 2 {
-            p.bad("planner.kind", format!("\"{kind}\""), what);
+            p.bad(
+                "planner.kind",
+                format!("\"{kind}\""),
+                &format!(
+                    "{what}, and the model has {dof} links: plan along a path with \
+                     planner.kind = \"path\" (any arm) instead"
+                ),
+            );
         }
     };
     let refinement = |p: &mut Problems, buffer: f64, iterations: usize| {
@@ -346,6 +416,13 @@ fn planner(
                     format!("{:?}", f.display().to_string()),
                     "no such file",
                 );
+            } else if let Err(e) = Schedule::read_csv(&path, &vec![f64::INFINITY; dof]) {
+                // One torque column per joint; the limits are the torque checks' to judge.
+                p.bad(
+                    "planner.file",
+                    format!("{:?}", f.display().to_string()),
+                    &e.to_string(),
+                );
             }
             Some((Planner::Schedule { file: path }, start, goal))
         }
@@ -378,48 +455,9 @@ fn planner(
                 );
                 return None;
             }
-            let (path, _) = given_path(dir, waypoints, control_points, p)?;
-            let chain = chain?;
-            let f = path.get();
-            if let Err(e) = check_limits(f, &chain.position_limits, "planner path") {
-                p.push(e.to_string());
-            }
-            let [f0, d0, _] = f.eval(0.0);
-            let [f1, ..] = f.eval(1.0);
-            let close =
-                |a: &[f64], b: &[f64; 2]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
-            if let Some(st) = &file.start {
-                if !close(&st.state().q, &f0) {
-                    p.push(format!(
-                        "field `start.q_rad` = {:?}: the path starts at {f0:?}",
-                        st.state().q
-                    ));
-                }
-            }
-            if let Some(g) = &file.goal {
-                if !close(&g.state().q, &f1) {
-                    p.push(format!(
-                        "field `goal.q_rad` = {:?}: the path ends at {f1:?}",
-                        g.state().q
-                    ));
-                }
-            }
-            // The path's ends are the start and the goal (at rest unless a speed is
-            // given: then the goal is the end pose, and the engines' speeds are compared
-            // with the plan's).
-            let start = if file.start.is_none() {
-                State {
-                    q: f0.to_vec(),
-                    qd: d0.iter().map(|v| v * mu_start).collect(),
-                }
-            } else {
-                start
-            };
-            let goal = if file.goal.is_none() && *mu_end == 0.0 {
-                Some(State::rest(&f1))
-            } else {
-                goal
-            };
+            let (path, start, goal) = crate::with_dof!(dof, N => path_ends::<N>(
+                file, dir, (waypoints, control_points), chain?, (start, goal), (*mu_start, *mu_end), p
+            ), else None)?;
             Some((
                 Planner::Path {
                     path,
@@ -582,21 +620,18 @@ fn planner(
                 );
                 return None;
             }
-            let seed = given_path(dir, waypoints, control_points, p);
+            let seed = given_path::<2>(dir, waypoints, control_points, p);
             let mut kept = None;
-            if let (Some((path, field)), Some(g)) = (seed, &goal) {
-                let f = path.get();
+            if let (Some((path, field)), Some(g), Some(f)) =
+                (&seed, &goal, seed.as_ref().and_then(|s| s.0.get::<2>()))
+            {
                 let (first, last) = (f.eval(0.0)[0], f.eval(1.0)[0]);
                 let close =
                     |a: &[f64], b: &[f64; 2]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
                 if !close(&start.q, &first) || !close(&g.q, &last) {
-                    let pts: Vec<[f64; 2]> = match &path {
-                        GivenPath::Spline(s) => s.points().to_vec(),
-                        GivenPath::BSpline(b) => b.control.clone(),
-                    };
                     p.bad(
                         field,
-                        format!("{pts:?}"),
+                        format!("{:?}", path.points()),
                         &format!(
                             "the seed path must run from the start {:?} to the goal {:?} (it runs from {first:?} to {last:?})",
                             start.q, g.q
@@ -609,7 +644,7 @@ fn planner(
             let options = refine_options(*contact_buffer_m, *max_iterations, *exact);
             Some((
                 Planner::Optimal {
-                    seed: kept,
+                    seed: kept.cloned(),
                     same_pose: *same_pose,
                     options,
                 },
@@ -635,7 +670,7 @@ fn obstacles(obs: &[Obstacle], p: &mut Problems) -> Vec<Obstacle> {
 /// An obstacle that overlaps the arm at the start or the goal leaves no motion.
 fn overlaps(
     spec: &ArmSpec,
-    chain: &Chain<2>,
+    chain: &AnyChain,
     obs: &[Obstacle],
     start: &State,
     goal: Option<&State>,
@@ -644,10 +679,11 @@ fn overlaps(
     let radii = spec.radii();
     for (name, st) in [("start", Some(start)), ("goal", goal)] {
         let Some(st) = st else { continue };
-        let Ok(q) = <[f64; 2]>::try_from(st.q.as_slice()) else {
+        if st.q.len() != chain.dof() {
             continue;
-        };
-        let joints = chain.joint_positions(&q);
+        }
+        let q = &st.q;
+        let joints = chain.joint_positions(q);
         for (i, o) in obs.iter().enumerate() {
             if o.validate("").is_err() {
                 continue;
