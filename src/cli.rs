@@ -693,7 +693,9 @@ fn print_suite_table(rows: &[SuiteRow], wall: f64, out: &Path) {
             if mt.is_empty() {
                 "-".into()
             } else {
-                format!("{:.2}/{:.2}", mt[0], mt.get(1).copied().unwrap_or(f64::NAN))
+                // Every joint's, so a 6-link row is wider than the column.
+                let each: Vec<String> = mt.iter().map(|u| format!("{u:.2}")).collect();
+                each.join("/")
             },
             f(min_clearance(r), 4, false),
             if !failed.is_empty() {
@@ -728,7 +730,8 @@ fn print_suite_table(rows: &[SuiteRow], wall: f64, out: &Path) {
 /// `toparm path` arguments.
 #[derive(clap::Args, Debug)]
 pub struct PathArgs {
-    /// Waypoints CSV (`phi_rad,psi_rad`): a cubic spline through them (2 rows: a line).
+    /// Waypoints CSV, one angle column per joint (`phi_rad,psi_rad` for the 2-link arm,
+    /// `q1_rad,...,qN_rad` for others): a cubic spline through them (2 rows: a line).
     pub path: PathBuf,
     /// Integration steps over lambda on the first pass.
     #[arg(long, default_value_t = 1000)]
@@ -756,9 +759,15 @@ pub struct PathArgs {
 
 /// `toparm path`.
 pub fn path(spec: &ArmSpec, a: &PathArgs) -> Result<()> {
+    spec.validate(&spec.name)?;
+    crate::with_dof!(spec.dof(), N => path_n::<N>(spec, a), else spec.any_chain().map(|_| ()))
+}
+
+/// `toparm path` for an arm of `N` joints.
+fn path_n<const N: usize>(spec: &ArmSpec, a: &PathArgs) -> Result<()> {
     use crate::plan::phase::{self, PhaseOptions};
-    let chain = spec.chain::<2>()?;
-    let p = crate::base::path::CubicSpline::<2>::from_csv(&a.path)?;
+    let chain = spec.chain::<N>()?;
+    let p = crate::base::path::CubicSpline::<N>::from_csv(&a.path)?;
     crate::base::path::check_limits(&p, &chain.position_limits, &a.path.display().to_string())?;
     let opts = PhaseOptions {
         grid: a.grid,

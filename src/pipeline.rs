@@ -479,7 +479,11 @@ impl<'a> Run<'a> {
     /// the replay at dt against one at 2 dt ([`check::richardson_estimate`]). A second
     /// replay at dt / 2 would cost 2x the first; one at 2 dt costs half, and the
     /// engines' default steps are well inside their asymptotic range (on the suite the
-    /// estimate is within 0.95 - 1.38 of the measured error).
+    /// estimate is within 0.95 - 1.38 of the measured error). Where the schedule's arcs
+    /// are mostly shorter than 2 dt (its median arc is), the steps are cut there at both
+    /// dt and 2 dt, so the two replays would take the same short steps and agree whatever
+    /// their error: the second replay then takes steps of at most half the median arc
+    /// ([`check::richardson_estimate_halved`]).
     pub fn estimate(&self, engine: EngineKind) -> Option<std::result::Result<f64, String>> {
         let cfg = self.scenario.engine(engine)?;
         let fine = match self.replay(engine)? {
@@ -490,12 +494,27 @@ impl<'a> Run<'a> {
             self.estimates[engine.index()]
                 .get_or_init(|| {
                     let p = self.plan().map_err(|e| format!("no plan: {e}"))?;
-                    let coarse = replay_at(self.scenario, p, engine, 2.0)
-                        .map_err(|e| format!("replay at 2 dt: {e}"))?;
-                    Ok(check::richardson_estimate(
+                    // The median arc: a few arcs cut short at switches do not count.
+                    let mut arcs: Vec<f64> =
+                        p.schedule.arcs().iter().map(|a| a.end - a.start).collect();
+                    arcs.sort_by(f64::total_cmp);
+                    let typical = arcs[arcs.len() / 2];
+                    if typical >= 2.0 * cfg.dt {
+                        let coarse = replay_at(self.scenario, p, engine, 2.0)
+                            .map_err(|e| format!("replay at 2 dt: {e}"))?;
+                        return Ok(check::richardson_estimate(
+                            cfg.order(),
+                            &fine,
+                            &coarse.final_state,
+                        ));
+                    }
+                    let scale = 0.5 * typical.min(cfg.dt) / cfg.dt;
+                    let halved = replay_at(self.scenario, p, engine, scale)
+                        .map_err(|e| format!("replay at {:.1e} s: {e}", scale * cfg.dt))?;
+                    Ok(check::richardson_estimate_halved(
                         cfg.order(),
                         &fine,
-                        &coarse.final_state,
+                        &halved.final_state,
                     ))
                 })
                 .clone(),

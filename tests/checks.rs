@@ -263,7 +263,8 @@ fn default_limits_pass_agreement_and_fail_a_wrong_model_or_schedule() {
         let k = judge(name, own, est);
         assert!(k.passed, "{}", k.detail);
         assert!(
-            k.detail.contains("from replays at dt and 2 dt"),
+            k.detail
+                .contains("from a second replay at 2 dt or half steps"),
             "{}",
             k.detail
         );

@@ -195,16 +195,16 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
         want.push(("/switching/h1".into(), p.samples.len()));
         want.push(("/switching/h2".into(), p.samples.len()));
     }
+    // Every joint's torque, angle and rate: u1..un, and phi, psi for 2 joints, q1..qn
+    // otherwise.
+    let dof = s.spec().dof();
+    let joints = toparm::base::units::joint_names(dof);
     for (src, n) in &sources {
-        for e in [
-            "torque/{}/u1",
-            "torque/{}/u2",
-            "joint/{}/phi",
-            "joint/{}/psi",
-            "rate/{}/phi_dot",
-            "rate/{}/psi_dot",
-        ] {
-            want.push((format!("/{}", e.replace("{}", src)), *n));
+        for j in 0..dof {
+            let name = &joints[j];
+            want.push((format!("/torque/{src}/u{}", j + 1), *n));
+            want.push((format!("/joint/{src}/{name}"), *n));
+            want.push((format!("/rate/{src}/{name}_dot"), *n));
         }
         want.push((format!("/world/tip_path/{src}"), 1));
     }

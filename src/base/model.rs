@@ -257,7 +257,14 @@ impl ArmSpec {
                 &self.name,
                 "links",
                 self.links.len(),
-                format!("this planner needs exactly {N} links"),
+                if N == 2 {
+                    "the paper's 2-link planners (solve, map, bang_bang, global, optimal) \
+                     need exactly 2 links: for this arm use `toparm path` or a scenario with \
+                     planner.kind = \"path\" or \"schedule\""
+                        .to_string()
+                } else {
+                    format!("this planner needs exactly {N} links")
+                },
             ));
         }
         Ok(Chain::from_spec(self))

@@ -209,6 +209,18 @@ pub fn richardson_estimate(
     at_dt.max_abs_diff(at_2dt) / (2f64.powi(order) - 1.0)
 }
 
+/// The estimated error of an engine's final state from its replay and one whose every
+/// step is at most half as long (rad, rad/s): |x_h - x_(h/2)| 2^p / (2^p - 1), an upper
+/// estimate where the second replay's steps are shorter still.
+pub fn richardson_estimate_halved(
+    order: i32,
+    replay: &crate::sim::State,
+    halved: &crate::sim::State,
+) -> f64 {
+    let r = 2f64.powi(order);
+    replay.max_abs_diff(halved) * r / (r - 1.0)
+}
+
 /// A default final-state limit, and how it was made (for the check's detail).
 #[derive(Clone, Debug)]
 pub struct DefaultLimit {
@@ -244,8 +256,8 @@ pub fn default_tolerance(
         (Some(a), Some(b)) => DefaultLimit {
             limit: RICHARDSON_FACTOR * (a + b) + LIMIT_FLOOR + sampling,
             how: format!(
-                "default limit {RICHARDSON_FACTOR} x (step error {a:.1e} + {b:.1e}, from replays \
-                 at dt and 2 dt) + {LIMIT_FLOOR:.0e}{arcs}"
+                "default limit {RICHARDSON_FACTOR} x (step error {a:.1e} + {b:.1e}, each from a \
+                 second replay at 2 dt or half steps) + {LIMIT_FLOOR:.0e}{arcs}"
             ),
         },
         _ => DefaultLimit {
@@ -331,5 +343,7 @@ mod tests {
         let b = crate::sim::State::rest(&[1.0 + 1.5e-3, 0.0]);
         assert!((richardson_estimate(1, &a, &b) - 1.5e-3).abs() < 1e-15);
         assert!((richardson_estimate(4, &a, &b) - 1e-4).abs() < 1e-15);
+        // The halved form: 1.5e-3 apart at h and h / 2, first order: 3e-3 at h.
+        assert!((richardson_estimate_halved(1, &a, &b) - 3e-3).abs() < 1e-15);
     }
 }

@@ -447,11 +447,13 @@ fn write_track(
     rec.reset_time();
     let src = &tr.source;
     let line = |e: String, label: String, v: Vec<f64>| plot(rec, tmp, &e, &label, c, &tr.times, v);
-    for (j, name) in ["u1", "u2"].into_iter().enumerate() {
+    let n = chain.dof();
+    for j in 0..n {
+        let name = format!("u{}", j + 1);
         let u = tr.torques.iter().map(|u| u[j]).collect();
         line(format!("torque/{src}/{name}"), format!("{src} {name}"), u)?;
     }
-    for (j, name) in ["phi", "psi"].into_iter().enumerate() {
+    for (j, name) in crate::base::units::joint_names(n).iter().enumerate() {
         let q = tr.states.iter().map(|x| x.q[j]).collect();
         line(format!("joint/{src}/{name}"), format!("{src} {name}"), q)?;
         let qd = tr.states.iter().map(|x| x.qd[j]).collect();
