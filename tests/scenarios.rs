@@ -197,11 +197,9 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     }
     // Every joint's torque, angle and rate: u1..un, and phi, psi for 2 joints, q1..qn
     // otherwise.
-    let dof = s.spec().dof();
-    let joints = toparm::base::units::joint_names(dof);
+    let joints = toparm::base::units::joint_names(s.spec().dof());
     for (src, n) in &sources {
-        for j in 0..dof {
-            let name = &joints[j];
+        for (j, name) in joints.iter().enumerate() {
             want.push((format!("/torque/{src}/u{}", j + 1), *n));
             want.push((format!("/joint/{src}/{name}"), *n));
             want.push((format!("/rate/{src}/{name}_dot"), *n));
