@@ -82,7 +82,12 @@ pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan>
             seed,
             same_pose,
             options,
-        } => plan_optimal(s, seed.as_ref(), *same_pose, options)?,
+        } if dof == 2 => plan_optimal(s, seed.as_ref(), *same_pose, options)?,
+        Planner::Optimal { seed, options, .. } => crate::with_dof!(
+            dof,
+            N => plan_optimal_n::<N>(s, seed.as_ref(), options)?,
+            else return Err(bad_dof())
+        ),
     };
     p.evidence = evidence(s, &p);
     p.solve_s = t0.elapsed().as_secs_f64();
@@ -268,6 +273,82 @@ fn plan_optimal(
     p.planned = Planned::Optimal {
         refinement: Box::new(refinement),
         extremal: extremal.map(Box::new),
+    };
+    Ok(p)
+}
+
+/// The direct transcription alone for an arm of `N` joints (not the 2-link arm, whose
+/// minimum principle [`plan_optimal`] adds): seeded from the straight joint-space line
+/// and from the scenario's path, each timed by the phase plane. Its plan is the refined
+/// direct solution's schedule, predicted by the model.
+fn plan_optimal_n<const N: usize>(
+    s: &Scenario,
+    seed: Option<&GivenPath>,
+    opts: &crate::plan::optimal::OptimalOptions,
+) -> Result<Plan> {
+    use crate::base::model::to_array;
+    use crate::plan::direct::{State as SN, Trajectory};
+    use crate::plan::optimal::{optimise, FreeExact, Seed, Setting};
+    use crate::plan::phase::{self, PhaseOptions};
+    let chain = s.typed_chain::<N>()?;
+    let ctx = s.path().display().to_string();
+    let start: [f64; N] = to_array(&s.start().q);
+    let goal: [f64; N] = s.goal().map_or(start, |g| to_array(&g.q));
+    let mut seeds = vec![];
+    let mut timed = |label: String, path: &dyn crate::base::path::JointPath<N>| {
+        let sol = phase::solve(chain, path, &PhaseOptions::default())
+            .map_err(|e| Error::Other(format!("{ctx}: timing the seed {label}: {e}")))?;
+        seeds.push(Seed {
+            label: format!("{label}, T = {:.6} s", sol.t_final),
+            goal: SN::rest(goal),
+            trajectory: Trajectory::from_phase(chain, path, &sol),
+        });
+        Ok::<(), Error>(())
+    };
+    timed(
+        "straight line".into(),
+        &crate::base::path::Line::new(start, goal)?,
+    )?;
+    if let Some(path) = seed {
+        let pn = path.get::<N>().ok_or_else(|| {
+            Error::invalid(
+                &ctx,
+                "planner",
+                path.dof(),
+                format!("the seed path needs {N} joints"),
+            )
+        })?;
+        timed(path.describe().into(), pn)?;
+    }
+    let radii = s.spec().radii();
+    let setting = Setting {
+        chain,
+        radii: &radii,
+        obstacles: s.obstacles(),
+        margin: s.margin(),
+        start: SN::rest(start),
+    };
+    // No exact free solver: the minimum principle here is the 2-link arm's.
+    let none =
+        |_: &crate::plan::exact::Structure, _: f64, _: &SN<N>| -> Option<FreeExact<()>> { None };
+    let o = optimise(&setting, &seeds, opts, &none)
+        .map_err(|e| Error::Other(format!("{ctx}: optimal planner: {e}")))?;
+    let r = o.report;
+    let label = format!(
+        "optimal, direct {}, {} contact(s)",
+        r.structure,
+        r.contacts.len()
+    );
+    let mut p = schedule_plan(
+        chain,
+        o.schedule,
+        s.start(),
+        Some(State::rest(&o.goal.q)),
+        label,
+    );
+    p.planned = Planned::Optimal {
+        refinement: Box::new(r),
+        extremal: None,
     };
     Ok(p)
 }

@@ -572,3 +572,61 @@ fn mujoco_mass_matrix_and_acceleration_equal_the_model_on_every_arm() {
         assert!(worst_m <= 1e-14 && worst_a <= 1e-13, "{}", arm.name);
     }
 }
+
+/// Every link's capsule counts in every engine's clearance: on each arm's bang-bang
+/// motion, a circle and a triangle that only the outer links come near, against the
+/// closed-form capsule geometry.
+#[test]
+fn every_links_capsule_counts_in_every_engines_clearance() {
+    // Measured (2-core VM, December 2026) on the 2-, 3- and 6-link arms: reference
+    // 5.6e-17 m; MuJoCo 3.6e-16, 6.9e-10, 1.7e-9 m (its 1e-9 m edge boxes); Rapier
+    // 1.9e-16, 8.1e-9, 1.2e-8 m (parry's polygon distance). Limits 3 - 4x those.
+    let limit = |kind: EngineKind| match kind {
+        EngineKind::Reference => 1e-13,
+        EngineKind::Mujoco => 6e-9,
+        EngineKind::Rapier => 5e-8,
+    };
+    let mut failed = Vec::new();
+    for arm in arms() {
+        let s = bang_bang(&arm);
+        let x0 = State::rest(&vec![0.0; arm.dof()]);
+        // Beyond the tip at rest, on the x axis, and a triangle below it.
+        let reach: f64 = arm.links.iter().map(|l| l.length_m).sum();
+        let (c, r) = ([reach + 0.15, 0.0], 0.05);
+        let tri = vec![
+            [0.5 * reach, -0.35],
+            [0.6 * reach, -0.5],
+            [0.8 * reach, -0.3],
+        ];
+        let obstacles = [
+            Obstacle::Circle {
+                center_m: c,
+                radius_m: r,
+            },
+            Obstacle::Polygon {
+                vertices_m: tri.clone(),
+            },
+        ];
+        for kind in EngineKind::ALL.into_iter().filter(|k| k.built()) {
+            let cfg = EngineConfig::defaults(kind);
+            let mut e = cfg.build(&arm, None, &obstacles).unwrap();
+            let rep = replay(e.as_mut(), &s, &x0, cfg.dt).unwrap();
+            let mut worst = 0.0f64;
+            for (d, x) in rep.clearances.iter().zip(&rep.states[1..]) {
+                let truth =
+                    capsules_to_circle(&arm, &x.q, c, r).min(capsules_to_polygon(&arm, &x.q, &tri));
+                worst = worst.max((d - truth).abs());
+            }
+            println!(
+                "{} ({} links) | {kind} | clearance vs closed form {worst:.1e} m (min {:.3} m)",
+                arm.name,
+                arm.dof(),
+                rep.min_clearance.unwrap_or(f64::NAN)
+            );
+            if worst > limit(kind) || rep.clearances.len() != rep.steps {
+                failed.push(format!("{} {kind}: {worst:.1e}", arm.name));
+            }
+        }
+    }
+    assert!(failed.is_empty(), "{failed:?}");
+}

@@ -258,9 +258,9 @@ impl ArmSpec {
                 "links",
                 self.links.len(),
                 if N == 2 {
-                    "the paper's 2-link planners (solve, map, bang_bang, global, optimal) \
-                     need exactly 2 links: for this arm use `toparm path` or a scenario with \
-                     planner.kind = \"path\" or \"schedule\""
+                    "the paper's 2-link planners (solve, map, bang_bang, global) need \
+                     exactly 2 links: for this arm use `toparm path`, or a scenario with \
+                     planner.kind = \"optimal\", \"path\" or \"schedule\""
                         .to_string()
                 } else {
                     format!("this planner needs exactly {N} links")

@@ -30,6 +30,11 @@ use crate::plan::phase::PhaseSolution;
 use rayon::prelude::*;
 use std::collections::HashMap;
 
+/// How far inside each joint limit the mesh nodes stay (rad): an optimum that runs along
+/// a limit overshoots it between nodes, by up to 9.2e-4 rad on the 6-link chain's
+/// point-to-point scenario (1.8e-4 on the 3-link arm's) on the dense replay.
+pub const JOINT_LIMIT_BUFFER_RAD: f64 = 2e-3;
+
 /// A minimum-time problem for an `N`-joint chain among obstacles.
 #[derive(Clone, Copy, Debug)]
 pub struct Problem<'a, const N: usize> {
@@ -757,11 +762,12 @@ impl<const N: usize> Nlp for Transcription<'_, N> {
         for k in 0..=kk {
             let i = self.x_index(k);
             for j in 0..N {
+                // Inside by JOINT_LIMIT_BUFFER_RAD, so the motion between nodes stays in.
                 if lim[j][0].is_finite() {
-                    xl[i + j] = lim[j][0];
+                    xl[i + j] = lim[j][0] + JOINT_LIMIT_BUFFER_RAD;
                 }
                 if lim[j][1].is_finite() {
-                    xu[i + j] = lim[j][1];
+                    xu[i + j] = lim[j][1] - JOINT_LIMIT_BUFFER_RAD;
                 }
             }
             let fixed = if k == 0 {

@@ -154,6 +154,10 @@ pub struct Optimal<const N: usize, E> {
 /// Longest RK4 substep of a direct solution that becomes the plan itself (s).
 pub const POLISH_SUBSTEP_S: f64 = 2.5e-4;
 
+/// How far from the goal a polished direct solution may end on the dense replay (rad,
+/// rad/s): well inside every engine's final-state limit.
+pub const POLISH_TERMINAL: f64 = 1e-9;
+
 /// The arm and its surroundings.
 #[derive(Clone, Copy, Debug)]
 pub struct Setting<'a, const N: usize> {
@@ -479,23 +483,34 @@ pub fn optimise<const N: usize, E>(
         Some(p) => p,
         None => {
             let mut fine = opts.refine.direct.clone();
-            fine.max_substep_s = POLISH_SUBSTEP_S;
             fine.solver.warm = true;
             fine.solver.mu_init = 1e-8;
-            let mesh =
-                Mesh::from_fractions(sol.mesh.fractions.clone(), sol.t_final, POLISH_SUBSTEP_S);
-            let d = direct::solve(&problem(goal), &mesh, &sol.trajectory(s.chain), &fine).map_err(
-                |e| {
-                    Error::NoConvergence(format!(
-                        "polishing the direct solution on {} intervals: {e}",
-                        mesh.intervals()
-                    ))
-                },
-            )?;
-            let sched = direct_schedule(s.chain, &d)?;
-            let check = dense(&sched);
+            // A fast motion (the light outer links of a 3- or 6-link arm) needs shorter
+            // substeps for RK4 to land as closely: where only the goal is missed, the
+            // substep shrinks by RK4's order to what the miss asks for, twice at most.
+            let mut substep = POLISH_SUBSTEP_S;
+            let (d, sched, check) = loop {
+                fine.max_substep_s = substep;
+                let mesh = Mesh::from_fractions(sol.mesh.fractions.clone(), sol.t_final, substep);
+                let d = direct::solve(&problem(goal), &mesh, &sol.trajectory(s.chain), &fine)
+                    .map_err(|e| {
+                        Error::NoConvergence(format!(
+                            "polishing the direct solution on {} intervals: {e}",
+                            mesh.intervals()
+                        ))
+                    })?;
+                let sched = direct_schedule(s.chain, &d)?;
+                let check = dense(&sched);
+                let only_the_goal = check.min_clearance >= s.margin
+                    && check.joint_limit_excursion <= 0.0
+                    && check.terminal_error > POLISH_TERMINAL;
+                if !only_the_goal || substep < POLISH_SUBSTEP_S / 20.0 {
+                    break (d, sched, check);
+                }
+                substep *= (0.5 * (POLISH_TERMINAL / check.terminal_error).powf(0.25)).min(0.5);
+            };
             // Measured: 1e-12 on global_around's direct solution.
-            passes(&check, 1e-9).map_err(|why| {
+            passes(&check, POLISH_TERMINAL).map_err(|why| {
                 Error::NoPath(format!(
                     "the refined direct solution (T = {:.6} s) {why}",
                     d.t_final

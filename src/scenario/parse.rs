@@ -333,6 +333,37 @@ fn path_ends<const N: usize>(
     Some((path, start, goal))
 }
 
+/// The optimal planner's seed path of an `N`-joint arm, where the file gives one that
+/// runs from the start to the goal.
+fn seed_path<const N: usize>(
+    dir: &Path,
+    (waypoints, control_points): (
+        &Option<std::path::PathBuf>,
+        &Option<Vec<Vec<crate::base::units::Angle>>>,
+    ),
+    start: &State,
+    goal: Option<&State>,
+    p: &mut Problems,
+) -> Option<GivenPath> {
+    let (path, field) = given_path::<N>(dir, waypoints, control_points, p)?;
+    let (g, f) = (goal?, path.get::<N>()?);
+    let (first, last) = (f.eval(0.0)[0], f.eval(1.0)[0]);
+    let close = |a: &[f64], b: &[f64; N]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
+    if !close(&start.q, &first) || !close(&g.q, &last) {
+        p.bad(
+            field,
+            format!("{:?}", path.points()),
+            &format!(
+                "the seed path must run from the start {:?} to the goal {:?} (it runs from \
+                 {first:?} to {last:?})",
+                start.q, g.q
+            ),
+        );
+        return None;
+    }
+    Some(path)
+}
+
 /// The planner, resolved, and the start and goal it implies (a path planner's ends).
 fn planner(
     file: &ScenarioFile,
@@ -349,8 +380,8 @@ fn planner(
                 "planner.kind",
                 format!("\"{kind}\""),
                 &format!(
-                    "{what}, and the model has {dof} links: plan along a path with \
-                     planner.kind = \"path\" (any arm) instead"
+                    "{what}, and the model has {dof} links: use planner.kind = \"optimal\" \
+                     (point to point) or \"path\" (along a path), which serve any arm"
                 ),
             );
         }
@@ -591,11 +622,6 @@ fn planner(
             exact,
         } => {
             refinement(p, *contact_buffer_m, *max_iterations);
-            two_link(
-                p,
-                "optimal",
-                "the optimal planner serves 2-link arms in this version",
-            );
             match &goal {
                 None => p.bad("goal", "(missing)", "the optimal planner needs a goal"),
                 Some(g) if g.qd.iter().any(|v| *v != 0.0) => p.bad(
@@ -620,31 +646,20 @@ fn planner(
                 );
                 return None;
             }
-            let seed = given_path::<2>(dir, waypoints, control_points, p);
-            let mut kept = None;
-            if let (Some((path, field)), Some(g), Some(f)) =
-                (&seed, &goal, seed.as_ref().and_then(|s| s.0.get::<2>()))
-            {
-                let (first, last) = (f.eval(0.0)[0], f.eval(1.0)[0]);
-                let close =
-                    |a: &[f64], b: &[f64; 2]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
-                if !close(&start.q, &first) || !close(&g.q, &last) {
-                    p.bad(
-                        field,
-                        format!("{:?}", path.points()),
-                        &format!(
-                            "the seed path must run from the start {:?} to the goal {:?} (it runs from {first:?} to {last:?})",
-                            start.q, g.q
-                        ),
-                    );
-                } else {
-                    kept = Some(path);
-                }
+            if *same_pose && dof != 2 {
+                p.bad(
+                    "planner.same_pose",
+                    "true",
+                    "the other windings of psi_b are the 2-link arm's",
+                );
             }
+            let kept = crate::with_dof!(dof, N => seed_path::<N>(
+                dir, (waypoints, control_points), &start, goal.as_ref(), p
+            ), else None);
             let options = refine_options(*contact_buffer_m, *max_iterations, *exact);
             Some((
                 Planner::Optimal {
-                    seed: kept.cloned(),
+                    seed: kept,
                     same_pose: *same_pose,
                     options,
                 },

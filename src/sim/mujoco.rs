@@ -227,7 +227,7 @@ impl MujocoEngine {
     /// MuJoCo's contact list: the minimum `dist` over the pair's contacts.
     pub fn pair_clearances(&self, q: &[f64]) -> Result<Vec<PairClearance>> {
         let contacts = self.sim.query_contacts(q)?;
-        let mut best = vec![[f64::INFINITY; 2]; self.n_obstacles];
+        let mut best = vec![vec![f64::INFINITY; self.link_geoms.len()]; self.n_obstacles];
         for c in &contacts {
             let link = |g: usize| self.link_geoms.iter().position(|&l| l == g);
             let obs = |g: usize| self.geom_obstacle.get(g).copied().flatten();
@@ -244,7 +244,7 @@ impl MujocoEngine {
             }
             best[o][l] = best[o][l].min(c.dist);
         }
-        let mut out = Vec::with_capacity(2 * self.n_obstacles);
+        let mut out = Vec::with_capacity(self.link_geoms.len() * self.n_obstacles);
         for (o, per_link) in best.iter().enumerate() {
             for (l, &d) in per_link.iter().enumerate() {
                 if !d.is_finite() {

@@ -62,8 +62,8 @@ pub fn segment_segment(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> f6
 
 /// Signed distance between the arm's link capsules at `q` and a circle (m).
 pub fn capsules_to_circle(spec: &ArmSpec, q: &[f64], center: [f64; 2], radius: f64) -> f64 {
-    let p = spec.chain::<2>().unwrap().joint_positions(&[q[0], q[1]]);
-    (0..2)
+    let p = spec.any_chain().unwrap().joint_positions(q);
+    (0..spec.dof())
         .map(|i| point_segment(center, p[i], p[i + 1]) - spec.links[i].radius_m - radius)
         .fold(f64::INFINITY, f64::min)
 }
@@ -71,9 +71,9 @@ pub fn capsules_to_circle(spec: &ArmSpec, q: &[f64], center: [f64; 2], radius: f
 /// Distance between the arm's link capsules at `q` and a convex polygon the links'
 /// axes stay outside of (m): the nearest edge minus the capsule radius.
 pub fn capsules_to_polygon(spec: &ArmSpec, q: &[f64], v: &[[f64; 2]]) -> f64 {
-    let p = spec.chain::<2>().unwrap().joint_positions(&[q[0], q[1]]);
+    let p = spec.any_chain().unwrap().joint_positions(q);
     let mut best = f64::INFINITY;
-    for i in 0..2 {
+    for i in 0..spec.dof() {
         for k in 0..v.len() {
             let d = segment_segment(p[i], p[i + 1], v[k], v[(k + 1) % v.len()]);
             best = best.min(d - spec.links[i].radius_m);
