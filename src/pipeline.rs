@@ -219,9 +219,7 @@ fn plan_optimal(
     same_pose: bool,
     opts: &crate::plan::optimal::OptimalOptions,
 ) -> Result<Plan> {
-    use crate::plan::direct::{State as S2, Trajectory};
-    use crate::plan::optimal::{optimise, pmp_free_exact, Seed, Setting};
-    use crate::plan::phase::{self, PhaseOptions};
+    use crate::plan::optimal::{optimise, pmp_free_exact};
     let chain = s.chain2()?;
     let ctx = s.path().display().to_string();
     let q = |st: &State| [st.q[0], st.q[1]];
@@ -230,13 +228,7 @@ fn plan_optimal(
     let limits = chain.position_limits;
     let mut seeds = vec![];
     let mut timed = |label: String, path: &dyn crate::base::path::JointPath<2>, end: [f64; 2]| {
-        let sol = phase::solve(chain, path, &PhaseOptions::default())
-            .map_err(|e| Error::Other(format!("{ctx}: timing the seed {label}: {e}")))?;
-        seeds.push(Seed {
-            label: format!("{label}, T = {:.6} s", sol.t_final),
-            goal: S2::rest(end),
-            trajectory: Trajectory::from_phase(chain, path, &sol),
-        });
+        seeds.push(timed_seed(chain, &ctx, label, path, end)?);
         Ok::<(), Error>(())
     };
     for w in &crate::plan::structure::windings(goal, same_pose, limits) {
@@ -254,13 +246,7 @@ fn plan_optimal(
         timed(path.describe().into(), p2, goal)?;
     }
     let radii = s.spec().radii();
-    let setting = Setting {
-        chain,
-        radii: &radii,
-        obstacles: s.obstacles(),
-        margin: s.margin(),
-        start: S2::rest(start),
-    };
+    let setting = optimal_setting(s, chain, &radii, start);
     let o = optimise(
         &setting,
         &seeds,
@@ -277,6 +263,41 @@ fn plan_optimal(
     Ok(p)
 }
 
+/// What the direct planner plans in: the scenario's arm (capsules of `radii`, m), its
+/// obstacles and margin, from rest at `start`.
+fn optimal_setting<'a, const N: usize>(
+    s: &'a Scenario,
+    chain: &'a crate::base::model::Chain<N>,
+    radii: &'a [f64],
+    start: [f64; N],
+) -> crate::plan::optimal::Setting<'a, N> {
+    crate::plan::optimal::Setting {
+        chain,
+        radii,
+        obstacles: s.obstacles(),
+        margin: s.margin(),
+        start: crate::plan::direct::State::rest(start),
+    }
+}
+
+/// A seed of the direct planner: `path`, timed by the phase plane, ending at rest at `end`.
+fn timed_seed<const N: usize>(
+    chain: &crate::base::model::Chain<N>,
+    ctx: &str,
+    label: String,
+    path: &dyn crate::base::path::JointPath<N>,
+    end: [f64; N],
+) -> Result<crate::plan::optimal::Seed<N>> {
+    use crate::plan::phase::{self, PhaseOptions};
+    let sol = phase::solve(chain, path, &PhaseOptions::default())
+        .map_err(|e| Error::Other(format!("{ctx}: timing the seed {label}: {e}")))?;
+    Ok(crate::plan::optimal::Seed {
+        label: format!("{label}, T = {:.6} s", sol.t_final),
+        goal: crate::plan::direct::State::rest(end),
+        trajectory: crate::plan::direct::Trajectory::from_phase(chain, path, &sol),
+    })
+}
+
 /// The direct transcription alone for an arm of `N` joints (not the 2-link arm, whose
 /// minimum principle [`plan_optimal`] adds): seeded from the straight joint-space line
 /// and from the scenario's path, each timed by the phase plane. Its plan is the refined
@@ -287,22 +308,15 @@ fn plan_optimal_n<const N: usize>(
     opts: &crate::plan::optimal::OptimalOptions,
 ) -> Result<Plan> {
     use crate::base::model::to_array;
-    use crate::plan::direct::{State as SN, Trajectory};
-    use crate::plan::optimal::{optimise, FreeExact, Seed, Setting};
-    use crate::plan::phase::{self, PhaseOptions};
+    use crate::plan::direct::State as SN;
+    use crate::plan::optimal::{optimise, FreeExact};
     let chain = s.typed_chain::<N>()?;
     let ctx = s.path().display().to_string();
     let start: [f64; N] = to_array(&s.start().q);
     let goal: [f64; N] = s.goal().map_or(start, |g| to_array(&g.q));
     let mut seeds = vec![];
     let mut timed = |label: String, path: &dyn crate::base::path::JointPath<N>| {
-        let sol = phase::solve(chain, path, &PhaseOptions::default())
-            .map_err(|e| Error::Other(format!("{ctx}: timing the seed {label}: {e}")))?;
-        seeds.push(Seed {
-            label: format!("{label}, T = {:.6} s", sol.t_final),
-            goal: SN::rest(goal),
-            trajectory: Trajectory::from_phase(chain, path, &sol),
-        });
+        seeds.push(timed_seed(chain, &ctx, label, path, goal)?);
         Ok::<(), Error>(())
     };
     timed(
@@ -321,13 +335,7 @@ fn plan_optimal_n<const N: usize>(
         timed(path.describe().into(), pn)?;
     }
     let radii = s.spec().radii();
-    let setting = Setting {
-        chain,
-        radii: &radii,
-        obstacles: s.obstacles(),
-        margin: s.margin(),
-        start: SN::rest(start),
-    };
+    let setting = optimal_setting(s, chain, &radii, start);
     // No exact free solver: the minimum principle here is the 2-link arm's.
     let none =
         |_: &crate::plan::exact::Structure, _: f64, _: &SN<N>| -> Option<FreeExact<()>> { None };
