@@ -61,8 +61,16 @@ pub fn solve(
         Some(s) => vec![s.clone()],
         None => candidates(goal.psi_b),
     };
-    let (ok, failed) = pmp::solve_these(&chain, goal, &list, &opts);
-    let failures: Vec<String> = failed.iter().map(|(s, e)| format!("{s}: {e}")).collect();
+    let (mut ok, failed) = pmp::solve_these(&chain, goal, &list, &opts);
+    let mut failures: Vec<String> = failed.iter().map(|(s, e)| format!("{s}: {e}")).collect();
+    // Shooting continues from the paper's frictionless anchors; on another arm (friction,
+    // gravity) it may find nothing, and the direct transcription then finds the structure.
+    if ok.is_empty() && structure.is_none() {
+        match crate::pipeline::extremal_by_direct(&chain, &spec.radii(), goal) {
+            Ok(e) => ok.push(e),
+            Err(e) => failures.push(format!("direct transcription + exact structure: {e}")),
+        }
+    }
     let Some(best) = ok.first() else {
         return Err(Error::NotCertified(format!(
             "no certified extremal to phi_b = {}, psi_b = {}:\n  {}",

@@ -263,6 +263,46 @@ fn plan_optimal(
     Ok(p)
 }
 
+/// The certified extremal of the 2-link arm from rest at the origin to rest at `goal`, no
+/// obstacles, through the direct transcription from the straight line and the exact
+/// structure solve: where `toparm solve`'s shooting, continued from the paper's
+/// frictionless anchors, finds none (friction, gravity). `radii`: capsule radii (m).
+pub fn extremal_by_direct(
+    chain: &crate::base::model::Chain<2>,
+    radii: &[f64],
+    goal: &Goal,
+) -> Result<Extremal> {
+    use crate::plan::optimal::{optimise, pmp_free_exact, OptimalOptions, Setting};
+    let end = [goal.phi_b, goal.psi_b];
+    let line = crate::base::path::Line::new([0.0, 0.0], end)?;
+    let seeds = [timed_seed(
+        chain,
+        "solve",
+        "straight line".into(),
+        &line,
+        end,
+    )?];
+    let setting = Setting {
+        chain,
+        radii,
+        obstacles: &[],
+        margin: 0.0,
+        start: crate::plan::direct::State::rest([0.0, 0.0]),
+    };
+    let o = optimise(
+        &setting,
+        &seeds,
+        &OptimalOptions::default(),
+        &pmp_free_exact(chain, setting.start),
+    )?;
+    o.free.filter(|e| e.certificate.optimal).ok_or_else(|| {
+        Error::NotCertified(format!(
+            "the direct solution ({}) is not a certified bang-bang extremal",
+            o.report.structure
+        ))
+    })
+}
+
 /// What the direct planner plans in: the scenario's arm (capsules of `radii`, m), its
 /// obstacles and margin, from rest at `start`.
 fn optimal_setting<'a, const N: usize>(
@@ -371,6 +411,17 @@ fn evidence(s: &Scenario, p: &Plan) -> Evidence {
     };
     if let Some(e) = p.extremal() {
         if let Some((g, sw, t)) = pmp::anchor(&e.structure).filter(|(g, ..)| *g == e.goal) {
+            // The paper's printed switch times seed the switching-time method where they
+            // belong to this arm's optimum (T within 1 %). On another arm (friction, a
+            // tilted plane) they can lead it to another local minimum (1.2709 s on the
+            // friction arm against the extremal's 1.0036 s), so the extremal's own switch
+            // times seed it: the check is then that the extremal is a minimum of T over
+            // its switch times.
+            let (sw, t) = if (t - e.t_final).abs() <= 0.01 * e.t_final {
+                (sw, t)
+            } else {
+                (e.switches.clone(), e.t_final)
+            };
             ev.second_method = Some(
                 crate::plan::switching::solve(
                     chain,

@@ -548,3 +548,31 @@ fn mjcf_generates_the_shipped_models_and_writes_atomically() {
     );
     assert!(!target.exists());
 }
+
+#[test]
+fn solve_certifies_the_friction_and_tilted_arms_through_the_direct_route() {
+    // Shooting from the paper's frictionless anchors finds nothing on these arms; the
+    // direct transcription + exact structure solve does, with the certificate. Measured
+    // T: 1.003627289 s (friction), 0.967217118 s (tilted); the suite's optimal_friction
+    // and optimal_tilted reach the same extremals.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    for (model, t) in [
+        ("geering_arm_friction", 1.003627289),
+        ("geering_arm_tilted", 0.967217118),
+    ] {
+        let m = root.join(format!("models/{model}.toml"));
+        let v = succeeds_json(&[
+            "--model",
+            m.to_str().unwrap(),
+            "solve",
+            "--phi-b",
+            "0.76",
+            "--psi-b=-2pi",
+            "--json",
+        ]);
+        let got = v["T"].as_f64().unwrap();
+        assert!((got - t).abs() < 1e-6, "{model}: T = {got}");
+        assert_eq!(v["paper_type"], "3", "{model}");
+        assert_eq!(v["certificate"]["optimal"], true, "{model}: {v}");
+    }
+}
