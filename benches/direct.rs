@@ -9,7 +9,7 @@ mod common;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use toparm::base::path::{BSpline, JointPath, Line};
-use toparm::plan::direct::{self, DirectOptions, Mesh, Problem, State, Trajectory};
+use toparm::plan::direct::{self, DirectOptions, Mesh, State, Trajectory};
 use toparm::plan::optimal::{self, OptimalOptions, Seed, Setting};
 use toparm::plan::phase::{self, PhaseOptions};
 
@@ -54,14 +54,14 @@ fn bench(c: &mut Criterion) {
     });
     let line_goal = [0.76, -std::f64::consts::TAU];
     let line = timed(&chain, &Line::new([0.0, 0.0], line_goal).unwrap());
-    let p = Problem {
+    let p = Setting {
         chain: &chain,
         radii: &radii,
         obstacles: &[],
         margin: 0.0,
         start: State::rest([0.0, 0.0]),
-        goal: State::rest(line_goal),
-    };
+    }
+    .to(State::rest(line_goal));
     let mesh = Mesh::uniform(40, line.duration(), 5e-3);
     g.bench_function("type3_coarse_40_from_line", |b| {
         b.iter(|| direct::solve(&p, &mesh, &line, &DirectOptions::default()).unwrap())

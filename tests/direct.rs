@@ -6,7 +6,7 @@ use std::f64::consts::TAU;
 use std::path::Path;
 use toparm::base::model::ArmSpec;
 use toparm::base::path::Line;
-use toparm::plan::direct::{self, DirectOptions, Mesh, Problem, State, Trajectory};
+use toparm::plan::direct::{self, DirectOptions, Mesh, Setting, State, Trajectory};
 use toparm::plan::phase::{self, PhaseOptions};
 use toparm::plan::pmp;
 use toparm::plan::structure::{Goal, Structure};
@@ -23,14 +23,14 @@ fn scenario(name: &str) -> Scenario {
 fn direct_refinement_from_a_straight_line_reaches_the_type3_extremal() {
     let chain = ArmSpec::geering().chain::<2>().unwrap();
     let goal = [0.76, -TAU];
-    let p = Problem {
+    let p = Setting {
         chain: &chain,
         radii: &[0.02, 0.02],
         obstacles: &[],
         margin: 0.0,
         start: State::rest([0.0, 0.0]),
-        goal: State::rest(goal),
-    };
+    }
+    .to(State::rest(goal));
     let line = Line::new([0.0, 0.0], goal).unwrap();
     let ps = phase::solve(&chain, &line, &PhaseOptions::default()).unwrap();
     let seed = Trajectory::from_phase(&chain, &line, &ps);
@@ -76,14 +76,14 @@ fn coarse_fine_gap(s: &Scenario, p: &toparm::plan::outcome::Plan) -> f64 {
     let r = p.refinement().expect("refined");
     let chain = s.spec().chain::<2>().unwrap();
     let radii = s.spec().radii();
-    let prob = Problem {
+    let prob = Setting {
         chain: &chain,
         radii: &radii,
         obstacles: s.obstacles(),
         margin: r.planned_margin_m,
         start: State::rest([0.0, 0.0]),
-        goal: State::rest([r.goal[0], r.goal[1]]),
-    };
+    }
+    .to(State::rest([r.goal[0], r.goal[1]]));
     let seed = Trajectory::from_schedule(&chain, &p.schedule, State::rest([0.0, 0.0]), 1e-3);
     let mesh = Mesh::uniform(400, p.t_final, 2e-3);
     let f = direct::solve(&prob, &mesh, &seed, &DirectOptions::default()).unwrap();
@@ -259,7 +259,7 @@ fn random_layout(
 fn random_layouts_against_multi_start() {
     use rand::{Rng, SeedableRng};
     use toparm::plan::global::{self, GlobalOptions, World};
-    use toparm::plan::optimal::{self, OptimalOptions, Seed, Setting};
+    use toparm::plan::optimal::{self, OptimalOptions, Seed};
     let spec = ArmSpec::geering();
     let chain = spec.chain::<2>().unwrap();
     let radii = spec.radii();

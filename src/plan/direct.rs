@@ -35,18 +35,42 @@ use std::collections::HashMap;
 /// point-to-point scenario (1.8e-4 on the 3-link arm's) on the dense replay.
 pub const JOINT_LIMIT_BUFFER_RAD: f64 = 2e-3;
 
-/// A minimum-time problem for an `N`-joint chain among obstacles.
+/// The arm and its surroundings: an `N`-joint chain among obstacles, from `start`.
 #[derive(Clone, Copy, Debug)]
-pub struct Problem<'a, const N: usize> {
+pub struct Setting<'a, const N: usize> {
     pub chain: &'a Chain<N>,
     /// Capsule radius per link (m).
     pub radii: &'a [f64],
     pub obstacles: &'a [Obstacle],
     /// The clearance each link capsule must keep from each obstacle (m).
     pub margin: f64,
-    /// Start and goal states (rad, rad/s).
+    /// The start state (rad, rad/s).
     pub start: State<N>,
+}
+
+impl<'a, const N: usize> Setting<'a, N> {
+    /// The minimum-time problem to `goal` (rad, rad/s) from here.
+    pub fn to(self, goal: State<N>) -> Problem<'a, N> {
+        Problem {
+            setting: self,
+            goal,
+        }
+    }
+}
+
+/// A minimum-time problem: a [`Setting`] and the goal state (rad, rad/s). Its setting's
+/// fields read through it (`p.chain`, `p.start`).
+#[derive(Clone, Copy, Debug)]
+pub struct Problem<'a, const N: usize> {
+    pub setting: Setting<'a, N>,
     pub goal: State<N>,
+}
+
+impl<'a, const N: usize> std::ops::Deref for Problem<'a, N> {
+    type Target = Setting<'a, N>;
+    fn deref(&self) -> &Setting<'a, N> {
+        &self.setting
+    }
 }
 
 /// Joint angles (rad) and rates (rad/s).
@@ -1115,14 +1139,14 @@ mod tests {
     use crate::base::model::ArmSpec;
 
     fn problem<'a>(chain: &'a Chain<2>, radii: &'a [f64], obs: &'a [Obstacle]) -> Problem<'a, 2> {
-        Problem {
+        Setting {
             chain,
             radii,
             obstacles: obs,
             margin: 0.01,
             start: State::rest([0.0, 0.0]),
-            goal: State::rest([0.76, -std::f64::consts::TAU]),
         }
+        .to(State::rest([0.76, -std::f64::consts::TAU]))
     }
 
     #[test]

@@ -11,11 +11,10 @@
 //! the joint limits and at the goal; otherwise the direct solution's own torques are the
 //! plan, and the report says why.
 
-use crate::base::geometry::Obstacle;
 use crate::base::model::Chain;
 use crate::base::schedule::{Arc, Schedule};
 use crate::error::{Error, Result};
-use crate::plan::direct::{self, Mesh, Problem, RefineOptions, Refined, State, Trajectory};
+use crate::plan::direct::{self, Mesh, RefineOptions, Refined, State, Trajectory};
 use crate::plan::exact::{self, Contact, DenseCheck, Structure};
 use serde::Serialize;
 
@@ -158,16 +157,7 @@ pub const POLISH_SUBSTEP_S: f64 = 2.5e-4;
 /// rad/s): well inside every engine's final-state limit.
 pub const POLISH_TERMINAL: f64 = 1e-9;
 
-/// The arm and its surroundings.
-#[derive(Clone, Copy, Debug)]
-pub struct Setting<'a, const N: usize> {
-    pub chain: &'a Chain<N>,
-    pub radii: &'a [f64],
-    pub obstacles: &'a [Obstacle],
-    /// The clearance the plan must keep (m).
-    pub margin: f64,
-    pub start: State<N>,
-}
+pub use crate::plan::direct::Setting;
 
 /// The direct solution's torques, one arc per interval.
 pub fn direct_schedule<const N: usize>(
@@ -207,13 +197,12 @@ pub fn optimise<const N: usize, E>(
 ) -> Result<Optimal<N, E>> {
     let t0 = std::time::Instant::now();
     let planned = s.margin + opts.buffer;
-    let problem = |goal: State<N>| Problem {
-        chain: s.chain,
-        radii: s.radii,
-        obstacles: s.obstacles,
-        margin: planned,
-        start: s.start,
-        goal,
+    let problem = |goal: State<N>| {
+        Setting {
+            margin: planned,
+            ..*s
+        }
+        .to(goal)
     };
     let mut outcomes: Vec<SeedOutcome> = vec![];
     let mut coarse: Vec<(usize, direct::DirectSolution<N>)> = vec![];
