@@ -41,7 +41,7 @@ pub fn solve(
     json_out: bool,
     schedule_out: Option<&Path>,
 ) -> Result<()> {
-    let chain = spec.chain::<2>()?;
+    let chain = paper_arm(spec)?;
     for (i, (name, v)) in [("phi_b", goal.phi_b), ("psi_b", goal.psi_b)]
         .into_iter()
         .enumerate()
@@ -66,7 +66,7 @@ pub fn solve(
     // Shooting continues from the paper's frictionless anchors; on another arm (friction,
     // gravity) it may find nothing, and the direct transcription then finds the structure.
     if ok.is_empty() && structure.is_none() {
-        match crate::pipeline::extremal_by_direct(&chain, &spec.radii(), goal) {
+        match crate::plan::optimal::free_extremal(&chain, &spec.radii(), goal) {
             Ok(e) => ok.push(e),
             Err(e) => failures.push(format!("direct transcription + exact structure: {e}")),
         }
@@ -165,7 +165,7 @@ pub fn run_map(chain: &Chain<2>) -> Result<map::OptimumMap> {
 
 /// `toparm map`.
 pub fn map(spec: &ArmSpec, json_out: bool, out: &Path) -> Result<()> {
-    let chain = spec.chain::<2>()?;
+    let chain = paper_arm(spec)?;
     crate::output::report::load_font()?;
     let t0 = std::time::Instant::now();
     let m = run_map(&chain)?;
@@ -254,8 +254,8 @@ pub struct ReplayArgs {
     /// MJCF of the arm for MuJoCo; default: generated from the arm model (`toparm mjcf`).
     #[arg(long)]
     pub mjcf: Option<PathBuf>,
-    /// Goal joint angles `PHI,PSI` (rad, multiples of pi accepted) to check the final
-    /// state against (at rest).
+    /// Goal joint angles `PHI,PSI` (rad, multiples of pi accepted; one per joint for
+    /// other arms) to check the final state against (at rest).
     #[arg(long, allow_hyphen_values = true)]
     pub goal: Option<String>,
     #[arg(long)]
@@ -263,21 +263,44 @@ pub struct ReplayArgs {
 }
 
 /// Parses `PHI,PSI` (rad).
-fn parse_goal(s: &str) -> Result<[f64; 2]> {
+/// `--goal`: one angle per joint of an `n`-joint arm, comma separated.
+fn parse_goal(s: &str, n: usize) -> Result<Vec<f64>> {
     let bad = |why: String| Error::invalid("replay", "--goal", s, why);
     let parts: Vec<&str> = s.split(',').collect();
-    if parts.len() != 2 {
-        return Err(bad("expected PHI,PSI, e.g. 0.76,-2pi".into()));
+    if parts.len() != n {
+        return Err(bad(if n == 2 {
+            "expected PHI,PSI, e.g. 0.76,-2pi".into()
+        } else {
+            format!("expected {n} joint angles, one per joint, comma separated")
+        }));
     }
-    let phi = crate::plan::structure::parse_angle(parts[0]).map_err(bad)?;
-    let psi = crate::plan::structure::parse_angle(parts[1]).map_err(bad)?;
-    Ok([phi, psi])
+    (parts.iter())
+        .map(|p| crate::plan::structure::parse_angle(p).map_err(bad))
+        .collect()
+}
+
+/// The 2-link chain of `spec` for the paper's commands (`solve`, `map`); for another arm,
+/// the error names what serves it.
+fn paper_arm(spec: &ArmSpec) -> Result<Chain<2>> {
+    if spec.dof() != 2 {
+        return Err(Error::invalid(
+            &spec.name,
+            "links",
+            spec.dof(),
+            "the paper's 2-link planners (solve, map, bang_bang, global) need exactly 2 \
+             links: for this arm use `toparm path`, or a scenario with planner.kind = \
+             \"optimal\", \"path\" or \"schedule\"",
+        ));
+    }
+    spec.chain::<2>()
 }
 
 /// `toparm replay`.
 pub fn replay(spec: &ArmSpec, a: &ReplayArgs) -> Result<()> {
     let sched = Schedule::read_csv(&a.schedule, &spec.torque_limits())?;
-    let goal = a.goal.as_deref().map(parse_goal).transpose()?;
+    let goal = (a.goal.as_deref())
+        .map(|g| parse_goal(g, spec.dof()))
+        .transpose()?;
     let (mut engine, dt) = make_engine(spec, a)?;
     let x0 = State::rest(&vec![0.0; spec.dof()]);
     let r = sim::replay(engine.as_mut(), &sched, &x0, dt)?;
@@ -285,9 +308,9 @@ pub fn replay(spec: &ArmSpec, a: &ReplayArgs) -> Result<()> {
     // What the plan predicts: the reference RK4 of the model at dt = 1e-4, steps cut at
     // every switch (exact to ~1e-13 for these schedules).
     let predicted =
-        sim::replay(&mut Reference::new(spec.chain::<2>()?), &sched, &x0, 1e-4)?.final_state;
+        sim::replay(&mut Reference::new(spec.any_chain()?), &sched, &x0, 1e-4)?.final_state;
     let err_ref = r.final_state.max_abs_diff(&predicted);
-    let err_goal = goal.map(|g| r.final_state.max_abs_diff(&State::rest(&g)));
+    let err_goal = (goal.as_ref()).map(|g| r.final_state.max_abs_diff(&State::rest(g)));
     if a.json {
         let v = json!({
             "predicted_final_state": predicted.interleaved(),
@@ -1052,8 +1075,12 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
 pub fn mjcf(model: &Path, out: Option<&Path>) -> Result<()> {
     let spec = ArmSpec::from_file(model)?;
     let text = crate::sim::mjcf::generate(&spec, &model.display().to_string());
+    // The text as written, loaded and checked by MuJoCo (under the name it gets).
     #[cfg(feature = "mujoco")]
-    crate::sim::mujoco::MujocoEngine::generated(&spec, &[], Integrator::Rk4)?;
+    {
+        let name = out.map_or_else(|| model.with_extension("xml"), Path::to_path_buf);
+        crate::sim::mujoco::MujocoEngine::from_text(&spec, &name, &text, &[], Integrator::Rk4)?;
+    }
     match out {
         Some(path) => write_atomic(path, text.as_bytes()),
         None => {

@@ -4,7 +4,6 @@
 //! use), so the suite, `toparm global` and the test runner share it.
 
 use crate::base::model::State;
-use crate::base::schedule::Schedule;
 use crate::base::units::fmt_angle;
 use crate::check::engine::Replayed;
 use crate::check::plan::PlanMade;
@@ -51,9 +50,8 @@ pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan>
             s.chain2()?,
             best_extremal(s, structure.as_ref(), *same_pose)?,
         )?,
-        Planner::Schedule { file } => {
-            // Not clipped: the torque checks judge what the file asks for.
-            let sched = Schedule::read_csv(file, &vec![f64::INFINITY; s.spec().dof()])?;
+        Planner::Schedule { file, schedule } => {
+            let sched = schedule.clone();
             let label = format!(
                 "schedule {}",
                 file.file_name().unwrap_or_default().to_string_lossy()
@@ -219,7 +217,7 @@ fn plan_optimal(
     same_pose: bool,
     opts: &crate::plan::optimal::OptimalOptions,
 ) -> Result<Plan> {
-    use crate::plan::optimal::{optimise, pmp_free_exact};
+    use crate::plan::optimal::{optimise, pmp_free_exact, Seed};
     let chain = s.chain2()?;
     let ctx = s.path().display().to_string();
     let q = |st: &State| [st.q[0], st.q[1]];
@@ -228,7 +226,7 @@ fn plan_optimal(
     let limits = chain.position_limits;
     let mut seeds = vec![];
     let mut timed = |label: String, path: &dyn crate::base::path::JointPath<2>, end: [f64; 2]| {
-        seeds.push(timed_seed(chain, &ctx, label, path, end)?);
+        seeds.push(Seed::timed(chain, label, path, end).map_err(|e| e.in_context(&ctx))?);
         Ok::<(), Error>(())
     };
     for w in &crate::plan::structure::windings(goal, same_pose, limits) {
@@ -263,46 +261,6 @@ fn plan_optimal(
     Ok(p)
 }
 
-/// The certified extremal of the 2-link arm from rest at the origin to rest at `goal`, no
-/// obstacles, through the direct transcription from the straight line and the exact
-/// structure solve: where `toparm solve`'s shooting, continued from the paper's
-/// frictionless anchors, finds none (friction, gravity). `radii`: capsule radii (m).
-pub fn extremal_by_direct(
-    chain: &crate::base::model::Chain<2>,
-    radii: &[f64],
-    goal: &Goal,
-) -> Result<Extremal> {
-    use crate::plan::optimal::{optimise, pmp_free_exact, OptimalOptions, Setting};
-    let end = [goal.phi_b, goal.psi_b];
-    let line = crate::base::path::Line::new([0.0, 0.0], end)?;
-    let seeds = [timed_seed(
-        chain,
-        "solve",
-        "straight line".into(),
-        &line,
-        end,
-    )?];
-    let setting = Setting {
-        chain,
-        radii,
-        obstacles: &[],
-        margin: 0.0,
-        start: crate::plan::direct::State::rest([0.0, 0.0]),
-    };
-    let o = optimise(
-        &setting,
-        &seeds,
-        &OptimalOptions::default(),
-        &pmp_free_exact(chain, setting.start),
-    )?;
-    o.free.filter(|e| e.certificate.optimal).ok_or_else(|| {
-        Error::NotCertified(format!(
-            "the direct solution ({}) is not a certified bang-bang extremal",
-            o.report.structure
-        ))
-    })
-}
-
 /// What the direct planner plans in: the scenario's arm (capsules of `radii`, m), its
 /// obstacles and margin, from rest at `start`.
 fn optimal_setting<'a, const N: usize>(
@@ -320,24 +278,6 @@ fn optimal_setting<'a, const N: usize>(
     }
 }
 
-/// A seed of the direct planner: `path`, timed by the phase plane, ending at rest at `end`.
-fn timed_seed<const N: usize>(
-    chain: &crate::base::model::Chain<N>,
-    ctx: &str,
-    label: String,
-    path: &dyn crate::base::path::JointPath<N>,
-    end: [f64; N],
-) -> Result<crate::plan::optimal::Seed<N>> {
-    use crate::plan::phase::{self, PhaseOptions};
-    let sol = phase::solve(chain, path, &PhaseOptions::default())
-        .map_err(|e| Error::Other(format!("{ctx}: timing the seed {label}: {e}")))?;
-    Ok(crate::plan::optimal::Seed {
-        label: format!("{label}, T = {:.6} s", sol.t_final),
-        goal: crate::plan::direct::State::rest(end),
-        trajectory: crate::plan::direct::Trajectory::from_phase(chain, path, &sol),
-    })
-}
-
 /// The direct transcription alone for an arm of `N` joints (not the 2-link arm, whose
 /// minimum principle [`plan_optimal`] adds): seeded from the straight joint-space line
 /// and from the scenario's path, each timed by the phase plane. Its plan is the refined
@@ -349,14 +289,14 @@ fn plan_optimal_n<const N: usize>(
 ) -> Result<Plan> {
     use crate::base::model::to_array;
     use crate::plan::direct::State as SN;
-    use crate::plan::optimal::{optimise, FreeExact};
+    use crate::plan::optimal::{optimise, FreeExact, Seed};
     let chain = s.typed_chain::<N>()?;
     let ctx = s.path().display().to_string();
     let start: [f64; N] = to_array(&s.start().q);
     let goal: [f64; N] = s.goal().map_or(start, |g| to_array(&g.q));
     let mut seeds = vec![];
     let mut timed = |label: String, path: &dyn crate::base::path::JointPath<N>| {
-        seeds.push(timed_seed(chain, &ctx, label, path, goal)?);
+        seeds.push(Seed::timed(chain, label, path, goal).map_err(|e| e.in_context(&ctx))?);
         Ok::<(), Error>(())
     };
     timed(
@@ -406,7 +346,7 @@ fn plan_optimal_n<const N: usize>(
 fn evidence(s: &Scenario, p: &Plan) -> Evidence {
     let mut ev = Evidence::default();
     // Both answers are the 2-link minimum principle's.
-    let Some(chain) = s.chain().two() else {
+    let Some(chain) = s.chain().typed::<2>() else {
         return ev;
     };
     if let Some(e) = p.extremal() {

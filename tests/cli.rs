@@ -576,3 +576,46 @@ fn solve_certifies_the_friction_and_tilted_arms_through_the_direct_route() {
         assert_eq!(v["certificate"]["optimal"], true, "{model}: {v}");
     }
 }
+
+#[test]
+fn replay_takes_any_arm_with_its_generated_mujoco_model() {
+    // The 3-link bang-bang schedule of the suite, without --mjcf: MuJoCo gets the model
+    // generated from --model. Measured against the model's own RK4 (dt 1e-4): MuJoCo
+    // 1.02e-6, Rapier 6.5e-4 (as arm3_schedule in the suite).
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let model = root.join("models/planar3.toml");
+    let sched = root.join("scenarios/schedules/arm3_bang.csv");
+    for (engine, limit) in [("mujoco", 3e-6), ("rapier", 2e-3)] {
+        let v = succeeds_json(&[
+            "--model",
+            model.to_str().unwrap(),
+            "replay",
+            sched.to_str().unwrap(),
+            "--engine",
+            engine,
+            "--goal",
+            "0,0,0",
+            "--json",
+        ]);
+        assert_eq!(v["final_state"].as_array().unwrap().len(), 6, "{engine}");
+        assert_eq!(numbers(&v["max_abs_torque"]), [40.0, 20.0, 8.0], "{engine}");
+        let e = v["error_vs_predicted"].as_f64().unwrap();
+        assert!(e < limit, "{engine}: {e}");
+        assert!(
+            v["error_vs_goal"].as_f64().unwrap() > 0.1,
+            "the arm moves: {v}"
+        );
+    }
+    // A goal with the 2-link arm's two angles is refused with the count.
+    let (_, err) = fails(&[
+        "--model",
+        model.to_str().unwrap(),
+        "replay",
+        sched.to_str().unwrap(),
+        "--engine",
+        "reference",
+        "--goal",
+        "0.76,-2pi",
+    ]);
+    assert!(err.contains("expected 3 joint angles"), "{err}");
+}

@@ -257,14 +257,7 @@ impl ArmSpec {
                 &self.name,
                 "links",
                 self.links.len(),
-                if N == 2 {
-                    "the paper's 2-link planners (solve, map, bang_bang, global) need \
-                     exactly 2 links: for this arm use `toparm path`, or a scenario with \
-                     planner.kind = \"optimal\", \"path\" or \"schedule\""
-                        .to_string()
-                } else {
-                    format!("this planner needs exactly {N} links")
-                },
+                format!("this planner needs exactly {N} links"),
             ));
         }
         Ok(Chain::from_spec(self))
@@ -756,13 +749,6 @@ impl AnyChain {
     /// The chain as its typed `Chain<N>`, where it has `N` joints.
     pub fn typed<const N: usize>(&self) -> Option<&Chain<N>> {
         with_chain!(self, c => (c as &dyn std::any::Any).downcast_ref::<Chain<N>>())
-    }
-    /// The 2-link chain, where this is one.
-    pub fn two(&self) -> Option<&Chain<2>> {
-        match self {
-            AnyChain::C2(c) => Some(c),
-            _ => None,
-        }
     }
 }
 

@@ -504,7 +504,7 @@ fn write_views(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()> {
     if s.is_global() {
         write_joint_space(rec, tmp, run)?;
     }
-    if let (Ok(p), Some(chain)) = (run.plan(), chain.two()) {
+    if let (Ok(p), Some(chain)) = (run.plan(), chain.typed::<2>()) {
         if let Some(g) = p.global() {
             let scene = GlobalScene {
                 chain,
@@ -737,7 +737,7 @@ fn write_refinement(
 fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()> {
     let err = |e| rr_err(tmp, e);
     let s = run.scenario;
-    let chain = s.spec().chain::<2>()?;
+    let chain = s.chain2()?;
     let radii = s.spec().radii();
     // The view's origin is `cspace`, and a view ignores its origin's own transform: the
     // y-up mirror goes on each branch below it.
@@ -749,7 +749,7 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
     let bounds = s.search_box();
     let finite = bounds.iter().flatten().all(|v| v.is_finite());
     if !s.obstacles().is_empty() && finite {
-        let pts = cspace_obstacles(&chain, &radii, s, bounds);
+        let pts = cspace_obstacles(chain, &radii, s, bounds);
         rec.log_static(
             "cspace/obstacles",
             &Points2D::new(pts.iter().map(|q| f32xy(q)))
@@ -806,7 +806,7 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
             ),
         ] {
             let pts = crate::plan::grid::obstacle_shadow(
-                &chain,
+                chain,
                 &radii,
                 s.obstacles(),
                 elbow,

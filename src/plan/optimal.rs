@@ -71,6 +71,25 @@ pub struct Seed<const N: usize> {
     pub trajectory: Trajectory<N>,
 }
 
+impl<const N: usize> Seed<N> {
+    /// `path`, timed by the phase plane, ending at rest at `end` (rad).
+    pub fn timed(
+        chain: &Chain<N>,
+        label: String,
+        path: &dyn crate::base::path::JointPath<N>,
+        end: [f64; N],
+    ) -> Result<Self> {
+        use crate::plan::phase::{self, PhaseOptions};
+        let sol = phase::solve(chain, path, &PhaseOptions::default())
+            .map_err(|e| Error::Other(format!("timing the seed {label}: {e}")))?;
+        Ok(Seed {
+            label: format!("{label}, T = {:.6} s", sol.t_final),
+            goal: State::rest(end),
+            trajectory: Trajectory::from_phase(chain, path, &sol),
+        })
+    }
+}
+
 /// What became of one seed.
 #[derive(Clone, Debug, Serialize)]
 pub struct SeedOutcome {
@@ -476,7 +495,8 @@ pub fn optimise<const N: usize, E>(
             fine.solver.mu_init = 1e-8;
             // A fast motion (the light outer links of a 3- or 6-link arm) needs shorter
             // substeps for RK4 to land as closely: where only the goal is missed, the
-            // substep shrinks by RK4's order to what the miss asks for, twice at most.
+            // substep shrinks by RK4's order to what the miss asks for (at least halved),
+            // down to a twentieth of POLISH_SUBSTEP_S.
             let mut substep = POLISH_SUBSTEP_S;
             let (d, sched, check) = loop {
                 fine.max_substep_s = substep;
@@ -490,9 +510,8 @@ pub fn optimise<const N: usize, E>(
                     })?;
                 let sched = direct_schedule(s.chain, &d)?;
                 let check = dense(&sched);
-                let only_the_goal = check.min_clearance >= s.margin
-                    && check.joint_limit_excursion <= 0.0
-                    && check.terminal_error > POLISH_TERMINAL;
+                let only_the_goal =
+                    check.terminal_error > POLISH_TERMINAL && passes(&check, f64::INFINITY).is_ok();
                 if !only_the_goal || substep < POLISH_SUBSTEP_S / 20.0 {
                     break (d, sched, check);
                 }
@@ -546,6 +565,35 @@ pub fn optimise<const N: usize, E>(
         schedule,
         goal,
         free,
+    })
+}
+
+/// The certified extremal of the 2-link arm from rest at the origin to rest at `goal`, no
+/// obstacles, through the direct transcription from the straight line and the exact
+/// structure solve: where `toparm solve`'s shooting, continued from the paper's
+/// frictionless anchors, finds none (friction, gravity). `radii`: capsule radii (m).
+pub fn free_extremal(
+    chain: &Chain<2>,
+    radii: &[f64],
+    goal: &crate::plan::structure::Goal,
+) -> Result<crate::plan::pmp::Extremal> {
+    let end = [goal.phi_b, goal.psi_b];
+    let line = crate::base::path::Line::new([0.0, 0.0], end)?;
+    let seeds = [Seed::timed(chain, "straight line".into(), &line, end)?];
+    let setting = Setting {
+        chain,
+        radii,
+        obstacles: &[],
+        margin: 0.0,
+        start: State::rest([0.0, 0.0]),
+    };
+    let free = pmp_free_exact(chain, setting.start);
+    let o = optimise(&setting, &seeds, &OptimalOptions::default(), &free)?;
+    o.free.filter(|e| e.certificate.optimal).ok_or_else(|| {
+        Error::NotCertified(format!(
+            "the direct solution ({}) is not a certified bang-bang extremal",
+            o.report.structure
+        ))
     })
 }
 

@@ -16,6 +16,7 @@ pub use file::*;
 use crate::base::geometry::Obstacle;
 use crate::base::model::{AnyChain, ArmSpec, Chain, State};
 use crate::base::path::{BSpline, CubicSpline, JointPath};
+use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
 use crate::plan::global::GlobalOptions;
 use crate::plan::optimal::OptimalOptions;
@@ -104,8 +105,8 @@ pub enum Planner {
         structure: Option<Structure>,
         same_pose: bool,
     },
-    /// A schedule CSV replayed as given.
-    Schedule { file: PathBuf },
+    /// A schedule CSV replayed as given, read once when the scenario is parsed.
+    Schedule { file: PathBuf, schedule: Schedule },
     /// The phase plane along a given path; torques sampled into arcs of `resolution_s`.
     Path {
         path: GivenPath,
@@ -203,7 +204,7 @@ impl Scenario {
     /// The 2-link arm's dynamics, for the planners that serve only the paper's kind of
     /// arm (parsing refuses them for others, so the error is a backstop).
     pub fn chain2(&self) -> Result<&Chain<2>> {
-        self.chain.two().ok_or_else(|| {
+        self.chain.typed::<2>().ok_or_else(|| {
             Error::invalid(
                 self.path.display().to_string(),
                 "model",

@@ -280,10 +280,7 @@ fn given_path<const N: usize>(
 fn path_ends<const N: usize>(
     file: &ScenarioFile,
     dir: &Path,
-    (waypoints, control_points): (
-        &Option<std::path::PathBuf>,
-        &Option<Vec<Vec<crate::base::units::Angle>>>,
-    ),
+    (waypoints, control_points): PathFields,
     chain: &AnyChain,
     (start, goal): (State, Option<State>),
     mu: (f64, f64),
@@ -297,9 +294,8 @@ fn path_ends<const N: usize>(
     }
     let [f0, d0, _] = f.eval(0.0);
     let [f1, ..] = f.eval(1.0);
-    let close = |a: &[f64], b: &[f64; N]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
     if let Some(st) = &file.start {
-        if !close(&st.state().q, &f0) {
+        if !same_q(&st.state().q, &f0) {
             p.push(format!(
                 "field `start.q_rad` = {:?}: the path starts at {f0:?}",
                 st.state().q
@@ -307,7 +303,7 @@ fn path_ends<const N: usize>(
         }
     }
     if let Some(g) = &file.goal {
-        if !close(&g.state().q, &f1) {
+        if !same_q(&g.state().q, &f1) {
             p.push(format!(
                 "field `goal.q_rad` = {:?}: the path ends at {f1:?}",
                 g.state().q
@@ -333,14 +329,22 @@ fn path_ends<const N: usize>(
     Some((path, start, goal))
 }
 
+/// A path planner's `waypoints` and `control_points` fields, as written.
+type PathFields<'a> = (
+    &'a Option<std::path::PathBuf>,
+    &'a Option<Vec<Vec<crate::base::units::Angle>>>,
+);
+
+/// Whether joint angles `a` and `b` are the same pose (within 1e-9 rad).
+fn same_q(a: &[f64], b: &[f64]) -> bool {
+    a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9)
+}
+
 /// The optimal planner's seed path of an `N`-joint arm, where the file gives one that
 /// runs from the start to the goal.
 fn seed_path<const N: usize>(
     dir: &Path,
-    (waypoints, control_points): (
-        &Option<std::path::PathBuf>,
-        &Option<Vec<Vec<crate::base::units::Angle>>>,
-    ),
+    (waypoints, control_points): PathFields,
     start: &State,
     goal: Option<&State>,
     p: &mut Problems,
@@ -348,8 +352,7 @@ fn seed_path<const N: usize>(
     let (path, field) = given_path::<N>(dir, waypoints, control_points, p)?;
     let (g, f) = (goal?, path.get::<N>()?);
     let (first, last) = (f.eval(0.0)[0], f.eval(1.0)[0]);
-    let close = |a: &[f64], b: &[f64; N]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
-    if !close(&start.q, &first) || !close(&g.q, &last) {
+    if !same_q(&start.q, &first) || !same_q(&g.q, &last) {
         p.bad(
             field,
             format!("{:?}", path.points()),
@@ -441,21 +444,27 @@ fn planner(
         }
         PlannerSpec::Schedule { file: f } => {
             let path = dir.join(f);
+            let shown = format!("{:?}", f.display().to_string());
             if !path.is_file() {
-                p.bad(
-                    "planner.file",
-                    format!("{:?}", f.display().to_string()),
-                    "no such file",
-                );
-            } else if let Err(e) = Schedule::read_csv(&path, &vec![f64::INFINITY; dof]) {
-                // One torque column per joint; the limits are the torque checks' to judge.
-                p.bad(
-                    "planner.file",
-                    format!("{:?}", f.display().to_string()),
-                    &e.to_string(),
-                );
+                p.bad("planner.file", shown, "no such file");
+                return None;
             }
-            Some((Planner::Schedule { file: path }, start, goal))
+            // One torque column per joint; not clipped: the torque checks judge what the
+            // file asks for.
+            match Schedule::read_csv(&path, &vec![f64::INFINITY; dof]) {
+                Ok(schedule) => Some((
+                    Planner::Schedule {
+                        file: path,
+                        schedule,
+                    },
+                    start,
+                    goal,
+                )),
+                Err(e) => {
+                    p.bad("planner.file", shown, &e.to_string());
+                    None
+                }
+            }
         }
         PlannerSpec::Path {
             waypoints,

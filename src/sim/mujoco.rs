@@ -118,10 +118,6 @@ impl MujocoEngine {
         obstacles: &[Obstacle],
         integrator: Integrator,
     ) -> Result<Self> {
-        spec.validate(&spec.name)?;
-        for (i, o) in obstacles.iter().enumerate() {
-            o.validate(&format!("obstacles[{i}]"))?;
-        }
         let text = std::fs::read_to_string(xml_path).map_err(|source| Error::Io {
             path: xml_path.to_path_buf(),
             source,
@@ -136,20 +132,24 @@ impl MujocoEngine {
         obstacles: &[Obstacle],
         integrator: Integrator,
     ) -> Result<Self> {
-        spec.validate(&spec.name)?;
         let text = super::mjcf::generate(spec, &format!("the arm model {:?}", spec.name));
         let path = PathBuf::from(format!("generated_{}.xml", spec.name));
         Self::from_text(spec, &path, &text, obstacles, integrator)
     }
 
-    /// As [`MujocoEngine::new`], for the model `text` of the file `xml_path`.
-    fn from_text(
+    /// As [`MujocoEngine::new`], for the model `text` of the file `xml_path` (which
+    /// need not exist: messages name it).
+    pub fn from_text(
         spec: &ArmSpec,
         xml_path: &Path,
         text: &str,
         obstacles: &[Obstacle],
         integrator: Integrator,
     ) -> Result<Self> {
+        spec.validate(&spec.name)?;
+        for (i, o) in obstacles.iter().enumerate() {
+            o.validate(&format!("obstacles[{i}]"))?;
+        }
         let chain = spec.any_chain()?;
         let link_names: Vec<&str> = spec.links.iter().map(|l| l.name.as_str()).collect();
         let reach: f64 = spec.links.iter().map(|l| l.length_m).sum::<f64>()
