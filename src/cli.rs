@@ -461,6 +461,10 @@ pub struct SuiteRow {
     /// Global and optimal plans: the direct transcription's report.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub refinement: Option<crate::plan::optimal::Refinement>,
+    /// Optimal plans of any chain: the exact bang-bang extremal and its certificate
+    /// (costates from the adjoint), where it made the plan.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub extremal: Option<crate::plan::adjoint::Extremal>,
     pub engines: Vec<serde_json::Value>,
     pub trials: Vec<crate::pipeline::Trial>,
     pub recording: Option<PathBuf>,
@@ -574,6 +578,7 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
                 solve_s: plan.map(|p| p.solve_s),
                 t_search: plan.and_then(|p| p.search_t()),
                 refinement: plan.and_then(|p| p.refinement().cloned()),
+                extremal: plan.and_then(|p| p.adjoint().cloned()),
                 engines,
                 passed: ts.iter().all(|t| t.passed),
                 trials: ts,

@@ -257,6 +257,7 @@ fn plan_optimal(
     p.planned = Planned::Optimal {
         refinement: Box::new(refinement),
         extremal: extremal.map(Box::new),
+        adjoint: None,
     };
     Ok(p)
 }
@@ -278,18 +279,18 @@ fn optimal_setting<'a, const N: usize>(
     }
 }
 
-/// The direct transcription alone for an arm of `N` joints (not the 2-link arm, whose
-/// minimum principle [`plan_optimal`] adds): seeded from the straight joint-space line
-/// and from the scenario's path, each timed by the phase plane. Its plan is the refined
-/// direct solution's schedule, predicted by the model.
+/// The direct transcription for an arm of `N` joints (not the 2-link arm, whose
+/// windings and shooting [`plan_optimal`] adds): seeded from the straight joint-space
+/// line and from the scenario's path, each timed by the phase plane. Where the refined
+/// solution is bang-bang without contacts, its switch times are solved exactly and the
+/// minimum principle certifies them (costates from the adjoint).
 fn plan_optimal_n<const N: usize>(
     s: &Scenario,
     seed: Option<&GivenPath>,
     opts: &crate::plan::optimal::OptimalOptions,
 ) -> Result<Plan> {
     use crate::base::model::to_array;
-    use crate::plan::direct::State as SN;
-    use crate::plan::optimal::{optimise, FreeExact, Seed};
+    use crate::plan::optimal::{adjoint_free_exact, optimise, Seed};
     let chain = s.typed_chain::<N>()?;
     let ctx = s.path().display().to_string();
     let start: [f64; N] = to_array(&s.start().q);
@@ -316,17 +317,18 @@ fn plan_optimal_n<const N: usize>(
     }
     let radii = s.spec().radii();
     let setting = optimal_setting(s, chain, &radii, start);
-    // No exact free solver: the minimum principle here is the 2-link arm's.
-    let none =
-        |_: &crate::plan::exact::Structure, _: f64, _: &SN<N>| -> Option<FreeExact<()>> { None };
-    let o = optimise(&setting, &seeds, opts, &none)
+    let free = adjoint_free_exact(chain, setting.start);
+    let o = optimise(&setting, &seeds, opts, &free)
         .map_err(|e| Error::Other(format!("{ctx}: optimal planner: {e}")))?;
     let r = o.report;
-    let label = format!(
-        "optimal, direct {}, {} contact(s)",
-        r.structure,
-        r.contacts.len()
-    );
+    let label = match &o.free {
+        Some(e) => format!("optimal, certified bang-bang {}", e.structure),
+        None => format!(
+            "optimal, direct {}, {} contact(s)",
+            r.structure,
+            r.contacts.len()
+        ),
+    };
     let mut p = schedule_plan(
         chain,
         o.schedule,
@@ -334,9 +336,18 @@ fn plan_optimal_n<const N: usize>(
         Some(State::rest(&o.goal.q)),
         label,
     );
+    // A certified plan's switching functions, on the prediction's own steps.
+    if let Some(e) = &o.free {
+        if e.switching.len() == p.samples.len() {
+            for (x, (_, h)) in p.samples.iter_mut().zip(&e.switching) {
+                x.h = Some(h.clone());
+            }
+        }
+    }
     p.planned = Planned::Optimal {
         refinement: Box::new(r),
         extremal: None,
+        adjoint: o.free.map(Box::new),
     };
     Ok(p)
 }

@@ -71,7 +71,7 @@ impl Check for Certificate {
         Judges::Plan
     }
     fn measure_plan(&self, ctx: &PlanCtx) -> Option<Outcome> {
-        let k = &ctx.plan.extremal()?.certificate;
+        let k = ctx.plan.certificate()?;
         Some(Outcome::flag(
             "certificate",
             k.optimal,

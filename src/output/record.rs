@@ -58,6 +58,19 @@ pub fn colour(source: &str) -> Color {
     }
 }
 
+/// One colour per joint for per-joint plots (the first two as the 2-link recordings have
+/// always drawn h1, h2).
+fn joint_colour(j: usize) -> Color {
+    ["mujoco", "rapier", "reference", "free", "other", "plan"]
+        .get(j)
+        .map_or(Color::WHITE, |s| colour(s))
+}
+
+/// The plan carries switching functions (a certified bang-bang plan).
+fn has_switching(p: &crate::plan::outcome::Plan) -> bool {
+    p.samples.first().is_some_and(|s| s.h.is_some())
+}
+
 fn rr_err(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::Other(format!("{}: recording: {e}", path.display()))
 }
@@ -162,7 +175,7 @@ fn blueprint(run: &Run) -> Blueprint {
             .with_origin("rate")
             .into(),
     ];
-    if run.plan().is_ok_and(|p| p.extremal().is_some()) {
+    if run.plan().is_ok_and(has_switching) {
         plots.push(
             TimeSeriesView::new("Switching functions")
                 .with_origin("switching")
@@ -517,13 +530,17 @@ fn write_views(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()> {
         }
     }
     if let Ok(p) = run.plan() {
-        if p.extremal().is_some() {
+        if has_switching(p) {
             let t: Vec<f64> = p.samples.iter().map(|x| x.t).collect();
-            for (j, name) in ["h1", "h2"].into_iter().enumerate() {
+            for j in 0..p.schedule.dof() {
+                let name = format!("h{}", j + 1);
                 let e = format!("switching/{name}");
-                let c = colour(if j == 0 { "mujoco" } else { "rapier" });
-                let h = p.samples.iter().map(|x| x.h.map_or(f64::NAN, |h| h[j]));
-                plot(rec, tmp, &e, name, c, &t, h.collect())?;
+                let c = joint_colour(j);
+                let h = p
+                    .samples
+                    .iter()
+                    .map(|x| x.h.as_ref().map_or(f64::NAN, |h| h[j]));
+                plot(rec, tmp, &e, &name, c, &t, h.collect())?;
             }
         }
     }

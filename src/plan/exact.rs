@@ -341,6 +341,10 @@ pub struct TouchSolution {
 /// falling 16x per halving).
 pub const EXACT_DT: f64 = 5e-4;
 
+/// How far the exact solution's end may move when replayed at half its step (rad,
+/// rad/s): a tenth of the certificate's terminal tolerance.
+pub const EXACT_TERMINAL: f64 = 1e-10;
+
 /// A touch time stays within this fraction of T of the direct solution's.
 const TOUCH_WINDOW: f64 = 0.05;
 
@@ -358,6 +362,8 @@ struct TouchProblem<'a, const N: usize> {
     touches: Vec<(usize, usize)>,
     /// The interval each touch time must stay in (s).
     windows: Vec<[f64; 2]>,
+    /// Longest RK4 step (s).
+    dt: f64,
     cache_x: Vec<f64>,
     cache_g: Vec<f64>,
     cache_jac: Vec<f64>,
@@ -414,7 +420,7 @@ impl<const N: usize> TouchProblem<'_, N> {
             if span.v <= 0.0 {
                 return;
             }
-            let n = crate::base::ode::steps_for(span.v, EXACT_DT);
+            let n = crate::base::ode::steps_for(span.v, self.dt);
             let h = span * (1.0 / n as f64);
             let u: [Dual<K>; N] = std::array::from_fn(|j| Dual::cst(sign[j] * self.chain.umax[j]));
             for _ in 0..n {
@@ -618,6 +624,7 @@ pub fn solve_touches<const N: usize>(
                 [(c.time - w).max(0.0), (c.time + w).min(t_guess)]
             })
             .collect(),
+        dt: EXACT_DT,
         cache_x: vec![],
         cache_g: vec![],
         cache_jac: vec![],
@@ -637,15 +644,43 @@ pub fn solve_touches<const N: usize>(
         max_iterations: 200,
         ..Default::default()
     };
-    let sol = nlp::solve(&mut p, &z, &opts)?;
-    let mut i = 0;
-    let switches = (0..N)
-        .map(|j| {
-            let s = sol.x[i..i + p.counts[j]].to_vec();
-            i += p.counts[j];
-            s
-        })
-        .collect();
+    let counts = p.counts;
+    let switches_of = |x: &[f64]| -> Vec<Vec<f64>> {
+        let mut i = 0;
+        counts
+            .iter()
+            .map(|&c| {
+                let s = x[i..i + c].to_vec();
+                i += c;
+                s
+            })
+            .collect()
+    };
+    let mut sol = nlp::solve(&mut p, &z, &opts)?;
+    // A fast motion (the light wrist of a 3-link arm) needs shorter steps than EXACT_DT
+    // for its state at T to be as exact: while the end moves by more than EXACT_TERMINAL
+    // on a replay at half the step, the step falls 4x (RK4: the error 256x) and the solve
+    // restarts from its answer.
+    for _ in 0..3 {
+        let arcs: Vec<JointArcs> = joints
+            .iter()
+            .zip(switches_of(&sol.x))
+            .map(|(j, sw)| JointArcs {
+                signs: j.signs.clone(),
+                switches: sw,
+            })
+            .collect();
+        let sched = bang_bang_schedule(chain, &arcs, sol.x[p.t_index()])?;
+        let half = dense_check(chain, radii, obstacles, &sched, start, goal, p.dt / 2.0);
+        if half.terminal_error <= EXACT_TERMINAL {
+            break;
+        }
+        p.dt /= 4.0;
+        p.cache_x.clear();
+        let x = sol.x.clone();
+        sol = nlp::solve(&mut p, &x, &opts)?;
+    }
+    let switches = switches_of(&sol.x);
     let ti = p.t_index();
     let rows = p.n_order() + 2 * N;
     Ok(TouchSolution {

@@ -5,6 +5,7 @@
 //! phase-plane method on a given path; `grid` and `global`: the global search among
 //! obstacles (branch and bound on a grid, then B-spline local optimisation).
 
+pub mod adjoint;
 pub mod direct;
 pub mod exact;
 pub mod global;

@@ -627,3 +627,38 @@ pub fn pmp_free_exact(
         Some(run())
     }
 }
+
+/// The exact free solver of any chain: the structure's switch times solved exactly
+/// ([`exact::solve_touches`] without contacts), moved onto the zeros of the switching
+/// functions by shooting with costates from the adjoint, the minimum principle checked
+/// along them ([`crate::plan::adjoint::extremal`]). Its certificate must hold.
+pub fn adjoint_free_exact<const N: usize>(
+    chain: &Chain<N>,
+    start: State<N>,
+) -> impl Fn(&Structure, f64, &State<N>) -> Option<FreeExact<crate::plan::adjoint::Extremal>> + '_ {
+    move |st: &Structure, t_final: f64, goal: &State<N>| {
+        let run = || -> FreeExact<crate::plan::adjoint::Extremal> {
+            let t =
+                exact::solve_touches(chain, &[], &[], 0.0, start, *goal, &st.joints, &[], t_final)?;
+            let arcs: Vec<exact::JointArcs> = st
+                .joints
+                .iter()
+                .zip(&t.switches)
+                .map(|(j, sw)| exact::JointArcs {
+                    signs: j.signs.clone(),
+                    switches: sw.clone(),
+                })
+                .collect();
+            let sched = exact::bang_bang_schedule(chain, &arcs, t.t_final)?;
+            let (sched, e) = crate::plan::adjoint::extremal(chain, &sched, &start, goal)?;
+            if !e.certificate.optimal {
+                return Err(Error::NotCertified(format!(
+                    "{}: the extremal's certificate fails: {:?}",
+                    e.structure, e.certificate
+                )));
+            }
+            Ok((sched, e.t_final, e))
+        };
+        Some(run())
+    }
+}

@@ -22,8 +22,8 @@ pub struct PlanSample {
     pub t: f64,
     pub state: State,
     pub u: Vec<f64>,
-    /// Switching functions h1, h2 (bang-bang plans).
-    pub h: Option<[f64; 2]>,
+    /// Switching functions h1..hn (certified bang-bang plans, 1/(N m)).
+    pub h: Option<Vec<f64>>,
 }
 
 /// What each planner knows about its plan.
@@ -42,6 +42,9 @@ pub enum Planned {
         refinement: Box<Refinement>,
         /// The exact extremal, where the minimum principle made the plan.
         extremal: Option<Box<Extremal>>,
+        /// Any chain's exact bang-bang extremal, certified with costates from the
+        /// adjoint, where it made the plan.
+        adjoint: Option<Box<crate::plan::adjoint::Extremal>>,
     },
 }
 
@@ -97,6 +100,23 @@ impl Plan {
             Planned::BangBang { extremal } => Some(extremal),
             Planned::Global(g) => g.extremal.as_ref(),
             Planned::Optimal { extremal, .. } => extremal.as_deref(),
+            _ => None,
+        }
+    }
+    /// The minimum principle's certificate of the plan: the 2-link extremal's, or any
+    /// chain's from the adjoint.
+    pub fn certificate(&self) -> Option<&crate::plan::pmp::Certificate> {
+        match &self.planned {
+            Planned::Optimal {
+                adjoint: Some(a), ..
+            } => Some(&a.certificate),
+            _ => self.extremal().map(|e| &e.certificate),
+        }
+    }
+    /// Any chain's certified extremal (costates from the adjoint).
+    pub fn adjoint(&self) -> Option<&crate::plan::adjoint::Extremal> {
+        match &self.planned {
+            Planned::Optimal { adjoint, .. } => adjoint.as_deref(),
             _ => None,
         }
     }
@@ -171,7 +191,7 @@ pub fn extremal_plan(chain: &Chain<2>, e: Extremal) -> Result<Plan> {
                 qd: vec![x.x[1], x.x[3]],
             },
             u: x.u.to_vec(),
-            h: Some(x.h),
+            h: Some(x.h.to_vec()),
         })
         .collect();
     let ty = paper_type(&e.structure).map_or(String::new(), |t| format!("type {t}, "));

@@ -264,7 +264,7 @@ fn propagate(
 /// Root of g on (0, b] with g(0) = g0 <= 0 < g(b) = gb, by Brent's method (inverse
 /// quadratic interpolation, secant and bisection), to ~1e-15 s: about 4 evaluations
 /// (partial steps) per switch.
-fn locate(mut g: impl FnMut(f64) -> f64, b: f64, g0: f64, gb: f64) -> f64 {
+pub(crate) fn locate(mut g: impl FnMut(f64) -> f64, b: f64, g0: f64, gb: f64) -> f64 {
     let tol = 1e-15;
     let (mut a, mut fa, mut b, mut fb) = (0.0, g0, b, gb);
     let (mut c, mut fc) = (b, fb);

@@ -1,0 +1,148 @@
+//! The minimum principle for any chain (costates from the adjoint): against the 2-link
+//! shooting planner's extremal, on certified 3-link optima against a fine direct solve,
+//! and failing on a schedule that is not an extremal.
+
+use std::f64::consts::TAU;
+use std::path::Path;
+use toparm::base::model::ArmSpec;
+use toparm::base::path::Line;
+use toparm::plan::adjoint;
+use toparm::plan::direct::{self, DirectOptions, Mesh, Setting, State, Trajectory};
+use toparm::plan::optimal::{self, OptimalOptions, Seed};
+use toparm::plan::pmp;
+use toparm::plan::structure::{Goal, Structure};
+
+fn model(name: &str) -> ArmSpec {
+    ArmSpec::from_file(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("models")
+            .join(name),
+    )
+    .unwrap()
+}
+
+#[test]
+fn the_adjoint_certificate_finds_the_shooting_planners_costates_on_the_2_link_arm() {
+    let chain = ArmSpec::geering().chain::<2>().unwrap();
+    let e = pmp::solve_structure(
+        &chain,
+        &Goal::new(0.76, -TAU).unwrap(),
+        &Structure::parse("u1=+-+-,u2=-+").unwrap(),
+        &pmp::Options::default(),
+    )
+    .unwrap();
+    let sched = e.schedule(&chain).unwrap();
+    let a = adjoint::certify(
+        &chain,
+        &sched,
+        &State::rest([0.0, 0.0]),
+        &State::rest([0.76, -TAU]),
+    )
+    .unwrap();
+    assert!(a.certificate.optimal, "{:?}", a.certificate);
+    assert_eq!(a.structure, "u1=+-+-,u2=-+");
+    // pmp orders the state [phi, phi', psi, psi'], the adjoint [q1, q2, q1', q2'].
+    let theirs = [e.p0[0], e.p0[2], e.p0[1], e.p0[3]];
+    let scale = theirs.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let diff =
+        a.p0.iter()
+            .zip(&theirs)
+            .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+    eprintln!("p0 {:?} vs {theirs:?}: {:.1e} relative", a.p0, diff / scale);
+    // Measured 1.6e-12 (both fit H(0) = 0 and the switch conditions; pmp's switches sit at
+    // the zeros of h to ~1e-14 s).
+    assert!(diff / scale < 1e-9, "{:?} vs {theirs:?}", a.p0);
+}
+
+/// The 3-link arm's free optimum from rest at 0 to rest at `goal`, certified by the
+/// adjoint, and its T against a uniform N = 400 direct solve seeded by it.
+fn certified_3_link(goal: [f64; 3]) -> (adjoint::Extremal, f64) {
+    let spec = model("planar3.toml");
+    let chain = spec.chain::<3>().unwrap();
+    let radii = spec.radii();
+    let start = State::rest([0.0; 3]);
+    let line = Line::new([0.0; 3], goal).unwrap();
+    let seeds = [Seed::timed(&chain, "straight line".into(), &line, goal).unwrap()];
+    let setting = Setting {
+        chain: &chain,
+        radii: &radii,
+        obstacles: &[],
+        margin: 0.0,
+        start,
+    };
+    let free = optimal::adjoint_free_exact(&chain, start);
+    let o = optimal::optimise(&setting, &seeds, &OptimalOptions::default(), &free).unwrap();
+    let e = o.free.unwrap_or_else(|| {
+        panic!(
+            "{goal:?}: {} not certified: {}",
+            o.report.structure, o.report.exact_note
+        )
+    });
+    let seed = Trajectory::from_schedule(&chain, &o.schedule, start, 1e-3);
+    let mesh = Mesh::uniform(400, e.t_final, 2e-3);
+    let prob = setting.to(State::rest(goal));
+    let f = direct::solve(&prob, &mesh, &seed, &DirectOptions::default()).unwrap();
+    let gap = f.t_final / e.t_final - 1.0;
+    (e, gap)
+}
+
+#[test]
+fn certified_3_link_optima_agree_with_a_fine_direct_solve() {
+    for goal in [[0.4, -1.0, 0.8], [-0.6, 0.8, 1.2], [0.0, 0.0, 1.5]] {
+        let (e, gap) = certified_3_link(goal);
+        let c = &e.certificate;
+        eprintln!(
+            "{goal:?}: {} T = {:.9} s, N = 400 {gap:+.2e}; max |H| {:.1e}, switch residual \
+             {:.1e}, terminal {:.1e}, {} redundant switch(es)",
+            e.structure,
+            e.t_final,
+            c.hamiltonian_max_abs,
+            c.switch_residual_max,
+            c.terminal_error,
+            e.redundant_switches
+        );
+        // Measured max |H| <= 1.6e-11, switch residual <= 2.2e-12, terminal <= 4.0e-11.
+        assert!(c.optimal, "{goal:?}: {c:?}");
+        // The uniform mesh cannot place switches between its nodes: it may only be
+        // slower, by its discretisation error (measured +4.0e-7 to +3.4e-6, as on the
+        // 2-link layouts of tests/direct.rs).
+        assert!(
+            (0.0..1e-5).contains(&gap),
+            "{goal:?}: N = 400 vs exact {gap:+e}"
+        );
+    }
+}
+
+#[test]
+fn a_bang_bang_schedule_with_a_moved_switch_is_not_certified() {
+    let chain = ArmSpec::geering().chain::<2>().unwrap();
+    let e = pmp::solve_structure(
+        &chain,
+        &Goal::new(0.76, -TAU).unwrap(),
+        &Structure::parse("u1=+-+-,u2=-+").unwrap(),
+        &pmp::Options::default(),
+    )
+    .unwrap();
+    let mut sw = e.switches.clone();
+    sw[1][0] += 1e-3;
+    let sched =
+        toparm::base::schedule::Schedule::bang_bang(e.t_final, &sw, &[1.0, -1.0], &chain.umax)
+            .unwrap();
+    let a = adjoint::certify(
+        &chain,
+        &sched,
+        &State::rest([0.0, 0.0]),
+        &State::rest([0.76, -TAU]),
+    )
+    .unwrap();
+    eprintln!("{:?}", a.certificate);
+    assert!(!a.certificate.optimal);
+    // Four switches over-determine p(0): the fit cannot zero h at all of them (measured
+    // relative residual 4.5e-4), and the goal is missed by 1.8e-2.
+    assert!(
+        a.certificate.switch_residual_max > pmp::SWITCH_TOL,
+        "{:?}",
+        a.certificate
+    );
+    assert!(a.certificate.terminal_error > 1e-4, "{:?}", a.certificate);
+}
