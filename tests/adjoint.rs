@@ -21,16 +21,21 @@ fn model(name: &str) -> ArmSpec {
     .unwrap()
 }
 
-#[test]
-fn the_adjoint_certificate_finds_the_shooting_planners_costates_on_the_2_link_arm() {
-    let chain = ArmSpec::geering().chain::<2>().unwrap();
-    let e = pmp::solve_structure(
-        &chain,
+/// The paper's type-3 extremal to (0.76, -2 pi), certified by shooting.
+fn type3(chain: &toparm::base::model::Chain<2>) -> pmp::Extremal {
+    pmp::solve_structure(
+        chain,
         &Goal::new(0.76, -TAU).unwrap(),
         &Structure::parse("u1=+-+-,u2=-+").unwrap(),
         &pmp::Options::default(),
     )
-    .unwrap();
+    .unwrap()
+}
+
+#[test]
+fn the_adjoint_certificate_finds_the_shooting_planners_costates_on_the_2_link_arm() {
+    let chain = ArmSpec::geering().chain::<2>().unwrap();
+    let e = type3(&chain);
     let sched = e.schedule(&chain).unwrap();
     let a = adjoint::certify(
         &chain,
@@ -116,13 +121,7 @@ fn certified_3_link_optima_agree_with_a_fine_direct_solve() {
 #[test]
 fn a_bang_bang_schedule_with_a_moved_switch_is_not_certified() {
     let chain = ArmSpec::geering().chain::<2>().unwrap();
-    let e = pmp::solve_structure(
-        &chain,
-        &Goal::new(0.76, -TAU).unwrap(),
-        &Structure::parse("u1=+-+-,u2=-+").unwrap(),
-        &pmp::Options::default(),
-    )
-    .unwrap();
+    let e = type3(&chain);
     let mut sw = e.switches.clone();
     sw[1][0] += 1e-3;
     let sched =

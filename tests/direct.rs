@@ -374,3 +374,60 @@ fn random_layouts_against_multi_start() {
         "worst {worst:e}"
     );
 }
+
+#[test]
+fn the_terminal_correction_lands_a_refined_direct_solution_on_the_goal() {
+    use toparm::plan::optimal;
+    let spec =
+        ArmSpec::from_file(Path::new(env!("CARGO_MANIFEST_DIR")).join("models/planar3.toml"))
+            .unwrap();
+    let chain = spec.chain::<3>().unwrap();
+    let radii = spec.radii();
+    let goal = [1.0, -0.8, 0.6];
+    let start = State::rest([0.0; 3]);
+    let p = Setting {
+        chain: &chain,
+        radii: &radii,
+        obstacles: &[],
+        margin: 0.0,
+        start,
+    }
+    .to(State::rest(goal));
+    let line = Line::new([0.0; 3], goal).unwrap();
+    let ps = phase::solve(&chain, &line, &PhaseOptions::default()).unwrap();
+    let seed = Trajectory::from_phase(&chain, &line, &ps);
+    // The refined solution, as the planner corrects it (on a coarse uniform mesh most
+    // torques sit at their limits and the few free ones cannot absorb the miss: the
+    // correction then declines and the planner polishes with IPOPT instead).
+    let r = direct::refine(&p, &seed, &direct::RefineOptions::default()).unwrap();
+    let sched = optimal::direct_schedule(&chain, &r.solution).unwrap();
+    let dense = |s: &toparm::base::schedule::Schedule| {
+        toparm::plan::exact::dense_check(&chain, &radii, &[], s, start, State::rest(goal), 1e-4)
+            .terminal_error
+    };
+    let before = dense(&sched);
+    let fixed = optimal::correct_terminal(&chain, &sched, start, State::rest(goal), 1e-4)
+        .expect("the correction converges");
+    let after = dense(&fixed);
+    eprintln!("terminal error {before:.1e} -> {after:.1e}");
+    // The refined solution misses on the fine replay (its RK4 substeps are up to 3 ms);
+    // measured 5.7e-5 -> 1.5e-11. The correction must land within a tenth of the
+    // polish's 1e-9, keeping T and the limits.
+    assert!(before > optimal::POLISH_TERMINAL, "{before:e}");
+    assert!(after <= optimal::POLISH_TERMINAL / 10.0, "{after:e}");
+    assert_eq!(fixed.duration(), sched.duration());
+    for a in fixed.arcs() {
+        for (u, l) in a.u.iter().zip(&chain.umax) {
+            assert!(u.abs() <= *l);
+        }
+    }
+    // A schedule with every torque at its limit has nothing to move.
+    let bang = toparm::base::schedule::Schedule::bang_bang(
+        0.2,
+        &[vec![0.1], vec![0.1], vec![0.1]],
+        &[1.0, -1.0, 1.0],
+        &chain.umax,
+    )
+    .unwrap();
+    assert!(optimal::correct_terminal(&chain, &bang, start, State::rest(goal), 1e-4).is_none());
+}

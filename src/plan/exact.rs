@@ -256,6 +256,18 @@ pub fn extract<const N: usize>(s: &DirectSolution<N>, margin: f64) -> Structure 
     }
 }
 
+/// `joints`' arc signs with new switch times (s), one list per joint.
+pub fn with_switches(joints: &[JointArcs], switches: &[Vec<f64>]) -> Vec<JointArcs> {
+    joints
+        .iter()
+        .zip(switches)
+        .map(|(j, sw)| JointArcs {
+            signs: j.signs.clone(),
+            switches: sw.clone(),
+        })
+        .collect()
+}
+
 /// The bang-bang schedule of `joints` (all arcs at a limit) ending at `t_final` (s).
 pub fn bang_bang_schedule<const N: usize>(
     chain: &Chain<N>,
@@ -662,14 +674,7 @@ pub fn solve_touches<const N: usize>(
     // on a replay at half the step, the step falls 4x (RK4: the error 256x) and the solve
     // restarts from its answer.
     for _ in 0..3 {
-        let arcs: Vec<JointArcs> = joints
-            .iter()
-            .zip(switches_of(&sol.x))
-            .map(|(j, sw)| JointArcs {
-                signs: j.signs.clone(),
-                switches: sw,
-            })
-            .collect();
+        let arcs = with_switches(joints, &switches_of(&sol.x));
         let sched = bang_bang_schedule(chain, &arcs, sol.x[p.t_index()])?;
         let half = dense_check(chain, radii, obstacles, &sched, start, goal, p.dt / 2.0);
         if half.terminal_error <= EXACT_TERMINAL {

@@ -12,6 +12,7 @@
 //! plan, and the report says why.
 
 use crate::base::model::Chain;
+use crate::base::ode::rk4_second_order;
 use crate::base::schedule::{Arc, Schedule};
 use crate::error::{Error, Result};
 use crate::plan::direct::{self, Mesh, RefineOptions, Refined, State, Trajectory};
@@ -416,15 +417,7 @@ pub fn optimise<const N: usize, E>(
             .and_then(|t| {
                 exact_kkt = Some(t.nlp.kkt_residual);
                 exact_viol = Some(t.nlp.max_violation);
-                let arcs: Vec<exact::JointArcs> = structure
-                    .joints
-                    .iter()
-                    .zip(&t.switches)
-                    .map(|(j, sw)| exact::JointArcs {
-                        signs: j.signs.clone(),
-                        switches: sw.clone(),
-                    })
-                    .collect();
+                let arcs = exact::with_switches(&structure.joints, &t.switches);
                 if let Some((c, m)) = t
                     .touch_multipliers
                     .iter()
@@ -487,10 +480,27 @@ pub fn optimise<const N: usize, E>(
     // the goal as closely as the engines are judged (3 ms substeps: 1.9e-8 on type 3;
     // 0.25 ms: 1.1e-12 on global_around_direct).
     let mut polished = None;
+    // First the cheap way: the refined solution's own torques, the free ones moved by
+    // the least amount that lands the dense replay on the goal. It must keep the planned
+    // clearance (margin and buffer): moving torques off the optimum near a contact would
+    // spend the buffer the engines need (on user_long_motion it bought 1.5e-5 s of T).
+    if plan.is_none() {
+        let base = direct_schedule(s.chain, sol)?;
+        if let Some(sched) = correct_terminal(s.chain, &base, s.start, goal, opts.dense_dt) {
+            let check = dense(&sched);
+            if passes(&check, POLISH_TERMINAL).is_ok() && check.min_clearance >= planned - 1e-9 {
+                plan = Some((sched, sol.t_final, check, None));
+            }
+        }
+    }
     let plan = match plan {
         Some(p) => p,
         None => {
             let mut fine = opts.refine.direct.clone();
+            // The last solve, on the finest mesh, gets three times the CPU limit of the
+            // others: arm3_optimal_discs' polish on 1711 intervals ran out of 60 s after
+            // 38 iterations on a loaded 2-core VM (the test run), and passed unloaded.
+            fine.solver.max_seconds *= 3.0;
             fine.solver.warm = true;
             fine.solver.mu_init = 1e-8;
             // A fast motion (the light outer links of a 3- or 6-link arm) needs shorter
@@ -640,15 +650,7 @@ pub fn adjoint_free_exact<const N: usize>(
         let run = || -> FreeExact<crate::plan::adjoint::Extremal> {
             let t =
                 exact::solve_touches(chain, &[], &[], 0.0, start, *goal, &st.joints, &[], t_final)?;
-            let arcs: Vec<exact::JointArcs> = st
-                .joints
-                .iter()
-                .zip(&t.switches)
-                .map(|(j, sw)| exact::JointArcs {
-                    signs: j.signs.clone(),
-                    switches: sw.clone(),
-                })
-                .collect();
+            let arcs = exact::with_switches(&st.joints, &t.switches);
             let sched = exact::bang_bang_schedule(chain, &arcs, t.t_final)?;
             let (sched, e) = crate::plan::adjoint::extremal(chain, &sched, &start, goal)?;
             if !e.certificate.optimal {
@@ -661,4 +663,103 @@ pub fn adjoint_free_exact<const N: usize>(
         };
         Some(run())
     }
+}
+
+/// Moves the torques of `sched` that are off their limits by the least amount (scaled by
+/// the limits) that makes the model's RK4 replay in steps of at most `dt` (s) end at
+/// `goal`: Gauss-Newton on the 2N final-state components, their gradients with respect
+/// to every arc's torques from one backward pass of the adjoint along the replay
+/// (first order in the step: each iteration cuts the miss by about the gradient's
+/// relative error). The direct solution's substeps are coarser than the replay's, so it
+/// misses the goal there by ~1e-6 on fast motions; this lands it within
+/// `POLISH_TERMINAL` / 10 without another IPOPT solve on a fine grid. `None` where
+/// fewer than 2N torques are free or the miss does not fall.
+pub fn correct_terminal<const N: usize>(
+    chain: &Chain<N>,
+    sched: &Schedule,
+    start: State<N>,
+    goal: State<N>,
+    dt: f64,
+) -> Option<Schedule> {
+    let m = 2 * N;
+    let mut arcs: Vec<Arc> = sched.arcs().to_vec();
+    let mut last_miss = f64::INFINITY;
+    for _ in 0..6 {
+        let sc = Schedule::new(arcs.clone(), &chain.umax).ok()?;
+        let steps: Vec<(usize, f64)> = sc.steps(dt).map(|(k, h, _)| (k, h)).collect();
+        let mut xs = vec![(start.q, start.qd)];
+        for &(k, h) in &steps {
+            let u: [f64; N] = std::array::from_fn(|j| arcs[k].u[j]);
+            let (q, qd) = xs[xs.len() - 1];
+            xs.push(rk4_second_order(&q, &qd, h, |a, b| chain.accel(a, b, &u)));
+        }
+        let (q, qd) = xs[xs.len() - 1];
+        let e: Vec<f64> = (0..N)
+            .map(|j| q[j] - goal.q[j])
+            .chain((0..N).map(|j| qd[j] - goal.qd[j]))
+            .collect();
+        let miss = crate::base::ode::max_abs(&e);
+        if miss <= POLISH_TERMINAL / 10.0 {
+            return Some(sc);
+        }
+        // A NaN miss fails too.
+        if miss.is_nan() || miss >= 0.5 * last_miss {
+            return None;
+        }
+        last_miss = miss;
+        // lam[i] = d x_i(T) / d x(t), backwards; grad[k][i][j] = d x_i(T) / d u_{k, j}.
+        let mut lam = vec![vec![0.0; m]; m];
+        for (i, row) in lam.iter_mut().enumerate() {
+            row[i] = 1.0;
+        }
+        let mut grad = vec![vec![[0.0; N]; m]; arcs.len()];
+        for (s, &(k, h)) in steps.iter().enumerate().rev() {
+            let (q, qd) = xs[s];
+            let u: [f64; N] = std::array::from_fn(|j| arcs[k].u[j]);
+            let (_, dq, dqd, du) = chain.accel_jacobians(&q, &qd, &u, true);
+            for i in 0..m {
+                let l = &lam[i];
+                // B = [0; M^-1]: lam B = lam_v M^-1.
+                for j in 0..N {
+                    grad[k][i][j] += h * (0..N).map(|a| l[N + a] * du[a][j]).sum::<f64>();
+                }
+                // lam (I + h A), A = [[0, I], [dq, dqd]].
+                let mut next = l.clone();
+                for c in 0..N {
+                    let from_v: f64 = (0..N).map(|a| l[N + a] * dq[a][c]).sum();
+                    let from_v_d: f64 = (0..N).map(|a| l[N + a] * dqd[a][c]).sum();
+                    next[c] += h * from_v;
+                    next[N + c] += h * (l[c] + from_v_d);
+                }
+                lam[i] = next;
+            }
+        }
+        // Free torques (off their limits), scaled: v = u / u_max.
+        let free: Vec<(usize, usize)> = (0..arcs.len())
+            .flat_map(|k| (0..N).map(move |j| (k, j)))
+            .filter(|&(k, j)| arcs[k].u[j].abs() < chain.umax[j] * (1.0 - direct::SATURATED))
+            .collect();
+        if free.len() < m {
+            return None;
+        }
+        // Each torque's step is weighted by its room to the nearer limit, so that those
+        // close to a limit barely move (the least-norm step would push them over).
+        let room: Vec<f64> = free
+            .iter()
+            .map(|&(k, j)| 1.0 - arcs[k].u[j].abs() / chain.umax[j])
+            .collect();
+        let jac = nalgebra::DMatrix::from_fn(m, free.len(), |i, c| {
+            let (k, j) = free[c];
+            grad[k][i][j] * chain.umax[j] * room[c]
+        });
+        let jjt = &jac * jac.transpose();
+        let y = jjt.lu().solve(&nalgebra::DVector::from_vec(e))?;
+        let dw = -(jac.transpose() * y);
+        for (c, &(k, j)) in free.iter().enumerate() {
+            let lim = chain.umax[j];
+            let step = dw[c] * room[c] * lim;
+            arcs[k].u[j] = (arcs[k].u[j] + step).clamp(-lim, lim);
+        }
+    }
+    None
 }
