@@ -32,18 +32,26 @@ fn type3(chain: &toparm::base::model::Chain<2>) -> pmp::Extremal {
     .unwrap()
 }
 
+/// The adjoint's certificate of `sched` from rest at the origin to rest at (0.76, -2 pi).
+fn certify_to_type3_goal(
+    chain: &toparm::base::model::Chain<2>,
+    sched: &toparm::base::schedule::Schedule,
+) -> adjoint::Extremal {
+    adjoint::certify(
+        chain,
+        sched,
+        &State::rest([0.0, 0.0]),
+        &State::rest([0.76, -TAU]),
+    )
+    .unwrap()
+}
+
 #[test]
 fn the_adjoint_certificate_finds_the_shooting_planners_costates_on_the_2_link_arm() {
     let chain = ArmSpec::geering().chain::<2>().unwrap();
     let e = type3(&chain);
     let sched = e.schedule(&chain).unwrap();
-    let a = adjoint::certify(
-        &chain,
-        &sched,
-        &State::rest([0.0, 0.0]),
-        &State::rest([0.76, -TAU]),
-    )
-    .unwrap();
+    let a = certify_to_type3_goal(&chain, &sched);
     assert!(a.certificate.optimal, "{:?}", a.certificate);
     assert_eq!(a.structure, "u1=+-+-,u2=-+");
     // pmp orders the state [phi, phi', psi, psi'], the adjoint [q1, q2, q1', q2'].
@@ -127,13 +135,7 @@ fn a_bang_bang_schedule_with_a_moved_switch_is_not_certified() {
     let sched =
         toparm::base::schedule::Schedule::bang_bang(e.t_final, &sw, &[1.0, -1.0], &chain.umax)
             .unwrap();
-    let a = adjoint::certify(
-        &chain,
-        &sched,
-        &State::rest([0.0, 0.0]),
-        &State::rest([0.76, -TAU]),
-    )
-    .unwrap();
+    let a = certify_to_type3_goal(&chain, &sched);
     eprintln!("{:?}", a.certificate);
     assert!(!a.certificate.optimal);
     // Four switches over-determine p(0): the fit cannot zero h at all of them (measured

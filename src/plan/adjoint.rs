@@ -16,13 +16,14 @@ use crate::base::model::Chain;
 use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
 use crate::plan::direct::State;
+use crate::plan::exact::{self, JointArcs};
 use crate::plan::pmp::{Certificate, HAMILTONIAN_TOL, SWITCH_TOL, TERMINAL_TOL};
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 /// Longest RK4 step of the fit and of the certificate's propagation (s), cut at every
-/// switch.
-pub const CERTIFY_DT: f64 = 1e-4;
+/// switch: the prediction's, so that the switching functions land on the plan's samples.
+pub const CERTIFY_DT: f64 = crate::plan::outcome::PREDICTION_DT;
 
 /// A bang-bang extremal of any chain, with its certificate.
 #[derive(Clone, Debug, Serialize)]
@@ -60,7 +61,7 @@ fn rk4_vec(y: &[f64], h: f64, f: impl Fn(&[f64]) -> Vec<f64>) -> Vec<f64> {
 
 /// y = [q, q', then costate columns of 2N each]: the state's rhs and the adjoint's for
 /// every column.
-fn rhs<const N: usize>(chain: &Chain<N>, y: &[f64], u: &[f64; N]) -> Vec<f64> {
+pub(crate) fn rhs<const N: usize>(chain: &Chain<N>, y: &[f64], u: &[f64; N]) -> Vec<f64> {
     let q: [f64; N] = std::array::from_fn(|i| y[i]);
     let qd: [f64; N] = std::array::from_fn(|i| y[N + i]);
     let (a, dq, dqd) = chain.accel_jacobian(&q, &qd, u);
@@ -123,8 +124,34 @@ fn integrate<const N: usize>(
 /// h = M^-1 p_v at the state and costate of `y` (first column).
 fn switching_functions<const N: usize>(chain: &Chain<N>, y: &[f64]) -> [f64; N] {
     let q: [f64; N] = std::array::from_fn(|i| y[i]);
-    let mi = chain.mass_matrix_inverse(&q);
-    std::array::from_fn(|i| (0..N).map(|j| mi[i][j] * y[3 * N + j]).sum())
+    mass_inverse_times(&chain.mass_matrix_inverse(&q), &y[3 * N..4 * N])
+}
+
+/// M^-1 v: the switching functions of a costate's q' part v (and dx(T)/du along an
+/// adjoint).
+pub(crate) fn mass_inverse_times<const N: usize>(mi: &[[f64; N]; N], v: &[f64]) -> [f64; N] {
+    std::array::from_fn(|i| (0..N).map(|j| mi[i][j] * v[j]).sum())
+}
+
+/// The arcs of each joint of a bang-bang schedule: signs (+1: u at its upper limit) and
+/// switch times (s).
+pub fn joint_arcs(sched: &Schedule) -> Vec<JointArcs> {
+    let arcs = sched.arcs();
+    (0..sched.dof())
+        .map(|i| {
+            let mut a = JointArcs {
+                signs: vec![arcs[0].u[i].signum() as i8],
+                switches: vec![],
+            };
+            for k in 0..arcs.len() {
+                if switching_joints(sched, k).contains(&i) {
+                    a.signs.push(arcs[k + 1].u[i].signum() as i8);
+                    a.switches.push(arcs[k].end);
+                }
+            }
+            a
+        })
+        .collect()
 }
 
 /// The initial costates that make every h_i vanish at u_i's switches with H(0) = 0:
@@ -151,13 +178,12 @@ pub fn fit_costates<const N: usize>(
         }
         let q: [f64; N] = std::array::from_fn(|i| y[i]);
         let mi = chain.mass_matrix_inverse(&q);
+        // h(t) = M^-1 p_v(t) with p(t) = Psi(t) p(0): column c of Psi gives h's column c.
+        let cols: Vec<[f64; N]> = (0..m)
+            .map(|c| mass_inverse_times(&mi, &y[m + c * m + N..m + (c + 1) * m]))
+            .collect();
         for i in switching_joints(sched, k) {
-            // h_i = sum_j Minv[i][j] p_v,j with p_v,j = Psi[N + j] . p(0).
-            rows.push(
-                (0..m)
-                    .map(|c| (0..N).map(|j| mi[i][j] * y[m + c * m + N + j]).sum())
-                    .collect(),
-            );
+            rows.push(cols.iter().map(|h| h[i]).collect());
         }
     });
     let a0 = &sched.arcs()[0].u;
@@ -243,10 +269,13 @@ pub fn certify_with<const N: usize>(
             }
         }
         let u = torques::<N>(&arcs[k].u);
-        hmax = hmax.max(hamiltonian(y, &u).abs());
-        if !hmax.is_finite() {
-            hmax = f64::INFINITY;
-        }
+        // NaN-aware: a non-finite H anywhere reads as infinity and fails.
+        let hk = hamiltonian(y, &u).abs();
+        hmax = if hk.is_finite() {
+            hmax.max(hk)
+        } else {
+            f64::INFINITY
+        };
         track.push((t, h, u));
         if (0..N).any(|j| !(lim[j][0]..=lim[j][1]).contains(&y[j])) {
             limit_violations += 1;
@@ -260,14 +289,8 @@ pub fn certify_with<const N: usize>(
             .map(|(i, h)| h / scale[*i].max(1e-300))
             .collect::<Vec<_>>(),
     );
-    let switches: Vec<Vec<f64>> = (0..N)
-        .map(|i| {
-            (0..arcs.len())
-                .filter(|&k| switching_joints(sched, k).contains(&i))
-                .map(|k| arcs[k].end)
-                .collect()
-        })
-        .collect();
+    let joints = joint_arcs(sched);
+    let switches: Vec<Vec<f64>> = joints.iter().map(|j| j.switches.clone()).collect();
     let near_switch = |i: usize, t: f64| switches[i].iter().any(|ts| (t - ts).abs() < 2.0 * dt);
     let (mut sign_violations, mut near_singular) = (0, 0);
     for (t, h, u) in &track {
@@ -289,17 +312,11 @@ pub fn certify_with<const N: usize>(
     );
     let n_switch: usize = switches.iter().map(Vec::len).sum();
     let consistent = sign_violations == 0 && near_singular == 0 && switch_residual_max < SWITCH_TOL;
-    let structure = (0..N)
-        .map(|i| {
-            let mut s = format!("u{}=", i + 1);
-            let first = arcs[0].u[i] > 0.0;
-            for k in 0..=switches[i].len() {
-                s.push(if (k % 2 == 0) == first { '+' } else { '-' });
-            }
-            s
-        })
-        .collect::<Vec<_>>()
-        .join(",");
+    let structure = exact::Structure {
+        joints,
+        contacts: vec![],
+    }
+    .describe();
     Extremal {
         structure,
         t_final,
@@ -328,22 +345,6 @@ pub fn certify_with<const N: usize>(
 /// How far u_i h_i may rise above 0, relative to max |h_i| u_i,max: next to a switch the
 /// sign of h_i is as good as the switch time (the exact solve's, to ~1e-10 s).
 pub const SIGN_TOL: f64 = 1e-8;
-
-/// The arcs' signs per joint (+1: u at its upper limit) of a bang-bang schedule.
-pub fn signs_of(sched: &Schedule) -> Vec<Vec<i8>> {
-    let arcs = sched.arcs();
-    (0..sched.dof())
-        .map(|i| {
-            let mut s = vec![arcs[0].u[i].signum() as i8];
-            for k in 0..arcs.len() {
-                if switching_joints(sched, k).contains(&i) {
-                    s.push(arcs[k + 1].u[i].signum() as i8);
-                }
-            }
-            s
-        })
-        .collect()
-}
 
 /// Integrates state and costate from `start` with costates `p0`, the torques following
 /// `signs` and switching where s_i h_i crosses zero (located by Brent's method inside an
@@ -504,11 +505,12 @@ pub fn extremal<const N: usize>(
     start: &State<N>,
     goal: &State<N>,
 ) -> Result<(Schedule, Extremal)> {
-    let signs = signs_of(sched);
+    let joints = joint_arcs(sched);
+    let signs: Vec<Vec<i8>> = joints.iter().map(|j| j.signs.clone()).collect();
     let p0 = fit_costates(chain, sched, start, CERTIFY_DT)?;
     let (p0, switches, t_final) = shoot(chain, &signs, start, goal, &p0, sched.duration())?;
-    let first: Vec<f64> = signs.iter().map(|s| s[0] as f64).collect();
-    let shot = Schedule::bang_bang(t_final, &switches, &first, &chain.umax)?;
+    let shot =
+        exact::bang_bang_schedule(chain, &exact::with_switches(&joints, &switches), t_final)?;
     let e = certify_with(chain, &shot, start, goal, p0);
     Ok((shot, e))
 }

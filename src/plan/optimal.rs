@@ -707,31 +707,31 @@ pub fn correct_terminal<const N: usize>(
             return None;
         }
         last_miss = miss;
-        // lam[i] = d x_i(T) / d x(t), backwards; grad[k][i][j] = d x_i(T) / d u_{k, j}.
-        let mut lam = vec![vec![0.0; m]; m];
-        for (i, row) in lam.iter_mut().enumerate() {
-            row[i] = 1.0;
+        // The adjoint backwards, one costate column per final-state component i:
+        // lam_i(t) = d x_i(T) / d x(t) (lam' = -(df/dx)^T lam, explicit Euler), and
+        // grad[k][i] = d x_i(T) / d u_k = the integral over arc k of M^-1 lam_i,q' (the
+        // switching functions of lam_i).
+        use crate::plan::adjoint::{mass_inverse_times, rhs};
+        let mut y = vec![0.0; m + m * m];
+        for i in 0..m {
+            y[m + i * m + i] = 1.0;
         }
         let mut grad = vec![vec![[0.0; N]; m]; arcs.len()];
         for (s, &(k, h)) in steps.iter().enumerate().rev() {
             let (q, qd) = xs[s];
+            y[..N].copy_from_slice(&q);
+            y[N..m].copy_from_slice(&qd);
             let u: [f64; N] = std::array::from_fn(|j| arcs[k].u[j]);
-            let (_, dq, dqd, du) = chain.accel_jacobians(&q, &qd, &u, true);
-            for i in 0..m {
-                let l = &lam[i];
-                // B = [0; M^-1]: lam B = lam_v M^-1.
+            let mi = chain.mass_matrix_inverse(&q);
+            for (i, g) in grad[k].iter_mut().enumerate() {
+                let dx = mass_inverse_times(&mi, &y[m + i * m + N..m + (i + 1) * m]);
                 for j in 0..N {
-                    grad[k][i][j] += h * (0..N).map(|a| l[N + a] * du[a][j]).sum::<f64>();
+                    g[j] += h * dx[j];
                 }
-                // lam (I + h A), A = [[0, I], [dq, dqd]].
-                let mut next = l.clone();
-                for c in 0..N {
-                    let from_v: f64 = (0..N).map(|a| l[N + a] * dq[a][c]).sum();
-                    let from_v_d: f64 = (0..N).map(|a| l[N + a] * dqd[a][c]).sum();
-                    next[c] += h * from_v;
-                    next[N + c] += h * (l[c] + from_v_d);
-                }
-                lam[i] = next;
+            }
+            let rate = rhs(chain, &y, &u);
+            for c in m..y.len() {
+                y[c] -= h * rate[c];
             }
         }
         // Free torques (off their limits), scaled: v = u / u_max.
