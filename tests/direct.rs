@@ -400,6 +400,40 @@ fn the_terminal_correction_lands_a_refined_direct_solution_on_the_goal() {
     // torques sit at their limits and the few free ones cannot absorb the miss: the
     // correction then declines and the planner polishes with IPOPT instead).
     let r = direct::refine(&p, &seed, &direct::RefineOptions::default()).unwrap();
+    // The refinement bounds each interval's RK4 error by step doubling; against the same
+    // interval integrated with 64x the substeps the estimate must hold (RK4: the error of
+    // m substeps is 16/15 of the doubling difference; 1.2x margin for the asymptotics).
+    let sol = &r.solution;
+    let estimates = sol.integration_errors(&chain);
+    let times = sol.times();
+    let mut worst: f64 = 0.0;
+    for (k, est) in estimates.iter().enumerate() {
+        let end = |steps: usize| {
+            let h = (times[k + 1] - times[k]) / steps as f64;
+            let (mut q, mut qd) = (sol.nodes[k].q, sol.nodes[k].qd);
+            for _ in 0..steps {
+                (q, qd) = toparm::base::ode::rk4_second_order(&q, &qd, h, |a, b| {
+                    chain.accel(a, b, &sol.torques[k])
+                });
+            }
+            (q, qd)
+        };
+        let m = sol.mesh.substeps[k];
+        let ((q, qd), (qf, qdf)) = (end(m), end(64 * m));
+        let err = (0..3)
+            .map(|i| (q[i] - qf[i]).abs().max((qd[i] - qdf[i]).abs()))
+            .fold(0.0, f64::max);
+        assert!(
+            err <= 1.2 * 16.0 / 15.0 * est + 1e-13,
+            "interval {k}: {err:e} vs {est:e}"
+        );
+        worst = worst.max(err);
+    }
+    eprintln!(
+        "largest interval RK4 error {worst:.1e}, estimated {:.1e}",
+        r.integration_error
+    );
+    assert!(r.integration_error <= direct::INTEGRATION_TOL);
     let sched = optimal::direct_schedule(&chain, &r.solution).unwrap();
     let dense = |s: &toparm::base::schedule::Schedule| {
         toparm::plan::exact::dense_check(&chain, &radii, &[], s, start, State::rest(goal), 1e-4)
@@ -411,11 +445,17 @@ fn the_terminal_correction_lands_a_refined_direct_solution_on_the_goal() {
     let after = dense(&fixed);
     eprintln!("terminal error {before:.1e} -> {after:.1e}");
     // The refined solution misses on the fine replay (its RK4 substeps are up to 3 ms);
-    // measured 5.7e-5 -> 1.5e-11. The correction must land within a tenth of the
+    // measured 5.8e-6 -> 4.5e-11 (5.7e-5 before the refinement bounded each interval's
+    // RK4 error). The correction must land within a tenth of the
     // polish's 1e-9, keeping T and the limits.
     assert!(before > optimal::POLISH_TERMINAL, "{before:e}");
     assert!(after <= optimal::POLISH_TERMINAL / 10.0, "{after:e}");
-    assert_eq!(fixed.duration(), sched.duration());
+    // T moves only where the torques cannot reach the goal (the normal of the reachable
+    // set at the optimum): measured 0.315029787 -> 0.315029789 s (6e-9 relative), far
+    // inside the mesh refinement's own 1e-6.
+    let dt = (fixed.duration() - sched.duration()).abs() / sched.duration();
+    eprintln!("T {} -> {} ({dt:.1e})", sched.duration(), fixed.duration());
+    assert!(dt <= 1e-7, "{dt:e}");
     for a in fixed.arcs() {
         for (u, l) in a.u.iter().zip(&chain.umax) {
             assert!(u.abs() <= *l);

@@ -302,6 +302,32 @@ impl<const N: usize> DirectSolution<N> {
         }
         out
     }
+
+    /// Each interval's RK4 error, estimated by step doubling: the largest difference
+    /// (rad, rad/s) between its end state on its own substeps and on twice as many, from
+    /// the same node and torque.
+    pub fn integration_errors(&self, chain: &Chain<N>) -> Vec<f64> {
+        let times = self.times();
+        (0..self.mesh.intervals())
+            .map(|k| {
+                let m = self.mesh.substeps[k];
+                let span = times[k + 1] - times[k];
+                let u = self.torques[k];
+                let end = |steps: usize| {
+                    let h = span / steps as f64;
+                    let (mut q, mut qd) = (self.nodes[k].q, self.nodes[k].qd);
+                    for _ in 0..steps {
+                        (q, qd) = rk4_second_order(&q, &qd, h, |a, b| chain.accel(a, b, &u));
+                    }
+                    (q, qd)
+                };
+                let (a, b) = (end(m), end(2 * m));
+                (0..N)
+                    .map(|i| (a.0[i] - b.0[i]).abs().max((a.1[i] - b.1[i]).abs()))
+                    .fold(0.0, f64::max)
+            })
+            .collect()
+    }
 }
 
 /// T may grow to this many times its guess within one solve.
@@ -996,6 +1022,8 @@ pub struct Refined<const N: usize> {
     pub converged: bool,
     /// IPOPT iterations over all rounds.
     pub iterations: usize,
+    /// The final solution's largest RK4 error of one interval (rad, rad/s, step doubling).
+    pub integration_error: f64,
 }
 
 /// Settings of a mesh refinement.
@@ -1039,14 +1067,33 @@ pub const SATURATED: f64 = 1e-3;
 /// closer (T's error falls about 10x per round on the type-3 motion).
 const SPLIT: usize = 4;
 
+/// Largest RK4 error of one interval the refinement leaves (rad, rad/s, by step
+/// doubling): the light outer links of the 6-link chain reach 40 rad/s within 8 ms of
+/// rest, and 1 to 3 substeps of 2 to 8 ms left 1.6e-3 there; the optimum exploited it
+/// and its replay missed the goal by 0.11 rad. At 1e-7, a terminal correction of the
+/// free torques lands the replay on the goal to 1e-9 (POLISH_TERMINAL).
+pub const INTEGRATION_TOL: f64 = 1e-7;
+
+/// Substeps that bring an interval's RK4 error `err` (from `m` substeps) to
+/// [`INTEGRATION_TOL`], by RK4's fourth order with a margin of 1.2 in step length.
+fn substeps_for_error(m: usize, err: f64) -> usize {
+    if err <= INTEGRATION_TOL {
+        m
+    } else {
+        ((m as f64) * 1.2 * (err / INTEGRATION_TOL).powf(0.25)).ceil() as usize
+    }
+}
+
 /// The next mesh: every interval whose torque is off its bounds (a switch or a non-bang
 /// arc inside it) is cut in [`SPLIT`] parts; every interval gets substeps no longer than
-/// `max_h` (s) (a coarse first mesh may have had longer ones).
-pub fn refine_mesh<const N: usize>(s: &DirectSolution<N>, max_h: f64) -> Mesh {
+/// `max_h` (s) (a coarse first mesh may have had longer ones), and enough that its RK4
+/// error `errors[k]` (step doubling) falls to [`INTEGRATION_TOL`].
+pub fn refine_mesh<const N: usize>(s: &DirectSolution<N>, errors: &[f64], max_h: f64) -> Mesh {
     let mut fractions = vec![];
     let mut substeps = vec![];
     for k in 0..s.mesh.intervals() {
         let (w, m) = (s.mesh.fractions[k], s.mesh.substeps[k]);
+        let m = substeps_for_error(m, errors[k]);
         if unsaturated(s, k) {
             let part = crate::base::ode::steps_for(w * s.t_final / SPLIT as f64, max_h)
                 .max(m.div_ceil(SPLIT));
@@ -1101,8 +1148,12 @@ pub fn refine_from<const N: usize>(
         },
         ..opts.direct.clone()
     };
-    while rounds.len() < opts.max_rounds && change > opts.rel_tol {
-        let next = refine_mesh(&sol, h);
+    let mut errors = sol.integration_errors(p.chain);
+    let settled = |change: f64, errors: &[f64]| {
+        change <= opts.rel_tol && errors.iter().all(|e| *e <= INTEGRATION_TOL)
+    };
+    while rounds.len() < opts.max_rounds && !settled(change, &errors) {
+        let next = refine_mesh(&sol, &errors, h);
         if next == mesh || next.intervals() > opts.max_intervals {
             break;
         }
@@ -1123,6 +1174,7 @@ pub fn refine_from<const N: usize>(
         iterations += s.nlp.iterations;
         rounds.push((mesh.intervals(), s.t_final, s.nlp.iterations));
         sol = s;
+        errors = sol.integration_errors(p.chain);
     }
     Ok(Refined {
         solution: sol,
@@ -1130,6 +1182,7 @@ pub fn refine_from<const N: usize>(
         change,
         converged: change <= opts.rel_tol,
         iterations,
+        integration_error: errors.iter().copied().fold(0.0, f64::max),
     })
 }
 

@@ -672,7 +672,14 @@ pub fn solve_touches<const N: usize>(
     // A fast motion (the light wrist of a 3-link arm) needs shorter steps than EXACT_DT
     // for its state at T to be as exact: while the end moves by more than EXACT_TERMINAL
     // on a replay at half the step, the step falls 4x (RK4: the error 256x) and the solve
-    // restarts from its answer.
+    // restarts from its answer: warm, with a small barrier (from IPOPT's default 0.1 the
+    // re-solve for the 3-link goal (0, 0, 1.5), u2's first switch 5.9 ms after the start,
+    // wandered off: primal infeasibility 2.4 after 200 iterations).
+    let warm = SolverOptions {
+        warm: true,
+        mu_init: 1e-8,
+        ..opts.clone()
+    };
     for _ in 0..3 {
         let arcs = with_switches(joints, &switches_of(&sol.x));
         let sched = bang_bang_schedule(chain, &arcs, sol.x[p.t_index()])?;
@@ -683,7 +690,7 @@ pub fn solve_touches<const N: usize>(
         p.dt /= 4.0;
         p.cache_x.clear();
         let x = sol.x.clone();
-        sol = nlp::solve(&mut p, &x, &opts)?;
+        sol = nlp::solve(&mut p, &x, &warm)?;
     }
     let switches = switches_of(&sol.x);
     let ti = p.t_index();

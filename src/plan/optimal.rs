@@ -146,6 +146,9 @@ pub struct Refinement {
     /// |T - T_previous| / T of the last round, and whether it met the tolerance.
     pub mesh_change: f64,
     pub mesh_converged: bool,
+    /// The refined solution's largest RK4 error of one interval (rad, rad/s, step
+    /// doubling; the refinement aims at direct::INTEGRATION_TOL).
+    pub integration_error: f64,
     pub seeds: Vec<SeedOutcome>,
     /// The clearance the plan was solved for: the margin plus the buffer (m).
     pub planned_margin_m: f64,
@@ -481,15 +484,20 @@ pub fn optimise<const N: usize, E>(
     // 0.25 ms: 1.1e-12 on global_around_direct).
     let mut polished = None;
     // First the cheap way: the refined solution's own torques, the free ones moved by
-    // the least amount that lands the dense replay on the goal. It must keep the planned
-    // clearance (margin and buffer): moving torques off the optimum near a contact would
-    // spend the buffer the engines need (on user_long_motion it bought 1.5e-5 s of T).
+    // the least amount that lands the dense replay on the goal. It must keep the
+    // clearance the refined solution has on the same dense replay: moving torques off the
+    // optimum near a contact would spend the buffer the engines need (on
+    // user_long_motion it bought 1.5e-5 s of T). That clearance is the planned one up to
+    // what the samples at the substeps miss between them (0.010091 m against the planned
+    // 0.0101 on arm3_optimal_discs, still 45x Rapier's stray).
     if plan.is_none() {
         let base = direct_schedule(s.chain, sol)?;
         if let Some(sched) = correct_terminal(s.chain, &base, s.start, goal, opts.dense_dt) {
             let check = dense(&sched);
-            if passes(&check, POLISH_TERMINAL).is_ok() && check.min_clearance >= planned - 1e-9 {
-                plan = Some((sched, sol.t_final, check, None));
+            let kept = dense(&base).min_clearance.min(planned) - 1e-9;
+            if passes(&check, POLISH_TERMINAL).is_ok() && check.min_clearance >= kept {
+                let t = sched.duration();
+                plan = Some((sched, t, check, None));
             }
         }
     }
@@ -564,6 +572,7 @@ pub fn optimise<const N: usize, E>(
             rounds: refined.rounds.clone(),
             mesh_change: refined.change,
             mesh_converged: refined.converged,
+            integration_error: refined.integration_error,
             seeds: outcomes,
             planned_margin_m: planned,
             clearance_multipliers: signs,
@@ -665,15 +674,18 @@ pub fn adjoint_free_exact<const N: usize>(
     }
 }
 
-/// Moves the torques of `sched` that are off their limits by the least amount (scaled by
-/// the limits) that makes the model's RK4 replay in steps of at most `dt` (s) end at
-/// `goal`: Gauss-Newton on the 2N final-state components, their gradients with respect
-/// to every arc's torques from one backward pass of the adjoint along the replay
-/// (first order in the step: each iteration cuts the miss by about the gradient's
-/// relative error). The direct solution's substeps are coarser than the replay's, so it
-/// misses the goal there by ~1e-6 on fast motions; this lands it within
-/// `POLISH_TERMINAL` / 10 without another IPOPT solve on a fine grid. `None` where
-/// fewer than 2N torques are free or the miss does not fall.
+/// The scale of T's relative change against the scaled torques in the least-norm step
+/// of [`correct_terminal`]: small, so that T moves only where the torques cannot reach.
+const T_WEIGHT: f64 = 1e-3;
+
+/// Moves the torques of `sched` that are off their limits, and where they cannot reach
+/// the goal T and the nodes where a torque changes, by the least scaled amount that makes
+/// the model's RK4 replay in steps of at most `dt` (s) end at `goal`: Gauss-Newton on the
+/// 2N final-state components, their gradients from one backward pass of the adjoint
+/// along the replay, steps halved until the miss falls. The direct solution's substeps
+/// are coarser than the replay's, so it misses the goal there by ~1e-6 to 1e-4 on fast
+/// motions; this lands it within `POLISH_TERMINAL` / 10 without another IPOPT solve on a
+/// fine grid. `None` where fewer than 2N torques are free or the miss does not fall.
 pub fn correct_terminal<const N: usize>(
     chain: &Chain<N>,
     sched: &Schedule,
@@ -682,10 +694,10 @@ pub fn correct_terminal<const N: usize>(
     dt: f64,
 ) -> Option<Schedule> {
     let m = 2 * N;
-    let mut arcs: Vec<Arc> = sched.arcs().to_vec();
-    let mut last_miss = f64::INFINITY;
-    for _ in 0..6 {
-        let sc = Schedule::new(arcs.clone(), &chain.umax).ok()?;
+    // The RK4 replay: (arc, step) per step, the states, the final-state error.
+    type Replay<const N: usize> = (Vec<(usize, f64)>, Vec<([f64; N], [f64; N])>, Vec<f64>);
+    let replay = |arcs: &[Arc]| -> Option<(Schedule, Replay<N>, f64)> {
+        let sc = Schedule::new(arcs.to_vec(), &chain.umax).ok()?;
         let steps: Vec<(usize, f64)> = sc.steps(dt).map(|(k, h, _)| (k, h)).collect();
         let mut xs = vec![(start.q, start.qd)];
         for &(k, h) in &steps {
@@ -698,15 +710,21 @@ pub fn correct_terminal<const N: usize>(
             .map(|j| q[j] - goal.q[j])
             .chain((0..N).map(|j| qd[j] - goal.qd[j]))
             .collect();
+        // A NaN miss reads as infinite.
         let miss = crate::base::ode::max_abs(&e);
+        let miss = if miss.is_nan() { f64::INFINITY } else { miss };
+        Some((sc, (steps, xs, e), miss))
+    };
+    let mut arcs: Vec<Arc> = sched.arcs().to_vec();
+    let (mut sc, mut run, mut miss) = replay(&arcs)?;
+    for _ in 0..8 {
         if miss <= POLISH_TERMINAL / 10.0 {
             return Some(sc);
         }
-        // A NaN miss fails too.
-        if miss.is_nan() || miss >= 0.5 * last_miss {
+        if !miss.is_finite() {
             return None;
         }
-        last_miss = miss;
+        let (steps, xs, e) = &run;
         // The adjoint backwards, one costate column per final-state component i:
         // lam_i(t) = d x_i(T) / d x(t) (lam' = -(df/dx)^T lam, explicit Euler), and
         // grad[k][i] = d x_i(T) / d u_k = the integral over arc k of M^-1 lam_i,q' (the
@@ -717,11 +735,23 @@ pub fn correct_terminal<const N: usize>(
             y[m + i * m + i] = 1.0;
         }
         let mut grad = vec![vec![[0.0; N]; m]; arcs.len()];
+        // d x_i(T) / d s where every arc's times scale by 1 + s: the integral of lam_i . f.
+        let mut grad_s = vec![0.0; m];
+        // d x_i(T) / d t_k, the node between arcs k - 1 and k.
+        let mut grad_node = vec![vec![0.0; m]; arcs.len()];
         for (s, &(k, h)) in steps.iter().enumerate().rev() {
             let (q, qd) = xs[s];
             y[..N].copy_from_slice(&q);
             y[N..m].copy_from_slice(&qd);
             let u: [f64; N] = std::array::from_fn(|j| arcs[k].u[j]);
+            let qdd = chain.accel(&q, &qd, &u);
+            for (i, g) in grad_s.iter_mut().enumerate() {
+                let lam = &y[m + i * m..m + (i + 1) * m];
+                *g += h
+                    * (0..N)
+                        .map(|j| lam[j] * qd[j] + lam[N + j] * qdd[j])
+                        .sum::<f64>();
+            }
             let mi = chain.mass_matrix_inverse(&q);
             for (i, g) in grad[k].iter_mut().enumerate() {
                 let dx = mass_inverse_times(&mi, &y[m + i * m + N..m + (i + 1) * m]);
@@ -732,6 +762,16 @@ pub fn correct_terminal<const N: usize>(
             let rate = rhs(chain, &y, &u);
             for c in m..y.len() {
                 y[c] -= h * rate[c];
+            }
+            // At arc k's first step, y holds lam(t_k): moving the node t_k later by dt
+            // moves x_i(T) by lam_i,q' . M^-1 (u_{k-1} - u_k) dt.
+            if k > 0 && (s == 0 || steps[s - 1].0 != k) {
+                for (i, g) in grad_node[k].iter_mut().enumerate() {
+                    let hq = mass_inverse_times(&mi, &y[m + i * m + N..m + (i + 1) * m]);
+                    *g = (0..N)
+                        .map(|j| hq[j] * (arcs[k - 1].u[j] - arcs[k].u[j]))
+                        .sum();
+                }
             }
         }
         // Free torques (off their limits), scaled: v = u / u_max.
@@ -748,18 +788,74 @@ pub fn correct_terminal<const N: usize>(
             .iter()
             .map(|&(k, j)| 1.0 - arcs[k].u[j].abs() / chain.umax[j])
             .collect();
-        let jac = nalgebra::DMatrix::from_fn(m, free.len(), |i, c| {
-            let (k, j) = free[c];
-            grad[k][i][j] * chain.umax[j] * room[c]
+        // Then T's relative change: at the time-optimal T the goal sits on the boundary
+        // of the set the torques reach in T, so the free torques alone leave its normal
+        // nearly uncontrolled (singular values 1e-10 and 4e-12 of 4.2 on the 6-link
+        // chain). Then the nodes where a torque changes, each in units of the shorter arc
+        // beside it: where a joint's torque is bang-bang throughout, only its switch
+        // times move what it alone drives (the 6-link chain's base torque and the final
+        // angular momentum). Measured on the 6-link chain: with T and no nodes the miss
+        // stuck at 2.0e-9, with the nodes and no T it did not fall below 9.8e-5, with
+        // both it fell to 7.4e-11 in four steps.
+        let nodes: Vec<(usize, f64)> = (1..arcs.len())
+            .filter(|&k| arcs[k - 1].u != arcs[k].u)
+            .map(|k| {
+                let len = |a: &Arc| a.end - a.start;
+                (k, len(&arcs[k - 1]).min(len(&arcs[k])))
+            })
+            .collect();
+        let (nf, nn) = (free.len(), nodes.len());
+        let jac = nalgebra::DMatrix::from_fn(m, nf + 1 + nn, |i, c| {
+            if c < nf {
+                let (k, j) = free[c];
+                grad[k][i][j] * chain.umax[j] * room[c]
+            } else if c == nf {
+                grad_s[i] * T_WEIGHT
+            } else {
+                let (k, w) = nodes[c - nf - 1];
+                grad_node[k][i] * w
+            }
         });
-        let jjt = &jac * jac.transpose();
-        let y = jjt.lu().solve(&nalgebra::DVector::from_vec(e))?;
-        let dw = -(jac.transpose() * y);
-        for (c, &(k, j)) in free.iter().enumerate() {
-            let lim = chain.umax[j];
-            let step = dw[c] * room[c] * lim;
-            arcs[k].u[j] = (arcs[k].u[j] + step).clamp(-lim, lim);
+        let svd = jac.svd(true, true);
+        let top = svd.singular_values.max();
+        let dw = -svd
+            .solve(&nalgebra::DVector::from_vec(e.clone()), 1e-9 * top)
+            .ok()?;
+        // The Gauss-Newton step, halved until the miss falls (the 6-link chain's first
+        // full step from 9.9e-5 raised it to 5.1e-3: the limits clamp some torques and
+        // the gradient is first order in the step).
+        let mut next = None;
+        for halving in 0..6 {
+            let alpha = 0.5f64.powi(halving);
+            let stretch = 1.0 + alpha * dw[free.len()] * T_WEIGHT;
+            let mut trial: Vec<Arc> = arcs
+                .iter()
+                .map(|a| Arc {
+                    start: a.start * stretch,
+                    end: a.end * stretch,
+                    u: a.u.clone(),
+                })
+                .collect();
+            for (c, &(k, j)) in free.iter().enumerate() {
+                let lim = chain.umax[j];
+                let step = alpha * dw[c] * room[c] * lim;
+                trial[k].u[j] = (trial[k].u[j] + step).clamp(-lim, lim);
+            }
+            // A node moves by at most half the shorter arc beside it.
+            for (c, &(k, w)) in nodes.iter().enumerate() {
+                let shift = (alpha * dw[nf + 1 + c]).clamp(-0.5, 0.5) * w * stretch;
+                trial[k - 1].end += shift;
+                trial[k].start += shift;
+            }
+            let r = replay(&trial)?;
+            if r.2 < 0.5 * miss {
+                next = Some((trial, r));
+                break;
+            }
         }
+        let (trial, r) = next?;
+        arcs = trial;
+        (sc, run, miss) = r;
     }
     None
 }
