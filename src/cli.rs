@@ -465,6 +465,9 @@ pub struct SuiteRow {
     /// (costates from the adjoint), where it made the plan.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub extremal: Option<crate::plan::adjoint::Extremal>,
+    /// Global searches of arms other than the 2-link one: the grid's fastest path.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lattice: Option<crate::plan::lattice::LatticePath>,
     pub engines: Vec<serde_json::Value>,
     pub trials: Vec<crate::pipeline::Trial>,
     pub recording: Option<PathBuf>,
@@ -579,6 +582,7 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
                 t_search: plan.and_then(|p| p.search_t()),
                 refinement: plan.and_then(|p| p.refinement().cloned()),
                 extremal: plan.and_then(|p| p.adjoint().cloned()),
+                lattice: plan.and_then(|p| p.lattice().cloned()),
                 engines,
                 passed: ts.iter().all(|t| t.passed),
                 trials: ts,
@@ -881,7 +885,7 @@ pub struct GlobalArgs {
 pub fn global(a: &GlobalArgs) -> Result<bool> {
     use crate::pipeline::{plan_with, Run};
     let mut s = crate::scenario::Scenario::from_file(&a.scenario)?;
-    if !s.is_global() {
+    if !s.searches_grid() {
         return Err(Error::invalid(
             a.scenario.display().to_string(),
             "planner.kind",
@@ -927,18 +931,61 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
     let Ok(p) = run.plan() else {
         return Ok(false);
     };
-    let Some(g) = p.global().map(|o| &o.search) else {
-        return Err(Error::Other(format!(
-            "{}: the plan is not a global search's",
-            s.name()
-        )));
-    };
     let mut clear = serde_json::Map::new();
     for e in s.engines() {
         if let Some(Ok(r)) = run.replay(e.kind) {
             clear.insert(e.kind.to_string(), json!(r.min_clearance));
         }
     }
+    // Any other arm's global search: the grid path seeded the direct transcription.
+    if let Some(l) = p.lattice() {
+        if a.json {
+            let v = json!({
+                "scenario": s.name(),
+                "T": p.t_final,
+                "refinement": p.refinement(),
+                "lattice": l,
+                "min_clearance": clear,
+                "solve_s": p.solve_s,
+                "passed": passed,
+                "trials": ts,
+                "recording": recording,
+            });
+            println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+            return Ok(passed);
+        }
+        println!("{}: T = {:.6} s ({})", s.name(), p.t_final, p.label);
+        println!(
+            "grid: {} nodes ({} free), {} directions, spacing {:?} rad; {} states settled, \
+             {} edges evaluated; fastest grid path {} nodes, t2 = {:.6} s, in {:.2} s",
+            l.nodes,
+            l.free_nodes,
+            l.directions,
+            l.spacing_rad,
+            l.settled,
+            l.edges_evaluated,
+            l.points.len(),
+            l.t2_s,
+            l.search_s
+        );
+        println!(
+            "solve {:.2} s; {}; wrote {}",
+            p.solve_s,
+            if passed {
+                "all checks pass"
+            } else {
+                "CHECKS FAIL"
+            },
+            recording.display()
+        );
+        return Ok(passed);
+    }
+    let Some(g) = p.global().map(|o| &o.search) else {
+        return Err(Error::Other(format!(
+            "{}: the plan is not a global search's",
+            s.name()
+        )));
+    };
     if a.json {
         let v = json!({
             "scenario": s.name(),

@@ -80,10 +80,16 @@ pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan>
             seed,
             same_pose,
             options,
+            grid: None,
         } if dof == 2 => plan_optimal(s, seed.as_ref(), *same_pose, options)?,
-        Planner::Optimal { seed, options, .. } => crate::with_dof!(
+        Planner::Optimal {
+            seed,
+            options,
+            grid,
+            ..
+        } => crate::with_dof!(
             dof,
-            N => plan_optimal_n::<N>(s, seed.as_ref(), options)?,
+            N => plan_optimal_n::<N>(s, seed.as_ref(), grid.as_ref(), options, progress)?,
             else return Err(bad_dof())
         ),
     };
@@ -258,6 +264,7 @@ fn plan_optimal(
         refinement: Box::new(refinement),
         extremal: extremal.map(Box::new),
         adjoint: None,
+        lattice: None,
     };
     Ok(p)
 }
@@ -287,7 +294,9 @@ fn optimal_setting<'a, const N: usize>(
 fn plan_optimal_n<const N: usize>(
     s: &Scenario,
     seed: Option<&GivenPath>,
+    grid: Option<&crate::scenario::GridSpec>,
     opts: &crate::plan::optimal::OptimalOptions,
+    progress: &(dyn Fn(&str) + Sync),
 ) -> Result<Plan> {
     use crate::base::model::to_array;
     use crate::plan::optimal::{adjoint_free_exact, optimise, Seed};
@@ -316,12 +325,40 @@ fn plan_optimal_n<const N: usize>(
         timed(path.describe().into(), pn)?;
     }
     let radii = s.spec().radii();
+    // The global search: the fastest path on the joint-space grid, splined through its
+    // nodes.
+    let mut lattice = None;
+    if let Some(g) = grid {
+        use crate::plan::lattice::{search, LatticeOptions};
+        progress("grid search");
+        let limits = s.chain().position_limits();
+        let b = g.bounds.as_ref().unwrap_or(&limits);
+        let lo = LatticeOptions {
+            bounds: std::array::from_fn(|i| b[i]),
+            spacing: std::array::from_fn(|i| g.spacing[i]),
+            turn_limit_deg: g.turn_limit_deg,
+            margin: s.margin(),
+        };
+        let found = search(chain, &radii, s.obstacles(), start, goal, &lo)
+            .map_err(|e| e.in_context(&format!("{ctx}: global search")))?;
+        let path = crate::base::path::CubicSpline::new(found.points_of::<N>(), "the grid path")?;
+        timed(
+            format!(
+                "grid path ({} nodes, t2 = {:.6} s)",
+                found.points.len(),
+                found.t2_s
+            ),
+            &path,
+        )?;
+        lattice = Some(Box::new(found));
+        progress("direct transcription");
+    }
     let setting = optimal_setting(s, chain, &radii, start);
     let free = adjoint_free_exact(chain, setting.start);
     let o = optimise(&setting, &seeds, opts, &free)
         .map_err(|e| Error::Other(format!("{ctx}: optimal planner: {e}")))?;
     let r = o.report;
-    let label = match &o.free {
+    let mut label = match &o.free {
         Some(e) => format!("optimal, certified bang-bang {}", e.structure),
         None => format!(
             "optimal, direct {}, {} contact(s)",
@@ -329,6 +366,9 @@ fn plan_optimal_n<const N: usize>(
             r.contacts.len()
         ),
     };
+    if lattice.is_some() {
+        label = format!("global, {N}-D grid, {label}");
+    }
     let mut p = schedule_plan(
         chain,
         o.schedule,
@@ -348,6 +388,7 @@ fn plan_optimal_n<const N: usize>(
         refinement: Box::new(r),
         extremal: None,
         adjoint: o.free.map(Box::new),
+        lattice,
     };
     Ok(p)
 }

@@ -479,6 +479,35 @@ fn global_json_reports_the_plan_and_both_engines_clearance() {
 }
 
 /// `toparm global` on a scenario with another planner: an error naming the field.
+/// `toparm global` on the 3-link arm: the 3-D grid's fastest path seeds the direct
+/// planner; the JSON carries `lattice` beside `refinement`.
+#[test]
+fn global_of_a_three_link_arm_reports_its_grid_path() {
+    let (_scratch, out) = out_dir("cli-global3");
+    let v = succeeds_json(&[
+        "global",
+        "scenarios/arm3_global_discs.toml",
+        "--json",
+        "--out",
+        path_str(&out),
+    ]);
+    let l = &v["lattice"];
+    assert_eq!(l["directions"], 26);
+    let pts = l["points"].as_array().unwrap();
+    assert_eq!(pts[0], serde_json::json!([0.0, 0.0, 0.0]));
+    assert_eq!(pts[pts.len() - 1], serde_json::json!([1.4, -1.0, 0.5]));
+    // t2 is a lower bound of the time along the grid path; the plan is a feasible
+    // motion between the same states, slower than that bound (measured 0.058 < 0.352).
+    let (t2, t) = (l["t2_s"].as_f64().unwrap(), v["T"].as_f64().unwrap());
+    assert!(t2 > 0.0 && t2 < t, "t2 {t2}, T {t}");
+    let seeds = v["refinement"]["seeds"].as_array().unwrap();
+    assert!(seeds
+        .iter()
+        .any(|s| s["label"].as_str().unwrap().starts_with("grid path")));
+    assert_eq!(v["passed"], true);
+    assert!(out.join("arm3_global_discs.rrd").is_file());
+}
+
 #[test]
 fn global_needs_a_global_scenario() {
     let (_, stderr) = fails(&["global", "scenarios/paper_type3.toml"]);

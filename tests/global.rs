@@ -373,3 +373,54 @@ fn one_winding_layout_walls_off_psi_zero_only() {
         .to_string();
     assert!(m.contains("no collision-free path exists"), "{m}");
 }
+
+/// The 3-link arm's 3-D grid (plan::lattice): every edge of its fastest path among the
+/// discs of scenarios/arm3_global_discs.toml keeps the margin when sampled 100x finer
+/// than the search's own samples (whose gaps the Lipschitz bound covers), and the
+/// Lipschitz bound itself holds on random pairs of poses.
+#[test]
+fn the_3d_grid_path_keeps_the_margin_between_its_samples() {
+    use toparm::plan::lattice::{search, LatticeOptions};
+    let spec = ArmSpec::from_file(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/planar3.toml"),
+    )
+    .unwrap();
+    let chain = spec.chain::<3>().unwrap();
+    let radii = spec.radii();
+    let obs = [disc(0.85, -0.12, 0.05), disc(0.29, 0.70, 0.08)];
+    let clear = |q: [f64; 3]| arm_clearance(&chain.joint_positions(&q), &radii, &obs).unwrap();
+    let opts = LatticeOptions {
+        bounds: chain.position_limits,
+        spacing: [0.25; 3],
+        turn_limit_deg: 45.0,
+        margin: 0.01,
+    };
+    let p = search(&chain, &radii, &obs, [0.0; 3], [1.4, -1.0, 0.5], &opts).unwrap();
+    let pts = p.points_of::<3>();
+    let mut least = f64::INFINITY;
+    for w in pts.windows(2) {
+        for s in 0..=5000 {
+            let t = s as f64 / 5000.0;
+            least = least.min(clear(std::array::from_fn(|i| {
+                w[0][i] + t * (w[1][i] - w[0][i])
+            })));
+        }
+    }
+    eprintln!("least clearance along the 3-D grid path {least:.4} m");
+    assert!(least >= 0.01, "{least}");
+    // |c(a) - c(b)| <= L |a - b| on random pose pairs (xorshift, fixed seed).
+    let lip = clearance_lipschitz(&chain);
+    let mut x = 0x9e3779b97f4a7c15u64;
+    let mut rnd = || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        (x >> 11) as f64 / (1u64 << 53) as f64 * 4.0 - 2.0
+    };
+    for _ in 0..2000 {
+        let a: [f64; 3] = std::array::from_fn(|_| rnd());
+        let b: [f64; 3] = std::array::from_fn(|i| a[i] + 0.05 * rnd());
+        let d = (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt();
+        assert!((clear(a) - clear(b)).abs() <= lip * d + 1e-12);
+    }
+}

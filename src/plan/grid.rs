@@ -125,9 +125,13 @@ const SAMPLES_PER_RAD: f64 = 50.0;
 
 /// Lipschitz constant of the link-obstacle clearance in q (m/rad): a point of link k moves
 /// at most (the sum of the lengths up to it) times the change of each joint angle before it.
-pub fn clearance_lipschitz(chain: &Chain<2>) -> f64 {
-    let l = chain.length;
-    ((l[0] + l[1]).powi(2) + l[1].powi(2)).sqrt()
+/// By Cauchy-Schwarz, the tip's bound is the norm of the lengths summed outward from
+/// each joint: sqrt((l1 + l2)^2 + l2^2) for two links.
+pub fn clearance_lipschitz<const N: usize>(chain: &Chain<N>) -> f64 {
+    (0..N)
+        .map(|j| chain.length[j..].iter().sum::<f64>().powi(2))
+        .sum::<f64>()
+        .sqrt()
 }
 
 /// Most cells [`walled_off`] lays out at one size (2.9 million at 0.00625 rad over the
@@ -239,21 +243,21 @@ pub fn walled_off(
 /// whole length: `clear` at samples every 1/[`SAMPLES_PER_RAD`] rad, `ends` the
 /// clearances at `a` and `b` (already known to the caller), each sample less the
 /// Lipschitz bound `lip` over half a sample gap.
-pub fn segment_keeps_margin(
-    a: [f64; 2],
-    b: [f64; 2],
+pub fn segment_keeps_margin<const N: usize>(
+    a: [f64; N],
+    b: [f64; N],
     ends: [f64; 2],
     margin: f64,
     lip: f64,
-    clear: impl Fn([f64; 2]) -> f64,
+    clear: impl Fn([f64; N]) -> f64,
 ) -> bool {
-    let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+    let len = (0..N).map(|i| (b[i] - a[i]).powi(2)).sum::<f64>().sqrt();
     let steps = (len * SAMPLES_PER_RAD).ceil().max(1.0) as usize;
     let slack = lip * len / steps as f64 / 2.0;
     ends[0].min(ends[1]) - slack >= margin
         && (1..steps).all(|s| {
             let t = s as f64 / steps as f64;
-            clear([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]) - slack >= margin
+            clear(std::array::from_fn(|i| a[i] + t * (b[i] - a[i]))) - slack >= margin
         })
 }
 

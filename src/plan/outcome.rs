@@ -45,6 +45,9 @@ pub enum Planned {
         /// Any chain's exact bang-bang extremal, certified with costates from the
         /// adjoint, where it made the plan.
         adjoint: Option<Box<crate::plan::adjoint::Extremal>>,
+        /// The grid search's fastest path, where it seeded the transcription (the global
+        /// search of an arm other than the 2-link one).
+        lattice: Option<Box<crate::plan::lattice::LatticePath>>,
     },
 }
 
@@ -117,6 +120,13 @@ impl Plan {
     pub fn adjoint(&self) -> Option<&crate::plan::adjoint::Extremal> {
         match &self.planned {
             Planned::Optimal { adjoint, .. } => adjoint.as_deref(),
+            _ => None,
+        }
+    }
+    /// The grid search's fastest path of a global search of any arm.
+    pub fn lattice(&self) -> Option<&crate::plan::lattice::LatticePath> {
+        match &self.planned {
+            Planned::Optimal { lattice, .. } => lattice.as_deref(),
             _ => None,
         }
     }

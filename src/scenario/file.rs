@@ -66,12 +66,13 @@ pub enum PlannerSpec {
     /// The global search among the obstacles (grid branch and bound, then B-spline
     /// local optimisation), rest to rest.
     Global {
-        /// Grid spacing per joint (rad).
-        #[serde(default = "default_spacing")]
-        spacing_rad: [f64; 2],
-        /// Joint-space box `[[phi_lo, phi_hi], [psi_lo, psi_hi]]`; default: the joint limits.
+        /// Grid spacing per joint (rad), one per joint; default 0.25 on every joint.
         #[serde(default)]
-        box_rad: Option<[[Angle; 2]; 2]>,
+        spacing_rad: Option<Vec<f64>>,
+        /// Joint-space box `[[phi_lo, phi_hi], [psi_lo, psi_hi]]` (one range per joint);
+        /// default: the joint limits.
+        #[serde(default)]
+        box_rad: Option<Vec<[Angle; 2]>>,
         /// Largest turn between consecutive grid edges (degrees).
         #[serde(default = "default_turn")]
         turn_limit_deg: f64,
@@ -192,9 +193,8 @@ impl PlannerSpec {
     }
 }
 
-fn default_spacing() -> [f64; 2] {
-    [0.25, 0.25]
-}
+/// The grid spacing on every joint where `spacing_rad` is not given (rad).
+pub const DEFAULT_SPACING_RAD: f64 = 0.25;
 fn default_turn() -> f64 {
     45.0
 }

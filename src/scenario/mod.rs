@@ -119,12 +119,27 @@ pub enum Planner {
         options: GlobalOptions,
         resolution_s: f64,
     },
-    /// The direct transcription alone, from the straight line (and `seed` when given).
+    /// The direct transcription, from the straight line (and `seed` when given, and the
+    /// fastest path on a joint-space grid when `grid` is given: the global search of a
+    /// 3-link arm).
     Optimal {
         seed: Option<GivenPath>,
         same_pose: bool,
         options: OptimalOptions,
+        grid: Option<GridSpec>,
     },
+}
+
+/// The joint-space grid of a global search for an arm of any number of joints
+/// ([`crate::plan::lattice`]).
+#[derive(Clone, Debug)]
+pub struct GridSpec {
+    /// Largest spacing per joint (rad).
+    pub spacing: Vec<f64>,
+    /// Box per joint (rad); None: the joint limits.
+    pub bounds: Option<Vec<[f64; 2]>>,
+    /// Largest turn between consecutive edges (degrees).
+    pub turn_limit_deg: f64,
 }
 
 impl Planner {
@@ -134,7 +149,7 @@ impl Planner {
             Planner::BangBang { .. } => "bang_bang",
             Planner::Schedule { .. } => "schedule",
             Planner::Path { .. } => "path",
-            Planner::Global { .. } => "global",
+            Planner::Global { .. } | Planner::Optimal { grid: Some(_), .. } => "global",
             Planner::Optimal { .. } => "optimal",
         }
     }
@@ -253,9 +268,13 @@ impl Scenario {
     pub fn must_fail(&self) -> &[MustFailCheck] {
         &self.must_fail
     }
-    /// Whether the planner is the global search.
+    /// Whether the planner is the 2-link arm's global search (its joint-space views).
     pub fn is_global(&self) -> bool {
         matches!(self.planner, Planner::Global { .. })
+    }
+    /// Whether the planner is a global search of any arm (`planner.kind = "global"`).
+    pub fn searches_grid(&self) -> bool {
+        self.planner.kind() == "global"
     }
     /// The joint-space box the global search covers (rad): `box_rad`, else the joint
     /// limits.
@@ -301,6 +320,12 @@ impl Scenario {
         match &mut s.planner {
             Planner::Global { options, .. } => {
                 options.spacing = std::array::from_fn(|i| (b[i][1] - b[i][0]) / cells as f64);
+                Ok(s)
+            }
+            Planner::Optimal { grid: Some(g), .. } => {
+                let limits = self.chain.position_limits();
+                let b = g.bounds.clone().unwrap_or(limits);
+                g.spacing = b.iter().map(|r| (r[1] - r[0]) / cells as f64).collect();
                 Ok(s)
             }
             p => Err(Error::invalid(

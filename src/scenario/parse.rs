@@ -532,16 +532,44 @@ fn planner(
             exact,
         } => {
             refinement(p, *contact_buffer_m, *max_iterations);
-            two_link(p, "global", "the global search is for 2-link arms");
+            if !(2..=3).contains(&dof) {
+                p.bad(
+                    "planner.kind",
+                    "\"global\"",
+                    &format!(
+                        "the global search's grid serves 2- and 3-link arms, and the model \
+                         has {dof} links: use planner.kind = \"optimal\" (the direct \
+                         planner from the straight line, or from your `waypoints`)"
+                    ),
+                );
+            }
             rest_to_rest("global search", &start, goal.as_ref(), p);
-            if !spacing_rad.iter().all(|h| h.is_finite() && *h > 0.0) {
+            let spacing = spacing_rad
+                .clone()
+                .unwrap_or_else(|| vec![crate::scenario::file::DEFAULT_SPACING_RAD; dof]);
+            if spacing.len() != dof {
                 p.bad(
                     "planner.spacing_rad",
-                    format!("{spacing_rad:?}"),
+                    format!("{spacing:?}"),
+                    &format!("needs one spacing per joint ({dof})"),
+                );
+            } else if !spacing.iter().all(|h| h.is_finite() && *h > 0.0) {
+                p.bad(
+                    "planner.spacing_rad",
+                    format!("{spacing:?}"),
                     "must be finite and > 0",
                 );
             }
-            let bounds = box_rad.map(|b| b.map(|r| [r[0].0, r[1].0]));
+            let bounds: Option<Vec<[f64; 2]>> = box_rad
+                .as_ref()
+                .map(|b| b.iter().map(|r| [r[0].0, r[1].0]).collect());
+            if let Some(b) = bounds.as_ref().filter(|b| b.len() != dof) {
+                p.bad(
+                    "planner.box_rad",
+                    format!("{b:?}"),
+                    &format!("needs one [lo, hi] per joint ({dof})"),
+                );
+            }
             for (i, r) in bounds.iter().flatten().enumerate() {
                 if !(r[0].is_finite() && r[1].is_finite() && r[0] < r[1]) {
                     p.bad(
@@ -598,9 +626,45 @@ fn planner(
                 }
             }
             p.positive(&[("planner.resolution_s", *resolution_s)]);
+            if dof == 3 {
+                // The 3-D grid seeds the direct transcription: the 2-link search's
+                // candidates, tubes and B-spline stages do not apply.
+                if !*refine {
+                    p.bad(
+                        "planner.refine",
+                        "false",
+                        "a 3-link arm's grid path only seeds the direct transcription",
+                    );
+                }
+                if *same_pose {
+                    p.bad(
+                        "planner.same_pose",
+                        "true",
+                        "the other windings of psi_b are the 2-link arm's",
+                    );
+                }
+                return Some((
+                    Planner::Optimal {
+                        seed: None,
+                        same_pose: false,
+                        options: refine_options(*contact_buffer_m, *max_iterations, *exact),
+                        grid: Some(crate::scenario::GridSpec {
+                            spacing,
+                            bounds,
+                            turn_limit_deg: *turn_limit_deg,
+                        }),
+                    },
+                    start,
+                    goal,
+                ));
+            }
+            let two = |v: &[f64]| [v[0], v.get(1).copied().unwrap_or(v[0])];
             let options = GlobalOptions {
-                bounds,
-                spacing: *spacing_rad,
+                bounds: bounds
+                    .as_ref()
+                    .filter(|b| b.len() == 2)
+                    .map(|b| [b[0], b[1]]),
+                spacing: two(&spacing),
                 turn_limit_deg: *turn_limit_deg,
                 tube_rad: *tube_rad,
                 max_candidates: *max_candidates,
@@ -671,6 +735,7 @@ fn planner(
                     seed: kept,
                     same_pose: *same_pose,
                     options,
+                    grid: None,
                 },
                 start,
                 goal,

@@ -1,0 +1,344 @@
+//! The global search's grid for an arm of any number of joints (the 3-link arm's 3-D
+//! grid): a uniform grid over a box of joint space with the start and the goal on nodes,
+//! search states augmented with the arrival direction (3^n - 1 = 26 for n = 3), edges to
+//! every neighbour with turns above the limit pruned, edges kept only where every link
+//! capsule keeps the margin (samples with the Lipschitz bound between them), and
+//! Dijkstra on t2, the integral of ds / v_max along each straight edge (the paper's
+//! eq. 2.7, Simpson's rule on the ends and the midpoint). The 2-link search
+//! ([`crate::plan::grid`]) adds the paper's branch and bound over several candidates in
+//! their tubes; here the fastest grid path seeds the direct transcription.
+
+use crate::base::geometry::{arm_clearance, Obstacle};
+use crate::base::model::Chain;
+use crate::error::{Error, Result};
+use crate::plan::grid::{clearance_lipschitz, segment_keeps_margin};
+use crate::plan::phase::coeffs;
+use serde::Serialize;
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+/// Settings of the grid.
+#[derive(Clone, Debug)]
+pub struct LatticeOptions<const N: usize> {
+    /// Joint-space box per joint (rad); it must hold the start and the goal.
+    pub bounds: [[f64; 2]; N],
+    /// Largest spacing per joint (rad): each joint gets the largest spacing up to this
+    /// that puts the goal on a node.
+    pub spacing: [f64; N],
+    /// Largest turn between consecutive edges (degrees).
+    pub turn_limit_deg: f64,
+    /// Link-obstacle clearance every edge keeps (m).
+    pub margin: f64,
+}
+
+/// The fastest grid path and what the search did (`lattice` in the JSON outputs).
+#[derive(Clone, Debug, Serialize)]
+pub struct LatticePath {
+    /// Its nodes from the start to the goal (rad).
+    pub points: Vec<Vec<f64>>,
+    /// Its t2 (s): the time along the polyline at the velocity limit, a lower bound.
+    pub t2_s: f64,
+    /// Spacing per joint (rad).
+    pub spacing_rad: Vec<f64>,
+    /// Grid nodes, and those clear of the obstacles by the margin.
+    pub nodes: usize,
+    pub free_nodes: usize,
+    /// Arrival directions per node (3^n - 1).
+    pub directions: usize,
+    /// Search states (node, arrival direction) settled, and edges whose clearance and
+    /// cost were evaluated.
+    pub settled: usize,
+    pub edges_evaluated: usize,
+    pub search_s: f64,
+}
+
+impl LatticePath {
+    /// The nodes as joint vectors.
+    pub fn points_of<const N: usize>(&self) -> Vec<[f64; N]> {
+        self.points
+            .iter()
+            .map(|p| std::array::from_fn(|i| p[i]))
+            .collect()
+    }
+}
+
+/// Offsets in {-1, 0, 1}^N but the zero.
+fn directions<const N: usize>() -> Vec<[i64; N]> {
+    (0..3usize.pow(N as u32))
+        .map(|c| std::array::from_fn(|i| (c / 3usize.pow(i as u32) % 3) as i64 - 1))
+        .filter(|d: &[i64; N]| d.iter().any(|x| *x != 0))
+        .collect()
+}
+
+/// The fastest grid path from `start` to `goal` (rad) among `obstacles`, every link a
+/// capsule of `radii` (m).
+pub fn search<const N: usize>(
+    chain: &Chain<N>,
+    radii: &[f64],
+    obstacles: &[Obstacle],
+    start: [f64; N],
+    goal: [f64; N],
+    opts: &LatticeOptions<N>,
+) -> Result<LatticePath> {
+    let t0 = std::time::Instant::now();
+    for (i, b) in opts.bounds.iter().enumerate() {
+        for (what, q) in [("start", start[i]), ("goal", goal[i])] {
+            if !(b[0] <= q && q <= b[1]) {
+                return Err(Error::invalid(
+                    "global search",
+                    format!("box of joint {}", i + 1),
+                    format!("[{}, {}]", b[0], b[1]),
+                    format!("must hold the {what} ({q} rad)"),
+                ));
+            }
+        }
+    }
+    // Spacing: the goal on a node.
+    let h: [f64; N] = std::array::from_fn(|i| {
+        let d = (goal[i] - start[i]).abs();
+        if d < 1e-12 {
+            opts.spacing[i]
+        } else {
+            d / (d / opts.spacing[i]).ceil()
+        }
+    });
+    // Nodes below and above the start per joint.
+    let below: [usize; N] =
+        std::array::from_fn(|i| ((start[i] - opts.bounds[i][0]) / h[i] + 1e-9).floor() as usize);
+    let above: [usize; N] =
+        std::array::from_fn(|i| ((opts.bounds[i][1] - start[i]) / h[i] + 1e-9).floor() as usize);
+    let n: [usize; N] = std::array::from_fn(|i| below[i] + above[i] + 1);
+    let count: usize = n.iter().product();
+    let mut stride = [1usize; N];
+    for i in 1..N {
+        stride[i] = stride[i - 1] * n[i - 1];
+    }
+    let point = |node: usize| -> [f64; N] {
+        std::array::from_fn(|i| {
+            let k = node / stride[i] % n[i];
+            start[i] + (k as f64 - below[i] as f64) * h[i]
+        })
+    };
+    let node_of = |q: [f64; N]| -> usize {
+        (0..N)
+            .map(|i| {
+                (((q[i] - start[i]) / h[i]).round() as i64 + below[i] as i64) as usize * stride[i]
+            })
+            .sum()
+    };
+    let clear = |q: [f64; N]| -> f64 {
+        arm_clearance(&chain.joint_positions(&q), radii, obstacles).unwrap_or(f64::INFINITY)
+    };
+    let clearance: Vec<f64> = (0..count).map(|i| clear(point(i))).collect();
+    let free_nodes = clearance.iter().filter(|c| **c >= opts.margin).count();
+    let dirs = directions::<N>();
+    let nd = dirs.len();
+    // Turns allowed between directions (angles in grid steps).
+    let norm = |d: &[i64; N]| d.iter().map(|x| (x * x) as f64).sum::<f64>().sqrt();
+    let cos_limit = opts.turn_limit_deg.to_radians().cos() - 1e-12;
+    let turn_ok: Vec<bool> = (0..nd * nd)
+        .map(|c| {
+            let (a, b) = (&dirs[c / nd], &dirs[c % nd]);
+            let dot: i64 = (0..N).map(|i| a[i] * b[i]).sum();
+            dot as f64 / (norm(a) * norm(b)) >= cos_limit
+        })
+        .collect();
+    let neighbour = |node: usize, k: usize| -> Option<usize> {
+        let mut j = node;
+        for i in 0..N {
+            let c = (node / stride[i] % n[i]) as i64 + dirs[k][i];
+            if c < 0 || c >= n[i] as i64 {
+                return None;
+            }
+            j = (j as i64 + dirs[k][i] * stride[i] as i64) as usize;
+        }
+        Some(j)
+    };
+    let lip = clearance_lipschitz(chain);
+    // mu_max along direction k at q (1/s, per unit of the edge parameter).
+    let mu_max = |q: [f64; N], k: usize| -> f64 {
+        let d: [f64; N] = std::array::from_fn(|i| dirs[k][i] as f64 * h[i]);
+        coeffs(chain, &[q, d, [0.0; N]])
+            .x_max(&chain.umax)
+            .map_or(0.0, f64::sqrt)
+    };
+    // Edge costs on demand: NaN until evaluated, infinite where blocked.
+    let mut edge = vec![f64::NAN; count * nd];
+    let mut evaluated = 0usize;
+    let mut cost = |i: usize, k: usize, j: usize| -> f64 {
+        let c = &mut edge[i * nd + k];
+        if c.is_nan() {
+            evaluated += 1;
+            let (a, b) = (point(i), point(j));
+            let ends = [clearance[i], clearance[j]];
+            let free = ends[0] >= opts.margin
+                && ends[1] >= opts.margin
+                && (obstacles.is_empty()
+                    || segment_keeps_margin(a, b, ends, opts.margin, lip, clear));
+            *c = if free {
+                let mid: [f64; N] = std::array::from_fn(|x| 0.5 * (a[x] + b[x]));
+                let mus = [a, mid, b].map(|q| mu_max(q, k));
+                (1.0 / mus[0] + 4.0 / mus[1] + 1.0 / mus[2]) / 6.0
+            } else {
+                f64::INFINITY
+            };
+        }
+        *c
+    };
+    // Dijkstra over (node, arrival direction); direction nd: none (the start).
+    let states = count * (nd + 1);
+    let mut dist = vec![f64::INFINITY; states];
+    let mut prev = vec![usize::MAX; states];
+    let (s0, g) = (node_of(start), node_of(goal));
+    let s0 = s0 * (nd + 1) + nd;
+    dist[s0] = 0.0;
+    let mut heap = BinaryHeap::new();
+    heap.push(Reverse((Key(0.0), s0)));
+    let mut settled = 0usize;
+    let mut reached = None;
+    while let Some(Reverse((Key(d), s))) = heap.pop() {
+        if d > dist[s] {
+            continue;
+        }
+        settled += 1;
+        let (node, arrival) = (s / (nd + 1), s % (nd + 1));
+        if node == g {
+            reached = Some(s);
+            break;
+        }
+        for k in 0..nd {
+            if arrival < nd && !turn_ok[arrival * nd + k] {
+                continue;
+            }
+            let Some(j) = neighbour(node, k) else {
+                continue;
+            };
+            let c = cost(node, k, j);
+            let t = j * (nd + 1) + k;
+            if d + c < dist[t] {
+                dist[t] = d + c;
+                prev[t] = s;
+                heap.push(Reverse((Key(d + c), t)));
+            }
+        }
+    }
+    let Some(mut s) = reached else {
+        return Err(Error::NoPath(format!(
+            "no collision-free path on the {}-D grid (spacing {:?} rad, {free_nodes} of \
+             {count} nodes clear by {} m, turns up to {} degrees)",
+            N, h, opts.margin, opts.turn_limit_deg
+        )));
+    };
+    let t2 = dist[s];
+    let mut nodes = vec![s / (nd + 1)];
+    while prev[s] != usize::MAX {
+        s = prev[s];
+        nodes.push(s / (nd + 1));
+    }
+    nodes.reverse();
+    let mut points: Vec<Vec<f64>> = nodes.iter().map(|&i| point(i).to_vec()).collect();
+    // The ends exactly (the nodes are within rounding of them).
+    points[0] = start.to_vec();
+    *points.last_mut().expect("a path has nodes") = goal.to_vec();
+    Ok(LatticePath {
+        points,
+        t2_s: t2,
+        spacing_rad: h.to_vec(),
+        nodes: count,
+        free_nodes,
+        directions: nd,
+        settled,
+        edges_evaluated: evaluated,
+        search_s: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// A search cost ordered by `total_cmp` (never NaN: costs are sums of positive t2).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Key(f64);
+impl Eq for Key {}
+impl PartialOrd for Key {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Key {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        self.0.total_cmp(&o.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::base::model::ArmSpec;
+
+    fn planar3() -> Chain<3> {
+        ArmSpec::from_file(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/planar3.toml"),
+        )
+        .unwrap()
+        .chain::<3>()
+        .unwrap()
+    }
+
+    #[test]
+    fn a_3d_grid_has_26_directions_and_finds_the_straight_diagonal_when_free() {
+        assert_eq!(directions::<3>().len(), 26);
+        assert_eq!(directions::<2>().len(), 8);
+        let chain = planar3();
+        let opts = LatticeOptions {
+            bounds: [[-1.0, 1.0]; 3],
+            spacing: [0.25; 3],
+            turn_limit_deg: 45.0,
+            margin: 0.0,
+        };
+        // Without obstacles: the path starts and ends exactly and moves one grid step
+        // per edge.
+        let p = search(&chain, &[0.02; 3], &[], [0.0; 3], [0.5; 3], &opts).unwrap();
+        assert_eq!(p.points.first().unwrap(), &vec![0.0; 3]);
+        assert_eq!(p.points.last().unwrap(), &vec![0.5; 3]);
+        for w in p.points.windows(2) {
+            for i in 0..3 {
+                assert!((w[1][i] - w[0][i]).abs() <= 0.25 + 1e-12);
+            }
+        }
+        assert!(p.t2_s.is_finite() && p.t2_s > 0.0);
+    }
+
+    #[test]
+    fn an_obstacle_on_the_straight_path_sends_the_grid_path_round_it() {
+        let chain = planar3();
+        let opts = LatticeOptions {
+            bounds: [[-2.0, 2.0]; 3],
+            spacing: [0.25; 3],
+            turn_limit_deg: 45.0,
+            margin: 0.01,
+        };
+        // A disc where the straight line's arm passes at q = (0.75, 0, 0).
+        let q_mid = [0.75, 0.0, 0.0];
+        let tip = *chain.joint_positions(&q_mid).last().unwrap();
+        let obs = [Obstacle::Circle {
+            center_m: tip,
+            radius_m: 0.05,
+        }];
+        let radii = [0.02; 3];
+        let p = search(&chain, &radii, &obs, [0.0; 3], [1.5, 0.0, 0.0], &opts).unwrap();
+        // Every node of the path keeps the margin, and the path leaves the line.
+        let clear = |q: &[f64]| {
+            let q: [f64; 3] = std::array::from_fn(|i| q[i]);
+            arm_clearance(&chain.joint_positions(&q), &radii, &obs).unwrap()
+        };
+        assert!(p.points.iter().all(|q| clear(q) >= 0.01));
+        assert!(p
+            .points
+            .iter()
+            .any(|q| q[1].abs() > 0.1 || q[2].abs() > 0.1));
+        // Walled in by a disc over the whole reach, there is no path.
+        let wall = [Obstacle::Circle {
+            center_m: [0.0, 0.0],
+            radius_m: 2.0,
+        }];
+        assert!(search(&chain, &radii, &wall, [0.0; 3], [1.5, 0.0, 0.0], &opts).is_err());
+    }
+}
