@@ -322,8 +322,10 @@ impl<const N: usize> DirectSolution<N> {
                     (q, qd)
                 };
                 let (a, b) = (end(m), end(2 * m));
+                // A NaN reads as infinite (f64::max would drop it).
+                let d = |x: f64| if x.is_nan() { f64::INFINITY } else { x.abs() };
                 (0..N)
-                    .map(|i| (a.0[i] - b.0[i]).abs().max((a.1[i] - b.1[i]).abs()))
+                    .map(|i| d(a.0[i] - b.0[i]).max(d(a.1[i] - b.1[i])))
                     .fold(0.0, f64::max)
             })
             .collect()
@@ -1076,11 +1078,13 @@ pub const INTEGRATION_TOL: f64 = 1e-7;
 
 /// Substeps that bring an interval's RK4 error `err` (from `m` substeps) to
 /// [`INTEGRATION_TOL`], by RK4's fourth order with a margin of 1.2 in step length.
+/// At most 16x the substeps per round (an error of 6.6e-3; a non-finite one gets that).
 fn substeps_for_error(m: usize, err: f64) -> usize {
     if err <= INTEGRATION_TOL {
         m
     } else {
-        ((m as f64) * 1.2 * (err / INTEGRATION_TOL).powf(0.25)).ceil() as usize
+        let grow = 1.2 * (err / INTEGRATION_TOL).powf(0.25);
+        ((m as f64) * grow.min(16.0)).ceil() as usize
     }
 }
 

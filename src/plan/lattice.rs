@@ -17,6 +17,10 @@ use serde::Serialize;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
+/// Most grid nodes a search lays out (each carries 3^n search states: 27 million states
+/// for 3 joints).
+pub const MAX_NODES: usize = 1_000_000;
+
 /// Settings of the grid.
 #[derive(Clone, Debug)]
 pub struct LatticeOptions<const N: usize> {
@@ -81,6 +85,24 @@ pub fn search<const N: usize>(
     opts: &LatticeOptions<N>,
 ) -> Result<LatticePath> {
     let t0 = std::time::Instant::now();
+    for (i, (b, h)) in opts.bounds.iter().zip(&opts.spacing).enumerate() {
+        if !(b[0].is_finite() && b[1].is_finite() && b[0] < b[1]) {
+            return Err(Error::invalid(
+                "global search",
+                format!("box of joint {}", i + 1),
+                format!("[{}, {}]", b[0], b[1]),
+                "needs a finite box (the model's joint limits or `box_rad`)",
+            ));
+        }
+        if !(h.is_finite() && *h > 0.0) {
+            return Err(Error::invalid(
+                "global search",
+                format!("spacing of joint {}", i + 1),
+                h,
+                "must be finite and > 0",
+            ));
+        }
+    }
     for (i, b) in opts.bounds.iter().enumerate() {
         for (what, q) in [("start", start[i]), ("goal", goal[i])] {
             if !(b[0] <= q && q <= b[1]) {
@@ -108,7 +130,21 @@ pub fn search<const N: usize>(
     let above: [usize; N] =
         std::array::from_fn(|i| ((opts.bounds[i][1] - start[i]) / h[i] + 1e-9).floor() as usize);
     let n: [usize; N] = std::array::from_fn(|i| below[i] + above[i] + 1);
-    let count: usize = n.iter().product();
+    let count = n
+        .iter()
+        .try_fold(1usize, |c, k| c.checked_mul(*k))
+        .filter(|c| *c <= MAX_NODES)
+        .ok_or_else(|| {
+            Error::invalid(
+                "global search",
+                "spacing_rad",
+                format!("{h:?}"),
+                format!(
+                    "makes a grid of {n:?} nodes per joint, more than {MAX_NODES} in all: \
+                     use a coarser spacing or a smaller box"
+                ),
+            )
+        })?;
     let mut stride = [1usize; N];
     for i in 1..N {
         stride[i] = stride[i - 1] * n[i - 1];
@@ -304,6 +340,19 @@ mod tests {
             }
         }
         assert!(p.t2_s.is_finite() && p.t2_s > 0.0);
+        // A model without joint limits gives no finite box; a fine spacing too many nodes.
+        let open = LatticeOptions {
+            bounds: [[f64::NEG_INFINITY, f64::INFINITY]; 3],
+            ..opts.clone()
+        };
+        let e = search(&chain, &[0.02; 3], &[], [0.0; 3], [0.5; 3], &open).unwrap_err();
+        assert!(e.to_string().contains("finite box"), "{e}");
+        let fine = LatticeOptions {
+            spacing: [0.01; 3],
+            ..opts
+        };
+        let e = search(&chain, &[0.02; 3], &[], [0.0; 3], [0.5; 3], &fine).unwrap_err();
+        assert!(e.to_string().contains("coarser spacing"), "{e}");
     }
 
     #[test]

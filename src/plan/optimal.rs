@@ -827,7 +827,8 @@ pub fn correct_terminal<const N: usize>(
         let mut next = None;
         for halving in 0..6 {
             let alpha = 0.5f64.powi(halving);
-            let stretch = 1.0 + alpha * dw[free.len()] * T_WEIGHT;
+            // T changes by at most a factor of 2 per step.
+            let stretch = (1.0 + alpha * dw[free.len()] * T_WEIGHT).clamp(0.5, 2.0);
             let mut trial: Vec<Arc> = arcs
                 .iter()
                 .map(|a| Arc {
@@ -841,13 +842,17 @@ pub fn correct_terminal<const N: usize>(
                 let step = alpha * dw[c] * room[c] * lim;
                 trial[k].u[j] = (trial[k].u[j] + step).clamp(-lim, lim);
             }
-            // A node moves by at most half the shorter arc beside it.
+            // A node moves by less than half the shorter arc beside it, so that no arc
+            // between two moved nodes vanishes.
             for (c, &(k, w)) in nodes.iter().enumerate() {
-                let shift = (alpha * dw[nf + 1 + c]).clamp(-0.5, 0.5) * w * stretch;
+                let shift = (alpha * dw[nf + 1 + c]).clamp(-0.45, 0.45) * w * stretch;
                 trial[k - 1].end += shift;
                 trial[k].start += shift;
             }
-            let r = replay(&trial)?;
+            // A trial the schedule refuses (an arc of no length) is a step too far.
+            let Some(r) = replay(&trial) else {
+                continue;
+            };
             if r.2 < 0.5 * miss {
                 next = Some((trial, r));
                 break;

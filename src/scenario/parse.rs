@@ -658,7 +658,14 @@ fn planner(
                     goal,
                 ));
             }
-            let two = |v: &[f64]| [v[0], v.get(1).copied().unwrap_or(v[0])];
+            // A wrong length is reported above; the options are then never used.
+            let two = |v: &[f64]| {
+                let first = v
+                    .first()
+                    .copied()
+                    .unwrap_or(crate::scenario::file::DEFAULT_SPACING_RAD);
+                [first, v.get(1).copied().unwrap_or(first)]
+            };
             let options = GlobalOptions {
                 bounds: bounds
                     .as_ref()
