@@ -331,8 +331,7 @@ fn plan_optimal_n<const N: usize>(
     if let Some(g) = grid {
         use crate::plan::lattice::{search, LatticeOptions};
         progress("grid search");
-        let limits = s.chain().position_limits();
-        let b = g.bounds.as_ref().unwrap_or(&limits);
+        let b = g.search_box(s.chain().position_limits());
         let lo = LatticeOptions {
             bounds: std::array::from_fn(|i| b[i]),
             spacing: std::array::from_fn(|i| g.spacing[i]),

@@ -103,10 +103,11 @@ pub struct GridPath {
     pub t2: f64,
 }
 
+/// A search state in a min-heap on its cost `f` (ties: the lower state first).
 #[derive(PartialEq)]
-struct Entry {
-    f: f64,
-    state: usize,
+pub(crate) struct Entry {
+    pub f: f64,
+    pub state: usize,
 }
 impl Eq for Entry {}
 impl PartialOrd for Entry {

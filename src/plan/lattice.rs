@@ -11,10 +11,9 @@
 use crate::base::geometry::{arm_clearance, Obstacle};
 use crate::base::model::Chain;
 use crate::error::{Error, Result};
-use crate::plan::grid::{clearance_lipschitz, segment_keeps_margin};
+use crate::plan::grid::{clearance_lipschitz, segment_keeps_margin, Entry};
 use crate::plan::phase::coeffs;
 use serde::Serialize;
-use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
 /// Most grid nodes a search lays out (each carries 3^n search states: 27 million states
@@ -229,10 +228,10 @@ pub fn search<const N: usize>(
     let s0 = s0 * (nd + 1) + nd;
     dist[s0] = 0.0;
     let mut heap = BinaryHeap::new();
-    heap.push(Reverse((Key(0.0), s0)));
+    heap.push(Entry { f: 0.0, state: s0 });
     let mut settled = 0usize;
     let mut reached = None;
-    while let Some(Reverse((Key(d), s))) = heap.pop() {
+    while let Some(Entry { f: d, state: s }) = heap.pop() {
         if d > dist[s] {
             continue;
         }
@@ -254,7 +253,7 @@ pub fn search<const N: usize>(
             if d + c < dist[t] {
                 dist[t] = d + c;
                 prev[t] = s;
-                heap.push(Reverse((Key(d + c), t)));
+                heap.push(Entry { f: d + c, state: t });
             }
         }
     }
@@ -287,21 +286,6 @@ pub fn search<const N: usize>(
         edges_evaluated: evaluated,
         search_s: t0.elapsed().as_secs_f64(),
     })
-}
-
-/// A search cost ordered by `total_cmp` (never NaN: costs are sums of positive t2).
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct Key(f64);
-impl Eq for Key {}
-impl PartialOrd for Key {
-    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(o))
-    }
-}
-impl Ord for Key {
-    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
-        self.0.total_cmp(&o.0)
-    }
 }
 
 #[cfg(test)]

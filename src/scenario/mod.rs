@@ -142,6 +142,13 @@ pub struct GridSpec {
     pub turn_limit_deg: f64,
 }
 
+impl GridSpec {
+    /// The box searched (rad): `bounds`, else the joint `limits`.
+    pub fn search_box(&self, limits: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
+        self.bounds.clone().unwrap_or(limits)
+    }
+}
+
 impl Planner {
     /// The kind's name as scenario files write it.
     pub fn kind(&self) -> &'static str {
@@ -323,8 +330,7 @@ impl Scenario {
                 Ok(s)
             }
             Planner::Optimal { grid: Some(g), .. } => {
-                let limits = self.chain.position_limits();
-                let b = g.bounds.clone().unwrap_or(limits);
+                let b = g.search_box(self.chain.position_limits());
                 g.spacing = b.iter().map(|r| (r[1] - r[0]) / cells as f64).collect();
                 Ok(s)
             }
