@@ -98,14 +98,15 @@ impl<const N: usize> Coeffs<N> {
                 ([q, r, s - umax[i]], [q, r, s + umax[i]])
             }
         };
+        let bounds: [([f64; 3], [f64; 3]); N] = std::array::from_fn(lv);
         let mut n = 0;
         for i in 0..N {
-            let (li, _) = lv(i);
+            let li = bounds[i].0;
             for j in 0..N {
                 if i == j {
                     continue;
                 }
-                let (_, vj) = lv(j);
+                let vj = bounds[j].1;
                 let (mi, mj) = (self.m[i].abs(), self.m[j].abs());
                 g[n] = std::array::from_fn(|k| mi * vj[k] - mj * li[k]);
                 n += 1;
@@ -122,41 +123,49 @@ impl<const N: usize> Coeffs<N> {
         let mut g = [[0.0; 3]; MAX_CONDITIONS];
         let n = self.conditions(umax, &mut g);
         let g = &g[..n];
-        let feasible = |mu: f64| {
-            g.iter()
-                .all(|c| (c[0] * mu + c[1]) * mu + c[2] >= -1e-12 * (1.0 + c[2].abs()))
-        };
-        if !feasible(0.0) {
-            return None;
-        }
-        let mut roots = [0.0f64; 2 * MAX_CONDITIONS];
-        let mut nr = 0;
+        // The feasible set's component at 0 ends where the first condition leaves its
+        // own component at 0: each condition has at most two roots, so check each one's
+        // intervals against itself alone. `None` where some condition fails at rest.
+        let mut end = f64::INFINITY;
         for c in g {
-            let (r, k) = quadratic_roots(c[0], c[1], c[2]);
-            for &v in &r[..k] {
-                if v > 0.0 {
-                    roots[nr] = v;
-                    nr += 1;
+            if !(c[2] >= -1e-12 * (1.0 + c[2].abs())) {
+                return None;
+            }
+        }
+        for c in g {
+            let val = |mu: f64| (c[0] * mu + c[1]) * mu + c[2];
+            // Cheap skip (no square root): g >= 0 on all of [0, end] (at end, and at the
+            // vertex where it lies inside) cannot end the component before `end`.
+            if end.is_finite() && val(end) >= 0.0 {
+                if c[0] <= 0.0 {
+                    continue;
+                }
+                let v = -c[1] / (2.0 * c[0]);
+                if !(v > 0.0 && v < end) || val(v) >= 0.0 {
+                    continue;
                 }
             }
-        }
-        let roots = &mut roots[..nr];
-        roots.sort_unstable_by(f64::total_cmp);
-        let mut last = 0.0;
-        for &r in roots.iter() {
-            if r == last {
-                continue;
+            let ok = |mu: f64| val(mu) >= -1e-12 * (1.0 + c[2].abs());
+            let (mut r, k) = quadratic_roots(c[0], c[1], c[2]);
+            let r = &mut r[..k];
+            if k == 2 && r[1] < r[0] {
+                r.swap(0, 1);
             }
-            if !feasible(0.5 * (last + r)) {
-                return Some(last * last);
+            let mut last = 0.0;
+            let mut exit = f64::INFINITY;
+            for &v in r.iter().filter(|&&v| v > 0.0) {
+                if v != last && !ok(0.5 * (last + v)) {
+                    exit = last;
+                    break;
+                }
+                last = v;
             }
-            last = r;
+            if exit.is_infinite() && !ok(2.0 * last + 1.0) {
+                exit = last;
+            }
+            end = end.min(exit);
         }
-        if feasible(2.0 * last + 1.0) {
-            Some(f64::INFINITY)
-        } else {
-            Some(last * last)
-        }
+        Some(end * end)
     }
 }
 
@@ -463,22 +472,22 @@ impl<'a, const N: usize> Solver<'a, N> {
                 None
             };
             if let Some(kind) = event {
-                // Bisect the step fraction for the event's location.
-                let (mut a, mut b) = (0.0, 1.0);
-                for _ in 0..self.bisections {
-                    let m = 0.5 * (a + b);
+                // Locate the event within the step (as a fraction of it).
+                let b = locate(0.0, 1.0, self.bisections, |m| {
                     let (xm, _) = self.rk4(l, x, m * h, accel);
-                    let hit = match kind {
-                        0 => xm < 0.0,
-                        1 => meets(l + m * h, xm),
-                        _ => over(l + m * h, xm),
-                    };
-                    if hit {
-                        b = m;
-                    } else {
-                        a = m;
+                    let lm = l + m * h;
+                    match kind {
+                        0 => (xm < 0.0, -xm),
+                        1 => {
+                            let px = profile.and_then(|p| profile_x(p, lm));
+                            (meets(lm, xm), px.map_or(-1.0, |px| xm - px))
+                        }
+                        _ => {
+                            let top = self.xmax(lm) * (1.0 + 1e-12);
+                            (over(lm, xm), xm - top)
+                        }
                     }
-                }
+                });
                 let (lh, (xh, sh)) = (l + b * h, self.rk4(l, x, b * h, accel));
                 let xh = if kind == 0 { 0.0 } else { xh };
                 out.push(Node {
@@ -715,6 +724,10 @@ impl<'a, const N: usize> Solver<'a, N> {
             if let Some((lp, fp, kp)) = prev {
                 if fp < 0.0 && f >= 0.0 {
                     cands.push((
+                        // Halving, not interpolation: the tangency function is a
+                        // finite difference of the limit curve, noisy and broken at a
+                        // sampled path's knots; interpolating picks another of its sign
+                        // changes (the type-3 path in tests/phase.rs: T off by 1.2e-4).
                         bisect(lp, l, self.bisections, |v| self.tangency(v) >= 0.0),
                         SwitchKind::Tangent,
                     ));
@@ -724,8 +737,9 @@ impl<'a, const N: usize> Solver<'a, N> {
                     if mp != 0.0 && (mp > 0.0) != (mk > 0.0) {
                         let up = mk > 0.0;
                         cands.push((
-                            bisect(lp, l, self.bisections, |v| {
-                                (self.co(v, false).m[i] > 0.0) == up
+                            locate(lp, l, self.bisections, |v| {
+                                let m = self.co(v, false).m[i];
+                                ((m > 0.0) == up, if up { m } else { -m })
                             }),
                             SwitchKind::Singular,
                         ));
@@ -923,7 +937,7 @@ fn join_deceleration(
     });
 }
 
-/// The smallest lambda in [a, b] where `pred` turns true (pred(b) true).
+/// The smallest lambda in [a, b] where `pred` turns true (pred(b) true), by halving.
 fn bisect(mut a: f64, mut b: f64, steps: usize, pred: impl Fn(f64) -> bool) -> f64 {
     for _ in 0..steps {
         let m = 0.5 * (a + b);
@@ -931,6 +945,52 @@ fn bisect(mut a: f64, mut b: f64, steps: usize, pred: impl Fn(f64) -> bool) -> f
             b = m;
         } else {
             a = m;
+        }
+    }
+    b
+}
+
+/// The smallest point in [a, b] where `eval`'s verdict turns true (false at a, true at b)
+/// to within (b - a) 2^-steps, as [`bisect`] finds it, but by the Illinois variant of
+/// regula falsi on the continuous value `eval` also returns (positive where true): a few
+/// evaluations instead of `steps` where the value is smooth. Where three steps fail to halve
+/// the bracket the next one halves it: at most 2 `steps` evaluations.
+fn locate(mut a: f64, mut b: f64, steps: usize, eval: impl Fn(f64) -> (bool, f64)) -> f64 {
+    let tol = (b - a) * 0.5f64.powi(steps as i32);
+    let (mut fa, mut fb) = (eval(a).1, eval(b).1);
+    let mut side = 0i8;
+    // Bracket widths of the last three steps: a step after three that did not halve it
+    // is a halving step.
+    let mut widths = [f64::INFINITY; 3];
+    for it in 0..2 * steps {
+        let w = b - a;
+        let mid = 0.5 * (a + b);
+        // Done at the tolerance, or where no float lies between the ends.
+        if w <= tol || mid <= a || mid >= b {
+            break;
+        }
+        let halve = w > 0.5 * widths[it % 3];
+        widths[it % 3] = w;
+        let m = if !halve && fa < 0.0 && fb > 0.0 {
+            ((a * fb - b * fa) / (fb - fa)).clamp(a + 0.5 * tol, b - 0.5 * tol)
+        } else {
+            mid
+        };
+        let (hit, fm) = eval(m);
+        if hit {
+            b = m;
+            fb = fm;
+            if side < 0 {
+                fa *= 0.5;
+            }
+            side = -1;
+        } else {
+            a = m;
+            fa = fm;
+            if side > 0 {
+                fb *= 0.5;
+            }
+            side = 1;
         }
     }
     b
@@ -1070,8 +1130,9 @@ fn solve_at<const N: usize>(
             let (a, b) = (w[0].m[i], w[1].m[i]);
             if a != 0.0 && b != 0.0 && (a > 0.0) != (b > 0.0) {
                 let up = b > 0.0;
-                let z = bisect(nodes[k], nodes[k + 1], opts.bisections, |v| {
-                    (coeffs(chain, &path.eval(v)).m[i] > 0.0) == up
+                let z = locate(nodes[k], nodes[k + 1], opts.bisections, |v| {
+                    let m = coeffs(chain, &path.eval(v)).m[i];
+                    ((m > 0.0) == up, if up { m } else { -m })
                 });
                 zeros.push(z);
             }
