@@ -1059,6 +1059,19 @@ fn unsaturated<const N: usize>(s: &DirectSolution<N>, k: usize) -> bool {
     s.scaled[k].iter().any(|v| v.abs() < 1.0 - SATURATED)
 }
 
+/// Interval k's torques: +1 or -1 at a bound (within [`SATURATED`]), 0 off them.
+fn saturation<const N: usize>(s: &DirectSolution<N>, k: usize) -> [i8; N] {
+    s.scaled[k].map(|v| {
+        if v >= 1.0 - SATURATED {
+            1
+        } else if v <= SATURATED - 1.0 {
+            -1
+        } else {
+            0
+        }
+    })
+}
+
 /// |v| within this of 1 counts as saturated: the interior point leaves 1 - |v| = mu / z,
 /// up to 6e-4 beside a switch where the bound's multiplier z (the switching function)
 /// is small, while an interval that holds a switch sits far inside (|v| <= 0.9 there on
@@ -1088,17 +1101,25 @@ fn substeps_for_error(m: usize, err: f64) -> usize {
     }
 }
 
-/// The next mesh: every interval whose torque is off its bounds (a switch or a non-bang
-/// arc inside it) is cut in [`SPLIT`] parts; every interval gets substeps no longer than
+/// The next mesh: every interval whose torque is off its bounds (a switch inside it, or
+/// the end of a non-bang arc) is cut in [`SPLIT`] parts, the arc's interior is not; every interval gets substeps no longer than
 /// `max_h` (s) (a coarse first mesh may have had longer ones), and enough that its RK4
 /// error `errors[k]` (step doubling) falls to [`INTEGRATION_TOL`].
 pub fn refine_mesh<const N: usize>(s: &DirectSolution<N>, errors: &[f64], max_h: f64) -> Mesh {
     let mut fractions = vec![];
     let mut substeps = vec![];
-    for k in 0..s.mesh.intervals() {
+    let kk = s.mesh.intervals();
+    let pattern: Vec<[i8; N]> = (0..kk).map(|k| saturation(s, k)).collect();
+    for k in 0..kk {
         let (w, m) = (s.mesh.fractions[k], s.mesh.substeps[k]);
         let m = substeps_for_error(m, errors[k]);
-        if unsaturated(s, k) {
+        // Inside a non-bang arc (both neighbours off their bounds in the same joints and
+        // at the same bounds elsewhere) no torque switches: the arc's smooth torque needs
+        // no 4x split per round. Splitting it made the u3 arc of arm3_global_discs take
+        // 1578 of 1711 intervals, while T moved by 1e-6; its ends are still split.
+        let interior =
+            k > 0 && k + 1 < kk && pattern[k - 1] == pattern[k] && pattern[k + 1] == pattern[k];
+        if unsaturated(s, k) && !interior {
             let part = crate::base::ode::steps_for(w * s.t_final / SPLIT as f64, max_h)
                 .max(m.div_ceil(SPLIT));
             fractions.extend([w / SPLIT as f64; SPLIT]);
