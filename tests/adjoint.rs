@@ -91,6 +91,14 @@ fn certified_3_link(goal: [f64; 3]) -> (adjoint::Extremal, f64) {
             o.report.structure, o.report.exact_note
         )
     });
+    // The refinement stops at the first round whose structure the exact solve certifies
+    // (measured: the second, 52 intervals, on all three goals); the N = 400 solve below
+    // checks the extremal it gives independently.
+    assert!(
+        o.report.stopped_by_certificate && o.report.rounds.len() < 4,
+        "{goal:?}: rounds {:?}",
+        o.report.rounds
+    );
     let seed = Trajectory::from_schedule(&chain, &o.schedule, start, 1e-3);
     let mesh = Mesh::uniform(400, e.t_final, 2e-3);
     let prob = setting.to(State::rest(goal));

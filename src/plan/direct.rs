@@ -1022,6 +1022,9 @@ pub struct Refined<const N: usize> {
     pub change: f64,
     /// The change fell below the tolerance.
     pub converged: bool,
+    /// The refinement stopped because its caller accepted the solution
+    /// ([`refine_until`]).
+    pub accepted: bool,
     /// IPOPT iterations over all rounds.
     pub iterations: usize,
     /// The final solution's largest RK4 error of one interval (rad, rad/s, step doubling).
@@ -1156,6 +1159,18 @@ pub fn refine_from<const N: usize>(
     first: DirectSolution<N>,
     opts: &RefineOptions,
 ) -> Result<Refined<N>> {
+    refine_until(p, first, opts, &|_| false)
+}
+
+/// As [`refine_from`], and also stops after any round (the first solution included)
+/// whose solution `done` accepts: where an exact solve certifies the structure the mesh
+/// has already found, finer meshes cannot change the plan.
+pub fn refine_until<const N: usize>(
+    p: &Problem<N>,
+    first: DirectSolution<N>,
+    opts: &RefineOptions,
+    done: &dyn Fn(&DirectSolution<N>) -> bool,
+) -> Result<Refined<N>> {
     let h = opts.direct.max_substep_s;
     let mut mesh = first.mesh.clone();
     let mut sol = first;
@@ -1177,7 +1192,8 @@ pub fn refine_from<const N: usize>(
     let settled = |change: f64, errors: &[f64]| {
         change <= opts.rel_tol && errors.iter().all(|e| *e <= INTEGRATION_TOL)
     };
-    while rounds.len() < opts.max_rounds && !settled(change, &errors) {
+    let mut accepted = done(&sol);
+    while !accepted && rounds.len() < opts.max_rounds && !settled(change, &errors) {
         let next = refine_mesh(&sol, &errors, h);
         if next == mesh || next.intervals() > opts.max_intervals {
             break;
@@ -1200,12 +1216,14 @@ pub fn refine_from<const N: usize>(
         rounds.push((mesh.intervals(), s.t_final, s.nlp.iterations));
         sol = s;
         errors = sol.integration_errors(p.chain);
+        accepted = done(&sol);
     }
     Ok(Refined {
         solution: sol,
         rounds,
         change,
         converged: change <= opts.rel_tol,
+        accepted,
         iterations,
         integration_error: errors.iter().copied().fold(0.0, f64::max),
     })

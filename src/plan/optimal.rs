@@ -146,6 +146,9 @@ pub struct Refinement {
     /// |T - T_previous| / T of the last round, and whether it met the tolerance.
     pub mesh_change: f64,
     pub mesh_converged: bool,
+    /// The refinement stopped before the tolerance because the exact solve already
+    /// certified the structure of that round's solution (free bang-bang motions).
+    pub stopped_by_certificate: bool,
     /// The refined solution's largest RK4 error of one interval (rad, rad/s, step
     /// doubling; the refinement aims at direct::INTEGRATION_TOL).
     pub integration_error: f64,
@@ -311,36 +314,7 @@ pub fn optimise<const N: usize, E>(
             distinct.push((i, sol));
         }
     }
-    let mut best: Option<(usize, Refined<N>)> = None;
-    for (i, sol) in distinct.into_iter().take(opts.max_refined) {
-        let p = problem(seeds[i].goal);
-        match direct::refine_from(&p, sol, &opts.refine) {
-            Ok(r) => {
-                outcomes[i].refined_t = Some(r.solution.t_final);
-                if best
-                    .as_ref()
-                    .is_none_or(|b| r.solution.t_final < b.1.solution.t_final)
-                {
-                    best = Some((i, r));
-                }
-            }
-            Err(e) => outcomes[i].error = Some(format!("refinement: {e}")),
-        }
-    }
-    let Some((winner, refined)) = best else {
-        return Err(Error::NoConvergence(format!(
-            "the mesh refinement failed from every coarse solution: {}",
-            outcomes
-                .iter()
-                .filter_map(|o| o.error.as_ref().map(|e| format!("{}: {e}", o.label)))
-                .collect::<Vec<_>>()
-                .join("; ")
-        )));
-    };
-    let goal = seeds[winner].goal;
-    let sol = &refined.solution;
-    let structure = exact::extract(sol, planned);
-    let dense = |sched: &Schedule| {
+    let dense_to = |sched: &Schedule, goal: State<N>| {
         exact::dense_check(
             s.chain,
             s.radii,
@@ -374,6 +348,61 @@ pub fn optimise<const N: usize, E>(
         }
         Ok(())
     };
+    // A free motion whose bang-bang structure the exact solve already certifies on a
+    // coarser mesh needs no finer one: the plan is the extremal, not the mesh's torques
+    // (the same test as below, on each round's solution).
+    // The accepted extremal is kept (with the T of the solution it came from), so that it
+    // is not solved twice.
+    let certified: std::cell::RefCell<Option<(f64, FreeExact<E>)>> = Default::default();
+    let certifies = |goal: State<N>, sol: &direct::DirectSolution<N>| -> bool {
+        if !opts.exact || !s.obstacles.is_empty() {
+            return false;
+        }
+        let st = exact::extract(sol, planned);
+        if !st.bang_bang() || !st.contacts.is_empty() {
+            return false;
+        }
+        let Some(Ok((sched, t, e))) = free_exact(&st, sol.t_final, &goal) else {
+            return false;
+        };
+        let ok = (t - sol.t_final).abs() <= 1e-4 * sol.t_final
+            && passes(&dense_to(&sched, goal), 1e-8).is_ok();
+        if ok {
+            *certified.borrow_mut() = Some((sol.t_final, Ok((sched, t, e))));
+        }
+        ok
+    };
+    let mut best: Option<(usize, Refined<N>)> = None;
+    for (i, sol) in distinct.into_iter().take(opts.max_refined) {
+        let p = problem(seeds[i].goal);
+        let goal = seeds[i].goal;
+        match direct::refine_until(&p, sol, &opts.refine, &|x| certifies(goal, x)) {
+            Ok(r) => {
+                outcomes[i].refined_t = Some(r.solution.t_final);
+                if best
+                    .as_ref()
+                    .is_none_or(|b| r.solution.t_final < b.1.solution.t_final)
+                {
+                    best = Some((i, r));
+                }
+            }
+            Err(e) => outcomes[i].error = Some(format!("refinement: {e}")),
+        }
+    }
+    let Some((winner, refined)) = best else {
+        return Err(Error::NoConvergence(format!(
+            "the mesh refinement failed from every coarse solution: {}",
+            outcomes
+                .iter()
+                .filter_map(|o| o.error.as_ref().map(|e| format!("{}: {e}", o.label)))
+                .collect::<Vec<_>>()
+                .join("; ")
+        )));
+    };
+    let goal = seeds[winner].goal;
+    let sol = &refined.solution;
+    let structure = exact::extract(sol, planned);
+    let dense = |sched: &Schedule| dense_to(sched, goal);
     let mut plan: Option<(Schedule, f64, DenseCheck, Option<E>)> = None;
     let exact_note;
     let mut exact_ok = false;
@@ -394,7 +423,10 @@ pub fn optimise<const N: usize, E>(
             "a contact is a boundary arc: the direct solution's torques are the plan".into();
     } else {
         let free = if structure.contacts.is_empty() {
-            free_exact(&structure, sol.t_final, &goal)
+            match certified.take() {
+                Some((t, found)) if refined.accepted && t == sol.t_final => Some(found),
+                _ => free_exact(&structure, sol.t_final, &goal),
+            }
         } else {
             None
         };
@@ -572,6 +604,7 @@ pub fn optimise<const N: usize, E>(
             rounds: refined.rounds.clone(),
             mesh_change: refined.change,
             mesh_converged: refined.converged,
+            stopped_by_certificate: refined.accepted && !refined.converged,
             integration_error: refined.integration_error,
             seeds: outcomes,
             planned_margin_m: planned,
