@@ -351,11 +351,17 @@ pub fn optimise<const N: usize, E>(
     // A free motion whose bang-bang structure the exact solve already certifies on a
     // coarser mesh needs no finer one: the plan is the extremal, not the mesh's torques
     // (the same test as below, on each round's solution).
-    // The accepted extremal is kept (with the T of the solution it came from), so that it
-    // is not solved twice.
+    // It is tried once the round's T has settled to EARLY_CERTIFY (a coarser structure
+    // rarely holds), and not again after a failure: the 6-link exact solve fails, and
+    // each try took 6 s. The accepted extremal is kept (with the T of the solution it came
+    // from), so that it is not solved twice.
     let certified: std::cell::RefCell<Option<(f64, FreeExact<E>)>> = Default::default();
+    let last_t = std::cell::Cell::new(f64::NAN);
+    let failed = std::cell::Cell::new(false);
     let certifies = |goal: State<N>, sol: &direct::DirectSolution<N>| -> bool {
-        if !opts.exact || !s.obstacles.is_empty() {
+        let settled =
+            (sol.t_final - last_t.replace(sol.t_final)).abs() <= EARLY_CERTIFY * sol.t_final;
+        if !opts.exact || !s.obstacles.is_empty() || !settled || failed.get() {
             return false;
         }
         let st = exact::extract(sol, planned);
@@ -363,12 +369,15 @@ pub fn optimise<const N: usize, E>(
             return false;
         }
         let Some(Ok((sched, t, e))) = free_exact(&st, sol.t_final, &goal) else {
+            failed.set(true);
             return false;
         };
         let ok = (t - sol.t_final).abs() <= 1e-4 * sol.t_final
             && passes(&dense_to(&sched, goal), 1e-8).is_ok();
         if ok {
             *certified.borrow_mut() = Some((sol.t_final, Ok((sched, t, e))));
+        } else {
+            failed.set(true);
         }
         ok
     };
@@ -706,6 +715,11 @@ pub fn adjoint_free_exact<const N: usize>(
         Some(run())
     }
 }
+
+/// The relative change of T from the previous refinement round below which a free
+/// motion's refinement tries the exact solve: the 3-link goals of tests/adjoint.rs
+/// certify on the second round, at changes of 8.1e-5 to 2.4e-4 (4x room).
+const EARLY_CERTIFY: f64 = 1e-3;
 
 /// The scale of T's relative change against the scaled torques in the least-norm step
 /// of [`correct_terminal`]: small, so that T moves only where the torques cannot reach.
