@@ -1117,9 +1117,14 @@ pub fn refine_mesh<const N: usize>(s: &DirectSolution<N>, errors: &[f64], max_h:
         let (w, m) = (s.mesh.fractions[k], s.mesh.substeps[k]);
         let m = substeps_for_error(m, errors[k]);
         // Inside a non-bang arc (both neighbours off their bounds in the same joints and
-        // at the same bounds elsewhere) no torque switches: the arc's smooth torque needs
-        // no 4x split per round. Splitting it made the u3 arc of arm3_global_discs take
-        // 1578 of 1711 intervals, while T moved by 1e-6; its ends are still split.
+        // at the same bounds elsewhere) no torque reaches a bound: the arc needs no 4x
+        // split per round, only its ends. Splitting it made the u3 arc of
+        // arm3_global_discs take 1578 of 1711 intervals. The price: a jump of the free
+        // torque between two such intervals (a switch smeared over three, or a junction)
+        // is not located closer. Also splitting where neighbours differ by more than
+        // 0.25 / 0.5 / 1.0 of the scaled range gave 703 / 562 / 481 intervals and T
+        // within 4e-8 relative of this rule's (0.35242364 s at 232 intervals), in 14 -
+        // 16 s instead of 9 s.
         let interior =
             k > 0 && k + 1 < kk && pattern[k - 1] == pattern[k] && pattern[k + 1] == pattern[k];
         if unsaturated(s, k) && !interior {

@@ -352,13 +352,15 @@ pub fn optimise<const N: usize, E>(
     // coarser mesh needs no finer one: the plan is the extremal, not the mesh's torques
     // (the same test as below, on each round's solution).
     // It is tried once the round's T has settled to EARLY_CERTIFY (a coarser structure
-    // rarely holds), and not again after a failure: the 6-link exact solve fails, and
-    // each try took 6 s. The accepted extremal is kept (with the T of the solution it came
-    // from), so that it is not solved twice.
-    let certified: std::cell::RefCell<Option<(f64, FreeExact<E>)>> = Default::default();
+    // rarely holds), and not again for this seed after a failure: the 6-link exact solve
+    // fails, and each try took 6 s. Each seed's accepted extremal is kept with the T of
+    // the solution it came from, so that it is not solved twice, and ranks the seed.
+    type Kept<E> = Option<(f64, FreeExact<E>)>;
+    let certified: std::cell::RefCell<Vec<Kept<E>>> =
+        std::cell::RefCell::new((0..seeds.len()).map(|_| None).collect());
     let last_t = std::cell::Cell::new(f64::NAN);
     let failed = std::cell::Cell::new(false);
-    let certifies = |goal: State<N>, sol: &direct::DirectSolution<N>| -> bool {
+    let certifies = |i: usize, sol: &direct::DirectSolution<N>| -> bool {
         let settled =
             (sol.t_final - last_t.replace(sol.t_final)).abs() <= EARLY_CERTIFY * sol.t_final;
         if !opts.exact || !s.obstacles.is_empty() || !settled || failed.get() {
@@ -368,6 +370,7 @@ pub fn optimise<const N: usize, E>(
         if !st.bang_bang() || !st.contacts.is_empty() {
             return false;
         }
+        let goal = seeds[i].goal;
         let Some(Ok((sched, t, e))) = free_exact(&st, sol.t_final, &goal) else {
             failed.set(true);
             return false;
@@ -375,30 +378,34 @@ pub fn optimise<const N: usize, E>(
         let ok = (t - sol.t_final).abs() <= 1e-4 * sol.t_final
             && passes(&dense_to(&sched, goal), 1e-8).is_ok();
         if ok {
-            *certified.borrow_mut() = Some((sol.t_final, Ok((sched, t, e))));
+            certified.borrow_mut()[i] = Some((sol.t_final, Ok((sched, t, e))));
         } else {
             failed.set(true);
         }
         ok
     };
-    let mut best: Option<(usize, Refined<N>)> = None;
+    // A seed stopped early ranks by its extremal's T, the others by their refined T.
+    let rank = |i: usize, r: &Refined<N>| match &certified.borrow()[i] {
+        Some((_, Ok((_, t, _)))) if r.accepted => *t,
+        _ => r.solution.t_final,
+    };
+    let mut best: Option<(usize, Refined<N>, f64)> = None;
     for (i, sol) in distinct.into_iter().take(opts.max_refined) {
         let p = problem(seeds[i].goal);
-        let goal = seeds[i].goal;
-        match direct::refine_until(&p, sol, &opts.refine, &|x| certifies(goal, x)) {
+        last_t.set(f64::NAN);
+        failed.set(false);
+        match direct::refine_until(&p, sol, &opts.refine, &|x| certifies(i, x)) {
             Ok(r) => {
                 outcomes[i].refined_t = Some(r.solution.t_final);
-                if best
-                    .as_ref()
-                    .is_none_or(|b| r.solution.t_final < b.1.solution.t_final)
-                {
-                    best = Some((i, r));
+                let t = rank(i, &r);
+                if best.as_ref().is_none_or(|b| t < b.2) {
+                    best = Some((i, r, t));
                 }
             }
             Err(e) => outcomes[i].error = Some(format!("refinement: {e}")),
         }
     }
-    let Some((winner, refined)) = best else {
+    let Some((winner, refined, _)) = best else {
         return Err(Error::NoConvergence(format!(
             "the mesh refinement failed from every coarse solution: {}",
             outcomes
@@ -432,7 +439,7 @@ pub fn optimise<const N: usize, E>(
             "a contact is a boundary arc: the direct solution's torques are the plan".into();
     } else {
         let free = if structure.contacts.is_empty() {
-            match certified.take() {
+            match certified.borrow_mut()[winner].take() {
                 Some((t, found)) if refined.accepted && t == sol.t_final => Some(found),
                 _ => free_exact(&structure, sol.t_final, &goal),
             }
@@ -613,7 +620,8 @@ pub fn optimise<const N: usize, E>(
             rounds: refined.rounds.clone(),
             mesh_change: refined.change,
             mesh_converged: refined.converged,
-            stopped_by_certificate: refined.accepted && !refined.converged,
+            stopped_by_certificate: refined.accepted
+                && !(refined.converged && refined.integration_error <= direct::INTEGRATION_TOL),
             integration_error: refined.integration_error,
             seeds: outcomes,
             planned_margin_m: planned,

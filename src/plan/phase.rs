@@ -128,7 +128,9 @@ impl<const N: usize> Coeffs<N> {
         // intervals against itself alone. `None` where some condition fails at rest.
         let mut end = f64::INFINITY;
         for c in g {
-            if !(c[2] >= -1e-12 * (1.0 + c[2].abs())) {
+            // At rest, as the old test read it: a NaN or infinite coefficient fails.
+            let v0 = (c[0] * 0.0 + c[1]) * 0.0 + c[2];
+            if v0.is_nan() || v0 < -1e-12 * (1.0 + c[2].abs()) {
                 return None;
             }
         }
@@ -461,7 +463,6 @@ impl<'a, const N: usize> Solver<'a, N> {
                     .and_then(|p| profile_x(p, lt))
                     .is_some_and(|px| xt >= px)
             };
-            let over = |lt: f64, xt: f64| xt > self.xmax(lt) * (1.0 + 1e-12);
             let event = if xn < 0.0 {
                 Some(0)
             } else if meets(target, xn) {
@@ -484,7 +485,7 @@ impl<'a, const N: usize> Solver<'a, N> {
                         }
                         _ => {
                             let top = self.xmax(lm) * (1.0 + 1e-12);
-                            (over(lm, xm), xm - top)
+                            (xm > top, xm - top)
                         }
                     }
                 });
@@ -954,7 +955,7 @@ fn bisect(mut a: f64, mut b: f64, steps: usize, pred: impl Fn(f64) -> bool) -> f
 /// to within (b - a) 2^-steps, as [`bisect`] finds it, but by the Illinois variant of
 /// regula falsi on the continuous value `eval` also returns (positive where true): a few
 /// evaluations instead of `steps` where the value is smooth. Where three steps fail to halve
-/// the bracket the next one halves it: at most 2 `steps` evaluations.
+/// the bracket the next one halves it: at most 4 `steps` evaluations.
 fn locate(mut a: f64, mut b: f64, steps: usize, eval: impl Fn(f64) -> (bool, f64)) -> f64 {
     let tol = (b - a) * 0.5f64.powi(steps as i32);
     let (mut fa, mut fb) = (eval(a).1, eval(b).1);
@@ -962,7 +963,7 @@ fn locate(mut a: f64, mut b: f64, steps: usize, eval: impl Fn(f64) -> (bool, f64
     // Bracket widths of the last three steps: a step after three that did not halve it
     // is a halving step.
     let mut widths = [f64::INFINITY; 3];
-    for it in 0..2 * steps {
+    for it in 0..4 * steps {
         let w = b - a;
         let mid = 0.5 * (a + b);
         // Done at the tolerance, or where no float lies between the ends.
@@ -971,8 +972,10 @@ fn locate(mut a: f64, mut b: f64, steps: usize, eval: impl Fn(f64) -> (bool, f64
         }
         let halve = w > 0.5 * widths[it % 3];
         widths[it % 3] = w;
-        let m = if !halve && fa < 0.0 && fb > 0.0 {
-            ((a * fb - b * fa) / (fb - fa)).clamp(a + 0.5 * tol, b - 0.5 * tol)
+        let secant = (a * fb - b * fa) / (fb - fa);
+        // An infinite value (x_max = inf) gives a NaN secant: halve instead.
+        let m = if !halve && fa < 0.0 && fb > 0.0 && secant.is_finite() {
+            secant.clamp(a + 0.5 * tol, b - 0.5 * tol)
         } else {
             mid
         };
@@ -1628,5 +1631,100 @@ mod tests {
             }
         }
         let _ = Line::new([0.0, 0.0], [1.0, 1.0]).unwrap();
+    }
+
+    /// x_max against an independent scan: mu feasible where the bounds on mu' meet
+    /// (accel_bounds' lo <= hi), the first infeasible mu found by stepping and halving.
+    fn scanned_x_max<const N: usize>(c: &Coeffs<N>, umax: &[f64; N]) -> Option<f64> {
+        let ok = |mu: f64| {
+            let (lo, hi) = c.accel_bounds(umax, mu);
+            lo <= hi + 1e-9 * (lo.abs() + hi.abs() + 1.0)
+        };
+        if !ok(0.0) {
+            return None;
+        }
+        let (mut a, mut step) = (0.0, 1e-3);
+        while ok(a + step) {
+            a += step;
+            step *= 1.05;
+            if a > 1e6 {
+                return Some(f64::INFINITY);
+            }
+        }
+        let mut b = a + step;
+        for _ in 0..80 {
+            let m = 0.5 * (a + b);
+            if ok(m) {
+                a = m;
+            } else {
+                b = m;
+            }
+        }
+        Some(a * a)
+    }
+
+    fn x_max_matches_a_scan<const N: usize>(seed: u64) -> usize {
+        let mut state = seed;
+        let mut rnd = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let umax = [1.0; N];
+        let mut compared = 0;
+        for _ in 0..2000 {
+            let c = Coeffs::<N> {
+                m: std::array::from_fn(|_| rnd()),
+                q: std::array::from_fn(|_| rnd()),
+                r: std::array::from_fn(|_| 0.3 * rnd()),
+                s: std::array::from_fn(|_| 0.5 * rnd()),
+            };
+            let (x, y) = (c.x_max(&umax), scanned_x_max(&c, &umax));
+            match (x, y) {
+                (None, None) => {}
+                (Some(x), Some(y)) if x.is_infinite() || y.is_infinite() => {
+                    assert_eq!(x.is_infinite(), y.is_infinite(), "{c:?}: {x} vs {y}");
+                }
+                (Some(x), Some(y)) => {
+                    // Measured: at most 2.2e-7 relative in mu over the 6000 draws (the
+                    // scan's 1e-9 slack on the bounds); allowed 1e-6.
+                    assert!(
+                        (x.sqrt() - y.sqrt()).abs() <= 1e-6 * (1.0 + y.sqrt()),
+                        "{c:?}: x_max {x} vs scan {y}"
+                    );
+                    compared += 1;
+                }
+                _ => panic!("{c:?}: x_max {x:?} vs scan {y:?}"),
+            }
+        }
+        compared
+    }
+
+    #[test]
+    fn the_velocity_limit_agrees_with_a_scan_of_the_bounds_on_random_coefficients() {
+        assert!(x_max_matches_a_scan::<2>(1) > 500);
+        assert!(x_max_matches_a_scan::<3>(2) > 500);
+        assert!(x_max_matches_a_scan::<6>(3) > 200);
+    }
+
+    #[test]
+    fn locate_finds_what_halving_finds_in_fewer_evaluations() {
+        let count = std::cell::Cell::new(0);
+        let f = |x: f64| {
+            count.set(count.get() + 1);
+            let v = (x - 0.3).powi(3) + 0.1 * (x - 0.3);
+            (v > 0.0, v)
+        };
+        let z = locate(0.0, 1.0, BISECTIONS, f);
+        let halved = bisect(0.0, 1.0, BISECTIONS, |x| f(x).0);
+        assert!(f(z).0 && (z - halved).abs() < 1e-13, "{z} vs {halved}");
+        count.set(0);
+        locate(0.0, 1.0, BISECTIONS, f);
+        assert!(count.get() < 20, "{} evaluations", count.get());
+        // An infinite value halves: still a point where the verdict holds.
+        let g = |x: f64| (x >= 0.7, if x >= 0.7 { f64::INFINITY } else { -1.0 });
+        let z = locate(0.0, 1.0, BISECTIONS, g);
+        assert!(z >= 0.7 && z - 0.7 < 1e-12, "{z}");
     }
 }
