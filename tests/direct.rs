@@ -445,13 +445,13 @@ fn the_terminal_correction_lands_a_refined_direct_solution_on_the_goal() {
     let after = dense(&fixed);
     eprintln!("terminal error {before:.1e} -> {after:.1e}");
     // The refined solution misses on the fine replay (its RK4 substeps are up to 3 ms);
-    // measured 5.8e-6 -> 4.5e-11 (5.7e-5 before the refinement bounded each interval's
+    // measured 5.8e-6 -> 7.6e-11 (5.7e-5 before the refinement bounded each interval's
     // RK4 error). The correction must land within a tenth of the
     // polish's 1e-9, keeping T and the limits.
     assert!(before > optimal::POLISH_TERMINAL, "{before:e}");
     assert!(after <= optimal::POLISH_TERMINAL / 10.0, "{after:e}");
     // T moves only where the torques cannot reach the goal (the normal of the reachable
-    // set at the optimum): measured 0.315029787 -> 0.315029789 s (6e-9 relative), far
+    // set at the optimum): measured 0.315029766 -> 0.315029768 s (6.3e-9 relative), far
     // inside the mesh refinement's own 1e-6.
     let dt = (fixed.duration() - sched.duration()).abs() / sched.duration();
     eprintln!("T {} -> {} ({dt:.1e})", sched.duration(), fixed.duration());
