@@ -478,7 +478,6 @@ fn global_json_reports_the_plan_and_both_engines_clearance() {
     assert!(tc > 0.0 && tc < t, "{tc}");
 }
 
-/// `toparm global` on a scenario with another planner: an error naming the field.
 /// `toparm global` on the 3-link arm: the 3-D grid's fastest path seeds the direct
 /// planner; the JSON carries `lattice` beside `refinement`.
 #[test]
@@ -508,6 +507,7 @@ fn global_of_a_three_link_arm_reports_its_grid_path() {
     assert!(out.join("arm3_global_discs.rrd").is_file());
 }
 
+/// `toparm global` on a scenario with another planner: an error naming the field.
 #[test]
 fn global_needs_a_global_scenario() {
     let (_, stderr) = fails(&["global", "scenarios/paper_type3.toml"]);

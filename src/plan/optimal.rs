@@ -350,8 +350,7 @@ pub fn optimise<const N: usize, E>(
     };
     // A free motion whose bang-bang structure the exact solve already certifies on a
     // coarser mesh needs no finer one: the plan is the extremal, not the mesh's torques
-    // (the same test as below, on each round's solution).
-    // It is tried once the round's T has settled to EARLY_CERTIFY (a coarser structure
+    // (accepted by the same `consistent` and EXACT_TERMINAL as below). It is tried once the round's T has settled to EARLY_CERTIFY (a coarser structure
     // rarely holds), and not again for this seed after a failure: the 6-link exact solve
     // fails, and each try took 6 s. Each seed's accepted extremal is kept with the T of
     // the solution it came from, so that it is not solved twice, and ranks the seed.
@@ -375,8 +374,8 @@ pub fn optimise<const N: usize, E>(
             failed.set(true);
             return false;
         };
-        let ok = (t - sol.t_final).abs() <= 1e-4 * sol.t_final
-            && passes(&dense_to(&sched, goal), 1e-8).is_ok();
+        let ok =
+            consistent(t, sol.t_final) && passes(&dense_to(&sched, goal), EXACT_TERMINAL).is_ok();
         if ok {
             certified.borrow_mut()[i] = Some((sol.t_final, Ok((sched, t, e))));
         } else {
@@ -425,8 +424,6 @@ pub fn optimise<const N: usize, E>(
     let mut exact_kkt = None;
     let mut exact_viol = None;
     let mut touch_times: Vec<f64> = vec![];
-    // The exact solution may differ from the direct one by the mesh's own error only.
-    let consistent = |t: f64| (t - sol.t_final).abs() <= 1e-4 * sol.t_final;
     if !opts.exact {
         exact_note = "not asked for (exact = false)".into();
     } else if !structure.bang_bang() {
@@ -494,10 +491,9 @@ pub fn optimise<const N: usize, E>(
             }),
         };
         match attempt {
-            Ok((sched, t, e, note)) if consistent(t) => {
+            Ok((sched, t, e, note)) if consistent(t, sol.t_final) => {
                 let d = dense(&sched);
-                // Exact switch times, integrated at 1e-4: within ~1e-13 of the goal.
-                match passes(&d, 1e-8) {
+                match passes(&d, EXACT_TERMINAL) {
                     Ok(()) => {
                         exact_ok = true;
                         exact_note = note;
@@ -723,6 +719,15 @@ pub fn adjoint_free_exact<const N: usize>(
         Some(run())
     }
 }
+
+/// The exact solution may differ from the direct one (T, s) by the mesh's own error only.
+fn consistent(t_exact: f64, t_direct: f64) -> bool {
+    (t_exact - t_direct).abs() <= 1e-4 * t_direct
+}
+
+/// How close an exact plan's dense replay must end at the goal (rad, rad/s): exact switch
+/// times, integrated at 1e-4 s, land within ~1e-13.
+const EXACT_TERMINAL: f64 = 1e-8;
 
 /// The relative change of T from the previous refinement round below which a free
 /// motion's refinement tries the exact solve: the 3-link goals of tests/adjoint.rs
