@@ -12,7 +12,8 @@
 //!   `DMUMPS_LOAD_INIT`, 3 of 3 runs with 4 threads; 1 thread is fine). [`run`] holds
 //!   [`SOLVER_LOCK`] from the creation of the problem to its release.
 //! - **Silence.** The banner (option `sb`) and the iteration log (`print_level` 0) are
-//!   off, so stdout stays the caller's (one JSON document for `--json`).
+//!   off, so stdout stays the caller's (one JSON document for `--json`); the environment
+//!   variable `TOPARM_IPOPT_PRINT` turns the log on for diagnosis.
 //! - Every pointer IPOPT hands a callback is valid for the lengths it passes with it, for
 //!   the duration of that call.
 
@@ -358,7 +359,8 @@ pub fn run(
     })?);
     let mut all: Vec<(&str, OptionValue)> = vec![
         ("sb", OptionValue::Str("yes".into())),
-        ("print_level", OptionValue::Int(0)),
+        // `TOPARM_IPOPT_PRINT=5` shows IPOPT's iteration log on stdout, for diagnosis.
+        ("print_level", OptionValue::Int(print_level())),
     ];
     if hess.is_none() {
         all.push((
@@ -438,4 +440,13 @@ pub fn run(
         inf_pr: ctx.inf_pr,
         inf_du: ctx.inf_du,
     })
+}
+
+/// IPOPT's `print_level`: 0 (silent) unless the environment variable `TOPARM_IPOPT_PRINT`
+/// holds an integer (0 - 12).
+fn print_level() -> i32 {
+    std::env::var("TOPARM_IPOPT_PRINT")
+        .ok()
+        .and_then(|v| v.parse::<i32>().ok())
+        .map_or(0, |v| v.clamp(0, 12))
 }

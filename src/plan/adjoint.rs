@@ -40,6 +40,8 @@ pub struct Extremal {
     /// over-determined and the certificate's switch residual tests it.
     pub redundant_switches: i64,
     pub certificate: Certificate,
+    /// The RK4 step of the costate fit and of the certificate's propagation (s).
+    pub certify_dt_s: f64,
     /// The switching functions h = dH/du (1/(N m)) at t = 0 and after every step of the
     /// certificate's propagation (the prediction's steps): (t in s, h).
     #[serde(skip)]
@@ -189,26 +191,44 @@ pub fn fit_costates<const N: usize>(
     let a0 = &sched.arcs()[0].u;
     let acc = chain.accel(&start.q, &start.qd, &torques::<N>(a0));
     let f0: Vec<f64> = start.qd.iter().chain(acc.iter()).copied().collect();
-    // KKT of min sum (r . p / |r|)^2 subject to f0 . p = -1.
-    let mut kkt = DMatrix::<f64>::zeros(m + 1, m + 1);
-    for r in &rows {
-        let nn = r.iter().map(|v| v * v).sum::<f64>().max(1e-300);
+    // min sum (r . p / |r|)^2 subject to f0 . p = -1, on the normalised rows themselves
+    // (their Gram matrix would square their condition: the 6-link chain's switch rows
+    // span singular values down to ~1e-7, which the Gram's SVD cut off at 1e-13 and
+    // left the switching functions 1.5e-4 (relative) off zero at the switches). With
+    // p = p_part + Z y, p_part = -f0 / |f0|^2 and Z an orthonormal basis of f0's
+    // complement (a Householder reflection), the minimum-norm least-squares y gives the
+    // minimum-norm p.
+    let f0n2: f64 = f0.iter().map(|v| v * v).sum();
+    if f0n2.is_nan() || f0n2 <= 0.0 {
+        return Err(Error::NoConvergence(
+            "H(0) = 0 cannot hold: the state does not move at t = 0".into(),
+        ));
+    }
+    let f0n = f0n2.sqrt();
+    let mut hv = DVector::<f64>::from_vec(f0.clone());
+    hv[0] += if f0[0] >= 0.0 { f0n } else { -f0n };
+    let hh = hv.dot(&hv);
+    let reflect = DMatrix::<f64>::identity(m, m) - (&hv * hv.transpose()) * (2.0 / hh);
+    let z = reflect.columns(1, m - 1).into_owned();
+    let p_part = DVector::<f64>::from_vec(f0.iter().map(|v| -v / f0n2).collect());
+    let mut r_mat = DMatrix::<f64>::zeros(rows.len(), m);
+    for (k, r) in rows.iter().enumerate() {
+        let nn = r.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-300);
         for i in 0..m {
-            for j in 0..m {
-                kkt[(i, j)] += 2.0 * r[i] * r[j] / nn;
-            }
+            r_mat[(k, i)] = r[i] / nn;
         }
     }
-    for i in 0..m {
-        kkt[(i, m)] = f0[i];
-        kkt[(m, i)] = f0[i];
-    }
-    let mut b = DVector::<f64>::zeros(m + 1);
-    b[m] = -1.0;
-    let sol = kkt
-        .svd(true, true)
-        .solve(&b, 1e-13)
-        .map_err(|e| Error::NoConvergence(format!("costate fit: {e}")))?;
+    let sol = if rows.is_empty() {
+        p_part
+    } else {
+        let a = &r_mat * &z;
+        let b = -(&r_mat * &p_part);
+        let y = a
+            .svd(true, true)
+            .solve(&b, 1e-13)
+            .map_err(|e| Error::NoConvergence(format!("costate fit: {e}")))?;
+        p_part + z * y
+    };
     let p0: Vec<f64> = sol.iter().take(m).copied().collect();
     if p0.iter().any(|v| !v.is_finite()) {
         return Err(Error::NoConvergence(
@@ -227,7 +247,7 @@ pub fn certify<const N: usize>(
     goal: &State<N>,
 ) -> Result<Extremal> {
     let p0 = fit_costates(chain, sched, start, CERTIFY_DT)?;
-    Ok(certify_with(chain, sched, start, goal, p0))
+    Ok(certify_with(chain, sched, start, goal, p0, CERTIFY_DT))
 }
 
 /// The certificate of a bang-bang schedule with the initial costates `p0`.
@@ -237,8 +257,8 @@ pub fn certify_with<const N: usize>(
     start: &State<N>,
     goal: &State<N>,
     p0: Vec<f64>,
+    dt: f64,
 ) -> Extremal {
-    let dt = CERTIFY_DT;
     let m = 2 * N;
     let mut y = vec![0.0; 2 * m];
     y[..N].copy_from_slice(&start.q);
@@ -323,6 +343,7 @@ pub fn certify_with<const N: usize>(
         switches,
         p0,
         redundant_switches: n_switch as i64 - (m as i64 - 1),
+        certify_dt_s: dt,
         switching: std::iter::once((0.0, h0.to_vec()))
             .chain(track.iter().map(|(t, h, _)| (*t, h.to_vec())))
             .collect(),
@@ -425,9 +446,10 @@ pub fn shoot<const N: usize>(
     goal: &State<N>,
     p0: &[f64],
     t_final: f64,
+    dt: f64,
 ) -> Result<(Vec<f64>, Vec<Vec<f64>>, f64)> {
     let m = 2 * N;
-    let n = crate::base::ode::steps_for(t_final, CERTIFY_DT);
+    let n = crate::base::ode::steps_for(t_final, dt);
     let u0: [f64; N] = std::array::from_fn(|i| signs[i][0] as f64 * chain.umax[i]);
     let a0 = chain.accel(&start.q, &start.qd, &u0);
     let f0: Vec<f64> = start.qd.iter().chain(a0.iter()).copied().collect();
@@ -495,10 +517,32 @@ pub fn shoot<const N: usize>(
 pub const SHOOT_TOL: f64 = 1e-10;
 const SHOOT_ITERATIONS: usize = 12;
 
+/// The certificate's RK4 step for `sched` (s): [`CERTIFY_DT`], halved (at most four
+/// times) while the model's replay at that step ends farther than TERMINAL_TOL / 10
+/// from `goal`. The 2- and 3-link motions keep 1e-4; the 6-link chain's light wrist
+/// misses by 1.4e-7 at 1e-4 (RK4: 16x less per halving, 4.3e-11 at 1.6e-5).
+pub fn certify_dt<const N: usize>(
+    chain: &Chain<N>,
+    sched: &Schedule,
+    start: &State<N>,
+    goal: &State<N>,
+) -> f64 {
+    let mut dt = CERTIFY_DT;
+    for _ in 0..4 {
+        let d = exact::dense_check(chain, &[], &[], sched, *start, *goal, dt);
+        if d.terminal_error <= TERMINAL_TOL / 10.0 {
+            break;
+        }
+        dt /= 2.0;
+    }
+    dt
+}
+
 /// The certified extremal of a bang-bang schedule solved exactly (switch times to the
-/// exact solve's tolerance): costates fitted, the switches moved onto the zeros of h by
-/// [`shoot`], the minimum principle checked along the result with the shot costates
-/// ([`certify_with`]).
+/// exact solve's tolerance), at the step [`certify_dt`] chooses: the costates fitted
+/// ([`fit_costates`]) and the minimum principle checked along the schedule with them
+/// ([`certify_with`]); where that fails, the switches moved onto the zeros of h by
+/// [`shoot`] and the principle checked along the shot schedule.
 pub fn extremal<const N: usize>(
     chain: &Chain<N>,
     sched: &Schedule,
@@ -507,10 +551,15 @@ pub fn extremal<const N: usize>(
 ) -> Result<(Schedule, Extremal)> {
     let joints = joint_arcs(sched);
     let signs: Vec<Vec<i8>> = joints.iter().map(|j| j.signs.clone()).collect();
-    let p0 = fit_costates(chain, sched, start, CERTIFY_DT)?;
-    let (p0, switches, t_final) = shoot(chain, &signs, start, goal, &p0, sched.duration())?;
+    let dt = certify_dt(chain, sched, start, goal);
+    let p0 = fit_costates(chain, sched, start, dt)?;
+    let fitted = certify_with(chain, sched, start, goal, p0.clone(), dt);
+    if fitted.certificate.optimal {
+        return Ok((sched.clone(), fitted));
+    }
+    let (p0, switches, t_final) = shoot(chain, &signs, start, goal, &p0, sched.duration(), dt)?;
     let shot =
         exact::bang_bang_schedule(chain, &exact::with_switches(&joints, &switches), t_final)?;
-    let e = certify_with(chain, &shot, start, goal, p0);
+    let e = certify_with(chain, &shot, start, goal, p0, dt);
     Ok((shot, e))
 }

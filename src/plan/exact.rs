@@ -17,6 +17,7 @@ use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
 use crate::nlp::{self, Bounds, Nlp, SolverOptions};
 use crate::plan::direct::{DirectSolution, State, SATURATED};
+use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 /// What kind of contact a link makes with an obstacle.
@@ -92,12 +93,21 @@ impl Structure {
 }
 
 /// A stretch of intervals with the same class: (class, start, end, integral of v dt).
-type Run = (i8, f64, f64, f64);
+/// (class, start, end, integral of the scaled torque, intervals).
+type Run = (i8, f64, f64, f64, usize);
 
-/// Arcs shorter than this fraction of T, between two arcs at a limit, hold a switch;
-/// longer ones are non-bang arcs. After refinement a switch sits in one interval of at
-/// most T / 40 / 4^r (r rounds), and non-bang arcs last longer (global_around: none).
+/// Arcs shorter than this fraction of T, or of at most [`SWITCH_INTERVALS`] intervals,
+/// between two arcs at a limit, hold a switch; longer ones are non-bang arcs. After
+/// refinement a switch sits in one interval of at most T / 40 / 4^r (r rounds), and
+/// non-bang arcs last longer (global_around: none).
 const SWITCH_SPAN: f64 = 0.01;
+
+/// On a coarse mesh a switch smears over one or two intervals longer than
+/// [`SWITCH_SPAN`] T (the 6-link chain's first mesh of 40 intervals: every switch but
+/// u1's). A non-bang arc that short is read as a switch too; the exact solve and the
+/// certificate then fail on it, and the refined mesh, which cuts such an arc's ends in
+/// four, reads it as an arc.
+const SWITCH_INTERVALS: usize = 2;
 
 /// The arcs of joint `j` from the scaled torques of each interval.
 fn joint_arcs<const N: usize>(s: &DirectSolution<N>, j: usize) -> JointArcs {
@@ -118,8 +128,9 @@ fn joint_arcs<const N: usize>(s: &DirectSolution<N>, j: usize) -> JointArcs {
             Some(r) if r.0 == class => {
                 r.2 = b;
                 r.3 += v * (b - a);
+                r.4 += 1;
             }
-            _ => runs.push((class, a, b, v * (b - a))),
+            _ => runs.push((class, a, b, v * (b - a), 1)),
         }
     }
     let mut out = JointArcs::default();
@@ -132,14 +143,14 @@ fn joint_arcs<const N: usize>(s: &DirectSolution<N>, j: usize) -> JointArcs {
         }
         out.signs.push(sign);
     };
-    for (i, &(class, a, b, integral)) in runs.iter().enumerate() {
+    for (i, &(class, a, b, integral, count)) in runs.iter().enumerate() {
         if class != 0 {
             push(&mut out, class, a);
             continue;
         }
         let before = i.checked_sub(1).map(|p| runs[p].0);
         let after = runs.get(i + 1).map(|r| r.0);
-        if b - a > SWITCH_SPAN * t_final {
+        if b - a > SWITCH_SPAN * t_final && count > SWITCH_INTERVALS {
             push(&mut out, 0, a);
             continue;
         }
@@ -169,8 +180,8 @@ fn joint_arcs<const N: usize>(s: &DirectSolution<N>, j: usize) -> JointArcs {
                 let d = (y * (b - a) - integral) / (2.0 * y);
                 if d > 1e-9 * t_final {
                     out.signs.push(-y as i8);
-                    out.switches.push(a + d);
                 }
+                // The switch into y at a + d (none where the first arc is y's).
                 push(&mut out, y as i8, a + d);
             }
             (Some(x), None) => {
@@ -494,6 +505,78 @@ impl<const N: usize> TouchProblem<'_, N> {
     }
 }
 
+impl<const N: usize> TouchProblem<'_, N> {
+    /// Whether `z`'s switch times keep each joint's order and lie in [0, T].
+    fn ordered(&self, z: &[f64]) -> bool {
+        let t = z[self.t_index()];
+        let mut i = 0;
+        for &c in &self.counts {
+            let s = &z[i..i + c];
+            if s.windows(2).any(|w| w[1] < w[0]) || s.iter().any(|&v| v < 0.0 || v > t) {
+                return false;
+            }
+            i += c;
+        }
+        t > 0.0
+    }
+
+    /// Damped minimum-norm Newton steps on x(T) = goal over the switch times and T (no
+    /// touches), from `z`: the exact solve's start. Switch times read off a coarse mesh
+    /// (the 6-link chain's 40 intervals of 7.7 ms) miss the goal by ~30 rad/s through the
+    /// light wrist, and IPOPT's quasi-Newton iterations wandered off from there (200
+    /// iterations, primal infeasibility 0.5); Newton on the exact Jacobian lands in a few
+    /// steps, and IPOPT then minimises T from a feasible start. Returns the best point
+    /// reached (`z` itself if no step reduces the miss).
+    fn newton(&mut self, mut z: Vec<f64>) -> Vec<f64> {
+        let m = 2 * N;
+        let n = z.len();
+        let miss = |p: &mut Self, z: &[f64]| -> f64 {
+            p.refresh(z);
+            let r = crate::base::ode::max_abs(&p.cache_g[..m]);
+            if r.is_nan() {
+                f64::INFINITY
+            } else {
+                r
+            }
+        };
+        let mut r = miss(self, &z);
+        for _ in 0..NEWTON_ITERATIONS {
+            if r <= NEWTON_TOL || !r.is_finite() {
+                break;
+            }
+            let f = DVector::from_column_slice(&self.cache_g[..m]);
+            let jac = DMatrix::from_row_slice(m, n, &self.cache_jac[..m * n]);
+            let Ok(dz) = jac.svd(true, true).solve(&(-f), 1e-12) else {
+                break;
+            };
+            let mut s = 1.0;
+            let next = loop {
+                let zt: Vec<f64> = z.iter().zip(dz.iter()).map(|(a, d)| a + s * d).collect();
+                if self.ordered(&zt) {
+                    let rt = miss(self, &zt);
+                    if rt < r {
+                        break Some((zt, rt));
+                    }
+                }
+                if s < 1e-3 {
+                    break None;
+                }
+                s *= 0.5;
+            };
+            match next {
+                Some((zt, rt)) => (z, r) = (zt, rt),
+                None => break,
+            }
+        }
+        z
+    }
+}
+
+/// The Newton start of the exact solve stops at this miss (rad, rad/s) or after
+/// [`NEWTON_ITERATIONS`] steps; IPOPT takes it from there.
+const NEWTON_TOL: f64 = 1e-10;
+const NEWTON_ITERATIONS: usize = 30;
+
 /// Values and the row-major Jacobian (n columns) of dual numbers.
 fn flatten<const K: usize>(v: &[Dual<K>], n: usize) -> (Vec<f64>, Vec<f64>) {
     (
@@ -651,9 +734,11 @@ pub fn solve_touches<const N: usize>(
         )));
     }
     let opts = SolverOptions {
-        tol: 1e-10,
-        constraint_tol: 1e-12,
+        tol: 1e-8,
+        constraint_tol: 1e-10,
         max_iterations: 200,
+        warm: true,
+        mu_init: 1e-6,
         ..Default::default()
     };
     let counts = p.counts;
@@ -668,6 +753,9 @@ pub fn solve_touches<const N: usize>(
             })
             .collect()
     };
+    if touches.is_empty() {
+        z = p.newton(z);
+    }
     let mut sol = nlp::solve(&mut p, &z, &opts)?;
     // A fast motion (the light wrist of a 3-link arm) needs shorter steps than EXACT_DT
     // for its state at T to be as exact: while the end moves by more than EXACT_TERMINAL
@@ -760,6 +848,36 @@ mod tests {
         let a = joint_arcs(&solution(&v, &[]), 0);
         assert_eq!(a.signs, vec![1, 0, -1]);
         assert!((a.switches[0] - 0.4).abs() < 1e-12 && (a.switches[1] - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_switch_smeared_over_two_coarse_intervals_is_one_switch() {
+        // 40 intervals of 25 ms (each longer than SWITCH_SPAN T): two intervals off the
+        // limits between + and - hold one switch where the integral puts it.
+        let mut v = vec![1.0; 10];
+        v.extend([0.5, -0.7]);
+        v.extend(vec![-1.0; 28]);
+        let a = joint_arcs(&solution(&v, &[]), 0);
+        assert_eq!(a.signs, vec![1, -1]);
+        // The integral over [0.25, 0.30] is 0.025 * (0.5 - 0.7) = -0.005: + for 0.0225 s.
+        assert!((a.switches[0] - 0.2725).abs() < 1e-12, "{:?}", a.switches);
+        // Three such intervals are a non-bang arc.
+        let mut v = vec![1.0; 10];
+        v.extend([0.5, 0.0, -0.7]);
+        v.extend(vec![-1.0; 27]);
+        assert_eq!(joint_arcs(&solution(&v, &[]), 0).signs, vec![1, 0, -1]);
+    }
+
+    #[test]
+    fn a_first_interval_off_its_limit_starts_with_the_other_sign_and_one_switch() {
+        // The first interval at 0.5 before +: - for a quarter of it, then + (one switch;
+        // it was counted twice).
+        let mut v = vec![0.5];
+        v.extend(vec![1.0; 99]);
+        let a = joint_arcs(&solution(&v, &[]), 0);
+        assert_eq!(a.signs, vec![-1, 1]);
+        assert_eq!(a.switches.len(), 1, "{:?}", a.switches);
+        assert!((a.switches[0] - 0.0025).abs() < 1e-15, "{:?}", a.switches);
     }
 
     #[test]

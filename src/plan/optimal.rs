@@ -327,6 +327,22 @@ pub fn optimise<const N: usize, E>(
     };
     // What a schedule must show on the dense replay: the margin (the buffer is room for
     // the engines), the joint limits, and the goal to `terminal` (rad, rad/s).
+    // An exact plan's dense replay: at `dense_dt`, halved (at most four times) while it
+    // ends farther than EXACT_TERMINAL from the goal, so that it judges the plan, not
+    // the step (the 6-link chain's exact bang-bang plan misses by 1.4e-7 at 1e-4, by
+    // 4.3e-11 at 1.6e-5).
+    let dense_exact = |sched: &Schedule, goal: State<N>| {
+        let mut dt = opts.dense_dt;
+        let mut d = exact::dense_check(s.chain, s.radii, s.obstacles, sched, s.start, goal, dt);
+        for _ in 0..4 {
+            if d.terminal_error <= EXACT_TERMINAL {
+                break;
+            }
+            dt /= 2.0;
+            d = exact::dense_check(s.chain, s.radii, s.obstacles, sched, s.start, goal, dt);
+        }
+        d
+    };
     let passes = |d: &DenseCheck, terminal: f64| -> std::result::Result<(), String> {
         if d.min_clearance < s.margin {
             return Err(format!(
@@ -350,19 +366,16 @@ pub fn optimise<const N: usize, E>(
     };
     // A free motion whose bang-bang structure the exact solve already certifies on a
     // coarser mesh needs no finer one: the plan is the extremal, not the mesh's torques
-    // (accepted by the same `consistent` and EXACT_TERMINAL as below). It is tried once the round's T has settled to EARLY_CERTIFY (a coarser structure
-    // rarely holds), and not again for this seed after a failure: the 6-link exact solve
-    // fails, and each try took 6 s. Each seed's accepted extremal is kept with the T of
-    // the solution it came from, so that it is not solved twice, and ranks the seed.
+    // (accepted by the same `consistent` and EXACT_TERMINAL as below). It is tried on
+    // every round whose torques read as bang-bang, the first included, and not again for
+    // this seed after a failure. Each seed's accepted extremal is kept with the T of the
+    // solution it came from, so that it is not solved twice, and ranks the seed.
     type Kept<E> = Option<(f64, FreeExact<E>)>;
     let certified: std::cell::RefCell<Vec<Kept<E>>> =
         std::cell::RefCell::new((0..seeds.len()).map(|_| None).collect());
-    let last_t = std::cell::Cell::new(f64::NAN);
     let failed = std::cell::Cell::new(false);
     let certifies = |i: usize, sol: &direct::DirectSolution<N>| -> bool {
-        let settled =
-            (sol.t_final - last_t.replace(sol.t_final)).abs() <= EARLY_CERTIFY * sol.t_final;
-        if !opts.exact || !s.obstacles.is_empty() || !settled || failed.get() {
+        if !opts.exact || !s.obstacles.is_empty() || failed.get() {
             return false;
         }
         let st = exact::extract(sol, planned);
@@ -370,12 +383,13 @@ pub fn optimise<const N: usize, E>(
             return false;
         }
         let goal = seeds[i].goal;
-        let Some(Ok((sched, t, e))) = free_exact(&st, sol.t_final, &goal) else {
+        let r = free_exact(&st, sol.t_final, &goal);
+        let Some(Ok((sched, t, e))) = r else {
             failed.set(true);
             return false;
         };
-        let ok =
-            consistent(t, sol.t_final) && passes(&dense_to(&sched, goal), EXACT_TERMINAL).is_ok();
+        let ok = consistent(t, sol.t_final, true)
+            && passes(&dense_exact(&sched, goal), EXACT_TERMINAL).is_ok();
         if ok {
             certified.borrow_mut()[i] = Some((sol.t_final, Ok((sched, t, e))));
         } else {
@@ -391,7 +405,6 @@ pub fn optimise<const N: usize, E>(
     let mut best: Option<(usize, Refined<N>, f64)> = None;
     for (i, sol) in distinct.into_iter().take(opts.max_refined) {
         let p = problem(seeds[i].goal);
-        last_t.set(f64::NAN);
         failed.set(false);
         match direct::refine_until(&p, sol, &opts.refine, &|x| certifies(i, x)) {
             Ok(r) => {
@@ -491,8 +504,8 @@ pub fn optimise<const N: usize, E>(
             }),
         };
         match attempt {
-            Ok((sched, t, e, note)) if consistent(t, sol.t_final) => {
-                let d = dense(&sched);
+            Ok((sched, t, e, note)) if consistent(t, sol.t_final, refined.accepted) => {
+                let d = dense_exact(&sched, goal);
                 match passes(&d, EXACT_TERMINAL) {
                     Ok(()) => {
                         exact_ok = true;
@@ -720,19 +733,24 @@ pub fn adjoint_free_exact<const N: usize>(
     }
 }
 
-/// The exact solution may differ from the direct one (T, s) by the mesh's own error only.
-fn consistent(t_exact: f64, t_direct: f64) -> bool {
-    (t_exact - t_direct).abs() <= 1e-4 * t_direct
+/// The exact solution may differ from the direct one (T, s) by the mesh's own error
+/// only: 1e-4 either way on a refined mesh. A solution that stopped the refinement
+/// early (`early`) comes from a coarse mesh, whose piecewise-constant torques are slower
+/// than the bang-bang extremal by up to [`EARLY_GAP`].
+fn consistent(t_exact: f64, t_direct: f64, early: bool) -> bool {
+    let below = if early { EARLY_GAP } else { 1e-4 };
+    t_exact <= t_direct * (1.0 + 1e-4) && t_exact >= t_direct * (1.0 - below)
 }
+
+/// How much faster than a coarse mesh's direct T an early-certified extremal may be.
+/// Measured on the first mesh of 40 intervals: the 3-link goals of tests/adjoint.rs
+/// 8.4e-5 / 1.3e-4 / 2.6e-4, the friction and tilted 2-link arms 5.3e-4 / 4.5e-4, the
+/// 6-link chain 6.1e-4 (8x room).
+const EARLY_GAP: f64 = 5e-3;
 
 /// How close an exact plan's dense replay must end at the goal (rad, rad/s): exact switch
 /// times, integrated at 1e-4 s, land within ~1e-13.
 const EXACT_TERMINAL: f64 = 1e-8;
-
-/// The relative change of T from the previous refinement round below which a free
-/// motion's refinement tries the exact solve: the 3-link goals of tests/adjoint.rs
-/// certify on the second round, at changes of 8.1e-5 to 2.4e-4 (4x room).
-const EARLY_CERTIFY: f64 = 1e-3;
 
 /// The scale of T's relative change against the scaled torques in the least-norm step
 /// of [`correct_terminal`]: small, so that T moves only where the torques cannot reach.
