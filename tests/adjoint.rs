@@ -1,6 +1,6 @@
 //! The minimum principle for any chain (costates from the adjoint): against the 2-link
-//! shooting planner's extremal, on certified 3-link optima against a fine direct solve,
-//! and failing on a schedule that is not an extremal.
+//! shooting planner's extremal, on certified 3- and 6-link optima against a fine direct
+//! solve, and failing on a schedule that is not an extremal.
 
 use std::f64::consts::TAU;
 use std::path::Path;
@@ -122,7 +122,8 @@ fn certified_3_link_optima_agree_with_a_fine_direct_solve() {
             c.terminal_error,
             e.redundant_switches
         );
-        // Measured max |H| <= 1.6e-11, switch residual <= 2.2e-12, terminal <= 4.0e-11.
+        // Measured (fitted costates, no shooting needed) max |H| <= 1.1e-11, switch
+        // residual <= 8.0e-13, terminal <= 9.4e-11.
         assert!(c.optimal, "{goal:?}: {c:?}");
         // The uniform mesh cannot place switches between its nodes: it may only be
         // slower, by its discretisation error (measured +4.0e-7 to +3.4e-6, as on the
@@ -158,7 +159,7 @@ fn a_bang_bang_schedule_with_a_moved_switch_is_not_certified() {
 
 /// The 6-link chain's free optimum from rest at 0 to rest at (0.4, -0.3, 0.25, -0.2, 0.15,
 /// -0.1): its light wrist makes the costate fit ill-conditioned (the switch rows span
-/// singular values down to ~1e-7) and the RK4 replay at 1e-4 s miss the goal by 1.4e-7.
+/// singular values down to ~1e-7) and the RK4 replay at 1e-4 s misses the goal by 1.4e-7.
 /// The structure read off the first mesh is certified there, and a uniform N = 400
 /// direct solve seeded by the extremal is slower by its discretisation error only.
 #[test]
@@ -199,8 +200,8 @@ fn the_6_link_optimum_is_certified_on_the_first_mesh() {
         c.terminal_error,
         o.report.rounds
     );
-    // Measured max |H| 1.3e-11 - 1.8e-11, switch residual 5.5e-11 - 1.5e-10, terminal
-    // 2.5e-11 - 5.4e-11 (at 1.25e-5 s); the Gram-matrix fit left 1.5e-4 at the switches.
+    // Measured max |H| 7.5e-12 - 1.8e-11, switch residual 5.5e-11 - 1.5e-10, terminal
+    // 2.3e-11 - 5.4e-11 (at 1.25e-5 s); the Gram-matrix fit left 1.5e-4 at the switches.
     assert!(c.optimal, "{c:?}");
     assert_eq!(e.structure, "u1=+-,u2=-+-,u3=+-+,u4=-+-,u5=+-+,u6=-+-");
     assert!(

@@ -22,7 +22,8 @@ use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 /// Longest RK4 step of the fit and of the certificate's propagation (s), cut at every
-/// switch: the prediction's, so that the switching functions land on the plan's samples.
+/// switch: the prediction's, so that the switching functions land on the plan's samples
+/// ([`certify_dt`] halves it where the replay needs shorter steps).
 pub const CERTIFY_DT: f64 = crate::plan::outcome::PREDICTION_DT;
 
 /// A bang-bang extremal of any chain, with its certificate.
@@ -42,8 +43,9 @@ pub struct Extremal {
     pub certificate: Certificate,
     /// The RK4 step of the costate fit and of the certificate's propagation (s).
     pub certify_dt_s: f64,
-    /// The switching functions h = dH/du (1/(N m)) at t = 0 and after every step of the
-    /// certificate's propagation (the prediction's steps): (t in s, h).
+    /// The switching functions h = dH/du (1/(N m)) at t = 0 and after every step of a
+    /// propagation at the prediction's steps ([`CERTIFY_DT`], whatever the certificate's
+    /// own step): (t in s, h).
     #[serde(skip)]
     pub switching: Vec<(f64, Vec<f64>)>,
 }
@@ -199,7 +201,7 @@ pub fn fit_costates<const N: usize>(
     // complement (a Householder reflection), the minimum-norm least-squares y gives the
     // minimum-norm p.
     let f0n2: f64 = f0.iter().map(|v| v * v).sum();
-    if f0n2.is_nan() || f0n2 <= 0.0 {
+    if !f0n2.is_finite() || f0n2 <= 0.0 {
         return Err(Error::NoConvergence(
             "H(0) = 0 cannot hold: the state does not move at t = 0".into(),
         ));
@@ -217,6 +219,11 @@ pub fn fit_costates<const N: usize>(
         for i in 0..m {
             r_mat[(k, i)] = r[i] / nn;
         }
+    }
+    if rows.iter().flatten().any(|v| !v.is_finite()) {
+        return Err(Error::NoConvergence(
+            "the costates' transition matrix is not finite".into(),
+        ));
     }
     let sol = if rows.is_empty() {
         p_part
@@ -517,25 +524,27 @@ pub fn shoot<const N: usize>(
 pub const SHOOT_TOL: f64 = 1e-10;
 const SHOOT_ITERATIONS: usize = 12;
 
-/// The certificate's RK4 step for `sched` (s): [`CERTIFY_DT`], halved (at most four
-/// times) while the model's replay at that step ends farther than TERMINAL_TOL / 10
-/// from `goal`. The 2- and 3-link motions keep 1e-4; the 6-link chain's light wrist
-/// misses by 1.4e-7 at 1e-4 (RK4: 16x less per halving, 4.3e-11 at 1.6e-5).
+/// The certificate's RK4 step for `sched` (s): [`CERTIFY_DT`], halved while the model's
+/// replay misses `goal` by more than TERMINAL_TOL / 10 and keeps converging
+/// ([`exact::converged_dense_check`]). The 2- and 3-link motions keep 1e-4; the 6-link
+/// chain's light wrist misses by 1.4e-7 at 1e-4 and certifies at 1.25e-5.
 pub fn certify_dt<const N: usize>(
     chain: &Chain<N>,
     sched: &Schedule,
     start: &State<N>,
     goal: &State<N>,
 ) -> f64 {
-    let mut dt = CERTIFY_DT;
-    for _ in 0..4 {
-        let d = exact::dense_check(chain, &[], &[], sched, *start, *goal, dt);
-        if d.terminal_error <= TERMINAL_TOL / 10.0 {
-            break;
-        }
-        dt /= 2.0;
-    }
-    dt
+    exact::converged_dense_check(
+        chain,
+        &[],
+        &[],
+        sched,
+        *start,
+        *goal,
+        CERTIFY_DT,
+        TERMINAL_TOL / 10.0,
+    )
+    .1
 }
 
 /// The certified extremal of a bang-bang schedule solved exactly (switch times to the
@@ -554,12 +563,18 @@ pub fn extremal<const N: usize>(
     let dt = certify_dt(chain, sched, start, goal);
     let p0 = fit_costates(chain, sched, start, dt)?;
     let fitted = certify_with(chain, sched, start, goal, p0.clone(), dt);
-    if fitted.certificate.optimal {
-        return Ok((sched.clone(), fitted));
+    let (sched, mut e) = if fitted.certificate.optimal {
+        (sched.clone(), fitted)
+    } else {
+        let (p0, switches, t_final) = shoot(chain, &signs, start, goal, &p0, sched.duration(), dt)?;
+        let shot =
+            exact::bang_bang_schedule(chain, &exact::with_switches(&joints, &switches), t_final)?;
+        let e = certify_with(chain, &shot, start, goal, p0, dt);
+        (shot, e)
+    };
+    // The switching functions shown with the plan lie on the prediction's steps.
+    if dt != CERTIFY_DT {
+        e.switching = certify_with(chain, &sched, start, goal, e.p0.clone(), CERTIFY_DT).switching;
     }
-    let (p0, switches, t_final) = shoot(chain, &signs, start, goal, &p0, sched.duration(), dt)?;
-    let shot =
-        exact::bang_bang_schedule(chain, &exact::with_switches(&joints, &switches), t_final)?;
-    let e = certify_with(chain, &shot, start, goal, p0, dt);
-    Ok((shot, e))
+    Ok((sched, e))
 }

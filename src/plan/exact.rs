@@ -92,12 +92,13 @@ impl Structure {
     }
 }
 
-/// A stretch of intervals with the same class: (class, start, end, integral of v dt).
-/// (class, start, end, integral of the scaled torque, intervals).
+/// A stretch of intervals with the same class: (class, start, end, integral of the
+/// scaled torque (s), intervals).
 type Run = (i8, f64, f64, f64, usize);
 
 /// Arcs shorter than this fraction of T, or of at most [`SWITCH_INTERVALS`] intervals,
-/// between two arcs at a limit, hold a switch; longer ones are non-bang arcs. After
+/// between two arcs at a limit (or between the start or the end and one), hold a
+/// switch; longer ones are non-bang arcs. After
 /// refinement a switch sits in one interval of at most T / 40 / 4^r (r rounds), and
 /// non-bang arcs last longer (global_around: none).
 const SWITCH_SPAN: f64 = 0.01;
@@ -332,15 +333,55 @@ pub fn dense_check<const N: usize>(
         exc = exc.max(excursion(&q));
         steps += 1;
     }
-    let terminal_error = (0..N)
-        .map(|j| (q[j] - goal.q[j]).abs().max((qd[j] - goal.qd[j]).abs()))
-        .fold(0.0, f64::max);
+    // NaN-aware: a replay that diverged reads as infinitely far from the goal.
+    let miss: Vec<f64> = (0..N)
+        .flat_map(|j| [q[j] - goal.q[j], qd[j] - goal.qd[j]])
+        .collect();
+    let terminal_error = crate::base::ode::max_abs(&miss);
+    let terminal_error = if terminal_error.is_nan() {
+        f64::INFINITY
+    } else {
+        terminal_error
+    };
     DenseCheck {
         terminal_error,
         min_clearance: min_c,
         joint_limit_excursion: exc.max(0.0),
         steps,
     }
+}
+
+/// [`dense_check`] at `dt` (s), the step halved (at most four times) while the replay
+/// ends farther than `target` from the goal and the last halving cut that distance by at
+/// least 4x (RK4's error falls 16x per halving; a smaller fall is the schedule's own
+/// miss, which shorter steps cannot mend). Returns the check and its step. The 6-link
+/// chain's exact bang-bang plan misses by 1.4e-7 at 1e-4 s and by 2.5e-11 - 5.4e-11 at
+/// 1.25e-5 s.
+#[allow(clippy::too_many_arguments)]
+pub fn converged_dense_check<const N: usize>(
+    chain: &Chain<N>,
+    radii: &[f64],
+    obstacles: &[Obstacle],
+    sched: &Schedule,
+    start: State<N>,
+    goal: State<N>,
+    dt: f64,
+    target: f64,
+) -> (DenseCheck, f64) {
+    let mut dt = dt;
+    let mut d = dense_check(chain, radii, obstacles, sched, start, goal, dt);
+    for _ in 0..4 {
+        if d.terminal_error <= target {
+            break;
+        }
+        let finer = dense_check(chain, radii, obstacles, sched, start, goal, dt / 2.0);
+        let fell = finer.terminal_error * 4.0 <= d.terminal_error;
+        (d, dt) = (finer, dt / 2.0);
+        if !fell {
+            break;
+        }
+    }
+    (d, dt)
 }
 
 /// An exact bang-bang solution with touch points.
@@ -542,6 +583,9 @@ impl<const N: usize> TouchProblem<'_, N> {
         let mut r = miss(self, &z);
         for _ in 0..NEWTON_ITERATIONS {
             if r <= NEWTON_TOL || !r.is_finite() {
+                break;
+            }
+            if self.cache_jac[..m * n].iter().any(|v| !v.is_finite()) {
                 break;
             }
             let f = DVector::from_column_slice(&self.cache_g[..m]);

@@ -325,24 +325,24 @@ pub fn optimise<const N: usize, E>(
             opts.dense_dt,
         )
     };
+    // An exact plan's dense replay: at `dense_dt`, halved while it ends farther than
+    // EXACT_TERMINAL / 10 from the goal and keeps converging, so that it judges the plan,
+    // not the step (the 6-link chain's exact plan misses by 1.4e-7 at 1e-4 s).
+    let dense_exact = |sched: &Schedule, goal: State<N>| {
+        exact::converged_dense_check(
+            s.chain,
+            s.radii,
+            s.obstacles,
+            sched,
+            s.start,
+            goal,
+            opts.dense_dt,
+            EXACT_TERMINAL / 10.0,
+        )
+        .0
+    };
     // What a schedule must show on the dense replay: the margin (the buffer is room for
     // the engines), the joint limits, and the goal to `terminal` (rad, rad/s).
-    // An exact plan's dense replay: at `dense_dt`, halved (at most four times) while it
-    // ends farther than EXACT_TERMINAL from the goal, so that it judges the plan, not
-    // the step (the 6-link chain's exact bang-bang plan misses by 1.4e-7 at 1e-4, by
-    // 4.3e-11 at 1.6e-5).
-    let dense_exact = |sched: &Schedule, goal: State<N>| {
-        let mut dt = opts.dense_dt;
-        let mut d = exact::dense_check(s.chain, s.radii, s.obstacles, sched, s.start, goal, dt);
-        for _ in 0..4 {
-            if d.terminal_error <= EXACT_TERMINAL {
-                break;
-            }
-            dt /= 2.0;
-            d = exact::dense_check(s.chain, s.radii, s.obstacles, sched, s.start, goal, dt);
-        }
-        d
-    };
     let passes = |d: &DenseCheck, terminal: f64| -> std::result::Result<(), String> {
         if d.min_clearance < s.margin {
             return Err(format!(
@@ -368,24 +368,25 @@ pub fn optimise<const N: usize, E>(
     // coarser mesh needs no finer one: the plan is the extremal, not the mesh's torques
     // (accepted by the same `consistent` and EXACT_TERMINAL as below). It is tried on
     // every round whose torques read as bang-bang, the first included, and not again for
-    // this seed after a failure. Each seed's accepted extremal is kept with the T of the
+    // a structure whose exact solve failed for this seed. Each seed's accepted extremal is kept with the T of the
     // solution it came from, so that it is not solved twice, and ranks the seed.
     type Kept<E> = Option<(f64, FreeExact<E>)>;
     let certified: std::cell::RefCell<Vec<Kept<E>>> =
         std::cell::RefCell::new((0..seeds.len()).map(|_| None).collect());
-    let failed = std::cell::Cell::new(false);
+    // The structures whose exact solve failed for the seed being refined.
+    let failed: std::cell::RefCell<Vec<String>> = std::cell::RefCell::new(vec![]);
     let certifies = |i: usize, sol: &direct::DirectSolution<N>| -> bool {
-        if !opts.exact || !s.obstacles.is_empty() || failed.get() {
+        if !opts.exact || !s.obstacles.is_empty() {
             return false;
         }
         let st = exact::extract(sol, planned);
-        if !st.bang_bang() || !st.contacts.is_empty() {
+        let name = st.describe();
+        if !st.bang_bang() || !st.contacts.is_empty() || failed.borrow().contains(&name) {
             return false;
         }
         let goal = seeds[i].goal;
-        let r = free_exact(&st, sol.t_final, &goal);
-        let Some(Ok((sched, t, e))) = r else {
-            failed.set(true);
+        let Some(Ok((sched, t, e))) = free_exact(&st, sol.t_final, &goal) else {
+            failed.borrow_mut().push(name);
             return false;
         };
         let ok = consistent(t, sol.t_final, true)
@@ -393,7 +394,7 @@ pub fn optimise<const N: usize, E>(
         if ok {
             certified.borrow_mut()[i] = Some((sol.t_final, Ok((sched, t, e))));
         } else {
-            failed.set(true);
+            failed.borrow_mut().push(name);
         }
         ok
     };
@@ -405,7 +406,7 @@ pub fn optimise<const N: usize, E>(
     let mut best: Option<(usize, Refined<N>, f64)> = None;
     for (i, sol) in distinct.into_iter().take(opts.max_refined) {
         let p = problem(seeds[i].goal);
-        failed.set(false);
+        failed.borrow_mut().clear();
         match direct::refine_until(&p, sol, &opts.refine, &|x| certifies(i, x)) {
             Ok(r) => {
                 outcomes[i].refined_t = Some(r.solution.t_final);
@@ -518,7 +519,8 @@ pub fn optimise<const N: usize, E>(
             Ok((_, t, _, _)) => {
                 exact_note = format!(
                     "the exact solve ended at T = {t:.9} s, off the direct T = {:.9} s by more \
-                     than 1e-4: a different structure",
+                     than 1e-4 (up to {EARLY_GAP:.0e} below after an early stop): a different \
+                     structure",
                     sol.t_final
                 )
             }
@@ -707,9 +709,10 @@ pub fn pmp_free_exact(
 }
 
 /// The exact free solver of any chain: the structure's switch times solved exactly
-/// ([`exact::solve_touches`] without contacts), moved onto the zeros of the switching
-/// functions by shooting with costates from the adjoint, the minimum principle checked
-/// along them ([`crate::plan::adjoint::extremal`]). Its certificate must hold.
+/// ([`exact::solve_touches`] without contacts), the costates fitted from the adjoint and
+/// the minimum principle checked along the motion, the switches moved onto the zeros of
+/// the switching functions by shooting where that check fails
+/// ([`crate::plan::adjoint::extremal`]). Its certificate must hold.
 pub fn adjoint_free_exact<const N: usize>(
     chain: &Chain<N>,
     start: State<N>,
@@ -749,7 +752,8 @@ fn consistent(t_exact: f64, t_direct: f64, early: bool) -> bool {
 const EARLY_GAP: f64 = 5e-3;
 
 /// How close an exact plan's dense replay must end at the goal (rad, rad/s): exact switch
-/// times, integrated at 1e-4 s, land within ~1e-13.
+/// times land within ~1e-13 (2- and 3-link arms at 1e-4 s) to 5e-11 (the 6-link chain at
+/// 1.25e-5 s). Not [`exact::EXACT_TERMINAL`], the exact solve's own step criterion.
 const EXACT_TERMINAL: f64 = 1e-8;
 
 /// The scale of T's relative change against the scaled torques in the least-norm step
