@@ -913,6 +913,19 @@ mod tests {
     }
 
     #[test]
+    fn a_replay_that_is_not_finite_is_infinitely_far_from_the_goal() {
+        let chain = crate::base::model::ArmSpec::geering().chain::<2>().unwrap();
+        let sched = Schedule::bang_bang(0.1, &[vec![], vec![]], &[1.0, -1.0], &chain.umax).unwrap();
+        let start = State::rest([0.0, 0.0]);
+        let near = dense_check(&chain, &[], &[], &sched, start, start, 1e-3);
+        assert!(near.terminal_error.is_finite() && near.terminal_error > 0.0);
+        // A NaN anywhere in the end state (here through the goal) fails every limit.
+        let goal = State::rest([f64::NAN, 0.0]);
+        let d = dense_check(&chain, &[], &[], &sched, start, goal, 1e-3);
+        assert_eq!(d.terminal_error, f64::INFINITY);
+    }
+
+    #[test]
     fn a_first_interval_off_its_limit_starts_with_the_other_sign_and_one_switch() {
         // The first interval at 0.5 before +: - for a quarter of it, then + (one switch;
         // it was counted twice).
