@@ -223,32 +223,18 @@ fn plan_optimal(
     same_pose: bool,
     opts: &crate::plan::optimal::OptimalOptions,
 ) -> Result<Plan> {
-    use crate::plan::optimal::{optimise, pmp_free_exact, Seed};
+    use crate::plan::optimal::{optimise, pmp_free_exact};
     let chain = s.chain2()?;
     let ctx = s.path().display().to_string();
     let q = |st: &State| [st.q[0], st.q[1]];
     let start = q(s.start());
     let goal = s.goal().map_or(start, q);
     let limits = chain.position_limits;
-    let mut seeds = vec![];
-    let mut timed = |label: String, path: &dyn crate::base::path::JointPath<2>, end: [f64; 2]| {
-        seeds.push(Seed::timed(chain, label, path, end).map_err(|e| e.in_context(&ctx))?);
-        Ok::<(), Error>(())
-    };
-    for w in &crate::plan::structure::windings(goal, same_pose, limits) {
-        let line = crate::base::path::Line::new(start, *w)?;
-        timed(
-            format!("straight line to psi_b = {}", fmt_angle(w[1])),
-            &line,
-            *w,
-        )?;
-    }
-    if let Some(path) = seed {
-        let p2 = path.get::<2>().ok_or_else(|| {
-            Error::invalid(&ctx, "planner", path.dof(), "the seed path needs 2 joints")
-        })?;
-        timed(path.describe().into(), p2, goal)?;
-    }
+    let lines: Vec<(String, [f64; 2])> = crate::plan::structure::windings(goal, same_pose, limits)
+        .into_iter()
+        .map(|w| (format!("straight line to psi_b = {}", fmt_angle(w[1])), w))
+        .collect();
+    let seeds = timed_seeds(chain, &ctx, start, &lines, seed, goal)?;
     let radii = s.spec().radii();
     let setting = optimal_setting(s, chain, &radii, start);
     let o = optimise(
@@ -267,6 +253,39 @@ fn plan_optimal(
         lattice: None,
     };
     Ok(p)
+}
+
+/// The direct planner's seeds, each timed by the phase plane: the straight joint-space
+/// line from `start` to the end of each of `lines` (label, end, rad), and the
+/// scenario's path (`seed`) to `goal`.
+fn timed_seeds<const N: usize>(
+    chain: &crate::base::model::Chain<N>,
+    ctx: &str,
+    start: [f64; N],
+    lines: &[(String, [f64; N])],
+    seed: Option<&GivenPath>,
+    goal: [f64; N],
+) -> Result<Vec<crate::plan::optimal::Seed<N>>> {
+    use crate::plan::optimal::Seed;
+    let mut seeds = vec![];
+    for (label, end) in lines {
+        let line = crate::base::path::Line::new(start, *end)?;
+        seeds.push(Seed::timed(chain, label.clone(), &line, *end).map_err(|e| e.in_context(ctx))?);
+    }
+    if let Some(path) = seed {
+        let p = path.get::<N>().ok_or_else(|| {
+            Error::invalid(
+                ctx,
+                "planner",
+                path.dof(),
+                format!("the seed path needs {N} joints"),
+            )
+        })?;
+        seeds.push(
+            Seed::timed(chain, path.describe().into(), p, goal).map_err(|e| e.in_context(ctx))?,
+        );
+    }
+    Ok(seeds)
 }
 
 /// What the direct planner plans in: the scenario's arm (capsules of `radii`, m), its
@@ -304,26 +323,8 @@ fn plan_optimal_n<const N: usize>(
     let ctx = s.path().display().to_string();
     let start: [f64; N] = to_array(&s.start().q);
     let goal: [f64; N] = s.goal().map_or(start, |g| to_array(&g.q));
-    let mut seeds = vec![];
-    let mut timed = |label: String, path: &dyn crate::base::path::JointPath<N>| {
-        seeds.push(Seed::timed(chain, label, path, goal).map_err(|e| e.in_context(&ctx))?);
-        Ok::<(), Error>(())
-    };
-    timed(
-        "straight line".into(),
-        &crate::base::path::Line::new(start, goal)?,
-    )?;
-    if let Some(path) = seed {
-        let pn = path.get::<N>().ok_or_else(|| {
-            Error::invalid(
-                &ctx,
-                "planner",
-                path.dof(),
-                format!("the seed path needs {N} joints"),
-            )
-        })?;
-        timed(path.describe().into(), pn)?;
-    }
+    let lines = [("straight line".to_string(), goal)];
+    let mut seeds = timed_seeds(chain, &ctx, start, &lines, seed, goal)?;
     let radii = s.spec().radii();
     // The global search: the fastest path on the joint-space grid, splined through its
     // nodes.
@@ -341,14 +342,12 @@ fn plan_optimal_n<const N: usize>(
         let found = search(chain, &radii, s.obstacles(), start, goal, &lo)
             .map_err(|e| e.in_context(&format!("{ctx}: global search")))?;
         let path = crate::base::path::CubicSpline::new(found.points_of::<N>(), "the grid path")?;
-        timed(
-            format!(
-                "grid path ({} nodes, t2 = {:.6} s)",
-                found.points.len(),
-                found.t2_s
-            ),
-            &path,
-        )?;
+        let label = format!(
+            "grid path ({} nodes, t2 = {:.6} s)",
+            found.points.len(),
+            found.t2_s
+        );
+        seeds.push(Seed::timed(chain, label, &path, goal).map_err(|e| e.in_context(&ctx))?);
         lattice = Some(Box::new(found));
         progress("direct transcription");
     }

@@ -67,14 +67,15 @@ fn the_adjoint_certificate_finds_the_shooting_planners_costates_on_the_2_link_ar
     assert!(diff / scale < 1e-9, "{:?} vs {theirs:?}", a.p0);
 }
 
-/// The 3-link arm's free optimum from rest at 0 to rest at `goal`, certified by the
-/// adjoint, and its T against a uniform N = 400 direct solve seeded by it.
-fn certified_3_link(goal: [f64; 3]) -> (adjoint::Extremal, f64) {
-    let spec = model("planar3.toml");
-    let chain = spec.chain::<3>().unwrap();
+/// The free optimum of the arm in `model_file` from rest at 0 to rest at `goal`,
+/// certified by the adjoint on the refinement's first mesh, and its T against a uniform
+/// N = 400 direct solve seeded by it (relative gap).
+fn certified_free<const N: usize>(model_file: &str, goal: [f64; N]) -> (adjoint::Extremal, f64) {
+    let spec = model(model_file);
+    let chain = spec.chain::<N>().unwrap();
     let radii = spec.radii();
-    let start = State::rest([0.0; 3]);
-    let line = Line::new([0.0; 3], goal).unwrap();
+    let start = State::rest([0.0; N]);
+    let line = Line::new([0.0; N], goal).unwrap();
     let seeds = [Seed::timed(&chain, "straight line".into(), &line, goal).unwrap()];
     let setting = Setting {
         chain: &chain,
@@ -84,7 +85,9 @@ fn certified_3_link(goal: [f64; 3]) -> (adjoint::Extremal, f64) {
         start,
     };
     let free = optimal::adjoint_free_exact(&chain, start);
+    let t0 = std::time::Instant::now();
     let o = optimal::optimise(&setting, &seeds, &OptimalOptions::default(), &free).unwrap();
+    let solve_s = t0.elapsed().as_secs_f64();
     let e = o.free.unwrap_or_else(|| {
         panic!(
             "{goal:?}: {} not certified: {}",
@@ -92,8 +95,8 @@ fn certified_3_link(goal: [f64; 3]) -> (adjoint::Extremal, f64) {
         )
     });
     // The refinement stops at the first round whose structure the exact solve certifies
-    // (measured: the first, 40 intervals, on all three goals); the N = 400 solve below
-    // checks the extremal it gives independently.
+    // (measured: the first, 40 intervals, on the 3- and 6-link goals); the N = 400 solve
+    // below checks the extremal it gives independently.
     assert!(
         o.report.stopped_by_certificate && o.report.rounds.len() == 1,
         "{goal:?}: rounds {:?}",
@@ -104,13 +107,17 @@ fn certified_3_link(goal: [f64; 3]) -> (adjoint::Extremal, f64) {
     let prob = setting.to(State::rest(goal));
     let f = direct::solve(&prob, &mesh, &seed, &DirectOptions::default()).unwrap();
     let gap = f.t_final / e.t_final - 1.0;
+    eprintln!(
+        "{goal:?}: solved in {solve_s:.2} s; N = 400: T = {:.9} s, {gap:+.2e}",
+        f.t_final
+    );
     (e, gap)
 }
 
 #[test]
 fn certified_3_link_optima_agree_with_a_fine_direct_solve() {
     for goal in [[0.4, -1.0, 0.8], [-0.6, 0.8, 1.2], [0.0, 0.0, 1.5]] {
-        let (e, gap) = certified_3_link(goal);
+        let (e, gap) = certified_free("planar3.toml", goal);
         let c = &e.certificate;
         eprintln!(
             "{goal:?}: {} T = {:.9} s, N = 400 {gap:+.2e}; max |H| {:.1e}, switch residual \
@@ -164,57 +171,21 @@ fn a_bang_bang_schedule_with_a_moved_switch_is_not_certified() {
 /// direct solve seeded by the extremal is slower by its discretisation error only.
 #[test]
 fn the_6_link_optimum_is_certified_on_the_first_mesh() {
-    let spec = model("planar6.toml");
-    let chain = spec.chain::<6>().unwrap();
-    let radii = spec.radii();
-    let start = State::rest([0.0; 6]);
-    let goal = [0.4, -0.3, 0.25, -0.2, 0.15, -0.1];
-    let line = Line::new([0.0; 6], goal).unwrap();
-    let seeds = [Seed::timed(&chain, "straight line".into(), &line, goal).unwrap()];
-    let setting = Setting {
-        chain: &chain,
-        radii: &radii,
-        obstacles: &[],
-        margin: 0.0,
-        start,
-    };
-    let free = optimal::adjoint_free_exact(&chain, start);
-    let t0 = std::time::Instant::now();
-    let o = optimal::optimise(&setting, &seeds, &OptimalOptions::default(), &free).unwrap();
-    eprintln!("solved in {:.2} s", t0.elapsed().as_secs_f64());
-    let e = o.free.unwrap_or_else(|| {
-        panic!(
-            "{}: not certified: {}",
-            o.report.structure, o.report.exact_note
-        )
-    });
+    let (e, gap) = certified_free("planar6.toml", [0.4, -0.3, 0.25, -0.2, 0.15, -0.1]);
     let c = &e.certificate;
     eprintln!(
-        "{} T = {:.9} s at dt {:.2e}; max |H| {:.1e}, switch residual {:.1e}, terminal {:.1e}; \
-         rounds {:?}",
+        "{} T = {:.9} s at dt {:.2e}; max |H| {:.1e}, switch residual {:.1e}, terminal {:.1e}",
         e.structure,
         e.t_final,
         e.certify_dt_s,
         c.hamiltonian_max_abs,
         c.switch_residual_max,
         c.terminal_error,
-        o.report.rounds
     );
     // Measured max |H| 7.5e-12 - 1.8e-11, switch residual 5.5e-11 - 1.5e-10, terminal
     // 2.3e-11 - 5.4e-11 (at 1.25e-5 s); the Gram-matrix fit left 1.5e-4 at the switches.
     assert!(c.optimal, "{c:?}");
     assert_eq!(e.structure, "u1=+-,u2=-+-,u3=+-+,u4=-+-,u5=+-+,u6=-+-");
-    assert!(
-        o.report.stopped_by_certificate && o.report.rounds.len() == 1,
-        "rounds {:?}",
-        o.report.rounds
-    );
-    let seed = Trajectory::from_schedule(&chain, &o.schedule, start, 1e-3);
-    let mesh = Mesh::uniform(400, e.t_final, 2e-3);
-    let prob = setting.to(State::rest(goal));
-    let f = direct::solve(&prob, &mesh, &seed, &DirectOptions::default()).unwrap();
-    let gap = f.t_final / e.t_final - 1.0;
-    eprintln!("N = 400: T = {:.9} s, {gap:+.2e}", f.t_final);
     // Measured +1.04e-5 (the intervals of 0.77 ms cannot place the 11 switches; the
     // refined mesh of 160 intervals the planner used before the early stop: +4.9e-8).
     assert!((0.0..2e-5).contains(&gap), "N = 400 vs exact {gap:+e}");

@@ -314,21 +314,11 @@ pub fn optimise<const N: usize, E>(
             distinct.push((i, sol));
         }
     }
-    let dense_to = |sched: &Schedule, goal: State<N>| {
-        exact::dense_check(
-            s.chain,
-            s.radii,
-            s.obstacles,
-            sched,
-            s.start,
-            goal,
-            opts.dense_dt,
-        )
-    };
-    // An exact plan's dense replay: at `dense_dt`, halved while it ends farther than
-    // EXACT_TERMINAL / 10 from the goal and keeps converging, so that it judges the plan,
-    // not the step (the 6-link chain's exact plan misses by 1.4e-7 at 1e-4 s).
-    let dense_exact = |sched: &Schedule, goal: State<N>| {
+    // A dense replay at `dense_dt`, its step halved while it misses the goal by more than
+    // `target` and keeps converging (an exact plan's check: EXACT_TERMINAL / 10, so that it
+    // judges the plan, not the step; the 6-link chain's exact plan misses by 1.4e-7 at
+    // 1e-4 s).
+    let dense_at = |sched: &Schedule, goal: State<N>, target: f64| {
         exact::converged_dense_check(
             s.chain,
             s.radii,
@@ -337,10 +327,13 @@ pub fn optimise<const N: usize, E>(
             s.start,
             goal,
             opts.dense_dt,
-            EXACT_TERMINAL / 10.0,
+            target,
         )
         .0
     };
+    let dense_to = |sched: &Schedule, goal: State<N>| dense_at(sched, goal, f64::INFINITY);
+    let dense_exact =
+        |sched: &Schedule, goal: State<N>| dense_at(sched, goal, EXACT_TERMINAL / 10.0);
     // What a schedule must show on the dense replay: the margin (the buffer is room for
     // the engines), the joint limits, and the goal to `terminal` (rad, rad/s).
     let passes = |d: &DenseCheck, terminal: f64| -> std::result::Result<(), String> {
