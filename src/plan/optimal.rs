@@ -42,7 +42,8 @@ pub struct OptimalOptions {
     pub coarse_substep_s: f64,
     pub coarse_max_iterations: usize,
     /// Wall-clock limit of each coarse solve, and of each retry with the full iteration
-    /// budget when every coarse solve failed (s).
+    /// budget when every coarse solve failed (s); a lone seed's coarse solve gets the
+    /// retry's limit and the full iteration budget.
     pub coarse_max_seconds: f64,
     pub retry_max_seconds: f64,
 }
@@ -239,6 +240,13 @@ pub fn optimise<const N: usize, E>(
         .max_iterations
         .min(opts.coarse_max_iterations);
     coarse_opts.solver.max_seconds = opts.coarse_max_seconds;
+    // A lone seed has no rival to lose its budget to: it gets the retry's budget at once
+    // (capped, the 6-link chain's coarse solve sometimes stopped at 2 s CPU after 20
+    // iterations and the retry spent another 30 from the start).
+    if seeds.len() == 1 {
+        coarse_opts.solver.max_iterations = opts.refine.direct.solver.max_iterations;
+        coarse_opts.solver.max_seconds = opts.retry_max_seconds;
+    }
     // Each seed stays in its own homotopy class: a monotone barrier from 1e-3 and the
     // start moved little off its bounds. IPOPT's adaptive barrier from its default start
     // sent the B-spline seeds of global_narrow and global_around round the other side of
