@@ -213,17 +213,17 @@ pub fn fit_costates<const N: usize>(
     let reflect = DMatrix::<f64>::identity(m, m) - (&hv * hv.transpose()) * (2.0 / hh);
     let z = reflect.columns(1, m - 1).into_owned();
     let p_part = DVector::<f64>::from_vec(f0.iter().map(|v| -v / f0n2).collect());
+    if rows.iter().flatten().any(|v| !v.is_finite()) {
+        return Err(Error::NoConvergence(
+            "the costates' transition matrix is not finite".into(),
+        ));
+    }
     let mut r_mat = DMatrix::<f64>::zeros(rows.len(), m);
     for (k, r) in rows.iter().enumerate() {
         let nn = r.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-300);
         for i in 0..m {
             r_mat[(k, i)] = r[i] / nn;
         }
-    }
-    if rows.iter().flatten().any(|v| !v.is_finite()) {
-        return Err(Error::NoConvergence(
-            "the costates' transition matrix is not finite".into(),
-        ));
     }
     let sol = if rows.is_empty() {
         p_part

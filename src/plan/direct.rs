@@ -1105,9 +1105,10 @@ fn substeps_for_error(m: usize, err: f64) -> usize {
 }
 
 /// The next mesh: every interval whose torque is off its bounds (a switch inside it, or
-/// the end of a non-bang arc) is cut in [`SPLIT`] parts, the arc's interior is not; every interval gets substeps no longer than
-/// `max_h` (s) (a coarse first mesh may have had longer ones), and enough that its RK4
-/// error `errors[k]` (step doubling) falls to [`INTEGRATION_TOL`].
+/// the end of a non-bang arc) is cut in [`SPLIT`] parts, the arc's interior is not;
+/// every interval gets substeps no longer than `max_h` (s) (a coarse first mesh may have
+/// had longer ones), and enough that its RK4 error `errors[k]` (step doubling) falls to
+/// [`INTEGRATION_TOL`].
 pub fn refine_mesh<const N: usize>(s: &DirectSolution<N>, errors: &[f64], max_h: f64) -> Mesh {
     let mut fractions = vec![];
     let mut substeps = vec![];

@@ -98,9 +98,9 @@ type Run = (i8, f64, f64, f64, usize);
 
 /// Arcs shorter than this fraction of T, or of at most [`SWITCH_INTERVALS`] intervals,
 /// between two arcs at a limit (or between the start or the end and one), hold a
-/// switch; longer ones are non-bang arcs. After
-/// refinement a switch sits in one interval of at most T / 40 / 4^r (r rounds), and
-/// non-bang arcs last longer (global_around: none).
+/// switch; longer ones are non-bang arcs. After refinement a switch sits in one interval
+/// of at most T / 40 / 4^r (r rounds), and non-bang arcs last longer (global_around:
+/// none).
 const SWITCH_SPAN: f64 = 0.01;
 
 /// On a coarse mesh a switch smears over one or two intervals longer than
@@ -333,16 +333,11 @@ pub fn dense_check<const N: usize>(
         exc = exc.max(excursion(&q));
         steps += 1;
     }
-    // NaN-aware: a replay that diverged reads as infinitely far from the goal.
+    // `max_abs` reads a NaN or infinite component as infinitely far from the goal.
     let miss: Vec<f64> = (0..N)
         .flat_map(|j| [q[j] - goal.q[j], qd[j] - goal.qd[j]])
         .collect();
     let terminal_error = crate::base::ode::max_abs(&miss);
-    let terminal_error = if terminal_error.is_nan() {
-        f64::INFINITY
-    } else {
-        terminal_error
-    };
     DenseCheck {
         terminal_error,
         min_clearance: min_c,
@@ -544,9 +539,7 @@ impl<const N: usize> TouchProblem<'_, N> {
         self.cache_jac = v.1;
         self.cache_x = z.to_vec();
     }
-}
 
-impl<const N: usize> TouchProblem<'_, N> {
     /// Whether `z`'s switch times keep each joint's order and lie in [0, T].
     fn ordered(&self, z: &[f64]) -> bool {
         let t = z[self.t_index()];
@@ -571,14 +564,10 @@ impl<const N: usize> TouchProblem<'_, N> {
     fn newton(&mut self, mut z: Vec<f64>) -> Vec<f64> {
         let m = 2 * N;
         let n = z.len();
+        // Infinite where the end state is not finite (`max_abs`).
         let miss = |p: &mut Self, z: &[f64]| -> f64 {
             p.refresh(z);
-            let r = crate::base::ode::max_abs(&p.cache_g[..m]);
-            if r.is_nan() {
-                f64::INFINITY
-            } else {
-                r
-            }
+            crate::base::ode::max_abs(&p.cache_g[..m])
         };
         let mut r = miss(self, &z);
         for _ in 0..NEWTON_ITERATIONS {

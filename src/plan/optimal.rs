@@ -369,8 +369,9 @@ pub fn optimise<const N: usize, E>(
     // coarser mesh needs no finer one: the plan is the extremal, not the mesh's torques
     // (accepted by the same `consistent` and EXACT_TERMINAL as below). It is tried on
     // every round whose torques read as bang-bang, the first included, and not again for
-    // a structure whose exact solve failed for this seed. Each seed's accepted extremal is kept with the T of the
-    // solution it came from, so that it is not solved twice, and ranks the seed.
+    // a structure whose exact solve failed for this seed. Each seed's accepted extremal
+    // is kept with the T of the solution it came from, so that it is not solved twice,
+    // and ranks the seed.
     type Kept<E> = Option<(f64, FreeExact<E>)>;
     let certified: std::cell::RefCell<Vec<Kept<E>>> =
         std::cell::RefCell::new((0..seeds.len()).map(|_| None).collect());
@@ -793,9 +794,8 @@ pub fn correct_terminal<const N: usize>(
             .map(|j| q[j] - goal.q[j])
             .chain((0..N).map(|j| qd[j] - goal.qd[j]))
             .collect();
-        // A NaN miss reads as infinite.
+        // A NaN or infinite miss reads as infinite (`max_abs`).
         let miss = crate::base::ode::max_abs(&e);
-        let miss = if miss.is_nan() { f64::INFINITY } else { miss };
         Some((sc, (steps, xs, e), miss))
     };
     let mut arcs: Vec<Arc> = sched.arcs().to_vec();
