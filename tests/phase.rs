@@ -57,7 +57,7 @@ fn bounds_are_ordered_and_never_below_the_free_optimum_on_random_paths() {
     let mut solved = 0;
     let mut failed = Vec::new();
     let mut fallback = Vec::new();
-    let mut worst = 0.0f64;
+    let (mut worst, mut worst_fallback) = (0.0f64, 0.0f64);
     for k in 0..N_RANDOM {
         let p = random_path(&mut rng, k % 2 == 1);
         let s = match phase::solve(&chain, p.as_ref(), &one_pass(500)) {
@@ -86,13 +86,19 @@ fn bounds_are_ordered_and_never_below_the_free_optimum_on_random_paths() {
             t1 <= t2 && t2 <= t3 && t3 <= t4,
             "path {k}: {t1} {t2} {t3} {t4}"
         );
-        // t4 is T with the same quadrature, its profile clipped to t3's everywhere (T
-        // clips it only near the limit curve): measured |t4 - T| <= 2.2e-15 T on these
-        // paths at grid 500, i.e. the profile never exceeds t3's.
-        worst = worst.max((t4 - s.t_final).abs() / s.t_final);
+        // t4 is T with the same quadrature, its profile clipped to t3's (and so to the
+        // limit curve) at every quadrature point; T takes the profile's cubic Hermite as it
+        // is, so T <= t4, and t4 - T is how far the interpolant pokes above the limit
+        // curve between the nodes (measured below).
+        let poke = (t4 - s.t_final) / s.t_final;
+        if s.method == phase::Method::Reachability {
+            worst_fallback = worst_fallback.max(poke);
+        } else {
+            worst = worst.max(poke);
+        }
         assert!(
-            (t4 - s.t_final).abs() <= 1e-12 * s.t_final,
-            "path {k}: t4 {t4} T {}",
+            s.t_final <= t4 * (1.0 + 1e-14),
+            "path {k}: t4 {t4} below T {}",
             s.t_final
         );
         // A path-constrained motion is never faster than the free optimum between the
@@ -115,7 +121,18 @@ fn bounds_are_ordered_and_never_below_the_free_optimum_on_random_paths() {
             s.saturated_fraction
         );
     }
-    println!("max |t4 - T| / T = {worst:.2e}; reachability fallback on {fallback:?}");
+    println!(
+        "max (t4 - T) / T = {worst:.2e} (switching points), {worst_fallback:.2e} (fallback); \
+         reachability fallback on {fallback:?}"
+    );
+    // Measured at grid 500: 5.4e-9 (switching points) and 3.9e-8 (the first-order fallback,
+    // whose own error is 1.6e-4 - 2.0e-3); allowed 2e-8 and 1e-7. (Clipped near the limit
+    // curve, as T was before, the two agreed to 2.2e-15; clipping cost a fifth of a pass.)
+    assert!(worst <= 2e-8, "max (t4 - T) / T = {worst:.2e}");
+    assert!(
+        worst_fallback <= 1e-7,
+        "max (t4 - T) / T = {worst_fallback:.2e}"
+    );
     // Paths 45 and 97 (B-splines with 5 control points) used to end in "the final
     // deceleration meets the velocity limit curve and no switching point was found";
     // the reachability fallback now times them. Every path must solve.

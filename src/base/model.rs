@@ -413,22 +413,20 @@ impl<const N: usize> Chain<N> {
             w1[i] = a1;
             w2[i] = a2;
         }
-        let mut tm = [0.0; N];
-        let mut tq = [0.0; N];
+        // cos(a - b) is symmetric and sin(a - b) antisymmetric in the pair: each pair once.
+        let mut tm: [f64; N] = std::array::from_fn(|a| self.k[a][a] * w1[a]);
+        let mut tq: [f64; N] = std::array::from_fn(|a| self.k[a][a] * w2[a]);
         let mut tg = [0.0; N];
         for a in 0..N {
-            let mut cor = 0.0;
-            for b in 0..N {
-                let cab = c[a] * c[b] + s[a] * s[b];
-                let ma = cab * self.k[a][b];
+            for b in a + 1..N {
+                let k = self.k[a][b];
+                let ma = (c[a] * c[b] + s[a] * s[b]) * k;
+                let sk = (s[a] * c[b] - c[a] * s[b]) * k;
                 tm[a] += ma * w1[b];
-                tq[a] += ma * w2[b];
-                if a != b {
-                    let sab = s[a] * c[b] - c[a] * s[b];
-                    cor -= sab * w[b] * w[b] * self.k[a][b];
-                }
+                tm[b] += ma * w1[a];
+                tq[a] += ma * w2[b] + sk * w[b] * w[b];
+                tq[b] += ma * w2[a] - sk * w[a] * w[a];
             }
-            tq[a] -= cor;
             tg[a] = -(s[a] * (-self.gravity[0]) + c[a] * self.gravity[1]) * self.gm[a];
         }
         let mut out = [[0.0; N]; 4];

@@ -17,6 +17,12 @@ pub trait JointPath<const N: usize>: Send + Sync {
     fn breaks(&self) -> Vec<f64> {
         Vec::new()
     }
+    /// Interior lambdas where a higher derivative of f may jump (a spline's knots), the
+    /// breaks among them (sorted): the phase plane interpolates its coefficients only
+    /// between two of them.
+    fn knots(&self) -> Vec<f64> {
+        self.breaks()
+    }
     /// A short description for reports.
     fn describe(&self) -> String;
 }
@@ -80,8 +86,8 @@ impl<const N: usize> JointPath<N> for Line<N> {
 pub struct CubicSpline<const N: usize> {
     knots: Vec<f64>,
     points: Vec<[f64; N]>,
-    /// Second derivatives at the knots.
-    m: Vec<[f64; N]>,
+    /// Per span k and joint, the cubic c0 + c1 d + c2 d^2 + c3 d^3 in d = lambda - knot k.
+    span: Vec<[[f64; 4]; N]>,
     source: String,
 }
 
@@ -148,10 +154,26 @@ impl<const N: usize> CubicSpline<N> {
                 }
             }
         }
+        // Each span's cubic from its end points and second derivatives m0, m1 (width h):
+        // f'' runs linearly from m0 to m1, and f'(knot) = (p1 - p0) / h - (2 m0 + m1) h / 6.
+        let span = (0..n - 1)
+            .map(|k| {
+                let h = knots[k + 1] - knots[k];
+                std::array::from_fn(|j| {
+                    let (p0, p1, m0, m1) = (points[k][j], points[k + 1][j], m[k][j], m[k + 1][j]);
+                    [
+                        p0,
+                        (p1 - p0) / h - (2.0 * m0 + m1) * h / 6.0,
+                        0.5 * m0,
+                        (m1 - m0) / (6.0 * h),
+                    ]
+                })
+            })
+            .collect();
         Ok(CubicSpline {
             knots,
             points,
-            m,
+            span,
             source: ctx.to_string(),
         })
     }
@@ -227,26 +249,15 @@ impl<const N: usize> JointPath<N> for CubicSpline<N> {
             0 => 0,
             p => (p - 1).min(self.knots.len() - 2),
         };
-        let (a, b) = (self.knots[k], self.knots[k + 1]);
-        let h = b - a;
-        let (u, v) = ((b - l) / h, (l - a) / h);
-        let (p0, p1, m0, m1) = (
-            &self.points[k],
-            &self.points[k + 1],
-            &self.m[k],
-            &self.m[k + 1],
-        );
-        let f = std::array::from_fn(|j| {
-            u * p0[j]
-                + v * p1[j]
-                + ((u * u * u - u) * m0[j] + (v * v * v - v) * m1[j]) * h * h / 6.0
-        });
-        let d = std::array::from_fn(|j| {
-            (p1[j] - p0[j]) / h
-                + ((3.0 * v * v - 1.0) * m1[j] - (3.0 * u * u - 1.0) * m0[j]) * h / 6.0
-        });
-        let dd = std::array::from_fn(|j| u * m0[j] + v * m1[j]);
-        [f, d, dd]
+        let d = l - self.knots[k];
+        let c = &self.span[k];
+        let f = std::array::from_fn(|j| c[j][0] + d * (c[j][1] + d * (c[j][2] + d * c[j][3])));
+        let fd = std::array::from_fn(|j| c[j][1] + d * (2.0 * c[j][2] + 3.0 * d * c[j][3]));
+        let dd = std::array::from_fn(|j| 2.0 * c[j][2] + 6.0 * d * c[j][3]);
+        [f, fd, dd]
+    }
+    fn knots(&self) -> Vec<f64> {
+        self.knots[1..self.knots.len() - 1].to_vec()
     }
     fn describe(&self) -> String {
         format!(
@@ -497,6 +508,16 @@ impl<const N: usize> JointPath<N> for BSpline<N> {
             out[0] = *self.control.last().expect("4 or more control points");
         }
         out
+    }
+    fn knots(&self) -> Vec<f64> {
+        let mut k: Vec<f64> = self
+            .knots
+            .iter()
+            .copied()
+            .filter(|&v| v > 0.0 && v < 1.0)
+            .collect();
+        k.dedup();
+        k
     }
     fn describe(&self) -> String {
         format!(
@@ -758,6 +779,9 @@ impl<const N: usize> JointPath<N> for Sampled<N> {
     }
     fn breaks(&self) -> Vec<f64> {
         self.breaks.clone()
+    }
+    fn knots(&self) -> Vec<f64> {
+        self.knots[1..self.knots.len() - 1].to_vec()
     }
     fn describe(&self) -> String {
         format!(

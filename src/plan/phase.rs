@@ -119,6 +119,14 @@ impl<const N: usize> Coeffs<N> {
     /// mu that starts at 0. `None` when not even mu = 0 is feasible (the pose cannot be
     /// held); infinity when no constraint bounds mu.
     pub fn x_max(&self, umax: &[f64; N]) -> Option<f64> {
+        if self.r.iter().all(|&r| r == 0.0) {
+            return self.x_max_frictionless(umax);
+        }
+        self.x_max_general(umax)
+    }
+
+    /// [`Coeffs::x_max`] for any coefficients: every pairwise condition's roots.
+    fn x_max_general(&self, umax: &[f64; N]) -> Option<f64> {
         assert!(N * (N - 1) <= MAX_CONDITIONS, "at most 6 joints");
         let mut g = [[0.0; 3]; MAX_CONDITIONS];
         let n = self.conditions(umax, &mut g);
@@ -168,6 +176,126 @@ impl<const N: usize> Coeffs<N> {
             end = end.min(exit);
         }
         Some(end * end)
+    }
+}
+
+/// Eq. 3.6 divided through by M_i, for the bounds on mu' without a division: joint i
+/// allows -u_i <= mu' + q_i mu^2 + r_i mu + s_i <= u_i, with u_i = umax_i / |M_i| (1/s^2)
+/// and q, r, s the coefficients over M_i. A joint with M_i = 0 bounds nothing (u_i
+/// infinite, the rest 0).
+#[derive(Clone, Copy, Debug)]
+struct Bounds<const N: usize> {
+    u: [f64; N],
+    q: [f64; N],
+    r: [f64; N],
+    s: [f64; N],
+}
+
+impl<const N: usize> Bounds<N> {
+    fn new(c: &Coeffs<N>, umax: &[f64; N]) -> Self {
+        let over = |v: &[f64; N]| -> [f64; N] {
+            std::array::from_fn(|i| if c.m[i] == 0.0 { 0.0 } else { v[i] / c.m[i] })
+        };
+        Bounds {
+            u: std::array::from_fn(|i| {
+                if c.m[i] == 0.0 {
+                    f64::INFINITY
+                } else {
+                    umax[i] / c.m[i].abs()
+                }
+            }),
+            q: over(&c.q),
+            r: over(&c.r),
+            s: over(&c.s),
+        }
+    }
+
+    /// [`Coeffs::accel_bounds`] from the divided coefficients.
+    #[inline]
+    fn accel(&self, mu: f64) -> (f64, f64) {
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        for i in 0..N {
+            let p = (self.q[i] * mu + self.r[i]) * mu + self.s[i];
+            lo = lo.max(-self.u[i] - p);
+            hi = hi.min(self.u[i] - p);
+        }
+        (lo, hi)
+    }
+
+    /// [`Bounds::accel`] at x = mu^2 without friction (R = 0): no square root.
+    #[inline]
+    fn accel_frictionless(&self, x: f64) -> (f64, f64) {
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        for i in 0..N {
+            let p = self.q[i] * x + self.s[i];
+            lo = lo.max(-self.u[i] - p);
+            hi = hi.min(self.u[i] - p);
+        }
+        (lo, hi)
+    }
+}
+
+impl<const N: usize> Coeffs<N> {
+    /// [`Coeffs::x_max`] where no joint has friction (R = 0): every condition is then
+    /// a mu^2 + c, so of the pair g_ij, g_ji (whose a are opposite) only the one with a < 0
+    /// can fail, where a mu^2 + c = 0 (a nearly zero bounds nothing, as in `quadratic_roots`).
+    fn x_max_frictionless(&self, umax: &[f64; N]) -> Option<f64> {
+        if !self
+            .m
+            .iter()
+            .chain(&self.q)
+            .chain(&self.s)
+            .all(|v| v.is_finite())
+        {
+            return None;
+        }
+        // Joint i's bounds l_i <= |M_i| mu' <= v_i: the mu^2 coefficient (shared by both),
+        // the two constants, and the mu coefficient (a signed zero).
+        let mut side = [(0.0, 0.0, 0.0, 0.0); N];
+        let mut am = [0.0; N];
+        for i in 0..N {
+            let (q, r, s) = (self.q[i], self.r[i], self.s[i]);
+            side[i] = if self.m[i] >= 0.0 {
+                (-q, -umax[i] - s, umax[i] - s, -r)
+            } else {
+                (q, s - umax[i], s + umax[i], r)
+            };
+            am[i] = self.m[i].abs();
+        }
+        let fails_at_rest = |c: f64| c < -1e-12 * (1.0 + c.abs());
+        let (mut x, mut fails) = (f64::INFINITY, false);
+        for i in 0..N {
+            for j in i + 1..N {
+                let (mi, mj, si, sj) = (am[i], am[j], side[i], side[j]);
+                let a = mi * sj.0 - mj * si.0;
+                let cij = mi * sj.2 - mj * si.1;
+                let cji = mj * si.2 - mi * sj.1;
+                fails |= fails_at_rest(cij) | fails_at_rest(cji);
+                let (a, b, c) = if a < 0.0 {
+                    (a, mi * sj.3 - mj * si.3, cij)
+                } else {
+                    (-a, mj * si.3 - mi * sj.3, cji)
+                };
+                // The positive root of a mu^2 + b mu + c, b = +-0, as `quadratic_roots`
+                // computes it (its sign of zero picks the formula): the limit curve to the
+                // last bit of the general method's (the phase plane's switch search on the
+                // type-3 path of tests/phase.rs turns on such bits).
+                let root = if a >= -1e-14 * c.abs() {
+                    f64::INFINITY
+                } else if c <= 0.0 {
+                    0.0
+                } else {
+                    let q = -0.5 * (b + b.signum() * (b * b - 4.0 * a * c).sqrt());
+                    if q < 0.0 {
+                        q / a
+                    } else {
+                        c / q
+                    }
+                };
+                x = x.min(root);
+            }
+        }
+        (!fails).then_some(x * x)
     }
 }
 
@@ -326,8 +454,15 @@ struct Solver<'a, const N: usize> {
     /// Coefficients at the nodes (right- and left-hand limits) and interval midpoints,
     /// and x_max at the nodes (the smaller side at a break).
     cr: Vec<Coeffs<N>>,
-    cl: Vec<Coeffs<N>>,
-    cm: Vec<Coeffs<N>>,
+    /// Per node, the index of its left-hand limits in `lefts` ([`NO_LEFT`] but at breaks).
+    left_at: Vec<usize>,
+    lefts: Vec<(Coeffs<N>, Bounds<N>)>,
+    /// The coefficients divided through by M (right at the nodes, midpoints), for the
+    /// integration.
+    br: Vec<Bounds<N>>,
+    bm: Vec<Bounds<N>>,
+    /// No joint has friction: the bounds on mu' depend on mu^2 alone.
+    frictionless: bool,
     xm: Vec<f64>,
     bisections: usize,
 }
@@ -341,6 +476,17 @@ enum Stop {
 }
 
 impl<'a, const N: usize> Solver<'a, N> {
+    /// The coefficients at node k, left-hand limit.
+    fn cl(&self, k: usize) -> &Coeffs<N> {
+        self.lefts
+            .get(self.left_at[k])
+            .map_or(&self.cr[k], |p| &p.0)
+    }
+    fn bl(&self, k: usize) -> &Bounds<N> {
+        self.lefts
+            .get(self.left_at[k])
+            .map_or(&self.br[k], |p| &p.1)
+    }
     fn co(&self, l: f64, left: bool) -> Coeffs<N> {
         let d = if left {
             self.path.eval_left(l)
@@ -362,8 +508,12 @@ impl<'a, const N: usize> Solver<'a, N> {
         let (lo, hi) = self.co(l, left).accel_bounds(&self.umax, x.max(0.0).sqrt());
         2.0 * if accel { hi } else { lo }
     }
-    fn slope_c(&self, c: &Coeffs<N>, x: f64, accel: bool) -> f64 {
-        let (lo, hi) = c.accel_bounds(&self.umax, x.max(0.0).sqrt());
+    fn slope_c(&self, c: &Bounds<N>, x: f64, accel: bool) -> f64 {
+        let (lo, hi) = if self.frictionless {
+            c.accel_frictionless(x.max(0.0))
+        } else {
+            c.accel(x.max(0.0).sqrt())
+        };
         2.0 * if accel { hi } else { lo }
     }
     /// One RK4 step over the whole interval k (nodes k..k+1), forward or backward, with
@@ -371,11 +521,11 @@ impl<'a, const N: usize> Solver<'a, N> {
     fn rk4_interval(&self, k: usize, forward: bool, x: f64, accel: bool) -> (f64, f64) {
         let h = self.nodes[k + 1] - self.nodes[k];
         let (c0, c1, h) = if forward {
-            (&self.cr[k], &self.cl[k + 1], h)
+            (&self.br[k], self.bl(k + 1), h)
         } else {
-            (&self.cl[k + 1], &self.cr[k], -h)
+            (self.bl(k + 1), &self.br[k], -h)
         };
-        let cm = &self.cm[k];
+        let cm = &self.bm[k];
         let k1 = self.slope_c(c0, x, accel);
         let k2 = self.slope_c(cm, x + h / 2.0 * k1, accel);
         let k3 = self.slope_c(cm, x + h / 2.0 * k2, accel);
@@ -388,15 +538,15 @@ impl<'a, const N: usize> Solver<'a, N> {
         // The interval's upper end uses the path's left-hand limit (breaks are nodes).
         let (lo_end, hi_end) = if h > 0.0 { (l, l + h) } else { (l + h, l) };
         let side = |p: f64| p >= hi_end && p > lo_end;
-        let f = |p: f64, y: f64| self.slope(p, y, accel, side(p));
-        let k1 = f(l, x);
-        let k2 = f(l + h / 2.0, x + h / 2.0 * k1);
-        let k3 = f(l + h / 2.0, x + h / 2.0 * k2);
-        let k4 = f(l + h, x + h * k3);
-        (
-            x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4),
-            f(l + h, x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)),
-        )
+        // Three distinct points: the coefficients at each once.
+        let [b0, bh, b1] =
+            [l, l + h / 2.0, l + h].map(|p| Bounds::new(&self.co(p, side(p)), &self.umax));
+        let k1 = self.slope_c(&b0, x, accel);
+        let k2 = self.slope_c(&bh, x + h / 2.0 * k1, accel);
+        let k3 = self.slope_c(&bh, x + h / 2.0 * k2, accel);
+        let k4 = self.slope_c(&b1, x + h * k3, accel);
+        let xn = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+        (xn, self.slope_c(&b1, xn, accel))
     }
 
     /// Integrates from (l0, x0) in direction `dir` (+1 forward, -1 backward) with
@@ -411,11 +561,15 @@ impl<'a, const N: usize> Solver<'a, N> {
         profile: Option<&[Piece]>,
     ) -> (Vec<Node>, Stop) {
         let s0 = self.slope(l0, x0, accel, dir < 0.0 && self.breaks.contains(&l0));
-        let mut out = vec![Node {
+        // Room for every node up to the path's end that way: no reallocation on the way.
+        let k0 = self.nodes.partition_point(|&v| v <= l0);
+        let room = if dir > 0.0 { self.nodes.len() - k0 } else { k0 };
+        let mut out = Vec::with_capacity(room + 2);
+        out.push(Node {
             l: l0,
             x: x0,
             s: s0,
-        }];
+        });
         // The next node strictly beyond l0.
         let mut k = if dir > 0.0 {
             self.nodes.partition_point(|&v| v <= l0 + 1e-15)
@@ -535,7 +689,7 @@ impl<'a, const N: usize> Solver<'a, N> {
     /// order in the grid, so T converges as 1/grid rather than to round-off.
     fn reachability(&self, x_start: f64, x_end: f64) -> Result<(Vec<Piece>, Vec<SwitchPoint>)> {
         let n = self.nodes.len();
-        let bounds = |k: usize, x: f64| self.cr[k].accel_bounds(&self.umax, x.max(0.0).sqrt());
+        let bounds = |k: usize, x: f64| self.br[k].accel(x.max(0.0).sqrt());
         let mut sets = vec![(0.0f64, 0.0f64); n];
         sets[n - 1] = (x_end, x_end.min(self.xm[n - 1]));
         for k in (0..n - 1).rev() {
@@ -655,7 +809,7 @@ impl<'a, const N: usize> Solver<'a, N> {
         if !(xa.is_finite() && xb.is_finite() && x.is_finite()) {
             return f64::NAN;
         }
-        let (lo, hi) = self.cr[k].accel_bounds(&self.umax, x.sqrt() * (1.0 - 1e-12));
+        let (lo, hi) = self.br[k].accel(x.sqrt() * (1.0 - 1e-12));
         (xb - xa) / (self.nodes[b] - self.nodes[a]) / 2.0 - 0.5 * (lo + hi)
     }
 
@@ -687,7 +841,7 @@ impl<'a, const N: usize> Solver<'a, N> {
         let start = self.nodes.partition_point(|&v| v <= lc);
         for k in start..self.nodes.len() {
             let fk = self.tangency_at_node(k);
-            let (lo, hi) = self.cr[k].accel_bounds(&self.umax, self.xm[k].sqrt() * (1.0 - 1e-12));
+            let (lo, hi) = self.br[k].accel(self.xm[k].sqrt() * (1.0 - 1e-12));
             let tol = self.slide_tol(0.5 * (lo + hi));
             if fk.is_nan() || fk < -tol {
                 let end = nodes.last().expect("nodes").l;
@@ -734,7 +888,7 @@ impl<'a, const N: usize> Solver<'a, N> {
                     ));
                 }
                 for i in 0..N {
-                    let (mp, mk) = (self.cr[kp].m[i], self.cl[k].m[i]);
+                    let (mp, mk) = (self.cr[kp].m[i], self.cl(k).m[i]);
                     if mp != 0.0 && (mp > 0.0) != (mk > 0.0) {
                         let up = mk > 0.0;
                         cands.push((
@@ -1123,10 +1277,13 @@ fn solve_at<const N: usize>(
     nodes.dedup_by(|a, b| (*a - *b).abs() < 1e-13);
     // Zero-inertia points become nodes too: the limit curve has a narrow dip there that
     // a curve could otherwise cross between two nodes unnoticed.
-    let mut cr: Vec<Coeffs<N>> = nodes
-        .iter()
-        .map(|&l| coeffs(chain, &path.eval(l)))
-        .collect();
+    let Buffers {
+        mut cr,
+        mut scratch,
+        mut br,
+        mut bm,
+    } = Buffers::<N>::take();
+    cr.extend(nodes.iter().map(|&l| coeffs(chain, &path.eval(l))));
     let mut zeros = Vec::new();
     for (k, w) in cr.windows(2).enumerate() {
         for i in 0..N {
@@ -1152,32 +1309,87 @@ fn solve_at<const N: usize>(
                 extra.extend([z - d, z + d].into_iter().filter(|v| *v > 0.0 && *v < 1.0));
             }
         }
-        let mut all: Vec<(f64, Coeffs<N>)> =
-            nodes.iter().copied().zip(cr.iter().copied()).collect();
-        all.extend(extra.iter().map(|&z| (z, coeffs(chain, &path.eval(z)))));
-        all.sort_by(|a, b| a.0.total_cmp(&b.0));
-        all.dedup_by(|a, b| (a.0 - b.0).abs() < 1e-13);
-        nodes = all.iter().map(|p| p.0).collect();
-        cr = all.into_iter().map(|p| p.1).collect();
-    }
-    let cl: Vec<Coeffs<N>> = nodes
-        .iter()
-        .zip(&cr)
-        .map(|(&l, c)| {
-            if breaks.contains(&l) {
-                coeffs(chain, &path.eval_left(l))
-            } else {
-                *c
+        extra.sort_by(f64::total_cmp);
+        // Merged into the sorted nodes; a point within 1e-13 of one before it is dropped.
+        let (mut merged, mut mc) = (Vec::with_capacity(nodes.len() + extra.len()), scratch);
+        mc.reserve(nodes.len() + extra.len());
+        let (mut i, mut j) = (0, 0);
+        while i < nodes.len() || j < extra.len() {
+            let from_nodes = j >= extra.len() || (i < nodes.len() && nodes[i] <= extra[j]);
+            let l = if from_nodes { nodes[i] } else { extra[j] };
+            if merged.last().is_none_or(|&p: &f64| (l - p).abs() >= 1e-13) {
+                merged.push(l);
+                mc.push(if from_nodes {
+                    cr[i]
+                } else {
+                    coeffs(chain, &path.eval(l))
+                });
             }
-        })
-        .collect();
-    let cm: Vec<Coeffs<N>> = nodes
-        .windows(2)
-        .map(|w| coeffs(chain, &path.eval(0.5 * (w[0] + w[1]))))
-        .collect();
+            if from_nodes {
+                i += 1;
+            } else {
+                j += 1;
+            }
+        }
+        nodes = merged;
+        scratch = std::mem::replace(&mut cr, mc);
+        scratch.clear();
+    }
+    let umax = chain.umax;
+    // The left-hand limits at the breaks (elsewhere the right-hand values serve).
+    let mut left_at = vec![NO_LEFT; nodes.len()];
+    let mut lefts: Vec<(Coeffs<N>, Bounds<N>)> = Vec::new();
+    for (k, &l) in nodes.iter().enumerate() {
+        if breaks.contains(&l) {
+            left_at[k] = lefts.len();
+            let c = coeffs(chain, &path.eval_left(l));
+            lefts.push((c, Bounds::new(&c, &umax)));
+        }
+    }
+    let cl = |k: usize| lefts.get(left_at[k]).map_or(&cr[k], |p| &p.0);
+    // Each interval's smooth stretch, its first and last node: stretches end at the
+    // path's knots (a node there, or the interval across one, which has none).
+    let knots = path.knots();
+    let last = nodes.len() - 1;
+    let (mut on_knot, mut across) = (vec![false; last + 1], vec![false; last]);
+    let mut next = 0;
+    for k in 0..=last {
+        while next < knots.len() && knots[next] < nodes[k] - 1e-13 {
+            if k > 0 {
+                across[k - 1] = true;
+            }
+            next += 1;
+        }
+        if next < knots.len() && (knots[next] - nodes[k]).abs() <= 1e-13 {
+            on_knot[k] = true;
+            next += 1;
+        }
+    }
+    let mut stretch = vec![(0, last); last];
+    let mut first = 0;
+    for k in 0..last {
+        if on_knot[k] || (k > 0 && across[k - 1]) {
+            first = k;
+        }
+        stretch[k].0 = first;
+    }
+    let mut end = last;
+    for k in (0..last).rev() {
+        if on_knot[k + 1] || (k + 1 < last && across[k + 1]) {
+            end = k + 1;
+        }
+        stretch[k].1 = end;
+    }
+    bm.extend((0..last).map(|k| {
+        let c = (!across[k])
+            .then(|| midpoint_coeffs(&nodes, &cr, cl(stretch[k].1), stretch[k], k))
+            .flatten()
+            .unwrap_or_else(|| coeffs(chain, &path.eval(0.5 * (nodes[k] + nodes[k + 1]))));
+        Bounds::new(&c, &umax)
+    }));
+    br.extend(cr.iter().map(|c| Bounds::new(c, &umax)));
     // The limit curve on the nodes (one x_max per node and side), and where even rest is
     // infeasible.
-    let umax = chain.umax;
     let mut limit = Vec::with_capacity(nodes.len());
     let mut xm = Vec::with_capacity(nodes.len());
     for (k, &l) in nodes.iter().enumerate() {
@@ -1194,7 +1406,7 @@ fn solve_at<const N: usize>(
             Some(x) => {
                 limit.push((l, x.sqrt()));
                 xm.push(if breaks.contains(&l) {
-                    x.min(cl[k].x_max(&umax).unwrap_or(0.0))
+                    x.min(cl(k).x_max(&umax).unwrap_or(0.0))
                 } else {
                     x
                 });
@@ -1225,8 +1437,11 @@ fn solve_at<const N: usize>(
         breaks,
         ctx: ctx.to_string(),
         cr,
-        cl,
-        cm,
+        left_at,
+        lefts,
+        br,
+        bm,
+        frictionless: chain.friction.iter().all(|&f| f == 0.0),
         xm,
         bisections: opts.bisections.max(1),
     };
@@ -1293,18 +1508,15 @@ fn solve_at<const N: usize>(
                 cursor = k;
                 Some(k)
             };
-            let (ka, kb) = (node_at(a.l), node_at(b.l));
-            let near_at = |n: &Node, k: Option<usize>| {
-                let xm = match k {
-                    Some(k) => sv.xm[k],
-                    None => sv.xmax(n.l),
-                };
-                n.x >= (1.0 - NEAR_LIMIT) * xm
-            };
-            let near = near_at(&a, ka) || near_at(&b, kb);
+            let ka = node_at(a.l);
+            // The cubic Hermite of x, not clipped to the limit curve between the nodes:
+            // clipping it at the quadrature points changed T by at most 4.4e-13 s at grid
+            // 250 and 2.7e-14 s at 1000 on the shipped 2-, 3- and 6-link paths (whose T
+            // changes by 1e-7 from grid 1000 to 16000), and by 5.4e-9 T at most on the
+            // random paths of tests/phase.rs, for a fifth of a pass's time.
             let dt: f64 = quad_points(a.l, b.l, a.x <= TINY, b.x <= TINY && a.x > TINY)
                 .iter()
-                .map(|(l, wt)| wt / profile_value(chain, path, &a, &b, *l, near).sqrt())
+                .map(|(l, wt)| wt / hermite(&a, &b, *l).max(0.0).sqrt())
                 .sum();
             time += dt;
             let c = match ka {
@@ -1356,7 +1568,58 @@ fn solve_at<const N: usize>(
         method,
     };
     sol.saturated_fraction = sat_time / sol.t_final;
+    Buffers {
+        cr: sv.cr,
+        scratch,
+        br: sv.br,
+        bm: sv.bm,
+    }
+    .give();
     Ok(sol)
+}
+
+/// The per-node coefficient vectors of a pass, kept for the next one on the same thread:
+/// at grid 1000 on 6 joints they take about 1 MB, and fresh pages on every pass (glibc
+/// returns the freed top of the heap) cost a fifth of its time in page faults.
+struct Buffers<const N: usize> {
+    cr: Vec<Coeffs<N>>,
+    scratch: Vec<Coeffs<N>>,
+    br: Vec<Bounds<N>>,
+    bm: Vec<Bounds<N>>,
+}
+
+thread_local! {
+    /// One [`Buffers`] per joint count (as `Any`, since a thread local is not generic).
+    static BUFFERS: std::cell::RefCell<Vec<Box<dyn std::any::Any>>> =
+        const { std::cell::RefCell::new(Vec::new()) };
+}
+
+impl<const N: usize> Buffers<N> {
+    /// This thread's buffers for N joints (empty), or new ones.
+    fn take() -> Self {
+        let kept = BUFFERS.with(|b| {
+            let mut b = b.borrow_mut();
+            let i = b.iter().position(|x| x.as_ref().is::<Self>())?;
+            b.swap_remove(i).downcast::<Self>().ok()
+        });
+        kept.map_or_else(
+            || Buffers {
+                cr: Vec::new(),
+                scratch: Vec::new(),
+                br: Vec::new(),
+                bm: Vec::new(),
+            },
+            |b| *b,
+        )
+    }
+    /// Keeps the buffers' memory for the next [`Buffers::take`].
+    fn give(mut self) {
+        self.cr.clear();
+        self.scratch.clear();
+        self.br.clear();
+        self.bm.clear();
+        BUFFERS.with(|b| b.borrow_mut().push(Box::new(self)));
+    }
 }
 
 /// Relative tolerance of the tangency function for following the limit curve.
@@ -1372,31 +1635,52 @@ enum SlideEnd {
     End,
 }
 
-/// Near the limit curve the interpolated profile may poke above it between nodes (a
-/// motion slightly faster than feasible): within this fraction of x_max at a node, the
-/// profile is clipped to the exact curve.
-const NEAR_LIMIT: f64 = 0.05;
-
-/// The profile's x on [a, b] at `l`: the cubic Hermite, clipped to the limit curve where
-/// an end of the interval is near it.
-fn profile_value<const N: usize>(
-    chain: &Chain<N>,
-    path: &dyn JointPath<N>,
-    a: &Node,
-    b: &Node,
-    l: f64,
-    near: bool,
-) -> f64 {
-    let x = hermite(a, b, l).max(0.0);
-    if near {
-        let xm = coeffs(chain, &path.eval(l))
-            .x_max(&chain.umax)
-            .unwrap_or(0.0);
-        x.min(xm)
-    } else {
-        x
+/// The coefficients at the midpoint of interval k (nodes k, k + 1) for its RK4 step,
+/// interpolated by the cubic through the four nearest nodes of its smooth stretch (nodes
+/// `lo..=hi`, bounded by breaks and the path's ends; the last one gives its left-hand
+/// limit): the interpolation error, O(h^4) where the path is smooth, is of the order of
+/// RK4's own local error where a spline knot kinks the coefficients (O(h^2) or O(h^3)
+/// there, as the step across it). `None` in a stretch of fewer than four nodes.
+fn midpoint_coeffs<const N: usize>(
+    nodes: &[f64],
+    cr: &[Coeffs<N>],
+    cl_hi: &Coeffs<N>,
+    (lo, hi): (usize, usize),
+    k: usize,
+) -> Option<Coeffs<N>> {
+    if hi - lo < 3 {
+        return None;
     }
+    let start = k.saturating_sub(1).clamp(lo, hi - 3);
+    let x = 0.5 * (nodes[k] + nodes[k + 1]);
+    let at: [usize; 4] = std::array::from_fn(|i| start + i);
+    let w: [f64; 4] = std::array::from_fn(|i| {
+        let xi = nodes[at[i]];
+        at.iter()
+            .filter(|&&j| j != at[i])
+            .map(|&j| (x - nodes[j]) / (xi - nodes[j]))
+            .product()
+    });
+    let mut c = Coeffs {
+        m: [0.0; N],
+        q: [0.0; N],
+        r: [0.0; N],
+        s: [0.0; N],
+    };
+    for (i, &wi) in w.iter().enumerate() {
+        let v = if at[i] == hi { cl_hi } else { &cr[at[i]] };
+        for j in 0..N {
+            c.m[j] += wi * v.m[j];
+            c.q[j] += wi * v.q[j];
+            c.r[j] += wi * v.r[j];
+            c.s[j] += wi * v.s[j];
+        }
+    }
+    Some(c)
 }
+
+/// `left_at` of a node without its own left-hand limits.
+const NO_LEFT: usize = usize::MAX;
 
 /// Extra nodes on each side of a zero-inertia point (at h / 2, h / 4, ...).
 const ZERO_INERTIA_NODES: usize = 12;
@@ -1603,6 +1887,38 @@ impl PhaseSolution {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_frictionless_velocity_limit_is_the_general_one_to_the_last_bit() {
+        // Random coefficients of 6 joints, signed zeros for R: x_max's shortcut without
+        // friction must return the general method's value exactly (the type-3 path's
+        // switch search in tests/phase.rs turns on its last bits).
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let umax = [30.0, 18.0, 10.0, 5.0, 2.5, 1.0];
+        let mut finite = 0;
+        for _ in 0..2000 {
+            let c = super::Coeffs::<6> {
+                m: std::array::from_fn(|_| uniform()),
+                q: std::array::from_fn(|_| 3.0 * uniform()),
+                r: std::array::from_fn(|_| if uniform() < 0.0 { -0.0 } else { 0.0 }),
+                s: std::array::from_fn(|_| 0.5 * uniform()),
+            };
+            let (fast, general) = (c.x_max_frictionless(&umax), c.x_max_general(&umax));
+            assert_eq!(
+                fast.map(f64::to_bits),
+                general.map(f64::to_bits),
+                "{c:?}: {fast:?} vs {general:?}"
+            );
+            finite += usize::from(general.is_some_and(|x| x.is_finite() && x > 0.0));
+        }
+        assert!(finite > 100, "{finite} finite limits");
+    }
+
     use super::*;
     use crate::base::model::ArmSpec;
     use crate::base::path::Line;
