@@ -323,7 +323,7 @@ pub fn optimise<const N: usize, E>(
         }
     }
     // A dense replay at `dense_dt`, its step halved while it misses the goal by more than
-    // `target` and keeps converging (an exact plan's check: EXACT_TERMINAL / 10, so that it
+    // `target` and keeps converging (an exact plan's check: PLAN_TERMINAL / 10, so that it
     // judges the plan, not the step; the 6-link chain's exact plan misses by 1.4e-7 at
     // 1e-4 s).
     let dense_at = |sched: &Schedule, goal: State<N>, target: f64| {
@@ -341,7 +341,7 @@ pub fn optimise<const N: usize, E>(
     };
     let dense_to = |sched: &Schedule, goal: State<N>| dense_at(sched, goal, f64::INFINITY);
     let dense_exact =
-        |sched: &Schedule, goal: State<N>| dense_at(sched, goal, EXACT_TERMINAL / 10.0);
+        |sched: &Schedule, goal: State<N>| dense_at(sched, goal, PLAN_TERMINAL / 10.0);
     // What a schedule must show on the dense replay: the margin (the buffer is room for
     // the engines), the joint limits, and the goal to `terminal` (rad, rad/s).
     let passes = |d: &DenseCheck, terminal: f64| -> std::result::Result<(), String> {
@@ -367,7 +367,7 @@ pub fn optimise<const N: usize, E>(
     };
     // A free motion whose bang-bang structure the exact solve already certifies on a
     // coarser mesh needs no finer one: the plan is the extremal, not the mesh's torques
-    // (accepted by the same `consistent` and EXACT_TERMINAL as below). It is tried on
+    // (accepted by the same `consistent` and PLAN_TERMINAL as below). It is tried on
     // every round whose torques read as bang-bang, the first included, and not again for
     // a structure whose exact solve failed for this seed. Each seed's accepted extremal
     // is kept with the T of the solution it came from, so that it is not solved twice,
@@ -392,7 +392,7 @@ pub fn optimise<const N: usize, E>(
             return false;
         };
         let ok = consistent(t, sol.t_final, true)
-            && passes(&dense_exact(&sched, goal), EXACT_TERMINAL).is_ok();
+            && passes(&dense_exact(&sched, goal), PLAN_TERMINAL).is_ok();
         if ok {
             certified.borrow_mut()[i] = Some((sol.t_final, Ok((sched, t, e))));
         } else {
@@ -509,7 +509,7 @@ pub fn optimise<const N: usize, E>(
         match attempt {
             Ok((sched, t, e, note)) if consistent(t, sol.t_final, refined.accepted) => {
                 let d = dense_exact(&sched, goal);
-                match passes(&d, EXACT_TERMINAL) {
+                match passes(&d, PLAN_TERMINAL) {
                     Ok(()) => {
                         exact_ok = true;
                         exact_note = note;
@@ -756,7 +756,7 @@ const EARLY_GAP: f64 = 5e-3;
 /// How close an exact plan's dense replay must end at the goal (rad, rad/s): exact switch
 /// times land within ~1e-13 (2- and 3-link arms at 1e-4 s) to 5e-11 (the 6-link chain at
 /// 1.25e-5 s). Not [`exact::EXACT_TERMINAL`], the exact solve's own step criterion.
-const EXACT_TERMINAL: f64 = 1e-8;
+const PLAN_TERMINAL: f64 = 1e-8;
 
 /// The scale of T's relative change against the scaled torques in the least-norm step
 /// of [`correct_terminal`]: small, so that T moves only where the torques cannot reach.

@@ -451,8 +451,8 @@ struct Solver<'a, const N: usize> {
     nodes: Vec<f64>,
     breaks: Vec<f64>,
     ctx: String,
-    /// Coefficients at the nodes (right- and left-hand limits) and interval midpoints,
-    /// and x_max at the nodes (the smaller side at a break).
+    /// Coefficients at the nodes (right-hand limits); x_max at the nodes (the smaller
+    /// side at a break).
     cr: Vec<Coeffs<N>>,
     /// Per node, the index of its left-hand limits in `lefts` ([`NO_LEFT`] but at breaks).
     left_at: Vec<usize>,
@@ -561,21 +561,20 @@ impl<'a, const N: usize> Solver<'a, N> {
         profile: Option<&[Piece]>,
     ) -> (Vec<Node>, Stop) {
         let s0 = self.slope(l0, x0, accel, dir < 0.0 && self.breaks.contains(&l0));
-        // Room for every node up to the path's end that way: no reallocation on the way.
-        let k0 = self.nodes.partition_point(|&v| v <= l0);
-        let room = if dir > 0.0 { self.nodes.len() - k0 } else { k0 };
-        let mut out = Vec::with_capacity(room + 2);
-        out.push(Node {
-            l: l0,
-            x: x0,
-            s: s0,
-        });
         // The next node strictly beyond l0.
         let mut k = if dir > 0.0 {
             self.nodes.partition_point(|&v| v <= l0 + 1e-15)
         } else {
             self.nodes.partition_point(|&v| v < l0 - 1e-15)
         };
+        // Room for every node up to the path's end that way: no reallocation on the way.
+        let room = if dir > 0.0 { self.nodes.len() - k } else { k };
+        let mut out = Vec::with_capacity(room + 2);
+        out.push(Node {
+            l: l0,
+            x: x0,
+            s: s0,
+        });
         if dir > 0.0 && k >= self.nodes.len() {
             return (out, Stop::End);
         }
@@ -1581,6 +1580,7 @@ fn solve_at<const N: usize>(
 /// The per-node coefficient vectors of a pass, kept for the next one on the same thread:
 /// at grid 1000 on 6 joints they take about 1 MB, and fresh pages on every pass (glibc
 /// returns the freed top of the heap) cost a fifth of its time in page faults.
+#[derive(Default)]
 struct Buffers<const N: usize> {
     cr: Vec<Coeffs<N>>,
     scratch: Vec<Coeffs<N>>,
@@ -1602,15 +1602,7 @@ impl<const N: usize> Buffers<N> {
             let i = b.iter().position(|x| x.as_ref().is::<Self>())?;
             b.swap_remove(i).downcast::<Self>().ok()
         });
-        kept.map_or_else(
-            || Buffers {
-                cr: Vec::new(),
-                scratch: Vec::new(),
-                br: Vec::new(),
-                bm: Vec::new(),
-            },
-            |b| *b,
-        )
+        kept.map(|b| *b).unwrap_or_default()
     }
     /// Keeps the buffers' memory for the next [`Buffers::take`].
     fn give(mut self) {
@@ -1637,7 +1629,7 @@ enum SlideEnd {
 
 /// The coefficients at the midpoint of interval k (nodes k, k + 1) for its RK4 step,
 /// interpolated by the cubic through the four nearest nodes of its smooth stretch (nodes
-/// `lo..=hi`, bounded by breaks and the path's ends; the last one gives its left-hand
+/// `lo..=hi`, bounded by the path's knots and ends; `cl_hi` is node hi's left-hand
 /// limit): the interpolation error, O(h^4) where the path is smooth, is of the order of
 /// RK4's own local error where a spline knot kinks the coefficients (O(h^2) or O(h^3)
 /// there, as the step across it). `None` in a stretch of fewer than four nodes.
@@ -1887,38 +1879,6 @@ impl PhaseSolution {
 
 #[cfg(test)]
 mod tests {
-    #[test]
-    fn the_frictionless_velocity_limit_is_the_general_one_to_the_last_bit() {
-        // Random coefficients of 6 joints, signed zeros for R: x_max's shortcut without
-        // friction must return the general method's value exactly (the type-3 path's
-        // switch search in tests/phase.rs turns on its last bits).
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut uniform = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
-        let umax = [30.0, 18.0, 10.0, 5.0, 2.5, 1.0];
-        let mut finite = 0;
-        for _ in 0..2000 {
-            let c = super::Coeffs::<6> {
-                m: std::array::from_fn(|_| uniform()),
-                q: std::array::from_fn(|_| 3.0 * uniform()),
-                r: std::array::from_fn(|_| if uniform() < 0.0 { -0.0 } else { 0.0 }),
-                s: std::array::from_fn(|_| 0.5 * uniform()),
-            };
-            let (fast, general) = (c.x_max_frictionless(&umax), c.x_max_general(&umax));
-            assert_eq!(
-                fast.map(f64::to_bits),
-                general.map(f64::to_bits),
-                "{c:?}: {fast:?} vs {general:?}"
-            );
-            finite += usize::from(general.is_some_and(|x| x.is_finite() && x > 0.0));
-        }
-        assert!(finite > 100, "{finite} finite limits");
-    }
-
     use super::*;
     use crate::base::model::ArmSpec;
     use crate::base::path::Line;
@@ -2042,5 +2002,33 @@ mod tests {
         let g = |x: f64| (x >= 0.7, if x >= 0.7 { f64::INFINITY } else { -1.0 });
         let z = locate(0.0, 1.0, BISECTIONS, g);
         assert!(z >= 0.7 && z - 0.7 < 1e-12, "{z}");
+    }
+
+    #[test]
+    fn the_frictionless_velocity_limit_is_the_general_one_to_the_last_bit() {
+        // Random coefficients of 6 joints, signed zeros for R: x_max's shortcut without
+        // friction must return the general method's value exactly (the type-3 path's
+        // switch search in tests/phase.rs turns on its last bits).
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut uniform = || rng.gen_range(-1.0..1.0);
+        let umax = [30.0, 18.0, 10.0, 5.0, 2.5, 1.0];
+        let mut finite = 0;
+        for _ in 0..2000 {
+            let c = Coeffs::<6> {
+                m: std::array::from_fn(|_| uniform()),
+                q: std::array::from_fn(|_| 3.0 * uniform()),
+                r: std::array::from_fn(|_| if uniform() < 0.0 { -0.0 } else { 0.0 }),
+                s: std::array::from_fn(|_| 0.5 * uniform()),
+            };
+            let (fast, general) = (c.x_max_frictionless(&umax), c.x_max_general(&umax));
+            assert_eq!(
+                fast.map(f64::to_bits),
+                general.map(f64::to_bits),
+                "{c:?}: {fast:?} vs {general:?}"
+            );
+            finite += usize::from(general.is_some_and(|x| x.is_finite() && x > 0.0));
+        }
+        assert!(finite > 100, "{finite} finite limits");
     }
 }
