@@ -32,6 +32,9 @@ pub enum Error {
         iterations: usize,
         message: String,
     },
+    /// A wall-clock safety net ended the work: never a budget, so never a different plan.
+    #[error("time limit: {0}")]
+    TimeLimit(String),
     #[error("no certified solution: {0}")]
     NotCertified(String),
     #[error("engine {engine}: {message}")]
@@ -54,6 +57,7 @@ impl Error {
             Error::NoConvergence(m) => Error::NoConvergence(format!("{ctx}: {m}")),
             Error::NotCertified(m) => Error::NotCertified(format!("{ctx}: {m}")),
             Error::Other(m) => Error::Other(format!("{ctx}: {m}")),
+            Error::TimeLimit(m) => Error::TimeLimit(format!("{ctx}: {m}")),
             Error::Schedule(m) => Error::Schedule(format!("{ctx}: {m}")),
             Error::Solver {
                 status,

@@ -243,7 +243,7 @@ fn plan_optimal(
         opts,
         &pmp_free_exact(chain, setting.start),
     )
-    .map_err(|e| Error::Other(format!("{ctx}: optimal planner: {e}")))?;
+    .map_err(|e| optimal_error(e, &ctx))?;
     let (mut p, refinement, extremal) = refined_plan(chain, s.start(), o)?;
     p.label = format!("optimal, {}", p.label);
     p.planned = Planned::Optimal {
@@ -353,8 +353,7 @@ fn plan_optimal_n<const N: usize>(
     }
     let setting = optimal_setting(s, chain, &radii, start);
     let free = adjoint_free_exact(chain, setting.start);
-    let o = optimise(&setting, &seeds, opts, &free)
-        .map_err(|e| Error::Other(format!("{ctx}: optimal planner: {e}")))?;
+    let o = optimise(&setting, &seeds, opts, &free).map_err(|e| optimal_error(e, &ctx))?;
     let r = o.report;
     let mut label = match &o.free {
         Some(e) => format!("optimal, certified bang-bang {}", e.structure),
@@ -694,5 +693,14 @@ impl<'a> Run<'a> {
             },
         };
         verdict(s, trial, checks)
+    }
+}
+
+/// The optimal planner's failure in the scenario's context: the safety net stays a typed
+/// [`Error::TimeLimit`], any other failure reads as the planner's.
+fn optimal_error(e: Error, ctx: &str) -> Error {
+    match e {
+        Error::TimeLimit(_) => e.in_context(&format!("{ctx}: optimal planner")),
+        e => Error::Other(format!("{ctx}: optimal planner: {e}")),
     }
 }

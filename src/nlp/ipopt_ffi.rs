@@ -11,6 +11,14 @@
 //!   aborts the whole process when two solves run at once (a Fortran runtime error in
 //!   `DMUMPS_LOAD_INIT`, 3 of 3 runs with 4 threads; 1 thread is fine). [`run`] holds
 //!   [`SOLVER_LOCK`] from the creation of the problem to its release.
+//! - **No lock held across a rayon join.** The callbacks run parallel loops (rayon). Had
+//!   the lock holder been a worker of the caller's pool, it would take other jobs of that
+//!   pool (another scenario's solve) while it waits in its join, and that job would wait
+//!   for the lock its own thread holds: `toparm suite` hung so in 3 of 6 runs at 8
+//!   threads. So the caller only waits, blocked in the OS, while the solve runs on a
+//!   thread of its own ([`on_solver_thread`]) whose parallel loops run on
+//!   [`callback_pool`], a pool that no caller's job can enter. docs/testing.md has the
+//!   design and the tests.
 //! - **Silence.** The banner (option `sb`) and the iteration log (`print_level` 0) are
 //!   off, so stdout stays the caller's (one JSON document for `--json`); the environment
 //!   variable `TOPARM_IPOPT_PRINT` turns the log on for diagnosis.
@@ -23,7 +31,8 @@ use super::Nlp;
 use std::ffi::{c_void, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::ptr::NonNull;
-use std::sync::Mutex;
+use std::sync::{Mutex, OnceLock};
+use std::time::{Duration, Instant};
 
 crate::base::ffi::bindgen_sys! {
     /// Raw bindgen output for `IpStdCInterface.h` (only the items we use are allowlisted).
@@ -32,6 +41,38 @@ crate::base::ffi::bindgen_sys! {
 
 /// Held for the whole life of every IPOPT problem in this process (see the module doc).
 static SOLVER_LOCK: Mutex<()> = Mutex::new(());
+
+/// The rayon pool on which the callbacks' parallel loops run: only solves (one at a time)
+/// enter it, so a thread waiting in one of its joins can only take work of the same solve.
+/// As many threads as rayon's default (`RAYON_NUM_THREADS`, else one per core); the loops
+/// collect in order, so their results do not depend on the count.
+pub fn callback_pool() -> &'static rayon::ThreadPool {
+    static POOL: OnceLock<rayon::ThreadPool> = OnceLock::new();
+    POOL.get_or_init(|| {
+        rayon::ThreadPoolBuilder::new()
+            .thread_name(|i| format!("toparm-ipopt-{i}"))
+            .build()
+            .expect("the IPOPT callback pool could not start its threads")
+    })
+}
+
+/// Stack of the solver thread (bytes): MUMPS keeps work arrays on the stack, and the main
+/// thread's 8 MiB is what IPOPT ran on before this thread existed.
+const SOLVER_STACK: usize = 8 << 20;
+
+/// Runs `f` inside [`callback_pool`] from a fresh thread that belongs to no rayon pool,
+/// while the calling thread waits blocked in the OS: it takes no other job meanwhile,
+/// whatever pool it is a worker of. A panic of `f` resumes in the caller.
+fn on_solver_thread<T: Send>(f: impl FnOnce() -> T + Send) -> T {
+    std::thread::scope(|s| {
+        let h = std::thread::Builder::new()
+            .name("toparm-ipopt".into())
+            .stack_size(SOLVER_STACK)
+            .spawn_scoped(s, || callback_pool().install(f))
+            .expect("the IPOPT solver thread could not start");
+        h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))
+    })
+}
 
 /// An option value for `AddIpopt{Str,Num,Int}Option`.
 #[derive(Clone, Debug)]
@@ -68,6 +109,8 @@ pub enum RunError {
     Option(String),
     /// A callback panicked; the message.
     Panic(String),
+    /// The wall-clock guard ended the solve after this many iterations.
+    TimeLimit { iterations: usize, seconds: f64 },
 }
 
 /// The problem handle; `FreeIpoptProblem` on drop.
@@ -84,6 +127,9 @@ impl Drop for Problem {
 struct Context<'a> {
     nlp: &'a mut dyn Nlp,
     panic: Option<String>,
+    /// The wall-clock guard: the intermediate callback stops the solve past this instant.
+    deadline: Instant,
+    timed_out: bool,
     iterations: usize,
     inf_pr: f64,
     inf_du: f64,
@@ -302,18 +348,33 @@ extern "C" fn intermediate(
         ctx.iterations = iter_count.max(0) as usize;
         ctx.inf_pr = inf_pr;
         ctx.inf_du = inf_du;
-        true
+        ctx.timed_out = Instant::now() > ctx.deadline;
+        !ctx.timed_out
     })
 }
 
 /// Solves `nlp` from `x0` with IPOPT and `options` (after the silencing ones), holding the
-/// process-wide solver lock throughout.
+/// process-wide solver lock throughout, on the solver thread (see the module doc). A solve
+/// still running `time_guard` after it started (the wait for the lock not counted) ends
+/// with [`RunError::TimeLimit`].
 pub fn run(
-    nlp: &mut dyn Nlp,
+    nlp: &mut (dyn Nlp + Send),
     x0: &[f64],
     options: &[(&str, OptionValue)],
+    time_guard: Duration,
 ) -> Result<RawSolution, RunError> {
     let _lock = SOLVER_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    on_solver_thread(|| solve_locked(nlp, x0, options, time_guard))
+}
+
+/// The body of [`run`], with the lock held.
+fn solve_locked(
+    nlp: &mut (dyn Nlp + Send),
+    x0: &[f64],
+    options: &[(&str, OptionValue)],
+    time_guard: Duration,
+) -> Result<RawSolution, RunError> {
+    let started = Instant::now();
     let (n, m) = (nlp.n(), nlp.m());
     let b = nlp.bounds();
     let jac = nlp.jacobian_structure().len();
@@ -406,6 +467,8 @@ pub fn run(
     let mut ctx = Context {
         nlp,
         panic: None,
+        deadline: started + time_guard,
+        timed_out: false,
         iterations: 0,
         inf_pr: f64::NAN,
         inf_du: f64::NAN,
@@ -427,6 +490,12 @@ pub fn run(
     drop(problem);
     if let Some(p) = ctx.panic {
         return Err(RunError::Panic(p));
+    }
+    if ctx.timed_out {
+        return Err(RunError::TimeLimit {
+            iterations: ctx.iterations,
+            seconds: started.elapsed().as_secs_f64(),
+        });
     }
     Ok(RawSolution {
         status: status as i32,

@@ -54,11 +54,18 @@ pub struct SolverOptions {
     pub tol: f64,
     /// Absolute constraint violation allowed at convergence, `constr_viol_tol`.
     pub constraint_tol: f64,
+    /// The solve's budget: IPOPT's `max_iter`. A plan is a function of its inputs, so
+    /// every budget that can change a plan counts iterations, never seconds.
     pub max_iterations: usize,
     /// The initial barrier parameter `mu_init` (small for a start close to the solution).
     pub mu_init: f64,
-    /// Wall-clock limit `max_cpu_time` (s).
-    pub max_seconds: f64,
+    /// A safety net, not a budget (s of wall clock from the solve's start): a solve still
+    /// running then ends with [`Error::TimeLimit`], which the planners pass on instead of
+    /// trying something else, so the guard can end a plan but never change it. IPOPT's
+    /// own `max_cpu_time` is not used: Ipopt 3.11 counts the CPU time of the whole process
+    /// (`getrusage`), summed over every thread, so its limit shrank with the work running
+    /// beside a solve.
+    pub time_guard_s: f64,
     /// A start close to the solution (warm): the initial point is moved less far from
     /// its bounds (`bound_push`, `bound_frac` 1e-8 instead of 1e-2) and the barrier
     /// parameter falls monotonically from `mu_init` (else IPOPT's adaptive rule).
@@ -72,7 +79,9 @@ impl Default for SolverOptions {
             constraint_tol: 1e-10,
             max_iterations: 500,
             mu_init: 1e-1,
-            max_seconds: 60.0,
+            // The slowest solve of the suite, the polish of arm3_optimal_discs on 1711
+            // intervals, takes about 20 s on the 2-core VM: a factor 30.
+            time_guard_s: 600.0,
             warm: false,
         }
     }
@@ -141,8 +150,8 @@ pub fn status_name(code: i32) -> &'static str {
 const INF: f64 = 1e19;
 
 /// Solves `nlp` from `x0`. Any IPOPT status but `Solve_Succeeded` is
-/// [`Error::Solver`] with the status name.
-pub fn solve(nlp: &mut dyn Nlp, x0: &[f64], opts: &SolverOptions) -> Result<Solution> {
+/// [`Error::Solver`] with the status name; the safety net is [`Error::TimeLimit`].
+pub fn solve(nlp: &mut (dyn Nlp + Send), x0: &[f64], opts: &SolverOptions) -> Result<Solution> {
     let push = if opts.warm { 1e-8 } else { 1e-2 };
     let options = [
         ("bound_push", OptionValue::Num(push)),
@@ -151,7 +160,6 @@ pub fn solve(nlp: &mut dyn Nlp, x0: &[f64], opts: &SolverOptions) -> Result<Solu
         ("constr_viol_tol", OptionValue::Num(opts.constraint_tol)),
         ("max_iter", OptionValue::Int(opts.max_iterations as i32)),
         ("mu_init", OptionValue::Num(opts.mu_init)),
-        ("max_cpu_time", OptionValue::Num(opts.max_seconds)),
         (
             "mu_strategy",
             OptionValue::Str(if opts.warm { "monotone" } else { "adaptive" }.into()),
@@ -161,7 +169,8 @@ pub fn solve(nlp: &mut dyn Nlp, x0: &[f64], opts: &SolverOptions) -> Result<Solu
         ("bound_relax_factor", OptionValue::Num(0.0)),
         ("honor_original_bounds", OptionValue::Str("yes".into())),
     ];
-    let raw = ipopt_ffi::run(nlp, x0, &options).map_err(|e| match e {
+    let guard = std::time::Duration::from_secs_f64(opts.time_guard_s.clamp(0.0, 1e9));
+    let raw = ipopt_ffi::run(nlp, x0, &options, guard).map_err(|e| match e {
         RunError::Create(m) => Error::Solver {
             status: "Invalid_Problem_Definition",
             iterations: 0,
@@ -177,6 +186,13 @@ pub fn solve(nlp: &mut dyn Nlp, x0: &[f64], opts: &SolverOptions) -> Result<Solu
             iterations: 0,
             message: format!("a callback panicked: {m}"),
         },
+        RunError::TimeLimit {
+            iterations,
+            seconds,
+        } => Error::TimeLimit(format!(
+            "IPOPT stopped by the {:.0} s safety net after {iterations} iterations ({seconds:.1} s)",
+            opts.time_guard_s
+        )),
     })?;
     if raw.status != 0 {
         return Err(Error::Solver {
@@ -400,6 +416,102 @@ mod tests {
             ),
             "{e}"
         );
+    }
+
+    /// HS071 whose objective is summed over a rayon parallel loop, as the direct
+    /// transcription's callbacks evaluate their intervals.
+    struct ParallelHs071(Hs071);
+
+    impl Nlp for ParallelHs071 {
+        fn n(&self) -> usize {
+            self.0.n()
+        }
+        fn m(&self) -> usize {
+            self.0.m()
+        }
+        fn bounds(&self) -> Bounds {
+            self.0.bounds()
+        }
+        fn objective(&mut self, x: &[f64]) -> f64 {
+            use rayon::prelude::*;
+            // Four equal quarters, collected in order: the same bits on any pool.
+            let parts: Vec<f64> = (0..4)
+                .into_par_iter()
+                .map(|_| 0.25 * (x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2]))
+                .collect();
+            parts.iter().sum()
+        }
+        fn gradient(&mut self, x: &[f64], g: &mut [f64]) {
+            self.0.gradient(x, g)
+        }
+        fn constraints(&mut self, x: &[f64], g: &mut [f64]) {
+            self.0.constraints(x, g)
+        }
+        fn jacobian_structure(&self) -> Vec<(usize, usize)> {
+            self.0.jacobian_structure()
+        }
+        fn jacobian_values(&mut self, x: &[f64], v: &mut [f64]) {
+            self.0.jacobian_values(x, v)
+        }
+        fn hessian_structure(&self) -> Option<Vec<(usize, usize)>> {
+            self.0.hessian_structure()
+        }
+        fn hessian_values(&mut self, x: &[f64], s: f64, l: &[f64], v: &mut [f64]) {
+            self.0.hessian_values(x, s, l, v)
+        }
+    }
+
+    #[test]
+    fn solves_from_a_pool_whose_callbacks_run_parallel_loops_finish_and_agree() {
+        use rayon::prelude::*;
+        let one = || {
+            solve(
+                &mut ParallelHs071(Hs071 {
+                    exact_hessian: true,
+                }),
+                &[1.0, 5.0, 5.0, 1.0],
+                &SolverOptions::default(),
+            )
+            .unwrap()
+        };
+        let alone = one();
+        // 64 solves from a pool of 8, as `toparm suite` plans scenarios. With the lock
+        // holder a worker of this pool, it took another solve's job while it waited in
+        // its objective's loop, and that job waited for the lock its own thread held.
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(8)
+                .build()
+                .unwrap();
+            let all: Vec<Solution> =
+                pool.install(|| (0..64).into_par_iter().map(|_| one()).collect());
+            let _ = tx.send(all);
+        });
+        // 64 solves take about 0.1 s; a hang fails here.
+        let all = rx
+            .recv_timeout(std::time::Duration::from_secs(60))
+            .expect("64 solves on a pool of 8 did not finish in 60 s: a hang");
+        for s in &all {
+            assert_eq!(s.x, alone.x);
+            assert_eq!(s.objective.to_bits(), alone.objective.to_bits());
+            assert_eq!(s.iterations, alone.iterations);
+        }
+    }
+
+    #[test]
+    fn the_wall_clock_guard_ends_a_solve_with_a_typed_time_limit() {
+        let opts = SolverOptions {
+            time_guard_s: 0.0,
+            ..Default::default()
+        };
+        let mut p = Hs071 {
+            exact_hessian: true,
+        };
+        let e = solve(&mut p, &[1.0, 5.0, 5.0, 1.0], &opts).unwrap_err();
+        assert!(matches!(e, Error::TimeLimit(_)), "{e}");
+        // The default guard does not end the same solve (the control).
+        assert!(solve(&mut p, &[1.0, 5.0, 5.0, 1.0], &SolverOptions::default()).is_ok());
     }
 
     #[test]

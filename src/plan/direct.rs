@@ -1211,8 +1211,10 @@ pub fn refine_until<const N: usize>(
         let fell = |s: &DirectSolution<N>| s.t_final <= sol.t_final * (1.0 + CLIMB);
         let s = match solve(p, &next, &guess, &warm) {
             Ok(s) if fell(&s) => s,
+            Err(e @ Error::TimeLimit(_)) => return Err(e),
             _ => match solve(p, &next, &guess, &opts.direct) {
                 Ok(s) if fell(&s) => s,
+                Err(e @ Error::TimeLimit(_)) => return Err(e),
                 Ok(_) | Err(_) => break,
             },
         };

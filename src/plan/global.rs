@@ -803,10 +803,17 @@ fn plan_at(
     } else {
         vec![]
     };
-    let refined = opts.refine.as_ref().map(|ro| {
-        progress("refinement");
-        refine(world, start, &candidates, &free_optima, opts.margin, ro).map_err(|e| e.to_string())
-    });
+    let refined = match opts.refine.as_ref() {
+        None => None,
+        Some(ro) => {
+            progress("refinement");
+            // The safety net ends the plan; any other failure falls back to the search's.
+            match refine(world, start, &candidates, &free_optima, opts.margin, ro) {
+                Err(e @ Error::TimeLimit(_)) => return Err(e),
+                r => Some(r.map_err(|e| e.to_string())),
+            }
+        }
+    };
     stages.refine_s = t4.elapsed().as_secs_f64();
     Ok(GlobalPlan {
         free_optima,

@@ -39,13 +39,11 @@ pub struct OptimalOptions {
     /// The coarse solves that rank the seeds: longest RK4 substep (s) and IPOPT
     /// iterations at most (a seed in another homotopy class than any optimum, e.g. through
     /// a wall, would otherwise spend the default 500).
+    /// Every budget is counted in iterations, so that the plan does not depend on the
+    /// machine's speed or load; when every coarse solve fails, each seed is retried with
+    /// the full iteration budget, which a lone seed gets at once.
     pub coarse_substep_s: f64,
     pub coarse_max_iterations: usize,
-    /// Wall-clock limit of each coarse solve, and of each retry with the full iteration
-    /// budget when every coarse solve failed (s); a lone seed's coarse solve gets the
-    /// retry's limit and the full iteration budget.
-    pub coarse_max_seconds: f64,
-    pub retry_max_seconds: f64,
 }
 
 impl Default for OptimalOptions {
@@ -59,8 +57,6 @@ impl Default for OptimalOptions {
             dense_dt: 1e-4,
             coarse_substep_s: 5e-3,
             coarse_max_iterations: 150,
-            coarse_max_seconds: 2.0,
-            retry_max_seconds: 10.0,
         }
     }
 }
@@ -239,13 +235,9 @@ pub fn optimise<const N: usize, E>(
         .solver
         .max_iterations
         .min(opts.coarse_max_iterations);
-    coarse_opts.solver.max_seconds = opts.coarse_max_seconds;
-    // A lone seed has no rival to lose its budget to: it gets the retry's budget at once
-    // (capped, the 6-link chain's coarse solve sometimes stopped at 2 s CPU after 20
-    // iterations and the retry spent another 30 from the start).
+    // A lone seed has no rival to lose its budget to: it gets the retry's budget at once.
     if seeds.len() == 1 {
         coarse_opts.solver.max_iterations = opts.refine.direct.solver.max_iterations;
-        coarse_opts.solver.max_seconds = opts.retry_max_seconds;
     }
     // Each seed stays in its own homotopy class: a monotone barrier from 1e-3 and the
     // start moved little off its bounds. IPOPT's adaptive barrier from its default start
@@ -275,6 +267,7 @@ pub fn optimise<const N: usize, E>(
                 out.coarse_iterations = Some(sol.nlp.iterations);
                 coarse.push((i, sol));
             }
+            Err(e @ Error::TimeLimit(_)) => return Err(e),
             Err(e) => out.error = Some(e.to_string()),
         }
         outcomes.push(out);
@@ -283,7 +276,6 @@ pub fn optimise<const N: usize, E>(
     if coarse.is_empty() {
         let mut full = opts.refine.direct.clone();
         full.max_substep_s = opts.coarse_substep_s;
-        full.solver.max_seconds = opts.retry_max_seconds;
         for (i, seed) in seeds.iter().enumerate() {
             let mesh = Mesh::uniform(
                 opts.refine.intervals,
@@ -297,6 +289,7 @@ pub fn optimise<const N: usize, E>(
                     outcomes[i].error = None;
                     coarse.push((i, sol));
                 }
+                Err(e @ Error::TimeLimit(_)) => return Err(e),
                 Err(e) => outcomes[i].error = Some(e.to_string()),
             }
         }
@@ -417,6 +410,7 @@ pub fn optimise<const N: usize, E>(
                     best = Some((i, r, t));
                 }
             }
+            Err(e @ Error::TimeLimit(_)) => return Err(e),
             Err(e) => outcomes[i].error = Some(format!("refinement: {e}")),
         }
     }
@@ -526,6 +520,7 @@ pub fn optimise<const N: usize, E>(
                     sol.t_final
                 )
             }
+            Err(e @ Error::TimeLimit(_)) => return Err(e),
             Err(e) => exact_note = format!("the exact solve failed: {e}"),
         }
     }
@@ -566,10 +561,6 @@ pub fn optimise<const N: usize, E>(
         Some(p) => p,
         None => {
             let mut fine = opts.refine.direct.clone();
-            // The last solve, on the finest mesh, gets three times the CPU limit of the
-            // others: arm3_optimal_discs' polish on 1711 intervals ran out of 60 s after
-            // 38 iterations on a loaded 2-core VM (the test run), and passed unloaded.
-            fine.solver.max_seconds *= 3.0;
             fine.solver.warm = true;
             fine.solver.mu_init = 1e-8;
             // A fast motion (the light outer links of a 3- or 6-link arm) needs shorter
