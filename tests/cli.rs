@@ -615,7 +615,7 @@ fn replay_takes_any_arm_with_its_generated_mujoco_model() {
     let model = root.join("models/planar3.toml");
     let sched = root.join("scenarios/schedules/arm3_bang.csv");
     for (engine, limit) in [("mujoco", 3e-6), ("rapier", 2e-3)] {
-        let v = succeeds_json(&[
+        let args = [
             "--model",
             model.to_str().unwrap(),
             "replay",
@@ -625,7 +625,18 @@ fn replay_takes_any_arm_with_its_generated_mujoco_model() {
             "--goal",
             "0,0,0",
             "--json",
-        ]);
+        ];
+        // A build without the `mujoco` feature refuses the engine by name.
+        if !toparm::sim::built(engine) {
+            let (out, err) = fails(&args);
+            assert!(err.contains("not built into this binary"), "{err}");
+            assert!(
+                out.is_empty(),
+                "no report of a replay that did not run: {out}"
+            );
+            continue;
+        }
+        let v = succeeds_json(&args);
         assert_eq!(v["final_state"].as_array().unwrap().len(), 6, "{engine}");
         assert_eq!(numbers(&v["max_abs_torque"]), [40.0, 20.0, 8.0], "{engine}");
         let e = v["error_vs_predicted"].as_f64().unwrap();

@@ -90,6 +90,17 @@ fn coarse_fine_gap(s: &Scenario, p: &toparm::plan::outcome::Plan) -> f64 {
     f.t_final / p.t_final - 1.0
 }
 
+/// A plan's T, torque schedule and predicted motion, every number to the bit (Debug prints
+/// each f64 so that it reads back to the same bits).
+fn fingerprint(p: &toparm::plan::outcome::Plan) -> String {
+    let motion: Vec<_> = p.samples.iter().map(|x| (x.t, &x.state, &x.u)).collect();
+    format!(
+        "T = {:?}\nschedule = {:?}\nmotion = {motion:?}",
+        p.t_final,
+        p.schedule.arcs()
+    )
+}
+
 #[test]
 fn every_obstacle_layout_refines_to_what_a_fine_uniform_mesh_confirms() {
     let names = [
@@ -115,6 +126,18 @@ fn every_obstacle_layout_refines_to_what_a_fine_uniform_mesh_confirms() {
             .collect();
         hs.into_iter().map(|h| h.join().unwrap()).collect()
     });
+    // The same plans one after another: the solves at once must not change a bit of any
+    // plan (T, the torque schedule, the predicted motion). Each plan is a function of its
+    // scenario alone.
+    for (s, p) in &plans {
+        let alone = toparm::pipeline::plan(s).unwrap();
+        assert_eq!(
+            fingerprint(&alone),
+            fingerprint(p),
+            "{}: planned alone vs six at once",
+            s.name()
+        );
+    }
     for (s, p) in &plans {
         let r = p
             .refinement()

@@ -309,8 +309,38 @@ fn bad_input_is_an_error_not_a_panic() {
 
 #[test]
 fn the_engine_can_move_between_threads() {
-    fn send<T: Send>(_: &T) {}
-    send(&RapierEngine::new(&ArmSpec::geering(), &[], RapierOptions::default()).unwrap());
+    // The four paper schedules, each replayed on this thread, and again by engines moved
+    // into four threads that replay at once: every state the same to the bit (Rapier
+    // steps on one thread and holds no shared state).
+    let spec = ArmSpec::geering();
+    let obstacles = [Obstacle::Circle {
+        center_m: [0.0, -0.9],
+        radius_m: 0.1,
+    }];
+    let schedules: Vec<Schedule> = paper::examples()
+        .iter()
+        .map(|ex| ex.printed_schedule(&UMAX))
+        .collect();
+    let run = |mut e: RapierEngine, s: &Schedule| {
+        let r = replay(&mut e, s, &rest(), DEFAULT_DT).unwrap();
+        format!("{:?} {:?} {:?}", r.states, r.applied, r.clearances)
+    };
+    let new = || RapierEngine::new(&spec, &obstacles, RapierOptions::default()).unwrap();
+    let here: Vec<String> = schedules.iter().map(|s| run(new(), s)).collect();
+    let there: Vec<String> = std::thread::scope(|t| {
+        let hs: Vec<_> = schedules
+            .iter()
+            .map(|s| {
+                let e = new();
+                t.spawn(move || run(e, s))
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for (k, (a, b)) in here.iter().zip(&there).enumerate() {
+        assert!(a.len() > 1000, "paper example {k}: a replay of many steps");
+        assert!(a == b, "paper example {k}: this thread vs four at once");
+    }
 }
 
 /// The default's claim: 10 substeps at dt = 1e-4 are as accurate as 1 substep at 1e-5

@@ -62,6 +62,27 @@ impl Obstacle {
                         ));
                     }
                 }
+                // Left turns alone admit a star (a pentagram turns left at every vertex
+                // and goes round twice): a convex polygon's turns add up to one turn.
+                let turning: f64 = (0..n)
+                    .map(|i| {
+                        let (a, b, c) = (
+                            vertices_m[i],
+                            vertices_m[(i + 1) % n],
+                            vertices_m[(i + 2) % n],
+                        );
+                        let (u, v) = (sub(b, a), sub(c, b));
+                        cross(u, v).atan2(dot(u, v))
+                    })
+                    .sum();
+                if (turning - std::f64::consts::TAU).abs() > 1e-6 {
+                    return Err(Error::invalid(
+                        ctx,
+                        "vertices_m",
+                        format!("{vertices_m:?}"),
+                        "must be convex and counter-clockwise (it winds round more than once)",
+                    ));
+                }
             }
         }
         Ok(())

@@ -437,27 +437,39 @@ mod tests {
 
     #[test]
     fn two_solves_at_once_in_two_threads_do_not_crash() {
-        // Unlocked, this aborts the process (sequential MUMPS is not thread-safe).
-        let results: Vec<f64> = std::thread::scope(|s| {
-            let hs: Vec<_> = (0..4)
-                .map(|k| {
-                    s.spawn(move || {
-                        solve(
-                            &mut Hs071 {
-                                exact_hessian: k % 2 == 0,
-                            },
-                            &[1.0, 5.0, 5.0, 1.0],
-                            &SolverOptions::default(),
-                        )
-                        .unwrap()
-                        .objective
-                    })
-                })
-                .collect();
+        // Unlocked, this aborts the process (sequential MUMPS is not thread-safe). Each
+        // solve is deterministic: the four at once give, bit for bit, what each gives
+        // alone (x, multipliers, objective, iterations).
+        let one = |k: usize| {
+            let s = solve(
+                &mut Hs071 {
+                    exact_hessian: k % 2 == 0,
+                },
+                &[1.0, 5.0, 5.0, 1.0],
+                &SolverOptions::default(),
+            )
+            .unwrap();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            (
+                s.objective.to_bits(),
+                s.iterations,
+                bits(&s.x),
+                bits(&s.mult_g),
+                bits(&s.mult_x_lower),
+                bits(&s.mult_x_upper),
+            )
+        };
+        let alone: Vec<_> = (0..4).map(one).collect();
+        let at_once: Vec<_> = std::thread::scope(|s| {
+            let hs: Vec<_> = (0..4).map(|k| s.spawn(move || one(k))).collect();
             hs.into_iter().map(|h| h.join().unwrap()).collect()
         });
-        for f in results {
-            assert!((f - 17.0140172891).abs() < 1e-7);
+        for (k, (a, b)) in alone.iter().zip(&at_once).enumerate() {
+            assert!(
+                (f64::from_bits(b.0) - 17.0140172891).abs() < 1e-7,
+                "solve {k}"
+            );
+            assert_eq!(a, b, "solve {k}: alone vs four at once");
         }
     }
 }
