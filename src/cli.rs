@@ -32,6 +32,25 @@ fn describe(e: &Extremal) -> String {
     )
 }
 
+/// Prints on stderr `warning: <file>: field `F` = V: why` for each implausible parameter
+/// of the model `spec` read from `file` ([`ArmSpec::implausible`]); the exit code is not
+/// changed. `--no-plausibility-warnings` silences them.
+pub fn warn_implausible(spec: &ArmSpec, file: &Path) {
+    for w in spec.implausible() {
+        eprintln!("warning: {}: {w}", file.display());
+    }
+}
+
+/// [`warn_implausible`] for the models of `scenarios`, each model file once.
+fn warn_scenario_models(scenarios: &[crate::scenario::Scenario]) {
+    let mut seen = std::collections::BTreeSet::new();
+    for s in scenarios {
+        if seen.insert(s.model_path().to_path_buf()) {
+            warn_implausible(s.spec(), s.model_path());
+        }
+    }
+}
+
 /// `toparm solve`.
 pub fn solve(
     spec: &ArmSpec,
@@ -239,33 +258,50 @@ pub struct ReplayArgs {
     /// reference | mujoco | rapier
     #[arg(long, default_value = "reference")]
     pub engine: String,
-    /// Largest step (s); steps are cut at every switch.
+    /// Largest step (s), > 0 and <= 0.1 as in scenario files; steps are cut at every
+    /// switch.
     #[arg(long)]
     pub dt: Option<f64>,
-    /// MuJoCo integrator: rk4 | euler | implicit.
-    #[arg(long, default_value = "rk4")]
-    pub integrator: String,
-    /// Rapier solver substeps.
+    /// MuJoCo only: its integrator, rk4 (default) | euler | implicit.
+    #[arg(long)]
+    pub integrator: Option<String>,
+    /// Rapier only: solver substeps, 1 ..= 1000.
     #[arg(long)]
     pub substeps: Option<usize>,
-    /// Scenario file with obstacles (TOML).
+    /// Scenario file with obstacles (TOML); its start is the replay's unless `--start`.
     #[arg(long)]
     pub scenario: Option<PathBuf>,
-    /// MJCF of the arm for MuJoCo; default: generated from the arm model (`toparm mjcf`).
+    /// MuJoCo only: MJCF of the arm; default: generated from the arm model (`toparm mjcf`).
     #[arg(long)]
     pub mjcf: Option<PathBuf>,
+    /// Start joint angles `PHI,PSI` (rad, at rest; one per joint for other arms), the
+    /// syntax of `--goal`; default: the `--scenario`'s start, else all 0.
+    #[arg(long, allow_hyphen_values = true)]
+    pub start: Option<String>,
     /// Goal joint angles `PHI,PSI` (rad, multiples of pi accepted; one per joint for
-    /// other arms) to check the final state against (at rest).
+    /// other arms): the final state must come to rest there within `--goal-tol`.
     #[arg(long, allow_hyphen_values = true)]
     pub goal: Option<String>,
+    /// Largest max |x(T) - goal| over angles (rad) and rates (rad/s) that counts as
+    /// reaching `--goal`.
+    #[arg(long, default_value_t = GOAL_TOL)]
+    pub goal_tol: f64,
     #[arg(long)]
     pub json: bool,
 }
 
-/// Parses `PHI,PSI` (rad).
-/// `--goal`: one angle per joint of an `n`-joint arm, comma separated.
-fn parse_goal(s: &str, n: usize) -> Result<Vec<f64>> {
-    let bad = |why: String| Error::invalid("replay", "--goal", s, why);
+/// `--goal-tol`'s default: max |x(T) - goal| (rad, rad/s). Measured at each engine's
+/// default step (docs/testing.md, "Silent successes"): `solve` schedules of types 1, 3, 4
+/// land within 2e-11 (reference), 1.1e-9 (MuJoCo), 3.2e-4 (Rapier); `path` schedules (arcs
+/// of 1e-3 s) of the shipped 2-, 3- and 6-link paths within 3.4e-4, 5.0e-3 and 1.5e-3, the
+/// largest the 3-link one in Rapier at 6.6e-3 (a joint rate: the sampled torques, 1.3e-4
+/// in the reference at arcs of 1e-4 s). 2e-2 leaves a margin of 3 over that.
+pub const GOAL_TOL: f64 = 2e-2;
+
+/// `--start` or `--goal` (`flag`): one angle per joint of an `n`-joint arm, comma
+/// separated (rad; multiples of pi accepted).
+fn parse_angles(flag: &str, s: &str, n: usize) -> Result<Vec<f64>> {
+    let bad = |why: String| Error::invalid("replay", flag, s, why);
     let parts: Vec<&str> = s.split(',').collect();
     if parts.len() != n {
         return Err(bad(if n == 2 {
@@ -295,14 +331,29 @@ fn paper_arm(spec: &ArmSpec) -> Result<Chain<2>> {
     spec.chain::<2>()
 }
 
-/// `toparm replay`.
+/// `toparm replay`: fails where a torque exceeds its limit, an obstacle is penetrated, or
+/// the final state misses `--goal` by more than `--goal-tol`.
 pub fn replay(spec: &ArmSpec, a: &ReplayArgs) -> Result<()> {
     let sched = Schedule::read_csv(&a.schedule, &spec.torque_limits())?;
     let goal = (a.goal.as_deref())
-        .map(|g| parse_goal(g, spec.dof()))
+        .map(|g| parse_angles("--goal", g, spec.dof()))
         .transpose()?;
-    let (mut engine, dt) = make_engine(spec, a)?;
-    let x0 = State::rest(&vec![0.0; spec.dof()]);
+    if !(a.goal_tol.is_finite() && a.goal_tol > 0.0) {
+        return Err(Error::invalid(
+            "replay",
+            "--goal-tol",
+            a.goal_tol,
+            "must be finite and > 0",
+        ));
+    }
+    let scenario = a
+        .scenario
+        .as_deref()
+        .map(crate::scenario::Scenario::from_file)
+        .transpose()?;
+    let x0 = replay_start(spec, a, scenario.as_ref())?;
+    let obstacles = scenario.as_ref().map_or(&[][..], |s| s.obstacles());
+    let (mut engine, dt) = make_engine(spec, a, obstacles)?;
     let r = sim::replay(engine.as_mut(), &sched, &x0, dt)?;
     let fs = r.final_state.interleaved();
     // What the plan predicts: the reference RK4 of the model at dt = 1e-4, steps cut at
@@ -313,10 +364,13 @@ pub fn replay(spec: &ArmSpec, a: &ReplayArgs) -> Result<()> {
     let err_goal = (goal.as_ref()).map(|g| r.final_state.max_abs_diff(&State::rest(g)));
     if a.json {
         let v = json!({
+            "start_state": x0.interleaved(),
             "predicted_final_state": predicted.interleaved(),
             "error_vs_predicted": err_ref,
             "goal": goal,
             "error_vs_goal": err_goal,
+            "goal_tol": goal.as_ref().map(|_| a.goal_tol),
+            "goal_reached": err_goal.map(|e| e <= a.goal_tol),
             "engine": r.engine,
             "dt": dt,
             "final_state": fs,
@@ -333,10 +387,14 @@ pub fn replay(spec: &ArmSpec, a: &ReplayArgs) -> Result<()> {
             "engine {} dt {dt} s: {} steps in {:.4} s",
             r.engine, r.steps, r.wall_s
         );
+        println!(
+            "start state [phi, phi', psi, psi'] = {:?}",
+            x0.interleaved()
+        );
         println!("final state [phi, phi', psi, psi'] = {fs:?}");
         println!("max |x(T) - predicted (reference RK4, dt 1e-4)| = {err_ref:.3e}");
         if let Some(e) = err_goal {
-            println!("max |x(T) - goal| = {e:.3e}");
+            println!("max |x(T) - goal| = {e:.3e} (--goal-tol {:e})", a.goal_tol);
         }
         println!(
             "max |u| applied = {:?} N m, torque violations: {}",
@@ -362,10 +420,56 @@ pub fn replay(spec: &ArmSpec, a: &ReplayArgs) -> Result<()> {
             ),
         });
     }
+    if let (Some(g), Some(e)) = (&goal, err_goal.filter(|&e| e > a.goal_tol)) {
+        return Err(Error::Engine {
+            engine: r.engine,
+            message: format!(
+                "the replay misses --goal {g:?} (at rest): max |x(T) - goal| = {e:.3e} > \
+                 --goal-tol {:e}; final state {fs:?} from the start {:?} (--start to \
+                 change it) in {} steps of dt {dt} s",
+                a.goal_tol,
+                x0.interleaved(),
+                r.steps
+            ),
+        });
+    }
     Ok(())
 }
 
-fn make_engine(spec: &ArmSpec, a: &ReplayArgs) -> Result<(Box<dyn Engine>, f64)> {
+/// The replay's start: `--start` at rest, else the scenario's start, else rest at 0.
+fn replay_start(
+    spec: &ArmSpec,
+    a: &ReplayArgs,
+    scenario: Option<&crate::scenario::Scenario>,
+) -> Result<State> {
+    if let Some(s) = &a.start {
+        return Ok(State::rest(&parse_angles("--start", s, spec.dof())?));
+    }
+    match scenario {
+        Some(sc) if sc.start().q.len() != spec.dof() => Err(Error::invalid(
+            sc.path().display().to_string(),
+            "start",
+            format!("{:?}", sc.start().q),
+            format!(
+                "has {} joints, the replayed arm {} (--model) has {}",
+                sc.start().q.len(),
+                spec.name,
+                spec.dof()
+            ),
+        )),
+        Some(sc) => Ok(sc.start().clone()),
+        None => Ok(State::rest(&vec![0.0; spec.dof()])),
+    }
+}
+
+/// The engine `--engine` names with its options; an option the engine does not have is
+/// refused, with the rule that scenario files follow
+/// ([`crate::scenario::engine_option_refused`]).
+fn make_engine(
+    spec: &ArmSpec,
+    a: &ReplayArgs,
+    obstacles: &[crate::base::geometry::Obstacle],
+) -> Result<(Box<dyn Engine>, f64)> {
     let kind = EngineKind::parse(&a.engine).ok_or_else(|| {
         Error::invalid(
             "replay",
@@ -374,24 +478,52 @@ fn make_engine(spec: &ArmSpec, a: &ReplayArgs) -> Result<(Box<dyn Engine>, f64)>
             "must be reference, mujoco or rapier",
         )
     })?;
-    let obstacles = match &a.scenario {
-        Some(p) => crate::scenario::Scenario::from_file(p)?
-            .obstacles()
-            .to_vec(),
-        None => Vec::new(),
-    };
+    let given: [(&str, Option<String>); 3] = [
+        ("integrator", a.integrator.clone()),
+        ("substeps", a.substeps.map(|n| n.to_string())),
+        ("mjcf", a.mjcf.as_ref().map(|p| p.display().to_string())),
+    ];
+    for (option, value) in given {
+        if let (Some(v), Some(why)) = (value, crate::scenario::engine_option_refused(kind, option))
+        {
+            return Err(Error::invalid(
+                "replay",
+                format!("--{option}"),
+                v,
+                format!("{why} (--engine {kind})"),
+            ));
+        }
+    }
     let mut cfg = EngineConfig::defaults(kind);
     if let Some(dt) = a.dt {
+        if let Some(why) = crate::scenario::dt_refused(dt) {
+            return Err(Error::invalid("replay", "--dt", dt, why));
+        }
         cfg.dt = dt;
     }
-    if kind == EngineKind::Mujoco {
-        cfg.integrator = Some(a.integrator.parse::<Integrator>()?);
+    if let Some(i) = &a.integrator {
+        cfg.integrator = Some(i.parse::<Integrator>().map_err(|_| {
+            Error::invalid(
+                "replay",
+                "--integrator",
+                i,
+                "must be rk4, euler or implicit",
+            )
+        })?);
     }
-    if let (EngineKind::Rapier, Some(n)) = (kind, a.substeps) {
+    if let Some(n) = a.substeps {
+        if !(1..=1000).contains(&n) {
+            return Err(Error::invalid(
+                "replay",
+                "--substeps",
+                n,
+                "must be 1 ..= 1000",
+            ));
+        }
         cfg.substeps = Some(n);
     }
     // Without --mjcf, MuJoCo gets the model generated from --model's file.
-    Ok((cfg.build(spec, a.mjcf.as_deref(), &obstacles)?, cfg.dt))
+    Ok((cfg.build(spec, a.mjcf.as_deref(), obstacles)?, cfg.dt))
 }
 
 /// The options `suite` and `global` share: which engines replay, and where the files go.
@@ -515,7 +647,8 @@ pub fn run_and_record<'a>(
     Ok((run, ts, wrote))
 }
 
-pub fn suite(a: &SuiteArgs) -> Result<bool> {
+/// `warn`: print the plausibility warnings of the scenarios' models.
+pub fn suite(a: &SuiteArgs, warn: bool) -> Result<bool> {
     use crate::pipeline::{trials, Run};
     use rayon::prelude::*;
     let t0 = std::time::Instant::now();
@@ -529,6 +662,9 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
         ));
     }
     let scenarios = crate::scenario::load_all(&paths)?;
+    if warn {
+        warn_scenario_models(&scenarios);
+    }
     let scenarios =
         (scenarios.iter().map(|s| a.run.select(s, "suite"))).collect::<Result<Vec<_>>>()?;
     for e in EngineKind::ALL {
@@ -827,7 +963,9 @@ fn path_n<const N: usize>(spec: &ArmSpec, a: &PathArgs) -> Result<()> {
     let solve_s = times[times.len() / 2];
     let mut s = s.expect("solved");
     s.bounds = phase::lower_bounds(&chain, &p, &s);
-    if let Some(out) = &a.schedule_out {
+    // An unconverged T is reported (JSON `converged: false`) but never written as a
+    // schedule, and the command fails after the report.
+    if let (Some(out), true) = (&a.schedule_out, s.converged) {
         s.schedule(&chain, &p, a.resolution)?.write_csv(out)?;
     }
     if a.json {
@@ -861,7 +999,32 @@ fn path_n<const N: usize>(spec: &ArmSpec, a: &PathArgs) -> Result<()> {
             );
         }
     }
+    if !s.converged {
+        return Err(not_converged(&a.path, &s, a.schedule_out.as_deref()));
+    }
     Ok(())
+}
+
+/// The error of `toparm path` when the doublings ran out before T settled to `--tol`.
+fn not_converged(
+    path: &Path,
+    s: &crate::plan::phase::PhaseSolution,
+    schedule_out: Option<&Path>,
+) -> Error {
+    let n = s.convergence.len();
+    Error::Other(format!(
+        "{}: the phase-plane T did not converge: |T(grid {}) - T(grid {})| = {:.3e} s > \
+         --tol {:e} s after {} grid doublings (T = {:.9} s is the last pass's){}; \
+         raise --grid, or loosen --tol",
+        path.display(),
+        s.grid,
+        s.grid / 2,
+        s.t_change,
+        s.tol,
+        n.saturating_sub(1),
+        s.t_final,
+        schedule_out.map_or(String::new(), |o| format!("; {} not written", o.display())),
+    ))
 }
 
 /// `toparm global` arguments.
@@ -882,9 +1045,13 @@ pub struct GlobalArgs {
 
 /// `toparm global`: the global search among the scenario's obstacles, its replays in
 /// the engines and their checks. Returns whether every check passed.
-pub fn global(a: &GlobalArgs) -> Result<bool> {
+/// `warn`: print the plausibility warnings of the scenario's model.
+pub fn global(a: &GlobalArgs, warn: bool) -> Result<bool> {
     use crate::pipeline::{plan_with, Run};
     let mut s = crate::scenario::Scenario::from_file(&a.scenario)?;
+    if warn {
+        warn_scenario_models(std::slice::from_ref(&s));
+    }
     if !s.searches_grid() {
         return Err(Error::invalid(
             a.scenario.display().to_string(),
@@ -1124,8 +1291,12 @@ pub fn global(a: &GlobalArgs) -> Result<bool> {
 /// `toparm mjcf MODEL.toml [-o FILE]`: MuJoCo's model of the arm in `model`, generated
 /// (checked by loading it in MuJoCo where the engine is built), on stdout or written
 /// atomically to `out`.
-pub fn mjcf(model: &Path, out: Option<&Path>) -> Result<()> {
+/// `warn`: print the model's plausibility warnings.
+pub fn mjcf(model: &Path, out: Option<&Path>, warn: bool) -> Result<()> {
     let spec = ArmSpec::from_file(model)?;
+    if warn {
+        warn_implausible(&spec, model);
+    }
     let text = crate::sim::mjcf::generate(&spec, &model.display().to_string());
     // The text as written, loaded and checked by MuJoCo (under the name it gets).
     #[cfg(feature = "mujoco")]

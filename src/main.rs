@@ -18,6 +18,10 @@ struct Cli {
     /// Arm model file (TOML); default: the paper's arm, models/geering_arm.toml.
     #[arg(long, global = true)]
     model: Option<PathBuf>,
+    /// Do not warn (on stderr) of model parameters outside physical plausibility, such as
+    /// a link of 400 m or position limits in degrees (docs/arms.md).
+    #[arg(long, global = true)]
+    no_plausibility_warnings: bool,
     #[command(subcommand)]
     cmd: Option<Cmd>,
 }
@@ -103,16 +107,23 @@ fn run(cli: Cli) -> toparm::Result<bool> {
             "the command names its model file itself",
         ));
     }
+    let warn = !cli.no_plausibility_warnings;
     match &cli.cmd {
-        Some(Cmd::Suite(args)) => return toparm::cli::suite(args),
-        Some(Cmd::Global(args)) => return toparm::cli::global(args),
+        Some(Cmd::Suite(args)) => return toparm::cli::suite(args, warn),
+        Some(Cmd::Global(args)) => return toparm::cli::global(args, warn),
         Some(Cmd::Mjcf { arm, out }) => {
-            return toparm::cli::mjcf(arm, out.as_deref()).map(|()| true)
+            return toparm::cli::mjcf(arm, out.as_deref(), warn).map(|()| true)
         }
         _ => {}
     }
     let spec = match &cli.model {
-        Some(p) => ArmSpec::from_file(p)?,
+        Some(p) => {
+            let spec = ArmSpec::from_file(p)?;
+            if warn {
+                toparm::cli::warn_implausible(&spec, p);
+            }
+            spec
+        }
         None => ArmSpec::geering(),
     };
     match cli.cmd {
@@ -129,7 +140,7 @@ fn run(cli: Cli) -> toparm::Result<bool> {
                 },
                 json: false,
             };
-            toparm::cli::suite(&args)
+            toparm::cli::suite(&args, warn)
         }
         Some(Cmd::Solve {
             phi_b,

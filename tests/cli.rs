@@ -622,18 +622,14 @@ fn replay_takes_any_arm_with_its_generated_mujoco_model() {
             sched.to_str().unwrap(),
             "--engine",
             engine,
-            "--goal",
-            "0,0,0",
             "--json",
         ]);
-        assert_eq!(v["final_state"].as_array().unwrap().len(), 6, "{engine}");
+        let x = numbers(&v["final_state"]);
+        assert_eq!(x.len(), 6, "{engine}");
         assert_eq!(numbers(&v["max_abs_torque"]), [40.0, 20.0, 8.0], "{engine}");
         let e = v["error_vs_predicted"].as_f64().unwrap();
         assert!(e < limit, "{engine}: {e}");
-        assert!(
-            v["error_vs_goal"].as_f64().unwrap() > 0.1,
-            "the arm moves: {v}"
-        );
+        assert!(x.iter().any(|v| v.abs() > 0.1), "the arm moves: {v}");
     }
     // A goal with the 2-link arm's two angles is refused with the count.
     let (_, err) = fails(&[
@@ -647,4 +643,262 @@ fn replay_takes_any_arm_with_its_generated_mujoco_model() {
         "0.76,-2pi",
     ]);
     assert!(err.contains("expected 3 joint angles"), "{err}");
+}
+
+// Silent successes (issue 24, item 4): a command that did not do what was asked exits
+// non-zero, and an implausible model is named on stderr.
+
+/// The shipped 2-link arm with `from` replaced by `to`, written to `dir`/`name`.
+fn arm_with(dir: &Scratch, name: &str, from: &str, to: &str) -> PathBuf {
+    let text = include_str!("../models/geering_arm.toml");
+    assert!(text.contains(from), "{from}");
+    let p = dir.join(name);
+    std::fs::write(&p, text.replacen(from, to, 1)).unwrap();
+    p
+}
+
+/// The `warning:` lines of `stderr`.
+fn warnings(stderr: &str) -> Vec<&str> {
+    stderr
+        .lines()
+        .filter(|l| l.starts_with("warning:"))
+        .collect()
+}
+
+#[test]
+fn path_that_does_not_converge_fails_and_writes_no_schedule() {
+    let dir = Scratch::new("cli-path-conv");
+    // 400 mm typed as m: link 1 is 400 m long.
+    let model = arm_with(&dir, "arm400.toml", "length_m = 0.4 ", "length_m = 400 ");
+    let line = scenario("paths/line_0.76_-2pi.csv");
+    let sched = dir.join("never.csv");
+    let (rc, out, err) = toparm(&[
+        "--model",
+        path_str(&model),
+        "path",
+        &line,
+        "--json",
+        "--schedule-out",
+        path_str(&sched),
+    ]);
+    assert_ne!(rc, 0, "{err}\n{out}");
+    let v = json(&out);
+    assert_eq!(v["converged"], false, "{v}");
+    let change = v["t_change"].as_f64().unwrap();
+    // Measured: |T(64000) - T(32000)| = 5.3e-6 s, T = 639.2 s.
+    assert!(change > 1e-6, "{v}");
+    assert_eq!(
+        v["convergence"].as_array().unwrap().len(),
+        7,
+        "6 doublings ran"
+    );
+    assert!(
+        err.contains("line_0.76_-2pi.csv")
+            && err.contains("did not converge")
+            && err.contains("--tol 1e-6")
+            && err.contains("never.csv not written"),
+        "{err}"
+    );
+    assert!(!sched.exists(), "no schedule from an unconverged T");
+    // The model's implausible length is named too, and the warning can be silenced.
+    let w = warnings(&err);
+    assert!(
+        w.len() == 1 && w[0].contains("arm400.toml: field `links[0].length_m` = 400"),
+        "{err}"
+    );
+    let (rc2, _, err) = toparm(&[
+        "--model",
+        path_str(&model),
+        "path",
+        &line,
+        "--no-plausibility-warnings",
+    ]);
+    assert_eq!(rc2, rc, "the warning does not change the exit code");
+    assert!(warnings(&err).is_empty(), "{err}");
+    // The shipped arm on the same line converges: the same command exits 0.
+    let v = succeeds_json(&["path", &line, "--json", "--schedule-out", path_str(&sched)]);
+    assert_eq!(v["converged"], true, "{v}");
+    assert!(v["t_change"].as_f64().unwrap() <= 1e-6, "{v}");
+    assert!(sched.is_file());
+}
+
+#[test]
+fn replay_starts_where_told_and_fails_on_a_missed_goal() {
+    let dir = Scratch::new("cli-replay-start");
+    // A path from (0, 1) to (0.76, -1): its schedule replayed from the default start
+    // q = 0 cannot reach the path's end.
+    let wp = dir.join("from01.csv");
+    std::fs::write(&wp, "phi_rad,psi_rad\n0,1\n0.76,-1\n").unwrap();
+    let sched = dir.join("from01.schedule.csv");
+    succeeds(&["path", path_str(&wp), "--schedule-out", path_str(&sched)]);
+    let (out, err) = fails(&replay(
+        &sched,
+        "reference",
+        &["--goal", "0.76,-1", "--json"],
+    ));
+    let v = json(&out);
+    assert_eq!(v["goal_reached"], false, "{v}");
+    assert_eq!(numbers(&v["start_state"]), [0.0; 4]);
+    // Measured: 2.695 (psi' at T), in every engine.
+    let miss = v["error_vs_goal"].as_f64().unwrap();
+    assert!(miss > 0.5, "{v}");
+    assert!(
+        err.contains("misses --goal")
+            && err.contains(&format!("{miss:.3e}"))
+            && err.contains("--goal-tol 2e-2")
+            && err.contains("--start"),
+        "{err}"
+    );
+    // From the path's own start it lands on the goal in every engine built: measured
+    // 4.6e-6 (reference and MuJoCo: the torques sampled in arcs of 1e-3 s), 5.7e-5 (Rapier).
+    for (engine, limit) in [("reference", 1e-5), ("mujoco", 1e-5), ("rapier", 2e-4)]
+        .into_iter()
+        .filter(|(e, _)| toparm::sim::built(e))
+    {
+        let v = succeeds_json(&replay(
+            &sched,
+            engine,
+            &["--start", "0,1", "--goal", "0.76,-1", "--json"],
+        ));
+        assert_eq!(numbers(&v["start_state"]), [0.0, 0.0, 1.0, 0.0], "{engine}");
+        assert_eq!(v["goal_reached"], true, "{engine}: {v}");
+        let e = v["error_vs_goal"].as_f64().unwrap();
+        assert!(e < limit, "{engine}: {e}");
+    }
+    // A step of 1 s is refused with the rule of scenario files' dt_s.
+    let (out, err) = fails(&replay(
+        &sched,
+        "reference",
+        &["--dt", "1", "--start", "0,1"],
+    ));
+    assert!(
+        out.is_empty() && err.contains("field `--dt` = 1") && err.contains("<= 0.1 s"),
+        "{err}"
+    );
+    // RK4 in steps of 0.1 s (cut at the switches) on type 3: measured miss 3.98e-2; at
+    // 0.05 s 1.9e-3, at 0.01 s 2.0e-6.
+    let t3 = dir.join("t3.csv");
+    solve_schedule(&t3, &["--phi-b", "0.76", "--psi-b=-2pi"]);
+    let coarse = ["--dt", "0.1", "--goal", "0.76,-2pi", "--json"];
+    let (out, err) = fails(&replay(&t3, "reference", &coarse));
+    let miss = json(&out)["error_vs_goal"].as_f64().unwrap();
+    assert!(miss > 2e-2 && err.contains("misses --goal"), "{err}");
+    // The same replay passes a --goal-tol above its miss; a tolerance <= 0 is refused.
+    let loose = format!("{}", 2.0 * miss);
+    succeeds(&replay(
+        &t3,
+        "reference",
+        &[&coarse[..], &["--goal-tol", &loose]].concat(),
+    ));
+    let (_, err) = fails(&replay(&t3, "reference", &["--goal-tol", "0"]));
+    assert!(err.contains("field `--goal-tol` = 0"), "{err}");
+    let (_, err) = fails(&replay(&t3, "reference", &["--start", "0.5"]));
+    assert!(
+        err.contains("field `--start` = 0.5") && err.contains("PHI,PSI"),
+        "{err}"
+    );
+}
+
+#[test]
+fn replay_refuses_options_its_engine_does_not_have() {
+    let dir = Scratch::new("cli-replay-opts");
+    let t3 = dir.join("t3.csv");
+    solve_schedule(&t3, &["--phi-b", "0.76", "--psi-b=-2pi"]);
+    let xml = format!("{}/models/geering_arm.xml", env!("CARGO_MANIFEST_DIR"));
+    // The wording of src/scenario/parse.rs's engines.<e>.integrator and .substeps.
+    for (engine, flag, value, why) in [
+        (
+            "rapier",
+            "--integrator",
+            "euler",
+            "only MuJoCo has an integrator choice",
+        ),
+        (
+            "reference",
+            "--integrator",
+            "rk4",
+            "only MuJoCo has an integrator choice",
+        ),
+        (
+            "reference",
+            "--mjcf",
+            xml.as_str(),
+            "only MuJoCo loads an MJCF model",
+        ),
+        (
+            "rapier",
+            "--mjcf",
+            xml.as_str(),
+            "only MuJoCo loads an MJCF model",
+        ),
+        ("mujoco", "--substeps", "5", "only Rapier has substeps"),
+        ("reference", "--substeps", "5", "only Rapier has substeps"),
+    ] {
+        let (out, err) = fails(&replay(&t3, engine, &[flag, value]));
+        assert!(
+            out.is_empty()
+                && err.contains(&format!(
+                    "field `{flag}` = {value}: {why} (--engine {engine})"
+                )),
+            "{engine} {flag}: {err}"
+        );
+    }
+    // Where the engine has the option it is taken: Rapier with 1 substep against its
+    // default 10 (a different replay), MuJoCo's Euler against its RK4.
+    let err = |engine: &str, more: &[&str]| {
+        let v = succeeds_json(&replay(&t3, engine, &[more, &["--json"]].concat()));
+        v["error_vs_predicted"].as_f64().unwrap()
+    };
+    if toparm::sim::built("rapier") {
+        assert_ne!(err("rapier", &[]), err("rapier", &["--substeps", "1"]));
+    }
+    if toparm::sim::built("mujoco") {
+        assert_ne!(
+            err("mujoco", &[]),
+            err("mujoco", &["--integrator", "euler"])
+        );
+        err("mujoco", &["--mjcf", &xml]);
+    }
+}
+
+#[test]
+fn implausible_models_warn_with_the_field_and_keep_the_exit_code() {
+    let dir = Scratch::new("cli-plausible");
+    // Degrees typed as radians in a model a scenario names.
+    let model = arm_with(&dir, "deg.toml", "[-7.0, 7.0]", "[-180, 180]");
+    let sc = dir.join("deg.toml.scenario.toml");
+    let planned = format!(
+        "{}/scenarios/schedules/planned_type3.csv",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    std::fs::write(
+        &sc,
+        format!(
+            "name = \"deg\"\ndescription = \"degrees\"\nmodel = \"deg.toml\"\n\
+             goal = {{ q_rad = [0.76, \"-2pi\"] }}\n\
+             planner = {{ kind = \"schedule\", file = {planned:?} }}\n"
+        ),
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let args = suite(&out, &[path_str(&sc), "--engines", "reference"]);
+    let (rc, _, err) = toparm(&args);
+    assert_eq!(rc, 0, "{err}");
+    let w = warnings(&err);
+    assert!(
+        w.len() == 1
+            && w[0].contains("deg.toml: field `links[1].position_limits_rad` = [-180, 180]")
+            && w[0].contains("degrees"),
+        "{err}"
+    );
+    let (rc, _, err) = toparm(&[&args[..], &["--no-plausibility-warnings"]].concat());
+    assert!(rc == 0 && warnings(&err).is_empty(), "{err}");
+    // `mjcf` and `--model`: the same warning, the same success.
+    let (rc, _, err) = toparm(&["mjcf", path_str(&model)]);
+    assert!(rc == 0 && warnings(&err).len() == 1, "{err}");
+    let (rc, _, err) = toparm(&["--model", path_str(&model), "solve", "--phi-b", "0.76"]);
+    assert!(rc == 0 && warnings(&err).len() == 1, "{err}");
+    // The shipped arm: no warning.
+    let (rc, _, err) = toparm(&["solve", "--phi-b", "0.76"]);
+    assert!(rc == 0 && warnings(&err).is_empty(), "{err}");
 }

@@ -91,6 +91,61 @@ fn default_radius() -> f64 {
     0.02
 }
 
+/// A model parameter that is valid but implausible ([`ArmSpec::implausible`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Implausible {
+    /// E.g. `links[0].length_m`.
+    pub field: String,
+    pub value: String,
+    pub reason: String,
+}
+
+impl std::fmt::Display for Implausible {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "field `{}` = {}: {}",
+            self.field, self.value, self.reason
+        )
+    }
+}
+
+/// The bounds of a plausible arm: the largest industrial arms reach about 4 m with links
+/// of a few hundred kg and joint torques of tens of kN m; the smallest robot links are
+/// millimetres long. Each bound is a decade or so beyond those, so that only a unit slip
+/// (a factor 1000 for mm or g, 57 for degrees) crosses it.
+pub struct Plausible {
+    /// Link length [min, max] (m).
+    pub length_m: [f64; 2],
+    /// Link mass [min, max] (kg); the max also bounds a tip load.
+    pub mass_kg: [f64; 2],
+    /// Radius of gyration sqrt(J / m) about the joint (a tip load: about its centre), at
+    /// most this many link lengths (reflected motor inertia adds to a link's own).
+    pub gyration_lengths: f64,
+    /// Joint torque limit [min, max] (N m).
+    pub torque_limit_nm: [f64; 2],
+    /// Friction may not stop a joint at full torque below this rate (rad/s).
+    pub friction_rate_radps: f64,
+    /// |position limit| at most (rad): two turns.
+    pub position_limit_rad: f64,
+    /// Capsule radius at most (m).
+    pub radius_m: f64,
+    /// |gravity| at most (m/s^2).
+    pub gravity_mps2: f64,
+}
+
+/// The bounds [`ArmSpec::implausible`] warns outside of.
+pub const PLAUSIBLE: Plausible = Plausible {
+    length_m: [1e-3, 10.0],
+    mass_kg: [1e-3, 1e3],
+    gyration_lengths: 10.0,
+    torque_limit_nm: [1e-3, 1e5],
+    friction_rate_radps: 0.1,
+    position_limit_rad: 2.0 * std::f64::consts::TAU,
+    radius_m: 1.0,
+    gravity_mps2: 10.0,
+};
+
 /// An arm model file: a planar serial chain with a fixed base at the origin.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -213,6 +268,135 @@ impl ArmSpec {
             }
         }
         Ok(())
+    }
+
+    /// The parameters that are valid but outside the range of real arms, most likely a unit
+    /// slip (mm typed as m, degrees as rad): one warning per field, in file order. The
+    /// bounds are [`PLAUSIBLE`]'s; docs/arms.md ("Plausibility warnings") gives the reasons.
+    pub fn implausible(&self) -> Vec<Implausible> {
+        let p = &PLAUSIBLE;
+        let mut out = Vec::new();
+        let mut warn = |field: String, value: String, reason: String| {
+            out.push(Implausible {
+                field,
+                value,
+                reason,
+            })
+        };
+        let g = self.gravity_mps2[0].hypot(self.gravity_mps2[1]);
+        if g > p.gravity_mps2 {
+            warn(
+                "gravity_mps2".into(),
+                format!("{:?}", self.gravity_mps2),
+                format!(
+                    "|g| = {g} m/s^2 exceeds {} m/s^2 (Earth's 9.81 with a margin)",
+                    p.gravity_mps2
+                ),
+            );
+        }
+        for (i, l) in self.links.iter().enumerate() {
+            let f = |name: &str| format!("links[{i}].{name}");
+            let [lo, hi] = p.length_m;
+            if !(lo..=hi).contains(&l.length_m) {
+                warn(
+                    f("length_m"),
+                    l.length_m.to_string(),
+                    format!("outside [{lo}, {hi}] m, the links of real arms (mm typed as m?)"),
+                );
+            }
+            let [lo, hi] = p.mass_kg;
+            if !(lo..=hi).contains(&l.mass_kg) {
+                warn(
+                    f("mass_kg"),
+                    l.mass_kg.to_string(),
+                    format!("outside [{lo}, {hi}] kg, the links of real arms (g typed as kg?)"),
+                );
+            }
+            if l.com_m.abs() > l.length_m {
+                warn(
+                    f("com_m"),
+                    l.com_m.to_string(),
+                    format!(
+                        "the centre of mass lies beyond the link's length {} m from its joint",
+                        l.length_m
+                    ),
+                );
+            }
+            let k = (l.inertia_about_joint_kgm2 / l.mass_kg).sqrt();
+            if k > p.gyration_lengths * l.length_m {
+                warn(
+                    f("inertia_about_joint_kgm2"),
+                    l.inertia_about_joint_kgm2.to_string(),
+                    format!(
+                        "radius of gyration sqrt(J / m) = {k:.4} m is more than {} link \
+                         lengths ({} m)",
+                        p.gyration_lengths, l.length_m
+                    ),
+                );
+            }
+            let [lo, hi] = p.torque_limit_nm;
+            if !(lo..=hi).contains(&l.torque_limit_nm) {
+                warn(
+                    f("torque_limit_Nm"),
+                    l.torque_limit_nm.to_string(),
+                    format!("outside [{lo}, {hi}] N m, the joint motors of real arms"),
+                );
+            }
+            let rate = l.torque_limit_nm / l.viscous_friction_nms;
+            if rate < p.friction_rate_radps {
+                warn(
+                    f("viscous_friction_Nms"),
+                    l.viscous_friction_nms.to_string(),
+                    format!(
+                        "friction alone stops the joint at {rate:.3e} rad/s at full torque \
+                         ({} N m), below {} rad/s",
+                        l.torque_limit_nm, p.friction_rate_radps
+                    ),
+                );
+            }
+            if let Some([lo, hi]) = l.position_limits_rad {
+                if lo.abs().max(hi.abs()) > p.position_limit_rad {
+                    warn(
+                        f("position_limits_rad"),
+                        format!("[{lo}, {hi}]"),
+                        format!(
+                            "beyond +-{:.4} rad (two turns) either way: degrees typed as \
+                             radians? (a joint without limits: leave the field out)",
+                            p.position_limit_rad
+                        ),
+                    );
+                }
+            }
+            if l.radius_m > p.radius_m {
+                warn(
+                    f("radius_m"),
+                    l.radius_m.to_string(),
+                    format!("a capsule radius over {} m (mm typed as m?)", p.radius_m),
+                );
+            }
+            if let Some(t) = &l.tip_load {
+                if t.mass_kg > p.mass_kg[1] {
+                    warn(
+                        f("tip_load.mass_kg"),
+                        t.mass_kg.to_string(),
+                        format!("over {} kg, the payloads of real arms", p.mass_kg[1]),
+                    );
+                }
+                let k = (t.inertia_kgm2 / t.mass_kg).sqrt();
+                if k > p.gyration_lengths * l.length_m {
+                    warn(
+                        f("tip_load.inertia_kgm2"),
+                        t.inertia_kgm2.to_string(),
+                        format!(
+                            "radius of gyration sqrt(I / m) = {k:.4} m is more than {} \
+                             lengths of the link that carries it ({} m)",
+                            p.gyration_lengths, l.length_m
+                        ),
+                    );
+                }
+            }
+        }
+        out
     }
 
     /// Number of joints.
@@ -794,4 +978,89 @@ fn solve_spd<T: Real, const N: usize>(mut a: [[T; N]; N], mut b: [T; N]) -> [T; 
         x[k] = s / a[k][k];
     }
     x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every shipped model is plausible; each unit slip warns on its own field only.
+    #[test]
+    fn implausible_names_unit_slips_and_spares_the_shipped_models() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let mut files = vec![];
+        for dir in ["models", "scenarios/models"] {
+            for e in std::fs::read_dir(root.join(dir)).unwrap() {
+                let p = e.unwrap().path();
+                if p.extension().is_some_and(|x| x == "toml") {
+                    files.push(p);
+                }
+            }
+        }
+        assert!(files.len() >= 7, "{files:?}");
+        for p in &files {
+            let w = ArmSpec::from_file(p).unwrap().implausible();
+            assert!(w.is_empty(), "{}: {w:?}", p.display());
+        }
+        let text = include_str!("../../models/geering_arm.toml");
+        // The fields warned of in the shipped arm with each (from, to) replaced once.
+        let slips = |edits: &[(&str, &str)]| {
+            let mut t = text.to_string();
+            for (from, to) in edits {
+                assert!(t.contains(from), "{from}");
+                t = t.replacen(from, to, 1);
+            }
+            let w = ArmSpec::from_toml(&t, Path::new("x.toml"))
+                .unwrap()
+                .implausible();
+            w.into_iter().map(|w| w.field).collect::<Vec<_>>()
+        };
+        let slip = |from: &str, to: &str| slips(&[(from, to)]);
+        // 400 mm typed as m: the length, and with it nothing else (com, gyration shrink).
+        assert_eq!(
+            slip("length_m = 0.4 ", "length_m = 400 "),
+            ["links[0].length_m"]
+        );
+        assert_eq!(
+            slip("[-7.0, 7.0]", "[-180, 180]"),
+            ["links[1].position_limits_rad"]
+        );
+        // Two turns (4 pi = 12.566) is the bound: 12.5 rad passes, 12.6 warns.
+        assert!(slip("[-7.0, 7.0]", "[-12.5, 12.5]").is_empty());
+        assert_eq!(
+            slip("[-7.0, 7.0]", "[-12.6, 12.6]"),
+            ["links[1].position_limits_rad"]
+        );
+        // g typed as kg (the inertia scaled with it, else the file is invalid).
+        assert_eq!(
+            slips(&[
+                ("mass_kg = 15.0", "mass_kg = 15000.0"),
+                ("_kgm2 = 0.43", "_kgm2 = 430"),
+            ]),
+            ["links[1].mass_kg"]
+        );
+        assert_eq!(
+            slip("_kgm2 = 0.43", "_kgm2 = 430"),
+            ["links[1].inertia_about_joint_kgm2"]
+        );
+        assert_eq!(
+            slip("torque_limit_Nm = 9.0", "torque_limit_Nm = 9e5"),
+            ["links[1].torque_limit_Nm"]
+        );
+        assert_eq!(
+            slip("radius_m = 0.03  ", "radius_m = 30  "),
+            ["links[0].radius_m"]
+        );
+        assert_eq!(
+            slip(
+                "viscous_friction_Nms = 0.0\nposition_limits_rad = [-7.0",
+                "viscous_friction_Nms = 900.0\nposition_limits_rad = [-7.0"
+            ),
+            ["links[1].viscous_friction_Nms"]
+        );
+        assert_eq!(
+            slip("gravity_mps2 = [0.0, 0.0]", "gravity_mps2 = [0.0, -981.0]"),
+            ["gravity_mps2"]
+        );
+    }
 }

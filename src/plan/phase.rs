@@ -406,6 +406,10 @@ pub struct PhaseSolution {
     /// The tolerance asked for and |T(grid) - T(grid / 2)| achieved (s).
     pub tol: f64,
     pub t_change: f64,
+    /// Whether `t_change <= tol` on the last pass (true for `tol = inf`, one pass asked).
+    /// False: the `max_refinements` doublings ran out and `T` is the last pass's, not
+    /// converged to `tol`.
+    pub converged: bool,
     /// T on each pass: (grid, T).
     pub convergence: Vec<(usize, f64)>,
     pub switch_points: Vec<SwitchPoint>,
@@ -1214,7 +1218,10 @@ fn quad_points(a: f64, b: f64, zero_at_a: bool, zero_at_b: bool) -> [(f64, f64);
     })
 }
 
-/// Solves the path-constrained time-optimal motion.
+/// Solves the path-constrained time-optimal motion: passes at `grid`, doubling it until
+/// T changes by at most `opts.tol` or `opts.max_refinements` doublings ran; the last pass
+/// either way, with [`PhaseSolution::converged`] saying which. Callers that seed or
+/// bound (search, optimal) may use an unconverged pass; `toparm path` refuses it.
 pub fn solve<const N: usize>(
     chain: &Chain<N>,
     path: &dyn JointPath<N>,
@@ -1244,14 +1251,13 @@ pub fn solve<const N: usize>(
         let sol = solve_at(chain, path, opts, grid, &ctx)?;
         convergence.push((grid, sol.t_final));
         let change = last.as_ref().map(|p| (p.t_final - sol.t_final).abs());
-        let done = opts.tol.is_infinite()
-            || change.is_some_and(|c| c <= opts.tol)
-            || pass == opts.max_refinements;
+        let converged = opts.tol.is_infinite() || change.is_some_and(|c| c <= opts.tol);
         last = Some(PhaseSolution {
             t_change: change.unwrap_or(f64::NAN),
+            converged,
             ..sol
         });
-        if done {
+        if converged || pass == opts.max_refinements {
             break;
         }
         grid *= 2;
@@ -1556,6 +1562,7 @@ fn solve_at<const N: usize>(
         grid,
         tol: opts.tol,
         t_change: f64::NAN,
+        converged: false,
         convergence: Vec::new(),
         switch_points: switches,
         saturated_fraction: 0.0,
@@ -2030,5 +2037,42 @@ mod tests {
             finite += usize::from(general.is_some_and(|x| x.is_finite() && x > 0.0));
         }
         assert!(finite > 100, "{finite} finite limits");
+    }
+
+    /// `converged` says whether the last doubling changed T by at most tol: the paper's
+    /// line converges to 1e-6 s in one doubling (`toparm path` on
+    /// scenarios/paths/line_0.76_-2pi.csv: |T(2000) - T(1000)| = 1.7e-7 s); one doubling
+    /// cannot reach 1e-14 s.
+    #[test]
+    fn solve_reports_whether_it_converged() {
+        let chain = ArmSpec::geering().chain::<2>().unwrap();
+        let line = Line::new([0.0, 0.0], [0.76, -std::f64::consts::TAU]).unwrap();
+        let ok = solve(&chain, &line, &PhaseOptions::default()).unwrap();
+        assert!(
+            ok.converged && ok.t_change <= ok.tol,
+            "{:?}",
+            ok.convergence
+        );
+        let opts = PhaseOptions {
+            tol: 1e-14,
+            max_refinements: 1,
+            ..Default::default()
+        };
+        let short = solve(&chain, &line, &opts).unwrap();
+        assert_eq!(short.convergence.len(), 2);
+        assert!(
+            !short.converged && short.t_change > 1e-14,
+            "{}",
+            short.t_change
+        );
+        let one = PhaseOptions {
+            tol: f64::INFINITY,
+            max_refinements: 0,
+            ..Default::default()
+        };
+        assert!(
+            solve(&chain, &line, &one).unwrap().converged,
+            "one pass asked"
+        );
     }
 }

@@ -12,6 +12,7 @@ pub mod file;
 mod parse;
 
 pub use file::*;
+pub use parse::{dt_refused, engine_option_refused};
 
 use crate::base::geometry::Obstacle;
 use crate::base::model::{AnyChain, ArmSpec, Chain, State};
@@ -177,6 +178,8 @@ pub struct Scenario {
     path: PathBuf,
     name: String,
     description: String,
+    /// The arm model file, as the scenario names it (relative to the scenario's folder).
+    model: PathBuf,
     spec: ArmSpec,
     chain: AnyChain,
     /// MuJoCo's model file; None: generated from the arm model.
@@ -203,6 +206,10 @@ impl Scenario {
     }
     pub fn description(&self) -> &str {
         &self.description
+    }
+    /// The arm model file.
+    pub fn model_path(&self) -> &Path {
+        &self.model
     }
     /// The arm model as read.
     pub fn spec(&self) -> &ArmSpec {

@@ -130,6 +130,7 @@ fn parse(path: &Path, file: ScenarioFile) -> Result<Scenario> {
         path: path.to_path_buf(),
         name: file.name.clone(),
         description: file.description.clone(),
+        model: model_path,
         spec,
         chain,
         mjcf,
@@ -797,6 +798,25 @@ fn overlaps(
     }
 }
 
+/// Why engine `kind` has no `option` ("integrator", "substeps", "mjcf"), or None where
+/// it has it: the one rule behind scenario files' `engines.<e>.*` and `toparm replay`'s
+/// flags.
+pub fn engine_option_refused(kind: EngineKind, option: &str) -> Option<&'static str> {
+    match (option, kind) {
+        ("integrator", EngineKind::Mujoco) | ("substeps", EngineKind::Rapier) => None,
+        ("mjcf", EngineKind::Mujoco) => None,
+        ("integrator", _) => Some("only MuJoCo has an integrator choice"),
+        ("substeps", _) => Some("only Rapier has substeps"),
+        ("mjcf", _) => Some("only MuJoCo loads an MJCF model"),
+        _ => Some("no engine has this option"),
+    }
+}
+
+/// Why a step `dt` (s) is refused, or None: the rule of `engines.<e>.dt_s` and `--dt`.
+pub fn dt_refused(dt: f64) -> Option<&'static str> {
+    (!(dt.is_finite() && dt > 0.0 && dt <= 0.1)).then_some("must be finite, > 0 and <= 0.1 s")
+}
+
 /// The enabled engines with their settings, and each engine's tolerances checked.
 fn engines(file: &ScenarioFile, p: &mut Problems) -> Vec<EngineConfig> {
     let mut out = vec![];
@@ -805,21 +825,17 @@ fn engines(file: &ScenarioFile, p: &mut Problems) -> Vec<EngineConfig> {
         let s = file.engines.get(kind);
         let mut cfg = EngineConfig::defaults(kind);
         if let Some(dt) = s.dt_s {
-            if !(dt.is_finite() && dt > 0.0 && dt <= 0.1) {
-                p.bad(
-                    format!("engines.{e}.dt_s"),
-                    dt,
-                    "must be finite, > 0 and <= 0.1 s",
-                );
+            if let Some(why) = dt_refused(dt) {
+                p.bad(format!("engines.{e}.dt_s"), dt, why);
             }
             cfg.dt = dt;
         }
         if let Some(i) = &s.integrator {
-            if kind != EngineKind::Mujoco {
+            if let Some(why) = engine_option_refused(kind, "integrator") {
                 p.bad(
                     format!("engines.{e}.integrator"),
                     format!("{:?}", s.integrator),
-                    "only MuJoCo has an integrator choice",
+                    why,
                 );
             } else {
                 match i.parse::<Integrator>() {
@@ -833,12 +849,8 @@ fn engines(file: &ScenarioFile, p: &mut Problems) -> Vec<EngineConfig> {
             }
         }
         if let Some(n) = s.substeps {
-            if kind != EngineKind::Rapier {
-                p.bad(
-                    format!("engines.{e}.substeps"),
-                    n,
-                    "only Rapier has substeps",
-                );
+            if let Some(why) = engine_option_refused(kind, "substeps") {
+                p.bad(format!("engines.{e}.substeps"), n, why);
             } else if !(1..=1000).contains(&n) {
                 p.bad(format!("engines.{e}.substeps"), n, "must be 1 ..= 1000");
             } else {
