@@ -125,7 +125,10 @@ def table(cases):
     for model, name, csv in cases:
         arm = Arm(os.path.join(ROOT, model))
         _, wp = read_csv(csv)
-        ref, _, g = toparm_T(model, csv, 1000, tol="1e-9")
+        # The reference: one pass at grid 64000 (docs/results.md). A tol of 1e-9 is not
+        # reached in 6 doublings (|T(64000) - T(32000)| = 6.6e-9 to 1.4e-7 s on these paths),
+        # and `toparm path` exits 1 when it does not converge.
+        ref, _, g = toparm_T(model, csv, 64000, tol="inf")
         label = f"{arm.n}-link"
         for n in (250, 500, 1000, 2000):
             t, s = toppra_T(arm, wp, n)

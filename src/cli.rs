@@ -478,17 +478,21 @@ fn make_engine(
             "must be reference, mujoco or rapier",
         )
     })?;
-    let given: [(&str, Option<String>); 3] = [
-        ("integrator", a.integrator.clone()),
-        ("substeps", a.substeps.map(|n| n.to_string())),
-        ("mjcf", a.mjcf.as_ref().map(|p| p.display().to_string())),
+    use crate::scenario::EngineOption;
+    let given = [
+        (EngineOption::Integrator, a.integrator.clone()),
+        (EngineOption::Substeps, a.substeps.map(|n| n.to_string())),
+        (
+            EngineOption::Mjcf,
+            a.mjcf.as_ref().map(|p| p.display().to_string()),
+        ),
     ];
     for (option, value) in given {
         if let (Some(v), Some(why)) = (value, crate::scenario::engine_option_refused(kind, option))
         {
             return Err(Error::invalid(
                 "replay",
-                format!("--{option}"),
+                format!("--{}", option.name()),
                 v,
                 format!("{why} (--engine {kind})"),
             ));

@@ -12,7 +12,7 @@ pub mod file;
 mod parse;
 
 pub use file::*;
-pub use parse::{dt_refused, engine_option_refused};
+pub use parse::{dt_refused, engine_option_refused, EngineOption};
 
 use crate::base::geometry::Obstacle;
 use crate::base::model::{AnyChain, ArmSpec, Chain, State};
@@ -178,7 +178,7 @@ pub struct Scenario {
     path: PathBuf,
     name: String,
     description: String,
-    /// The arm model file, as the scenario names it (relative to the scenario's folder).
+    /// The arm model file: the scenario's `model`, joined to the scenario's folder.
     model: PathBuf,
     spec: ArmSpec,
     chain: AnyChain,

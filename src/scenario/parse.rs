@@ -798,17 +798,37 @@ fn overlaps(
     }
 }
 
-/// Why engine `kind` has no `option` ("integrator", "substeps", "mjcf"), or None where
-/// it has it: the one rule behind scenario files' `engines.<e>.*` and `toparm replay`'s
-/// flags.
-pub fn engine_option_refused(kind: EngineKind, option: &str) -> Option<&'static str> {
+/// An option that only some engines have.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EngineOption {
+    /// MuJoCo's integrator.
+    Integrator,
+    /// Rapier's solver substeps.
+    Substeps,
+    /// MuJoCo's model file.
+    Mjcf,
+}
+
+impl EngineOption {
+    /// Its name in scenario files (`engines.<e>.<name>`) and as a flag (`--<name>`).
+    pub fn name(self) -> &'static str {
+        match self {
+            EngineOption::Integrator => "integrator",
+            EngineOption::Substeps => "substeps",
+            EngineOption::Mjcf => "mjcf",
+        }
+    }
+}
+
+/// Why engine `kind` has no `option`, or None where it has it: the one rule behind
+/// scenario files' `engines.<e>.*` and `toparm replay`'s flags.
+pub fn engine_option_refused(kind: EngineKind, option: EngineOption) -> Option<&'static str> {
+    use EngineOption::*;
     match (option, kind) {
-        ("integrator", EngineKind::Mujoco) | ("substeps", EngineKind::Rapier) => None,
-        ("mjcf", EngineKind::Mujoco) => None,
-        ("integrator", _) => Some("only MuJoCo has an integrator choice"),
-        ("substeps", _) => Some("only Rapier has substeps"),
-        ("mjcf", _) => Some("only MuJoCo loads an MJCF model"),
-        _ => Some("no engine has this option"),
+        (Integrator | Mjcf, EngineKind::Mujoco) | (Substeps, EngineKind::Rapier) => None,
+        (Integrator, _) => Some("only MuJoCo has an integrator choice"),
+        (Substeps, _) => Some("only Rapier has substeps"),
+        (Mjcf, _) => Some("only MuJoCo loads an MJCF model"),
     }
 }
 
@@ -831,7 +851,7 @@ fn engines(file: &ScenarioFile, p: &mut Problems) -> Vec<EngineConfig> {
             cfg.dt = dt;
         }
         if let Some(i) = &s.integrator {
-            if let Some(why) = engine_option_refused(kind, "integrator") {
+            if let Some(why) = engine_option_refused(kind, EngineOption::Integrator) {
                 p.bad(
                     format!("engines.{e}.integrator"),
                     format!("{:?}", s.integrator),
@@ -849,7 +869,7 @@ fn engines(file: &ScenarioFile, p: &mut Problems) -> Vec<EngineConfig> {
             }
         }
         if let Some(n) = s.substeps {
-            if let Some(why) = engine_option_refused(kind, "substeps") {
+            if let Some(why) = engine_option_refused(kind, EngineOption::Substeps) {
                 p.bad(format!("engines.{e}.substeps"), n, why);
             } else if !(1..=1000).contains(&n) {
                 p.bad(format!("engines.{e}.substeps"), n, "must be 1 ..= 1000");
