@@ -422,6 +422,10 @@ mod tests {
     /// transcription's callbacks evaluate their intervals.
     struct ParallelHs071(Hs071);
 
+    /// The names of the threads that ran [`ParallelHs071`]'s objective.
+    static CALLBACK_THREADS: std::sync::Mutex<std::collections::BTreeSet<Option<String>>> =
+        std::sync::Mutex::new(std::collections::BTreeSet::new());
+
     impl Nlp for ParallelHs071 {
         fn n(&self) -> usize {
             self.0.n()
@@ -434,10 +438,20 @@ mod tests {
         }
         fn objective(&mut self, x: &[f64]) -> f64 {
             use rayon::prelude::*;
-            // Four equal quarters, collected in order: the same bits on any pool.
+            // Four equal quarters, each long enough (about 50 us) that an idle worker
+            // takes one while the caller works on another; collected in order, so the
+            // same bits on any pool.
             let parts: Vec<f64> = (0..4)
                 .into_par_iter()
-                .map(|_| 0.25 * (x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2]))
+                .map(|_| {
+                    let name = std::thread::current().name().map(str::to_string);
+                    CALLBACK_THREADS.lock().unwrap().insert(name);
+                    let mut f = 0.25 * (x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2]);
+                    for _ in 0..20_000 {
+                        f = std::hint::black_box(f);
+                    }
+                    f
+                })
                 .collect();
             parts.iter().sum()
         }
@@ -475,24 +489,45 @@ mod tests {
             .unwrap()
         };
         let alone = one();
-        // 64 solves from a pool of 8, as `toparm suite` plans scenarios. With the lock
+        // 32 solves among 64 jobs on a pool of 8, as `toparm suite` plans scenarios. With the lock
         // holder a worker of this pool, it took another solve's job while it waited in
         // its objective's loop, and that job waited for the lock its own thread held.
         let (tx, rx) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(8)
+                .thread_name(|i| format!("caller-{i}"))
                 .build()
                 .unwrap();
-            let all: Vec<Solution> =
-                pool.install(|| (0..64).into_par_iter().map(|_| one()).collect());
+            // Every other job works without IPOPT and ends, so that idle workers take
+            // halves of the solves' loops, as the other planners of the suite did.
+            let all: Vec<Option<Solution>> = pool.install(|| {
+                (0..64)
+                    .into_par_iter()
+                    .map(|k| {
+                        (k % 2 == 0).then(one).or_else(|| {
+                            std::thread::sleep(std::time::Duration::from_millis(2));
+                            None
+                        })
+                    })
+                    .collect()
+            });
             let _ = tx.send(all);
         });
-        // 64 solves take about 0.1 s; a hang fails here.
+        // 32 solves take about a second; a hang fails here.
         let all = rx
             .recv_timeout(std::time::Duration::from_secs(60))
-            .expect("64 solves on a pool of 8 did not finish in 60 s: a hang");
-        for s in &all {
+            .expect("64 jobs on a pool of 8 did not finish in 60 s: a hang");
+        // No callback ran on a thread of the caller's pool: none of them can take a
+        // caller's job while it waits (on the old design every one did).
+        let threads = CALLBACK_THREADS.lock().unwrap().clone();
+        assert!(
+            threads
+                .iter()
+                .all(|n| !n.as_deref().unwrap_or("").starts_with("caller-")),
+            "callbacks ran on {threads:?}"
+        );
+        for s in all.iter().flatten() {
             assert_eq!(s.x, alone.x);
             assert_eq!(s.objective.to_bits(), alone.objective.to_bits());
             assert_eq!(s.iterations, alone.iterations);
