@@ -560,18 +560,7 @@ pub fn suite(a: &SuiteArgs) -> Result<bool> {
             let engines = s
                 .engines()
                 .iter()
-                .filter_map(|e| {
-                    let r = run.replay(e.kind)?.ok()?;
-                    Some(json!({
-                        "engine": e.kind.name(),
-                        "final_state": r.final_state.interleaved(),
-                        "error_vs_plan": plan.map(|p| r.final_state.max_abs_diff(p.predicted_final())),
-                        "max_abs_torque": r.max_abs_torque,
-                        "min_clearance": r.min_clearance,
-                        "steps": r.steps,
-                        "wall_s": r.wall_s,
-                    }))
-                })
+                .filter_map(|e| crate::output::suite::engine_json(&run, e.kind))
                 .collect();
             Ok(SuiteRow {
                 scenario: s.name().to_string(),
@@ -656,11 +645,44 @@ fn suite_csv(rows: &[SuiteRow]) -> String {
         "trials",
         "failed_trials",
         "passed",
+        // Extensions: each engine's error apart in positions (rad) and rates (rad/s), and
+        // the step its replay needed (crate::output::suite).
+        "reference_error_position_rad",
+        "reference_error_velocity_rad_s",
+        "mujoco_error_position_rad",
+        "mujoco_error_velocity_rad_s",
+        "rapier_error_position_rad",
+        "rapier_error_velocity_rad_s",
+        "reference_dt_s",
+        "mujoco_dt_s",
+        "rapier_dt_s",
+        "rapier_substeps",
+        "reference_refinements",
+        "mujoco_refinements",
+        "rapier_refinements",
     ])
     .expect("csv");
     let num = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:e}"));
     for r in rows {
         let err = |e| num(engine_field(r, e, "error_vs_plan").and_then(|v| v.as_f64()));
+        let field = |e, f| num(engine_field(r, e, f).and_then(|v| v.as_f64()));
+        let count = |e, f| {
+            engine_field(r, e, f)
+                .and_then(|v| v.as_u64())
+                .map_or(String::new(), |n| n.to_string())
+        };
+        let mut ext = Vec::new();
+        for e in ["reference", "mujoco", "rapier"] {
+            ext.push(field(e, "error_vs_plan_position"));
+            ext.push(field(e, "error_vs_plan_velocity"));
+        }
+        for e in ["reference", "mujoco", "rapier"] {
+            ext.push(field(e, "dt_s"));
+        }
+        ext.push(count("rapier", "substeps"));
+        for e in ["reference", "mujoco", "rapier"] {
+            ext.push(count(e, "refinements"));
+        }
         let mt = max_torque(r);
         w.write_record([
             r.scenario.clone(),
@@ -681,7 +703,9 @@ fn suite_csv(rows: &[SuiteRow]) -> String {
                 .collect::<Vec<_>>()
                 .join(" "),
             r.passed.to_string(),
-        ])
+        ]
+        .into_iter()
+        .chain(ext))
         .expect("csv");
     }
     String::from_utf8(w.into_inner().expect("csv")).expect("utf8")
@@ -689,14 +713,18 @@ fn suite_csv(rows: &[SuiteRow]) -> String {
 
 fn print_suite_table(rows: &[SuiteRow], wall: f64, out: &Path) {
     println!(
-        "{:<24} {:<34} {:>12} {:>7} {:>9} {:>9} {:>9} {:>13} {:>9}  result",
+        "{:<24} {:<34} {:>12} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10} {:>13} {:>9}  result",
         "scenario",
         "plan",
         "T (s)",
         "paper",
-        "ref err",
-        "mujoco",
-        "rapier",
+        "ref q",
+        "ref q'",
+        "mujoco q",
+        "mujoco q'",
+        "rapier q",
+        "rapier q'",
+        "rapier dt",
         "max|u| (N m)",
         "min clr"
     );
@@ -706,13 +734,13 @@ fn print_suite_table(rows: &[SuiteRow], wall: f64, out: &Path) {
         None => "-".into(),
     };
     for r in rows {
-        let err = |e| {
-            f(
-                engine_field(r, e, "error_vs_plan").and_then(|v| v.as_f64()),
-                0,
-                true,
-            )
-        };
+        let err = |e, part| f(engine_field(r, e, part).and_then(|v| v.as_f64()), 0, true);
+        let (q, qd) = ("error_vs_plan_position", "error_vs_plan_velocity");
+        let step = r
+            .engines
+            .iter()
+            .find(|x| x["engine"] == "rapier")
+            .map_or("-".into(), crate::output::suite::step_label);
         let mt = max_torque(r);
         let failed: Vec<&str> = r
             .trials
@@ -722,14 +750,18 @@ fn print_suite_table(rows: &[SuiteRow], wall: f64, out: &Path) {
             .collect();
         let expect_fail = r.trials.iter().any(|t| t.checks.iter().any(|c| !c.passed));
         println!(
-            "{:<24} {:<34} {:>12} {:>7} {:>9} {:>9} {:>9} {:>13} {:>9}  {}",
+            "{:<24} {:<34} {:>12} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10} {:>13} {:>9}  {}",
             r.scenario,
             r.plan.as_deref().unwrap_or("(no plan)"),
             f(r.t_final, 9, false),
             f(r.paper_t, 4, false),
-            err("reference"),
-            err("mujoco"),
-            err("rapier"),
+            err("reference", q),
+            err("reference", qd),
+            err("mujoco", q),
+            err("mujoco", qd),
+            err("rapier", q),
+            err("rapier", qd),
+            step,
             if mt.is_empty() {
                 "-".into()
             } else {
@@ -759,7 +791,7 @@ fn print_suite_table(rows: &[SuiteRow], wall: f64, out: &Path) {
         }
     }
     println!(
-        "{} scenarios, {} trials, {} failed, in {wall:.1} s (errors: max |x(T) - x_plan(T)|; min clr: smallest signed clearance in any engine, m)",
+        "{} scenarios, {} trials, {} failed, in {wall:.1} s (q, q': max |q(T) - q_plan(T)| in rad and max |q'(T) - q'_plan(T)| in rad/s; rapier dt: s / substeps, * where refined; min clr: smallest signed clearance in any engine, m)",
         rows.len(),
         rows.iter().map(|r| r.trials.len()).sum::<usize>(),
         bad.len()

@@ -7,7 +7,8 @@ use crate::base::model::State;
 use crate::base::units::fmt_angle;
 use crate::check::engine::Replayed;
 use crate::check::plan::PlanMade;
-use crate::check::{self, EngineCtx, Judges, Outcome, PlanCtx, Setting};
+use crate::check::engine::Convergence;
+use crate::check::{self, Ceiling, EngineCtx, Judges, Outcome, PlanCtx, PosVel, Setting};
 use crate::error::{Error, Result};
 use crate::plan::outcome::{
     extremal_plan, path_plan, refined_plan, schedule_plan, Evidence, GlobalOutcome, Plan, Planned,
@@ -15,7 +16,7 @@ use crate::plan::outcome::{
 use crate::plan::pmp::{self, Extremal, Options};
 use crate::plan::structure::{candidates, Goal};
 use crate::scenario::{GivenPath, Planner, Scenario};
-use crate::sim::{self, EngineKind, Replay};
+use crate::sim::{self, EngineConfig, EngineKind, Replay};
 use serde::Serialize;
 use std::collections::BTreeSet;
 use std::sync::OnceLock;
@@ -440,23 +441,134 @@ fn evidence(s: &Scenario, p: &Plan) -> Evidence {
     ev
 }
 
-/// One engine's replay of a plan.
+/// One engine's replay of a plan at the scenario's step.
 pub fn replay(s: &Scenario, p: &Plan, engine: EngineKind) -> Result<Replay> {
-    replay_at(s, p, engine, 1.0)
+    replay_with(s, p, &engine_config(s, engine)?)
 }
 
-/// One engine's replay of a plan at `scale` times its step.
-fn replay_at(s: &Scenario, p: &Plan, engine: EngineKind, scale: f64) -> Result<Replay> {
-    let cfg = s.engine(engine).ok_or_else(|| {
+/// The scenario's configuration of an engine.
+fn engine_config(s: &Scenario, engine: EngineKind) -> Result<EngineConfig> {
+    s.engine(engine).copied().ok_or_else(|| {
         Error::invalid(
             s.name(),
             "engine",
             engine,
             "is not enabled in this scenario",
         )
-    })?;
+    })
+}
+
+/// One engine's replay of a plan with `cfg` (its step and substeps).
+fn replay_with(s: &Scenario, p: &Plan, cfg: &EngineConfig) -> Result<Replay> {
     let mut e = cfg.build(s.spec(), s.mjcf(), s.obstacles())?;
-    sim::replay(e.as_mut(), &p.schedule, s.start(), scale * cfg.dt)
+    sim::replay(e.as_mut(), &p.schedule, s.start(), cfg.dt)
+}
+
+/// The schedule's typical arc (s): its median, so that a few arcs cut short at switches
+/// do not count.
+fn typical_arc(p: &Plan) -> f64 {
+    let mut arcs: Vec<f64> = p.schedule.arcs().iter().map(|a| a.end - a.start).collect();
+    arcs.sort_by(f64::total_cmp);
+    arcs[arcs.len() / 2]
+}
+
+/// The estimated final-state error of `replay`, made at `cfg`, from a second replay
+/// (rad, rad/s): at 2 dt, which costs half of the first (one at dt / 2 would cost 2x; the
+/// engines' default steps are well inside their asymptotic range: on the suite the
+/// estimate is within 0.95 - 1.38 of the measured error). Where the schedule's typical
+/// arc is shorter than 2 dt, the steps are cut there at both dt and 2 dt, so the two
+/// replays would take the same short steps and agree whatever their error: the second
+/// replay then takes steps of at most half the typical arc
+/// ([`check::richardson_estimate_halved`]).
+fn second_replay_estimate(
+    s: &Scenario,
+    p: &Plan,
+    cfg: &EngineConfig,
+    replay: &Replay,
+) -> std::result::Result<PosVel, String> {
+    let typical = typical_arc(p);
+    let fine = &replay.final_state;
+    if typical >= 2.0 * cfg.dt {
+        let coarse = replay_with(s, p, &EngineConfig { dt: 2.0 * cfg.dt, ..*cfg })
+            .map_err(|e| format!("replay at 2 dt: {e}"))?;
+        return Ok(check::richardson_estimate(
+            cfg.order(),
+            fine,
+            &coarse.final_state,
+        ));
+    }
+    let dt = 0.5 * typical.min(cfg.dt);
+    let halved = replay_with(s, p, &EngineConfig { dt, ..*cfg })
+        .map_err(|e| format!("replay at {dt:.1e} s: {e}"))?;
+    Ok(check::richardson_estimate_halved(
+        cfg.order(),
+        fine,
+        &halved.final_state,
+    ))
+}
+
+/// How many times the pipeline may halve an engine's step ([`refined_replay`]): 64x the
+/// scenario's step, enough for Rapier's worst default estimate on the suite (1.9e-1 rad/s
+/// on `arm6_optimal_line`, first order) to fall below half the default ceiling
+/// (docs/testing.md, "Final-state ceilings").
+pub const MAX_REFINEMENTS: usize = 6;
+
+/// One engine's replay at the step it needs: the scenario's step first, then, while the
+/// estimated final-state error exceeds [`check::REFINE_BELOW`] x `ceiling` in positions
+/// or rates, at half the step ([`EngineConfig::refined`]), at most `max_refinements`
+/// times. Each refined replay's estimate is Richardson's between it and the one before
+/// (|x_h - x_H| / (2^p - 1), an upper estimate where H > 2 h). The last replay is the
+/// one the checks judge; the [`Convergence`] says how it was reached and why refining
+/// stopped.
+pub fn refined_replay(
+    s: &Scenario,
+    p: &Plan,
+    engine: EngineKind,
+    ceiling: Ceiling,
+    max_refinements: usize,
+) -> Result<(Replay, Convergence)> {
+    let mut cfg = engine_config(s, engine)?;
+    let mut replay = replay_with(s, p, &cfg)?;
+    let mut c = Convergence {
+        config: cfg,
+        refinements: 0,
+        estimate: None,
+        levels: Vec::new(),
+        why: None,
+    };
+    match second_replay_estimate(s, p, &cfg, &replay) {
+        Ok(e) => c.estimate = Some(e),
+        Err(e) => c.why = Some(format!("no step-error estimate: {e}")),
+    }
+    c.levels.push((cfg, c.estimate));
+    let target = ceiling.times(check::REFINE_BELOW);
+    let typical = typical_arc(p);
+    while let Some(est) = c.estimate.filter(|e| !e.within(target)) {
+        if c.refinements == max_refinements {
+            c.why = Some(format!(
+                "step error {est} still above {} x the ceiling after {max_refinements} \
+                 refinements (the bound)",
+                check::REFINE_BELOW
+            ));
+            break;
+        }
+        let next = cfg.refined(typical);
+        let finer = match replay_with(s, p, &next) {
+            Ok(r) => r,
+            Err(e) => {
+                c.why = Some(format!("the refined replay at {} failed: {e}", next.describe()));
+                break;
+            }
+        };
+        let e = PosVel::between(&finer.final_state, &replay.final_state)
+            .times(1.0 / (2f64.powi(next.order()) - 1.0));
+        (cfg, replay) = (next, finer);
+        c.config = cfg;
+        c.refinements += 1;
+        c.estimate = Some(e);
+        c.levels.push((cfg, Some(e)));
+    }
+    Ok((replay, c))
 }
 
 /// The scenario as the checks see it.
@@ -561,9 +673,10 @@ type Shared<T> = OnceLock<std::result::Result<T, String>>;
 pub struct Run<'a> {
     pub scenario: &'a Scenario,
     plan: OnceLock<Result<Plan>>,
-    replays: [Shared<Replay>; 3],
-    /// Each engine's step-error estimate (its final state at dt against 2 dt).
-    estimates: [Shared<f64>; 3],
+    /// Each engine's replay at the step it needed, and how it converged.
+    replays: [Shared<(Replay, Convergence)>; 3],
+    /// How many times an engine's step may be halved ([`MAX_REFINEMENTS`]).
+    max_refinements: usize,
 }
 
 impl<'a> Run<'a> {
@@ -572,7 +685,7 @@ impl<'a> Run<'a> {
             scenario,
             plan: OnceLock::new(),
             replays: Default::default(),
-            estimates: Default::default(),
+            max_refinements: MAX_REFINEMENTS,
         }
     }
     /// A run whose plan is already made (e.g. with a progress bar).
@@ -580,6 +693,12 @@ impl<'a> Run<'a> {
         let run = Run::new(scenario);
         let _ = run.plan.set(plan);
         run
+    }
+    /// The same run with at most `n` refinements of each engine's step (0: every engine
+    /// at the scenario's step, as configured).
+    pub fn max_refinements(mut self, n: usize) -> Self {
+        self.max_refinements = n;
+        self
     }
     /// The plan (computing it if needed), taking the run apart.
     pub fn into_plan(self) -> Result<Plan> {
@@ -592,63 +711,43 @@ impl<'a> Run<'a> {
     pub fn plan(&self) -> std::result::Result<&Plan, &Error> {
         self.plan.get_or_init(|| plan(self.scenario)).as_ref()
     }
-    /// The engine's replay, if the scenario has that engine.
-    pub fn replay(&self, engine: EngineKind) -> Option<std::result::Result<&Replay, String>> {
+    /// The engine's replay and its convergence ([`refined_replay`]), if the scenario has
+    /// that engine.
+    fn converged(
+        &self,
+        engine: EngineKind,
+    ) -> Option<std::result::Result<&(Replay, Convergence), String>> {
         self.scenario.engine(engine)?;
         Some(
             self.replays[engine.index()]
                 .get_or_init(|| {
                     let p = self.plan().map_err(|e| format!("no plan: {e}"))?;
-                    replay(self.scenario, p, engine).map_err(|e| e.to_string())
+                    let ceiling = self.scenario.ceiling(engine);
+                    refined_replay(self.scenario, p, engine, ceiling, self.max_refinements)
+                        .map_err(|e| e.to_string())
                 })
                 .as_ref()
                 .map_err(Clone::clone),
         )
     }
-    /// The engine's estimated final-state error (rad, rad/s) from its own convergence:
-    /// the replay at dt against one at 2 dt ([`check::richardson_estimate`]). A second
-    /// replay at dt / 2 would cost 2x the first; one at 2 dt costs half, and the
-    /// engines' default steps are well inside their asymptotic range (on the suite the
-    /// estimate is within 0.95 - 1.38 of the measured error). Where the schedule's arcs
-    /// are mostly shorter than 2 dt (its median arc is), the steps are cut there at both
-    /// dt and 2 dt, so the two replays would take the same short steps and agree whatever
-    /// their error: the second replay then takes steps of at most half the median arc
-    /// ([`check::richardson_estimate_halved`]).
-    pub fn estimate(&self, engine: EngineKind) -> Option<std::result::Result<f64, String>> {
-        let cfg = self.scenario.engine(engine)?;
-        let fine = match self.replay(engine)? {
-            Ok(r) => r.final_state.clone(),
-            Err(e) => return Some(Err(e)),
-        };
-        Some(
-            self.estimates[engine.index()]
-                .get_or_init(|| {
-                    let p = self.plan().map_err(|e| format!("no plan: {e}"))?;
-                    // The median arc: a few arcs cut short at switches do not count.
-                    let mut arcs: Vec<f64> =
-                        p.schedule.arcs().iter().map(|a| a.end - a.start).collect();
-                    arcs.sort_by(f64::total_cmp);
-                    let typical = arcs[arcs.len() / 2];
-                    if typical >= 2.0 * cfg.dt {
-                        let coarse = replay_at(self.scenario, p, engine, 2.0)
-                            .map_err(|e| format!("replay at 2 dt: {e}"))?;
-                        return Ok(check::richardson_estimate(
-                            cfg.order(),
-                            &fine,
-                            &coarse.final_state,
-                        ));
-                    }
-                    let scale = 0.5 * typical.min(cfg.dt) / cfg.dt;
-                    let halved = replay_at(self.scenario, p, engine, scale)
-                        .map_err(|e| format!("replay at {:.1e} s: {e}", scale * cfg.dt))?;
-                    Ok(check::richardson_estimate_halved(
-                        cfg.order(),
-                        &fine,
-                        &halved.final_state,
-                    ))
-                })
-                .clone(),
-        )
+    /// The engine's replay at the step it needed, if the scenario has that engine.
+    pub fn replay(&self, engine: EngineKind) -> Option<std::result::Result<&Replay, String>> {
+        Some(self.converged(engine)?.map(|r| &r.0))
+    }
+    /// How the engine's replay converged: the step it needed, its estimate.
+    pub fn convergence(
+        &self,
+        engine: EngineKind,
+    ) -> Option<std::result::Result<&Convergence, String>> {
+        Some(self.converged(engine)?.map(|r| &r.1))
+    }
+    /// The engine's estimated final-state error (rad, rad/s) at the step it needed, from
+    /// its own convergence ([`refined_replay`]).
+    pub fn estimate(&self, engine: EngineKind) -> Option<std::result::Result<PosVel, String>> {
+        Some(self.convergence(engine)?.and_then(|c| {
+            c.estimate
+                .ok_or_else(|| c.why.clone().unwrap_or_else(|| "no estimate".into()))
+        }))
     }
     /// Runs and judges one trial ("plan" or an engine's name).
     pub fn trial(&self, trial: &str) -> Trial {
@@ -669,24 +768,25 @@ impl<'a> Run<'a> {
                     false,
                     format!("engine {trial} is not enabled"),
                 )],
-                Some(cfg) => match self.replay(cfg.kind) {
-                    None | Some(Err(_)) => vec![Replayed::outcome(Err(&self
-                        .replay(cfg.kind)
-                        .and_then(|r| r.err())
-                        .unwrap_or_default()))],
-                    Some(Ok(r)) => {
+                Some(cfg) => match self.converged(cfg.kind) {
+                    None => vec![Replayed::outcome(Err(""))],
+                    Some(Err(e)) => vec![Replayed::outcome(Err(&e))],
+                    Some(Ok((r, conv))) => {
                         let other = |e: EngineKind| self.replay(e).and_then(|x| x.ok());
-                        let mut c = vec![Replayed::outcome(Ok(r))];
+                        let ceiling = s.ceiling(cfg.kind);
+                        let mut c = vec![Replayed::converged(r, conv, ceiling)];
                         c.extend(check::engine_outcomes(&EngineCtx {
                             setting: setting(s),
                             plan: p,
-                            engine: cfg,
+                            // The step the replay needed, for the fixed defaults.
+                            engine: &conv.config,
                             tolerances: s.tolerances(cfg.kind),
                             replay: r,
                             reference: other(EngineKind::Reference),
                             mujoco: other(EngineKind::Mujoco),
                             estimates: EngineKind::ALL
                                 .map(|k| self.estimate(k).and_then(|e| e.ok())),
+                            ceiling,
                         }));
                         c
                     }

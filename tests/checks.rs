@@ -213,7 +213,7 @@ fn must_fail_fails_the_trial_when_the_check_does_not_run() {
 #[test]
 fn default_limits_pass_agreement_and_fail_a_wrong_model_or_schedule() {
     use toparm::check::expect::EngineTolerances;
-    use toparm::check::{richardson_estimate, EngineCtx};
+    use toparm::check::{richardson_estimate, EngineCtx, PosVel};
     use toparm::sim::{EngineKind, Replay};
 
     let s = scenario("paper_type3.toml");
@@ -224,7 +224,7 @@ fn default_limits_pass_agreement_and_fail_a_wrong_model_or_schedule() {
     let cfg = *s.engine(EngineKind::Rapier).unwrap();
     let none = EngineTolerances::default();
     // `name`'s outcome on a Rapier replay with its own step-error estimate.
-    let judge = |name: &str, replay: &Replay, own: f64| {
+    let judge = |name: &str, replay: &Replay, own: PosVel| {
         let mut est = estimates;
         est[EngineKind::Rapier.index()] = Some(own);
         let ctx = EngineCtx {
@@ -242,6 +242,7 @@ fn default_limits_pass_agreement_and_fail_a_wrong_model_or_schedule() {
             reference: Some(reference),
             mujoco: None,
             estimates: est,
+            ceiling: s.ceiling(EngineKind::Rapier),
         };
         check::find(name).unwrap().measure_engine(&ctx).unwrap()
     };
@@ -276,7 +277,7 @@ fn default_limits_pass_agreement_and_fail_a_wrong_model_or_schedule() {
     heavy.validate("heavier link 2").unwrap();
     let (r, est) = rapier(&heavy, &plan.schedule);
     assert!(
-        est < 1e-3,
+        est.max() < 1e-3,
         "a wrong model converges as well: estimate {est}"
     );
     let k = judge("final_vs_reference", &r, est);
@@ -289,10 +290,181 @@ fn default_limits_pass_agreement_and_fail_a_wrong_model_or_schedule() {
     arcs[1].start += 1e-3;
     let late = toparm::base::schedule::Schedule::new(arcs, &s.spec().torque_limits()).unwrap();
     let (r, est) = rapier(s.spec(), &late);
-    assert!(est < 1e-3, "estimate {est}");
+    assert!(est.max() < 1e-3, "estimate {est}");
     for name in ["final_vs_plan", "final_vs_goal", "final_vs_reference"] {
         let k = judge(name, &r, est);
         println!("switch 1 ms late: {}", k.detail);
         assert!(!k.passed, "{name}: {}", k.detail);
     }
+}
+
+/// `arm6_optimal_line`'s plan (an IPOPT solve), made once for the tests that replay it.
+fn arm6_plan() -> &'static (Scenario, Plan) {
+    use std::sync::OnceLock;
+    static PLAN: OnceLock<(Scenario, Plan)> = OnceLock::new();
+    PLAN.get_or_init(|| {
+        let s = scenario("arm6_optimal_line.toml")
+            .with_engines(&[toparm::sim::EngineKind::Reference, toparm::sim::EngineKind::Rapier]);
+        let p = toparm::pipeline::plan(&s).expect("arm6_optimal_line plans");
+        (s, p)
+    })
+}
+
+/// The check `name` of a trial.
+fn outcome<'a>(t: &'a toparm::pipeline::Trial, name: &str) -> &'a Outcome {
+    t.checks
+        .iter()
+        .find(|k| k.name == name)
+        .unwrap_or_else(|| panic!("no check {name} in {t:?}"))
+}
+
+#[test]
+fn the_ceiling_fails_a_replay_whose_wrist_still_turns() {
+    use toparm::sim::EngineKind;
+    // Rapier at its default step (dt 1e-4 s, 10 substeps) with refinement disabled: the
+    // replay ends with the wrist still turning (measured -0.186 rad/s, joint 5 0.103
+    // rad/s) though the positions are within 5.2e-4 rad, and its own convergence says
+    // so (estimate 1.9e-1 rad/s). Without a ceiling the default limit, 3 x that
+    // estimate, passed it (the suite's table showed 1.9e-1 and `pass`).
+    let (s, p) = arm6_plan();
+    let run = toparm::pipeline::Run::with_plan(s, Ok(p.clone())).max_refinements(0);
+    let t = run.trial("rapier");
+    println!("{:#?}", t.problems);
+    assert!(!t.passed);
+    let k = outcome(&t, "final_vs_plan");
+    let (q, v) = (k.position.unwrap(), k.velocity.unwrap());
+    assert!(q.passed && q.value < 1e-3, "{}", k.detail);
+    assert!(!v.passed && v.value > 0.1 && v.limit == 1e-2, "{}", k.detail);
+    assert!(k.detail.contains("at most the ceiling"), "{}", k.detail);
+    // The replay check says why: its step error exceeds the ceiling.
+    let r = outcome(&t, "replay");
+    assert!(!r.passed && r.detail.contains("exceeds the ceiling"), "{}", r.detail);
+    // The goal is the same rest state: it fails there too.
+    assert!(!outcome(&t, "final_vs_goal").passed);
+    let c = run.convergence(EngineKind::Rapier).unwrap().unwrap();
+    assert_eq!((c.refinements, c.config.substeps), (0, Some(10)));
+}
+
+#[test]
+fn refinement_brings_arm6_rapier_below_the_ceiling_and_reports_the_step() {
+    use toparm::sim::EngineKind;
+    let (s, p) = arm6_plan();
+    let run = toparm::pipeline::Run::with_plan(s, Ok(p.clone()));
+    let t = run.trial("rapier");
+    assert!(t.passed, "{:#?}", t.problems);
+    let c = run.convergence(EngineKind::Rapier).unwrap().unwrap();
+    println!("{}", c.describe());
+    // Each refinement doubles the substeps; Richardson's estimate between successive
+    // replays falls about 2x per doubling (first order) to within half the ceiling.
+    assert!(c.refinements >= 1, "{}", c.describe());
+    assert_eq!(c.config.substeps, Some(10 << c.refinements));
+    assert_eq!(c.config.dt, s.engine(EngineKind::Rapier).unwrap().dt);
+    let est = c.estimate.unwrap();
+    let ceiling = s.ceiling(EngineKind::Rapier);
+    assert!(est.within(ceiling.times(0.5)), "{}", c.describe());
+    for w in c.levels.windows(2) {
+        let (a, b) = (w[0].1.unwrap().velocity, w[1].1.unwrap().velocity);
+        assert!(b < 0.7 * a, "estimates {a:.2e} -> {b:.2e}: not first-order convergence");
+    }
+    // The judged replay is the refined one, within the ceiling of the plan and the
+    // reference, in positions and rates.
+    for name in ["final_vs_plan", "final_vs_goal", "final_vs_reference"] {
+        let k = outcome(&t, name);
+        assert!(k.passed, "{}", k.detail);
+        assert!(k.velocity.unwrap().value < 1e-2, "{}", k.detail);
+        assert!(k.position.unwrap().value < 1e-3, "{}", k.detail);
+    }
+    // The trial's detail names the step it needed.
+    let r = outcome(&t, "replay");
+    let needed = format!("{} substeps (refined {} times", 10 << c.refinements, c.refinements);
+    assert!(r.detail.contains(&needed), "{}", r.detail);
+    // ... and the suite's engine entry.
+    let e = toparm::output::suite::engine_json(&run, EngineKind::Rapier).unwrap();
+    assert_eq!(e["refinements"], c.refinements);
+    assert_eq!(e["substeps"], 10 << c.refinements);
+    assert!(e["error_vs_plan_velocity"].as_f64().unwrap() < 1e-2, "{e}");
+}
+
+/// A scenario file with `extra` appended (the paper's type 3, bang-bang).
+fn type3_with(dir: &Scratch, name: &str, extra: &str) -> Scenario {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let text = format!(
+        "name = \"{name}\"\nmodel = \"{root}/models/geering_arm.toml\"\n\
+         goal = {{ q_rad = [0.76, \"-2pi\"] }}\nplanner = {{ kind = \"bang_bang\" }}\n{extra}\n"
+    );
+    let p = dir.join(&format!("{name}.toml"));
+    std::fs::write(&p, text).unwrap();
+    Scenario::from_file(&p).unwrap()
+}
+
+#[test]
+fn ceilings_are_scenario_fields_and_a_tight_one_refines_the_step() {
+    use toparm::check::DEFAULT_CEILING;
+    use toparm::sim::EngineKind;
+    let dir = Scratch::new("ceilings");
+    let plain = type3_with(&dir, "plain", "");
+    for k in EngineKind::ALL {
+        assert_eq!(plain.ceiling(k), DEFAULT_CEILING);
+    }
+    // The scenario's ceiling for every engine, one engine's own over it.
+    let s = type3_with(
+        &dir,
+        "ceilings",
+        "[tolerances]\nposition_ceiling_rad = 2e-3\nvelocity_ceiling_rad_s = 3e-2\n\
+         rapier = { velocity_ceiling_rad_s = 1e-4 }",
+    );
+    let c = s.ceiling(EngineKind::Mujoco);
+    assert_eq!((c.position, c.velocity), (2e-3, 3e-2));
+    let c = s.ceiling(EngineKind::Rapier);
+    assert_eq!((c.position, c.velocity), (2e-3, 1e-4));
+    // Rapier's default step leaves 3.2e-4 in a rate on type 3 (docs/engines.md): a
+    // ceiling of 1e-4 rad/s makes the pipeline refine until the estimate is within
+    // 5e-5, and the final-state limits stay under 1e-4 rad/s.
+    let s = s.with_engines(&[EngineKind::Reference, EngineKind::Rapier]);
+    let run = toparm::pipeline::Run::new(&s);
+    let t = run.trial("rapier");
+    assert!(t.passed, "{:#?}", t.problems);
+    let conv = run.convergence(EngineKind::Rapier).unwrap().unwrap();
+    println!("{}", conv.describe());
+    assert!(conv.refinements >= 2, "{}", conv.describe());
+    assert!(conv.estimate.unwrap().velocity <= 5e-5, "{}", conv.describe());
+    for name in ["final_vs_plan", "final_vs_reference"] {
+        let k = outcome(&t, name);
+        assert!(k.velocity.unwrap().limit <= 1e-4, "{}", k.detail);
+        assert!(k.velocity.unwrap().value <= 1e-4, "{}", k.detail);
+    }
+    // At the default ceiling the same replay needs no refinement.
+    let run = toparm::pipeline::Run::new(&plain);
+    assert_eq!(
+        run.convergence(EngineKind::Rapier).unwrap().unwrap().refinements,
+        0
+    );
+}
+
+#[test]
+fn the_reference_is_judged_against_an_independent_prediction() {
+    use toparm::sim::EngineKind;
+    // A schedule plan: the samples are the reference's own RK4 at 1e-4 s, the final
+    // state the plan is judged against is Butcher's RK6, halved to agreement.
+    let s = scenario("csv_planned_type3.toml").with_engines(&[EngineKind::Reference]);
+    let run = toparm::pipeline::Run::new(&s);
+    let p = run.plan().unwrap();
+    let rk4_end = &p.samples.last().unwrap().state;
+    let independent = p.independent_final.as_ref().expect("a schedule plan's own end");
+    let r = run.replay(EngineKind::Reference).unwrap().unwrap();
+    // The reference replay is bit for bit the prediction's RK4 (the same steps)...
+    assert_eq!(&r.final_state, rk4_end);
+    // ...but not the state it is judged against: its RK4 error, 1e-13 - 1e-10, shows.
+    let t = run.trial("reference");
+    assert!(t.passed, "{:#?}", t.problems);
+    let k = outcome(&t, "final_vs_plan");
+    println!("{}", k.detail);
+    let err = toparm::check::PosVel::between(&r.final_state, independent);
+    assert!(err.max() > 0.0 && err.max() < 1e-9, "{err}");
+    assert!(k.value == err.position || k.value == err.velocity, "{}", k.detail);
+    // The RK4 converged at 1e-6 s agrees with the independent end to its own accuracy.
+    let mut fine = toparm::sim::reference::Reference::new(s.chain().clone());
+    let f = toparm::sim::replay(&mut fine, &p.schedule, s.start(), 1e-6).unwrap();
+    let apart = toparm::check::PosVel::between(&f.final_state, independent);
+    assert!(apart.max() < 1e-11, "RK4 at 1e-6 s vs RK6: {apart}");
 }

@@ -2,13 +2,60 @@
 //! and the other engines, its applied torques, joint positions and clearance.
 
 use super::plan::{joint_limit_excursion, torque_excess};
-use super::{default_tolerance, Check, EngineCtx, Judges, Outcome};
-use crate::sim::{EngineKind, Replay, TORQUE_TOL};
+use super::{default_tolerance, Ceiling, Check, EngineCtx, Judges, Outcome, PosVel};
+use crate::sim::{EngineConfig, EngineKind, Replay, TORQUE_TOL};
+use serde::Serialize;
 
-/// `replay`: the engine ran the schedule to the end (its outcome is made by the
-/// pipeline, which also knows why an engine could not).
+/// How an engine's replay converged: the step it needed and its estimated final-state
+/// error there (made by the pipeline, which replays and refines).
+#[derive(Clone, Debug, Serialize)]
+pub struct Convergence {
+    /// The step of the replay the checks judge: the scenario's, or refined from it.
+    pub config: EngineConfig,
+    /// How many times the step was refined (halved: Rapier's substeps doubled, the
+    /// others' dt halved).
+    pub refinements: usize,
+    /// Its estimated final-state error (rad, rad/s), Richardson's from the replay
+    /// before (or, unrefined, a second replay at 2 dt or half steps); None where the
+    /// second replay failed (`why`).
+    pub estimate: Option<PosVel>,
+    /// Every step tried, the scenario's first, with its estimate.
+    pub levels: Vec<(EngineConfig, Option<PosVel>)>,
+    /// Why the step was not refined further while the estimate was above the target
+    /// (the bound reached, a replay failed), or why there is no estimate.
+    pub why: Option<String>,
+}
+
+impl Convergence {
+    /// Whether the estimate is within `ceiling` (false without one).
+    pub fn within(&self, ceiling: Ceiling) -> bool {
+        self.estimate.is_some_and(|e| e.within(ceiling))
+    }
+    /// E.g. "dt 1e-4 s, 640 substeps (refined 6 times; step error 1.9e-1 -> 3.0e-3
+    /// rad/s)".
+    pub fn describe(&self) -> String {
+        let mut s = self.config.describe();
+        let first = self.levels.first().and_then(|l| l.1);
+        match (self.refinements, first, self.estimate) {
+            (0, _, Some(e)) => s += &format!(" (step error {e})"),
+            (n, Some(a), Some(b)) => {
+                s += &format!(" (refined {n} times; step error {a} -> {b})");
+            }
+            (n, _, _) => s += &format!(" (refined {n} times; no step-error estimate)"),
+        }
+        if let Some(w) = &self.why {
+            s += &format!("; {w}");
+        }
+        s
+    }
+}
+
+/// `replay`: the engine ran the schedule to the end, and its step converged: the
+/// estimated final-state error at the step it needed is within the ceiling (its outcome
+/// is made by the pipeline, which also knows why an engine could not).
 pub struct Replayed;
 impl Replayed {
+    /// The replay alone (no convergence known: `toparm replay`, a failed replay).
     pub fn outcome(r: Result<&Replay, &str>) -> Outcome {
         match r {
             Ok(r) => Outcome::flag(
@@ -18,6 +65,24 @@ impl Replayed {
             ),
             Err(e) => Outcome::flag("replay", false, e.to_string()),
         }
+    }
+    /// The replay at the step it needed; fails where even that step's estimated error
+    /// exceeds `ceiling`.
+    pub fn converged(r: &Replay, c: &Convergence, ceiling: Ceiling) -> Outcome {
+        let ok = c.within(ceiling) || c.estimate.is_none();
+        let mut detail = format!(
+            "{} steps in {:.3} s at {}",
+            r.steps,
+            r.wall_s,
+            c.describe()
+        );
+        if !ok {
+            detail += &format!(
+                ": the step error exceeds the ceiling {ceiling}, so the replay has not \
+                 converged to a final state that can be judged"
+            );
+        }
+        Outcome::flag("replay", ok, detail)
     }
 }
 impl Check for Replayed {
@@ -29,22 +94,30 @@ impl Check for Replayed {
     }
 }
 
-/// A final-state check's limit: the scenario's, else the default (with how it was made).
+/// A final-state check's limit (rad, rad/s): the scenario's (both parts), else the
+/// default under the engine's ceiling (with how it was made).
 fn limit(
     given: Option<f64>,
     name: &str,
     partner: Option<EngineKind>,
     ctx: &EngineCtx,
-) -> (f64, Option<String>) {
+) -> (PosVel, Option<String>) {
     if let Some(l) = given {
-        return (l, None);
+        return (PosVel::both(l), None);
     }
     let own = ctx.estimates[ctx.engine.kind.index()];
     let other = match partner {
         Some(k) => ctx.estimates[k.index()],
-        None => Some(0.0),
+        None => Some(PosVel::ZERO),
     };
-    let d = default_tolerance(ctx.engine, name, ctx.plan.sampled_s, own, other);
+    let d = default_tolerance(
+        ctx.engine,
+        name,
+        ctx.plan.sampled_s,
+        own,
+        other,
+        ctx.ceiling,
+    );
     (d.limit, Some(d.how))
 }
 
@@ -60,14 +133,14 @@ macro_rules! final_state_check {
                 Judges::Engine
             }
             fn default_limit(&self, ctx: &EngineCtx) -> Option<f64> {
-                Some(limit(None, $name, $partner, ctx).0)
+                Some(limit(None, $name, $partner, ctx).0.max())
             }
             fn measure_engine(&self, $ctx: &EngineCtx) -> Option<Outcome> {
                 let other: Option<&crate::sim::State> = $other;
                 let (lim, how) = limit($ctx.tolerances.$field, $name, $partner, $ctx);
-                let mut k = Outcome::at_most(
+                let mut k = Outcome::final_state(
                     $name,
-                    $ctx.replay.final_state.max_abs_diff(other?),
+                    PosVel::between(&$ctx.replay.final_state, other?),
                     lim,
                     $what,
                 );

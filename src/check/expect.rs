@@ -6,7 +6,7 @@ use crate::sim::EngineKind;
 use serde::{Deserialize, Serialize};
 
 /// Per-engine tolerances; each missing one takes the measured default of
-/// [`super::default_tolerance`].
+/// [`super::default_tolerance`], capped at the engine's ceiling.
 #[derive(Clone, Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct EngineTolerances {
@@ -22,11 +22,26 @@ pub struct EngineTolerances {
     /// max |x(T) - x_mujoco(T)| (rad, rad/s): Rapier against MuJoCo.
     #[serde(default)]
     pub final_vs_mujoco: Option<f64>,
+    /// This engine's ceiling on every default final-state limit in joint positions (rad);
+    /// default `[tolerances].position_ceiling_rad`.
+    #[serde(default)]
+    pub position_ceiling_rad: Option<f64>,
+    /// This engine's ceiling in joint rates (rad/s); default
+    /// `[tolerances].velocity_ceiling_rad_s`.
+    #[serde(default)]
+    pub velocity_ceiling_rad_s: Option<f64>,
 }
 
 #[derive(Clone, Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Tolerances {
+    /// The ceiling on every default final-state limit in joint positions (rad), every
+    /// engine; default [`super::DEFAULT_CEILING`].
+    #[serde(default)]
+    pub position_ceiling_rad: Option<f64>,
+    /// The same in joint rates (rad/s).
+    #[serde(default)]
+    pub velocity_ceiling_rad_s: Option<f64>,
     #[serde(default)]
     pub reference: EngineTolerances,
     #[serde(default)]
@@ -41,6 +56,22 @@ impl Tolerances {
             EngineKind::Reference => &self.reference,
             EngineKind::Mujoco => &self.mujoco,
             EngineKind::Rapier => &self.rapier,
+        }
+    }
+    /// The ceiling of `kind`'s default final-state limits: its own table's, else the
+    /// scenario's, else [`super::DEFAULT_CEILING`].
+    pub fn ceiling(&self, kind: EngineKind) -> super::Ceiling {
+        let e = self.get(kind);
+        let d = super::DEFAULT_CEILING;
+        super::Ceiling {
+            position: e
+                .position_ceiling_rad
+                .or(self.position_ceiling_rad)
+                .unwrap_or(d.position),
+            velocity: e
+                .velocity_ceiling_rad_s
+                .or(self.velocity_ceiling_rad_s)
+                .unwrap_or(d.velocity),
         }
     }
 }

@@ -4,6 +4,7 @@
 pub mod csv;
 pub mod record;
 pub mod report;
+pub mod suite;
 
 use crate::base::model::State;
 use crate::error::Result;

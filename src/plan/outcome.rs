@@ -88,14 +88,21 @@ pub struct Plan {
     /// Arc length of torques sampled from a continuous profile (s): path plans and
     /// unrefined global plans; the default final-state tolerances allow for it.
     pub sampled_s: Option<f64>,
+    /// The final state by an integrator independent of the reference engine's
+    /// ([`predict_final`]), where the samples are the reference's own RK4 (plans of a
+    /// schedule as it is): the state the engines' `final_vs_plan` compares with.
+    pub independent_final: Option<State>,
     pub planned: Planned,
     pub evidence: Evidence,
 }
 
 impl Plan {
-    /// The plan's predicted final state.
+    /// The plan's predicted final state: the independent integrator's where the samples
+    /// are the reference's own RK4, else the last sample's.
     pub fn predicted_final(&self) -> &State {
-        &self.samples.last().expect("a plan has samples").state
+        self.independent_final
+            .as_ref()
+            .unwrap_or_else(|| &self.samples.last().expect("a plan has samples").state)
     }
     /// The certified extremal behind a bang-bang plan, refined plans included.
     pub fn extremal(&self) -> Option<&Extremal> {
@@ -182,6 +189,7 @@ impl Plan {
             samples,
             solve_s: 0.0,
             sampled_s: None,
+            independent_final: None,
             planned,
             evidence: Evidence::default(),
         }
@@ -245,7 +253,9 @@ pub fn predict<const N: usize>(
     out
 }
 
-/// The plan of a torque schedule as it is, its motion predicted from `start`.
+/// The plan of a torque schedule as it is, its motion predicted from `start`: samples by
+/// [`predict`], the final state by [`predict_final`], so that the reference engine (the
+/// same RK4 as [`predict`]) is not compared with itself.
 pub fn schedule_plan<const N: usize>(
     chain: &Chain<N>,
     sched: Schedule,
@@ -254,7 +264,99 @@ pub fn schedule_plan<const N: usize>(
     label: String,
 ) -> Plan {
     let samples = predict(chain, &sched, start);
-    Plan::new(label, sched, goal, samples, Planned::Schedule)
+    let end = predict_final(chain, &sched, start);
+    let mut p = Plan::new(label, sched, goal, samples, Planned::Schedule);
+    p.independent_final = Some(end);
+    p
+}
+
+/// The largest step of [`predict_final`]'s first pass (s).
+pub const FINAL_DT: f64 = 1e-3;
+
+/// How far [`predict_final`]'s last two passes may differ (rad, rad/s): RK6's error
+/// falls 2^6 = 64 x per halving, so the finer pass is then within about 1e-12 of the
+/// exact final state.
+pub const FINAL_AGREEMENT: f64 = 63e-12;
+
+/// The final state of a schedule from `start` by Butcher's 6th-order Runge-Kutta method
+/// (another integrator than the reference engine's RK4, at other steps), steps cut at
+/// every arc: from steps of at most [`FINAL_DT`], halved until two successive passes
+/// agree to [`FINAL_AGREEMENT`] (at most 10 halvings, i.e. 1e-6 s; the finest pass is
+/// returned).
+pub fn predict_final<const N: usize>(chain: &Chain<N>, sched: &Schedule, start: &State) -> State {
+    let pass = |dt: f64| {
+        let (mut q, mut qd): ([f64; N], [f64; N]) = (to_array(&start.q), to_array(&start.qd));
+        for (arc, h, _) in sched.steps(dt) {
+            let u: [f64; N] = to_array(&sched.arcs()[arc].u);
+            (q, qd) = rk6_second_order(&q, &qd, h, |q, qd| chain.accel(q, qd, &u));
+        }
+        State {
+            q: q.to_vec(),
+            qd: qd.to_vec(),
+        }
+    };
+    let mut dt = FINAL_DT;
+    let mut coarse = pass(dt);
+    for _ in 0..10 {
+        dt *= 0.5;
+        let fine = pass(dt);
+        let apart = crate::check::PosVel::between(&fine, &coarse).max();
+        coarse = fine;
+        if apart <= FINAL_AGREEMENT {
+            break;
+        }
+    }
+    coarse
+}
+
+/// One step of Butcher's 7-stage, 6th-order Runge-Kutta method (1964; the tableau of
+/// [`crate::base::ode::rk6`]) for q'' = a(q, q').
+fn rk6_second_order<const N: usize>(
+    q: &[f64; N],
+    qd: &[f64; N],
+    h: f64,
+    a: impl Fn(&[f64; N], &[f64; N]) -> [f64; N],
+) -> ([f64; N], [f64; N]) {
+    const A: [&[f64]; 7] = [
+        &[],
+        &[1.0 / 3.0],
+        &[0.0, 2.0 / 3.0],
+        &[1.0 / 12.0, 1.0 / 3.0, -1.0 / 12.0],
+        &[-1.0 / 16.0, 9.0 / 8.0, -3.0 / 16.0, -3.0 / 8.0],
+        &[0.0, 9.0 / 8.0, -3.0 / 8.0, -3.0 / 4.0, 0.5],
+        &[9.0 / 44.0, -9.0 / 11.0, 63.0 / 44.0, 18.0 / 11.0, 0.0, -16.0 / 11.0],
+    ];
+    const B: [f64; 7] = [
+        11.0 / 120.0,
+        0.0,
+        27.0 / 40.0,
+        27.0 / 40.0,
+        -4.0 / 15.0,
+        -4.0 / 15.0,
+        11.0 / 120.0,
+    ];
+    // Stage i: its rates (the derivative of q) and its accelerations.
+    let mut kq = [[0.0; N]; 7];
+    let mut kv = [[0.0; N]; 7];
+    for i in 0..7 {
+        let (mut qi, mut vi) = (*q, *qd);
+        for (j, &aij) in A[i].iter().enumerate() {
+            for d in 0..N {
+                qi[d] += h * aij * kq[j][d];
+                vi[d] += h * aij * kv[j][d];
+            }
+        }
+        kq[i] = vi;
+        kv[i] = a(&qi, &vi);
+    }
+    let (mut qn, mut vn) = (*q, *qd);
+    for i in 0..7 {
+        for d in 0..N {
+            qn[d] += h * B[i] * kq[i][d];
+            vn[d] += h * B[i] * kv[i][d];
+        }
+    }
+    (qn, vn)
 }
 
 /// A plan from a phase-plane solution on `path`: its bounds, its torques as a schedule of

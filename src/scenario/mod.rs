@@ -265,6 +265,10 @@ impl Scenario {
     pub fn tolerances(&self, kind: EngineKind) -> &EngineTolerances {
         self.tolerances.get(kind)
     }
+    /// The ceiling of an engine's default final-state limits (rad, rad/s).
+    pub fn ceiling(&self, kind: EngineKind) -> crate::check::Ceiling {
+        self.tolerances.ceiling(kind)
+    }
     pub fn expect(&self) -> &Expect {
         &self.expect
     }

@@ -851,6 +851,8 @@ fn engines(file: &ScenarioFile, p: &mut Problems) -> Vec<EngineConfig> {
             ("final_vs_goal", t.final_vs_goal),
             ("final_vs_reference", t.final_vs_reference),
             ("final_vs_mujoco", t.final_vs_mujoco),
+            ("position_ceiling_rad", t.position_ceiling_rad),
+            ("velocity_ceiling_rad_s", t.velocity_ceiling_rad_s),
         ] {
             if let Some(v) = v {
                 if !(v.is_finite() && v > 0.0) {
@@ -860,6 +862,17 @@ fn engines(file: &ScenarioFile, p: &mut Problems) -> Vec<EngineConfig> {
         }
         if s.enabled {
             out.push(cfg);
+        }
+    }
+    let t = &file.tolerances;
+    for (k, v) in [
+        ("position_ceiling_rad", t.position_ceiling_rad),
+        ("velocity_ceiling_rad_s", t.velocity_ceiling_rad_s),
+    ] {
+        if let Some(v) = v {
+            if !(v.is_finite() && v > 0.0) {
+                p.bad(format!("tolerances.{k}"), v, "must be finite and > 0");
+            }
         }
     }
     out
