@@ -509,17 +509,19 @@ fn second_replay_estimate(
 
 /// How many times the pipeline may halve an engine's step ([`refined_replay`]): 64x the
 /// scenario's step, enough for Rapier's worst default estimate on the suite (1.9e-1 rad/s
-/// on `arm6_optimal_line`, first order) to fall below half the default ceiling
+/// on `arm6_optimal_line`, first order) to fall below the refinement target
 /// (docs/testing.md, "Final-state ceilings").
 pub const MAX_REFINEMENTS: usize = 6;
 
-/// One engine's replay at the step it needs: the scenario's step first, then, while the
+/// One engine's replay at the step it needs: the scenario's step first; while the
 /// estimated final-state error exceeds [`check::REFINE_BELOW`] x `ceiling` in positions
-/// or rates, at half the step ([`EngineConfig::refined`]), at most `max_refinements`
-/// times. Each refined replay's estimate is Richardson's between it and the one before
-/// (|x_h - x_H| / (2^p - 1), an upper estimate where H > 2 h). The last replay is the
-/// one the checks judge; the [`Convergence`] says how it was reached and why refining
-/// stopped.
+/// or rates, at once at the step the estimate says suffices for an integrator of its
+/// order (2^-k of the step, [`EngineConfig::refined`]), at most `max_refinements`
+/// halvings in all. Each refined replay's estimate is Richardson's between it and the
+/// one before, at a step ratio r = 2^k: |x_h - x_(r h)| / (r^p - 1) (an upper estimate
+/// where the ratio is larger, as when dt is first cut to the typical arc). The last
+/// replay is the one the checks judge; the [`Convergence`] says how it was reached and
+/// why refining stopped.
 pub fn refined_replay(
     s: &Scenario,
     p: &Plan,
@@ -543,16 +545,21 @@ pub fn refined_replay(
     c.levels.push((cfg, c.estimate));
     let target = ceiling.times(check::REFINE_BELOW);
     let typical = typical_arc(p);
+    let order = cfg.order();
     while let Some(est) = c.estimate.filter(|e| !e.within(target)) {
         if c.refinements == max_refinements {
             c.why = Some(format!(
                 "step error {est} still above {} x the ceiling after {max_refinements} \
-                 refinements (the bound)",
+                 halvings of the step (the bound)",
                 check::REFINE_BELOW
             ));
             break;
         }
-        let next = cfg.refined(typical);
+        // The halvings that bring the estimate under the target at order p.
+        let over = (est.position / target.position).max(est.velocity / target.velocity);
+        let want = (over.log2() / f64::from(order)).ceil().max(1.0) as usize;
+        let k = want.min(max_refinements - c.refinements) as u32;
+        let next = cfg.refined(typical, k);
         let finer = match replay_with(s, p, &next) {
             Ok(r) => r,
             Err(e) => {
@@ -560,11 +567,12 @@ pub fn refined_replay(
                 break;
             }
         };
+        let r = 2f64.powi(k as i32);
         let e = PosVel::between(&finer.final_state, &replay.final_state)
-            .times(1.0 / (2f64.powi(next.order()) - 1.0));
+            .times(1.0 / (r.powi(order) - 1.0));
         (cfg, replay) = (next, finer);
         c.config = cfg;
-        c.refinements += 1;
+        c.refinements += k as usize;
         c.estimate = Some(e);
         c.levels.push((cfg, Some(e)));
     }

@@ -354,17 +354,21 @@ fn refinement_brings_arm6_rapier_below_the_ceiling_and_reports_the_step() {
     assert!(t.passed, "{:#?}", t.problems);
     let c = run.convergence(EngineKind::Rapier).unwrap().unwrap();
     println!("{}", c.describe());
-    // Each refinement doubles the substeps; Richardson's estimate between successive
-    // replays falls about 2x per doubling (first order) to within half the ceiling.
+    // Each halving doubles the substeps; Richardson's estimate between successive
+    // replays falls 2^k x over k halvings (first order) to within the target.
     assert!(c.refinements >= 1, "{}", c.describe());
     assert_eq!(c.config.substeps, Some(10 << c.refinements));
     assert_eq!(c.config.dt, s.engine(EngineKind::Rapier).unwrap().dt);
     let est = c.estimate.unwrap();
     let ceiling = s.ceiling(EngineKind::Rapier);
-    assert!(est.within(ceiling.times(0.5)), "{}", c.describe());
+    assert!(est.within(ceiling.times(toparm::check::REFINE_BELOW)), "{}", c.describe());
     for w in c.levels.windows(2) {
         let (a, b) = (w[0].1.unwrap().velocity, w[1].1.unwrap().velocity);
-        assert!(b < 0.7 * a, "estimates {a:.2e} -> {b:.2e}: not first-order convergence");
+        let ratio = (w[1].0.substeps.unwrap() / w[0].0.substeps.unwrap()) as f64;
+        assert!(
+            b < a / ratio * 1.5 && b > a / ratio / 1.5,
+            "estimates {a:.2e} -> {b:.2e} at {ratio}x the substeps: not first order"
+        );
     }
     // The judged replay is the refined one, within the ceiling of the plan and the
     // reference, in positions and rates.
@@ -376,7 +380,7 @@ fn refinement_brings_arm6_rapier_below_the_ceiling_and_reports_the_step() {
     }
     // The trial's detail names the step it needed.
     let r = outcome(&t, "replay");
-    let needed = format!("{} substeps (refined {} times", 10 << c.refinements, c.refinements);
+    let needed = format!("{} substeps (step halved {} times", 10 << c.refinements, c.refinements);
     assert!(r.detail.contains(&needed), "{}", r.detail);
     // ... and the suite's engine entry.
     let e = toparm::output::suite::engine_json(&run, EngineKind::Rapier).unwrap();
@@ -417,9 +421,9 @@ fn ceilings_are_scenario_fields_and_a_tight_one_refines_the_step() {
     assert_eq!((c.position, c.velocity), (2e-3, 3e-2));
     let c = s.ceiling(EngineKind::Rapier);
     assert_eq!((c.position, c.velocity), (2e-3, 1e-4));
-    // Rapier's default step leaves 3.2e-4 in a rate on type 3 (docs/engines.md): a
-    // ceiling of 1e-4 rad/s makes the pipeline refine until the estimate is within
-    // 5e-5, and the final-state limits stay under 1e-4 rad/s.
+    // Rapier's default step leaves 2.4e-4 rad/s on type 3: a ceiling of 1e-4 rad/s makes
+    // the pipeline refine until the estimate is within 7e-5, and the final-state limits
+    // stay under 1e-4 rad/s.
     let s = s.with_engines(&[EngineKind::Reference, EngineKind::Rapier]);
     let run = toparm::pipeline::Run::new(&s);
     let t = run.trial("rapier");
@@ -427,7 +431,7 @@ fn ceilings_are_scenario_fields_and_a_tight_one_refines_the_step() {
     let conv = run.convergence(EngineKind::Rapier).unwrap().unwrap();
     println!("{}", conv.describe());
     assert!(conv.refinements >= 2, "{}", conv.describe());
-    assert!(conv.estimate.unwrap().velocity <= 5e-5, "{}", conv.describe());
+    assert!(conv.estimate.unwrap().velocity <= 7e-5, "{}", conv.describe());
     for name in ["final_vs_plan", "final_vs_reference"] {
         let k = outcome(&t, name);
         assert!(k.velocity.unwrap().limit <= 1e-4, "{}", k.detail);

@@ -12,8 +12,8 @@ use serde::Serialize;
 pub struct Convergence {
     /// The step of the replay the checks judge: the scenario's, or refined from it.
     pub config: EngineConfig,
-    /// How many times the step was refined (halved: Rapier's substeps doubled, the
-    /// others' dt halved).
+    /// How many times the step was halved in all (Rapier's substeps doubled, the others'
+    /// dt halved), in one or more refined replays (`levels`).
     pub refinements: usize,
     /// Its estimated final-state error (rad, rad/s), Richardson's from the replay
     /// before (or, unrefined, a second replay at 2 dt or half steps); None where the
@@ -39,9 +39,9 @@ impl Convergence {
         match (self.refinements, first, self.estimate) {
             (0, _, Some(e)) => s += &format!(" (step error {e})"),
             (n, Some(a), Some(b)) => {
-                s += &format!(" (refined {n} times; step error {a} -> {b})");
+                s += &format!(" (step halved {n} times; step error {a} -> {b})");
             }
-            (n, _, _) => s += &format!(" (refined {n} times; no step-error estimate)"),
+            (n, _, _) => s += &format!(" (step halved {n} times; no step-error estimate)"),
         }
         if let Some(w) = &self.why {
             s += &format!("; {w}");

@@ -342,9 +342,9 @@ pub const RICHARDSON_FACTOR: f64 = 3.0;
 
 /// The pipeline refines an engine's step until its estimated final-state error is at
 /// most this fraction of the ceiling, in positions and in rates: on the suite the
-/// measured error against the reference was at most 1.38 times the estimate, so the
-/// error is then at most 0.69 of the ceiling.
-pub const REFINE_BELOW: f64 = 0.5;
+/// measured error against the reference was at most 1.38 times the estimate (MuJoCo's
+/// RK4; Rapier 0.98 - 1.02), so the error is then at most 0.97 of the ceiling.
+pub const REFINE_BELOW: f64 = 0.7;
 
 /// The part of every default final-state limit that is not a step error (rad, rad/s):
 /// the planners' own prediction and terminal accuracy (<= 9.4e-11 on the suite) and

@@ -178,17 +178,18 @@ impl EngineConfig {
         }
     }
 
-    /// The same engine at half the step, for a replay that has not converged: Rapier's
-    /// substeps doubled (its error is first order in dt / substeps, the recorded states
-    /// and the clearance's sampling stay as they are, and a substep costs less than a
-    /// step: [`rapier::RapierOptions::substeps`]); the others' dt halved, to at most half
-    /// of `typical_s`, the schedule's typical arc (s), since steps are cut at every arc
-    /// and a dt longer than the arcs would change no step.
-    pub fn refined(&self, typical_s: f64) -> EngineConfig {
+    /// The same engine at 2^-`halvings` of the step, for a replay that has not
+    /// converged: Rapier's substeps multiplied by 2^`halvings` (its error is first order
+    /// in dt / substeps, the recorded states and the clearance's sampling stay as they
+    /// are, and a substep costs less than a step: [`rapier::RapierOptions::substeps`]);
+    /// the others' dt divided by 2^`halvings`, from at most `typical_s`, the schedule's
+    /// typical arc (s), since steps are cut at every arc and a dt longer than the arcs
+    /// would change no step.
+    pub fn refined(&self, typical_s: f64, halvings: u32) -> EngineConfig {
         let mut c = *self;
         match (self.kind, self.substeps) {
-            (EngineKind::Rapier, Some(n)) => c.substeps = Some(2 * n),
-            _ => c.dt = 0.5 * self.dt.min(typical_s),
+            (EngineKind::Rapier, Some(n)) => c.substeps = Some(n << halvings),
+            _ => c.dt = self.dt.min(typical_s) / f64::from(1u32 << halvings),
         }
         c
     }
