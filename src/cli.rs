@@ -684,28 +684,30 @@ fn suite_csv(rows: &[SuiteRow]) -> String {
             ext.push(count(e, "refinements"));
         }
         let mt = max_torque(r);
-        w.write_record([
-            r.scenario.clone(),
-            r.plan.clone().unwrap_or_default(),
-            num(r.t_final),
-            num(r.paper_t),
-            err("reference"),
-            err("mujoco"),
-            err("rapier"),
-            num(mt.first().copied()),
-            num(mt.get(1).copied()),
-            num(min_clearance(r)),
-            r.trials.len().to_string(),
-            r.trials
-                .iter()
-                .filter(|t| !t.passed)
-                .map(|t| t.trial.clone())
-                .collect::<Vec<_>>()
-                .join(" "),
-            r.passed.to_string(),
-        ]
-        .into_iter()
-        .chain(ext))
+        w.write_record(
+            [
+                r.scenario.clone(),
+                r.plan.clone().unwrap_or_default(),
+                num(r.t_final),
+                num(r.paper_t),
+                err("reference"),
+                err("mujoco"),
+                err("rapier"),
+                num(mt.first().copied()),
+                num(mt.get(1).copied()),
+                num(min_clearance(r)),
+                r.trials.len().to_string(),
+                r.trials
+                    .iter()
+                    .filter(|t| !t.passed)
+                    .map(|t| t.trial.clone())
+                    .collect::<Vec<_>>()
+                    .join(" "),
+                r.passed.to_string(),
+            ]
+            .into_iter()
+            .chain(ext),
+        )
         .expect("csv");
     }
     String::from_utf8(w.into_inner().expect("csv")).expect("utf8")

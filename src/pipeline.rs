@@ -5,9 +5,9 @@
 
 use crate::base::model::State;
 use crate::base::units::fmt_angle;
+use crate::check::engine::Convergence;
 use crate::check::engine::Replayed;
 use crate::check::plan::PlanMade;
-use crate::check::engine::Convergence;
 use crate::check::{self, Ceiling, EngineCtx, Judges, Outcome, PlanCtx, PosVel, Setting};
 use crate::error::{Error, Result};
 use crate::plan::outcome::{
@@ -489,8 +489,15 @@ fn second_replay_estimate(
     let typical = typical_arc(p);
     let fine = &replay.final_state;
     if typical >= 2.0 * cfg.dt {
-        let coarse = replay_with(s, p, &EngineConfig { dt: 2.0 * cfg.dt, ..*cfg })
-            .map_err(|e| format!("replay at 2 dt: {e}"))?;
+        let coarse = replay_with(
+            s,
+            p,
+            &EngineConfig {
+                dt: 2.0 * cfg.dt,
+                ..*cfg
+            },
+        )
+        .map_err(|e| format!("replay at 2 dt: {e}"))?;
         return Ok(check::richardson_estimate(
             cfg.order(),
             fine,
@@ -563,7 +570,10 @@ pub fn refined_replay(
         let finer = match replay_with(s, p, &next) {
             Ok(r) => r,
             Err(e) => {
-                c.why = Some(format!("the refined replay at {} failed: {e}", next.describe()));
+                c.why = Some(format!(
+                    "the refined replay at {} failed: {e}",
+                    next.describe()
+                ));
                 break;
             }
         };

@@ -303,8 +303,10 @@ fn arm6_plan() -> &'static (Scenario, Plan) {
     use std::sync::OnceLock;
     static PLAN: OnceLock<(Scenario, Plan)> = OnceLock::new();
     PLAN.get_or_init(|| {
-        let s = scenario("arm6_optimal_line.toml")
-            .with_engines(&[toparm::sim::EngineKind::Reference, toparm::sim::EngineKind::Rapier]);
+        let s = scenario("arm6_optimal_line.toml").with_engines(&[
+            toparm::sim::EngineKind::Reference,
+            toparm::sim::EngineKind::Rapier,
+        ]);
         let p = toparm::pipeline::plan(&s).expect("arm6_optimal_line plans");
         (s, p)
     })
@@ -334,11 +336,19 @@ fn the_ceiling_fails_a_replay_whose_wrist_still_turns() {
     let k = outcome(&t, "final_vs_plan");
     let (q, v) = (k.position.unwrap(), k.velocity.unwrap());
     assert!(q.passed && q.value < 1e-3, "{}", k.detail);
-    assert!(!v.passed && v.value > 0.1 && v.limit == 1e-2, "{}", k.detail);
+    assert!(
+        !v.passed && v.value > 0.1 && v.limit == 1e-2,
+        "{}",
+        k.detail
+    );
     assert!(k.detail.contains("at most the ceiling"), "{}", k.detail);
     // The replay check says why: its step error exceeds the ceiling.
     let r = outcome(&t, "replay");
-    assert!(!r.passed && r.detail.contains("exceeds the ceiling"), "{}", r.detail);
+    assert!(
+        !r.passed && r.detail.contains("exceeds the ceiling"),
+        "{}",
+        r.detail
+    );
     // The goal is the same rest state: it fails there too.
     assert!(!outcome(&t, "final_vs_goal").passed);
     let c = run.convergence(EngineKind::Rapier).unwrap().unwrap();
@@ -361,7 +371,11 @@ fn refinement_brings_arm6_rapier_below_the_ceiling_and_reports_the_step() {
     assert_eq!(c.config.dt, s.engine(EngineKind::Rapier).unwrap().dt);
     let est = c.estimate.unwrap();
     let ceiling = s.ceiling(EngineKind::Rapier);
-    assert!(est.within(ceiling.times(toparm::check::REFINE_BELOW)), "{}", c.describe());
+    assert!(
+        est.within(ceiling.times(toparm::check::REFINE_BELOW)),
+        "{}",
+        c.describe()
+    );
     for w in c.levels.windows(2) {
         let (a, b) = (w[0].1.unwrap().velocity, w[1].1.unwrap().velocity);
         let ratio = (w[1].0.substeps.unwrap() / w[0].0.substeps.unwrap()) as f64;
@@ -380,7 +394,11 @@ fn refinement_brings_arm6_rapier_below_the_ceiling_and_reports_the_step() {
     }
     // The trial's detail names the step it needed.
     let r = outcome(&t, "replay");
-    let needed = format!("{} substeps (step halved {} times", 10 << c.refinements, c.refinements);
+    let needed = format!(
+        "{} substeps (step halved {} times",
+        10 << c.refinements,
+        c.refinements
+    );
     assert!(r.detail.contains(&needed), "{}", r.detail);
     // ... and the suite's engine entry.
     let e = toparm::output::suite::engine_json(&run, EngineKind::Rapier).unwrap();
@@ -431,7 +449,11 @@ fn ceilings_are_scenario_fields_and_a_tight_one_refines_the_step() {
     let conv = run.convergence(EngineKind::Rapier).unwrap().unwrap();
     println!("{}", conv.describe());
     assert!(conv.refinements >= 2, "{}", conv.describe());
-    assert!(conv.estimate.unwrap().velocity <= 7e-5, "{}", conv.describe());
+    assert!(
+        conv.estimate.unwrap().velocity <= 7e-5,
+        "{}",
+        conv.describe()
+    );
     for name in ["final_vs_plan", "final_vs_reference"] {
         let k = outcome(&t, name);
         assert!(k.velocity.unwrap().limit <= 1e-4, "{}", k.detail);
@@ -440,7 +462,10 @@ fn ceilings_are_scenario_fields_and_a_tight_one_refines_the_step() {
     // At the default ceiling the same replay needs no refinement.
     let run = toparm::pipeline::Run::new(&plain);
     assert_eq!(
-        run.convergence(EngineKind::Rapier).unwrap().unwrap().refinements,
+        run.convergence(EngineKind::Rapier)
+            .unwrap()
+            .unwrap()
+            .refinements,
         0
     );
 }
@@ -454,7 +479,10 @@ fn the_reference_is_judged_against_an_independent_prediction() {
     let run = toparm::pipeline::Run::new(&s);
     let p = run.plan().unwrap();
     let rk4_end = &p.samples.last().unwrap().state;
-    let independent = p.independent_final.as_ref().expect("a schedule plan's own end");
+    let independent = p
+        .independent_final
+        .as_ref()
+        .expect("a schedule plan's own end");
     let r = run.replay(EngineKind::Reference).unwrap().unwrap();
     // The reference replay is bit for bit the prediction's RK4 (the same steps)...
     assert_eq!(&r.final_state, rk4_end);
@@ -465,7 +493,11 @@ fn the_reference_is_judged_against_an_independent_prediction() {
     println!("{}", k.detail);
     let err = toparm::check::PosVel::between(&r.final_state, independent);
     assert!(err.max() > 0.0 && err.max() < 1e-9, "{err}");
-    assert!(k.value == err.position || k.value == err.velocity, "{}", k.detail);
+    assert!(
+        k.value == err.position || k.value == err.velocity,
+        "{}",
+        k.detail
+    );
     // The RK4 converged at 1e-6 s agrees with the independent end to its own accuracy.
     let mut fine = toparm::sim::reference::Reference::new(s.chain().clone());
     let f = toparm::sim::replay(&mut fine, &p.schedule, s.start(), 1e-6).unwrap();

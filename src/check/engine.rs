@@ -70,12 +70,7 @@ impl Replayed {
     /// exceeds `ceiling`.
     pub fn converged(r: &Replay, c: &Convergence, ceiling: Ceiling) -> Outcome {
         let ok = c.within(ceiling) || c.estimate.is_none();
-        let mut detail = format!(
-            "{} steps in {:.3} s at {}",
-            r.steps,
-            r.wall_s,
-            c.describe()
-        );
+        let mut detail = format!("{} steps in {:.3} s at {}", r.steps, r.wall_s, c.describe());
         if !ok {
             detail += &format!(
                 ": the step error exceeds the ceiling {ceiling}, so the replay has not \

@@ -411,7 +411,9 @@ pub fn default_tolerance(
     };
     let (raw, how) = match (own, partner) {
         (Some(a), Some(b)) => (
-            a.plus(b).times(RICHARDSON_FACTOR).map(|v| v + LIMIT_FLOOR + sampling),
+            a.plus(b)
+                .times(RICHARDSON_FACTOR)
+                .map(|v| v + LIMIT_FLOOR + sampling),
             format!(
                 "default limit {RICHARDSON_FACTOR} x (step error {a} + {b}, each from a \
                  second replay at 2 dt or half steps) + {LIMIT_FLOOR:.0e}{arcs}"
@@ -512,7 +514,14 @@ mod tests {
             velocity: 1.9e-1,
         };
         let z = Some(PosVel::ZERO);
-        let d = default_tolerance(&rapier, "final_vs_plan", None, Some(own), z, DEFAULT_CEILING);
+        let d = default_tolerance(
+            &rapier,
+            "final_vs_plan",
+            None,
+            Some(own),
+            z,
+            DEFAULT_CEILING,
+        );
         // Positions: 3 x 5e-4 + 1e-9 is above 1e-3, so the ceiling binds; rates: too.
         assert_eq!(d.limit, DEFAULT_CEILING);
         assert!(d.how.contains("at most the ceiling"), "{}", d.how);
@@ -520,11 +529,25 @@ mod tests {
             position: 1e-5,
             velocity: 1.9e-1,
         };
-        let d = default_tolerance(&rapier, "final_vs_plan", None, Some(small), z, DEFAULT_CEILING);
+        let d = default_tolerance(
+            &rapier,
+            "final_vs_plan",
+            None,
+            Some(small),
+            z,
+            DEFAULT_CEILING,
+        );
         assert!((d.limit.position - (3e-5 + LIMIT_FLOOR)).abs() < 1e-15);
         assert_eq!(d.limit.velocity, 1e-2);
         // The fixed default is capped too: 10 dt + 4 x 2e-3 for 4 ms arcs = 9e-3.
-        let f = default_tolerance(&rapier, "final_vs_plan", Some(4e-3), None, z, DEFAULT_CEILING);
+        let f = default_tolerance(
+            &rapier,
+            "final_vs_plan",
+            Some(4e-3),
+            None,
+            z,
+            DEFAULT_CEILING,
+        );
         assert_eq!(f.limit.position, 1e-3);
         assert!((f.limit.velocity - 9e-3).abs() < 1e-15);
     }
@@ -539,12 +562,21 @@ mod tests {
         };
         let e = PosVel::between(&replay, &plan);
         assert!((e.position - 5.2e-4).abs() < 1e-12 && (e.velocity - 0.186).abs() < 1e-12);
-        let k = Outcome::final_state("final_vs_plan", e, DEFAULT_CEILING, "max |x(T) - x_plan(T)|");
+        let k = Outcome::final_state(
+            "final_vs_plan",
+            e,
+            DEFAULT_CEILING,
+            "max |x(T) - x_plan(T)|",
+        );
         assert!(!k.passed, "{}", k.detail);
         assert!(k.position.unwrap().passed && !k.velocity.unwrap().passed);
         // The binding part is the rates'.
         assert_eq!((k.value, k.limit), (e.velocity, 1e-2));
-        assert!(k.detail.contains("rates 1.860e-1 rad/s exceeds the limit"), "{}", k.detail);
+        assert!(
+            k.detail.contains("rates 1.860e-1 rad/s exceeds the limit"),
+            "{}",
+            k.detail
+        );
         // A NaN never reads as close.
         let nan = State {
             q: vec![f64::NAN, -0.1],

@@ -44,7 +44,9 @@ pub fn engine_json(run: &Run, kind: EngineKind) -> Option<Value> {
 /// The step of an engine's entry, for the table: e.g. "1e-4" or, for Rapier, "1e-4/640"
 /// (dt in s / substeps), with `*` where it was refined.
 pub fn step_label(entry: &Value) -> String {
-    let dt = entry["dt_s"].as_f64().map_or("-".into(), |d| format!("{d:.0e}"));
+    let dt = entry["dt_s"]
+        .as_f64()
+        .map_or("-".into(), |d| format!("{d:.0e}"));
     let mut s = match entry["substeps"].as_u64() {
         Some(n) => format!("{dt}/{n}"),
         None => dt,
