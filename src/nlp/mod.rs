@@ -590,7 +590,7 @@ mod tests {
         let one = |k: usize| {
             let s = solve(
                 &mut Hs071 {
-                    exact_hessian: k % 2 == 0,
+                    exact_hessian: k.is_multiple_of(2),
                 },
                 &[1.0, 5.0, 5.0, 1.0],
                 &SolverOptions::default(),

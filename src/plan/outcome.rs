@@ -300,7 +300,11 @@ pub fn predict_final<const N: usize>(chain: &Chain<N>, sched: &Schedule, start: 
     for _ in 0..10 {
         dt *= 0.5;
         let fine = pass(dt);
-        let apart = crate::check::PosVel::between(&fine, &coarse).max();
+        // Positions and rates alike; a non-finite state never reads as agreeing.
+        let d: Vec<f64> = (fine.interleaved().iter().zip(coarse.interleaved()))
+            .map(|(a, b)| a - b)
+            .collect();
+        let apart = crate::base::ode::max_abs(&d);
         coarse = fine;
         if apart <= FINAL_AGREEMENT {
             break;
