@@ -273,14 +273,11 @@ fn code_spans(text: &str) -> Vec<(usize, usize)> {
     out
 }
 
+/// Byte spans (start, end) of one kind of token.
+type Spans = Vec<(usize, usize)>;
+
 /// Byte spans of the numbers, strings and keys in the code of `text`.
-fn tokens(
-    text: &str,
-) -> (
-    Vec<(usize, usize)>,
-    Vec<(usize, usize)>,
-    Vec<(usize, usize)>,
-) {
+fn tokens(text: &str) -> (Spans, Spans, Spans) {
     let (mut nums, mut strs, mut keys) = (vec![], vec![], vec![]);
     let b = text.as_bytes();
     for (s, e) in code_spans(text) {
@@ -327,8 +324,8 @@ fn arrays(text: &str) -> Vec<(usize, usize)> {
     let mut out = vec![];
     for (s, e) in code_spans(text) {
         let mut open = None;
-        for i in s..e {
-            match b[i] {
+        for (i, &c) in b.iter().enumerate().take(e).skip(s) {
+            match c {
                 b'[' => open = Some(i),
                 b']' => {
                     if let Some(o) = open.take() {
@@ -649,7 +646,9 @@ fn convex_polygons(file: &Path) -> Result<(), String> {
             for (j, q) in p.iter().enumerate() {
                 let e = [p[b][0] - p[a][0], p[b][1] - p[a][1]];
                 let cross = e[0] * (q[1] - p[a][1]) - e[1] * (q[0] - p[a][0]);
-                if j != a && j != b && !(cross > 0.0) {
+                // NaN counts as not convex.
+                if j != a && j != b && cross.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+                {
                     return Err(format!("accepted obstacles[{i}], not convex: {p:?}"));
                 }
             }
@@ -709,9 +708,9 @@ fn scenario_mutant(file: &Path, work: &Path, plan: bool) -> Verdict {
         Some(0) => Ok(Outcome::PlannedPassed),
         Some(1) => {
             // A failed check is reported in the JSON; any other failure by an error.
-            if serde_json::from_str::<serde_json::Value>(&r.stdout).is_ok() {
-                Ok(Outcome::PlannedFailed)
-            } else if r.stderr.contains("error:") {
+            if serde_json::from_str::<serde_json::Value>(&r.stdout).is_ok()
+                || r.stderr.contains("error:")
+            {
                 Ok(Outcome::PlannedFailed)
             } else {
                 Err(format!("exit 1 without a report or an error: {}", r.stderr))
