@@ -79,8 +79,9 @@ impl Default for SolverOptions {
             constraint_tol: 1e-10,
             max_iterations: 500,
             mu_init: 1e-1,
-            // The slowest solve of the suite, the polish of arm3_optimal_discs on 1711
-            // intervals, takes about 20 s on the 2-core VM: a factor 30.
+            // The slowest whole refining plan of the suite, arm3_global_discs at 8
+            // threads on the 2-core VM, took 64 s, waits for the lock included: ten
+            // times that for one solve.
             time_guard_s: 600.0,
             warm: false,
         }
