@@ -9,9 +9,10 @@ mod common;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use toparm::base::path::{BSpline, JointPath, Line};
-use toparm::plan::direct::{self, DirectOptions, Mesh, State, Trajectory};
-use toparm::plan::optimal::{self, OptimalOptions, Seed, Setting};
-use toparm::plan::phase::{self, PhaseOptions};
+use toparm::plan::common::State;
+use toparm::plan::direct::optimal::{self, OptimalOptions, Seed, Setting};
+use toparm::plan::direct::{self, DirectOptions, Mesh, Trajectory};
+use toparm::plan::path::{self as phase, PhaseOptions};
 
 fn timed(chain: &toparm::base::model::Chain<2>, p: &dyn JointPath<2>) -> Trajectory<2> {
     let sol = phase::solve(chain, p, &PhaseOptions::default()).unwrap();

@@ -14,9 +14,10 @@ mod common;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use toparm::base::path::BSpline;
-use toparm::plan::global::{plan, GlobalOptions, World};
-use toparm::plan::grid::{Grid, GridOptions, SearchStats};
-use toparm::plan::phase::{self, PhaseOptions};
+use toparm::plan::common::World;
+use toparm::plan::global::{plan, GlobalOptions};
+use toparm::plan::path::{self as phase, PhaseOptions};
+use toparm::plan::search::grid::{Grid, GridOptions, SearchStats};
 
 fn bench(c: &mut Criterion) {
     let (chain, radii, obs, goal) = common::around();

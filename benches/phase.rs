@@ -9,7 +9,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
 use toparm::base::model::ArmSpec;
 use toparm::base::path::{BSpline, CubicSpline, Line};
-use toparm::plan::phase::{self, PhaseOptions};
+use toparm::plan::path::{self as phase, PhaseOptions};
 
 fn bench(c: &mut Criterion) {
     let chain = ArmSpec::geering().chain::<2>().unwrap();

@@ -3,8 +3,8 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
 use toparm::base::model::ArmSpec;
-use toparm::plan::structure::{paper_structures, Goal};
-use toparm::plan::{map, pmp};
+use toparm::plan::common::structure::{paper_structures, Goal};
+use toparm::plan::indirect::{map, pmp};
 
 fn bench(c: &mut Criterion) {
     let chain = ArmSpec::geering().chain::<2>().unwrap();

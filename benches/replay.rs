@@ -12,7 +12,7 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Through
 use std::path::Path;
 use toparm::base::geometry::Obstacle;
 use toparm::base::schedule::Schedule;
-use toparm::plan::paper;
+use toparm::plan::indirect::paper;
 use toparm::scenario::Scenario;
 use toparm::sim::rapier::{RapierEngine, RapierOptions, TorqueMode, DEFAULT_DT};
 use toparm::sim::{self, Engine, State};

@@ -4,9 +4,9 @@ use crate::base::model::{ArmSpec, Chain};
 use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
 use crate::output::report::{extremal_json, map_csv, map_json, map_png, write_atomic};
-use crate::plan::map;
-use crate::plan::pmp::{self, Extremal, Options};
-use crate::plan::structure::{candidates, fmt_angle, paper_type, Goal, Structure};
+use crate::plan::common::structure::{candidates, fmt_angle, paper_type, Goal, Structure};
+use crate::plan::indirect::map;
+use crate::plan::indirect::pmp::{self, Extremal, Options};
 use crate::sim::{self, reference::Reference, Engine, EngineConfig, EngineKind, Integrator, State};
 use serde_json::json;
 use std::f64::consts::TAU;
@@ -85,7 +85,7 @@ pub fn solve(
     // Shooting continues from the paper's frictionless anchors; on another arm (friction,
     // gravity) it may find nothing, and the direct transcription then finds the structure.
     if ok.is_empty() && structure.is_none() {
-        match crate::plan::optimal::free_extremal(&chain, &spec.radii(), goal) {
+        match crate::plan::direct::optimal::free_extremal(&chain, &spec.radii(), goal) {
             Ok(e) => ok.push(e),
             Err(e) => failures.push(format!("direct transcription + exact structure: {e}")),
         }
@@ -311,7 +311,7 @@ fn parse_angles(flag: &str, s: &str, n: usize) -> Result<Vec<f64>> {
         }));
     }
     (parts.iter())
-        .map(|p| crate::plan::structure::parse_angle(p).map_err(bad))
+        .map(|p| crate::plan::common::structure::parse_angle(p).map_err(bad))
         .collect()
 }
 
@@ -596,14 +596,14 @@ pub struct SuiteRow {
     pub t_search: Option<f64>,
     /// Global and optimal plans: the direct transcription's report.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub refinement: Option<crate::plan::optimal::Refinement>,
+    pub refinement: Option<crate::plan::direct::optimal::Refinement>,
     /// Optimal plans of any chain: the exact bang-bang extremal and its certificate
     /// (costates from the adjoint), where it made the plan.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub extremal: Option<crate::plan::adjoint::Extremal>,
+    pub extremal: Option<crate::plan::indirect::adjoint::Extremal>,
     /// Global searches of arms other than the 2-link one: the grid's fastest path.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub lattice: Option<crate::plan::lattice::LatticePath>,
+    pub lattice: Option<crate::plan::search::lattice::LatticePath>,
     pub engines: Vec<serde_json::Value>,
     pub trials: Vec<crate::pipeline::Trial>,
     pub recording: Option<PathBuf>,
@@ -979,7 +979,7 @@ pub fn path(spec: &ArmSpec, a: &PathArgs) -> Result<()> {
 
 /// `toparm path` for an arm of `N` joints.
 fn path_n<const N: usize>(spec: &ArmSpec, a: &PathArgs) -> Result<()> {
-    use crate::plan::phase::{self, PhaseOptions};
+    use crate::plan::path::{self as phase, PhaseOptions};
     let chain = spec.chain::<N>()?;
     let p = crate::base::path::CubicSpline::<N>::from_csv(&a.path)?;
     crate::base::path::check_limits(&p, &chain.position_limits, &a.path.display().to_string())?;
@@ -1046,7 +1046,7 @@ fn path_n<const N: usize>(spec: &ArmSpec, a: &PathArgs) -> Result<()> {
 /// The error of `toparm path` when the doublings ran out before T settled to `--tol`.
 fn not_converged(
     path: &Path,
-    s: &crate::plan::phase::PhaseSolution,
+    s: &crate::plan::path::PhaseSolution,
     schedule_out: Option<&Path>,
 ) -> Error {
     let n = s.convergence.len();

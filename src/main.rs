@@ -6,7 +6,7 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use toparm::base::model::ArmSpec;
-use toparm::plan::structure::{parse_angle, Goal, Structure};
+use toparm::plan::common::structure::{parse_angle, Goal, Structure};
 
 #[derive(Parser)]
 #[command(

@@ -10,11 +10,11 @@ use crate::check::engine::Replayed;
 use crate::check::plan::PlanMade;
 use crate::check::{self, Ceiling, EngineCtx, Judges, Outcome, PlanCtx, PosVel, Setting};
 use crate::error::{Error, Result};
+use crate::plan::common::structure::{candidates, Goal};
+use crate::plan::indirect::pmp::{self, Extremal, Options};
 use crate::plan::outcome::{
     extremal_plan, path_plan, refined_plan, schedule_plan, Evidence, GlobalOutcome, Plan, Planned,
 };
-use crate::plan::pmp::{self, Extremal, Options};
-use crate::plan::structure::{candidates, Goal};
 use crate::scenario::{GivenPath, Planner, Scenario};
 use crate::sim::{self, EngineConfig, EngineKind, Replay};
 use serde::Serialize;
@@ -68,7 +68,7 @@ pub fn plan_with(s: &Scenario, progress: &(dyn Fn(&str) + Sync)) -> Result<Plan>
             crate::with_dof!(dof, N => {
                 let chain = s.typed_chain::<N>()?;
                 let path = path.get::<N>().ok_or_else(bad_dof)?;
-                let sol = crate::plan::phase::solve(chain, path, options)
+                let sol = crate::plan::path::solve(chain, path, options)
                     .map_err(|e| e.in_context(&format!("{ctx}: phase-plane planner")))?;
                 path_plan(chain, path, sol, *resolution_s, s.goal().cloned())?
             }, else return Err(bad_dof()))
@@ -108,7 +108,7 @@ fn plan_global(
 ) -> Result<Plan> {
     let chain = s.chain2()?;
     let radii = s.spec().radii();
-    let world = crate::plan::global::World {
+    let world = crate::plan::common::World {
         chain,
         radii: &radii,
         obstacles: s.obstacles(),
@@ -180,7 +180,7 @@ fn best_extremal(
     })?;
     let (phi, psi) = (g.q[0], g.q[1]);
     let windings: Vec<f64> =
-        crate::plan::structure::windings([phi, psi], same_pose, chain.position_limits)
+        crate::plan::common::structure::windings([phi, psi], same_pose, chain.position_limits)
             .into_iter()
             .map(|w| w[1])
             .collect();
@@ -222,19 +222,20 @@ fn plan_optimal(
     s: &Scenario,
     seed: Option<&GivenPath>,
     same_pose: bool,
-    opts: &crate::plan::optimal::OptimalOptions,
+    opts: &crate::plan::direct::optimal::OptimalOptions,
 ) -> Result<Plan> {
-    use crate::plan::optimal::{optimise, pmp_free_exact};
+    use crate::plan::direct::optimal::{optimise, pmp_free_exact};
     let chain = s.chain2()?;
     let ctx = s.path().display().to_string();
     let q = |st: &State| [st.q[0], st.q[1]];
     let start = q(s.start());
     let goal = s.goal().map_or(start, q);
     let limits = chain.position_limits;
-    let lines: Vec<(String, [f64; 2])> = crate::plan::structure::windings(goal, same_pose, limits)
-        .into_iter()
-        .map(|w| (format!("straight line to psi_b = {}", fmt_angle(w[1])), w))
-        .collect();
+    let lines: Vec<(String, [f64; 2])> =
+        crate::plan::common::structure::windings(goal, same_pose, limits)
+            .into_iter()
+            .map(|w| (format!("straight line to psi_b = {}", fmt_angle(w[1])), w))
+            .collect();
     let seeds = timed_seeds(chain, &ctx, start, &lines, seed, goal)?;
     let radii = s.spec().radii();
     let setting = optimal_setting(s, chain, &radii, start);
@@ -266,8 +267,8 @@ fn timed_seeds<const N: usize>(
     lines: &[(String, [f64; N])],
     seed: Option<&GivenPath>,
     goal: [f64; N],
-) -> Result<Vec<crate::plan::optimal::Seed<N>>> {
-    use crate::plan::optimal::Seed;
+) -> Result<Vec<crate::plan::direct::optimal::Seed<N>>> {
+    use crate::plan::direct::optimal::Seed;
     let mut seeds = vec![];
     for (label, end) in lines {
         let line = crate::base::path::Line::new(start, *end)?;
@@ -296,13 +297,13 @@ fn optimal_setting<'a, const N: usize>(
     chain: &'a crate::base::model::Chain<N>,
     radii: &'a [f64],
     start: [f64; N],
-) -> crate::plan::optimal::Setting<'a, N> {
-    crate::plan::optimal::Setting {
+) -> crate::plan::direct::optimal::Setting<'a, N> {
+    crate::plan::direct::optimal::Setting {
         chain,
         radii,
         obstacles: s.obstacles(),
         margin: s.margin(),
-        start: crate::plan::direct::State::rest(start),
+        start: crate::plan::common::State::rest(start),
     }
 }
 
@@ -315,11 +316,11 @@ fn plan_optimal_n<const N: usize>(
     s: &Scenario,
     seed: Option<&GivenPath>,
     grid: Option<&crate::scenario::GridSpec>,
-    opts: &crate::plan::optimal::OptimalOptions,
+    opts: &crate::plan::direct::optimal::OptimalOptions,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<Plan> {
     use crate::base::model::to_array;
-    use crate::plan::optimal::{adjoint_free_exact, optimise, Seed};
+    use crate::plan::direct::optimal::{adjoint_free_exact, optimise, Seed};
     let chain = s.typed_chain::<N>()?;
     let ctx = s.path().display().to_string();
     let start: [f64; N] = to_array(&s.start().q);
@@ -331,7 +332,7 @@ fn plan_optimal_n<const N: usize>(
     // nodes.
     let mut lattice = None;
     if let Some(g) = grid {
-        use crate::plan::lattice::{search, LatticeOptions};
+        use crate::plan::search::lattice::{search, LatticeOptions};
         progress("grid search");
         let b = g.search_box(s.chain().position_limits());
         let lo = LatticeOptions {
@@ -413,13 +414,13 @@ fn evidence(s: &Scenario, p: &Plan) -> Evidence {
                 (e.switches.clone(), e.t_final)
             };
             ev.second_method = Some(
-                crate::plan::switching::solve(
+                crate::plan::indirect::switching::solve(
                     chain,
                     &g,
                     &e.structure,
                     &sw,
                     t,
-                    crate::plan::switching::DEFAULT_DT,
+                    crate::plan::indirect::switching::DEFAULT_DT,
                 )
                 .map(|b| b.t_final)
                 .map_err(|e| e.to_string()),

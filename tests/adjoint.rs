@@ -6,11 +6,12 @@ use std::f64::consts::TAU;
 use std::path::Path;
 use toparm::base::model::ArmSpec;
 use toparm::base::path::Line;
-use toparm::plan::adjoint;
-use toparm::plan::direct::{self, DirectOptions, Mesh, Setting, State, Trajectory};
-use toparm::plan::optimal::{self, OptimalOptions, Seed};
-use toparm::plan::pmp;
-use toparm::plan::structure::{Goal, Structure};
+use toparm::plan::common::structure::{Goal, Structure};
+use toparm::plan::common::State;
+use toparm::plan::direct::optimal::{self, OptimalOptions, Seed};
+use toparm::plan::direct::{self, DirectOptions, Mesh, Setting, Trajectory};
+use toparm::plan::indirect::adjoint;
+use toparm::plan::indirect::pmp;
 
 fn model(name: &str) -> ArmSpec {
     ArmSpec::from_file(

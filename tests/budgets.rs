@@ -6,9 +6,10 @@ use std::path::Path;
 use toparm::base::model::ArmSpec;
 use toparm::base::path::Line;
 use toparm::error::Error;
-use toparm::plan::direct::{Setting, State, Trajectory};
-use toparm::plan::optimal::{self, OptimalOptions, Seed};
-use toparm::plan::phase::{self, PhaseOptions};
+use toparm::plan::common::State;
+use toparm::plan::direct::optimal::{self, OptimalOptions, Seed};
+use toparm::plan::direct::{Setting, Trajectory};
+use toparm::plan::path::{self as phase, PhaseOptions};
 use toparm::scenario::Scenario;
 
 mod common;

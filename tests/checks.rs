@@ -11,8 +11,8 @@ use common::Scratch;
 use std::path::Path;
 use toparm::check::expect::Expect;
 use toparm::check::{self, Outcome, PlanCtx, Setting};
+use toparm::plan::indirect::{pmp, switching};
 use toparm::plan::outcome::Plan;
-use toparm::plan::{pmp, switching};
 use toparm::scenario::Scenario;
 
 fn scenario(name: &str) -> Scenario {

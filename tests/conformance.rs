@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use toparm::base::geometry::Obstacle;
 use toparm::base::model::ArmSpec;
 use toparm::base::schedule::{Arc, Schedule};
-use toparm::plan::paper;
+use toparm::plan::indirect::paper;
 use toparm::sim::reference::Reference;
 use toparm::sim::{replay, Engine, EngineConfig, EngineKind, Replay, State};
 

@@ -6,10 +6,11 @@ use std::f64::consts::TAU;
 use std::path::Path;
 use toparm::base::model::ArmSpec;
 use toparm::base::path::Line;
-use toparm::plan::direct::{self, DirectOptions, Mesh, Setting, State, Trajectory};
-use toparm::plan::phase::{self, PhaseOptions};
-use toparm::plan::pmp;
-use toparm::plan::structure::{Goal, Structure};
+use toparm::plan::common::structure::{Goal, Structure};
+use toparm::plan::common::State;
+use toparm::plan::direct::{self, DirectOptions, Mesh, Setting, Trajectory};
+use toparm::plan::indirect::pmp;
+use toparm::plan::path::{self as phase, PhaseOptions};
 use toparm::scenario::Scenario;
 
 fn scenario(name: &str) -> Scenario {
@@ -57,7 +58,7 @@ fn direct_refinement_from_a_straight_line_reaches_the_type3_extremal() {
         r.solution.nlp.kkt_residual
     );
     assert!(r.solution.nlp.max_violation < 1e-10);
-    let st = toparm::plan::exact::extract(&r.solution, 0.0);
+    let st = toparm::plan::direct::structure::extract(&r.solution, 0.0);
     assert_eq!(st.describe(), "u1=+-+-,u2=-+");
     // The switch times read off the mesh against the extremal's: within the last round's
     // interval (measured 1.1e-5 s).
@@ -180,7 +181,7 @@ fn a_touch_point_is_a_local_minimum_of_the_clearance_at_the_planned_margin() {
     let c = &r.contacts[0];
     assert_eq!(
         (c.link, c.obstacle, c.kind),
-        (2, 0, toparm::plan::exact::ContactKind::Touch)
+        (2, 0, toparm::plan::common::arcs::ContactKind::Touch)
     );
     assert!(
         c.multiplier > 0.1,
@@ -256,7 +257,7 @@ fn random_layout(
             continue;
         }
         // Only layouts that matter: the free optimum (any winding) hits an obstacle.
-        let free = toparm::plan::structure::windings(goal, true, chain.position_limits)
+        let free = toparm::plan::common::structure::windings(goal, true, chain.position_limits)
             .into_iter()
             .filter_map(|w| {
                 let g = Goal::new(w[0], w[1]).ok()?;
@@ -281,8 +282,9 @@ fn random_layout(
 #[ignore = "measurement (minutes): the planner against a multi-start direct solve on 24 random layouts"]
 fn random_layouts_against_multi_start() {
     use rand::{Rng, SeedableRng};
-    use toparm::plan::global::{self, GlobalOptions, World};
-    use toparm::plan::optimal::{self, OptimalOptions, Seed};
+    use toparm::plan::common::World;
+    use toparm::plan::direct::optimal::{self, OptimalOptions, Seed};
+    use toparm::plan::global::{self, GlobalOptions};
     let spec = ArmSpec::geering();
     let chain = spec.chain::<2>().unwrap();
     let radii = spec.radii();
@@ -321,7 +323,7 @@ fn random_layouts_against_multi_start() {
         // Naive seeds: the straight line to each winding and 6 random B-splines, each
         // timed by the phase plane.
         let mut seeds = vec![];
-        for w in toparm::plan::structure::windings(goal, true, chain.position_limits) {
+        for w in toparm::plan::common::structure::windings(goal, true, chain.position_limits) {
             if !(chain.position_limits[1][0]..=chain.position_limits[1][1]).contains(&w[1]) {
                 continue;
             }
@@ -400,7 +402,7 @@ fn random_layouts_against_multi_start() {
 
 #[test]
 fn the_terminal_correction_lands_a_refined_direct_solution_on_the_goal() {
-    use toparm::plan::optimal;
+    use toparm::plan::direct::optimal;
     let spec =
         ArmSpec::from_file(Path::new(env!("CARGO_MANIFEST_DIR")).join("models/planar3.toml"))
             .unwrap();
@@ -459,8 +461,16 @@ fn the_terminal_correction_lands_a_refined_direct_solution_on_the_goal() {
     assert!(r.integration_error <= direct::INTEGRATION_TOL);
     let sched = optimal::direct_schedule(&chain, &r.solution).unwrap();
     let dense = |s: &toparm::base::schedule::Schedule| {
-        toparm::plan::exact::dense_check(&chain, &radii, &[], s, start, State::rest(goal), 1e-4)
-            .terminal_error
+        toparm::plan::common::replay::dense_check(
+            &chain,
+            &radii,
+            &[],
+            s,
+            start,
+            State::rest(goal),
+            1e-4,
+        )
+        .terminal_error
     };
     let before = dense(&sched);
     let fixed = optimal::correct_terminal(&chain, &sched, start, State::rest(goal), 1e-4)

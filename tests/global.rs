@@ -5,10 +5,10 @@
 use toparm::base::geometry::{arm_clearance, Obstacle};
 use toparm::base::model::{ArmSpec, Chain};
 use toparm::error::Result;
-use toparm::plan::global::{plan, GlobalOptions, GlobalPlan, Verdict, World};
-use toparm::plan::grid::{
-    clearance_lipschitz, obstacle_shadow, segment_keeps_margin, walled_off, Grid, GridOptions, DIRS,
-};
+use toparm::plan::common::World;
+use toparm::plan::global::{plan, GlobalOptions, GlobalPlan, Verdict};
+use toparm::plan::search::edges::{clearance_lipschitz, segment_keeps_margin};
+use toparm::plan::search::grid::{obstacle_shadow, walled_off, Grid, GridOptions, DIRS};
 
 fn arm() -> (Chain<2>, Vec<f64>) {
     let spec = ArmSpec::geering();
@@ -380,7 +380,7 @@ fn one_winding_layout_walls_off_psi_zero_only() {
 /// Lipschitz bound itself holds on random pairs of poses.
 #[test]
 fn the_3d_grid_path_keeps_the_margin_between_its_samples() {
-    use toparm::plan::lattice::{search, LatticeOptions};
+    use toparm::plan::search::lattice::{search, LatticeOptions};
     let spec = ArmSpec::from_file(
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/planar3.toml"),
     )

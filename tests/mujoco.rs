@@ -65,7 +65,7 @@ fn library_version_matches_the_headers_and_the_shipped_mjcf_matches_the_toml() {
 /// the four paper schedules.
 fn paper_replays(integrator: Integrator, dt: f64) -> f64 {
     let mut worst = 0.0f64;
-    for ex in toparm::plan::paper::examples() {
+    for ex in toparm::plan::indirect::paper::examples() {
         let s = ex.printed_schedule(&[25.0, 9.0]);
         let x0 = State::rest(&[0.0, 0.0]);
         let r = sim::replay(&mut Reference::new(chain()), &s, &x0, dt).unwrap();
@@ -87,7 +87,7 @@ fn rk4_reproduces_the_reference_on_the_papers_schedules() {
 #[test]
 fn euler_is_first_order_on_the_papers_schedules() {
     // First order: the error falls by ~10 when dt does.
-    let s = toparm::plan::paper::examples()[2].printed_schedule(&[25.0, 9.0]);
+    let s = toparm::plan::indirect::paper::examples()[2].printed_schedule(&[25.0, 9.0]);
     let x0 = State::rest(&[0.0, 0.0]);
     let r = sim::replay(&mut Reference::new(chain()), &s, &x0, 1e-4).unwrap();
     let e3 = sim::replay(&mut engine(&[], Integrator::Euler), &s, &x0, 1e-3)
@@ -273,7 +273,7 @@ fn a_mujoco_warning_fails_the_step_and_the_replay() {
     let err = e.step(&[0.0, 0.0], 1e-3).unwrap_err();
     println!("{err}");
     assert!(err.to_string().contains("BADQVEL"), "{err}");
-    let s = toparm::plan::paper::examples()[0].printed_schedule(&[25.0, 9.0]);
+    let s = toparm::plan::indirect::paper::examples()[0].printed_schedule(&[25.0, 9.0]);
     let err = sim::replay(
         &mut e,
         &s,
@@ -309,7 +309,7 @@ fn a_mujoco_warning_fails_the_step_and_the_replay() {
 #[test]
 fn polygon_clearance_is_negative_inside() {
     // (Outside a polygon the distance is exact: tests/conformance.rs.)
-    let s = toparm::plan::paper::examples()[0].printed_schedule(&[25.0, 9.0]);
+    let s = toparm::plan::indirect::paper::examples()[0].printed_schedule(&[25.0, 9.0]);
     let x0 = State::rest(&[0.0, 0.0]);
     // A square the tip passes through: negative while it does.
     let sq = vec![[0.45, 0.25], [0.55, 0.25], [0.55, 0.35], [0.45, 0.35]];

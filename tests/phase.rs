@@ -6,9 +6,9 @@ use rand_chacha::ChaCha8Rng;
 use std::f64::consts::{PI, TAU};
 use toparm::base::model::{ArmSpec, Chain};
 use toparm::base::path::{BSpline, CubicSpline, JointPath, Line, Sampled};
-use toparm::plan::phase::{self, lower_bounds, PhaseOptions, SwitchKind};
-use toparm::plan::pmp::{self, Options};
-use toparm::plan::structure::{paper_structures, Goal};
+use toparm::plan::common::structure::{paper_structures, Goal};
+use toparm::plan::indirect::pmp::{self, Options};
+use toparm::plan::path::{self as phase, lower_bounds, PhaseOptions, SwitchKind};
 
 fn arm() -> Chain<2> {
     ArmSpec::geering().chain::<2>().unwrap()

@@ -5,8 +5,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
 use toparm::base::model::{ArmSpec, Chain};
-use toparm::plan::structure::{paper_structures, Goal};
-use toparm::plan::{pmp, switching};
+use toparm::plan::common::structure::{paper_structures, Goal};
+use toparm::plan::indirect::{pmp, switching};
 use toparm::sim::{self, reference::Reference, State};
 
 fn chain() -> Chain<2> {
@@ -193,14 +193,14 @@ struct Solved {
     kind: u8,
     mirror: bool,
     e: pmp::Extremal,
-    paper: toparm::plan::paper::PaperExample,
+    paper: toparm::plan::indirect::paper::PaperExample,
 }
 
 fn solve_examples() -> Vec<Solved> {
     let ch = chain();
     let opts = pmp::Options::default();
     let mut out = Vec::new();
-    for ex in toparm::plan::paper::examples() {
+    for ex in toparm::plan::indirect::paper::examples() {
         let base = paper_structures()[(ex.kind - 1) as usize].1.clone();
         for (mirror, s) in [(false, base.clone()), (true, base.mirror())] {
             if mirror && s == base {
@@ -405,7 +405,7 @@ fn a_wrong_costate_guess_is_not_certified() {
 #[test]
 fn the_optimum_map_finds_the_type_1_type_3_crossing_and_shows_where_bang_bang_ends() {
     let ch = chain();
-    let m = toparm::plan::map::run(&ch, &pmp::Options::default(), &|| {}).unwrap();
+    let m = toparm::plan::indirect::map::run(&ch, &pmp::Options::default(), &|| {}).unwrap();
     let global: Vec<_> = m
         .boundaries
         .iter()
@@ -502,10 +502,12 @@ fn type_1_degenerates_into_the_rigid_singular_motion_as_phi_b_goes_to_zero() {
     for phi in [0.2, 0.1, 0.05] {
         let e = pmp::solve_structure(&ch, &Goal::new(phi, 0.0).unwrap(), &s, &opts).unwrap();
         assert!(e.certificate.optimal);
-        let t_rigid = toparm::plan::rigid::time(&ch, phi).unwrap();
+        let t_rigid = toparm::plan::indirect::rigid::time(&ch, phi).unwrap();
         // u1 saturates first: a = 25 / M11 (u2 = 25 M21/M11 = 6.39 N m < 9).
         assert!((t_rigid - 2.0 * (phi * m0[0][0] / 25.0).sqrt()).abs() < 1e-15);
-        let sched = toparm::plan::rigid::schedule(&ch, phi).unwrap().unwrap();
+        let sched = toparm::plan::indirect::rigid::schedule(&ch, phi)
+            .unwrap()
+            .unwrap();
         assert!((sched.arcs()[0].u[1] - 25.0 * r).abs() < 1e-12);
         let rep = sim::replay(
             &mut Reference::new(ch.clone()),

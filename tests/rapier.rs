@@ -19,7 +19,7 @@ use common::capsules_to_circle;
 use toparm::base::geometry::Obstacle;
 use toparm::base::model::ArmSpec;
 use toparm::base::schedule::{Arc, Schedule};
-use toparm::plan::paper;
+use toparm::plan::indirect::paper;
 use toparm::sim::rapier::{RapierEngine, RapierOptions, TorqueMode, DEFAULT_DT};
 use toparm::sim::reference::Reference;
 use toparm::sim::{replay, Engine, Replay, State};

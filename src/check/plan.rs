@@ -5,8 +5,8 @@ use super::{Check, Judges, Outcome, PlanCtx, Setting};
 use crate::base::geometry::arm_clearance;
 use crate::base::model::{AnyChain, State};
 use crate::base::units::fmt_angle;
+use crate::plan::common::structure::paper_type;
 use crate::plan::outcome::{Plan, PlanSample};
-use crate::plan::structure::paper_type;
 use crate::sim::TORQUE_TOL;
 
 /// The smallest signed link-obstacle clearance over a plan's samples (m), exact capsule

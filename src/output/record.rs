@@ -651,7 +651,7 @@ fn write_refinement(
     rec: &RecordingStream,
     tmp: &Path,
     scene: GlobalScene,
-    r: &crate::plan::optimal::Refinement,
+    r: &crate::plan::direct::optimal::Refinement,
 ) -> Result<()> {
     let GlobalScene {
         chain,
@@ -718,8 +718,8 @@ fn write_refinement(
         labels.push(format!(
             "{} t = {:.3} s, link {}, obstacle {}",
             match c.kind {
-                crate::plan::exact::ContactKind::Touch => "touch",
-                crate::plan::exact::ContactKind::BoundaryArc => "boundary arc",
+                crate::plan::common::arcs::ContactKind::Touch => "touch",
+                crate::plan::common::arcs::ContactKind::BoundaryArc => "boundary arc",
             },
             c.time,
             c.link,
@@ -790,7 +790,7 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
         crate::scenario::Planner::Global { options, .. } if options.same_pose
     );
     let goals: Vec<[f64; 2]> = s.goal().map_or(vec![], |g| {
-        crate::plan::structure::windings([g.q[0], g.q[1]], same_pose, within)
+        crate::plan::common::structure::windings([g.q[0], g.q[1]], same_pose, within)
     });
 
     rec.log_static(
@@ -822,7 +822,7 @@ fn write_joint_space(rec: &RecordingStream, tmp: &Path, run: &Run) -> Result<()>
                 Color::from_unmultiplied_rgba(60, 160, 255, 110),
             ),
         ] {
-            let pts = crate::plan::grid::obstacle_shadow(
+            let pts = crate::plan::search::grid::obstacle_shadow(
                 chain,
                 &radii,
                 s.obstacles(),
@@ -842,7 +842,7 @@ const LABEL_GAP: f64 = 0.15;
 
 /// One label per cluster of switching points, on its first point: the kinds, with a
 /// count where one repeats ("tangent x3, singular"); the others' labels are empty.
-fn switch_labels(ph: &crate::plan::phase::PhaseSolution) -> Vec<String> {
+fn switch_labels(ph: &crate::plan::path::PhaseSolution) -> Vec<String> {
     let span = ph.samples().last().map_or(1.0, |p| p.0) - ph.samples().first().map_or(0.0, |p| p.0);
     let pts = &ph.switch_points;
     let mut labels = vec![String::new(); pts.len()];
@@ -917,7 +917,7 @@ const SHADOW_STEP_M: f64 = 0.01;
 fn write_phase(
     rec: &RecordingStream,
     tmp: &Path,
-    ph: &crate::plan::phase::PhaseSolution,
+    ph: &crate::plan::path::PhaseSolution,
 ) -> Result<()> {
     let err = |e| rr_err(tmp, e);
     // Data in (lambda, mu); drawn y up with lambda stretched to the plotted mu range, so

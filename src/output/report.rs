@@ -2,9 +2,9 @@
 
 use crate::base::model::Chain;
 use crate::error::{Error, Result};
-use crate::plan::map::OptimumMap;
-use crate::plan::pmp::Extremal;
-use crate::plan::structure::paper_type;
+use crate::plan::common::structure::paper_type;
+use crate::plan::indirect::map::OptimumMap;
+use crate::plan::indirect::pmp::Extremal;
 use plotters::prelude::{
     ChartContext, Color as _, DrawingArea, DrawingBackend, SeriesLabelPosition, BLACK, WHITE,
 };
@@ -208,7 +208,7 @@ fn draw_map(m: &OptimumMap, chain: &Chain<2>, path: &Path, tmp: &Path) -> Result
         let rigid: Vec<(f64, f64)> = m
             .grid
             .iter()
-            .filter_map(|&p| crate::plan::rigid::time(chain, p).map(|t| (p, t)))
+            .filter_map(|&p| crate::plan::indirect::rigid::time(chain, p).map(|t| (p, t)))
             .filter(|p| p.1 <= tmax)
             .collect();
         ch.draw_series(LineSeries::new(rigid, BLACK.mix(0.5).stroke_width(1)))
@@ -254,12 +254,12 @@ pub fn load_font() -> Result<()> {
 
 /// The phase plane of a path plan as a PNG: the velocity limit curve mu_max(lambda), the
 /// optimal profile mu(lambda) and its switching points by kind.
-pub fn phase_png(s: &crate::plan::phase::PhaseSolution, title: &str, path: &Path) -> Result<()> {
+pub fn phase_png(s: &crate::plan::path::PhaseSolution, title: &str, path: &Path) -> Result<()> {
     write_png(path, |tmp| draw_phase(s, title, path, tmp))
 }
 
 /// The limit curve split into finite runs, clipped at `top` for drawing.
-pub fn limit_curve_runs(s: &crate::plan::phase::PhaseSolution, top: f64) -> Vec<Vec<(f64, f64)>> {
+pub fn limit_curve_runs(s: &crate::plan::path::PhaseSolution, top: f64) -> Vec<Vec<(f64, f64)>> {
     let mut runs: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
     for &(l, m) in &s.limit_curve {
         if m.is_finite() {
@@ -273,12 +273,12 @@ pub fn limit_curve_runs(s: &crate::plan::phase::PhaseSolution, top: f64) -> Vec<
 }
 
 fn draw_phase(
-    s: &crate::plan::phase::PhaseSolution,
+    s: &crate::plan::path::PhaseSolution,
     title: &str,
     path: &Path,
     tmp: &Path,
 ) -> Result<()> {
-    use crate::plan::phase::SwitchKind;
+    use crate::plan::path::SwitchKind;
     use plotters::prelude::*;
     let err = |e: String| Error::Other(format!("{}: plotting failed: {e}", path.display()));
     let peak = s.samples().iter().map(|p| p.1).fold(0.0, f64::max);

@@ -1,5 +1,5 @@
 //! The global search among obstacles (the paper's section 2), for a planar 2-joint arm:
-//! branch and bound over grid paths ([`super::grid`]) for candidates in distinct tubes,
+//! branch and bound over grid paths ([`crate::plan::search::grid`]) for candidates in distinct tubes,
 //! their t3 and t4 on the smoothed grid path against the upper bound t_u = best + eps
 //! (eps from a sensitivity test, section 2.5), then local optimisation of each kept
 //! candidate (section 2.6): a clamped cubic B-spline whose interior control points are
@@ -8,17 +8,22 @@
 //! control points increased until T stops improving. The best clear local optimum is
 //! the plan.
 
-use crate::base::geometry::{arm_clearance, Obstacle};
 use crate::base::model::Chain;
-use crate::base::path::{bspline_basis, BSpline, JointPath};
+use crate::base::path::BSpline;
 use crate::error::{Error, Result};
-use crate::plan::direct::{State, Trajectory};
-use crate::plan::grid::{
+use crate::plan::common::{State, World};
+use crate::plan::direct::optimal::{self, Optimal, OptimalOptions, Seed};
+use crate::plan::direct::Trajectory;
+use crate::plan::indirect::pmp::{self, Extremal};
+use crate::plan::path::{self as phase, PhaseOptions, PhaseSolution};
+use crate::plan::search::edges::segment_clear;
+use crate::plan::search::grid::{
     polyline_distance, walled_off, Grid, GridOptions, GridPath, SearchStats, MAX_TUBES,
 };
-use crate::plan::optimal::{self, Optimal, OptimalOptions, Seed};
-use crate::plan::phase::{self, PhaseOptions, PhaseSolution};
-use crate::plan::pmp::{self, Extremal};
+pub use crate::plan::search::spline::Optimised;
+use crate::plan::search::spline::{
+    path_bounds, path_gap, polyline, sensitivity, smoothed, Local, SplineOptions, DROP_RATIO,
+};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
@@ -55,6 +60,19 @@ pub struct GlobalOptions {
     /// Halvings of the grid spacing tried where no grid path exists and none is proved
     /// impossible.
     pub grid_halvings: usize,
+}
+
+impl GlobalOptions {
+    /// The local optimisation's settings.
+    pub fn spline(&self) -> SplineOptions {
+        SplineOptions {
+            control_points: self.control_points,
+            margin: self.margin,
+            buffer: self.buffer,
+            opt_grid: self.opt_grid,
+            max_evaluations: self.max_evaluations,
+        }
+    }
 }
 
 impl Default for GlobalOptions {
@@ -132,23 +150,6 @@ pub struct Candidate {
     pub optimised: Option<Optimised>,
 }
 
-/// A local optimum.
-#[derive(Clone, Debug, Serialize)]
-pub struct Optimised {
-    pub control_points: Vec<[f64; 2]>,
-    /// T at the last stage (s), on the optimiser's phase-plane grid.
-    #[serde(rename = "T")]
-    pub t: f64,
-    /// (control points, T) per stage.
-    pub stages: Vec<(usize, f64)>,
-    pub evaluations: u64,
-    /// Smallest exact link-obstacle clearance along the path (m); infinite without obstacles.
-    pub min_clearance: f64,
-    /// Each stage's optimum: control points and T (s) (fallbacks for the final solve).
-    #[serde(skip)]
-    pub history: Vec<(Vec<[f64; 2]>, f64)>,
-}
-
 /// Seconds spent per stage.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Stages {
@@ -200,427 +201,6 @@ pub struct GlobalPlan {
     pub coarser_spacings: Vec<[f64; 2]>,
 }
 
-/// The arm, its obstacles and limits: what the cost of a path needs.
-pub struct World<'a> {
-    pub chain: &'a Chain<2>,
-    pub radii: &'a [f64],
-    pub obstacles: &'a [Obstacle],
-}
-
-impl World<'_> {
-    fn clearance(&self, q: [f64; 2]) -> f64 {
-        arm_clearance(&self.chain.joint_positions(&q), self.radii, self.obstacles)
-            .unwrap_or(f64::INFINITY)
-    }
-    /// The obstacle nearest to the arm at `q` (index) and its clearance (m).
-    fn nearest_obstacle(&self, q: [f64; 2]) -> Option<(usize, f64)> {
-        let joints = self.chain.joint_positions(&q);
-        self.obstacles
-            .iter()
-            .enumerate()
-            .map(|(k, o)| {
-                let c = arm_clearance(&joints, self.radii, std::slice::from_ref(o))
-                    .unwrap_or(f64::INFINITY);
-                (k, c)
-            })
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-    }
-    /// Whether the straight joint-space segment from `a` to `b` keeps `margin` (m), by the
-    /// rule the grid's edges follow.
-    fn segment_clear(&self, a: [f64; 2], b: [f64; 2], margin: f64) -> bool {
-        self.obstacles.is_empty()
-            || crate::plan::grid::segment_keeps_margin(
-                a,
-                b,
-                [self.clearance(a), self.clearance(b)],
-                margin,
-                crate::plan::grid::clearance_lipschitz(self.chain),
-                |q| self.clearance(q),
-            )
-    }
-
-    /// Smallest clearance over `samples` points of a path (m).
-    pub fn path_clearance(&self, path: &dyn JointPath<2>, samples: usize) -> f64 {
-        if self.obstacles.is_empty() {
-            return f64::INFINITY;
-        }
-        (0..=samples)
-            .map(|k| self.clearance(path.eval(k as f64 / samples as f64)[0]))
-            .fold(f64::INFINITY, f64::min)
-    }
-}
-
-/// Points along a polyline at `n + 1` equal arc-length steps.
-fn resample(points: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
-    let mut cum = vec![0.0];
-    for w in points.windows(2) {
-        let d = ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt();
-        cum.push(cum.last().expect("nonempty") + d);
-    }
-    let total = *cum.last().expect("nonempty");
-    (0..=n)
-        .map(|k| {
-            let s = total * k as f64 / n as f64;
-            let i = cum.partition_point(|&c| c <= s).clamp(1, cum.len() - 1) - 1;
-            let seg = cum[i + 1] - cum[i];
-            let t = if seg > 0.0 { (s - cum[i]) / seg } else { 0.0 };
-            let (a, b) = (points[i], points[(i + 1).min(points.len() - 1)]);
-            [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]
-        })
-        .collect()
-}
-
-/// Least-squares fit of a clamped cubic B-spline with `n` control points to `target`
-/// (points at equal lambda steps), its ends fixed at the target's ends.
-fn fit(target: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
-    let k = target.len() - 1;
-    let (a, b) = (target[0], target[k]);
-    let m = n - 2;
-    let mut ata = nalgebra::DMatrix::<f64>::zeros(m, m);
-    let mut atb = nalgebra::DMatrix::<f64>::zeros(m, 2);
-    for (s, p) in target.iter().enumerate() {
-        let w = bspline_basis(n, s as f64 / k as f64);
-        let r = [
-            p[0] - w[0] * a[0] - w[n - 1] * b[0],
-            p[1] - w[0] * a[1] - w[n - 1] * b[1],
-        ];
-        for i in 0..m {
-            for j in 0..m {
-                ata[(i, j)] += w[i + 1] * w[j + 1];
-            }
-            atb[(i, 0)] += w[i + 1] * r[0];
-            atb[(i, 1)] += w[i + 1] * r[1];
-        }
-    }
-    let x = ata
-        .cholesky()
-        .map(|c| c.solve(&atb))
-        .unwrap_or_else(|| nalgebra::DMatrix::zeros(m, 2));
-    let mut out = vec![a];
-    out.extend((0..m).map(|i| [x[(i, 0)], x[(i, 1)]]));
-    out.push(b);
-    out
-}
-
-/// The cost of a B-spline path for the local optimisation.
-struct PathCost<'a> {
-    world: &'a World<'a>,
-    start: [f64; 2],
-    goal: [f64; 2],
-    opts: &'a GlobalOptions,
-    evaluations: std::sync::atomic::AtomicU64,
-}
-
-/// Bisection steps of the phase plane inside the optimiser: events placed to 2^-24 of a
-/// grid step (the final solve uses the default 46).
-const OPT_BISECTIONS: usize = 24;
-/// A candidate whose first-stage cost exceeds the best one's by this factor is dropped.
-const DROP_RATIO: f64 = 1.1;
-/// The cost of a path that cannot be timed (s): far above any motion here.
-const UNTIMED: f64 = 1e3;
-/// Penalty weights: per clearance sample (s/m^2) and per joint-limit sample (s/rad^2).
-const W_OBSTACLE: f64 = 1e3;
-const W_LIMIT: f64 = 1e2;
-/// Samples of the penalties along lambda.
-const PENALTY_SAMPLES: usize = 120;
-/// |df/dlambda| below this fraction of the control polygon's length is penalised.
-const MIN_SPEED: f64 = 0.2;
-/// Distance inside a joint limit that the penalty keeps clear (rad).
-const LIMIT_BUFFER: f64 = 0.02;
-
-impl PathCost<'_> {
-    fn control(&self, x: &[f64]) -> Vec<[f64; 2]> {
-        let mut c = vec![self.start];
-        c.extend(x.chunks(2).map(|p| [p[0], p[1]]));
-        c.push(self.goal);
-        c
-    }
-    /// (cost, T) of the path with interior control points `x` (s).
-    fn eval(&self, x: &[f64]) -> (f64, f64) {
-        self.evaluations
-            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let Ok(path) = BSpline::new(self.control(x)) else {
-            return (UNTIMED, f64::NAN);
-        };
-        let mut pen = 0.0;
-        let lim = self.world.chain.position_limits;
-        let length = {
-            let c = &path.control;
-            c.windows(2)
-                .map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt())
-                .sum::<f64>()
-        };
-        for s in 0..=PENALTY_SAMPLES {
-            let [q, fd, _] = path.eval(s as f64 / PENALTY_SAMPLES as f64);
-            // Regularity: |f'| far below its mean is a cusp in the making, where the
-            // phase-plane grid would undercount T (the optimiser would exploit it).
-            let speed = (fd[0] * fd[0] + fd[1] * fd[1]).sqrt();
-            let low = (MIN_SPEED * length - speed).max(0.0);
-            pen += W_LIMIT * low * low;
-            if !self.world.obstacles.is_empty() {
-                let c = self.world.clearance(q);
-                let d = (self.opts.margin + self.opts.buffer - c).max(0.0);
-                pen += W_OBSTACLE * d * d;
-            }
-            for i in 0..2 {
-                let over = (q[i] - (lim[i][1] - LIMIT_BUFFER))
-                    .max(lim[i][0] + LIMIT_BUFFER - q[i])
-                    .max(0.0);
-                pen += W_LIMIT * over * over;
-            }
-        }
-        let opts = PhaseOptions {
-            grid: self.opts.opt_grid,
-            tol: f64::INFINITY,
-            max_refinements: 0,
-            bisections: OPT_BISECTIONS,
-            ..Default::default()
-        };
-        match phase::solve(self.world.chain, &path, &opts) {
-            // The reachability fallback is first order: at the optimiser's coarse grid its T
-            // can come out below the converged one, which the optimiser would exploit.
-            Ok(sol) if sol.method == phase::Method::SwitchingPoints => {
-                (sol.t_final + pen, sol.t_final)
-            }
-            _ => (UNTIMED + pen, f64::NAN),
-        }
-    }
-}
-
-impl argmin::core::CostFunction for PathCost<'_> {
-    type Param = Vec<f64>;
-    type Output = f64;
-    fn cost(&self, x: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
-        Ok(self.eval(x).0)
-    }
-}
-
-/// Nelder-Mead from `x0` with initial steps `step` (rad).
-fn nelder_mead(cost: &PathCost, x0: Vec<f64>, step: f64, max_evals: u64) -> Vec<f64> {
-    use argmin::core::{Executor, State};
-    use argmin::solver::neldermead::NelderMead;
-    let mut simplex = vec![x0.clone()];
-    for i in 0..x0.len() {
-        let mut v = x0.clone();
-        v[i] += step;
-        simplex.push(v);
-    }
-    let solver = NelderMead::new(simplex)
-        .with_sd_tolerance(1e-6)
-        .expect("positive tolerance");
-    // One iteration costs one to n + 2 evaluations; the cap below is on iterations.
-    let run = Executor::new(PathCostRef(cost), solver)
-        .configure(|s| s.max_iters(max_evals / 2))
-        .run();
-    match run {
-        Ok(r) => r.state().get_best_param().cloned().unwrap_or(x0),
-        Err(_) => x0,
-    }
-}
-
-/// Nelder-Mead restarted from its own optimum with a fresh simplex of half the size,
-/// until a restart gains less than 1e-4 of the cost (a collapsed simplex is Nelder-Mead's
-/// usual way of stalling): at most `restarts` restarts.
-fn nelder_mead_restarts(
-    cost: &PathCost,
-    x0: Vec<f64>,
-    step: f64,
-    max_evals: u64,
-    restarts: usize,
-) -> Vec<f64> {
-    let mut x = nelder_mead(cost, x0, step, max_evals);
-    let mut c = cost.eval(&x).0;
-    let mut step = step;
-    for _ in 0..restarts {
-        step *= 0.5;
-        let y = nelder_mead(cost, x.clone(), step, max_evals);
-        let cy = cost.eval(&y).0;
-        let gain = c - cy;
-        if cy < c {
-            x = y;
-            c = cy;
-        }
-        if gain < 1e-4 * c {
-            break;
-        }
-    }
-    x
-}
-
-/// `&PathCost` as an argmin problem (the executor takes its problem by value).
-struct PathCostRef<'a, 'b>(&'a PathCost<'b>);
-impl argmin::core::CostFunction for PathCostRef<'_, '_> {
-    type Param = Vec<f64>;
-    type Output = f64;
-    fn cost(&self, x: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
-        Ok(self.0.eval(x).0)
-    }
-}
-
-/// A local optimisation in progress: stage by stage in the number of control points.
-struct Local {
-    start: [f64; 2],
-    goal: [f64; 2],
-    /// Points at equal lambda steps that the next stage's first spline is fitted to.
-    target: Vec<[f64; 2]>,
-    next: usize,
-    best: Option<(Vec<[f64; 2]>, f64, f64)>,
-    stages: Vec<(usize, f64)>,
-    /// Each stage's optimum: control points and T (s).
-    history: Vec<(Vec<[f64; 2]>, f64)>,
-    evaluations: u64,
-    /// Consecutive stages that gained less than 1e-3 of the cost.
-    stalls: usize,
-}
-
-impl Local {
-    /// Starts from a grid path's polyline (ends at the exact start and goal).
-    fn new(points: &[[f64; 2]], opts: &GlobalOptions) -> Local {
-        Local {
-            start: points[0],
-            goal: *points.last().expect("nonempty"),
-            target: resample(points, 200),
-            next: opts.control_points[0].max(4),
-            best: None,
-            stages: vec![],
-            history: vec![],
-            evaluations: 0,
-            stalls: 0,
-        }
-    }
-
-    /// Whether another stage is due: T still improving and control points left.
-    fn active(&self, opts: &GlobalOptions) -> bool {
-        self.stalls < 2 && self.next <= opts.control_points[1].max(opts.control_points[0].max(4))
-    }
-
-    /// One stage: fit `next` control points to the target, minimise, keep the best.
-    fn stage(&mut self, world: &World, opts: &GlobalOptions) {
-        let cost = PathCost {
-            world,
-            start: self.start,
-            goal: self.goal,
-            opts,
-            evaluations: 0.into(),
-        };
-        let n = self.next;
-        let c0 = fit(&self.target, n);
-        let x0: Vec<f64> = c0[1..n - 1].iter().flat_map(|p| [p[0], p[1]]).collect();
-        let step = if self.stages.is_empty() { 0.2 } else { 0.05 };
-        let x = nelder_mead_restarts(&cost, x0, step, opts.max_evaluations, 2);
-        let (c, t) = cost.eval(&x);
-        self.stages.push((n, t));
-        self.history.push((cost.control(&x), t));
-        let gain = self.best.as_ref().map_or(f64::INFINITY, |b| b.1 - c);
-        if gain > 0.0 {
-            self.best = Some((cost.control(&x), c, t));
-        }
-        self.stalls = if gain < 1e-3 * c { self.stalls + 1 } else { 0 };
-        // The next stage starts from the best optimum so far, sampled at equal lambda
-        // steps (its own parameter, which the next spline's uniform knots follow).
-        if let Some(Ok(p)) = self.best.as_ref().map(|b| BSpline::new(b.0.clone())) {
-            self.target = (0..=200).map(|k| p.eval(k as f64 / 200.0)[0]).collect();
-        }
-        self.next += 1;
-        self.evaluations += cost.evaluations.into_inner();
-    }
-
-    fn cost(&self) -> f64 {
-        self.best.as_ref().map_or(f64::INFINITY, |b| b.1)
-    }
-
-    /// The best stage's optimum (None before any stage ran).
-    fn finish(self, world: &World) -> Option<Optimised> {
-        let (control_points, _, t) = self.best?;
-        let min_clearance = BSpline::new(control_points.clone())
-            .map(|p| world.path_clearance(&p, 4000))
-            .unwrap_or(f64::NEG_INFINITY);
-        Some(Optimised {
-            control_points,
-            t,
-            stages: self.stages,
-            history: self.history,
-            evaluations: self.evaluations,
-            min_clearance,
-        })
-    }
-}
-
-/// The largest distance from a point of path `a` to path `b` (rad), both sampled.
-fn path_gap(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
-    let pa = BSpline::new(a.to_vec());
-    let pb = BSpline::new(b.to_vec());
-    let (Ok(pa), Ok(pb)) = (pa, pb) else {
-        return f64::INFINITY;
-    };
-    let sb: Vec<[f64; 2]> = (0..=100).map(|k| pb.eval(k as f64 / 100.0)[0]).collect();
-    (0..=100)
-        .map(|k| polyline_distance(pa.eval(k as f64 / 100.0)[0], &sb))
-        .fold(0.0, f64::max)
-}
-
-/// Control points of the smoothed grid path.
-pub const SMOOTH_POINTS: usize = 6;
-
-/// The smoothed grid path: the least-squares clamped cubic B-spline with
-/// [`SMOOTH_POINTS`] control points through the polyline (by arc length), its ends at the
-/// exact start and goal. A B-spline on the grid nodes themselves would keep the
-/// staircase of 45-degree turns, whose t4 says more about the grid than the route.
-fn smoothed(points: &[[f64; 2]], start: [f64; 2], goal: [f64; 2]) -> Vec<[f64; 2]> {
-    fit(
-        &resample(&polyline(points, start, goal), 200),
-        SMOOTH_POINTS,
-    )
-}
-
-/// A grid path's polyline from the exact start to the exact goal (the goal joins the
-/// grid at the path's last node).
-fn polyline(points: &[[f64; 2]], start: [f64; 2], goal: [f64; 2]) -> Vec<[f64; 2]> {
-    let mut c = points.to_vec();
-    c[0] = start;
-    if c.last() != Some(&goal) {
-        c.push(goal);
-    }
-    c
-}
-
-/// The sensitivity test of section 2.5: the largest change of t4 (s) when the smoothed
-/// grid path (control points `control`, t4 = `t4`) moves sideways by up to half a grid
-/// step, smoothly (a half sine along the path, zero at its ends), in 8 directions.
-fn sensitivity(chain: &Chain<2>, control: &[[f64; 2]], t4: f64, spacing: [f64; 2]) -> f64 {
-    let n = control.len();
-    let mut worst = 0.0f64;
-    for k in 0..8 {
-        let a = k as f64 * std::f64::consts::FRAC_PI_4;
-        let d = [0.5 * spacing[0] * a.cos(), 0.5 * spacing[1] * a.sin()];
-        let c: Vec<[f64; 2]> = control
-            .iter()
-            .enumerate()
-            .map(|(i, p)| {
-                let w = (std::f64::consts::PI * i as f64 / (n - 1) as f64).sin();
-                [p[0] + w * d[0], p[1] + w * d[1]]
-            })
-            .collect();
-        if let Ok(b) = path_bounds(chain, c, 1000) {
-            worst = worst.max((b[3] - t4).abs());
-        }
-    }
-    worst
-}
-
-/// t1..t4 of a path (s), or why it cannot be timed.
-fn path_bounds(chain: &Chain<2>, control: Vec<[f64; 2]>, grid: usize) -> Result<[f64; 4]> {
-    let p = BSpline::new(control)?;
-    let opts = PhaseOptions {
-        grid,
-        tol: f64::INFINITY,
-        max_refinements: 0,
-        ..Default::default()
-    };
-    let sol = phase::solve(chain, &p, &opts)?;
-    Ok(phase::lower_bounds(chain, &p, &sol))
-}
-
 /// The direct transcription seeded by every candidate's local optimum and every free
 /// optimum, refined and pinned down ([`optimal::optimise`]).
 fn refine(
@@ -658,7 +238,7 @@ fn refine(
                 label: format!(
                     "free optimum {} to psi_b = {}, T = {:.6} s",
                     e.structure,
-                    crate::plan::structure::fmt_angle(e.goal.psi_b),
+                    crate::plan::common::structure::fmt_angle(e.goal.psi_b),
                     e.t_final
                 ),
                 goal: State::rest([e.goal.phi_b, e.goal.psi_b]),
@@ -759,7 +339,7 @@ fn plan_at(
         Error::invalid(CTX, "start", format!("{start:?}"), "outside the grid's box")
     })?;
     let limits = chain.position_limits;
-    let goals = crate::plan::structure::windings(goal, opts.same_pose, limits);
+    let goals = crate::plan::common::structure::windings(goal, opts.same_pose, limits);
     let no_path = |why: String| no_path(world, start, &goals, opts, prove, why, progress);
     let goal_nodes = join_goals(world, &grid, &goals, opts.margin);
     if goal_nodes.is_empty() {
@@ -941,7 +521,7 @@ fn join_goals(
             around
                 .into_iter()
                 .filter(|&n| grid.clearance[n] >= margin)
-                .filter(|&n| world.segment_clear(grid.point(n), g, margin))
+                .filter(|&n| segment_clear(world, grid.point(n), g, margin))
                 .min_by(|&a, &b| {
                     let d = |n: usize| {
                         let p = grid.point(n);
@@ -1050,13 +630,16 @@ fn local_optimisation(
         .map(|(k, c)| {
             (
                 k,
-                Local::new(&polyline(&c.grid_path.points, start, c.goal), opts),
+                Local::new(
+                    &polyline(&c.grid_path.points, start, c.goal),
+                    &opts.spline(),
+                ),
             )
         })
         .collect();
     locals
         .par_iter_mut()
-        .for_each(|(_, l)| l.stage(world, opts));
+        .for_each(|(_, l)| l.stage(world, &opts.spline()));
     locals.sort_by(|a, b| a.1.cost().total_cmp(&b.1.cost()));
     let mut distinct: Vec<(usize, Local)> = vec![];
     for (k, l) in locals {
@@ -1082,11 +665,11 @@ fn local_optimisation(
             distinct.push((k, l));
         }
     }
-    while distinct.iter().any(|(_, l)| l.active(opts)) {
+    while distinct.iter().any(|(_, l)| l.active(&opts.spline())) {
         distinct
             .par_iter_mut()
-            .filter(|(_, l)| l.active(opts))
-            .for_each(|(_, l)| l.stage(world, opts));
+            .filter(|(_, l)| l.active(&opts.spline()))
+            .for_each(|(_, l)| l.stage(world, &opts.spline()));
     }
     for (k, l) in distinct {
         candidates[k].optimised = l.finish(world);
@@ -1147,7 +730,7 @@ fn free_optima(chain: &Chain<2>, goals: &[[f64; 2]]) -> Vec<Extremal> {
     goals
         .par_iter()
         .filter_map(|g| {
-            let goal = crate::plan::structure::Goal::new(g[0], g[1]).ok()?;
+            let goal = crate::plan::common::structure::Goal::new(g[0], g[1]).ok()?;
             pmp::solve_all(chain, &goal, &pmp::Options::default())
                 .0
                 .into_iter()

@@ -1,26 +1,22 @@
-//! Planners. `pmp`: the minimum principle by shooting (bang-bang); `switching`: an
-//! independent switching-time optimisation of the same problem; `map`: the global
-//! optimum over the target angle; `rigid`: the rigid-arm motion (psi held at 0), the
-//! singular limit of type 1; `structure`: goals and arc structures; `phase`: the
-//! phase-plane method on a given path; `grid` and `global`: the global search among
-//! obstacles (branch and bound on a grid, then B-spline local optimisation); `lattice`:
-//! the grid search for an arm of any number of joints (the 3-link arm's 3-D grid), which
-//! seeds the direct transcription.
+//! Planners, by method family, bottom up (`tests/layers.rs` holds the order: a module
+//! imports only its own family and the families before it):
+//! - [`common`]: the state, the 2-link world, goals and arc structures, shared constants;
+//! - [`path`]: the phase plane on a given path (the paper's section 3);
+//! - [`search`]: the grid searches among obstacles (the 2-D branch and bound and the
+//!   n-D lattice) and the B-spline local optimisation (section 2);
+//! - [`indirect`]: the minimum principle (section 4): shooting, the n-link adjoint and
+//!   certificate, the switching-time method, the optimum map;
+//! - [`direct`]: direct transcription, mesh refinement, structure extraction, the exact
+//!   solve, the dense check and the optimiser that composes them;
+//! - on top, the composition: [`global`] (search, then refinement) and [`outcome`] (what
+//!   a planner hands on).
 
-pub mod adjoint;
+pub mod common;
 pub mod direct;
-pub mod exact;
 pub mod global;
-pub mod grid;
-pub mod lattice;
-pub mod map;
-pub mod optimal;
+pub mod indirect;
 pub mod outcome;
-pub mod paper;
-pub mod phase;
-pub mod pmp;
-pub mod rigid;
-pub mod structure;
-pub mod switching;
+pub mod path;
+pub mod search;
 
-pub use structure::{Goal, Structure};
+pub use common::{Goal, Structure};

@@ -6,15 +6,13 @@ use crate::base::ode::rk4_second_order;
 use crate::base::path::JointPath;
 use crate::base::schedule::Schedule;
 use crate::error::Result;
+use crate::plan::common::structure::paper_type;
+use crate::plan::direct::optimal::{Optimal, Refinement};
 use crate::plan::global::GlobalPlan;
-use crate::plan::optimal::{Optimal, Refinement};
-use crate::plan::phase::PhaseSolution;
-use crate::plan::pmp::Extremal;
-use crate::plan::structure::paper_type;
+use crate::plan::indirect::pmp::Extremal;
+use crate::plan::path::PhaseSolution;
 
-/// Step of the integrator that predicts a schedule's motion (s): RK4 with steps cut at
-/// every switch agrees with dt = 1e-5 to 6e-14 on type 3.
-pub const PREDICTION_DT: f64 = 1e-4;
+pub use crate::plan::common::PREDICTION_DT;
 
 /// One sample of the plan's own predicted motion.
 #[derive(Clone, Debug)]
@@ -44,10 +42,10 @@ pub enum Planned {
         extremal: Option<Box<Extremal>>,
         /// Any chain's exact bang-bang extremal, certified with costates from the
         /// adjoint, where it made the plan.
-        adjoint: Option<Box<crate::plan::adjoint::Extremal>>,
+        adjoint: Option<Box<crate::plan::indirect::adjoint::Extremal>>,
         /// The grid search's fastest path, where it seeded the transcription (the global
         /// search of an arm other than the 2-link one).
-        lattice: Option<Box<crate::plan::lattice::LatticePath>>,
+        lattice: Option<Box<crate::plan::search::lattice::LatticePath>>,
     },
 }
 
@@ -115,7 +113,7 @@ impl Plan {
     }
     /// The minimum principle's certificate of the plan: the 2-link extremal's, or any
     /// chain's from the adjoint.
-    pub fn certificate(&self) -> Option<&crate::plan::pmp::Certificate> {
+    pub fn certificate(&self) -> Option<&crate::plan::indirect::pmp::Certificate> {
         match &self.planned {
             Planned::Optimal {
                 adjoint: Some(a), ..
@@ -124,14 +122,14 @@ impl Plan {
         }
     }
     /// Any chain's certified extremal (costates from the adjoint).
-    pub fn adjoint(&self) -> Option<&crate::plan::adjoint::Extremal> {
+    pub fn adjoint(&self) -> Option<&crate::plan::indirect::adjoint::Extremal> {
         match &self.planned {
             Planned::Optimal { adjoint, .. } => adjoint.as_deref(),
             _ => None,
         }
     }
     /// The grid search's fastest path of a global search of any arm.
-    pub fn lattice(&self) -> Option<&crate::plan::lattice::LatticePath> {
+    pub fn lattice(&self) -> Option<&crate::plan::search::lattice::LatticePath> {
         match &self.planned {
             Planned::Optimal { lattice, .. } => lattice.as_deref(),
             _ => None,
@@ -379,7 +377,7 @@ pub fn path_plan<const N: usize>(
     resolution: f64,
     goal: Option<State>,
 ) -> Result<Plan> {
-    sol.bounds = crate::plan::phase::lower_bounds(chain, path, &sol);
+    sol.bounds = crate::plan::path::lower_bounds(chain, path, &sol);
     let schedule = sol.schedule(chain, path, resolution)?;
     let samples = sol
         .samples()

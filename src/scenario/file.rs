@@ -150,19 +150,19 @@ fn default_halvings() -> usize {
     2
 }
 fn default_contact_buffer() -> f64 {
-    crate::plan::optimal::OptimalOptions::default().buffer
+    crate::plan::direct::optimal::OptimalOptions::default().buffer
 }
 fn default_refine_iterations() -> usize {
     500
 }
 
-/// The options of [`crate::plan::optimal::optimise`] from a planner's settings.
+/// The options of [`crate::plan::direct::optimal::optimise`] from a planner's settings.
 pub fn refine_options(
     contact_buffer_m: f64,
     max_iterations: usize,
     exact: bool,
-) -> crate::plan::optimal::OptimalOptions {
-    let mut o = crate::plan::optimal::OptimalOptions {
+) -> crate::plan::direct::optimal::OptimalOptions {
+    let mut o = crate::plan::direct::optimal::OptimalOptions {
         buffer: contact_buffer_m,
         exact,
         ..Default::default()
@@ -173,7 +173,7 @@ pub fn refine_options(
 
 impl PlannerSpec {
     /// The refinement options of a global or optimal planner (None: not refined).
-    pub fn refinement(&self) -> Option<crate::plan::optimal::OptimalOptions> {
+    pub fn refinement(&self) -> Option<crate::plan::direct::optimal::OptimalOptions> {
         match self {
             PlannerSpec::Global {
                 refine: true,

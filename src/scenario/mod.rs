@@ -19,10 +19,10 @@ use crate::base::model::{AnyChain, ArmSpec, Chain, State};
 use crate::base::path::{BSpline, CubicSpline, JointPath};
 use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
+use crate::plan::common::structure::Structure;
+use crate::plan::direct::optimal::OptimalOptions;
 use crate::plan::global::GlobalOptions;
-use crate::plan::optimal::OptimalOptions;
-use crate::plan::phase::PhaseOptions;
-use crate::plan::structure::Structure;
+use crate::plan::path::PhaseOptions;
 use crate::sim::{EngineConfig, EngineKind};
 use std::any::Any;
 use std::collections::BTreeMap;
@@ -132,7 +132,7 @@ pub enum Planner {
 }
 
 /// The joint-space grid of a global search for an arm of any number of joints
-/// ([`crate::plan::lattice`]).
+/// ([`crate::plan::search::lattice`]).
 #[derive(Clone, Debug)]
 pub struct GridSpec {
     /// Largest spacing per joint (rad).

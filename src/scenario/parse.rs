@@ -9,9 +9,9 @@ use crate::base::model::{AnyChain, ArmSpec, State};
 use crate::base::path::{check_limits, BSpline, CubicSpline};
 use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
+use crate::plan::common::structure::Structure;
 use crate::plan::global::GlobalOptions;
-use crate::plan::phase::PhaseOptions;
-use crate::plan::structure::Structure;
+use crate::plan::path::PhaseOptions;
 use crate::sim::{EngineConfig, EngineKind, Integrator};
 use std::path::Path;
 
@@ -596,7 +596,7 @@ fn planner(
             if !(tube_rad.is_finite() && *tube_rad > 0.0) {
                 p.bad("planner.tube_rad", tube_rad, "must be > 0");
             }
-            if !(1..=crate::plan::grid::MAX_TUBES + 1).contains(max_candidates) {
+            if !(1..=crate::plan::search::grid::MAX_TUBES + 1).contains(max_candidates) {
                 p.bad(
                     "planner.max_candidates",
                     max_candidates,

@@ -6,25 +6,26 @@
 //! a ([`Chain::accel_jacobian`]); the switching functions are h = dH/du = M^-1 p_q' (p_q'
 //! the costates of q'), and a time-optimal extremal has u_i = -u_i,max sign(h_i).
 //!
-//! [`certify`] takes a bang-bang schedule whose switch times were solved exactly
-//! ([`crate::plan::exact::solve_touches`]), fits p(0) so that every h_i vanishes at the
-//! switches of u_i with H(0) = 0 (linear least squares through the adjoint's transition
-//! matrix), then integrates state and costate from that p(0) and checks the principle
+//! [`certify`] takes a bang-bang schedule whose switch times were solved exactly (by the
+//! direct family's exact solve), fits p(0) so that every h_i vanishes at the switches
+//! of u_i with H(0) = 0 (linear least squares through the adjoint's transition matrix),
+//! then integrates state and costate from that p(0) and checks the principle
 //! along the motion: the 2-link shooting planner's [`Certificate`], generalised.
 
 use crate::base::model::Chain;
 use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
-use crate::plan::direct::State;
-use crate::plan::exact::{self, JointArcs};
-use crate::plan::pmp::{Certificate, HAMILTONIAN_TOL, SWITCH_TOL, TERMINAL_TOL};
+use crate::plan::common::JointArcs;
+use crate::plan::common::State;
+use crate::plan::common::{arcs, replay};
+use crate::plan::indirect::pmp::{Certificate, HAMILTONIAN_TOL, SWITCH_TOL, TERMINAL_TOL};
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 /// Longest RK4 step of the fit and of the certificate's propagation (s), cut at every
 /// switch: the prediction's, so that the switching functions land on the plan's samples
 /// ([`certify_dt`] halves it where the replay needs shorter steps).
-pub const CERTIFY_DT: f64 = crate::plan::outcome::PREDICTION_DT;
+pub const CERTIFY_DT: f64 = crate::plan::common::PREDICTION_DT;
 
 /// A bang-bang extremal of any chain, with its certificate.
 #[derive(Clone, Debug, Serialize)]
@@ -339,7 +340,7 @@ pub fn certify_with<const N: usize>(
     );
     let n_switch: usize = switches.iter().map(Vec::len).sum();
     let consistent = sign_violations == 0 && near_singular == 0 && switch_residual_max < SWITCH_TOL;
-    let structure = exact::Structure {
+    let structure = arcs::Structure {
         joints,
         contacts: vec![],
     }
@@ -412,7 +413,7 @@ fn propagate<const N: usize>(
                 let si = signs[i][arc[i]] as f64;
                 let (g0, g1) = (si * h_old[i], si * h_new[i]);
                 if g0 <= 0.0 && g1 > 0.0 {
-                    let tau = crate::plan::pmp::locate(
+                    let tau = crate::plan::indirect::pmp::locate(
                         |tau| si * switching_functions(chain, &step(tau))[i],
                         dt,
                         g0,
@@ -526,7 +527,7 @@ const SHOOT_ITERATIONS: usize = 12;
 
 /// The certificate's RK4 step for `sched` (s): [`CERTIFY_DT`], halved while the model's
 /// replay misses `goal` by more than TERMINAL_TOL / 10 and keeps converging
-/// ([`exact::converged_dense_check`]). The 2- and 3-link motions keep 1e-4; the 6-link
+/// ([`replay::converged_dense_check`]). The 2- and 3-link motions keep 1e-4; the 6-link
 /// chain's light wrist misses by 1.4e-7 at 1e-4 and certifies at 1.25e-5.
 pub fn certify_dt<const N: usize>(
     chain: &Chain<N>,
@@ -534,7 +535,7 @@ pub fn certify_dt<const N: usize>(
     start: &State<N>,
     goal: &State<N>,
 ) -> f64 {
-    exact::converged_dense_check(
+    replay::converged_dense_check(
         chain,
         &[],
         &[],
@@ -568,7 +569,7 @@ pub fn extremal<const N: usize>(
     } else {
         let (p0, switches, t_final) = shoot(chain, &signs, start, goal, &p0, sched.duration(), dt)?;
         let shot =
-            exact::bang_bang_schedule(chain, &exact::with_switches(&joints, &switches), t_final)?;
+            arcs::bang_bang_schedule(chain, &arcs::with_switches(&joints, &switches), t_final)?;
         let e = certify_with(chain, &shot, start, goal, p0, dt);
         (shot, e)
     };

@@ -3,9 +3,9 @@
 //! certified one kept, and the boundaries between optimal types located by bisection.
 
 use super::pmp::{self, Extremal, Options};
-use super::structure::{candidates, paper_type, Goal, Structure};
 use crate::base::model::Chain;
 use crate::error::Result;
+use crate::plan::common::structure::{candidates, paper_type, Goal, Structure};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::f64::consts::{PI, TAU};
@@ -25,7 +25,7 @@ impl Family {
             "type {} ({}, psi_b = {})",
             self.kind,
             self.structure,
-            super::structure::fmt_angle(self.psi_b)
+            crate::plan::common::structure::fmt_angle(self.psi_b)
         )
     }
 }
@@ -244,7 +244,7 @@ pub fn run(chain: &Chain<2>, opts: &Options, tick: &(dyn Fn() + Sync)) -> Result
         std::iter::once(("global".to_string(), (0..map.families.len()).collect()))
             .chain([0.0, -TAU, TAU].iter().map(|&psi| {
                 (
-                    format!("psi_b={}", super::structure::fmt_angle(psi)),
+                    format!("psi_b={}", crate::plan::common::structure::fmt_angle(psi)),
                     (0..map.families.len())
                         .filter(|&f| map.families[f].psi_b == psi)
                         .collect(),

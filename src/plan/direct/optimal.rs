@@ -3,7 +3,7 @@
 //!
 //! Every seed (a motion from the global search, a certified bang-bang optimum, a
 //! straight line...) is solved on a coarse mesh; the best few are refined until T
-//! settles ([`direct::refine`]). The winner's structure is read off ([`exact::extract`]).
+//! settles ([`direct::refine`]). The winner's structure is read off ([`structure::extract`]).
 //! Where it is bang-bang with touch points only, the switch and touch times are solved
 //! exactly ([`exact::solve_touches`]), or, without contacts, by the caller's exact free
 //! solver (the minimum principle for the 2-link arm). A schedule is accepted only after a
@@ -15,9 +15,14 @@ use crate::base::model::Chain;
 use crate::base::ode::rk4_second_order;
 use crate::base::schedule::{Arc, Schedule};
 use crate::error::{Error, Result};
-use crate::plan::direct::{self, Mesh, RefineOptions, Refined, State, Trajectory};
-use crate::plan::exact::{self, Contact, DenseCheck, Structure};
+use crate::plan::common::arcs::{self, Contact, Structure};
+use crate::plan::common::replay::{self, DenseCheck};
+use crate::plan::common::State;
+use crate::plan::direct::exact;
+use crate::plan::direct::structure;
+use crate::plan::direct::{self, Mesh, RefineOptions, Refined, Trajectory};
 use serde::Serialize;
+use std::cell::RefCell;
 
 /// Settings of the refinement.
 #[derive(Clone, Debug)]
@@ -77,7 +82,7 @@ impl<const N: usize> Seed<N> {
         path: &dyn crate::base::path::JointPath<N>,
         end: [f64; N],
     ) -> Result<Self> {
-        use crate::plan::phase::{self, PhaseOptions};
+        use crate::plan::path::{self as phase, PhaseOptions};
         let sol = phase::solve(chain, path, &PhaseOptions::default())
             .map_err(|e| Error::Other(format!("timing the seed {label}: {e}")))?;
         Ok(Seed {
@@ -219,129 +224,348 @@ pub fn optimise<const N: usize, E>(
     free_exact: &FreeSolver<N, E>,
 ) -> Result<Optimal<N, E>> {
     let t0 = std::time::Instant::now();
-    let planned = s.margin + opts.buffer;
-    let problem = |goal: State<N>| {
-        Setting {
-            margin: planned,
-            ..*s
-        }
-        .to(goal)
+    let run = Run {
+        s,
+        seeds,
+        opts,
+        free_exact,
+        planned: s.margin + opts.buffer,
     };
     let mut outcomes: Vec<SeedOutcome> = vec![];
-    let mut coarse: Vec<(usize, direct::DirectSolution<N>)> = vec![];
-    let mut coarse_opts = opts.refine.direct.clone();
-    coarse_opts.max_substep_s = opts.coarse_substep_s;
-    coarse_opts.solver.max_iterations = coarse_opts
-        .solver
-        .max_iterations
-        .min(opts.coarse_max_iterations);
-    // A lone seed has no rival to lose its budget to: it gets the retry's budget at once.
-    if seeds.len() == 1 {
-        coarse_opts.solver.max_iterations = opts.refine.direct.solver.max_iterations;
-    }
-    // Each seed stays in its own homotopy class: a monotone barrier from 1e-3 and the
-    // start moved little off its bounds. IPOPT's adaptive barrier from its default start
-    // sent the B-spline seeds of global_narrow and global_around round the other side of
-    // the disc (T = 1.85 s); with mu from 1e-1 all three seeds of global_narrow went there,
-    // from 1e-2 one did, from 1e-3 none.
-    coarse_opts.solver.warm = true;
-    coarse_opts.solver.mu_init = 1e-3;
-    for (i, seed) in seeds.iter().enumerate() {
-        let p = problem(seed.goal);
-        let mesh = Mesh::uniform(
-            opts.refine.intervals,
-            seed.trajectory.duration(),
-            opts.coarse_substep_s,
-        );
-        let mut out = SeedOutcome {
-            label: seed.label.clone(),
-            seed_t: seed.trajectory.duration(),
-            coarse_t: None,
-            refined_t: None,
-            coarse_iterations: None,
-            error: None,
-        };
-        match direct::solve(&p, &mesh, &seed.trajectory, &coarse_opts) {
-            Ok(sol) => {
-                out.coarse_t = Some(sol.t_final);
-                out.coarse_iterations = Some(sol.nlp.iterations);
-                coarse.push((i, sol));
-            }
-            Err(e @ Error::TimeLimit(_)) => return Err(e),
-            Err(e) => out.error = Some(e.to_string()),
+    let coarse = run.coarse(&mut outcomes)?;
+    let distinct = run.distinct(coarse, &outcomes)?;
+    let early = Early::new(seeds.len());
+    let (winner, refined) = run.refine(distinct, &mut outcomes, &early)?;
+    let goal = seeds[winner].goal;
+    let sol = &refined.solution;
+    let structure = structure::extract(sol, run.planned);
+    let exact = run.exact(&structure, &refined, winner, &early)?;
+    let signs = multiplier_signs(sol);
+    let (plan, polished) = match exact.plan {
+        Some(p) => (p, None),
+        None => run.direct_plan(sol, goal)?,
+    };
+    let sol = polished.as_ref().unwrap_or(sol);
+    let (schedule, t_final, dense_check, free) = plan;
+    // An exact plan reports its own touch times.
+    let mut contacts = structure.contacts.clone();
+    if exact.ok && exact.touch_times.len() == contacts.len() {
+        for (c, &t) in contacts.iter_mut().zip(&exact.touch_times) {
+            (c.time, c.until) = (t, t);
         }
-        outcomes.push(out);
     }
-    // If the capped coarse solves all failed, each seed gets the full iteration budget.
-    if coarse.is_empty() {
-        let mut full = opts.refine.direct.clone();
-        full.max_substep_s = opts.coarse_substep_s;
-        for (i, seed) in seeds.iter().enumerate() {
-            let mesh = Mesh::uniform(
-                opts.refine.intervals,
-                seed.trajectory.duration(),
-                opts.coarse_substep_s,
-            );
-            match direct::solve(&problem(seed.goal), &mesh, &seed.trajectory, &full) {
+    Ok(Optimal {
+        report: Refinement {
+            intervals: sol.mesh.intervals(),
+            iterations: refined.iterations,
+            kkt_residual: sol.nlp.kkt_residual,
+            max_violation: sol.nlp.max_violation,
+            structure: structure.describe(),
+            contacts,
+            exact: exact.ok,
+            exact_note: exact.note,
+            solve_s: t0.elapsed().as_secs_f64(),
+            t_final,
+            t_direct: sol.t_final,
+            rounds: refined.rounds.clone(),
+            mesh_change: refined.change,
+            mesh_converged: refined.converged,
+            stopped_by_certificate: refined.accepted
+                && !(refined.converged && refined.integration_error <= direct::INTEGRATION_TOL),
+            integration_error: refined.integration_error,
+            seeds: outcomes,
+            planned_margin_m: run.planned,
+            clearance_multipliers: signs,
+            exact_kkt_residual: exact.kkt,
+            exact_max_violation: exact.violation,
+            dense: dense_check,
+            goal: goal.q.to_vec(),
+        },
+        schedule,
+        goal,
+        free,
+    })
+}
+
+/// A plan in the making: its schedule, T (s), dense replay and the exact free solver's
+/// own result where that made it.
+type PlanParts<E> = (Schedule, f64, DenseCheck, Option<E>);
+
+/// What the stages of [`optimise`] share: the problem, the seeds, the options and the
+/// clearance the plan is solved for (the margin plus the buffer, m).
+struct Run<'r, 's, const N: usize, E> {
+    s: &'r Setting<'s, N>,
+    seeds: &'r [Seed<N>],
+    opts: &'r OptimalOptions,
+    free_exact: &'r FreeSolver<'r, N, E>,
+    planned: f64,
+}
+
+/// The exact stage's result.
+struct ExactStage<E> {
+    plan: Option<PlanParts<E>>,
+    note: String,
+    ok: bool,
+    kkt: Option<f64>,
+    violation: Option<f64>,
+    touch_times: Vec<f64>,
+}
+
+/// One seed's accepted early extremal, with the direct T it came from (s).
+type Kept<E> = Option<(f64, FreeExact<E>)>;
+
+/// The early certification of the refinement. A free motion whose bang-bang structure
+/// the exact solve already certifies on a coarser mesh needs no finer one: the plan is
+/// the extremal, not the mesh's torques (accepted by the same `consistent` and
+/// PLAN_TERMINAL as the exact stage). It is tried on every round whose torques read as
+/// bang-bang, the first included, and not again for a structure whose exact solve failed
+/// for this seed. Each seed's accepted extremal is kept with the T of the solution it
+/// came from, so that it is not solved twice, and ranks the seed. The state sits in cells
+/// because the refinement asks through a shared `Fn`.
+struct Early<E> {
+    certified: RefCell<Vec<Kept<E>>>,
+    /// The structures whose exact solve failed for the seed being refined.
+    failed: RefCell<Vec<String>>,
+}
+
+impl<E> Early<E> {
+    fn new(seeds: usize) -> Self {
+        Early {
+            certified: RefCell::new((0..seeds).map(|_| None).collect()),
+            failed: RefCell::new(vec![]),
+        }
+    }
+
+    /// Whether seed `i`'s solution `sol` is certified by its structure's exact extremal.
+    fn certifies<const N: usize>(
+        &self,
+        run: &Run<N, E>,
+        i: usize,
+        sol: &direct::DirectSolution<N>,
+    ) -> bool {
+        if !run.opts.exact || !run.s.obstacles.is_empty() {
+            return false;
+        }
+        let st = structure::extract(sol, run.planned);
+        let name = st.describe();
+        if !st.bang_bang() || !st.contacts.is_empty() || self.failed.borrow().contains(&name) {
+            return false;
+        }
+        let goal = run.seeds[i].goal;
+        let Some(Ok((sched, t, e))) = (run.free_exact)(&st, sol.t_final, &goal) else {
+            self.failed.borrow_mut().push(name);
+            return false;
+        };
+        let ok = consistent(t, sol.t_final, true)
+            && run
+                .passes(&run.dense_exact(&sched, goal), PLAN_TERMINAL)
+                .is_ok();
+        if ok {
+            self.certified.borrow_mut()[i] = Some((sol.t_final, Ok((sched, t, e))));
+        } else {
+            self.failed.borrow_mut().push(name);
+        }
+        ok
+    }
+
+    /// A seed stopped early ranks by its extremal's T, the others by their refined T.
+    fn rank<const N: usize>(&self, i: usize, r: &Refined<N>) -> f64 {
+        match &self.certified.borrow()[i] {
+            Some((_, Ok((_, t, _)))) if r.accepted => *t,
+            _ => r.solution.t_final,
+        }
+    }
+}
+
+impl<const N: usize, E> Run<'_, '_, N, E> {
+    /// The problem to `goal`, solved for the planned clearance.
+    fn problem(&self, goal: State<N>) -> direct::Problem<'_, N> {
+        Setting {
+            margin: self.planned,
+            ..*self.s
+        }
+        .to(goal)
+    }
+
+    /// Every seed solved on a coarse mesh, fastest first. The capped budget comes first;
+    /// if every capped solve failed, each seed gets the full iteration budget.
+    fn coarse(
+        &self,
+        outcomes: &mut Vec<SeedOutcome>,
+    ) -> Result<Vec<(usize, direct::DirectSolution<N>)>> {
+        let opts = self.opts;
+        let mut coarse: Vec<(usize, direct::DirectSolution<N>)> = vec![];
+        let mut coarse_opts = opts.refine.direct.clone();
+        coarse_opts.max_substep_s = opts.coarse_substep_s;
+        coarse_opts.solver.max_iterations = coarse_opts
+            .solver
+            .max_iterations
+            .min(opts.coarse_max_iterations);
+        // A lone seed has no rival to lose its budget to: it gets the retry's budget at once.
+        if self.seeds.len() == 1 {
+            coarse_opts.solver.max_iterations = opts.refine.direct.solver.max_iterations;
+        }
+        // Each seed stays in its own homotopy class: a monotone barrier from 1e-3 keeps
+        // the start close to its bounds. IPOPT's adaptive barrier from its default start
+        // moves a seed that passes an obstacle on one side round to the other
+        // (docs/refinement.md).
+        coarse_opts.solver.warm = true;
+        coarse_opts.solver.mu_init = 1e-3;
+        for (i, seed) in self.seeds.iter().enumerate() {
+            let p = self.problem(seed.goal);
+            let mesh = self.coarse_mesh(seed);
+            let mut out = SeedOutcome {
+                label: seed.label.clone(),
+                seed_t: seed.trajectory.duration(),
+                coarse_t: None,
+                refined_t: None,
+                coarse_iterations: None,
+                error: None,
+            };
+            match direct::solve(&p, &mesh, &seed.trajectory, &coarse_opts) {
                 Ok(sol) => {
-                    outcomes[i].coarse_t = Some(sol.t_final);
-                    outcomes[i].coarse_iterations = Some(sol.nlp.iterations);
-                    outcomes[i].error = None;
+                    out.coarse_t = Some(sol.t_final);
+                    out.coarse_iterations = Some(sol.nlp.iterations);
                     coarse.push((i, sol));
                 }
                 Err(e @ Error::TimeLimit(_)) => return Err(e),
-                Err(e) => outcomes[i].error = Some(e.to_string()),
+                Err(e) => out.error = Some(e.to_string()),
+            }
+            outcomes.push(out);
+        }
+        if coarse.is_empty() {
+            let mut full = opts.refine.direct.clone();
+            full.max_substep_s = opts.coarse_substep_s;
+            for (i, seed) in self.seeds.iter().enumerate() {
+                let mesh = self.coarse_mesh(seed);
+                match direct::solve(&self.problem(seed.goal), &mesh, &seed.trajectory, &full) {
+                    Ok(sol) => {
+                        outcomes[i].coarse_t = Some(sol.t_final);
+                        outcomes[i].coarse_iterations = Some(sol.nlp.iterations);
+                        outcomes[i].error = None;
+                        coarse.push((i, sol));
+                    }
+                    Err(e @ Error::TimeLimit(_)) => return Err(e),
+                    Err(e) => outcomes[i].error = Some(e.to_string()),
+                }
             }
         }
+        coarse.sort_by(|a, b| a.1.t_final.total_cmp(&b.1.t_final));
+        Ok(coarse)
     }
-    coarse.sort_by(|a, b| a.1.t_final.total_cmp(&b.1.t_final));
-    let Some(best_coarse) = coarse.first().map(|c| c.1.t_final) else {
-        return Err(Error::NoConvergence(format!(
-            "the direct solve failed from every seed: {}",
-            outcomes
-                .iter()
-                .map(|o| format!("{}: {}", o.label, o.error.as_deref().unwrap_or("?")))
-                .collect::<Vec<_>>()
-                .join("; ")
-        )));
-    };
-    // Seeds that reach the same coarse optimum (the same goal and T to 1e-9) are one.
-    let mut distinct: Vec<(usize, direct::DirectSolution<N>)> = vec![];
-    for (i, sol) in coarse {
-        let twin = distinct.iter().any(|(j, d)| {
-            seeds[*j].goal == seeds[i].goal && (d.t_final - sol.t_final).abs() <= 1e-9 * sol.t_final
-        });
-        if !twin && sol.t_final <= best_coarse * (1.0 + opts.keep_within) {
-            distinct.push((i, sol));
+
+    /// The coarse mesh of a seed: uniform over its duration.
+    fn coarse_mesh(&self, seed: &Seed<N>) -> Mesh {
+        Mesh::uniform(
+            self.opts.refine.intervals,
+            seed.trajectory.duration(),
+            self.opts.coarse_substep_s,
+        )
+    }
+
+    /// The coarse solutions worth refining: one per coarse optimum (the same goal and T
+    /// to 1e-9 are one), within `keep_within` of the fastest.
+    fn distinct(
+        &self,
+        coarse: Vec<(usize, direct::DirectSolution<N>)>,
+        outcomes: &[SeedOutcome],
+    ) -> Result<Vec<(usize, direct::DirectSolution<N>)>> {
+        let Some(best_coarse) = coarse.first().map(|c| c.1.t_final) else {
+            return Err(Error::NoConvergence(format!(
+                "the direct solve failed from every seed: {}",
+                outcomes
+                    .iter()
+                    .map(|o| format!("{}: {}", o.label, o.error.as_deref().unwrap_or("?")))
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            )));
+        };
+        let seeds = self.seeds;
+        let mut distinct: Vec<(usize, direct::DirectSolution<N>)> = vec![];
+        for (i, sol) in coarse {
+            let twin = distinct.iter().any(|(j, d)| {
+                seeds[*j].goal == seeds[i].goal
+                    && (d.t_final - sol.t_final).abs() <= 1e-9 * sol.t_final
+            });
+            if !twin && sol.t_final <= best_coarse * (1.0 + self.opts.keep_within) {
+                distinct.push((i, sol));
+            }
         }
+        Ok(distinct)
     }
-    // A dense replay at `dense_dt`, its step halved while it misses the goal by more than
-    // `target` and keeps converging (an exact plan's check: PLAN_TERMINAL / 10, so that it
-    // judges the plan, not the step; the 6-link chain's exact plan misses by 1.4e-7 at
-    // 1e-4 s).
-    let dense_at = |sched: &Schedule, goal: State<N>, target: f64| {
-        exact::converged_dense_check(
+
+    /// The best `max_refined` coarse solutions refined; the winner and its refinement.
+    fn refine(
+        &self,
+        distinct: Vec<(usize, direct::DirectSolution<N>)>,
+        outcomes: &mut [SeedOutcome],
+        early: &Early<E>,
+    ) -> Result<(usize, Refined<N>)> {
+        let mut best: Option<(usize, Refined<N>, f64)> = None;
+        for (i, sol) in distinct.into_iter().take(self.opts.max_refined) {
+            let p = self.problem(self.seeds[i].goal);
+            early.failed.borrow_mut().clear();
+            match direct::refine_until(&p, sol, &self.opts.refine, &|x| early.certifies(self, i, x))
+            {
+                Ok(r) => {
+                    outcomes[i].refined_t = Some(r.solution.t_final);
+                    let t = early.rank(i, &r);
+                    if best.as_ref().is_none_or(|b| t < b.2) {
+                        best = Some((i, r, t));
+                    }
+                }
+                Err(e @ Error::TimeLimit(_)) => return Err(e),
+                Err(e) => outcomes[i].error = Some(format!("refinement: {e}")),
+            }
+        }
+        let Some((winner, refined, _)) = best else {
+            return Err(Error::NoConvergence(format!(
+                "the mesh refinement failed from every coarse solution: {}",
+                outcomes
+                    .iter()
+                    .filter_map(|o| o.error.as_ref().map(|e| format!("{}: {e}", o.label)))
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            )));
+        };
+        Ok((winner, refined))
+    }
+
+    /// A dense replay at `dense_dt`, its step halved while it misses the goal by more
+    /// than `target` and keeps converging.
+    fn dense_at(&self, sched: &Schedule, goal: State<N>, target: f64) -> DenseCheck {
+        let s = self.s;
+        replay::converged_dense_check(
             s.chain,
             s.radii,
             s.obstacles,
             sched,
             s.start,
             goal,
-            opts.dense_dt,
+            self.opts.dense_dt,
             target,
         )
         .0
-    };
-    let dense_to = |sched: &Schedule, goal: State<N>| dense_at(sched, goal, f64::INFINITY);
-    let dense_exact =
-        |sched: &Schedule, goal: State<N>| dense_at(sched, goal, PLAN_TERMINAL / 10.0);
-    // What a schedule must show on the dense replay: the margin (the buffer is room for
-    // the engines), the joint limits, and the goal to `terminal` (rad, rad/s).
-    let passes = |d: &DenseCheck, terminal: f64| -> std::result::Result<(), String> {
-        if d.min_clearance < s.margin {
+    }
+
+    fn dense_to(&self, sched: &Schedule, goal: State<N>) -> DenseCheck {
+        self.dense_at(sched, goal, f64::INFINITY)
+    }
+
+    /// An exact plan's check: to PLAN_TERMINAL / 10, so that it judges the plan, not the
+    /// step (the 6-link chain's exact plan misses by 1.4e-7 at 1e-4 s).
+    fn dense_exact(&self, sched: &Schedule, goal: State<N>) -> DenseCheck {
+        self.dense_at(sched, goal, PLAN_TERMINAL / 10.0)
+    }
+
+    /// What a schedule must show on the dense replay: the margin (the buffer is room for
+    /// the engines), the joint limits, and the goal to `terminal` (rad, rad/s).
+    fn passes(&self, d: &DenseCheck, terminal: f64) -> std::result::Result<(), String> {
+        let margin = self.s.margin;
+        if d.min_clearance < margin {
             return Err(format!(
                 "comes within {:.6} m of an obstacle on the dense replay (margin {} m)",
-                d.min_clearance, s.margin
+                d.min_clearance, margin
             ));
         }
         if d.joint_limit_excursion > 0.0 {
@@ -357,103 +581,53 @@ pub fn optimise<const N: usize, E>(
             ));
         }
         Ok(())
-    };
-    // A free motion whose bang-bang structure the exact solve already certifies on a
-    // coarser mesh needs no finer one: the plan is the extremal, not the mesh's torques
-    // (accepted by the same `consistent` and PLAN_TERMINAL as below). It is tried on
-    // every round whose torques read as bang-bang, the first included, and not again for
-    // a structure whose exact solve failed for this seed. Each seed's accepted extremal
-    // is kept with the T of the solution it came from, so that it is not solved twice,
-    // and ranks the seed.
-    type Kept<E> = Option<(f64, FreeExact<E>)>;
-    let certified: std::cell::RefCell<Vec<Kept<E>>> =
-        std::cell::RefCell::new((0..seeds.len()).map(|_| None).collect());
-    // The structures whose exact solve failed for the seed being refined.
-    let failed: std::cell::RefCell<Vec<String>> = std::cell::RefCell::new(vec![]);
-    let certifies = |i: usize, sol: &direct::DirectSolution<N>| -> bool {
-        if !opts.exact || !s.obstacles.is_empty() {
-            return false;
-        }
-        let st = exact::extract(sol, planned);
-        let name = st.describe();
-        if !st.bang_bang() || !st.contacts.is_empty() || failed.borrow().contains(&name) {
-            return false;
-        }
-        let goal = seeds[i].goal;
-        let Some(Ok((sched, t, e))) = free_exact(&st, sol.t_final, &goal) else {
-            failed.borrow_mut().push(name);
-            return false;
-        };
-        let ok = consistent(t, sol.t_final, true)
-            && passes(&dense_exact(&sched, goal), PLAN_TERMINAL).is_ok();
-        if ok {
-            certified.borrow_mut()[i] = Some((sol.t_final, Ok((sched, t, e))));
-        } else {
-            failed.borrow_mut().push(name);
-        }
-        ok
-    };
-    // A seed stopped early ranks by its extremal's T, the others by their refined T.
-    let rank = |i: usize, r: &Refined<N>| match &certified.borrow()[i] {
-        Some((_, Ok((_, t, _)))) if r.accepted => *t,
-        _ => r.solution.t_final,
-    };
-    let mut best: Option<(usize, Refined<N>, f64)> = None;
-    for (i, sol) in distinct.into_iter().take(opts.max_refined) {
-        let p = problem(seeds[i].goal);
-        failed.borrow_mut().clear();
-        match direct::refine_until(&p, sol, &opts.refine, &|x| certifies(i, x)) {
-            Ok(r) => {
-                outcomes[i].refined_t = Some(r.solution.t_final);
-                let t = rank(i, &r);
-                if best.as_ref().is_none_or(|b| t < b.2) {
-                    best = Some((i, r, t));
-                }
-            }
-            Err(e @ Error::TimeLimit(_)) => return Err(e),
-            Err(e) => outcomes[i].error = Some(format!("refinement: {e}")),
-        }
     }
-    let Some((winner, refined, _)) = best else {
-        return Err(Error::NoConvergence(format!(
-            "the mesh refinement failed from every coarse solution: {}",
-            outcomes
-                .iter()
-                .filter_map(|o| o.error.as_ref().map(|e| format!("{}: {e}", o.label)))
-                .collect::<Vec<_>>()
-                .join("; ")
-        )));
-    };
-    let goal = seeds[winner].goal;
-    let sol = &refined.solution;
-    let structure = exact::extract(sol, planned);
-    let dense = |sched: &Schedule| dense_to(sched, goal);
-    let mut plan: Option<(Schedule, f64, DenseCheck, Option<E>)> = None;
-    let exact_note;
-    let mut exact_ok = false;
-    let mut exact_kkt = None;
-    let mut exact_viol = None;
-    let mut touch_times: Vec<f64> = vec![];
-    if !opts.exact {
-        exact_note = "not asked for (exact = false)".into();
-    } else if !structure.bang_bang() {
-        exact_note = format!(
-            "the torques have a non-bang arc ({}): the direct solution's torques are the plan",
-            structure.describe()
-        );
-    } else if !structure.touches_only() {
-        exact_note =
-            "a contact is a boundary arc: the direct solution's torques are the plan".into();
-    } else {
+
+    /// The exact stage: where the winner's structure is bang-bang with touch points only,
+    /// its extremal (without contacts) or its exactly solved switch and touch times, kept
+    /// if consistent with the direct T and clear on the dense replay.
+    fn exact(
+        &self,
+        structure: &Structure,
+        refined: &Refined<N>,
+        winner: usize,
+        early: &Early<E>,
+    ) -> Result<ExactStage<E>> {
+        let mut stage = ExactStage {
+            plan: None,
+            note: String::new(),
+            ok: false,
+            kkt: None,
+            violation: None,
+            touch_times: vec![],
+        };
+        if !self.opts.exact {
+            stage.note = "not asked for (exact = false)".into();
+            return Ok(stage);
+        }
+        if !structure.bang_bang() {
+            stage.note = format!(
+                "the torques have a non-bang arc ({}): the direct solution's torques are the plan",
+                structure.describe()
+            );
+            return Ok(stage);
+        }
+        if !structure.touches_only() {
+            stage.note =
+                "a contact is a boundary arc: the direct solution's torques are the plan".into();
+            return Ok(stage);
+        }
+        let sol = &refined.solution;
+        let goal = self.seeds[winner].goal;
         let free = if structure.contacts.is_empty() {
-            match certified.borrow_mut()[winner].take() {
+            match early.certified.borrow_mut()[winner].take() {
                 Some((t, found)) if refined.accepted && t == sol.t_final => Some(found),
-                _ => free_exact(&structure, sol.t_final, &goal),
+                _ => (self.free_exact)(structure, sol.t_final, &goal),
             }
         } else {
             None
         };
-        let attempt: Result<(Schedule, f64, Option<E>, String)> = match free {
+        let attempt = match free {
             Some(Ok((sched, t, e))) => Ok((
                 sched,
                 t,
@@ -461,59 +635,22 @@ pub fn optimise<const N: usize, E>(
                 "the minimum principle's extremal of this structure".into(),
             )),
             Some(Err(e)) => Err(e),
-            None => exact::solve_touches(
-                s.chain,
-                s.radii,
-                s.obstacles,
-                planned,
-                s.start,
-                goal,
-                &structure.joints,
-                &structure.contacts,
-                sol.t_final,
-            )
-            .and_then(|t| {
-                exact_kkt = Some(t.nlp.kkt_residual);
-                exact_viol = Some(t.nlp.max_violation);
-                let arcs = exact::with_switches(&structure.joints, &t.switches);
-                if let Some((c, m)) = t
-                    .touch_multipliers
-                    .iter()
-                    .enumerate()
-                    .find(|(_, m)| **m <= 0.0)
-                {
-                    return Err(Error::NotCertified(format!(
-                        "touch {c} has multiplier {m:.2e}: it holds nothing back"
-                    )));
-                }
-                touch_times = t.touch_times.clone();
-                Ok((
-                    exact::bang_bang_schedule(s.chain, &arcs, t.t_final)?,
-                    t.t_final,
-                    None,
-                    format!(
-                        "switch and touch times solved exactly ({} touch{}, multipliers {:?})",
-                        t.touch_times.len(),
-                        if t.touch_times.len() == 1 { "" } else { "es" },
-                        t.touch_multipliers
-                    ),
-                ))
-            }),
+            None => self.touches(structure, sol.t_final, goal, &mut stage),
         };
         match attempt {
             Ok((sched, t, e, note)) if consistent(t, sol.t_final, refined.accepted) => {
-                let d = dense_exact(&sched, goal);
-                match passes(&d, PLAN_TERMINAL) {
+                let d = self.dense_exact(&sched, goal);
+                match self.passes(&d, PLAN_TERMINAL) {
                     Ok(()) => {
-                        exact_ok = true;
-                        exact_note = note;
-                        plan = Some((sched, t, d, e));
+                        stage.ok = true;
+                        stage.note = note;
+                        stage.plan = Some((sched, t, d, e));
                     }
-                    Err(why) => exact_note = format!("the exact solution {why}"),
+                    Err(why) => stage.note = format!("the exact solution {why}"),
                 }
             }
             Ok((_, t, _, _)) => {
-                exact_note = format!(
+                stage.note = format!(
                     "the exact solve ended at T = {t:.9} s, off the direct T = {:.9} s by more \
                      than 1e-4 (up to {EARLY_GAP:.0e} below after an early stop): a different \
                      structure",
@@ -521,9 +658,149 @@ pub fn optimise<const N: usize, E>(
                 )
             }
             Err(e @ Error::TimeLimit(_)) => return Err(e),
-            Err(e) => exact_note = format!("the exact solve failed: {e}"),
+            Err(e) => stage.note = format!("the exact solve failed: {e}"),
+        }
+        Ok(stage)
+    }
+
+    /// The switch and touch times of a structure with touch points solved exactly; the
+    /// solve's evidence and touch times go into `stage`. Refused where a touch's
+    /// multiplier is not positive (it holds nothing back).
+    fn touches(
+        &self,
+        structure: &Structure,
+        t_direct: f64,
+        goal: State<N>,
+        stage: &mut ExactStage<E>,
+    ) -> Result<(Schedule, f64, Option<E>, String)> {
+        let s = self.s;
+        let t = exact::solve_touches(
+            s.chain,
+            s.radii,
+            s.obstacles,
+            self.planned,
+            s.start,
+            goal,
+            &structure.joints,
+            &structure.contacts,
+            t_direct,
+        )?;
+        stage.kkt = Some(t.nlp.kkt_residual);
+        stage.violation = Some(t.nlp.max_violation);
+        let arcs = arcs::with_switches(&structure.joints, &t.switches);
+        if let Some((c, m)) = t
+            .touch_multipliers
+            .iter()
+            .enumerate()
+            .find(|(_, m)| **m <= 0.0)
+        {
+            return Err(Error::NotCertified(format!(
+                "touch {c} has multiplier {m:.2e}: it holds nothing back"
+            )));
+        }
+        stage.touch_times = t.touch_times.clone();
+        Ok((
+            arcs::bang_bang_schedule(s.chain, &arcs, t.t_final)?,
+            t.t_final,
+            None,
+            format!(
+                "switch and touch times solved exactly ({} touch{}, multipliers {:?})",
+                t.touch_times.len(),
+                if t.touch_times.len() == 1 { "" } else { "es" },
+                t.touch_multipliers
+            ),
+        ))
+    }
+
+    /// Without an exact plan, the direct solution's own torques are the plan, landed on
+    /// the goal as closely as the engines are judged: first the cheap way
+    /// ([`correct_terminal`]), else solved once more on the final mesh with substeps of
+    /// POLISH_SUBSTEP_S (3 ms substeps: 1.9e-8 on type 3; 0.25 ms: 1.1e-12 on
+    /// global_around_direct). The polished solution comes back where it was solved.
+    fn direct_plan(
+        &self,
+        sol: &direct::DirectSolution<N>,
+        goal: State<N>,
+    ) -> Result<(PlanParts<E>, Option<direct::DirectSolution<N>>)> {
+        if let Some(p) = self.corrected(sol, goal)? {
+            return Ok((p, None));
+        }
+        let (d, sched, check) = self.polish(sol, goal)?;
+        // Measured: 1e-12 on global_around's direct solution.
+        self.passes(&check, POLISH_TERMINAL).map_err(|why| {
+            Error::NoPath(format!(
+                "the refined direct solution (T = {:.6} s) {why}",
+                d.t_final
+            ))
+        })?;
+        let t = d.t_final;
+        Ok(((sched, t, check, None), Some(d)))
+    }
+
+    /// The refined solution's own torques, the free ones moved by the least amount that
+    /// lands the dense replay on the goal. It must keep the clearance the refined solution
+    /// has on the same dense replay: moving torques off the optimum near a contact would
+    /// spend the buffer the engines need. That clearance is the planned one up to what the
+    /// samples at the substeps miss between them.
+    fn corrected(
+        &self,
+        sol: &direct::DirectSolution<N>,
+        goal: State<N>,
+    ) -> Result<Option<PlanParts<E>>> {
+        let s = self.s;
+        let base = direct_schedule(s.chain, sol)?;
+        let Some(sched) = correct_terminal(s.chain, &base, s.start, goal, self.opts.dense_dt)
+        else {
+            return Ok(None);
+        };
+        let check = self.dense_to(&sched, goal);
+        let kept = self.dense_to(&base, goal).min_clearance.min(self.planned) - 1e-9;
+        if self.passes(&check, POLISH_TERMINAL).is_ok() && check.min_clearance >= kept {
+            let t = sched.duration();
+            return Ok(Some((sched, t, check, None)));
+        }
+        Ok(None)
+    }
+
+    /// The direct solution solved once more on its final mesh with fine substeps. A fast
+    /// motion (the light outer links of a 3- or 6-link arm) needs shorter substeps for
+    /// RK4 to land as closely: where only the goal is missed, the substep shrinks by
+    /// RK4's order to what the miss asks for (at least halved), down to a twentieth of
+    /// POLISH_SUBSTEP_S.
+    fn polish(
+        &self,
+        sol: &direct::DirectSolution<N>,
+        goal: State<N>,
+    ) -> Result<(direct::DirectSolution<N>, Schedule, DenseCheck)> {
+        let s = self.s;
+        let mut fine = self.opts.refine.direct.clone();
+        fine.solver.warm = true;
+        fine.solver.mu_init = 1e-8;
+        let mut substep = POLISH_SUBSTEP_S;
+        loop {
+            fine.max_substep_s = substep;
+            let mesh = Mesh::from_fractions(sol.mesh.fractions.clone(), sol.t_final, substep);
+            let d = direct::solve(&self.problem(goal), &mesh, &sol.trajectory(s.chain), &fine)
+                .map_err(|e| {
+                    Error::NoConvergence(format!(
+                        "polishing the direct solution on {} intervals: {e}",
+                        mesh.intervals()
+                    ))
+                })?;
+            let sched = direct_schedule(s.chain, &d)?;
+            let check = self.dense_to(&sched, goal);
+            let only_the_goal = check.terminal_error > POLISH_TERMINAL
+                && self.passes(&check, f64::INFINITY).is_ok();
+            if !only_the_goal || substep < POLISH_SUBSTEP_S / 20.0 {
+                return Ok((d, sched, check));
+            }
+            substep *= (0.5 * (POLISH_TERMINAL / check.terminal_error).powf(0.25)).min(0.5);
         }
     }
+}
+
+/// The signs of the clearance multipliers of a direct solution.
+fn multiplier_signs<const N: usize>(sol: &direct::DirectSolution<N>) -> MultiplierSigns {
     let mut signs = MultiplierSigns::default();
     for c in &sol.samples {
         signs.max = signs.max.max(c.multiplier);
@@ -534,111 +811,7 @@ pub fn optimise<const N: usize, E>(
         .iter()
         .filter(|c| c.multiplier < -1e-8 * signs.max.max(1.0))
         .count();
-    // Without an exact plan, the direct solution's own torques are the plan: solved once
-    // more on the final mesh with substeps of POLISH_SUBSTEP_S, so that its RK4 lands on
-    // the goal as closely as the engines are judged (3 ms substeps: 1.9e-8 on type 3;
-    // 0.25 ms: 1.1e-12 on global_around_direct).
-    let mut polished = None;
-    // First the cheap way: the refined solution's own torques, the free ones moved by
-    // the least amount that lands the dense replay on the goal. It must keep the
-    // clearance the refined solution has on the same dense replay: moving torques off the
-    // optimum near a contact would spend the buffer the engines need (on
-    // user_long_motion it bought 1.5e-5 s of T). That clearance is the planned one up to
-    // what the samples at the substeps miss between them (0.010091 m against the planned
-    // 0.0101 on arm3_optimal_discs, still 45x Rapier's stray).
-    if plan.is_none() {
-        let base = direct_schedule(s.chain, sol)?;
-        if let Some(sched) = correct_terminal(s.chain, &base, s.start, goal, opts.dense_dt) {
-            let check = dense(&sched);
-            let kept = dense(&base).min_clearance.min(planned) - 1e-9;
-            if passes(&check, POLISH_TERMINAL).is_ok() && check.min_clearance >= kept {
-                let t = sched.duration();
-                plan = Some((sched, t, check, None));
-            }
-        }
-    }
-    let plan = match plan {
-        Some(p) => p,
-        None => {
-            let mut fine = opts.refine.direct.clone();
-            fine.solver.warm = true;
-            fine.solver.mu_init = 1e-8;
-            // A fast motion (the light outer links of a 3- or 6-link arm) needs shorter
-            // substeps for RK4 to land as closely: where only the goal is missed, the
-            // substep shrinks by RK4's order to what the miss asks for (at least halved),
-            // down to a twentieth of POLISH_SUBSTEP_S.
-            let mut substep = POLISH_SUBSTEP_S;
-            let (d, sched, check) = loop {
-                fine.max_substep_s = substep;
-                let mesh = Mesh::from_fractions(sol.mesh.fractions.clone(), sol.t_final, substep);
-                let d = direct::solve(&problem(goal), &mesh, &sol.trajectory(s.chain), &fine)
-                    .map_err(|e| {
-                        Error::NoConvergence(format!(
-                            "polishing the direct solution on {} intervals: {e}",
-                            mesh.intervals()
-                        ))
-                    })?;
-                let sched = direct_schedule(s.chain, &d)?;
-                let check = dense(&sched);
-                let only_the_goal =
-                    check.terminal_error > POLISH_TERMINAL && passes(&check, f64::INFINITY).is_ok();
-                if !only_the_goal || substep < POLISH_SUBSTEP_S / 20.0 {
-                    break (d, sched, check);
-                }
-                substep *= (0.5 * (POLISH_TERMINAL / check.terminal_error).powf(0.25)).min(0.5);
-            };
-            // Measured: 1e-12 on global_around's direct solution.
-            passes(&check, POLISH_TERMINAL).map_err(|why| {
-                Error::NoPath(format!(
-                    "the refined direct solution (T = {:.6} s) {why}",
-                    d.t_final
-                ))
-            })?;
-            let t = d.t_final;
-            polished = Some(d);
-            (sched, t, check, None)
-        }
-    };
-    let sol = polished.as_ref().unwrap_or(sol);
-    let (schedule, t_final, dense_check, free) = plan;
-    // An exact plan reports its own touch times.
-    let mut contacts = structure.contacts.clone();
-    if exact_ok && touch_times.len() == contacts.len() {
-        for (c, &t) in contacts.iter_mut().zip(&touch_times) {
-            (c.time, c.until) = (t, t);
-        }
-    }
-    Ok(Optimal {
-        report: Refinement {
-            intervals: sol.mesh.intervals(),
-            iterations: refined.iterations,
-            kkt_residual: sol.nlp.kkt_residual,
-            max_violation: sol.nlp.max_violation,
-            structure: structure.describe(),
-            contacts,
-            exact: exact_ok,
-            exact_note,
-            solve_s: t0.elapsed().as_secs_f64(),
-            t_final,
-            t_direct: sol.t_final,
-            rounds: refined.rounds.clone(),
-            mesh_change: refined.change,
-            mesh_converged: refined.converged,
-            stopped_by_certificate: refined.accepted
-                && !(refined.converged && refined.integration_error <= direct::INTEGRATION_TOL),
-            integration_error: refined.integration_error,
-            seeds: outcomes,
-            planned_margin_m: planned,
-            clearance_multipliers: signs,
-            exact_kkt_residual: exact_kkt,
-            exact_max_violation: exact_viol,
-            dense: dense_check,
-            goal: goal.q.to_vec(),
-        },
-        schedule,
-        goal,
-        free,
-    })
+    signs
 }
 
 /// The certified extremal of the 2-link arm from rest at the origin to rest at `goal`, no
@@ -648,8 +821,8 @@ pub fn optimise<const N: usize, E>(
 pub fn free_extremal(
     chain: &Chain<2>,
     radii: &[f64],
-    goal: &crate::plan::structure::Goal,
-) -> Result<crate::plan::pmp::Extremal> {
+    goal: &crate::plan::common::structure::Goal,
+) -> Result<crate::plan::indirect::pmp::Extremal> {
     let end = [goal.phi_b, goal.psi_b];
     let line = crate::base::path::Line::new([0.0, 0.0], end)?;
     let seeds = [Seed::timed(chain, "straight line".into(), &line, end)?];
@@ -676,16 +849,19 @@ pub fn free_extremal(
 pub fn pmp_free_exact(
     chain: &Chain<2>,
     start: State<2>,
-) -> impl Fn(&Structure, f64, &State<2>) -> Option<FreeExact<crate::plan::pmp::Extremal>> + '_ {
+) -> impl Fn(&Structure, f64, &State<2>) -> Option<FreeExact<crate::plan::indirect::pmp::Extremal>> + '_
+{
     move |st: &Structure, t_final: f64, goal: &State<2>| {
-        use crate::plan::pmp;
+        use crate::plan::indirect::pmp;
         if start != State::rest([0.0, 0.0]) || goal.qd != [0.0, 0.0] {
             return None;
         }
         let run = || -> FreeExact<pmp::Extremal> {
-            let s =
-                crate::plan::structure::Structure::new(&st.joints[0].signs, &st.joints[1].signs);
-            let g = crate::plan::structure::Goal::new(goal.q[0], goal.q[1])?;
+            let s = crate::plan::common::structure::Structure::new(
+                &st.joints[0].signs,
+                &st.joints[1].signs,
+            );
+            let g = crate::plan::common::structure::Goal::new(goal.q[0], goal.q[1])?;
             let sw = [st.joints[0].switches.clone(), st.joints[1].switches.clone()];
             let p0 = pmp::fit_costates(chain, &s, &sw, t_final, 1e-3)?;
             let e = pmp::shoot(chain, &g, &s, p0, t_final, &pmp::Options::default())?;
@@ -705,18 +881,19 @@ pub fn pmp_free_exact(
 /// ([`exact::solve_touches`] without contacts), the costates fitted from the adjoint and
 /// the minimum principle checked along the motion, the switches moved onto the zeros of
 /// the switching functions by shooting where that check fails
-/// ([`crate::plan::adjoint::extremal`]). Its certificate must hold.
+/// ([`crate::plan::indirect::adjoint::extremal`]). Its certificate must hold.
 pub fn adjoint_free_exact<const N: usize>(
     chain: &Chain<N>,
     start: State<N>,
-) -> impl Fn(&Structure, f64, &State<N>) -> Option<FreeExact<crate::plan::adjoint::Extremal>> + '_ {
+) -> impl Fn(&Structure, f64, &State<N>) -> Option<FreeExact<crate::plan::indirect::adjoint::Extremal>>
+       + '_ {
     move |st: &Structure, t_final: f64, goal: &State<N>| {
-        let run = || -> FreeExact<crate::plan::adjoint::Extremal> {
+        let run = || -> FreeExact<crate::plan::indirect::adjoint::Extremal> {
             let t =
                 exact::solve_touches(chain, &[], &[], 0.0, start, *goal, &st.joints, &[], t_final)?;
-            let arcs = exact::with_switches(&st.joints, &t.switches);
-            let sched = exact::bang_bang_schedule(chain, &arcs, t.t_final)?;
-            let (sched, e) = crate::plan::adjoint::extremal(chain, &sched, &start, goal)?;
+            let arcs = arcs::with_switches(&st.joints, &t.switches);
+            let sched = arcs::bang_bang_schedule(chain, &arcs, t.t_final)?;
+            let (sched, e) = crate::plan::indirect::adjoint::extremal(chain, &sched, &start, goal)?;
             if !e.certificate.optimal {
                 return Err(Error::NotCertified(format!(
                     "{}: the extremal's certificate fails: {:?}",
@@ -803,7 +980,7 @@ pub fn correct_terminal<const N: usize>(
         // lam_i(t) = d x_i(T) / d x(t) (lam' = -(df/dx)^T lam, explicit Euler), and
         // grad[k][i] = d x_i(T) / d u_k = the integral over arc k of M^-1 lam_i,q' (the
         // switching functions of lam_i).
-        use crate::plan::adjoint::{mass_inverse_times, rhs};
+        use crate::plan::indirect::adjoint::{mass_inverse_times, rhs};
         let mut y = vec![0.0; m + m * m];
         for i in 0..m {
             y[m + i * m + i] = 1.0;

@@ -5,14 +5,14 @@
 //! capsule keeps the margin (samples with the Lipschitz bound between them), and
 //! Dijkstra on t2, the integral of ds / v_max along each straight edge (the paper's
 //! eq. 2.7, Simpson's rule on the ends and the midpoint). The 2-link search
-//! ([`crate::plan::grid`]) adds the paper's branch and bound over several candidates in
+//! ([`crate::plan::search::grid`]) adds the paper's branch and bound over several candidates in
 //! their tubes; here the fastest grid path seeds the direct transcription.
 
 use crate::base::geometry::{arm_clearance, Obstacle};
 use crate::base::model::Chain;
 use crate::error::{Error, Result};
-use crate::plan::grid::{clearance_lipschitz, segment_keeps_margin, Entry};
-use crate::plan::phase::coeffs;
+use crate::plan::path::coeffs;
+use crate::plan::search::edges::{clearance_lipschitz, segment_keeps_margin, Entry};
 use serde::Serialize;
 use std::collections::BinaryHeap;
 

@@ -8,10 +8,10 @@
 //! switch times alone is singular. Newton solves [x(T) - goal, det J_s] = 0. Shares no
 //! code with the shooting method but the model and RK4.
 
-use super::structure::{Goal, Structure};
 use crate::base::model::Chain;
 use crate::base::ode::rk4;
 use crate::error::{Error, Result};
+use crate::plan::common::structure::{Goal, Structure};
 use nalgebra::{DMatrix, DVector, Matrix4};
 
 /// Default RK4 step (s): the state error at T is ~1e-11 (RK4 with steps cut at the

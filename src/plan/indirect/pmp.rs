@@ -6,11 +6,11 @@
 //! a given arc structure and switch where h_i crosses zero (located to ~1e-14 s inside
 //! a fixed RK6 grid). Unknowns: p(0) and T; conditions: x(T) = goal and H(0) = 0.
 
-use super::structure::{candidates, paper_structures, Goal, Structure};
 use crate::base::model::Chain;
 use crate::base::ode::{rk4, rk6};
 use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
+use crate::plan::common::structure::{candidates, paper_structures, Goal, Structure};
 use nalgebra::{SMatrix, SVector};
 use serde::Serialize;
 
@@ -746,7 +746,7 @@ pub fn fit_costates(
 /// A starting point for a structure: a goal, switch times and T, from the paper's
 /// printed examples (mirrored in time or negated for the twin structures).
 pub fn anchor(s: &Structure) -> Option<(Goal, [Vec<f64>; 2], f64)> {
-    for e in crate::plan::paper::examples() {
+    for e in crate::plan::indirect::paper::examples() {
         let base = &paper_structures()[(e.kind - 1) as usize].1;
         let t = e.t_final;
         let printed = [e.switches_u1.clone(), e.switches_u2.clone()];

@@ -1,0 +1,102 @@
+//! The structure of a motion of a chain of any number of joints: the bang-bang arcs of
+//! each torque and the contacts with the obstacles, and the schedule they make.
+
+use crate::base::model::Chain;
+use crate::base::schedule::Schedule;
+use crate::error::Result;
+use serde::Serialize;
+
+/// Arcs of one joint's torque: +1 / -1 at the upper / lower limit, 0 for a non-bang
+/// (singular or boundary) arc, and the times between them (s).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct JointArcs {
+    pub signs: Vec<i8>,
+    pub switches: Vec<f64>,
+}
+
+/// What kind of contact a link makes with an obstacle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ContactKind {
+    /// The clearance reaches the margin at one instant.
+    Touch,
+    /// The clearance stays at the margin over an interval.
+    BoundaryArc,
+}
+
+/// A contact of the motion with an obstacle.
+#[derive(Clone, Debug, Serialize)]
+pub struct Contact {
+    /// Time of the touch, or the start of a boundary arc (s).
+    pub time: f64,
+    /// The end of a boundary arc (s); equal to `time` for a touch.
+    pub until: f64,
+    /// The link (1-based, as u1..un) and the obstacle (0-based, as in the scenario file).
+    pub link: usize,
+    pub obstacle: usize,
+    pub kind: ContactKind,
+    /// The clearance constraint's multiplier (>= 0 on a true contact), summed over the
+    /// contact's samples (s/m: how much T would fall per metre of margin given up).
+    pub multiplier: f64,
+}
+
+/// The structure of a direct solution.
+#[derive(Clone, Debug)]
+pub struct Structure {
+    pub joints: Vec<JointArcs>,
+    pub contacts: Vec<Contact>,
+}
+
+impl Structure {
+    /// Every arc at a limit.
+    pub fn bang_bang(&self) -> bool {
+        self.joints.iter().all(|j| j.signs.iter().all(|s| *s != 0))
+    }
+    /// Every contact a touch point.
+    pub fn touches_only(&self) -> bool {
+        self.contacts.iter().all(|c| c.kind == ContactKind::Touch)
+    }
+    /// `u1=+-+-,u2=-+` (`~` marks a non-bang arc).
+    pub fn describe(&self) -> String {
+        self.joints
+            .iter()
+            .enumerate()
+            .map(|(j, a)| {
+                let s: String = a
+                    .signs
+                    .iter()
+                    .map(|s| match s {
+                        1 => '+',
+                        -1 => '-',
+                        _ => '~',
+                    })
+                    .collect();
+                format!("u{}={s}", j + 1)
+            })
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+}
+
+/// `joints`' arc signs with new switch times (s), one list per joint.
+pub fn with_switches(joints: &[JointArcs], switches: &[Vec<f64>]) -> Vec<JointArcs> {
+    joints
+        .iter()
+        .zip(switches)
+        .map(|(j, sw)| JointArcs {
+            signs: j.signs.clone(),
+            switches: sw.clone(),
+        })
+        .collect()
+}
+
+/// The bang-bang schedule of `joints` (all arcs at a limit) ending at `t_final` (s).
+pub fn bang_bang_schedule<const N: usize>(
+    chain: &Chain<N>,
+    joints: &[JointArcs],
+    t_final: f64,
+) -> Result<Schedule> {
+    let first: Vec<f64> = joints.iter().map(|j| j.signs[0] as f64).collect();
+    let switches: Vec<Vec<f64>> = joints.iter().map(|j| j.switches.clone()).collect();
+    Schedule::bang_bang(t_final, &switches, &first, &chain.umax)
+}
