@@ -295,106 +295,7 @@ impl ArmSpec {
             );
         }
         for (i, l) in self.links.iter().enumerate() {
-            let f = |name: &str| format!("links[{i}].{name}");
-            let [lo, hi] = p.length_m;
-            if !(lo..=hi).contains(&l.length_m) {
-                warn(
-                    f("length_m"),
-                    l.length_m.to_string(),
-                    format!("outside [{lo}, {hi}] m, the links of real arms (mm typed as m?)"),
-                );
-            }
-            let [lo, hi] = p.mass_kg;
-            if !(lo..=hi).contains(&l.mass_kg) {
-                warn(
-                    f("mass_kg"),
-                    l.mass_kg.to_string(),
-                    format!("outside [{lo}, {hi}] kg, the links of real arms (g typed as kg?)"),
-                );
-            }
-            if l.com_m.abs() > l.length_m {
-                warn(
-                    f("com_m"),
-                    l.com_m.to_string(),
-                    format!(
-                        "the centre of mass lies beyond the link's length {} m from its joint",
-                        l.length_m
-                    ),
-                );
-            }
-            let k = (l.inertia_about_joint_kgm2 / l.mass_kg).sqrt();
-            if k > p.gyration_lengths * l.length_m {
-                warn(
-                    f("inertia_about_joint_kgm2"),
-                    l.inertia_about_joint_kgm2.to_string(),
-                    format!(
-                        "radius of gyration sqrt(J / m) = {k:.4} m is more than {} link \
-                         lengths ({} m)",
-                        p.gyration_lengths, l.length_m
-                    ),
-                );
-            }
-            let [lo, hi] = p.torque_limit_nm;
-            if !(lo..=hi).contains(&l.torque_limit_nm) {
-                warn(
-                    f("torque_limit_Nm"),
-                    l.torque_limit_nm.to_string(),
-                    format!("outside [{lo}, {hi}] N m, the joint motors of real arms"),
-                );
-            }
-            let rate = l.torque_limit_nm / l.viscous_friction_nms;
-            if rate < p.friction_rate_radps {
-                warn(
-                    f("viscous_friction_Nms"),
-                    l.viscous_friction_nms.to_string(),
-                    format!(
-                        "friction alone stops the joint at {rate:.3e} rad/s at full torque \
-                         ({} N m), below {} rad/s",
-                        l.torque_limit_nm, p.friction_rate_radps
-                    ),
-                );
-            }
-            if let Some([lo, hi]) = l.position_limits_rad {
-                if lo.abs().max(hi.abs()) > p.position_limit_rad {
-                    warn(
-                        f("position_limits_rad"),
-                        format!("[{lo}, {hi}]"),
-                        format!(
-                            "beyond +-{:.4} rad (two turns) either way: degrees typed as \
-                             radians? (a joint without limits: leave the field out)",
-                            p.position_limit_rad
-                        ),
-                    );
-                }
-            }
-            if l.radius_m > p.radius_m {
-                warn(
-                    f("radius_m"),
-                    l.radius_m.to_string(),
-                    format!("a capsule radius over {} m (mm typed as m?)", p.radius_m),
-                );
-            }
-            if let Some(t) = &l.tip_load {
-                if t.mass_kg > p.mass_kg[1] {
-                    warn(
-                        f("tip_load.mass_kg"),
-                        t.mass_kg.to_string(),
-                        format!("over {} kg, the payloads of real arms", p.mass_kg[1]),
-                    );
-                }
-                let k = (t.inertia_kgm2 / t.mass_kg).sqrt();
-                if k > p.gyration_lengths * l.length_m {
-                    warn(
-                        f("tip_load.inertia_kgm2"),
-                        t.inertia_kgm2.to_string(),
-                        format!(
-                            "radius of gyration sqrt(I / m) = {k:.4} m is more than {} \
-                             lengths of the link that carries it ({} m)",
-                            p.gyration_lengths, l.length_m
-                        ),
-                    );
-                }
-            }
+            implausible_link(i, l, p, &mut warn);
         }
         out
     }
@@ -445,6 +346,121 @@ impl ArmSpec {
             ));
         }
         Ok(Chain::from_spec(self))
+    }
+}
+
+/// The plausibility warnings of one link (`links[i]`), in file order.
+fn implausible_link(
+    i: usize,
+    l: &LinkSpec,
+    p: &Plausible,
+    warn: &mut impl FnMut(String, String, String),
+) {
+    let f = |name: &str| format!("links[{i}].{name}");
+    let outside = |warn: &mut dyn FnMut(String, String, String),
+                   field: String,
+                   v: f64,
+                   [lo, hi]: [f64; 2],
+                   what: &str| {
+        if !(lo..=hi).contains(&v) {
+            warn(field, v.to_string(), format!("outside [{lo}, {hi}] {what}"));
+        }
+    };
+    outside(
+        warn,
+        f("length_m"),
+        l.length_m,
+        p.length_m,
+        "m, the links of real arms (mm typed as m?)",
+    );
+    outside(
+        warn,
+        f("mass_kg"),
+        l.mass_kg,
+        p.mass_kg,
+        "kg, the links of real arms (g typed as kg?)",
+    );
+    if l.com_m.abs() > l.length_m {
+        warn(
+            f("com_m"),
+            l.com_m.to_string(),
+            format!(
+                "the centre of mass lies beyond the link's length {} m from its joint",
+                l.length_m
+            ),
+        );
+    }
+    let k = (l.inertia_about_joint_kgm2 / l.mass_kg).sqrt();
+    if k > p.gyration_lengths * l.length_m {
+        warn(
+            f("inertia_about_joint_kgm2"),
+            l.inertia_about_joint_kgm2.to_string(),
+            format!(
+                "radius of gyration sqrt(J / m) = {k:.4} m is more than {} link \
+                 lengths ({} m)",
+                p.gyration_lengths, l.length_m
+            ),
+        );
+    }
+    outside(
+        warn,
+        f("torque_limit_Nm"),
+        l.torque_limit_nm,
+        p.torque_limit_nm,
+        "N m, the joint motors of real arms",
+    );
+    let rate = l.torque_limit_nm / l.viscous_friction_nms;
+    if rate < p.friction_rate_radps {
+        warn(
+            f("viscous_friction_Nms"),
+            l.viscous_friction_nms.to_string(),
+            format!(
+                "friction alone stops the joint at {rate:.3e} rad/s at full torque \
+                 ({} N m), below {} rad/s",
+                l.torque_limit_nm, p.friction_rate_radps
+            ),
+        );
+    }
+    if let Some([lo, hi]) = l.position_limits_rad {
+        if lo.abs().max(hi.abs()) > p.position_limit_rad {
+            warn(
+                f("position_limits_rad"),
+                format!("[{lo}, {hi}]"),
+                format!(
+                    "beyond +-{:.4} rad (two turns) either way: degrees typed as \
+                     radians? (a joint without limits: leave the field out)",
+                    p.position_limit_rad
+                ),
+            );
+        }
+    }
+    if l.radius_m > p.radius_m {
+        warn(
+            f("radius_m"),
+            l.radius_m.to_string(),
+            format!("a capsule radius over {} m (mm typed as m?)", p.radius_m),
+        );
+    }
+    if let Some(t) = &l.tip_load {
+        if t.mass_kg > p.mass_kg[1] {
+            warn(
+                f("tip_load.mass_kg"),
+                t.mass_kg.to_string(),
+                format!("over {} kg, the payloads of real arms", p.mass_kg[1]),
+            );
+        }
+        let k = (t.inertia_kgm2 / t.mass_kg).sqrt();
+        if k > p.gyration_lengths * l.length_m {
+            warn(
+                f("tip_load.inertia_kgm2"),
+                t.inertia_kgm2.to_string(),
+                format!(
+                    "radius of gyration sqrt(I / m) = {k:.4} m is more than {} \
+                     lengths of the link that carries it ({} m)",
+                    p.gyration_lengths, l.length_m
+                ),
+            );
+        }
     }
 }
 

@@ -548,6 +548,63 @@ const MERGE_STEP_S: f64 = 1e-9;
 /// A sampled knot: q, q', q'' just before and just after, arc length.
 type Knot = ([f64; 2], [f64; 2], [f64; 2], [f64; 2], f64);
 
+/// The knots of the replay of `schedule` in the model from rest at `q0`: one per step of
+/// at most `dt` (s) and per switch, and the indices of the knots where the torque
+/// switches.
+fn replay_knots(
+    chain: &crate::base::model::Chain<2>,
+    schedule: &Schedule,
+    q0: [f64; 2],
+    dt: f64,
+) -> (Vec<Knot>, Vec<usize>) {
+    // State [phi, phi', psi, psi', s] with s the joint-space arc length.
+    let mut x = [q0[0], 0.0, q0[1], 0.0, 0.0];
+    let acc = |x: &[f64; 5], u: &[f64]| chain.accel(&[x[0], x[2]], &[x[1], x[3]], &[u[0], u[1]]);
+    // Per knot: q, q', q'' just before and after, s.
+    let mut raw: Vec<Knot> = Vec::new();
+    let a0 = acc(&x, schedule.at(0.0));
+    raw.push(([x[0], x[2]], [0.0; 2], a0, a0, 0.0));
+    let mut break_at = Vec::new();
+    let steps: Vec<(usize, f64, f64)> = schedule.steps(dt).collect();
+    for (k, &(arc, h, _)) in steps.iter().enumerate() {
+        let u = schedule.arcs()[arc].u.clone();
+        x = crate::base::ode::rk4(&x, h, |y| {
+            let v = crate::base::model::xdot(chain, &[y[0], y[1], y[2], y[3]], &[u[0], u[1]]);
+            [v[0], v[1], v[2], v[3], (y[1] * y[1] + y[3] * y[3]).sqrt()]
+        });
+        let next_u = steps
+            .get(k + 1)
+            .map_or(u.clone(), |s| schedule.arcs()[s.0].u.clone());
+        // Two switches within round-off of each other (e.g. type 3's u1 and u2 at T/2,
+        // 1e-12 s apart) would leave a knot interval of zero length, across which the
+        // interpolant's curvature is unbounded: the step joins the knot before it.
+        if h < MERGE_STEP_S && raw.len() > 1 {
+            let last = raw.len() - 1;
+            let a_after = acc(&x, &next_u);
+            let knot = &mut raw[last];
+            knot.0 = [x[0], x[2]];
+            knot.1 = [x[1], x[3]];
+            knot.3 = a_after;
+            knot.4 = x[4];
+            if next_u != u && break_at.last() != Some(&last) {
+                break_at.push(last);
+            }
+            continue;
+        }
+        if next_u != u {
+            break_at.push(raw.len());
+        }
+        raw.push((
+            [x[0], x[2]],
+            [x[1], x[3]],
+            acc(&x, &u),
+            acc(&x, &next_u),
+            x[4],
+        ));
+    }
+    (raw, break_at)
+}
+
 impl Sampled<2> {
     /// The geometric path traced by replaying `schedule` in the model from rest at `q0`,
     /// parametrised by arc length (lambda = s / S, so df/dlambda never vanishes, not even
@@ -558,52 +615,7 @@ impl Sampled<2> {
         q0: [f64; 2],
         dt: f64,
     ) -> Result<Self> {
-        // State [phi, phi', psi, psi', s] with s the joint-space arc length.
-        let mut x = [q0[0], 0.0, q0[1], 0.0, 0.0];
-        let acc =
-            |x: &[f64; 5], u: &[f64]| chain.accel(&[x[0], x[2]], &[x[1], x[3]], &[u[0], u[1]]);
-        // Per knot: q, q', q'' just before and after, s.
-        let mut raw: Vec<Knot> = Vec::new();
-        let a0 = acc(&x, schedule.at(0.0));
-        raw.push(([x[0], x[2]], [0.0; 2], a0, a0, 0.0));
-        let mut break_at = Vec::new();
-        let steps: Vec<(usize, f64, f64)> = schedule.steps(dt).collect();
-        for (k, &(arc, h, _)) in steps.iter().enumerate() {
-            let u = schedule.arcs()[arc].u.clone();
-            x = crate::base::ode::rk4(&x, h, |y| {
-                let v = crate::base::model::xdot(chain, &[y[0], y[1], y[2], y[3]], &[u[0], u[1]]);
-                [v[0], v[1], v[2], v[3], (y[1] * y[1] + y[3] * y[3]).sqrt()]
-            });
-            let next_u = steps
-                .get(k + 1)
-                .map_or(u.clone(), |s| schedule.arcs()[s.0].u.clone());
-            // Two switches within round-off of each other (e.g. type 3's u1 and u2 at T/2,
-            // 1e-12 s apart) would leave a knot interval of zero length, across which the
-            // interpolant's curvature is unbounded: the step joins the knot before it.
-            if h < MERGE_STEP_S && raw.len() > 1 {
-                let last = raw.len() - 1;
-                let a_after = acc(&x, &next_u);
-                let knot = &mut raw[last];
-                knot.0 = [x[0], x[2]];
-                knot.1 = [x[1], x[3]];
-                knot.3 = a_after;
-                knot.4 = x[4];
-                if next_u != u && break_at.last() != Some(&last) {
-                    break_at.push(last);
-                }
-                continue;
-            }
-            if next_u != u {
-                break_at.push(raw.len());
-            }
-            raw.push((
-                [x[0], x[2]],
-                [x[1], x[3]],
-                acc(&x, &u),
-                acc(&x, &next_u),
-                x[4],
-            ));
-        }
+        let (raw, break_at) = replay_knots(chain, schedule, q0, dt);
         let total = raw.last().expect("knots").4;
         if total.is_nan() || total <= 0.0 {
             return Err(Error::invalid(

@@ -976,55 +976,11 @@ pub fn correct_terminal<const N: usize>(
             return None;
         }
         let (steps, xs, e) = &run;
-        // The adjoint backwards, one costate column per final-state component i:
-        // lam_i(t) = d x_i(T) / d x(t) (lam' = -(df/dx)^T lam, explicit Euler), and
-        // grad[k][i] = d x_i(T) / d u_k = the integral over arc k of M^-1 lam_i,q' (the
-        // switching functions of lam_i).
-        use crate::plan::indirect::adjoint::{mass_inverse_times, rhs};
-        let mut y = vec![0.0; m + m * m];
-        for i in 0..m {
-            y[m + i * m + i] = 1.0;
-        }
-        let mut grad = vec![vec![[0.0; N]; m]; arcs.len()];
-        // d x_i(T) / d s where every arc's times scale by 1 + s: the integral of lam_i . f.
-        let mut grad_s = vec![0.0; m];
-        // d x_i(T) / d t_k, the node between arcs k - 1 and k.
-        let mut grad_node = vec![vec![0.0; m]; arcs.len()];
-        for (s, &(k, h)) in steps.iter().enumerate().rev() {
-            let (q, qd) = xs[s];
-            y[..N].copy_from_slice(&q);
-            y[N..m].copy_from_slice(&qd);
-            let u: [f64; N] = std::array::from_fn(|j| arcs[k].u[j]);
-            let qdd = chain.accel(&q, &qd, &u);
-            for (i, g) in grad_s.iter_mut().enumerate() {
-                let lam = &y[m + i * m..m + (i + 1) * m];
-                *g += h
-                    * (0..N)
-                        .map(|j| lam[j] * qd[j] + lam[N + j] * qdd[j])
-                        .sum::<f64>();
-            }
-            let mi = chain.mass_matrix_inverse(&q);
-            for (i, g) in grad[k].iter_mut().enumerate() {
-                let dx = mass_inverse_times(&mi, &y[m + i * m + N..m + (i + 1) * m]);
-                for j in 0..N {
-                    g[j] += h * dx[j];
-                }
-            }
-            let rate = rhs(chain, &y, &u);
-            for c in m..y.len() {
-                y[c] -= h * rate[c];
-            }
-            // At arc k's first step, y holds lam(t_k): moving the node t_k later by dt
-            // moves x_i(T) by lam_i,q' . M^-1 (u_{k-1} - u_k) dt.
-            if k > 0 && (s == 0 || steps[s - 1].0 != k) {
-                for (i, g) in grad_node[k].iter_mut().enumerate() {
-                    let hq = mass_inverse_times(&mi, &y[m + i * m + N..m + (i + 1) * m]);
-                    *g = (0..N)
-                        .map(|j| hq[j] * (arcs[k - 1].u[j] - arcs[k].u[j]))
-                        .sum();
-                }
-            }
-        }
+        let Gradients {
+            grad,
+            grad_s,
+            grad_node,
+        } = gradients(chain, &arcs, steps, xs);
         // Free torques (off their limits), scaled: v = u / u_max.
         let free: Vec<(usize, usize)> = (0..arcs.len())
             .flat_map(|k| (0..N).map(move |j| (k, j)))
@@ -1114,4 +1070,79 @@ pub fn correct_terminal<const N: usize>(
         (sc, run, miss) = r;
     }
     None
+}
+
+/// d x_i(T) / d (what [`correct_terminal`] moves), per final-state component i.
+struct Gradients<const N: usize> {
+    /// [arc][i][joint]: d x_i(T) / d u (N m).
+    grad: Vec<Vec<[f64; N]>>,
+    /// d x_i(T) / d s where every arc's times scale by 1 + s.
+    grad_s: Vec<f64>,
+    /// [arc k][i]: d x_i(T) / d t_k, the node between arcs k - 1 and k.
+    grad_node: Vec<Vec<f64>>,
+}
+
+/// The gradients of the final state along the RK4 replay (`steps`: (arc, step) per step;
+/// `xs`: the states), from one backward pass of the adjoint.
+fn gradients<const N: usize>(
+    chain: &Chain<N>,
+    arcs: &[Arc],
+    steps: &[(usize, f64)],
+    xs: &[([f64; N], [f64; N])],
+) -> Gradients<N> {
+    let m = 2 * N;
+    // The adjoint backwards, one costate column per final-state component i:
+    // lam_i(t) = d x_i(T) / d x(t) (lam' = -(df/dx)^T lam, explicit Euler), and
+    // grad[k][i] = d x_i(T) / d u_k = the integral over arc k of M^-1 lam_i,q' (the
+    // switching functions of lam_i).
+    use crate::plan::indirect::adjoint::{mass_inverse_times, rhs};
+    let mut y = vec![0.0; m + m * m];
+    for i in 0..m {
+        y[m + i * m + i] = 1.0;
+    }
+    let mut grad = vec![vec![[0.0; N]; m]; arcs.len()];
+    // d x_i(T) / d s where every arc's times scale by 1 + s: the integral of lam_i . f.
+    let mut grad_s = vec![0.0; m];
+    // d x_i(T) / d t_k, the node between arcs k - 1 and k.
+    let mut grad_node = vec![vec![0.0; m]; arcs.len()];
+    for (s, &(k, h)) in steps.iter().enumerate().rev() {
+        let (q, qd) = xs[s];
+        y[..N].copy_from_slice(&q);
+        y[N..m].copy_from_slice(&qd);
+        let u: [f64; N] = std::array::from_fn(|j| arcs[k].u[j]);
+        let qdd = chain.accel(&q, &qd, &u);
+        for (i, g) in grad_s.iter_mut().enumerate() {
+            let lam = &y[m + i * m..m + (i + 1) * m];
+            *g += h
+                * (0..N)
+                    .map(|j| lam[j] * qd[j] + lam[N + j] * qdd[j])
+                    .sum::<f64>();
+        }
+        let mi = chain.mass_matrix_inverse(&q);
+        for (i, g) in grad[k].iter_mut().enumerate() {
+            let dx = mass_inverse_times(&mi, &y[m + i * m + N..m + (i + 1) * m]);
+            for j in 0..N {
+                g[j] += h * dx[j];
+            }
+        }
+        let rate = rhs(chain, &y, &u);
+        for c in m..y.len() {
+            y[c] -= h * rate[c];
+        }
+        // At arc k's first step, y holds lam(t_k): moving the node t_k later by dt
+        // moves x_i(T) by lam_i,q' . M^-1 (u_{k-1} - u_k) dt.
+        if k > 0 && (s == 0 || steps[s - 1].0 != k) {
+            for (i, g) in grad_node[k].iter_mut().enumerate() {
+                let hq = mass_inverse_times(&mi, &y[m + i * m + N..m + (i + 1) * m]);
+                *g = (0..N)
+                    .map(|j| hq[j] * (arcs[k - 1].u[j] - arcs[k].u[j]))
+                    .sum();
+            }
+        }
+    }
+    Gradients {
+        grad,
+        grad_s,
+        grad_node,
+    }
 }

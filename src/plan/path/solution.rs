@@ -138,18 +138,107 @@ pub(super) fn solve_at<const N: usize>(
     ctx: &str,
 ) -> Result<PhaseSolution> {
     let breaks = path.breaks();
-    let mut nodes: Vec<f64> = (0..=grid).map(|k| k as f64 / grid as f64).collect();
-    nodes.extend(breaks.iter().copied());
-    nodes.sort_by(f64::total_cmp);
-    nodes.dedup_by(|a, b| (*a - *b).abs() < 1e-13);
-    // Zero-inertia points become nodes too: the limit curve has a narrow dip there that
-    // a curve could otherwise cross between two nodes unnoticed.
     let Buffers {
         mut cr,
         mut scratch,
         mut br,
         mut bm,
     } = Buffers::<N>::take();
+    let nodes = grid_nodes(chain, path, opts, grid, &breaks, &mut cr, &mut scratch);
+    let umax = chain.umax;
+    let (left_at, lefts) = left_limits(chain, path, &nodes, &breaks);
+    let cl = |k: usize| lefts.get(left_at[k]).map_or(&cr[k], |p| &p.0);
+    let (across, stretch) = stretches(&nodes, &path.knots());
+    let last = nodes.len() - 1;
+    bm.extend((0..last).map(|k| {
+        let c = (!across[k])
+            .then(|| midpoint_coeffs(&nodes, &cr, cl(stretch[k].1), stretch[k], k))
+            .flatten()
+            .unwrap_or_else(|| coeffs(chain, &path.eval(0.5 * (nodes[k] + nodes[k + 1]))));
+        Bounds::new(&c, &umax)
+    }));
+    br.extend(cr.iter().map(|c| Bounds::new(c, &umax)));
+    let (limit, xm) = limit_curve(ctx, &nodes, &cr, &cl, &breaks, &umax)?;
+    let sv = Solver {
+        chain,
+        path,
+        umax,
+        nodes,
+        breaks,
+        ctx: ctx.to_string(),
+        cr,
+        left_at,
+        lefts,
+        br,
+        bm,
+        frictionless: chain.friction.iter().all(|&f| f == 0.0),
+        xm,
+        bisections: opts.bisections.max(1),
+    };
+    let (x0, x1) = end_speeds(&sv, opts, ctx)?;
+    let (pieces, switches, method) = match sv.pass(x0, x1) {
+        Ok((p, sw)) => (p, sw, Method::SwitchingPoints),
+        Err(Error::Invalid { reason, .. }) if reason.contains("no switching point was found") => {
+            let (p, sw) = sv.reachability(x0, x1)?;
+            (p, sw, Method::Reachability)
+        }
+        Err(e) => return Err(e),
+    };
+    let q = motion_time(&sv, &pieces);
+    if !q.time.is_finite() {
+        return Err(path_error(
+            ctx,
+            "profile",
+            q.time,
+            "the motion does not reach the end (zero speed inside the path)".into(),
+        ));
+    }
+    let t = [f64::NAN, f64::NAN, f64::NAN, q.time];
+    let mut sol = PhaseSolution {
+        t_final: t[3],
+        grid,
+        tol: opts.tol,
+        t_change: f64::NAN,
+        converged: false,
+        convergence: Vec::new(),
+        switch_points: switches,
+        saturated_fraction: 0.0,
+        limit_curve: limit,
+        profile: q.samples,
+        junctions: q.junctions,
+        bounds: t,
+        pieces,
+        method,
+    };
+    sol.saturated_fraction = q.saturated_time / sol.t_final;
+    Buffers {
+        cr: sv.cr,
+        scratch,
+        br: sv.br,
+        bm: sv.bm,
+    }
+    .give();
+    Ok(sol)
+}
+
+/// The pass's nodes: `grid` equal steps, the path's breaks, and the zero-inertia points
+/// with nodes at geometrically shrinking distances around them; `cr` gets the
+/// coefficients at every node (`scratch` is the spare buffer it swaps with).
+fn grid_nodes<const N: usize>(
+    chain: &Chain<N>,
+    path: &dyn JointPath<N>,
+    opts: &PhaseOptions,
+    grid: usize,
+    breaks: &[f64],
+    cr: &mut Vec<Coeffs<N>>,
+    scratch: &mut Vec<Coeffs<N>>,
+) -> Vec<f64> {
+    let mut nodes: Vec<f64> = (0..=grid).map(|k| k as f64 / grid as f64).collect();
+    nodes.extend(breaks.iter().copied());
+    nodes.sort_by(f64::total_cmp);
+    nodes.dedup_by(|a, b| (*a - *b).abs() < 1e-13);
+    // Zero-inertia points become nodes too: the limit curve has a narrow dip there that
+    // a curve could otherwise cross between two nodes unnoticed.
     cr.extend(nodes.iter().map(|&l| coeffs(chain, &path.eval(l))));
     let mut zeros = Vec::new();
     for (k, w) in cr.windows(2).enumerate() {
@@ -165,58 +254,74 @@ pub(super) fn solve_at<const N: usize>(
             }
         }
     }
-    if !zeros.is_empty() {
-        // Near a zero-inertia point that joint's bound on mu' varies like 1 / M_i: nodes
-        // at geometrically shrinking distances keep RK4 accurate through it.
-        let h = 1.0 / grid as f64;
-        let mut extra: Vec<f64> = zeros.clone();
-        for &z in &zeros {
-            for k in 1..=ZERO_INERTIA_NODES {
-                let d = h * 0.5f64.powi(k as i32);
-                extra.extend([z - d, z + d].into_iter().filter(|v| *v > 0.0 && *v < 1.0));
-            }
-        }
-        extra.sort_by(f64::total_cmp);
-        // Merged into the sorted nodes; a point within 1e-13 of one before it is dropped.
-        let (mut merged, mut mc) = (Vec::with_capacity(nodes.len() + extra.len()), scratch);
-        mc.reserve(nodes.len() + extra.len());
-        let (mut i, mut j) = (0, 0);
-        while i < nodes.len() || j < extra.len() {
-            let from_nodes = j >= extra.len() || (i < nodes.len() && nodes[i] <= extra[j]);
-            let l = if from_nodes { nodes[i] } else { extra[j] };
-            if merged.last().is_none_or(|&p: &f64| (l - p).abs() >= 1e-13) {
-                merged.push(l);
-                mc.push(if from_nodes {
-                    cr[i]
-                } else {
-                    coeffs(chain, &path.eval(l))
-                });
-            }
-            if from_nodes {
-                i += 1;
-            } else {
-                j += 1;
-            }
-        }
-        nodes = merged;
-        scratch = std::mem::replace(&mut cr, mc);
-        scratch.clear();
+    if zeros.is_empty() {
+        return nodes;
     }
-    let umax = chain.umax;
-    // The left-hand limits at the breaks (elsewhere the right-hand values serve).
+    // Near a zero-inertia point that joint's bound on mu' varies like 1 / M_i: nodes
+    // at geometrically shrinking distances keep RK4 accurate through it.
+    let h = 1.0 / grid as f64;
+    let mut extra: Vec<f64> = zeros.clone();
+    for &z in &zeros {
+        for k in 1..=ZERO_INERTIA_NODES {
+            let d = h * 0.5f64.powi(k as i32);
+            extra.extend([z - d, z + d].into_iter().filter(|v| *v > 0.0 && *v < 1.0));
+        }
+    }
+    extra.sort_by(f64::total_cmp);
+    // Merged into the sorted nodes; a point within 1e-13 of one before it is dropped.
+    let (mut merged, mut mc) = (
+        Vec::with_capacity(nodes.len() + extra.len()),
+        std::mem::take(scratch),
+    );
+    mc.reserve(nodes.len() + extra.len());
+    let (mut i, mut j) = (0, 0);
+    while i < nodes.len() || j < extra.len() {
+        let from_nodes = j >= extra.len() || (i < nodes.len() && nodes[i] <= extra[j]);
+        let l = if from_nodes { nodes[i] } else { extra[j] };
+        if merged.last().is_none_or(|&p: &f64| (l - p).abs() >= 1e-13) {
+            merged.push(l);
+            mc.push(if from_nodes {
+                cr[i]
+            } else {
+                coeffs(chain, &path.eval(l))
+            });
+        }
+        if from_nodes {
+            i += 1;
+        } else {
+            j += 1;
+        }
+    }
+    *scratch = std::mem::replace(cr, mc);
+    scratch.clear();
+    merged
+}
+
+/// The left-hand limits at the breaks (elsewhere the right-hand values serve): for each
+/// node, its index into the list of left limits ([`NO_LEFT`] where none).
+#[allow(clippy::type_complexity)]
+fn left_limits<const N: usize>(
+    chain: &Chain<N>,
+    path: &dyn JointPath<N>,
+    nodes: &[f64],
+    breaks: &[f64],
+) -> (Vec<usize>, Vec<(Coeffs<N>, Bounds<N>)>) {
     let mut left_at = vec![NO_LEFT; nodes.len()];
     let mut lefts: Vec<(Coeffs<N>, Bounds<N>)> = Vec::new();
     for (k, &l) in nodes.iter().enumerate() {
         if breaks.contains(&l) {
             left_at[k] = lefts.len();
             let c = coeffs(chain, &path.eval_left(l));
-            lefts.push((c, Bounds::new(&c, &umax)));
+            lefts.push((c, Bounds::new(&c, &chain.umax)));
         }
     }
-    let cl = |k: usize| lefts.get(left_at[k]).map_or(&cr[k], |p| &p.0);
-    // Each interval's smooth stretch, its first and last node: stretches end at the
-    // path's knots (a node there, or the interval across one, which has none).
-    let knots = path.knots();
+    (left_at, lefts)
+}
+
+/// Each interval's smooth stretch, its first and last node: stretches end at the path's
+/// knots (a node there, or the interval across one, which has none). Also whether each
+/// interval lies across a knot.
+fn stretches(nodes: &[f64], knots: &[f64]) -> (Vec<bool>, Vec<(usize, usize)>) {
     let last = nodes.len() - 1;
     let (mut on_knot, mut across) = (vec![false; last + 1], vec![false; last]);
     let mut next = 0;
@@ -247,16 +352,20 @@ pub(super) fn solve_at<const N: usize>(
         }
         stretch[k].1 = end;
     }
-    bm.extend((0..last).map(|k| {
-        let c = (!across[k])
-            .then(|| midpoint_coeffs(&nodes, &cr, cl(stretch[k].1), stretch[k], k))
-            .flatten()
-            .unwrap_or_else(|| coeffs(chain, &path.eval(0.5 * (nodes[k] + nodes[k + 1]))));
-        Bounds::new(&c, &umax)
-    }));
-    br.extend(cr.iter().map(|c| Bounds::new(c, &umax)));
-    // The limit curve on the nodes (one x_max per node and side), and where even rest is
-    // infeasible.
+    (across, stretch)
+}
+
+/// The limit curve on the nodes: (lambda, mu_max) per node, and x_max per node (the
+/// smaller side at a break). An error where the path stops or even rest is infeasible.
+#[allow(clippy::type_complexity)]
+fn limit_curve<'c, const N: usize>(
+    ctx: &str,
+    nodes: &[f64],
+    cr: &[Coeffs<N>],
+    cl: &dyn Fn(usize) -> &'c Coeffs<N>,
+    breaks: &[f64],
+    umax: &[f64; N],
+) -> Result<(Vec<(f64, f64)>, Vec<f64>)> {
     let mut limit = Vec::with_capacity(nodes.len());
     let mut xm = Vec::with_capacity(nodes.len());
     for (k, &l) in nodes.iter().enumerate() {
@@ -269,11 +378,11 @@ pub(super) fn solve_at<const N: usize>(
                 "df/dlambda = 0 for every joint: the path stops here".into(),
             ));
         }
-        match c.x_max(&umax) {
+        match c.x_max(umax) {
             Some(x) => {
                 limit.push((l, x.sqrt()));
                 xm.push(if breaks.contains(&l) {
-                    x.min(cl(k).x_max(&umax).unwrap_or(0.0))
+                    x.min(cl(k).x_max(umax).unwrap_or(0.0))
                 } else {
                     x
                 });
@@ -296,22 +405,15 @@ pub(super) fn solve_at<const N: usize>(
             }
         }
     }
-    let sv = Solver {
-        chain,
-        path,
-        umax,
-        nodes,
-        breaks,
-        ctx: ctx.to_string(),
-        cr,
-        left_at,
-        lefts,
-        br,
-        bm,
-        frictionless: chain.friction.iter().all(|&f| f == 0.0),
-        xm,
-        bisections: opts.bisections.max(1),
-    };
+    Ok((limit, xm))
+}
+
+/// x = mu^2 at the start and the end, refused above the velocity limit curve.
+fn end_speeds<const N: usize>(
+    sv: &Solver<N>,
+    opts: &PhaseOptions,
+    ctx: &str,
+) -> Result<(f64, f64)> {
     let (x0, x1) = (opts.mu_start.powi(2), opts.mu_end.powi(2));
     if x0 > sv.xmax(0.0) {
         return Err(path_error(
@@ -335,115 +437,7 @@ pub(super) fn solve_at<const N: usize>(
             ),
         ));
     }
-    let (pieces, switches, method) = match sv.pass(x0, x1) {
-        Ok((p, sw)) => (p, sw, Method::SwitchingPoints),
-        Err(Error::Invalid { reason, .. }) if reason.contains("no switching point was found") => {
-            let (p, sw) = sv.reachability(x0, x1)?;
-            (p, sw, Method::Reachability)
-        }
-        Err(e) => return Err(e),
-    };
-    // T: per interval of each piece, Gauss-Legendre on the cubic Hermite of x, with
-    // the square-root substitution at a rest end. Saturation at the nodes, weighted by
-    // time.
-    let mut samples: Vec<(f64, f64, f64)> = Vec::new();
-    let mut time = 0.0;
-    let mut sat_time = 0.0;
-    let mut junctions = Vec::new();
-    let mut cursor = 0usize;
-    for (k, p) in pieces.iter().enumerate() {
-        // The fallback's stages join without a switch: no cut in the schedule there.
-        if k > 0 && !(p.given && pieces[k - 1].given) {
-            junctions.push(time);
-        }
-        for w in p.nodes.windows(2) {
-            let (a, b) = (w[0], w[1]);
-            if b.l <= a.l {
-                continue;
-            }
-            samples.push((a.l, a.x.max(0.0).sqrt(), time));
-            // The grid node at n.l, if any: pieces run node to node, so look next to the
-            // last one found before searching.
-            let mut node_at = |l: f64| -> Option<usize> {
-                for k in [cursor, cursor + 1] {
-                    if sv.nodes.get(k) == Some(&l) {
-                        cursor = k;
-                        return Some(k);
-                    }
-                }
-                let k = sv.nodes.binary_search_by(|v| v.total_cmp(&l)).ok()?;
-                cursor = k;
-                Some(k)
-            };
-            let ka = node_at(a.l);
-            // The cubic Hermite of x, not clipped to the limit curve between the nodes:
-            // clipping it at the quadrature points changed T by at most 4.4e-13 s at grid
-            // 250 and 2.7e-14 s at 1000 on the shipped 2-, 3- and 6-link paths (whose T
-            // changes by 1e-7 from grid 1000 to 16000), and by 5.4e-9 T at most on the
-            // random paths of tests/phase.rs, for a fifth of a pass's time.
-            let dt: f64 = quad_points(a.l, b.l, a.x <= TINY, b.x <= TINY && a.x > TINY)
-                .iter()
-                .map(|(l, wt)| wt / hermite(&a, &b, *l).max(0.0).sqrt())
-                .sum();
-            time += dt;
-            let c = match ka {
-                Some(k) => sv.cr[k],
-                None => sv.co(a.l, false),
-            };
-            let mu = a.x.max(0.0).sqrt();
-            let (lo, hi) = c.accel_bounds(&chain.umax, mu);
-            let a = if p.given {
-                0.5 * a.s
-            } else if p.slide {
-                0.5 * (lo + hi)
-            } else if p.accel {
-                hi
-            } else {
-                lo
-            };
-            let u = c.torque(a, mu);
-            if (0..N).any(|i| u[i].abs() >= chain.umax[i] * (1.0 - 1e-6)) {
-                sat_time += dt;
-            }
-        }
-    }
-    if let Some(n) = pieces.last().and_then(|p| p.nodes.last()) {
-        samples.push((n.l, n.x.max(0.0).sqrt(), time));
-    }
-    if !time.is_finite() {
-        return Err(path_error(
-            ctx,
-            "profile",
-            time,
-            "the motion does not reach the end (zero speed inside the path)".into(),
-        ));
-    }
-    let t = [f64::NAN, f64::NAN, f64::NAN, time];
-    let mut sol = PhaseSolution {
-        t_final: t[3],
-        grid,
-        tol: opts.tol,
-        t_change: f64::NAN,
-        converged: false,
-        convergence: Vec::new(),
-        switch_points: switches,
-        saturated_fraction: 0.0,
-        limit_curve: limit,
-        profile: samples,
-        junctions,
-        bounds: t,
-        pieces,
-        method,
-    };
-    sol.saturated_fraction = sat_time / sol.t_final;
-    Buffers {
-        cr: sv.cr,
-        scratch,
-        br: sv.br,
-        bm: sv.bm,
-    }
-    .give();
-    Ok(sol)
+    Ok((x0, x1))
 }
 
 /// The per-node coefficient vectors of a pass, kept for the next one on the same thread:

@@ -84,6 +84,79 @@ pub fn search<const N: usize>(
     opts: &LatticeOptions<N>,
 ) -> Result<LatticePath> {
     let t0 = std::time::Instant::now();
+    check_box(opts, start, goal)?;
+    let lat = Lattice::new(opts, start, goal)?;
+    let (count, h) = (lat.count, lat.h);
+    let clear = |q: [f64; N]| -> f64 {
+        arm_clearance(&chain.joint_positions(&q), radii, obstacles).unwrap_or(f64::INFINITY)
+    };
+    let clearance: Vec<f64> = (0..count).map(|i| clear(lat.point(i))).collect();
+    let free_nodes = clearance.iter().filter(|c| **c >= opts.margin).count();
+    let dirs = directions::<N>();
+    let nd = dirs.len();
+    let turn_ok = turns(&dirs, opts.turn_limit_deg);
+    let lip = clearance_lipschitz(chain);
+    // mu_max along direction k at q (1/s, per unit of the edge parameter).
+    let mu_max = |q: [f64; N], k: usize| -> f64 {
+        let d: [f64; N] = std::array::from_fn(|i| dirs[k][i] as f64 * h[i]);
+        coeffs(chain, &[q, d, [0.0; N]])
+            .x_max(&chain.umax)
+            .map_or(0.0, f64::sqrt)
+    };
+    // Edge costs on demand: NaN until evaluated, infinite where blocked.
+    let mut edge = vec![f64::NAN; count * nd];
+    let mut evaluated = 0usize;
+    let mut cost = |i: usize, k: usize, j: usize| -> f64 {
+        let c = &mut edge[i * nd + k];
+        if c.is_nan() {
+            evaluated += 1;
+            let (a, b) = (lat.point(i), lat.point(j));
+            let ends = [clearance[i], clearance[j]];
+            let free = ends[0] >= opts.margin
+                && ends[1] >= opts.margin
+                && (obstacles.is_empty()
+                    || segment_keeps_margin(a, b, ends, opts.margin, lip, clear));
+            *c = if free {
+                let mid: [f64; N] = std::array::from_fn(|x| 0.5 * (a[x] + b[x]));
+                let mus = [a, mid, b].map(|q| mu_max(q, k));
+                (1.0 / mus[0] + 4.0 / mus[1] + 1.0 / mus[2]) / 6.0
+            } else {
+                f64::INFINITY
+            };
+        }
+        *c
+    };
+    let found = dijkstra(&lat, &dirs, &turn_ok, goal, &mut cost);
+    let Some((t2, nodes)) = found.path else {
+        return Err(Error::NoPath(format!(
+            "no collision-free path on the {}-D grid (spacing {:?} rad, {free_nodes} of \
+             {count} nodes clear by {} m, turns up to {} degrees)",
+            N, h, opts.margin, opts.turn_limit_deg
+        )));
+    };
+    let mut points: Vec<Vec<f64>> = nodes.iter().map(|&i| lat.point(i).to_vec()).collect();
+    // The ends exactly (the nodes are within rounding of them).
+    points[0] = start.to_vec();
+    *points.last_mut().expect("a path has nodes") = goal.to_vec();
+    Ok(LatticePath {
+        points,
+        t2_s: t2,
+        spacing_rad: h.to_vec(),
+        nodes: count,
+        free_nodes,
+        directions: nd,
+        settled: found.settled,
+        edges_evaluated: evaluated,
+        search_s: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// The box must be finite with positive spacings, and hold the start and the goal.
+fn check_box<const N: usize>(
+    opts: &LatticeOptions<N>,
+    start: [f64; N],
+    goal: [f64; N],
+) -> Result<()> {
     for (i, (b, h)) in opts.bounds.iter().zip(&opts.spacing).enumerate() {
         if !(b[0].is_finite() && b[1].is_finite() && b[0] < b[1]) {
             return Err(Error::invalid(
@@ -114,117 +187,139 @@ pub fn search<const N: usize>(
             }
         }
     }
-    // Spacing: the goal on a node.
-    let h: [f64; N] = std::array::from_fn(|i| {
-        let d = (goal[i] - start[i]).abs();
-        if d < 1e-12 {
-            opts.spacing[i]
-        } else {
-            d / (d / opts.spacing[i]).ceil()
+    Ok(())
+}
+
+/// The grid: nodes at spacing `h` (rad) through the start, the goal on a node, `below`
+/// nodes under the start per joint, `n` per joint, `count` in all (node index =
+/// sum of k_i stride_i).
+struct Lattice<const N: usize> {
+    start: [f64; N],
+    h: [f64; N],
+    below: [usize; N],
+    n: [usize; N],
+    stride: [usize; N],
+    count: usize,
+}
+
+impl<const N: usize> Lattice<N> {
+    fn new(opts: &LatticeOptions<N>, start: [f64; N], goal: [f64; N]) -> Result<Self> {
+        // Spacing: the goal on a node.
+        let h: [f64; N] = std::array::from_fn(|i| {
+            let d = (goal[i] - start[i]).abs();
+            if d < 1e-12 {
+                opts.spacing[i]
+            } else {
+                d / (d / opts.spacing[i]).ceil()
+            }
+        });
+        // Nodes below and above the start per joint.
+        let below: [usize; N] = std::array::from_fn(|i| {
+            ((start[i] - opts.bounds[i][0]) / h[i] + 1e-9).floor() as usize
+        });
+        let above: [usize; N] = std::array::from_fn(|i| {
+            ((opts.bounds[i][1] - start[i]) / h[i] + 1e-9).floor() as usize
+        });
+        let n: [usize; N] = std::array::from_fn(|i| below[i] + above[i] + 1);
+        let count = n
+            .iter()
+            .try_fold(1usize, |c, k| c.checked_mul(*k))
+            .filter(|c| *c <= MAX_NODES)
+            .ok_or_else(|| {
+                Error::invalid(
+                    "global search",
+                    "spacing_rad",
+                    format!("{h:?}"),
+                    format!(
+                        "makes a grid of {n:?} nodes per joint, more than {MAX_NODES} in all: \
+                         use a coarser spacing or a smaller box"
+                    ),
+                )
+            })?;
+        let mut stride = [1usize; N];
+        for i in 1..N {
+            stride[i] = stride[i - 1] * n[i - 1];
         }
-    });
-    // Nodes below and above the start per joint.
-    let below: [usize; N] =
-        std::array::from_fn(|i| ((start[i] - opts.bounds[i][0]) / h[i] + 1e-9).floor() as usize);
-    let above: [usize; N] =
-        std::array::from_fn(|i| ((opts.bounds[i][1] - start[i]) / h[i] + 1e-9).floor() as usize);
-    let n: [usize; N] = std::array::from_fn(|i| below[i] + above[i] + 1);
-    let count = n
-        .iter()
-        .try_fold(1usize, |c, k| c.checked_mul(*k))
-        .filter(|c| *c <= MAX_NODES)
-        .ok_or_else(|| {
-            Error::invalid(
-                "global search",
-                "spacing_rad",
-                format!("{h:?}"),
-                format!(
-                    "makes a grid of {n:?} nodes per joint, more than {MAX_NODES} in all: \
-                     use a coarser spacing or a smaller box"
-                ),
-            )
-        })?;
-    let mut stride = [1usize; N];
-    for i in 1..N {
-        stride[i] = stride[i - 1] * n[i - 1];
-    }
-    let point = |node: usize| -> [f64; N] {
-        std::array::from_fn(|i| {
-            let k = node / stride[i] % n[i];
-            start[i] + (k as f64 - below[i] as f64) * h[i]
+        Ok(Lattice {
+            start,
+            h,
+            below,
+            n,
+            stride,
+            count,
         })
-    };
-    let node_of = |q: [f64; N]| -> usize {
+    }
+
+    /// The joint angles of a node (rad).
+    fn point(&self, node: usize) -> [f64; N] {
+        std::array::from_fn(|i| {
+            let k = node / self.stride[i] % self.n[i];
+            self.start[i] + (k as f64 - self.below[i] as f64) * self.h[i]
+        })
+    }
+
+    /// The node nearest to `q` (rad).
+    fn node_of(&self, q: [f64; N]) -> usize {
         (0..N)
             .map(|i| {
-                (((q[i] - start[i]) / h[i]).round() as i64 + below[i] as i64) as usize * stride[i]
+                (((q[i] - self.start[i]) / self.h[i]).round() as i64 + self.below[i] as i64)
+                    as usize
+                    * self.stride[i]
             })
             .sum()
-    };
-    let clear = |q: [f64; N]| -> f64 {
-        arm_clearance(&chain.joint_positions(&q), radii, obstacles).unwrap_or(f64::INFINITY)
-    };
-    let clearance: Vec<f64> = (0..count).map(|i| clear(point(i))).collect();
-    let free_nodes = clearance.iter().filter(|c| **c >= opts.margin).count();
-    let dirs = directions::<N>();
+    }
+
+    /// The neighbour of `node` one step along `d`, if inside the grid.
+    fn neighbour(&self, node: usize, d: &[i64; N]) -> Option<usize> {
+        let mut j = node;
+        for i in 0..N {
+            let c = (node / self.stride[i] % self.n[i]) as i64 + d[i];
+            if c < 0 || c >= self.n[i] as i64 {
+                return None;
+            }
+            j = (j as i64 + d[i] * self.stride[i] as i64) as usize;
+        }
+        Some(j)
+    }
+}
+
+/// Turns allowed between directions (angles in grid steps): `[a * nd + b]` for a turn
+/// from direction a to b.
+fn turns<const N: usize>(dirs: &[[i64; N]], turn_limit_deg: f64) -> Vec<bool> {
     let nd = dirs.len();
-    // Turns allowed between directions (angles in grid steps).
     let norm = |d: &[i64; N]| d.iter().map(|x| (x * x) as f64).sum::<f64>().sqrt();
-    let cos_limit = opts.turn_limit_deg.to_radians().cos() - 1e-12;
-    let turn_ok: Vec<bool> = (0..nd * nd)
+    let cos_limit = turn_limit_deg.to_radians().cos() - 1e-12;
+    (0..nd * nd)
         .map(|c| {
             let (a, b) = (&dirs[c / nd], &dirs[c % nd]);
             let dot: i64 = (0..N).map(|i| a[i] * b[i]).sum();
             dot as f64 / (norm(a) * norm(b)) >= cos_limit
         })
-        .collect();
-    let neighbour = |node: usize, k: usize| -> Option<usize> {
-        let mut j = node;
-        for i in 0..N {
-            let c = (node / stride[i] % n[i]) as i64 + dirs[k][i];
-            if c < 0 || c >= n[i] as i64 {
-                return None;
-            }
-            j = (j as i64 + dirs[k][i] * stride[i] as i64) as usize;
-        }
-        Some(j)
-    };
-    let lip = clearance_lipschitz(chain);
-    // mu_max along direction k at q (1/s, per unit of the edge parameter).
-    let mu_max = |q: [f64; N], k: usize| -> f64 {
-        let d: [f64; N] = std::array::from_fn(|i| dirs[k][i] as f64 * h[i]);
-        coeffs(chain, &[q, d, [0.0; N]])
-            .x_max(&chain.umax)
-            .map_or(0.0, f64::sqrt)
-    };
-    // Edge costs on demand: NaN until evaluated, infinite where blocked.
-    let mut edge = vec![f64::NAN; count * nd];
-    let mut evaluated = 0usize;
-    let mut cost = |i: usize, k: usize, j: usize| -> f64 {
-        let c = &mut edge[i * nd + k];
-        if c.is_nan() {
-            evaluated += 1;
-            let (a, b) = (point(i), point(j));
-            let ends = [clearance[i], clearance[j]];
-            let free = ends[0] >= opts.margin
-                && ends[1] >= opts.margin
-                && (obstacles.is_empty()
-                    || segment_keeps_margin(a, b, ends, opts.margin, lip, clear));
-            *c = if free {
-                let mid: [f64; N] = std::array::from_fn(|x| 0.5 * (a[x] + b[x]));
-                let mus = [a, mid, b].map(|q| mu_max(q, k));
-                (1.0 / mus[0] + 4.0 / mus[1] + 1.0 / mus[2]) / 6.0
-            } else {
-                f64::INFINITY
-            };
-        }
-        *c
-    };
-    // Dijkstra over (node, arrival direction); direction nd: none (the start).
-    let states = count * (nd + 1);
+        .collect()
+}
+
+/// What Dijkstra found: t2 (s) and the nodes of the fastest path, where the goal was
+/// reached, and how many states it settled.
+struct Found {
+    path: Option<(f64, Vec<usize>)>,
+    settled: usize,
+}
+
+/// Dijkstra over (node, arrival direction) from the lattice's start to `goal`, with the
+/// turns `turn_ok` allowed and `cost(node, direction, next)` per edge; direction nd:
+/// none (the start).
+fn dijkstra<const N: usize>(
+    lat: &Lattice<N>,
+    dirs: &[[i64; N]],
+    turn_ok: &[bool],
+    goal: [f64; N],
+    cost: &mut dyn FnMut(usize, usize, usize) -> f64,
+) -> Found {
+    let nd = dirs.len();
+    let states = lat.count * (nd + 1);
     let mut dist = vec![f64::INFINITY; states];
     let mut prev = vec![usize::MAX; states];
-    let (s0, g) = (node_of(start), node_of(goal));
+    let (s0, g) = (lat.node_of(lat.start), lat.node_of(goal));
     let s0 = s0 * (nd + 1) + nd;
     dist[s0] = 0.0;
     let mut heap = BinaryHeap::new();
@@ -245,7 +340,7 @@ pub fn search<const N: usize>(
             if arrival < nd && !turn_ok[arrival * nd + k] {
                 continue;
             }
-            let Some(j) = neighbour(node, k) else {
+            let Some(j) = lat.neighbour(node, &dirs[k]) else {
                 continue;
             };
             let c = cost(node, k, j);
@@ -257,35 +352,17 @@ pub fn search<const N: usize>(
             }
         }
     }
-    let Some(mut s) = reached else {
-        return Err(Error::NoPath(format!(
-            "no collision-free path on the {}-D grid (spacing {:?} rad, {free_nodes} of \
-             {count} nodes clear by {} m, turns up to {} degrees)",
-            N, h, opts.margin, opts.turn_limit_deg
-        )));
-    };
-    let t2 = dist[s];
-    let mut nodes = vec![s / (nd + 1)];
-    while prev[s] != usize::MAX {
-        s = prev[s];
-        nodes.push(s / (nd + 1));
-    }
-    nodes.reverse();
-    let mut points: Vec<Vec<f64>> = nodes.iter().map(|&i| point(i).to_vec()).collect();
-    // The ends exactly (the nodes are within rounding of them).
-    points[0] = start.to_vec();
-    *points.last_mut().expect("a path has nodes") = goal.to_vec();
-    Ok(LatticePath {
-        points,
-        t2_s: t2,
-        spacing_rad: h.to_vec(),
-        nodes: count,
-        free_nodes,
-        directions: nd,
-        settled,
-        edges_evaluated: evaluated,
-        search_s: t0.elapsed().as_secs_f64(),
-    })
+    let path = reached.map(|mut s| {
+        let t2 = dist[s];
+        let mut nodes = vec![s / (nd + 1)];
+        while prev[s] != usize::MAX {
+            s = prev[s];
+            nodes.push(s / (nd + 1));
+        }
+        nodes.reverse();
+        (t2, nodes)
+    });
+    Found { path, settled }
 }
 
 #[cfg(test)]
