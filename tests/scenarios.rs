@@ -72,51 +72,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
         }
     }
     let Ok(p) = run.plan() else {
-        // A global search without a path: the joint space, the workspace and the checks,
-        // and nothing of a motion.
-        let mut want = space;
-        want.extend([
-            ("/summary".to_string(), 1),
-            ("/world/base".into(), 2),
-            ("/world/reach".into(), 2),
-            // The mirror only: no arm, no tip path.
-            ("/world/arm".into(), 1),
-            ("/world/tip_path".into(), 1),
-        ]);
-        if obstacles {
-            want.push(("/world/obstacles".into(), 2));
-        }
-        let mut problems: Vec<String> = want
-            .iter()
-            .filter(|(e, n)| rows.get(e).copied().unwrap_or(0) != *n)
-            .map(|(e, n)| {
-                format!(
-                    "{e}: {} rows, expected {n}",
-                    rows.get(e).copied().unwrap_or(0)
-                )
-            })
-            .collect();
-        problems.extend(
-            rows.keys()
-                .filter(|e| !want.iter().any(|(w, _)| w == *e) && !e.starts_with("/__"))
-                .map(|e| format!("{e}: recorded without a plan")),
-        );
-        return read_back_verdict(s.name(), &problems);
-    };
-    // Arm frames: the first sample at or after each multiple of FRAME_S, and the last.
-    let frames = |times: &[f64]| -> usize {
-        let mut next = 0.0;
-        let mut n = 0;
-        for (k, &t) in times.iter().enumerate() {
-            if t + 1e-9 < next && k + 1 != times.len() {
-                continue;
-            }
-            while next <= t + 1e-9 {
-                next += toparm::output::record::FRAME_S;
-            }
-            n += 1;
-        }
-        n
+        return planless_recording(s.name(), &rows, space, obstacles);
     };
     let mut want: Vec<(String, usize)> = vec![
         ("/summary".into(), 1),
@@ -160,36 +116,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     }
     want.extend(space);
     if let Some(g) = p.global().map(|o| &o.search) {
-        // The joint-space view: each branch carries the y-up mirror as one more row.
-        let plan_frames = frames(&p.samples.iter().map(|x| x.t).collect::<Vec<_>>());
-        want.extend([
-            ("/cspace/grid".into(), 1),
-            ("/cspace/grid/free".into(), 1),
-            ("/cspace/grid/blocked".into(), 1),
-            ("/cspace/candidates".into(), 1),
-            ("/cspace/optimised".into(), 2),
-            ("/cspace/control_points".into(), 2),
-            (
-                "/cspace/free_optimum".into(),
-                1 + p.free().is_some() as usize,
-            ),
-            ("/cspace/now".into(), 1 + plan_frames),
-            ("/cspace/obstacles".into(), 1 + obstacles as usize),
-        ]);
-        for k in 0..g.candidates.len() {
-            want.push((format!("/cspace/candidates/{k}"), 1));
-        }
-        // A refined plan: the search's motion, faint, and the contacts marked.
-        let refined = p.refinement();
-        let contacts = refined.is_some_and(|r| !r.contacts.is_empty()) as usize;
-        want.extend([
-            ("/cspace/search".into(), 1 + refined.is_some() as usize),
-            ("/world/tip_path/search".into(), refined.is_some() as usize),
-            ("/cspace/contacts".into(), 1 + contacts),
-            ("/world/contacts".into(), contacts),
-            ("/world/contacts/arm".into(), contacts),
-            ("/world/contacts/points".into(), contacts),
-        ]);
+        search_entities(p, g, obstacles, &mut want);
     }
     if p.extremal().is_some() {
         want.push(("/switching/h1".into(), p.samples.len()));
@@ -206,21 +133,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
         }
         want.push((format!("/world/tip_path/{src}"), 1));
     }
-    let mut problems = Vec::new();
-    for (e, n) in &want {
-        // Series entities carry one extra static row (their SeriesLines style).
-        let got = rows.get(e).copied().unwrap_or(0);
-        let styled = e.starts_with("/torque")
-            || e.starts_with("/joint")
-            || e.starts_with("/rate")
-            || e.starts_with("/switching")
-            || e.starts_with("/clearance")
-            || e.starts_with("/error");
-        let expect = n + styled as usize;
-        if got != expect {
-            problems.push(format!("{e}: {got} rows, expected {expect}"));
-        }
-    }
+    let mut problems = row_problems(&want, &rows);
     let mut times: Vec<(String, Vec<f64>)> =
         vec![("plan".into(), p.samples.iter().map(|x| x.t).collect())];
     for e in s.engines().iter().map(|e| e.kind) {
@@ -241,6 +154,122 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
         }
     }
     read_back_verdict(s.name(), &problems)
+}
+
+/// A global search without a path records the joint space, the workspace and the
+/// checks, and nothing of a motion.
+fn planless_recording(
+    name: &str,
+    rows: &std::collections::BTreeMap<String, usize>,
+    space: Vec<(String, usize)>,
+    obstacles: bool,
+) -> Result<(), Failed> {
+    let mut want = space;
+    want.extend([
+        ("/summary".to_string(), 1),
+        ("/world/base".into(), 2),
+        ("/world/reach".into(), 2),
+        // The mirror only: no arm, no tip path.
+        ("/world/arm".into(), 1),
+        ("/world/tip_path".into(), 1),
+    ]);
+    if obstacles {
+        want.push(("/world/obstacles".into(), 2));
+    }
+    let mut problems: Vec<String> = want
+        .iter()
+        .filter(|(e, n)| rows.get(e).copied().unwrap_or(0) != *n)
+        .map(|(e, n)| {
+            format!(
+                "{e}: {} rows, expected {n}",
+                rows.get(e).copied().unwrap_or(0)
+            )
+        })
+        .collect();
+    problems.extend(
+        rows.keys()
+            .filter(|e| !want.iter().any(|(w, _)| w == *e) && !e.starts_with("/__"))
+            .map(|e| format!("{e}: recorded without a plan")),
+    );
+    read_back_verdict(name, &problems)
+}
+
+/// Arm frames: the first sample at or after each multiple of FRAME_S, and the last.
+fn frames(times: &[f64]) -> usize {
+    let mut next = 0.0;
+    let mut n = 0;
+    for (k, &t) in times.iter().enumerate() {
+        if t + 1e-9 < next && k + 1 != times.len() {
+            continue;
+        }
+        while next <= t + 1e-9 {
+            next += toparm::output::record::FRAME_S;
+        }
+        n += 1;
+    }
+    n
+}
+
+/// The global search's entities of a plan that has one: the joint-space view (each
+/// branch carries the y-up mirror as one more row) and, for a refined plan, the search's
+/// motion, faint, and the contacts marked.
+fn search_entities(
+    p: &toparm::plan::outcome::Plan,
+    g: &toparm::plan::global::GlobalPlan,
+    obstacles: bool,
+    want: &mut Vec<(String, usize)>,
+) {
+    let plan_frames = frames(&p.samples.iter().map(|x| x.t).collect::<Vec<_>>());
+    want.extend([
+        ("/cspace/grid".into(), 1),
+        ("/cspace/grid/free".into(), 1),
+        ("/cspace/grid/blocked".into(), 1),
+        ("/cspace/candidates".into(), 1),
+        ("/cspace/optimised".into(), 2),
+        ("/cspace/control_points".into(), 2),
+        (
+            "/cspace/free_optimum".into(),
+            1 + p.free().is_some() as usize,
+        ),
+        ("/cspace/now".into(), 1 + plan_frames),
+        ("/cspace/obstacles".into(), 1 + obstacles as usize),
+    ]);
+    for k in 0..g.candidates.len() {
+        want.push((format!("/cspace/candidates/{k}"), 1));
+    }
+    let refined = p.refinement();
+    let contacts = refined.is_some_and(|r| !r.contacts.is_empty()) as usize;
+    want.extend([
+        ("/cspace/search".into(), 1 + refined.is_some() as usize),
+        ("/world/tip_path/search".into(), refined.is_some() as usize),
+        ("/cspace/contacts".into(), 1 + contacts),
+        ("/world/contacts".into(), contacts),
+        ("/world/contacts/arm".into(), contacts),
+        ("/world/contacts/points".into(), contacts),
+    ]);
+}
+
+/// The entities whose row count differs from the one wanted. Series entities carry one
+/// extra static row (their SeriesLines style).
+fn row_problems(
+    want: &[(String, usize)],
+    rows: &std::collections::BTreeMap<String, usize>,
+) -> Vec<String> {
+    let mut problems = Vec::new();
+    for (e, n) in want {
+        let got = rows.get(e).copied().unwrap_or(0);
+        let styled = e.starts_with("/torque")
+            || e.starts_with("/joint")
+            || e.starts_with("/rate")
+            || e.starts_with("/switching")
+            || e.starts_with("/clearance")
+            || e.starts_with("/error");
+        let expect = n + styled as usize;
+        if got != expect {
+            problems.push(format!("{e}: {got} rows, expected {expect}"));
+        }
+    }
+    problems
 }
 
 /// A recording trial's outcome: every problem found when reading it back, or none.
