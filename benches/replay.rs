@@ -35,7 +35,7 @@ fn replay(c: &mut Criterion) {
             .steps;
         g.throughput(Throughput::Elements(steps as u64));
         g.bench_function(
-            format!("{} ({}, {steps} steps)", setup.kind, setup.describe()),
+            format!("{} ({}, {steps} steps)", setup.kind(), setup.describe()),
             |b| b.iter(|| sim::replay(e.as_mut(), &sched, &x0, setup.dt).expect("replay")),
         );
     }

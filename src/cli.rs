@@ -505,15 +505,15 @@ fn make_engine(
         }
         cfg.dt = dt;
     }
-    if let Some(i) = &a.integrator {
-        cfg.integrator = Some(i.parse::<Integrator>().map_err(|_| {
+    if let (Some(i), Some(m)) = (&a.integrator, cfg.mujoco_mut()) {
+        m.integrator = i.parse::<Integrator>().map_err(|_| {
             Error::invalid(
                 "replay",
                 "--integrator",
                 i,
                 "must be rk4, euler or implicit",
             )
-        })?);
+        })?;
     }
     if let Some(n) = a.substeps {
         if !(1..=1000).contains(&n) {
@@ -524,7 +524,9 @@ fn make_engine(
                 "must be 1 ..= 1000",
             ));
         }
-        cfg.substeps = Some(n);
+        if let Some(r) = cfg.rapier_mut() {
+            r.substeps = n;
+        }
     }
     // Without --mjcf, MuJoCo gets the model generated from --model's file.
     Ok((cfg.build(spec, a.mjcf.as_deref(), obstacles)?, cfg.dt))
@@ -700,7 +702,7 @@ pub fn suite(a: &SuiteArgs, warn: bool) -> Result<bool> {
             let engines = s
                 .engines()
                 .iter()
-                .filter_map(|e| crate::output::suite::engine_json(&run, e.kind))
+                .filter_map(|e| crate::output::suite::engine_json(&run, e.kind()))
                 .collect();
             Ok(SuiteRow {
                 scenario: s.name().to_string(),
@@ -1138,8 +1140,8 @@ pub fn global(a: &GlobalArgs, warn: bool) -> Result<bool> {
     };
     let mut clear = serde_json::Map::new();
     for e in s.engines() {
-        if let Some(Ok(r)) = run.replay(e.kind) {
-            clear.insert(e.kind.to_string(), json!(r.min_clearance));
+        if let Some(Ok(r)) = run.replay(e.kind()) {
+            clear.insert(e.kind().to_string(), json!(r.min_clearance));
         }
     }
     // Any other arm's global search: the grid path seeded the direct transcription.

@@ -16,7 +16,7 @@ use crate::plan::outcome::{
 use crate::plan::pmp::{self, Extremal, Options};
 use crate::plan::structure::{candidates, Goal};
 use crate::scenario::{GivenPath, Planner, Scenario};
-use crate::sim::{self, EngineConfig, EngineKind, Replay};
+use crate::sim::{self, EngineConfig, EngineKind, EngineMap, Replay};
 use serde::Serialize;
 use std::collections::BTreeSet;
 use std::sync::OnceLock;
@@ -27,7 +27,7 @@ pub use crate::plan::outcome::{PlanSample, PREDICTION_DT};
 /// The trial names of a scenario: "plan", then its engines.
 pub fn trials(s: &Scenario) -> Vec<String> {
     let mut v = vec!["plan".to_string()];
-    v.extend(s.engines().iter().map(|e| e.kind.name().to_string()));
+    v.extend(s.engines().iter().map(|e| e.kind().name().to_string()));
     v
 }
 
@@ -691,7 +691,7 @@ pub struct Run<'a> {
     pub scenario: &'a Scenario,
     plan: OnceLock<Result<Plan>>,
     /// Each engine's replay at the step it needed, and how it converged.
-    replays: [Shared<(Replay, Convergence)>; 3],
+    replays: EngineMap<Shared<(Replay, Convergence)>>,
     /// How many times an engine's step may be halved ([`MAX_REFINEMENTS`]).
     max_refinements: usize,
 }
@@ -736,7 +736,7 @@ impl<'a> Run<'a> {
     ) -> Option<std::result::Result<&(Replay, Convergence), String>> {
         self.scenario.engine(engine)?;
         Some(
-            self.replays[engine.index()]
+            self.replays[engine]
                 .get_or_init(|| {
                     let p = self.plan().map_err(|e| format!("no plan: {e}"))?;
                     let ceiling = self.scenario.ceiling(engine);
@@ -785,24 +785,24 @@ impl<'a> Run<'a> {
                     false,
                     format!("engine {trial} is not enabled"),
                 )],
-                Some(cfg) => match self.converged(cfg.kind) {
+                Some(cfg) => match self.converged(cfg.kind()) {
                     None => vec![Replayed::outcome(Err(""))],
                     Some(Err(e)) => vec![Replayed::outcome(Err(&e))],
                     Some(Ok((r, conv))) => {
                         let other = |e: EngineKind| self.replay(e).and_then(|x| x.ok());
-                        let ceiling = s.ceiling(cfg.kind);
+                        let ceiling = s.ceiling(cfg.kind());
                         let mut c = vec![Replayed::converged(r, conv, ceiling)];
                         c.extend(check::engine_outcomes(&EngineCtx {
                             setting: setting(s),
                             plan: p,
                             // The step the replay needed, for the fixed defaults.
                             engine: &conv.config,
-                            tolerances: s.tolerances(cfg.kind),
+                            tolerances: s.tolerances(cfg.kind()),
                             replay: r,
-                            reference: other(EngineKind::Reference),
-                            mujoco: other(EngineKind::Mujoco),
-                            estimates: EngineKind::ALL
-                                .map(|k| self.estimate(k).and_then(|e| e.ok())),
+                            replays: EngineMap::from_fn(other),
+                            estimates: EngineMap::from_fn(|k| {
+                                self.estimate(k).and_then(|e| e.ok())
+                            }),
                             ceiling,
                         }));
                         c

@@ -38,7 +38,10 @@ fn measure(
         },
         plan,
     };
-    check::find(name).expect("a check").measure_plan(&ctx)
+    check::find(name)
+        .and_then(|c| c.plan())
+        .expect("a plan check")
+        .measure(&ctx)
 }
 
 fn passes(k: Option<Outcome>) -> Outcome {
@@ -214,19 +217,19 @@ fn must_fail_fails_the_trial_when_the_check_does_not_run() {
 fn default_limits_pass_agreement_and_fail_a_wrong_model_or_schedule() {
     use toparm::check::expect::EngineTolerances;
     use toparm::check::{richardson_estimate, EngineCtx, PosVel};
-    use toparm::sim::{EngineKind, Replay};
+    use toparm::sim::{EngineKind, EngineMap, Replay};
 
     let s = scenario("paper_type3.toml");
     let run = toparm::pipeline::Run::new(&s);
     let plan = run.plan().unwrap();
     let reference = run.replay(EngineKind::Reference).unwrap().unwrap();
-    let estimates = EngineKind::ALL.map(|k| run.estimate(k).and_then(|e| e.ok()));
+    let estimates = EngineMap::from_fn(|k| run.estimate(k).and_then(|e| e.ok()));
     let cfg = *s.engine(EngineKind::Rapier).unwrap();
     let none = EngineTolerances::default();
     // `name`'s outcome on a Rapier replay with its own step-error estimate.
     let judge = |name: &str, replay: &Replay, own: PosVel| {
         let mut est = estimates;
-        est[EngineKind::Rapier.index()] = Some(own);
+        est[EngineKind::Rapier] = Some(own);
         let ctx = EngineCtx {
             setting: Setting {
                 spec: s.spec(),
@@ -239,12 +242,15 @@ fn default_limits_pass_agreement_and_fail_a_wrong_model_or_schedule() {
             engine: &cfg,
             tolerances: &none,
             replay,
-            reference: Some(reference),
-            mujoco: None,
+            replays: EngineMap::from_fn(|k| (k == EngineKind::Reference).then_some(reference)),
             estimates: est,
             ceiling: s.ceiling(EngineKind::Rapier),
         };
-        check::find(name).unwrap().measure_engine(&ctx).unwrap()
+        check::find(name)
+            .and_then(|c| c.engine())
+            .unwrap()
+            .measure(&ctx)
+            .unwrap()
     };
     // Rapier's replay at dt and 2 dt of `sched` on `spec`, and its estimate.
     let rapier = |spec: &toparm::base::model::ArmSpec, sched: &toparm::base::schedule::Schedule| {
@@ -259,7 +265,7 @@ fn default_limits_pass_agreement_and_fail_a_wrong_model_or_schedule() {
 
     // Agreement: Rapier's own replay (3.2e-4 off, estimate 3.2e-4).
     let own = run.replay(EngineKind::Rapier).unwrap().unwrap();
-    let est = estimates[EngineKind::Rapier.index()].unwrap();
+    let est = estimates[EngineKind::Rapier].unwrap();
     for name in ["final_vs_plan", "final_vs_goal", "final_vs_reference"] {
         let k = judge(name, own, est);
         assert!(k.passed, "{}", k.detail);
@@ -352,7 +358,7 @@ fn the_ceiling_fails_a_replay_whose_wrist_still_turns() {
     // The goal is the same rest state: it fails there too.
     assert!(!outcome(&t, "final_vs_goal").passed);
     let c = run.convergence(EngineKind::Rapier).unwrap().unwrap();
-    assert_eq!((c.refinements, c.config.substeps), (0, Some(10)));
+    assert_eq!((c.refinements, c.config.substeps()), (0, Some(10)));
 }
 
 #[test]
@@ -367,7 +373,7 @@ fn refinement_brings_arm6_rapier_below_the_ceiling_and_reports_the_step() {
     // Each halving doubles the substeps; Richardson's estimate between successive
     // replays falls 2^k x over k halvings (first order) to within the target.
     assert!(c.refinements >= 1, "{}", c.describe());
-    assert_eq!(c.config.substeps, Some(10 << c.refinements));
+    assert_eq!(c.config.substeps(), Some(10 << c.refinements));
     assert_eq!(c.config.dt, s.engine(EngineKind::Rapier).unwrap().dt);
     let est = c.estimate.unwrap();
     let ceiling = s.ceiling(EngineKind::Rapier);
@@ -378,7 +384,7 @@ fn refinement_brings_arm6_rapier_below_the_ceiling_and_reports_the_step() {
     );
     for w in c.levels.windows(2) {
         let (a, b) = (w[0].1.unwrap().velocity, w[1].1.unwrap().velocity);
-        let ratio = (w[1].0.substeps.unwrap() / w[0].0.substeps.unwrap()) as f64;
+        let ratio = (w[1].0.substeps().unwrap() / w[0].0.substeps().unwrap()) as f64;
         assert!(
             b < a / ratio * 1.5 && b > a / ratio / 1.5,
             "estimates {a:.2e} -> {b:.2e} at {ratio}x the substeps: not first order"

@@ -104,8 +104,9 @@ fn rows() -> Vec<Row> {
         let mujoco = |integrator| {
             Setup::Config(EngineConfig {
                 dt: 1e-4,
-                integrator: Some(integrator),
-                ..EngineConfig::defaults(EngineKind::Mujoco)
+                options: toparm::sim::EngineOptions::Mujoco(toparm::sim::MujocoOptions {
+                    integrator,
+                }),
             })
         };
         v.push(row(

@@ -125,7 +125,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
         ("/world/reach".into(), 2),
     ];
     let mut sources = vec![("plan".to_string(), p.samples.len())];
-    for e in s.engines().iter().map(|e| e.kind) {
+    for e in s.engines().iter().map(|e| e.kind()) {
         let r = match run.replay(e).expect("enabled") {
             Ok(r) => r,
             // An engine that must fail to replay records nothing of a motion.
@@ -223,7 +223,7 @@ fn recording(run: &'static Run<'static>) -> Result<(), Failed> {
     }
     let mut times: Vec<(String, Vec<f64>)> =
         vec![("plan".into(), p.samples.iter().map(|x| x.t).collect())];
-    for e in s.engines().iter().map(|e| e.kind) {
+    for e in s.engines().iter().map(|e| e.kind()) {
         if let Some(Ok(r)) = run.replay(e) {
             times.push((e.to_string(), r.times.clone()));
         }

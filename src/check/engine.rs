@@ -2,7 +2,7 @@
 //! and the other engines, its applied torques, joint positions and clearance.
 
 use super::plan::{joint_limit_excursion, torque_excess};
-use super::{default_tolerance, Ceiling, Check, EngineCtx, Judges, Outcome, PosVel};
+use super::{default_tolerance, Ceiling, EngineCheck, EngineCtx, Outcome, PosVel};
 use crate::sim::{EngineConfig, EngineKind, Replay, TORQUE_TOL};
 use serde::Serialize;
 
@@ -80,12 +80,14 @@ impl Replayed {
         Outcome::flag("replay", ok, detail)
     }
 }
-impl Check for Replayed {
+impl EngineCheck for Replayed {
     fn name(&self) -> &'static str {
         "replay"
     }
-    fn judges(&self) -> Judges {
-        Judges::Engine
+    /// Made by the pipeline ([`Replayed::converged`]), which knows how the replay
+    /// converged or why it failed.
+    fn measure(&self, _ctx: &EngineCtx) -> Option<Outcome> {
+        None
     }
 }
 
@@ -100,9 +102,9 @@ fn limit(
     if let Some(l) = given {
         return (PosVel::both(l), None);
     }
-    let own = ctx.estimates[ctx.engine.kind.index()];
+    let own = ctx.estimates[ctx.engine.kind()];
     let other = match partner {
-        Some(k) => ctx.estimates[k.index()],
+        Some(k) => ctx.estimates[k],
         None => Some(PosVel::ZERO),
     };
     let d = default_tolerance(
@@ -120,17 +122,14 @@ macro_rules! final_state_check {
     ($(#[$doc:meta])* $ty:ident, $name:literal, $field:ident, $what:literal, $partner:expr, |$ctx:ident| $other:expr) => {
         $(#[$doc])*
         pub struct $ty;
-        impl Check for $ty {
+        impl EngineCheck for $ty {
             fn name(&self) -> &'static str {
                 $name
-            }
-            fn judges(&self) -> Judges {
-                Judges::Engine
             }
             fn default_limit(&self, ctx: &EngineCtx) -> Option<f64> {
                 Some(limit(None, $name, $partner, ctx).0.max())
             }
-            fn measure_engine(&self, $ctx: &EngineCtx) -> Option<Outcome> {
+            fn measure(&self, $ctx: &EngineCtx) -> Option<Outcome> {
                 let other: Option<&crate::sim::State> = $other;
                 let (lim, how) = limit($ctx.tolerances.$field, $name, $partner, $ctx);
                 let mut k = Outcome::final_state(
@@ -173,8 +172,8 @@ final_state_check!(
     final_vs_reference,
     "max |x(T) - x_reference(T)|",
     Some(EngineKind::Reference),
-    |ctx| (ctx.engine.kind != EngineKind::Reference)
-        .then_some(ctx.reference)
+    |ctx| (ctx.engine.kind() != EngineKind::Reference)
+        .then_some(ctx.replays[EngineKind::Reference])
         .flatten()
         .map(|r| &r.final_state)
 );
@@ -185,8 +184,8 @@ final_state_check!(
     final_vs_mujoco,
     "max |x(T) - x_mujoco(T)|",
     Some(EngineKind::Mujoco),
-    |ctx| (ctx.engine.kind == EngineKind::Rapier)
-        .then_some(ctx.mujoco)
+    |ctx| (ctx.engine.kind() == EngineKind::Rapier)
+        .then_some(ctx.replays[EngineKind::Mujoco])
         .flatten()
         .map(|r| &r.final_state)
 );
@@ -194,14 +193,11 @@ final_state_check!(
 /// `torque`: |u| as applied within the model's limits at every step (the replay's own
 /// max |u|).
 pub struct Torque;
-impl Check for Torque {
+impl EngineCheck for Torque {
     fn name(&self) -> &'static str {
         "torque"
     }
-    fn judges(&self) -> Judges {
-        Judges::Engine
-    }
-    fn measure_engine(&self, ctx: &EngineCtx) -> Option<Outcome> {
+    fn measure(&self, ctx: &EngineCtx) -> Option<Outcome> {
         let limits = ctx.setting.spec.torque_limits();
         let max_abs = &ctx.replay.max_abs_torque;
         let mut t = Outcome::at_most(
@@ -217,14 +213,11 @@ impl Check for Torque {
 
 /// `joint_limits`: joint positions within the model's limits at every step.
 pub struct JointLimits;
-impl Check for JointLimits {
+impl EngineCheck for JointLimits {
     fn name(&self) -> &'static str {
         "joint_limits"
     }
-    fn judges(&self) -> Judges {
-        Judges::Engine
-    }
-    fn measure_engine(&self, ctx: &EngineCtx) -> Option<Outcome> {
+    fn measure(&self, ctx: &EngineCtx) -> Option<Outcome> {
         Some(Outcome::at_most(
             "joint_limits",
             joint_limit_excursion(ctx.setting.chain, ctx.replay.states.iter()),
@@ -236,14 +229,11 @@ impl Check for JointLimits {
 
 /// `clearance`: the engine's own minimum signed clearance >= the margin.
 pub struct Clearance;
-impl Check for Clearance {
+impl EngineCheck for Clearance {
     fn name(&self) -> &'static str {
         "clearance"
     }
-    fn judges(&self) -> Judges {
-        Judges::Engine
-    }
-    fn measure_engine(&self, ctx: &EngineCtx) -> Option<Outcome> {
+    fn measure(&self, ctx: &EngineCtx) -> Option<Outcome> {
         Some(Outcome::at_least(
             "clearance",
             ctx.replay.min_clearance?,

@@ -1,14 +1,16 @@
-//! Checks: one type per check ([`Check`]), listed once in [`CHECKS`], each judging
-//! either the plan or one engine's replay of it against what the scenario expects.
+//! Checks: one type per check, listed once in [`CHECKS`]. A [`PlanCheck`] judges the
+//! plan and is handed only the plan ([`PlanCtx`]); an [`EngineCheck`] judges one engine's
+//! replay of it ([`EngineCtx`]). So a check that says it judges the plan cannot measure
+//! an engine: its method never sees a replay.
 //!
 //! A check measures; it does not solve. The independent answers some checks compare
 //! with (the switching-time method, a tie's other extremal) are computed in the plan
 //! stage and handed over as the plan's [`crate::plan::outcome::Evidence`].
 //!
-//! To add a check: write a type in `plan.rs` or `engine.rs` that implements [`Check`]
-//! (its name, the trial it judges, its default tolerance if it has one, and how it
-//! measures), and add it to [`CHECKS`]. Scenario files can then name it in
-//! `expect.must_fail`, and every trial of its kind runs it.
+//! To add a check: write a type in `plan.rs` that implements [`PlanCheck`], or in
+//! `engine.rs` one that implements [`EngineCheck`] (its name, how it measures, and for an
+//! engine check its default tolerance if it has one), and add it to [`CHECKS`]. Scenario
+//! files can then name it in `expect.must_fail`, and every trial of its kind runs it.
 
 pub mod engine;
 pub mod expect;
@@ -17,7 +19,7 @@ pub mod plan;
 use crate::base::geometry::Obstacle;
 use crate::base::model::{AnyChain, ArmSpec};
 use crate::plan::outcome::Plan;
-use crate::sim::{EngineConfig, EngineKind, Replay, State};
+use crate::sim::{EngineConfig, EngineKind, EngineMap, EngineOptions, Replay, State};
 use expect::{EngineTolerances, Expect};
 use serde::Serialize;
 
@@ -243,60 +245,97 @@ pub struct EngineCtx<'a> {
     /// The scenario's tolerances for this engine (None: the defaults).
     pub tolerances: &'a EngineTolerances,
     pub replay: &'a Replay,
-    pub reference: Option<&'a Replay>,
-    pub mujoco: Option<&'a Replay>,
+    /// Every engine's replay where it ran (this engine's too).
+    pub replays: EngineMap<Option<&'a Replay>>,
     /// Each engine's estimated final-state error from its own convergence (rad, rad/s),
-    /// by [`EngineKind::index`], where the pipeline could make one (see
-    /// [`richardson_estimate`]).
-    pub estimates: [Option<PosVel>; 3],
+    /// where the pipeline could make one (see [`richardson_estimate`]).
+    pub estimates: EngineMap<Option<PosVel>>,
     /// The ceiling of this engine's default final-state limits (rad, rad/s).
     pub ceiling: Ceiling,
 }
 
-/// One check.
-pub trait Check: Sync {
+/// A check of the trial `plan`: it is handed the plan and the scenario, no replay.
+pub trait PlanCheck: Sync {
     /// Its name, as scenario files and reports spell it.
     fn name(&self) -> &'static str;
-    /// The trial it judges.
-    fn judges(&self) -> Judges;
-    /// Its limit where the scenario sets none (engine checks with a tolerance).
+    /// Its outcome; None where it does not apply.
+    fn measure(&self, ctx: &PlanCtx) -> Option<Outcome>;
+}
+
+/// A check of an engine's trial: it is handed that engine's replay.
+pub trait EngineCheck: Sync {
+    /// Its name, as scenario files and reports spell it.
+    fn name(&self) -> &'static str;
+    /// Its limit where the scenario sets none (checks with a tolerance).
     fn default_limit(&self, _ctx: &EngineCtx) -> Option<f64> {
         None
     }
-    /// A plan check's outcome; None where it does not apply.
-    fn measure_plan(&self, _ctx: &PlanCtx) -> Option<Outcome> {
-        None
+    /// Its outcome; None where it does not apply.
+    fn measure(&self, ctx: &EngineCtx) -> Option<Outcome>;
+}
+
+/// One check of the registry: the variant is the trial it judges.
+#[derive(Clone, Copy)]
+pub enum Check {
+    Plan(&'static dyn PlanCheck),
+    Engine(&'static dyn EngineCheck),
+}
+
+impl Check {
+    /// Its name, as scenario files and reports spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Check::Plan(c) => c.name(),
+            Check::Engine(c) => c.name(),
+        }
     }
-    /// An engine check's outcome; None where it does not apply.
-    fn measure_engine(&self, _ctx: &EngineCtx) -> Option<Outcome> {
-        None
+    /// The trial it judges.
+    pub fn judges(self) -> Judges {
+        match self {
+            Check::Plan(_) => Judges::Plan,
+            Check::Engine(_) => Judges::Engine,
+        }
+    }
+    /// The plan check, if it is one.
+    pub fn plan(self) -> Option<&'static dyn PlanCheck> {
+        match self {
+            Check::Plan(c) => Some(c),
+            Check::Engine(_) => None,
+        }
+    }
+    /// The engine check, if it is one.
+    pub fn engine(self) -> Option<&'static dyn EngineCheck> {
+        match self {
+            Check::Engine(c) => Some(c),
+            Check::Plan(_) => None,
+        }
     }
 }
 
 /// Every check, in the order a trial runs them.
-pub static CHECKS: &[&dyn Check] = &[
-    &plan::PlanMade,
-    &plan::Certificate,
-    &plan::SecondMethod,
-    &plan::PlanTorque,
-    &plan::PlanJointLimits,
-    &plan::PlanClearance,
-    &plan::VsFreeOptimum,
-    &plan::FreeCollides,
-    &plan::Optimal,
-    &plan::ExpectedT,
-    &plan::Switches,
-    &plan::PaperType,
-    &plan::PsiB,
-    &plan::Tie,
-    &engine::Replayed,
-    &engine::FinalVsPlan,
-    &engine::FinalVsGoal,
-    &engine::FinalVsReference,
-    &engine::FinalVsMujoco,
-    &engine::Torque,
-    &engine::JointLimits,
-    &engine::Clearance,
+pub static CHECKS: &[Check] = &[
+    Check::Plan(&plan::PlanMade),
+    Check::Plan(&plan::Certificate),
+    Check::Plan(&plan::SecondMethod),
+    Check::Plan(&plan::PlanTorque),
+    Check::Plan(&plan::PlanJointLimits),
+    Check::Plan(&plan::PlanClearance),
+    Check::Plan(&plan::VsFreeOptimum),
+    Check::Plan(&plan::FreeCollides),
+    Check::Plan(&plan::Optimal),
+    Check::Plan(&plan::ExpectedT),
+    Check::Plan(&plan::Switches),
+    Check::Plan(&plan::PaperType),
+    Check::Plan(&plan::PsiB),
+    Check::Plan(&plan::Tie),
+    Check::Engine(&engine::Replayed),
+    Check::Engine(&engine::FinalVsPlan),
+    Check::Engine(&engine::FinalVsGoal),
+    Check::Engine(&engine::FinalVsReference),
+    Check::Engine(&engine::FinalVsMujoco),
+    Check::Engine(&engine::Torque),
+    Check::Engine(&engine::JointLimits),
+    Check::Engine(&engine::Clearance),
 ];
 
 /// Every check's name.
@@ -305,7 +344,7 @@ pub fn names() -> Vec<&'static str> {
 }
 
 /// The check of a name.
-pub fn find(name: &str) -> Option<&'static dyn Check> {
+pub fn find(name: &str) -> Option<Check> {
     CHECKS.iter().copied().find(|c| c.name() == name)
 }
 
@@ -313,8 +352,8 @@ pub fn find(name: &str) -> Option<&'static dyn Check> {
 pub fn plan_outcomes(ctx: &PlanCtx) -> Vec<Outcome> {
     CHECKS
         .iter()
-        .filter(|c| c.judges() == Judges::Plan)
-        .filter_map(|c| c.measure_plan(ctx))
+        .filter_map(|c| c.plan())
+        .filter_map(|c| c.measure(ctx))
         .collect()
 }
 
@@ -322,8 +361,8 @@ pub fn plan_outcomes(ctx: &PlanCtx) -> Vec<Outcome> {
 pub fn engine_outcomes(ctx: &EngineCtx) -> Vec<Outcome> {
     CHECKS
         .iter()
-        .filter(|c| c.judges() == Judges::Engine)
-        .filter_map(|c| c.measure_engine(ctx))
+        .filter_map(|c| c.engine())
+        .filter_map(|c| c.measure(ctx))
         .collect()
 }
 
@@ -401,7 +440,7 @@ pub fn default_tolerance(
     ceiling: Ceiling,
 ) -> DefaultLimit {
     let sampling = match (sampled_s, check) {
-        (Some(h), "final_vs_plan" | "final_vs_goal") => sampling_allowance(engine.kind, h),
+        (Some(h), "final_vs_plan" | "final_vs_goal") => sampling_allowance(engine.kind(), h),
         _ => 0.0,
     };
     let arcs = if sampling > 0.0 {
@@ -456,11 +495,11 @@ pub fn sampling_allowance(engine: EngineKind, resolution_s: f64) -> f64 {
 /// used where no step-error estimate could be made.
 pub fn fixed_tolerance(e: &EngineConfig) -> f64 {
     use crate::sim::Integrator;
-    match e.kind {
+    match e.options {
         // RK4 at dt 1e-4 against the planner's RK6 prediction and the goal: <= 9.4e-11
         // on the suite; 1e-9 leaves a factor 10.
-        EngineKind::Reference => 1e-9,
-        EngineKind::Mujoco => match e.integrator.unwrap_or(Integrator::Rk4) {
+        EngineOptions::Reference => 1e-9,
+        EngineOptions::Mujoco(m) => match m.integrator {
             // RK4 cut at switches, dt 1e-3: <= 2.4e-9 on the suite (pi_psi0); RK4's error
             // goes as dt^4. 1e-8 at dt <= 1e-3 leaves a factor 4.
             Integrator::Rk4 => 1e-8 * (e.dt / 1e-3).powi(4).max(1.0),
@@ -470,7 +509,7 @@ pub fn fixed_tolerance(e: &EngineConfig) -> f64 {
         },
         // Rapier is first order: <= 3.2e-4 at dt 1e-4 with 10 substeps on the suite
         // (3.2 dt); 10 dt leaves a factor 3.
-        EngineKind::Rapier => 10.0 * e.dt,
+        EngineOptions::Rapier(_) => 10.0 * e.dt,
     }
 }
 

@@ -1,7 +1,7 @@
 //! The checks of the trial `plan`: the plan against the model's limits, the obstacles,
 //! its certificate, the independent answers and the scenario's expectations.
 
-use super::{Check, Judges, Outcome, PlanCtx, Setting};
+use super::{Outcome, PlanCheck, PlanCtx, Setting};
 use crate::base::geometry::arm_clearance;
 use crate::base::model::{AnyChain, State};
 use crate::base::units::fmt_angle;
@@ -52,25 +52,23 @@ impl PlanMade {
         }
     }
 }
-impl Check for PlanMade {
+impl PlanCheck for PlanMade {
     fn name(&self) -> &'static str {
         "plan"
     }
-    fn judges(&self) -> Judges {
-        Judges::Plan
+    /// Made by the pipeline ([`PlanMade::outcome`]), which knows whether there is a plan.
+    fn measure(&self, _ctx: &PlanCtx) -> Option<Outcome> {
+        None
     }
 }
 
 /// `certificate`: the bang-bang extremal satisfies the minimum principle.
 pub struct Certificate;
-impl Check for Certificate {
+impl PlanCheck for Certificate {
     fn name(&self) -> &'static str {
         "certificate"
     }
-    fn judges(&self) -> Judges {
-        Judges::Plan
-    }
-    fn measure_plan(&self, ctx: &PlanCtx) -> Option<Outcome> {
+    fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
         let k = ctx.plan.certificate()?;
         Some(Outcome::flag(
             "certificate",
@@ -96,14 +94,11 @@ impl Check for Certificate {
 /// `second_method`: switching-time optimisation from the paper's printed schedule finds
 /// the same T (where the plan's goal is the paper's). Measured |dT| <= 7e-13 s.
 pub struct SecondMethod;
-impl Check for SecondMethod {
+impl PlanCheck for SecondMethod {
     fn name(&self) -> &'static str {
         "second_method"
     }
-    fn judges(&self) -> Judges {
-        Judges::Plan
-    }
-    fn measure_plan(&self, ctx: &PlanCtx) -> Option<Outcome> {
+    fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
         let e = ctx.plan.extremal()?;
         Some(match ctx.plan.evidence.second_method.as_ref()? {
             Ok(t) => {
@@ -127,14 +122,11 @@ impl Check for SecondMethod {
 
 /// `plan_torque`: every arc's |u| within the model's limits.
 pub struct PlanTorque;
-impl Check for PlanTorque {
+impl PlanCheck for PlanTorque {
     fn name(&self) -> &'static str {
         "plan_torque"
     }
-    fn judges(&self) -> Judges {
-        Judges::Plan
-    }
-    fn measure_plan(&self, ctx: &PlanCtx) -> Option<Outcome> {
+    fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
         let limits = ctx.setting.spec.torque_limits();
         let mut max_abs = vec![0.0f64; limits.len()];
         for a in ctx.plan.schedule.arcs() {
@@ -151,14 +143,11 @@ impl Check for PlanTorque {
 
 /// `plan_joint_limits`: the planned motion inside the model's joint limits.
 pub struct PlanJointLimits;
-impl Check for PlanJointLimits {
+impl PlanCheck for PlanJointLimits {
     fn name(&self) -> &'static str {
         "plan_joint_limits"
     }
-    fn judges(&self) -> Judges {
-        Judges::Plan
-    }
-    fn measure_plan(&self, ctx: &PlanCtx) -> Option<Outcome> {
+    fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
         Some(Outcome::at_most(
             "plan_joint_limits",
             joint_limit_excursion(ctx.setting.chain, ctx.plan.samples.iter().map(|x| &x.state)),
@@ -170,14 +159,11 @@ impl Check for PlanJointLimits {
 
 /// `plan_clearance`: the planned motion's minimum exact capsule clearance >= the margin.
 pub struct PlanClearance;
-impl Check for PlanClearance {
+impl PlanCheck for PlanClearance {
     fn name(&self) -> &'static str {
         "plan_clearance"
     }
-    fn judges(&self) -> Judges {
-        Judges::Plan
-    }
-    fn measure_plan(&self, ctx: &PlanCtx) -> Option<Outcome> {
+    fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
         if ctx.setting.obstacles.is_empty() {
             return None;
         }
@@ -194,14 +180,11 @@ impl Check for PlanClearance {
 /// same states, obstacles ignored: never below it (to the phase plane's own 1e-6 s
 /// tolerance), and at most `expect.free_optimum_rel` above it where the scenario says.
 pub struct VsFreeOptimum;
-impl Check for VsFreeOptimum {
+impl PlanCheck for VsFreeOptimum {
     fn name(&self) -> &'static str {
         "vs_free_optimum"
     }
-    fn judges(&self) -> Judges {
-        Judges::Plan
-    }
-    fn measure_plan(&self, ctx: &PlanCtx) -> Option<Outcome> {
+    fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
         let x = ctx.setting.expect;
         let p = ctx.plan;
         let asked = x.free_optimum_rel.is_some() || x.free_optimum_collides;
@@ -234,14 +217,11 @@ impl Check for VsFreeOptimum {
 /// `free_collides`: the free optimum comes within the margin of an obstacle (so the
 /// search had to go around).
 pub struct FreeCollides;
-impl Check for FreeCollides {
+impl PlanCheck for FreeCollides {
     fn name(&self) -> &'static str {
         "free_collides"
     }
-    fn judges(&self) -> Judges {
-        Judges::Plan
-    }
-    fn measure_plan(&self, ctx: &PlanCtx) -> Option<Outcome> {
+    fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
         if !ctx.setting.expect.free_optimum_collides {
             return None;
         }
@@ -277,14 +257,11 @@ pub const VIOLATION_LIMIT: f64 = 1e-9;
 /// plan. A refinement that was asked for and failed fails it with its reason. Not run
 /// where no refinement was asked for.
 pub struct Optimal;
-impl Check for Optimal {
+impl PlanCheck for Optimal {
     fn name(&self) -> &'static str {
         "optimal"
     }
-    fn judges(&self) -> Judges {
-        Judges::Plan
-    }
-    fn measure_plan(&self, ctx: &PlanCtx) -> Option<Outcome> {
+    fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
         let p = ctx.plan;
         if let Some(e) = p.refinement_error() {
             return Some(Outcome::flag(
@@ -334,14 +311,11 @@ impl Check for Optimal {
 /// `T`: the expected T (`expect.T_s` within `expect.T_tol_s`), and the most T may take
 /// (`expect.T_max_s`).
 pub struct ExpectedT;
-impl Check for ExpectedT {
+impl PlanCheck for ExpectedT {
     fn name(&self) -> &'static str {
         "T"
     }
-    fn judges(&self) -> Judges {
-        Judges::Plan
-    }
-    fn measure_plan(&self, ctx: &PlanCtx) -> Option<Outcome> {
+    fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
         let x = ctx.setting.expect;
         let t = ctx.plan.t_final;
         let near = match (x.t_s, x.t_tol_s) {
@@ -366,14 +340,11 @@ impl Check for ExpectedT {
 
 /// `switches`: the expected switch times (`expect.switches_u1_s`, `..._u2_s`).
 pub struct Switches;
-impl Check for Switches {
+impl PlanCheck for Switches {
     fn name(&self) -> &'static str {
         "switches"
     }
-    fn judges(&self) -> Judges {
-        Judges::Plan
-    }
-    fn measure_plan(&self, ctx: &PlanCtx) -> Option<Outcome> {
+    fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
         let x = ctx.setting.expect;
         if x.switches_u1_s.is_none() && x.switches_u2_s.is_none() {
             return None;
@@ -416,14 +387,11 @@ impl Check for Switches {
 
 /// `type`: the paper's type of the plan's structure (`expect.type`).
 pub struct PaperType;
-impl Check for PaperType {
+impl PlanCheck for PaperType {
     fn name(&self) -> &'static str {
         "type"
     }
-    fn judges(&self) -> Judges {
-        Judges::Plan
-    }
-    fn measure_plan(&self, ctx: &PlanCtx) -> Option<Outcome> {
+    fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
         let want = ctx.setting.expect.paper_type.as_ref()?;
         let got = ctx.plan.extremal().and_then(|e| paper_type(&e.structure));
         Some(Outcome::flag(
@@ -439,14 +407,11 @@ impl Check for PaperType {
 
 /// `psi_b`: the winding the plan ends at (`expect.psi_b_rad`).
 pub struct PsiB;
-impl Check for PsiB {
+impl PlanCheck for PsiB {
     fn name(&self) -> &'static str {
         "psi_b"
     }
-    fn judges(&self) -> Judges {
-        Judges::Plan
-    }
-    fn measure_plan(&self, ctx: &PlanCtx) -> Option<Outcome> {
+    fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
         let want = ctx.setting.expect.psi_b_rad?;
         let got = ctx.plan.goal.as_ref().map(|g| g.q[1]);
         Some(Outcome::flag(
@@ -463,14 +428,11 @@ impl Check for PsiB {
 
 /// `tie`: the plan's T equals another extremal's (`expect.tie`; a boundary of the map).
 pub struct Tie;
-impl Check for Tie {
+impl PlanCheck for Tie {
     fn name(&self) -> &'static str {
         "tie"
     }
-    fn judges(&self) -> Judges {
-        Judges::Plan
-    }
-    fn measure_plan(&self, ctx: &PlanCtx) -> Option<Outcome> {
+    fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
         let tie = ctx.setting.expect.tie.as_ref()?;
         let p = ctx.plan;
         Some(match ctx.plan.evidence.tie.as_ref()? {

@@ -58,7 +58,7 @@ pub fn tracks<'a>(run: &'a Run) -> Vec<Track<'a>> {
         }
     }
     for e in run.scenario.engines() {
-        if let Some(Ok(r)) = run.replay(e.kind) {
+        if let Some(Ok(r)) = run.replay(e.kind()) {
             // Step k applies applied[k] from times[k] to times[k + 1]; the last state
             // repeats the last torque.
             let mut torques = r.applied.clone();
@@ -66,7 +66,7 @@ pub fn tracks<'a>(run: &'a Run) -> Vec<Track<'a>> {
                 torques.push(last);
             }
             v.push(Track {
-                source: e.kind.name(),
+                source: e.kind().name(),
                 times: r.times.clone(),
                 states: r.states.iter().collect(),
                 torques,

@@ -34,7 +34,7 @@ pub fn engine_json(run: &Run, kind: EngineKind) -> Option<Value> {
         "error_vs_plan_position": err.map(|e| e.position),
         "error_vs_plan_velocity": err.map(|e| e.velocity),
         "dt_s": c.config.dt,
-        "substeps": c.config.substeps,
+        "substeps": c.config.substeps(),
         "refinements": c.refinements,
         "step_error": c.estimate,
         "ceiling": run.scenario.ceiling(kind),

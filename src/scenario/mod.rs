@@ -267,7 +267,7 @@ impl Scenario {
         &self.engines
     }
     pub fn engine(&self, kind: EngineKind) -> Option<&EngineConfig> {
-        self.engines.iter().find(|e| e.kind == kind)
+        self.engines.iter().find(|e| e.kind() == kind)
     }
     pub fn tolerances(&self, kind: EngineKind) -> &EngineTolerances {
         self.tolerances.get(kind)
@@ -312,7 +312,7 @@ impl Scenario {
     /// The same scenario replayed only by the engines in `keep` (of those it has).
     pub fn with_engines(&self, keep: &[EngineKind]) -> Scenario {
         let mut s = self.clone();
-        s.engines.retain(|e| keep.contains(&e.kind));
+        s.engines.retain(|e| keep.contains(&e.kind()));
         s
     }
 
@@ -322,7 +322,7 @@ impl Scenario {
         let kinds: Vec<EngineKind> = self
             .engines
             .iter()
-            .map(|e| e.kind)
+            .map(|e| e.kind())
             .filter(|k| k.built())
             .collect();
         self.with_engines(&kinds)

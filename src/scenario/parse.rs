@@ -857,9 +857,9 @@ fn engines(file: &ScenarioFile, p: &mut Problems) -> Vec<EngineConfig> {
                     format!("{:?}", s.integrator),
                     why,
                 );
-            } else {
+            } else if let Some(m) = cfg.mujoco_mut() {
                 match i.parse::<Integrator>() {
-                    Ok(v) => cfg.integrator = Some(v),
+                    Ok(v) => m.integrator = v,
                     Err(_) => p.bad(
                         format!("engines.{e}.integrator"),
                         format!("{i:?}"),
@@ -873,8 +873,8 @@ fn engines(file: &ScenarioFile, p: &mut Problems) -> Vec<EngineConfig> {
                 p.bad(format!("engines.{e}.substeps"), n, why);
             } else if !(1..=1000).contains(&n) {
                 p.bad(format!("engines.{e}.substeps"), n, "must be 1 ..= 1000");
-            } else {
-                cfg.substeps = Some(n);
+            } else if let Some(r) = cfg.rapier_mut() {
+                r.substeps = n;
             }
         }
         let t = file.tolerances.get(kind);
@@ -973,7 +973,7 @@ fn expect(file: &ScenarioFile, p: &mut Problems) -> Option<Structure> {
 fn must_fail(x: &Expect, engines: &[EngineConfig], p: &mut Problems) -> Vec<MustFailCheck> {
     let checks = crate::check::names();
     let mut trials: Vec<String> = vec!["plan".into()];
-    trials.extend(engines.iter().map(|e| e.kind.name().to_string()));
+    trials.extend(engines.iter().map(|e| e.kind().name().to_string()));
     let mut out = vec![];
     for (i, m) in x.must_fail.iter().enumerate() {
         if !checks.contains(&m.check.as_str()) {

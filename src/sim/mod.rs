@@ -17,10 +17,14 @@ pub mod reference;
 pub use crate::base::model::State;
 use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
+pub use enum_map::{Enum, EnumMap};
 use serde::{Deserialize, Serialize};
 
-/// The three engines of the harness, in its order.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+/// The three engines of the harness, in its order. Data kept per engine is an
+/// [`EngineMap`], so a new variant without its entry does not compile.
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, Enum,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum EngineKind {
     /// RK4 of the model itself.
@@ -31,8 +35,13 @@ pub enum EngineKind {
     Rapier,
 }
 
+/// One value per engine, indexed by [`EngineKind`].
+pub type EngineMap<T> = EnumMap<EngineKind, T>;
+
 impl EngineKind {
-    pub const ALL: [EngineKind; 3] = [
+    /// Every engine, in the harness's order. Its length is the enum's, and the check below
+    /// holds its order to the declaration's, so a variant left out does not compile.
+    pub const ALL: [EngineKind; <EngineKind as Enum>::LENGTH] = [
         EngineKind::Reference,
         EngineKind::Mujoco,
         EngineKind::Rapier,
@@ -57,11 +66,6 @@ impl EngineKind {
         self != EngineKind::Mujoco || cfg!(feature = "mujoco")
     }
 
-    /// Its position in [`EngineKind::ALL`].
-    pub fn index(self) -> usize {
-        self as usize
-    }
-
     /// The error for an engine this build lacks.
     pub fn not_built(self) -> Error {
         Error::Engine {
@@ -70,6 +74,15 @@ impl EngineKind {
         }
     }
 }
+
+// `ALL` lists every variant once, in declaration order.
+const _: () = {
+    let mut i = 0;
+    while i < EngineKind::ALL.len() {
+        assert!(EngineKind::ALL[i] as usize == i);
+        i += 1;
+    }
+};
 
 impl std::fmt::Display for EngineKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -121,16 +134,73 @@ impl std::fmt::Display for Integrator {
     }
 }
 
-/// One engine as configured: its step, and MuJoCo's integrator or Rapier's substeps.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+/// The MuJoCo engine's own options. The type exists without the cargo feature `mujoco`,
+/// so that scenario files and `toparm replay` are validated alike in every build.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MujocoOptions {
+    /// `opt.integrator`; the MJCF's own setting is overridden.
+    pub integrator: Integrator,
+}
+
+impl Default for MujocoOptions {
+    /// RK4 (2.3e-10 from the reference on type 3 at 1e-3 s).
+    fn default() -> Self {
+        MujocoOptions {
+            integrator: Integrator::Rk4,
+        }
+    }
+}
+
+/// What only one engine reads, on that engine's own options type: MuJoCo's integrator,
+/// Rapier's substeps and torque mode. The variant is the engine.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum EngineOptions {
+    /// The reference has no options but its step.
+    Reference,
+    Mujoco(MujocoOptions),
+    Rapier(rapier::RapierOptions),
+}
+
+impl EngineOptions {
+    /// The engine these options are for.
+    pub fn kind(&self) -> EngineKind {
+        match self {
+            EngineOptions::Reference => EngineKind::Reference,
+            EngineOptions::Mujoco(_) => EngineKind::Mujoco,
+            EngineOptions::Rapier(_) => EngineKind::Rapier,
+        }
+    }
+}
+
+/// One engine as configured: its step, and its own options.
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EngineConfig {
-    pub kind: EngineKind,
     /// Largest step (s); steps are cut at every switch.
     pub dt: f64,
-    /// MuJoCo only.
-    pub integrator: Option<Integrator>,
-    /// Rapier only: solver substeps per step.
-    pub substeps: Option<usize>,
+    /// The engine and what only it reads.
+    pub options: EngineOptions,
+}
+
+/// [`EngineConfig`] as it serialises: `kind`, `dt`, MuJoCo's `integrator` and Rapier's
+/// `substeps` (null for the other engines).
+#[derive(Serialize)]
+struct EngineConfigRecord {
+    kind: EngineKind,
+    dt: f64,
+    integrator: Option<Integrator>,
+    substeps: Option<usize>,
+}
+
+impl Serialize for EngineConfig {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        EngineConfigRecord {
+            kind: self.kind(),
+            dt: self.dt,
+            integrator: self.integrator(),
+            substeps: self.substeps(),
+        }
+        .serialize(s)
+    }
 }
 
 impl EngineConfig {
@@ -144,23 +214,54 @@ impl EngineConfig {
     pub fn defaults(kind: EngineKind) -> EngineConfig {
         match kind {
             EngineKind::Reference => EngineConfig {
-                kind,
                 dt: 1e-4,
-                integrator: None,
-                substeps: None,
+                options: EngineOptions::Reference,
             },
             EngineKind::Mujoco => EngineConfig {
-                kind,
                 dt: 1e-3,
-                integrator: Some(Integrator::Rk4),
-                substeps: None,
+                options: EngineOptions::Mujoco(MujocoOptions::default()),
             },
             EngineKind::Rapier => EngineConfig {
-                kind,
                 dt: rapier::DEFAULT_DT,
-                integrator: None,
-                substeps: Some(rapier::RapierOptions::default().substeps),
+                options: EngineOptions::Rapier(rapier::RapierOptions::default()),
             },
+        }
+    }
+
+    /// The engine.
+    pub fn kind(&self) -> EngineKind {
+        self.options.kind()
+    }
+
+    /// MuJoCo's integrator; None for the other engines.
+    pub fn integrator(&self) -> Option<Integrator> {
+        match &self.options {
+            EngineOptions::Mujoco(m) => Some(m.integrator),
+            _ => None,
+        }
+    }
+
+    /// Rapier's solver substeps per step; None for the other engines.
+    pub fn substeps(&self) -> Option<usize> {
+        match &self.options {
+            EngineOptions::Rapier(r) => Some(r.substeps),
+            _ => None,
+        }
+    }
+
+    /// MuJoCo's options, where this is MuJoCo.
+    pub fn mujoco_mut(&mut self) -> Option<&mut MujocoOptions> {
+        match &mut self.options {
+            EngineOptions::Mujoco(m) => Some(m),
+            _ => None,
+        }
+    }
+
+    /// Rapier's options, where this is Rapier.
+    pub fn rapier_mut(&mut self) -> Option<&mut rapier::RapierOptions> {
+        match &mut self.options {
+            EngineOptions::Rapier(r) => Some(r),
+            _ => None,
         }
     }
 
@@ -168,13 +269,13 @@ impl EngineConfig {
     /// default), 1 for Euler, implicit Euler and Rapier's semi-implicit Euler (each
     /// measured: tests/mujoco.rs, tests/rapier.rs).
     pub fn order(&self) -> i32 {
-        match self.kind {
-            EngineKind::Reference => 4,
-            EngineKind::Mujoco => match self.integrator.unwrap_or(Integrator::Rk4) {
+        match &self.options {
+            EngineOptions::Reference => 4,
+            EngineOptions::Mujoco(m) => match m.integrator {
                 Integrator::Rk4 => 4,
                 _ => 1,
             },
-            EngineKind::Rapier => 1,
+            EngineOptions::Rapier(_) => 1,
         }
     }
 
@@ -187,8 +288,8 @@ impl EngineConfig {
     /// would change no step.
     pub fn refined(&self, typical_s: f64, halvings: u32) -> EngineConfig {
         let mut c = *self;
-        match (self.kind, self.substeps) {
-            (EngineKind::Rapier, Some(n)) => c.substeps = Some(n << halvings),
+        match &mut c.options {
+            EngineOptions::Rapier(r) => r.substeps <<= halvings,
             _ => c.dt = self.dt.min(typical_s) / f64::from(1u32 << halvings),
         }
         c
@@ -197,11 +298,10 @@ impl EngineConfig {
     /// E.g. "dt 1e-3 s, rk4".
     pub fn describe(&self) -> String {
         let mut s = format!("dt {:e} s", self.dt);
-        if let Some(i) = &self.integrator {
-            s += &format!(", {i}");
-        }
-        if let Some(n) = self.substeps {
-            s += &format!(", {n} substeps");
+        match &self.options {
+            EngineOptions::Reference => {}
+            EngineOptions::Mujoco(m) => s += &format!(", {}", m.integrator),
+            EngineOptions::Rapier(r) => s += &format!(", {} substeps", r.substeps),
         }
         s
     }
@@ -215,32 +315,23 @@ impl EngineConfig {
         mjcf: Option<&std::path::Path>,
         obstacles: &[crate::base::geometry::Obstacle],
     ) -> Result<Box<dyn Engine>> {
-        Ok(match self.kind {
-            EngineKind::Reference => Box::new(reference::Reference::with_obstacles(
+        Ok(match &self.options {
+            EngineOptions::Reference => Box::new(reference::Reference::with_obstacles(
                 spec.any_chain()?,
                 &spec.radii(),
                 obstacles,
             )),
             #[cfg(not(feature = "mujoco"))]
-            EngineKind::Mujoco => {
+            EngineOptions::Mujoco(_) => {
                 let _ = mjcf;
-                return Err(self.kind.not_built());
+                return Err(self.kind().not_built());
             }
             #[cfg(feature = "mujoco")]
-            EngineKind::Mujoco => {
-                let integrator = self.integrator.unwrap_or(Integrator::Rk4);
-                Box::new(match mjcf {
-                    Some(file) => mujoco::MujocoEngine::new(spec, file, obstacles, integrator)?,
-                    None => mujoco::MujocoEngine::generated(spec, obstacles, integrator)?,
-                })
-            }
-            EngineKind::Rapier => {
-                let mut o = rapier::RapierOptions::default();
-                if let Some(n) = self.substeps {
-                    o.substeps = n;
-                }
-                Box::new(rapier::RapierEngine::new(spec, obstacles, o)?)
-            }
+            EngineOptions::Mujoco(o) => Box::new(match mjcf {
+                Some(file) => mujoco::MujocoEngine::new(spec, file, obstacles, o.integrator)?,
+                None => mujoco::MujocoEngine::generated(spec, obstacles, o.integrator)?,
+            }),
+            EngineOptions::Rapier(o) => Box::new(rapier::RapierEngine::new(spec, obstacles, *o)?),
         })
     }
 }
