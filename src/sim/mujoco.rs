@@ -44,7 +44,7 @@
 use super::mujoco_ffi::{sys, Obj, Sim};
 use super::{Engine, State, StepReport, TORQUE_TOL};
 use crate::base::geometry::Obstacle;
-use crate::base::model::{AnyChain, ArmSpec};
+use crate::base::model::{AnyChain, ArmSpec, LinkSpec};
 use crate::error::{Error, Result};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -493,41 +493,88 @@ fn with_obstacles(
 }
 
 /// Checks the loaded MJCF against the arm's parameter file; returns the link geom ids.
+/// The stages run in this order, and the first mismatch is the error: the counts, then
+/// per link its joint, its actuator and its capsule, then the capsules' placement, the
+/// gravity and the mass matrix.
 fn check_against_spec(
     sim: &Sim,
     spec: &ArmSpec,
     chain: &AnyChain,
     path: &Path,
 ) -> Result<Vec<usize>> {
-    let dof = spec.dof();
-    let ctx = format!("{} (vs arm model {})", path.display(), spec.name);
-    let bad =
-        |field: String, value: String, reason: String| Error::invalid(&ctx, field, value, reason);
-    let close = |a: f64, b: f64| (a - b).abs() <= MATCH_TOL * (1.0 + b.abs());
-    for (field, n) in [
-        ("nq", sim.nq()),
-        ("nv", sim.nv()),
-        ("njnt", sim.njnt()),
-        ("nu", sim.nu()),
-    ] {
-        if n != dof {
-            return Err(bad(
-                field.into(),
-                n.to_string(),
-                format!(
-                    "must be {dof}: one hinge joint per link, each with one motor, as in the \
-                     arm model's {dof} links"
-                ),
-            ));
-        }
-    }
-    let mut link_geoms = vec![0usize; dof];
+    let c = SpecCheck {
+        sim,
+        spec,
+        chain,
+        ctx: format!("{} (vs arm model {})", path.display(), spec.name),
+    };
+    c.counts()?;
+    let mut link_geoms = vec![0usize; spec.dof()];
     for (j, link) in spec.links.iter().enumerate() {
         let jname = sim
             .id2name(Obj::Joint, j)
             .unwrap_or_else(|| format!("#{j}"));
+        c.joint(j, link, &jname)?;
+        c.actuator(j, link)?;
+        link_geoms[j] = c.link_geom(j, link, &jname)?;
+    }
+    c.placement(&link_geoms)?;
+    c.gravity()?;
+    c.mass_matrix()?;
+    Ok(link_geoms)
+}
+
+/// Whether a value of the loaded model matches the arm model's `b`, to [`MATCH_TOL`]
+/// relative.
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= MATCH_TOL * (1.0 + b.abs())
+}
+
+/// The loaded MJCF and the arm model it must match ([`check_against_spec`]).
+struct SpecCheck<'a> {
+    sim: &'a Sim,
+    spec: &'a ArmSpec,
+    chain: &'a AnyChain,
+    /// The file and the arm model, for the errors.
+    ctx: String,
+}
+
+impl SpecCheck<'_> {
+    /// The error of a mismatch.
+    fn bad(&self, field: String, value: String, reason: String) -> Error {
+        Error::invalid(&self.ctx, field, value, reason)
+    }
+
+    /// One hinge joint per link, each with one motor.
+    fn counts(&self) -> Result<()> {
+        let (sim, dof) = (self.sim, self.spec.dof());
+        for (field, n) in [
+            ("nq", sim.nq()),
+            ("nv", sim.nv()),
+            ("njnt", sim.njnt()),
+            ("nu", sim.nu()),
+        ] {
+            if n != dof {
+                return Err(self.bad(
+                    field.into(),
+                    n.to_string(),
+                    format!(
+                        "must be {dof}: one hinge joint per link, each with one motor, as in \
+                         the arm model's {dof} links"
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Joint `j` (named `jname`): a hinge about z, in the links' order, its range the
+    /// link's limits (or none), its damping the link's friction, no armature or friction
+    /// loss.
+    fn joint(&self, j: usize, link: &LinkSpec, jname: &str) -> Result<()> {
+        let sim = self.sim;
         if sim.jnt_type()[j] != sys::mjJNT_HINGE as i32 {
-            return Err(bad(
+            return Err(self.bad(
                 format!("joint {jname}: type"),
                 sim.jnt_type()[j].to_string(),
                 "must be a hinge".into(),
@@ -535,14 +582,14 @@ fn check_against_spec(
         }
         let axis = &sim.jnt_axis()[3 * j..3 * j + 3];
         if !(close(axis[0], 0.0) && close(axis[1], 0.0) && close(axis[2], 1.0)) {
-            return Err(bad(
+            return Err(self.bad(
                 format!("joint {jname}: axis"),
                 format!("{axis:?}"),
                 "must be 0 0 1 (the arm moves in the x-y plane)".into(),
             ));
         }
         if sim.jnt_qposadr()[j] as usize != j || sim.jnt_dofadr()[j] as usize != j {
-            return Err(bad(
+            return Err(self.bad(
                 format!("joint {jname}: order"),
                 j.to_string(),
                 "joints must be in the links' order, one dof each".into(),
@@ -554,7 +601,7 @@ fn check_against_spec(
                 .position_limits_rad
                 .is_some_and(|[lo, hi]| close(r[0], lo) && close(r[1], hi));
             if !matches {
-                return Err(bad(
+                return Err(self.bad(
                     format!("joint {jname}: range"),
                     format!("{r:?}"),
                     format!(
@@ -570,14 +617,19 @@ fn check_against_spec(
             ("frictionloss", sim.dof_frictionloss()[j], 0.0),
         ] {
             if !close(v, want) {
-                return Err(bad(
+                return Err(self.bad(
                     format!("joint {jname}: {field}"),
                     v.to_string(),
                     format!("must be {want} to match the arm model"),
                 ));
             }
         }
-        // Actuator j drives joint j as a plain motor with gear 1 and ctrlrange = +-limit.
+        Ok(())
+    }
+
+    /// Actuator `j` drives joint `j` as a plain motor with gear 1 and ctrlrange = +-limit.
+    fn actuator(&self, j: usize, link: &LinkSpec) -> Result<()> {
+        let sim = self.sim;
         let aname = sim
             .id2name(Obj::Actuator, j)
             .unwrap_or_else(|| format!("#{j}"));
@@ -589,7 +641,7 @@ fn check_against_spec(
             } else {
                 format!("{} {}", range[0], range[1])
             };
-            return Err(bad(
+            return Err(self.bad(
                 format!("actuator {aname}: ctrlrange"),
                 shown,
                 format!("must be ctrllimited with ctrlrange -{lim} {lim} (links[{j}].torque_limit_Nm = {lim})"),
@@ -598,7 +650,7 @@ fn check_against_spec(
         if sim.actuator_trntype()[j] != sys::mjTRN_JOINT as i32
             || sim.actuator_trnid()[2 * j] as usize != j
         {
-            return Err(bad(
+            return Err(self.bad(
                 format!("actuator {aname}: joint"),
                 sim.actuator_trnid()[2 * j].to_string(),
                 format!("actuator {j} must drive joint {j}"),
@@ -606,7 +658,7 @@ fn check_against_spec(
         }
         let gear = &sim.actuator_gear()[6 * j..6 * j + 6];
         if !(close(gear[0], 1.0) && gear[1..].iter().all(|&g| g == 0.0)) {
-            return Err(bad(
+            return Err(self.bad(
                 format!("actuator {aname}: gear"),
                 format!("{gear:?}"),
                 "must be 1".into(),
@@ -623,15 +675,21 @@ fn check_against_spec(
             && bias.iter().all(|&b| b == 0.0)
             && sim.actuator_forcelimited()[j] == 0;
         if !plain {
-            return Err(bad(
+            return Err(self.bad(
                 format!("actuator {aname}: type"),
                 "not a motor".into(),
                 "must be a <motor> (force = ctrl) without forcerange".into(),
             ));
         }
-        // The link's capsule, named as the link, on the joint's body, joint to joint.
+        Ok(())
+    }
+
+    /// The link's capsule, named as the link, on the joint's body, joint to joint: its
+    /// geom id.
+    fn link_geom(&self, j: usize, link: &LinkSpec, jname: &str) -> Result<usize> {
+        let sim = self.sim;
         let g = sim.name2id(Obj::Geom, &link.name).ok_or_else(|| {
-            bad(
+            self.bad(
                 format!("geom {}", link.name),
                 "missing".into(),
                 format!("links[{j}] needs a capsule geom named {:?}", link.name),
@@ -641,98 +699,116 @@ fn check_against_spec(
         if sim.geom_type()[g] != sys::mjGEOM_CAPSULE as i32
             || sim.geom_bodyid()[g] != sim.jnt_bodyid()[j]
         {
-            return Err(bad(
+            return Err(self.bad(
                 format!("geom {}", link.name),
                 format!("type {}", sim.geom_type()[g]),
                 format!("must be a capsule on the body of joint {jname}"),
             ));
         }
         if !close(size[0], link.radius_m) {
-            return Err(bad(
+            return Err(self.bad(
                 format!("geom {}: radius", link.name),
                 size[0].to_string(),
                 format!("must equal links[{j}].radius_m = {}", link.radius_m),
             ));
         }
         if !close(2.0 * size[1], link.length_m) {
-            return Err(bad(
+            return Err(self.bad(
                 format!("geom {}: length", link.name),
                 (2.0 * size[1]).to_string(),
                 format!("must equal links[{j}].length_m = {}", link.length_m),
             ));
         }
-        link_geoms[j] = g;
+        Ok(g)
     }
-    // Link capsules lie joint to joint: centre and axis at two configurations.
-    let poses = [
-        vec![0.0; dof],
-        (0..dof).map(|j| 0.7 - 2.6 * j as f64).collect(),
-    ];
-    for q in poses {
-        let joints = chain.joint_positions(&q);
-        for (j, &g) in link_geoms.iter().enumerate() {
-            let (pos, mat) = sim.query_geom_pose(&q, g)?;
-            let (a, b) = (joints[j], joints[j + 1]);
-            let centre = [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])];
-            let dir = [
-                (b[0] - a[0]) / spec.links[j].length_m,
-                (b[1] - a[1]) / spec.links[j].length_m,
-            ];
-            // The capsule's axis is the geom frame's z axis: column 2 of the row-major xmat.
-            let axis = [mat[2], mat[5], mat[8]];
-            let on_axis = (close(axis[0], dir[0]) && close(axis[1], dir[1]))
-                || (close(axis[0], -dir[0]) && close(axis[1], -dir[1]));
-            if !(close(pos[0], centre[0])
-                && close(pos[1], centre[1])
-                && close(pos[2], 0.0)
-                && on_axis)
-            {
-                return Err(bad(
-                    format!("geom {}: placement", spec.links[j].name),
-                    format!("centre {pos:?}, axis {axis:?} at q = {q:?}"),
-                    format!(
-                        "must run from joint {} to the next joint (centre {centre:?})",
-                        j + 1
-                    ),
-                ));
-            }
-        }
-    }
-    let g = sim.gravity();
-    let want = [spec.gravity_mps2[0], spec.gravity_mps2[1], 0.0];
-    if !(0..3).all(|i| close(g[i], want[i])) {
-        return Err(bad(
-            "option: gravity".into(),
-            format!("{g:?}"),
-            format!("must be {want:?} (gravity_mps2 in the plane, 0 along z)"),
-        ));
-    }
-    // Masses, centres, inertias and lengths all show in M(q), which depends on the
-    // relative angles only: 8 configurations, each relative angle swept.
-    for k in 0..8 {
-        let q: Vec<f64> = (0..dof)
-            .map(|j| {
-                if j == 0 {
-                    0.3
-                } else {
-                    -2.0 + 0.5 * ((k + 3 * j) % 8) as f64
+
+    /// Link capsules lie joint to joint: centre and axis at two configurations.
+    fn placement(&self, link_geoms: &[usize]) -> Result<()> {
+        let (sim, spec, dof) = (self.sim, self.spec, self.spec.dof());
+        let poses = [
+            vec![0.0; dof],
+            (0..dof).map(|j| 0.7 - 2.6 * j as f64).collect(),
+        ];
+        for q in poses {
+            let joints = self.chain.joint_positions(&q);
+            for (j, &g) in link_geoms.iter().enumerate() {
+                let (pos, mat) = sim.query_geom_pose(&q, g)?;
+                let (a, b) = (joints[j], joints[j + 1]);
+                let centre = [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])];
+                let dir = [
+                    (b[0] - a[0]) / spec.links[j].length_m,
+                    (b[1] - a[1]) / spec.links[j].length_m,
+                ];
+                // The capsule's axis is the geom frame's z axis: column 2 of the row-major
+                // xmat.
+                let axis = [mat[2], mat[5], mat[8]];
+                let on_axis = (close(axis[0], dir[0]) && close(axis[1], dir[1]))
+                    || (close(axis[0], -dir[0]) && close(axis[1], -dir[1]));
+                if !(close(pos[0], centre[0])
+                    && close(pos[1], centre[1])
+                    && close(pos[2], 0.0)
+                    && on_axis)
+                {
+                    return Err(self.bad(
+                        format!("geom {}: placement", spec.links[j].name),
+                        format!("centre {pos:?}, axis {axis:?} at q = {q:?}"),
+                        format!(
+                            "must run from joint {} to the next joint (centre {centre:?})",
+                            j + 1
+                        ),
+                    ));
                 }
-            })
-            .collect();
-        let f = sim.query_forward(&q, &vec![0.0; dof], &vec![0.0; dof])?;
-        let m = chain.mass_matrix(&q);
-        let scale = m.iter().flatten().fold(0.0f64, |a, &b| a.max(b.abs()));
-        for (e, (&got, &want)) in f.mass_matrix.iter().zip(m.iter().flatten()).enumerate() {
-            if (got - want).abs() > MATCH_TOL * scale {
-                return Err(bad(
-                    format!("mass matrix M[{}][{}] at q = {q:?}", e / dof, e % dof),
-                    got.to_string(),
-                    format!(
-                        "the arm model gives {want} (check the bodies' <inertial> and positions)"
-                    ),
-                ));
             }
         }
+        Ok(())
     }
-    Ok(link_geoms)
+
+    /// The model's gravity in the plane, 0 along z.
+    fn gravity(&self) -> Result<()> {
+        let g = self.sim.gravity();
+        let want = [self.spec.gravity_mps2[0], self.spec.gravity_mps2[1], 0.0];
+        if !(0..3).all(|i| close(g[i], want[i])) {
+            return Err(self.bad(
+                "option: gravity".into(),
+                format!("{g:?}"),
+                format!("must be {want:?} (gravity_mps2 in the plane, 0 along z)"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Masses, centres, inertias and lengths all show in M(q), which depends on the
+    /// relative angles only: 8 configurations, each relative angle swept.
+    fn mass_matrix(&self) -> Result<()> {
+        let dof = self.spec.dof();
+        for k in 0..8 {
+            let q: Vec<f64> = (0..dof)
+                .map(|j| {
+                    if j == 0 {
+                        0.3
+                    } else {
+                        -2.0 + 0.5 * ((k + 3 * j) % 8) as f64
+                    }
+                })
+                .collect();
+            let f = self
+                .sim
+                .query_forward(&q, &vec![0.0; dof], &vec![0.0; dof])?;
+            let m = self.chain.mass_matrix(&q);
+            let scale = m.iter().flatten().fold(0.0f64, |a, &b| a.max(b.abs()));
+            for (e, (&got, &want)) in f.mass_matrix.iter().zip(m.iter().flatten()).enumerate() {
+                if (got - want).abs() > MATCH_TOL * scale {
+                    return Err(self.bad(
+                        format!("mass matrix M[{}][{}] at q = {q:?}", e / dof, e % dof),
+                        got.to_string(),
+                        format!(
+                            "the arm model gives {want} (check the bodies' <inertial> and \
+                             positions)"
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
 }

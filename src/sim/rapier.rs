@@ -99,6 +99,93 @@ pub struct RapierEngine {
     umax: Vec<f64>,
 }
 
+/// The links of `spec` as dynamic bodies with the model's mass properties, each with its
+/// sensor capsule, joined to `base` and to each other by multibody revolute joints: the
+/// bodies, the joints (joint `i` drives link `i`) and the capsules.
+fn insert_links(
+    world: &mut PhysicsWorld,
+    base: RigidBodyHandle,
+    spec: &ArmSpec,
+) -> Result<(
+    Vec<RigidBodyHandle>,
+    Vec<MultibodyJointHandle>,
+    Vec<ColliderHandle>,
+)> {
+    let n = spec.dof();
+    let mut links = Vec::with_capacity(n);
+    let mut joints = Vec::with_capacity(n);
+    let mut link_colliders = Vec::with_capacity(n);
+    let mut parent = base;
+    let mut anchor = Vector::ZERO; // joint position on the parent body
+    let mut x = 0.0; // joint position in the initial (q = 0) pose, along +x
+    for l in &spec.links {
+        let (m, s, j) = body_mass_properties(l);
+        let com = s / m;
+        let i_com = j - m * com * com;
+        let body = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .translation(Vector::new(x, 0.0))
+                .additional_mass_properties(MassProperties::new(Vector::new(com, 0.0), m, i_com))
+                .can_sleep(false),
+        );
+        let capsule = ColliderBuilder::capsule_from_endpoints(
+            Vector::ZERO,
+            Vector::new(l.length_m, 0.0),
+            l.radius_m,
+        )
+        .density(0.0)
+        .sensor(true)
+        .collision_groups(InteractionGroups::none())
+        .solver_groups(InteractionGroups::none());
+        link_colliders.push(world.insert_collider(capsule, Some(body)));
+        let joint = RevoluteJointBuilder::new()
+            .local_anchor1(anchor)
+            .local_anchor2(Vector::ZERO)
+            .contacts_enabled(false);
+        let h = world
+            .insert_multibody_joint(parent, body, joint)
+            .ok_or_else(|| Error::Engine {
+                engine: "rapier".into(),
+                message: format!("cannot join link `{}` to its parent", l.name),
+            })?;
+        links.push(body);
+        joints.push(h);
+        parent = body;
+        anchor = Vector::new(l.length_m, 0.0);
+        x += l.length_m;
+    }
+    Ok((links, joints, link_colliders))
+}
+
+/// The obstacles as real colliders on `base`.
+fn insert_obstacles(
+    world: &mut PhysicsWorld,
+    base: RigidBodyHandle,
+    obstacles: &[Obstacle],
+) -> Result<Vec<ColliderHandle>> {
+    let mut obstacle_colliders = Vec::with_capacity(obstacles.len());
+    for (i, o) in obstacles.iter().enumerate() {
+        let builder = match o {
+            Obstacle::Circle { center_m, radius_m } => {
+                ColliderBuilder::ball(*radius_m).translation(Vector::new(center_m[0], center_m[1]))
+            }
+            Obstacle::Polygon { vertices_m } => {
+                let pts = vertices_m.iter().map(|v| Vector::new(v[0], v[1])).collect();
+                ColliderBuilder::convex_polyline(pts).ok_or_else(|| {
+                    Error::invalid(
+                        format!("rapier: obstacles[{i}]"),
+                        "vertices_m",
+                        format!("{vertices_m:?}"),
+                        "Rapier rejects this convex polygon",
+                    )
+                })?
+            }
+        };
+        obstacle_colliders.push(world.insert_collider(builder, Some(base)));
+    }
+    Ok(obstacle_colliders)
+}
+
 impl RapierEngine {
     /// Builds the arm of `spec` (1 to 6 links) and the `obstacles` in a Rapier world.
     pub fn new(spec: &ArmSpec, obstacles: &[Obstacle], opts: RapierOptions) -> Result<Self> {
@@ -121,71 +208,8 @@ impl RapierEngine {
         world.integration_parameters.num_solver_iterations = opts.substeps;
 
         let base = world.insert_body(RigidBodyBuilder::fixed());
-        let mut links = Vec::with_capacity(n);
-        let mut joints = Vec::with_capacity(n);
-        let mut link_colliders = Vec::with_capacity(n);
-        let mut parent = base;
-        let mut anchor = Vector::ZERO; // joint position on the parent body
-        let mut x = 0.0; // joint position in the initial (q = 0) pose, along +x
-        for l in &spec.links {
-            let (m, s, j) = body_mass_properties(l);
-            let com = s / m;
-            let i_com = j - m * com * com;
-            let body = world.insert_body(
-                RigidBodyBuilder::dynamic()
-                    .translation(Vector::new(x, 0.0))
-                    .additional_mass_properties(MassProperties::new(
-                        Vector::new(com, 0.0),
-                        m,
-                        i_com,
-                    ))
-                    .can_sleep(false),
-            );
-            let capsule = ColliderBuilder::capsule_from_endpoints(
-                Vector::ZERO,
-                Vector::new(l.length_m, 0.0),
-                l.radius_m,
-            )
-            .density(0.0)
-            .sensor(true)
-            .collision_groups(InteractionGroups::none())
-            .solver_groups(InteractionGroups::none());
-            link_colliders.push(world.insert_collider(capsule, Some(body)));
-            let joint = RevoluteJointBuilder::new()
-                .local_anchor1(anchor)
-                .local_anchor2(Vector::ZERO)
-                .contacts_enabled(false);
-            let h = world
-                .insert_multibody_joint(parent, body, joint)
-                .ok_or_else(|| Error::Engine {
-                    engine: "rapier".into(),
-                    message: format!("cannot join link `{}` to its parent", l.name),
-                })?;
-            links.push(body);
-            joints.push(h);
-            parent = body;
-            anchor = Vector::new(l.length_m, 0.0);
-            x += l.length_m;
-        }
-        let mut obstacle_colliders = Vec::with_capacity(obstacles.len());
-        for (i, o) in obstacles.iter().enumerate() {
-            let builder = match o {
-                Obstacle::Circle { center_m, radius_m } => ColliderBuilder::ball(*radius_m)
-                    .translation(Vector::new(center_m[0], center_m[1])),
-                Obstacle::Polygon { vertices_m } => {
-                    let pts = vertices_m.iter().map(|v| Vector::new(v[0], v[1])).collect();
-                    ColliderBuilder::convex_polyline(pts).ok_or_else(|| {
-                        Error::invalid(
-                            format!("rapier: obstacles[{i}]"),
-                            "vertices_m",
-                            format!("{vertices_m:?}"),
-                            "Rapier rejects this convex polygon",
-                        )
-                    })?
-                }
-            };
-            obstacle_colliders.push(world.insert_collider(builder, Some(base)));
-        }
+        let (links, joints, link_colliders) = insert_links(&mut world, base, spec)?;
+        let obstacle_colliders = insert_obstacles(&mut world, base, obstacles)?;
 
         let mut engine = RapierEngine {
             world,
@@ -198,13 +222,20 @@ impl RapierEngine {
             steps: 0,
             umax: spec.torque_limits(),
         };
-        // Settle the root as fixed (the multibody starts with a free root), then set the
-        // joint damping to the model's viscous friction (Rapier's default is 0.1 per DoF).
-        let bodies = &engine.world.bodies;
-        let (mb, _) = engine
+        engine.settle(spec)?;
+        engine.reset(&State::rest(&vec![0.0; n]))?;
+        Ok(engine)
+    }
+
+    /// Settles the root as fixed (the multibody starts with a free root), then sets the
+    /// joint damping to the model's viscous friction (Rapier's default is 0.1 per DoF).
+    fn settle(&mut self, spec: &ArmSpec) -> Result<()> {
+        let n = spec.dof();
+        let bodies = &self.world.bodies;
+        let (mb, _) = self
             .world
             .multibody_joints
-            .get_mut(engine.joints[0])
+            .get_mut(self.joints[0])
             .expect("joint just inserted");
         mb.forward_kinematics(bodies, true);
         if mb.ndofs() != n {
@@ -217,16 +248,15 @@ impl RapierEngine {
             });
         }
         for (i, l) in spec.links.iter().enumerate() {
-            let dof = engine.dof_index(i);
-            let (mb, _) = engine
+            let dof = self.dof_index(i);
+            let (mb, _) = self
                 .world
                 .multibody_joints
-                .get_mut(engine.joints[0])
+                .get_mut(self.joints[0])
                 .expect("joint exists");
             mb.damping_mut()[dof] = l.viscous_friction_nms;
         }
-        engine.reset(&State::rest(&vec![0.0; n]))?;
-        Ok(engine)
+        Ok(())
     }
 
     /// Index of joint `i`'s DoF in the multibody's generalized coordinates.
