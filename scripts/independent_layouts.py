@@ -16,8 +16,9 @@ Each layout: start at rest at the origin, goal (phi_b, 0) at rest with
 tests/direct.rs), margin 0.01 m, obstacles (discs and convex polygons, counter-clockwise)
 in the annulus 0.43 - 0.65 m from the base that only link 2 reaches, so a motion with
 link 1 alone folded past them always exists and the start and the goal are clear (by
-at least 0.03 m). The first obstacle sits on the tip's path of the free optimum (the
-best winding), so the free optimum collides and the layout tests the search.
+at least 0.03 m). The first obstacle sits on the tip's path of the free optimum of
+one winding (psi_b = k 2 pi, k drawn from -1, 0, 1), so that winding's free optimum
+collides and the layout tests the search.
 """
 
 import argparse
@@ -77,7 +78,11 @@ def in_annulus(p, size):
 def random_layout(arm, rng, n_obs):
     while True:
         goal = [float(rng.uniform(0.3, 2.6)), 0.0]
-        tip, _ = free_optimum_tip(arm, goal)
+        # one winding's free optimum (psi_b = goal + k 2 pi, k drawn) to block
+        k = int(rng.integers(-1, 2))
+        if not arm.limits[1][0] <= goal[1] + k * cg.TAU <= arm.limits[1][1]:
+            continue
+        tip, _ = free_optimum_tip(arm, goal, windings=(k,))
         obs = []
         # the first on the free optimum's tip path, between 15 % and 85 % of it
         for _ in range(50):
