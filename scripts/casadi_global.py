@@ -185,7 +185,7 @@ def arm_clearance(arm, q, obstacles):
 class Transcription:
     """Minimum time to one goal on N intervals with S RK4 substeps each."""
 
-    def __init__(self, prob, goal, n, substeps, t_max=4.0, free_mesh=False):
+    def __init__(self, prob, goal, n, substeps, t_max=4.0, free_mesh=False, warm=False):
         arm, obs = prob["arm"], prob["obstacles"]
         self.arm, self.obs, self.n, self.s = arm, obs, n, substeps
         self.goal, self.start, self.margin = goal, prob["start"], prob["margin"]
@@ -239,6 +239,7 @@ class Transcription:
         # would be a local solution that slips through an obstacle between samples).
         self.t_max = t_max
         self.free_mesh = free_mesh
+        self.warm = warm
         self._build()
 
     def _build(self):
@@ -274,11 +275,18 @@ class Transcription:
         # tiny pull towards the uniform mesh (at most ~1e-8 s) makes the optimum unique.
         f = T + 1e-6 * n * ca.sumsqr(W - 1.0 / n) if self.free_mesh else T
         nlp = {"x": z, "f": f, "g": ca.vertcat(*g)}
-        self.solver = ca.nlpsol("S", "ipopt", nlp, {
+        opts = {
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.max_iter": 600, "ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-7,
             "ipopt.constr_viol_tol": 1e-10,
-        })
+        }
+        if self.warm:
+            # From a converged coarser solution: a small monotone barrier and the start
+            # barely pushed off its bounds keep the solve in that solution's homotopy
+            # class (IPOPT's default start threw some into another, 1.85 s, class).
+            opts.update({"ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-4,
+                         "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8})
+        self.solver = ca.nlpsol("S", "ipopt", nlp, opts)
         lbx = -np.inf * np.ones(self.nz)
         ubx = np.inf * np.ones(self.nz)
         lbx[0], ubx[0] = 0.05, self.t_max
@@ -406,21 +414,33 @@ def guess_from_path(tr, path, dpath, T):
     return T, X, V
 
 
+def random_family(rng, k):
+    """A seeded random smooth perturbation: three sine modes per joint."""
+    coef = rng.normal(size=(3, 2)) * np.array([0.8, 1.6]) / np.array([[1], [2], [3]])
+    return (f"random {k}", np.zeros(2), coef)
+
+
 def guesses(start, goal, count, rng):
     """Naive paths: the straight line, sine detours in each joint (both signs, two sizes),
     then seeded random smooth perturbations; T cycles through several guesses."""
     q0, q1 = np.array(start), np.array(goal)
     fams = [("line", np.zeros(2), [])]
-    for j, amps in ((0, (0.7, 1.4)), (1, (1.2, 2.4))):
-        for a in amps:
-            for sg in (1, -1):
-                d = np.zeros(2)
-                d[j] = sg * a
-                fams.append((f"detour q{j + 1} {sg * a:+.1f}", d, []))
+    # detours (joint, size) in the order the guesses take them: the elbow's first, both
+    # signs of each, a random one between the sizes
+    order = [(1, 1.2), (0, 0.7), None, (1, 2.4), (0, 1.4)]
     k = 0
+    for item in order:
+        if item is None:
+            fams.append(random_family(rng, k))
+            k += 1
+            continue
+        j, a = item
+        for sg in (1, -1):
+            d = np.zeros(2)
+            d[j] = sg * a
+            fams.append((f"detour q{j + 1} {sg * a:+.1f}", d, []))
     while len(fams) < count:
-        coef = rng.normal(size=(3, 2)) * np.array([0.8, 1.6]) / np.array([[1], [2], [3]])
-        fams.append((f"random {k}", np.zeros(2), coef))
+        fams.append(random_family(rng, k))
         k += 1
     out = []
     dist = np.linalg.norm(q1 - q0)
@@ -474,29 +494,39 @@ def verify(prob, goal, sol, fine=64):
                 joint_limit_violation_rad=max(0.0, lim), dt_s=dtmin)
 
 
-def resample(sol, n):
-    """A solution on n intervals from one on fewer: torques and nodes interpolated."""
-    T, X, V = sol["T"], sol["X"], sol["V"]
+def resample(sol, n, tr):
+    """A solution on n = r m intervals from one on m: the same piecewise-constant torques,
+    the new nodes integrated inside each old interval with the fine transcription's own
+    RK4 map (so the warm start is the old motion, continuity defects ~ RK4 error only)."""
+    T, V = sol["T"], sol["V"]
     m = V.shape[1]
-    tn = np.linspace(0, 1, n + 1)
-    to = np.linspace(0, 1, m + 1)
-    X2 = np.vstack([np.interp(tn, to, X[i]) for i in range(4)])
-    mid = (np.arange(n) + 0.5) / n
-    V2 = V[:, np.minimum((mid * m).astype(int), m - 1)]
+    if n % m:
+        raise SystemExit(f"--n {n} must be a multiple of --coarse-n {m}")
+    r = n // m
+    V2 = np.repeat(V, r, axis=1)
+    X2 = np.zeros((4, n + 1))
+    X2[:, 0] = sol["X"][:, 0]
+    for k in range(m):
+        x = sol["X"][:, k]
+        for j in range(r):
+            x = np.array(tr.F(x, V2[:, k * r + j], T / n)[0]).reshape(-1)
+            X2[:, k * r + j + 1] = x
+        X2[:, (k + 1) * r] = sol["X"][:, k + 1]
     return T, X2, V2
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("scenario")
-    ap.add_argument("--n", type=int, default=100, help="fine mesh intervals")
+    ap.add_argument("--n", type=int, default=120, help="fine mesh intervals (a multiple of --coarse-n)")
     ap.add_argument("--coarse-n", type=int, default=40, help="coarse mesh intervals (multi-start)")
     ap.add_argument("--substeps", type=int, default=3, help="RK4 substeps per interval")
     ap.add_argument("--guesses", type=int, default=16, help="naive guesses per goal winding")
     ap.add_argument("--refine-top", type=int, default=3, help="distinct coarse optima refined")
     ap.add_argument("--seed", type=int, default=2026)
-    ap.add_argument("--no-free-mesh", dest="free_mesh", action="store_false",
-                    help="skip the last solve with free interval lengths")
+    ap.add_argument("--free-mesh", action="store_true",
+                    help="a last solve with free interval lengths (slow: 10 - 40 s; its result "
+                         "is kept only where the fine replay keeps the margin to 1e-4 m)")
     a = ap.parse_args()
     t0 = time.time()
     prob = load_scenario(a.scenario)
@@ -530,7 +560,7 @@ def main():
 
     def transcription(goal, free):
         if free not in trs:
-            trs[free] = Transcription(prob, goal, a.n, a.substeps, free_mesh=free)
+            trs[free] = Transcription(prob, goal, a.n, a.substeps, free_mesh=free, warm=True)
         trs[free].set_goal(goal)
         return trs[free]
 
@@ -542,8 +572,8 @@ def main():
         return v["clearance_violation_m"] < 1e-4 and v["final_state_error"] < 1e-5
 
     for r in distinct[:a.refine_top]:
-        T, X, V = resample(r, a.n)
-        f = transcription(r["goal"], False).solve(T, X, V)
+        tr_f = transcription(r["goal"], False)
+        f = tr_f.solve(*resample(r, a.n, tr_f))
         f.update(goal=r["goal"], guess=r["guess"], T_coarse=r["T"], stage="uniform")
         if not accept(f, r["goal"]):
             continue

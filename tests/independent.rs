@@ -13,8 +13,9 @@
 //!
 //! Environment (all optional): `TOPARM_INDEPENDENT_LAYOUTS` a folder of scenario files to
 //! use instead of generating them; `TOPARM_CASADI_ARGS` extra arguments for the script
-//! (e.g. `--guesses 8`); `TOPARM_INDEPENDENT_OUT` a file that gets one JSON line per
-//! layout (both results and the gap).
+//! (e.g. `--guesses 8`); `TOPARM_CASADI_CACHE` a folder where the script's reports are
+//! kept (NAME.json) and read back on the next run; `TOPARM_INDEPENDENT_OUT` a file that
+//! gets one JSON line per layout (both results and the gap).
 
 mod common;
 
@@ -55,6 +56,15 @@ fn toparm(file: &Path, out: &Path) -> (Option<f64>, Value, f64) {
 
 /// The independent optimum: its T (None where no guess converged) and its report.
 fn casadi(file: &Path) -> (Option<f64>, Value) {
+    // A cache of the script's reports (`TOPARM_CASADI_CACHE`, NAME.json per layout):
+    // the slow side of the comparison need not run again for a new toparm build.
+    let cached = std::env::var("TOPARM_CASADI_CACHE")
+        .ok()
+        .map(|d| PathBuf::from(d).join(file.with_extension("json").file_name().unwrap()));
+    if let Some(Ok(text)) = cached.as_ref().map(std::fs::read) {
+        let v = json_of(&text, "cached casadi_global.py report");
+        return (v["T"].as_f64(), v);
+    }
     let mut c = Command::new("python3");
     c.arg(root().join("scripts/casadi_global.py")).arg(file);
     if let Ok(extra) = std::env::var("TOPARM_CASADI_ARGS") {
@@ -68,6 +78,9 @@ fn casadi(file: &Path) -> (Option<f64>, Value) {
         String::from_utf8_lossy(&o.stderr)
     );
     let v = json_of(&o.stdout, &format!("casadi_global.py {}", file.display()));
+    if let Some(p) = cached {
+        std::fs::write(p, &o.stdout).expect("TOPARM_CASADI_CACHE");
+    }
     (v["T"].as_f64(), v)
 }
 
