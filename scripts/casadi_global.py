@@ -524,12 +524,18 @@ def main():
     ap.add_argument("--guesses", type=int, default=16, help="naive guesses per goal winding")
     ap.add_argument("--refine-top", type=int, default=3, help="distinct coarse optima refined")
     ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--margin", type=float,
+                    help="clearance margin (m) instead of the scenario's clearance_margin_m, e.g. "
+                         "the margin plus toparm's contact_buffer_m (1e-4) to pose the problem "
+                         "toparm's refinement solves at its touches")
     ap.add_argument("--free-mesh", action="store_true",
                     help="a last solve with free interval lengths (slow: 10 - 40 s; its result "
                          "is kept only where the fine replay keeps the margin to 1e-4 m)")
     a = ap.parse_args()
     t0 = time.time()
     prob = load_scenario(a.scenario)
+    if a.margin is not None:
+        prob["margin"] = a.margin
     rng = np.random.default_rng(a.seed)
     coarse = []
     tried = conv = 0

@@ -38,7 +38,7 @@ def main():
     out = open(a.out, "w") if a.out else None
     rec = tempfile.mkdtemp(prefix="toparm-independent-")
     worst, failures = None, []
-    print(f"{'layout':<20} {'toparm T':>12} {'CasADi T':>12} {'gap':>10}  psi_b(t) psi_b(c)  toparm wall")
+    print(f"{'layout':<20} {'toparm T':>12} {'CasADi T':>12} {'gap':>10} {'buffer':>9} {'net gap':>10}  psi_b(t) psi_b(c)  toparm wall")
     for f in files:
         name = os.path.basename(f)[:-5]
         t0 = time.time()
@@ -58,14 +58,19 @@ def main():
         tt, tc = plan.get("T"), ind.get("T")
         gap = (tt / tc - 1.0) if tt and tc else (float("inf") if tc and not tt else None)
         ref = plan.get("refinement") or {}
+        # the contact buffer's first-order cost (as tests/independent.rs)
+        buf = max(0.0, (ref.get("planned_margin_m") or 0.0) - (ind.get("margin_m") or 0.0))
+        lam = sum(c.get("multiplier") or 0.0 for c in ref.get("contacts") or [])
+        buffer_rel = lam * buf / tc if tc else 0.0
+        net = None if gap is None else gap - buffer_rel
         gt = (ref.get("goal") or plan.get("goal") or [None, None])[1]
         gc = (ind.get("goal") or [None, None])[1]
         fmt = lambda v: "none" if v is None else f"{v:.7f}"
-        print(f"{name:<20} {fmt(tt):>12} {fmt(tc):>12} {'-' if gap is None else f'{gap:+.2e}':>10}  "
+        print(f"{name:<20} {fmt(tt):>12} {fmt(tc):>12} {'-' if gap is None else f'{gap:+.2e}':>10} {buffer_rel:9.2e} {'-' if net is None else f'{net:+.2e}':>10}  "
               f"{'-' if gt is None else f'{gt:+.3f}'} {'-' if gc is None else f'{gc:+.3f}'}  {wall:.1f} s")
         if out:
             out.write(json.dumps(dict(
-                layout=name, toparm_T=tt, casadi_T=tc, gap=gap, toparm_wall_s=wall,
+                layout=name, toparm_T=tt, casadi_T=tc, gap=gap, buffer_rel=buffer_rel, net_gap=net, toparm_wall_s=wall,
                 toparm_goal=ref.get("goal"), toparm_structure=ref.get("structure"),
                 toparm_contacts=ref.get("contacts"), toparm_seeds=ref.get("seeds"),
                 toparm_exact=ref.get("exact"), toparm_T_search=plan.get("T_search"),
@@ -77,11 +82,11 @@ def main():
             out.flush()
         if gap is not None:
             if worst is None or gap > worst[0]:
-                worst = (gap, name)
-            if gap > TOLERANCE:
-                failures.append(f"{name}: {gap:+.3e}")
+                worst = (gap, name, net)
+            if net > TOLERANCE:
+                failures.append(f"{name}: {gap:+.3e} ({net:+.3e} net of the buffer)")
     if worst:
-        print(f"worst gap (toparm T / CasADi T - 1): {worst[0]:+.3e} on {worst[1]}")
+        print(f"worst gap (toparm T / CasADi T - 1): {worst[0]:+.3e} on {worst[1]} ({worst[2]:+.3e} net of the buffer)")
     if failures:
         print(f"FAIL: slower than the independent optimum by more than {TOLERANCE:e} on: " + ", ".join(failures))
         sys.exit(1)

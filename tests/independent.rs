@@ -23,12 +23,12 @@ use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// How much slower than the independent optimum a plan may be (relative). The plan keeps
-/// `contact_buffer_m` = 1e-4 m beyond the margin at its touches (3.4e-5 of T on
-/// global_around, docs/refinement.md); the independent solve samples the clearance at
-/// its RK4 substeps only (it may slip below the margin by ~1e-5 m between them) and ends
-/// within ~1e-8 of its continuous optimum (its last solve has free interval lengths).
-/// 5e-5 covers both; a missed homotopy class or winding costs more.
+/// How much slower than the independent optimum a plan may be (relative), once the
+/// contact buffer's first-order cost is taken off (see `buffer` below). The independent
+/// solve samples the clearance at its RK4 substeps only (it may slip below the margin by
+/// ~1e-5 m between them); its piecewise-constant torques on 120 uniform intervals put it
+/// 3e-6 to 6e-5 above the continuous optimum, which only hides part of a gap. A missed
+/// homotopy class or winding costs far more than 5e-5.
 const TOLERANCE: f64 = 5e-5;
 
 fn root() -> PathBuf {
@@ -132,8 +132,8 @@ fn plans_are_not_slower_than_an_independent_multi_start() {
     let mut worst: Option<(f64, String)> = None;
     let mut failures = vec![];
     println!(
-        "{:<20} {:>12} {:>12} {:>10}  {:<10} {:<10}  toparm's seeds (refined T)",
-        "layout", "toparm T", "CasADi T", "gap", "goal (t)", "goal (c)"
+        "{:<20} {:>12} {:>12} {:>10} {:>10} {:>10}  {:<10} {:<10}  toparm's seeds (refined T)",
+        "layout", "toparm T", "CasADi T", "gap", "buffer", "net gap", "psi_b (t)", "psi_b (c)"
     );
     for f in &files {
         let name = f.file_stem().unwrap().to_string_lossy().to_string();
@@ -144,6 +144,17 @@ fn plans_are_not_slower_than_an_independent_multi_start() {
             (None, Some(_)) => Some(f64::INFINITY),
             _ => None,
         };
+        // The plan keeps margin + contact buffer at its touches, the independent solve the
+        // margin: to first order that costs sum(multiplier) * buffer (s), which is not a
+        // missed optimum (measured: 2.4e-4 - 2.6e-4 s where the touch multiplier is 2.5 -
+        // 2.7; an independent solve at margin + buffer lands 6e-5 above the plan).
+        let buffer = plan["refinement"]["planned_margin_m"].as_f64().unwrap_or(0.0)
+            - ind["margin_m"].as_f64().unwrap_or(0.0);
+        let lambda: f64 = plan["refinement"]["contacts"]
+            .as_array()
+            .map_or(0.0, |c| c.iter().filter_map(|c| c["multiplier"].as_f64()).sum());
+        let buffer_rel = tc.map_or(0.0, |t| lambda * buffer.max(0.0) / t);
+        let net = gap.map(|g| g - buffer_rel);
         let goal_t = plan["refinement"]["goal"]
             .as_array()
             .or(plan["goal"].as_array())
@@ -155,16 +166,19 @@ fn plans_are_not_slower_than_an_independent_multi_start() {
             .unwrap_or("-".into());
         let fmt = |t: Option<f64>| t.map_or("none".to_string(), |t| format!("{t:.7}"));
         println!(
-            "{name:<20} {:>12} {:>12} {:>10}  {goal_t:<10} {goal_c:<10}  {}",
+            "{name:<20} {:>12} {:>12} {:>10} {:>10} {:>10}  {goal_t:<10} {goal_c:<10}  {}",
             fmt(tt),
             fmt(tc),
             gap.map_or("-".into(), |g| format!("{g:+.2e}")),
+            format!("{buffer_rel:.2e}"),
+            net.map_or("-".into(), |g| format!("{g:+.2e}")),
             seeds_of(&plan)
         );
         if let Some(l) = log.as_mut() {
             use std::io::Write;
             let line = serde_json::json!({
                 "layout": name, "toparm_T": tt, "casadi_T": tc, "gap": gap,
+                "buffer_rel": buffer_rel, "net_gap": net,
                 "toparm_wall_s": wall, "toparm_goal": plan["refinement"]["goal"],
                 "toparm_structure": plan["refinement"]["structure"],
                 "toparm_contacts": plan["refinement"]["contacts"],
@@ -177,17 +191,17 @@ fn plans_are_not_slower_than_an_independent_multi_start() {
             });
             writeln!(l, "{line}").expect("write");
         }
-        if let Some(g) = gap {
-            if worst.as_ref().is_none_or(|(w, _)| g > *w) {
-                worst = Some((g, name.clone()));
+        if let (Some(g), Some(n)) = (gap, net) {
+            if worst.as_ref().is_none_or(|(w, ..)| g > *w) {
+                worst = Some((g, name.clone(), n));
             }
-            if g > TOLERANCE {
-                failures.push(format!("{name}: {g:+.3e}"));
+            if n > TOLERANCE {
+                failures.push(format!("{name}: {g:+.3e} ({n:+.3e} net of the buffer)"));
             }
         }
     }
-    if let Some((w, name)) = &worst {
-        println!("worst gap (toparm T / CasADi T - 1): {w:+.3e} on {name}");
+    if let Some((w, name, n)) = &worst {
+        println!("worst gap (toparm T / CasADi T - 1): {w:+.3e} on {name} ({n:+.3e} net of the buffer)");
     }
     assert!(
         failures.is_empty(),
