@@ -37,7 +37,9 @@ fn root() -> PathBuf {
 
 fn json_of(out: &[u8], what: &str) -> Value {
     let text = String::from_utf8_lossy(out);
-    let start = text.find('{').unwrap_or_else(|| panic!("{what}: no JSON in {text}"));
+    let start = text
+        .find('{')
+        .unwrap_or_else(|| panic!("{what}: no JSON in {text}"));
     serde_json::from_str(&text[start..]).unwrap_or_else(|e| panic!("{what}: {e}: {text}"))
 }
 
@@ -45,7 +47,14 @@ fn json_of(out: &[u8], what: &str) -> Value {
 fn toparm(file: &Path, out: &Path) -> (Option<f64>, Value, f64) {
     let t0 = std::time::Instant::now();
     let o = Command::new(env!("CARGO_BIN_EXE_toparm"))
-        .args(["global", &file.display().to_string(), "--json", "--engines", "reference", "--out"])
+        .args([
+            "global",
+            &file.display().to_string(),
+            "--json",
+            "--engines",
+            "reference",
+            "--out",
+        ])
         .arg(out)
         .output()
         .expect("run toparm");
@@ -129,7 +138,7 @@ fn plans_are_not_slower_than_an_independent_multi_start() {
     let mut log = std::env::var("TOPARM_INDEPENDENT_OUT")
         .ok()
         .map(|p| std::fs::File::create(p).expect("TOPARM_INDEPENDENT_OUT"));
-    let mut worst: Option<(f64, String)> = None;
+    let mut worst: Option<(f64, String, f64)> = None;
     let mut failures = vec![];
     println!(
         "{:<20} {:>12} {:>12} {:>10} {:>10} {:>10}  {:<10} {:<10}  toparm's seeds (refined T)",
@@ -148,11 +157,13 @@ fn plans_are_not_slower_than_an_independent_multi_start() {
         // margin: to first order that costs sum(multiplier) * buffer (s), which is not a
         // missed optimum (measured: 2.4e-4 - 2.6e-4 s where the touch multiplier is 2.5 -
         // 2.7; an independent solve at margin + buffer lands 6e-5 above the plan).
-        let buffer = plan["refinement"]["planned_margin_m"].as_f64().unwrap_or(0.0)
+        let buffer = plan["refinement"]["planned_margin_m"]
+            .as_f64()
+            .unwrap_or(0.0)
             - ind["margin_m"].as_f64().unwrap_or(0.0);
-        let lambda: f64 = plan["refinement"]["contacts"]
-            .as_array()
-            .map_or(0.0, |c| c.iter().filter_map(|c| c["multiplier"].as_f64()).sum());
+        let lambda: f64 = plan["refinement"]["contacts"].as_array().map_or(0.0, |c| {
+            c.iter().filter_map(|c| c["multiplier"].as_f64()).sum()
+        });
         let buffer_rel = tc.map_or(0.0, |t| lambda * buffer.max(0.0) / t);
         let net = gap.map(|g| g - buffer_rel);
         let goal_t = plan["refinement"]["goal"]
@@ -201,7 +212,9 @@ fn plans_are_not_slower_than_an_independent_multi_start() {
         }
     }
     if let Some((w, name, n)) = &worst {
-        println!("worst gap (toparm T / CasADi T - 1): {w:+.3e} on {name} ({n:+.3e} net of the buffer)");
+        println!(
+            "worst gap (toparm T / CasADi T - 1): {w:+.3e} on {name} ({n:+.3e} net of the buffer)"
+        );
     }
     assert!(
         failures.is_empty(),
