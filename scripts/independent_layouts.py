@@ -14,9 +14,10 @@ three for the second) and the three layouts named in issue 25:
 Each layout: start at rest at the origin, goal (phi_b, 0) at rest with
 `same_pose = true` (psi_b +- 2 pi also accepted, as toparm's own random layouts in
 tests/direct.rs), margin 0.01 m, obstacles (discs and convex polygons, counter-clockwise)
-in the annulus 0.43 - 0.65 m from the base that only link 2 reaches, so a motion with
-link 1 alone folded past them always exists and the start and the goal are clear (by
-at least 0.03 m). The first obstacle sits on the tip's path of the free optimum of
+in the annulus 0.43 - 0.65 m from the base that only link 2 reaches, the start and the
+goal clear by at least 0.03 m. A motion need not exist: two or three obstacles can wall
+every winding off (seed 2026: 4 of the 20, where toparm proves it and the independent
+solve finds none either). The first obstacle sits on the tip's path of the free optimum of
 one winding (psi_b = k 2 pi, k drawn from -1, 0, 1), so that winding's free optimum
 collides and the layout tests the search.
 """
