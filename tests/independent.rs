@@ -164,7 +164,8 @@ fn plans_are_not_slower_than_an_independent_multi_start() {
         let lambda: f64 = plan["refinement"]["contacts"].as_array().map_or(0.0, |c| {
             c.iter().filter_map(|c| c["multiplier"].as_f64()).sum()
         });
-        let buffer_rel = tc.map_or(0.0, |t| lambda * buffer.max(0.0) / t);
+        // (+ 0.0: an empty sum is -0.0)
+        let buffer_rel = tc.map_or(0.0, |t| lambda * buffer.max(0.0) / t) + 0.0;
         let net = gap.map(|g| g - buffer_rel);
         let goal_t = plan["refinement"]["goal"]
             .as_array()
