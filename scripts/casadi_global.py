@@ -21,11 +21,14 @@ Multiple shooting on N uniform intervals, one constant torque per interval, RK4 
 substeps per interval; the clearance is imposed at every node and every substep's end.
 Every naive guess (straight lines, sine detours in each joint, seeded random smooth
 perturbations, several T) is solved on a coarse mesh; the best distinct coarse optima
-are then solved again on the fine mesh, warm-started. The best fine solution is checked
+are then solved again on the fine mesh, warm-started with their own torques. On 120
+uniform intervals T lies 2e-6 to 1e-4 above the continuous optimum (piecewise-constant
+torques); --free-mesh takes that away where it converges. The best fine solution is checked
 independently: its piecewise-constant torques integrated by a fine RK4, the final state
 error and the exact clearance on that fine grid.
 
-Usage: scripts/casadi_global.py SCENARIO.toml [--n 100] [--coarse-n 40] [--guesses 16]
+Usage: scripts/casadi_global.py SCENARIO.toml [--n 120] [--coarse-n 40] [--guesses 16]
+       [--margin M] [--free-mesh]
 Prints one JSON object on stdout.
 """
 
