@@ -33,7 +33,10 @@ fn main() -> toparm::Result<()> {
         ..GlobalOptions::default()
     };
     let plan = global::plan(&world, [0.0, 0.0], goal, &opts, &|_| {})?;
-    println!("search: T = {:.6} s on the B-spline path", plan.solution.t_final);
+    println!(
+        "search: T = {:.6} s on the B-spline path",
+        plan.solution.t_final
+    );
     let refined = match &plan.refined {
         Some(Ok(r)) => r,
         Some(Err(e)) => panic!("the refinement failed: {e}"),
@@ -44,10 +47,18 @@ fn main() -> toparm::Result<()> {
         "refined: T = {:.9} s, structure {}, exact = {} ({})",
         r.t_final, r.structure, r.exact, r.exact_note
     );
-    assert!(r.t_final < plan.solution.t_final, "the refinement is faster than the search");
+    assert!(
+        r.t_final < plan.solution.t_final,
+        "the refinement is faster than the search"
+    );
     // Open loop in the reference engine (RK4 of the model at 0.1 ms).
     let mut engine = Reference::new(chain.clone());
-    let rep = replay(&mut engine, &refined.schedule, &State::rest(&[0.0, 0.0]), 1e-4)?;
+    let rep = replay(
+        &mut engine,
+        &refined.schedule,
+        &State::rest(&[0.0, 0.0]),
+        1e-4,
+    )?;
     let miss = (0..2)
         .map(|j| (rep.final_state.q[j] - goal[j]).abs())
         .fold(0.0, f64::max);
@@ -55,14 +66,21 @@ fn main() -> toparm::Result<()> {
         .states
         .iter()
         .map(|x| {
-            arm_clearance(&chain.joint_positions(&[x.q[0], x.q[1]]), &radii, &obstacles)
-                .unwrap_or(f64::INFINITY)
+            arm_clearance(
+                &chain.joint_positions(&[x.q[0], x.q[1]]),
+                &radii,
+                &obstacles,
+            )
+            .unwrap_or(f64::INFINITY)
         })
         .fold(f64::INFINITY, f64::min);
     println!("replay: final angles off by {miss:.2e} rad, smallest clearance {clearance:.6} m");
     // The plan is judged to 1e-3 rad (the suite's position ceiling) and the margin.
     assert!(miss < 1e-3, "the replay misses the goal by {miss} rad");
-    assert!(clearance >= 0.0099, "the replay comes within {clearance} m of the disc");
+    assert!(
+        clearance >= 0.0099,
+        "the replay comes within {clearance} m of the disc"
+    );
     Ok(())
 }
 

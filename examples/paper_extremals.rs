@@ -26,7 +26,11 @@ fn main() -> toparm::Result<()> {
         );
         // The extremal must satisfy the minimum principle along the whole motion: H = 0,
         // the switching functions vanish at the switches, the controls follow their signs.
-        assert!(e.certificate.optimal, "type {}: {:?}", ex.kind, e.certificate);
+        assert!(
+            e.certificate.optimal,
+            "type {}: {:?}",
+            ex.kind, e.certificate
+        );
     }
     Ok(())
 }

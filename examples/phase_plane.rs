@@ -24,16 +24,26 @@ fn main() -> toparm::Result<()> {
             p.lambda, p.mu, p.kind
         );
     }
-    assert!(sol.converged, "T changed by {} s on the last doubling", sol.t_change);
+    assert!(
+        sol.converged,
+        "T changed by {} s on the last doubling",
+        sol.t_change
+    );
     // A time-optimal motion along a path saturates a torque almost everywhere.
-    println!("saturated {:.1} % of the time", 100.0 * sol.saturated_fraction);
+    println!(
+        "saturated {:.1} % of the time",
+        100.0 * sol.saturated_fraction
+    );
     let schedule = sol.schedule(&chain, &line, 1e-3)?;
     for arc in schedule.arcs() {
         for (u, lim) in arc.u.iter().zip(&chain.umax) {
             assert!(u.abs() <= lim * (1.0 + 1e-12), "torque {u} over {lim}");
         }
     }
-    println!("{} torque arcs, all within the limits", schedule.arcs().len());
+    println!(
+        "{} torque arcs, all within the limits",
+        schedule.arcs().len()
+    );
     Ok(())
 }
 

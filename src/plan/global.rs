@@ -226,11 +226,26 @@ fn refine(
             });
         }
     }
+    let limits = chain.position_limits;
     for e in free_optima {
-        // A winding that no grid path reaches is walled off (or beyond this grid): its
-        // free optimum cannot lead to a clear motion there.
+        // A winding that no grid path reaches may still hold the optimum: the grid misses
+        // a narrow passage that the transcription, seeded by the free optimum, finds. Only
+        // a winding proved walled off within the joint limits is left out.
         let g = [e.goal.phi_b, e.goal.psi_b];
-        if !candidates.iter().any(|c| c.goal == g) {
+        let proved_off = || {
+            limits.iter().flatten().all(|v| v.is_finite())
+                && walled_off(
+                    chain,
+                    world.radii,
+                    world.obstacles,
+                    margin,
+                    limits,
+                    start,
+                    &[g],
+                )
+                .is_some()
+        };
+        if !candidates.iter().any(|c| c.goal == g) && proved_off() {
             continue;
         }
         if let Ok(sched) = e.schedule(chain) {
