@@ -1050,7 +1050,7 @@ fn not_converged(
     schedule_out: Option<&Path>,
 ) -> Error {
     let n = s.convergence.len();
-    Error::Other(format!(
+    Error::Unconverged(format!(
         "{}: the phase-plane T did not converge: |T(grid {}) - T(grid {})| = {:.3e} s > \
          --tol {:e} s after {} grid doublings (T = {:.9} s is the last pass's){}; \
          raise --grid, or loosen --tol",
@@ -1117,15 +1117,14 @@ pub fn global(a: &GlobalArgs, warn: bool) -> Result<bool> {
     let recording = wrote.unwrap_or_else(|| a.run.out.join(format!("{}.rrd", s.name())));
     if run.plan().is_err() {
         // The plan's own error, of its own kind.
-        let e = run
-            .into_plan()
-            .err()
-            .unwrap_or_else(|| Error::Other("no plan".into()));
+        let Err(e) = run.into_plan() else {
+            unreachable!("the plan failed above")
+        };
         if a.json {
             let v = json!({"scenario": s.name(), "passed": false, "error": e.to_string(),
                 "trials": ts, "recording": recording});
             println!("{}", serde_json::to_string_pretty(&v).expect("json"));
-            return Ok(false);
+            return Err(e);
         }
         eprintln!(
             "wrote {} (joint space, obstacles and shadows)",
@@ -1186,10 +1185,12 @@ pub fn global(a: &GlobalArgs, warn: bool) -> Result<bool> {
         return Ok(passed);
     }
     let Some(g) = p.global().map(|o| &o.search) else {
-        return Err(Error::Other(format!(
-            "{}: the plan is not a global search's",
-            s.name()
-        )));
+        return Err(Error::invalid(
+            s.name(),
+            "planner.kind",
+            format!("{:?}", s.planner().kind()),
+            format!("the plan is not a global search's ({})", p.label),
+        ));
     };
     if a.json {
         let v = json!({

@@ -78,14 +78,17 @@ enum Cmd {
     },
 }
 
+/// Exit codes: 0 success; 1 the command ran but a check failed or the result did not
+/// converge; 2 a usage error (clap); 3 and up the error's kind
+/// ([`toparm::Error::exit_code`], listed in the README).
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
         Ok(true) => ExitCode::SUCCESS,
-        Ok(false) => ExitCode::FAILURE,
+        Ok(false) => ExitCode::from(toparm::error::exit::FAILED),
         Err(e) => {
             eprintln!("error: {e}");
-            ExitCode::FAILURE
+            ExitCode::from(e.exit_code())
         }
     }
 }

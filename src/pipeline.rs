@@ -484,7 +484,7 @@ fn second_replay_estimate(
     p: &Plan,
     cfg: &EngineConfig,
     replay: &Replay,
-) -> std::result::Result<PosVel, String> {
+) -> Result<PosVel> {
     let typical = typical_arc(p);
     let fine = &replay.final_state;
     if typical >= 2.0 * cfg.dt {
@@ -496,7 +496,7 @@ fn second_replay_estimate(
                 ..*cfg
             },
         )
-        .map_err(|e| format!("replay at 2 dt: {e}"))?;
+        .map_err(|e| e.within("replay at 2 dt"))?;
         return Ok(check::richardson_estimate(
             cfg.order(),
             fine,
@@ -505,7 +505,7 @@ fn second_replay_estimate(
     }
     let dt = 0.5 * typical.min(cfg.dt);
     let halved = replay_with(s, p, &EngineConfig { dt, ..*cfg })
-        .map_err(|e| format!("replay at {dt:.1e} s: {e}"))?;
+        .map_err(|e| e.within(format!("replay at {dt:.1e} s")))?;
     Ok(check::richardson_estimate_halved(
         cfg.order(),
         fine,
@@ -683,13 +683,14 @@ fn verdict(s: &Scenario, trial: &str, checks: Vec<Outcome>) -> Trial {
     }
 }
 
-type Shared<T> = OnceLock<std::result::Result<T, String>>;
+/// A value computed once on first use, or the error of its kind that stopped it.
+type Shared<T> = OnceLock<Result<T>>;
 
 /// A scenario's plan and replays, each computed once on first use (thread-safe). The
-/// plan keeps its own error, so a caller can tell its kind.
+/// plan and each replay keep their own typed error, so a caller can tell its kind.
 pub struct Run<'a> {
     pub scenario: &'a Scenario,
-    plan: OnceLock<Result<Plan>>,
+    plan: Shared<Plan>,
     /// Each engine's replay at the step it needed, and how it converged.
     replays: [Shared<(Replay, Convergence)>; 3],
     /// How many times an engine's step may be halved ([`MAX_REFINEMENTS`]).
@@ -719,52 +720,56 @@ impl<'a> Run<'a> {
     }
     /// The plan (computing it if needed), taking the run apart.
     pub fn into_plan(self) -> Result<Plan> {
-        let _ = self.plan();
-        self.plan
-            .into_inner()
-            .unwrap_or_else(|| Err(Error::Other("no plan".into())))
+        match self.plan.into_inner() {
+            Some(made) => made,
+            None => plan(self.scenario),
+        }
     }
     /// The plan, or why there is none.
     pub fn plan(&self) -> std::result::Result<&Plan, &Error> {
         self.plan.get_or_init(|| plan(self.scenario)).as_ref()
     }
     /// The engine's replay and its convergence ([`refined_replay`]), if the scenario has
-    /// that engine.
+    /// that engine; without a plan, the plan's error.
     fn converged(
         &self,
         engine: EngineKind,
-    ) -> Option<std::result::Result<&(Replay, Convergence), String>> {
+    ) -> Option<std::result::Result<&(Replay, Convergence), &Error>> {
         self.scenario.engine(engine)?;
+        let p = match self.plan() {
+            Ok(p) => p,
+            Err(e) => return Some(Err(e)),
+        };
         Some(
             self.replays[engine.index()]
                 .get_or_init(|| {
-                    let p = self.plan().map_err(|e| format!("no plan: {e}"))?;
                     let ceiling = self.scenario.ceiling(engine);
                     refined_replay(self.scenario, p, engine, ceiling, self.max_refinements)
-                        .map_err(|e| e.to_string())
                 })
-                .as_ref()
-                .map_err(Clone::clone),
+                .as_ref(),
         )
     }
     /// The engine's replay at the step it needed, if the scenario has that engine.
-    pub fn replay(&self, engine: EngineKind) -> Option<std::result::Result<&Replay, String>> {
+    pub fn replay(&self, engine: EngineKind) -> Option<std::result::Result<&Replay, &Error>> {
         Some(self.converged(engine)?.map(|r| &r.0))
     }
     /// How the engine's replay converged: the step it needed, its estimate.
     pub fn convergence(
         &self,
         engine: EngineKind,
-    ) -> Option<std::result::Result<&Convergence, String>> {
+    ) -> Option<std::result::Result<&Convergence, &Error>> {
         Some(self.converged(engine)?.map(|r| &r.1))
     }
     /// The engine's estimated final-state error (rad, rad/s) at the step it needed, from
-    /// its own convergence ([`refined_replay`]).
+    /// its own convergence ([`refined_replay`]), or why there is none: the replay's
+    /// error, or the [`Convergence`]'s reason.
     pub fn estimate(&self, engine: EngineKind) -> Option<std::result::Result<PosVel, String>> {
-        Some(self.convergence(engine)?.and_then(|c| {
-            c.estimate
-                .ok_or_else(|| c.why.clone().unwrap_or_else(|| "no estimate".into()))
-        }))
+        Some(match self.convergence(engine)? {
+            Err(e) => Err(e.to_string()),
+            Ok(c) => c
+                .estimate
+                .ok_or_else(|| c.why.clone().unwrap_or_else(|| "no estimate".into())),
+        })
     }
     /// Runs and judges one trial ("plan" or an engine's name).
     pub fn trial(&self, trial: &str) -> Trial {
@@ -787,7 +792,7 @@ impl<'a> Run<'a> {
                 )],
                 Some(cfg) => match self.converged(cfg.kind) {
                     None => vec![Replayed::outcome(Err(""))],
-                    Some(Err(e)) => vec![Replayed::outcome(Err(&e))],
+                    Some(Err(e)) => vec![Replayed::outcome(Err(&e.to_string()))],
                     Some(Ok((r, conv))) => {
                         let other = |e: EngineKind| self.replay(e).and_then(|x| x.ok());
                         let ceiling = s.ceiling(cfg.kind);
@@ -814,11 +819,12 @@ impl<'a> Run<'a> {
     }
 }
 
-/// The optimal planner's failure in the scenario's context: the safety net stays a typed
-/// [`Error::TimeLimit`], any other failure reads as the planner's.
+/// The optimal planner's failure in the scenario's context, of its own kind: the safety
+/// net stays a plain [`Error::TimeLimit`], any other failure reads as the planner's
+/// ([`Error::Context`]).
 fn optimal_error(e: Error, ctx: &str) -> Error {
     match e {
         Error::TimeLimit(_) => e.in_context(&format!("{ctx}: optimal planner")),
-        e => Error::Other(format!("{ctx}: optimal planner: {e}")),
+        e => e.within(format!("{ctx}: optimal planner")),
     }
 }

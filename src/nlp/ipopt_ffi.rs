@@ -85,8 +85,8 @@ pub enum OptionValue {
 /// What `IpoptSolve` returned.
 #[derive(Clone, Debug)]
 pub struct RawSolution {
-    /// IPOPT's `ApplicationReturnStatus` code.
-    pub status: i32,
+    /// IPOPT's `ApplicationReturnStatus`.
+    pub status: super::IpoptStatus,
     pub x: Vec<f64>,
     pub g: Vec<f64>,
     pub objective: f64,
@@ -498,7 +498,7 @@ fn solve_locked(
         });
     }
     Ok(RawSolution {
-        status: status as i32,
+        status: super::IpoptStatus::from_code(status as i32),
         x,
         g,
         objective: obj,

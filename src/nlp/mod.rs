@@ -10,6 +10,9 @@
 
 pub mod ipopt_ffi;
 
+/// IPOPT's return status; it lives beside [`Error`], which carries it, at the bottom layer.
+pub use crate::error::IpoptStatus;
+
 use crate::error::{Error, Result};
 use ipopt_ffi::{OptionValue, RunError};
 use serde::Serialize;
@@ -121,32 +124,6 @@ pub struct Solution {
     pub ipopt_inf_du: f64,
 }
 
-/// IPOPT's `ApplicationReturnStatus` names, by code.
-pub fn status_name(code: i32) -> &'static str {
-    match code {
-        0 => "Solve_Succeeded",
-        1 => "Solved_To_Acceptable_Level",
-        2 => "Infeasible_Problem_Detected",
-        3 => "Search_Direction_Becomes_Too_Small",
-        4 => "Diverging_Iterates",
-        5 => "User_Requested_Stop",
-        6 => "Feasible_Point_Found",
-        -1 => "Maximum_Iterations_Exceeded",
-        -2 => "Restoration_Failed",
-        -3 => "Error_In_Step_Computation",
-        -4 => "Maximum_CpuTime_Exceeded",
-        -10 => "Not_Enough_Degrees_Of_Freedom",
-        -11 => "Invalid_Problem_Definition",
-        -12 => "Invalid_Option",
-        -13 => "Invalid_Number_Detected",
-        -100 => "Unrecoverable_Exception",
-        -101 => "NonIpopt_Exception_Thrown",
-        -102 => "Insufficient_Memory",
-        -199 => "Internal_Error",
-        _ => "Unknown_Status",
-    }
-}
-
 /// IPOPT treats bounds at or beyond this magnitude as infinite.
 const INF: f64 = 1e19;
 
@@ -173,17 +150,17 @@ pub fn solve(nlp: &mut (dyn Nlp + Send), x0: &[f64], opts: &SolverOptions) -> Re
     let guard = std::time::Duration::from_secs_f64(opts.time_guard_s.clamp(0.0, 1e9));
     let raw = ipopt_ffi::run(nlp, x0, &options, guard).map_err(|e| match e {
         RunError::Create(m) => Error::Solver {
-            status: "Invalid_Problem_Definition",
+            status: IpoptStatus::InvalidProblemDefinition,
             iterations: 0,
             message: m,
         },
         RunError::Option(m) => Error::Solver {
-            status: "Invalid_Option",
+            status: IpoptStatus::InvalidOption,
             iterations: 0,
             message: m,
         },
         RunError::Panic(m) => Error::Solver {
-            status: "User_Requested_Stop",
+            status: IpoptStatus::UserRequestedStop,
             iterations: 0,
             message: format!("a callback panicked: {m}"),
         },
@@ -195,9 +172,9 @@ pub fn solve(nlp: &mut (dyn Nlp + Send), x0: &[f64], opts: &SolverOptions) -> Re
             opts.time_guard_s
         )),
     })?;
-    if raw.status != 0 {
+    if !raw.status.succeeded() {
         return Err(Error::Solver {
-            status: status_name(raw.status),
+            status: raw.status,
             iterations: raw.iterations,
             message: format!(
                 "after {} iterations (IPOPT's scaled infeasibilities: primal {:.1e}, dual {:.1e})",
@@ -411,7 +388,7 @@ mod tests {
             matches!(
                 e,
                 Error::Solver {
-                    status: "Maximum_Iterations_Exceeded",
+                    status: IpoptStatus::MaximumIterationsExceeded,
                     ..
                 }
             ),

@@ -72,7 +72,11 @@ fn has_switching(p: &crate::plan::outcome::Plan) -> bool {
 }
 
 fn rr_err(path: &Path, e: impl std::fmt::Display) -> Error {
-    Error::Other(format!("{}: recording: {e}", path.display()))
+    Error::Output {
+        path: path.to_path_buf(),
+        what: "recording",
+        message: e.to_string(),
+    }
 }
 
 fn send_scalars(

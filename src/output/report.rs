@@ -121,7 +121,7 @@ fn write_png(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Result<()> 
 
 fn draw_map(m: &OptimumMap, chain: &Chain<2>, path: &Path, tmp: &Path) -> Result<()> {
     use plotters::prelude::*;
-    let err = |e: String| Error::Other(format!("{}: plotting failed: {e}", path.display()));
+    let err = |e: String| plot_error(path, e);
     {
         let root = BitMapBackend::new(tmp, (1400, 850)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
@@ -233,23 +233,63 @@ fn draw_map(m: &OptimumMap, chain: &Chain<2>, path: &Path, tmp: &Path) -> Result
     Ok(())
 }
 
+/// A plot of `path` that could not be drawn.
+fn plot_error(path: &Path, message: String) -> Error {
+    Error::Output {
+        path: path.to_path_buf(),
+        what: "plotting failed",
+        message,
+    }
+}
+
+/// Why the plot font could not be registered (kept once, for every later plot).
+#[derive(Clone, Debug)]
+enum FontError {
+    /// This font file exists but plotters refused it.
+    Unusable(&'static str),
+    /// None of the candidates exists.
+    Missing,
+}
+
+impl From<FontError> for Error {
+    fn from(e: FontError) -> Error {
+        match e {
+            FontError::Unusable(c) => Error::Parse {
+                path: c.into(),
+                message: "not a usable font".into(),
+            },
+            FontError::Missing => Error::Unavailable(
+                "no font for the plot: install Debian's fonts-dejavu-core (apt-get install -y fonts-dejavu-core)"
+                    .into(),
+            ),
+        }
+    }
+}
+
 /// Registers the plot font (Debian's DejaVu Sans); an error says which package to install.
 pub fn load_font() -> Result<()> {
     use std::sync::OnceLock;
-    static DONE: OnceLock<std::result::Result<(), String>> = OnceLock::new();
+    static DONE: OnceLock<std::result::Result<(), FontError>> = OnceLock::new();
     DONE.get_or_init(|| {
-        let candidates = ["/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf", "/usr/share/fonts/TTF/DejaVuSans.ttf"];
+        let candidates = [
+            "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+            "/usr/share/fonts/TTF/DejaVuSans.ttf",
+        ];
         for c in candidates {
             if let Ok(bytes) = std::fs::read(c) {
                 let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-                return plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, bytes)
-                    .map_err(|_| format!("{c}: not a usable font"));
+                return plotters::style::register_font(
+                    "sans-serif",
+                    plotters::style::FontStyle::Normal,
+                    bytes,
+                )
+                .map_err(|_| FontError::Unusable(c));
             }
         }
-        Err("no font for the plot: install Debian's fonts-dejavu-core (apt-get install -y fonts-dejavu-core)".into())
+        Err(FontError::Missing)
     })
     .clone()
-    .map_err(Error::Other)
+    .map_err(Error::from)
 }
 
 /// The phase plane of a path plan as a PNG: the velocity limit curve mu_max(lambda), the
@@ -280,7 +320,7 @@ fn draw_phase(
 ) -> Result<()> {
     use crate::plan::phase::SwitchKind;
     use plotters::prelude::*;
-    let err = |e: String| Error::Other(format!("{}: plotting failed: {e}", path.display()));
+    let err = |e: String| plot_error(path, e);
     let peak = s.samples().iter().map(|p| p.1).fold(0.0, f64::max);
     let top = 2.0 * peak.max(1e-6);
     {

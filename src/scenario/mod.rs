@@ -393,26 +393,24 @@ pub fn load_all(paths: &[PathBuf]) -> Result<Vec<Scenario>> {
         match Scenario::from_file(p) {
             Ok(s) => {
                 if let Some(prev) = names.insert(s.name().to_string(), p.clone()) {
-                    problems.push(format!(
-                        "{}: field `name` = {:?}: already used by {}",
-                        p.display(),
-                        s.name(),
-                        prev.display()
+                    problems.push(Error::invalid(
+                        p.display().to_string(),
+                        "name",
+                        format!("{:?}", s.name()),
+                        format!("already used by {}", prev.display()),
                     ));
                 }
                 ok.push(s);
             }
-            Err(e) => problems.push(e.to_string()),
+            Err(e) => problems.push(e),
         }
     }
     if problems.is_empty() {
         Ok(ok)
     } else {
-        Err(Error::Other(format!(
-            "{} of {} scenario files rejected, nothing was run:\n{}",
-            problems.len(),
-            paths.len(),
-            problems.join("\n")
-        )))
+        Err(Error::Scenarios {
+            files: paths.len(),
+            problems,
+        })
     }
 }

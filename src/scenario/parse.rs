@@ -8,6 +8,7 @@ use crate::base::geometry::{arm_clearance, Obstacle};
 use crate::base::model::{AnyChain, ArmSpec, State};
 use crate::base::path::{check_limits, BSpline, CubicSpline};
 use crate::base::schedule::Schedule;
+use crate::base::units::Angle;
 use crate::error::{Error, Result};
 use crate::plan::global::GlobalOptions;
 use crate::plan::phase::PhaseOptions;
@@ -111,20 +112,17 @@ fn parse(path: &Path, file: ScenarioFile) -> Result<Scenario> {
     let tie_structure = expect(&file, &mut p);
     let must_fail = must_fail(&file.expect, &engines, &mut p);
     if !p.0.is_empty() {
-        return Err(Error::Other(format!(
-            "{}: {} problem{}:\n  {}",
-            path.display(),
-            p.0.len(),
-            if p.0.len() == 1 { "" } else { "s" },
-            p.0.join("\n  ")
-        )));
+        return Err(Error::Rejected {
+            path: path.to_path_buf(),
+            problems: p.0,
+        });
     }
     // No problems: the model loaded and the planner resolved.
     let (Some(spec), Some(chain), Some((planner, _, _))) = (spec, chain, planned) else {
-        return Err(Error::Other(format!(
-            "{}: the model or the planner did not resolve",
-            path.display()
-        )));
+        return Err(Error::Parse {
+            path: path.to_path_buf(),
+            message: "the model or the planner did not resolve".into(),
+        });
     };
     Ok(Scenario {
         path: path.to_path_buf(),
@@ -368,7 +366,23 @@ fn seed_path<const N: usize>(
     Some(path)
 }
 
-/// The planner, resolved, and the start and goal it implies (a path planner's ends).
+/// What a planner is resolved from: the file, its folder, the arm's joint count and
+/// chain.
+struct Ctx<'a> {
+    file: &'a ScenarioFile,
+    dir: &'a Path,
+    dof: usize,
+    chain: Option<&'a AnyChain>,
+}
+
+/// The start and the goal.
+type Ends = (State, Option<State>);
+
+/// The resolved planner, and the start and goal it implies.
+type Resolved = Option<(Planner, State, Option<State>)>;
+
+/// The planner, resolved, and the start and goal it implies (a path planner's ends):
+/// one function per `planner.kind`.
 fn planner(
     file: &ScenarioFile,
     dir: &Path,
@@ -377,379 +391,484 @@ fn planner(
     start: State,
     goal: Option<State>,
     p: &mut Problems,
-) -> Option<(Planner, State, Option<State>)> {
-    let two_link = |p: &mut Problems, kind: &str, what: &str| {
-        if dof != 2 {
-            p.bad(
-                "planner.kind",
-                format!("\"{kind}\""),
-                &format!(
-                    "{what}, and the model has {dof} links: use planner.kind = \"optimal\" \
-                     (point to point) or \"path\" (along a path), which serve any arm"
-                ),
-            );
-        }
+) -> Resolved {
+    let c = Ctx {
+        file,
+        dir,
+        dof,
+        chain,
     };
-    let refinement = |p: &mut Problems, buffer: f64, iterations: usize| {
-        if !(buffer.is_finite() && buffer >= 0.0) {
-            p.push(format!(
-                "field `planner.contact_buffer_m` = {buffer}: must be finite and >= 0"
-            ));
-        }
-        if iterations == 0 {
-            p.push("field `planner.max_iterations` = 0: IPOPT needs at least one iteration".into());
-        }
-    };
+    let ends = (start, goal);
     match &file.planner {
         PlannerSpec::BangBang {
             structure,
             same_pose,
-        } => {
-            two_link(p, "bang_bang", "the bang-bang planner is for 2-link arms");
-            match &goal {
-                None => p.bad("goal", "(missing)", "the bang-bang planner needs a goal"),
-                Some(g) if g.qd.iter().any(|v| *v != 0.0) => p.bad(
-                    "goal.qd_rad_s",
-                    format!("{:?}", g.qd),
-                    "the bang-bang planner plans rest to rest",
-                ),
-                _ => {}
-            }
-            if start.q.iter().chain(&start.qd).any(|v| *v != 0.0) {
-                p.bad(
-                    "start",
-                    format!("{:?}", start.interleaved()),
-                    "the bang-bang planner starts at rest at the origin",
-                );
-            }
-            let structure = match structure.as_deref().map(Structure::parse) {
-                Some(Ok(s)) => Some(s),
-                Some(Err(e)) => {
-                    p.bad(
-                        "planner.structure",
-                        format!("{:?}", structure.as_deref().unwrap_or("")),
-                        &e.to_string(),
-                    );
-                    return None;
-                }
-                None => None,
-            };
-            Some((
-                Planner::BangBang {
-                    structure,
-                    same_pose: *same_pose,
-                },
-                start,
-                goal,
-            ))
+        } => bang_bang(dof, structure.as_deref(), *same_pose, ends, p),
+        PlannerSpec::Schedule { file: f } => schedule(&c, f, ends, p),
+        PlannerSpec::Path { .. } => path(&c, ends, p),
+        PlannerSpec::Global { .. } => global(&c, ends, p),
+        PlannerSpec::Optimal { .. } => optimal(&c, ends, p),
+    }
+}
+
+/// Refuses a 2-link method (`kind`) on an arm of another joint count.
+fn two_link(p: &mut Problems, dof: usize, kind: &str, what: &str) {
+    if dof != 2 {
+        p.bad(
+            "planner.kind",
+            format!("\"{kind}\""),
+            &format!(
+                "{what}, and the model has {dof} links: use planner.kind = \"optimal\" \
+                 (point to point) or \"path\" (along a path), which serve any arm"
+            ),
+        );
+    }
+}
+
+/// The refinement's settings shared by the global and the optimal planner.
+fn refinement(p: &mut Problems, buffer: f64, iterations: usize) {
+    if !(buffer.is_finite() && buffer >= 0.0) {
+        p.push(format!(
+            "field `planner.contact_buffer_m` = {buffer}: must be finite and >= 0"
+        ));
+    }
+    if iterations == 0 {
+        p.push("field `planner.max_iterations` = 0: IPOPT needs at least one iteration".into());
+    }
+}
+
+/// A `bang_bang` planner: the 2-link arm's certified extremals, rest to rest from the
+/// origin.
+fn bang_bang(
+    dof: usize,
+    structure: Option<&str>,
+    same_pose: bool,
+    (start, goal): Ends,
+    p: &mut Problems,
+) -> Resolved {
+    two_link(
+        p,
+        dof,
+        "bang_bang",
+        "the bang-bang planner is for 2-link arms",
+    );
+    match &goal {
+        None => p.bad("goal", "(missing)", "the bang-bang planner needs a goal"),
+        Some(g) if g.qd.iter().any(|v| *v != 0.0) => p.bad(
+            "goal.qd_rad_s",
+            format!("{:?}", g.qd),
+            "the bang-bang planner plans rest to rest",
+        ),
+        _ => {}
+    }
+    if start.q.iter().chain(&start.qd).any(|v| *v != 0.0) {
+        p.bad(
+            "start",
+            format!("{:?}", start.interleaved()),
+            "the bang-bang planner starts at rest at the origin",
+        );
+    }
+    let structure = match structure.map(Structure::parse) {
+        Some(Ok(s)) => Some(s),
+        Some(Err(e)) => {
+            p.bad(
+                "planner.structure",
+                format!("{:?}", structure.unwrap_or("")),
+                &e.to_string(),
+            );
+            return None;
         }
-        PlannerSpec::Schedule { file: f } => {
-            let path = dir.join(f);
-            let shown = format!("{:?}", f.display().to_string());
-            if !path.is_file() {
-                p.bad("planner.file", shown, "no such file");
-                return None;
-            }
-            // One torque column per joint; not clipped: the torque checks judge what the
-            // file asks for.
-            match Schedule::read_csv(&path, &vec![f64::INFINITY; dof]) {
-                Ok(schedule) => Some((
-                    Planner::Schedule {
-                        file: path,
-                        schedule,
-                    },
-                    start,
-                    goal,
-                )),
-                Err(e) => {
-                    p.bad("planner.file", shown, &e.to_string());
-                    None
-                }
-            }
-        }
-        PlannerSpec::Path {
-            waypoints,
-            control_points,
-            grid,
-            tol_s,
-            resolution_s,
-            mu_start,
-            mu_end,
-        } => {
-            if *grid < 4 {
-                p.bad("planner.grid", grid, "needs at least 4 steps");
-            }
-            p.positive(&[
-                ("planner.tol_s", *tol_s),
-                ("planner.resolution_s", *resolution_s),
-            ]);
-            for (k, v) in [("planner.mu_start", *mu_start), ("planner.mu_end", *mu_end)] {
-                if !(v.is_finite() && v >= 0.0) {
-                    p.bad(k, v, "must be finite and >= 0");
-                }
-            }
-            if waypoints.is_some() == control_points.is_some() {
-                p.bad(
-                    "planner",
-                    "{..}",
-                    "a path planner needs exactly one of `waypoints` and `control_points`",
-                );
-                return None;
-            }
-            let (path, start, goal) = crate::with_dof!(dof, N => path_ends::<N>(
-                file, dir, (waypoints, control_points), chain?, (start, goal), (*mu_start, *mu_end), p
-            ), else None)?;
-            Some((
-                Planner::Path {
-                    path,
-                    options: PhaseOptions {
-                        grid: *grid,
-                        tol: *tol_s,
-                        mu_start: *mu_start,
-                        mu_end: *mu_end,
-                        ..Default::default()
-                    },
-                    resolution_s: *resolution_s,
-                },
-                start,
-                goal,
-            ))
-        }
-        PlannerSpec::Global {
-            spacing_rad,
-            box_rad,
-            turn_limit_deg,
-            tube_rad,
-            max_candidates,
-            control_points,
+        None => None,
+    };
+    Some((
+        Planner::BangBang {
+            structure,
             same_pose,
-            opt_grid,
-            epsilon_s,
-            resolution_s,
-            grid_halvings,
-            refine,
-            contact_buffer_m,
-            max_iterations,
-            exact,
-        } => {
-            refinement(p, *contact_buffer_m, *max_iterations);
-            if !(2..=3).contains(&dof) {
-                p.bad(
-                    "planner.kind",
-                    "\"global\"",
-                    &format!(
-                        "the global search's grid serves 2- and 3-link arms, and the model \
-                         has {dof} links: use planner.kind = \"optimal\" (the direct \
-                         planner from the straight line, or from your `waypoints`)"
-                    ),
-                );
-            }
-            rest_to_rest("global search", &start, goal.as_ref(), p);
-            let spacing = spacing_rad
-                .clone()
-                .unwrap_or_else(|| vec![crate::scenario::file::DEFAULT_SPACING_RAD; dof]);
-            if spacing.len() != dof {
-                p.bad(
-                    "planner.spacing_rad",
-                    format!("{spacing:?}"),
-                    &format!("needs one spacing per joint ({dof})"),
-                );
-            } else if !spacing.iter().all(|h| h.is_finite() && *h > 0.0) {
-                p.bad(
-                    "planner.spacing_rad",
-                    format!("{spacing:?}"),
-                    "must be finite and > 0",
-                );
-            }
-            let bounds: Option<Vec<[f64; 2]>> = box_rad
-                .as_ref()
-                .map(|b| b.iter().map(|r| [r[0].0, r[1].0]).collect());
-            if let Some(b) = bounds.as_ref().filter(|b| b.len() != dof) {
-                p.bad(
-                    "planner.box_rad",
-                    format!("{b:?}"),
-                    &format!("needs one [lo, hi] per joint ({dof})"),
-                );
-            }
-            for (i, r) in bounds.iter().flatten().enumerate() {
-                if !(r[0].is_finite() && r[1].is_finite() && r[0] < r[1]) {
-                    p.bad(
-                        format!("planner.box_rad[{i}]"),
-                        format!("[{}, {}]", r[0], r[1]),
-                        "must be finite with lo < hi",
-                    );
-                } else if start.q.get(i).is_some_and(|q| !(r[0] <= *q && *q <= r[1])) {
-                    p.bad(
-                        format!("planner.box_rad[{i}]"),
-                        format!("[{}, {}]", r[0], r[1]),
-                        "must contain the start",
-                    );
-                }
-            }
-            if !(turn_limit_deg.is_finite() && (0.0..=180.0).contains(turn_limit_deg)) {
-                p.bad(
-                    "planner.turn_limit_deg",
-                    turn_limit_deg,
-                    "must be within [0, 180]",
-                );
-            }
-            if !(tube_rad.is_finite() && *tube_rad > 0.0) {
-                p.bad("planner.tube_rad", tube_rad, "must be > 0");
-            }
-            if !(1..=crate::plan::grid::MAX_TUBES + 1).contains(max_candidates) {
-                p.bad(
-                    "planner.max_candidates",
-                    max_candidates,
-                    "must be within 1..=7",
-                );
-            }
-            if *grid_halvings > 4 {
-                p.bad(
-                    "planner.grid_halvings",
-                    grid_halvings,
-                    "must be at most 4 (each halving makes the grid 4x larger)",
-                );
-            }
-            let stages = search_control_points(*control_points, *refine);
-            if stages[0] < 4 || stages[1] < stages[0] {
-                p.bad(
-                    "planner.control_points",
-                    format!("{stages:?}"),
-                    "must be [first, last] with 4 <= first <= last",
-                );
-            }
-            if *opt_grid < 4 {
-                p.bad("planner.opt_grid", opt_grid, "needs at least 4 steps");
-            }
-            if let Some(e) = epsilon_s {
-                if !(e.is_finite() && *e >= 0.0) {
-                    p.bad("planner.epsilon_s", e, "must be finite and >= 0");
-                }
-            }
-            p.positive(&[("planner.resolution_s", *resolution_s)]);
-            if dof == 3 {
-                // The 3-D grid seeds the direct transcription: the 2-link search's
-                // candidates, tubes and B-spline stages do not apply.
-                if !*refine {
-                    p.bad(
-                        "planner.refine",
-                        "false",
-                        "a 3-link arm's grid path only seeds the direct transcription",
-                    );
-                }
-                if *same_pose {
-                    p.bad(
-                        "planner.same_pose",
-                        "true",
-                        "the other windings of psi_b are the 2-link arm's",
-                    );
-                }
-                return Some((
-                    Planner::Optimal {
-                        seed: None,
-                        same_pose: false,
-                        options: refine_options(*contact_buffer_m, *max_iterations, *exact),
-                        grid: Some(crate::scenario::GridSpec {
-                            spacing,
-                            bounds,
-                            turn_limit_deg: *turn_limit_deg,
-                        }),
-                    },
-                    start,
-                    goal,
-                ));
-            }
-            // A wrong length is reported above; the options are then never used.
-            let two = |v: &[f64]| {
-                let first = v
-                    .first()
-                    .copied()
-                    .unwrap_or(crate::scenario::file::DEFAULT_SPACING_RAD);
-                [first, v.get(1).copied().unwrap_or(first)]
-            };
-            let options = GlobalOptions {
-                bounds: bounds
-                    .as_ref()
-                    .filter(|b| b.len() == 2)
-                    .map(|b| [b[0], b[1]]),
-                spacing: two(&spacing),
-                turn_limit_deg: *turn_limit_deg,
-                tube_rad: *tube_rad,
-                max_candidates: *max_candidates,
-                control_points: stages,
-                same_pose: *same_pose,
-                margin: file.clearance_margin_m,
-                opt_grid: *opt_grid,
-                epsilon: *epsilon_s,
-                refine: refine.then(|| refine_options(*contact_buffer_m, *max_iterations, *exact)),
-                grid_halvings: *grid_halvings,
-                ..Default::default()
-            };
-            Some((
-                Planner::Global {
-                    options,
-                    resolution_s: *resolution_s,
-                },
-                start,
-                goal,
-            ))
-        }
-        PlannerSpec::Optimal {
-            waypoints,
-            control_points,
-            same_pose,
-            contact_buffer_m,
-            max_iterations,
-            exact,
-        } => {
-            refinement(p, *contact_buffer_m, *max_iterations);
-            match &goal {
-                None => p.bad("goal", "(missing)", "the optimal planner needs a goal"),
-                Some(g) if g.qd.iter().any(|v| *v != 0.0) => p.bad(
-                    "goal.qd_rad_s",
-                    format!("{:?}", g.qd),
-                    "the optimal planner plans rest to rest",
-                ),
-                _ => {}
-            }
-            if start.qd.iter().any(|v| *v != 0.0) {
-                p.bad(
-                    "start.qd_rad_s",
-                    format!("{:?}", start.qd),
-                    "the optimal planner plans rest to rest",
-                );
-            }
-            if waypoints.is_some() && control_points.is_some() {
-                p.bad(
-                    "planner",
-                    "{..}",
-                    "give at most one of `waypoints` and `control_points`",
-                );
-                return None;
-            }
-            if *same_pose && dof != 2 {
-                p.bad(
-                    "planner.same_pose",
-                    "true",
-                    "the other windings of psi_b are the 2-link arm's",
-                );
-            }
-            let kept = crate::with_dof!(dof, N => seed_path::<N>(
-                dir, (waypoints, control_points), &start, goal.as_ref(), p
-            ), else None);
-            let options = refine_options(*contact_buffer_m, *max_iterations, *exact);
-            Some((
-                Planner::Optimal {
-                    seed: kept,
-                    same_pose: *same_pose,
-                    options,
-                    grid: None,
-                },
-                start,
-                goal,
-            ))
+        },
+        start,
+        goal,
+    ))
+}
+
+/// A `schedule` planner: a CSV replayed as given.
+fn schedule(c: &Ctx, f: &Path, (start, goal): Ends, p: &mut Problems) -> Resolved {
+    let (dir, dof) = (c.dir, c.dof);
+    let path = dir.join(f);
+    let shown = format!("{:?}", f.display().to_string());
+    if !path.is_file() {
+        p.bad("planner.file", shown, "no such file");
+        return None;
+    }
+    // One torque column per joint; not clipped: the torque checks judge what the
+    // file asks for.
+    match Schedule::read_csv(&path, &vec![f64::INFINITY; dof]) {
+        Ok(schedule) => Some((
+            Planner::Schedule {
+                file: path,
+                schedule,
+            },
+            start,
+            goal,
+        )),
+        Err(e) => {
+            p.bad("planner.file", shown, &e.to_string());
+            None
         }
     }
+}
+
+/// A `path` planner: the phase-plane optimum along a spline through waypoints or
+/// control points; the path's ends are the start and goal.
+fn path(c: &Ctx, (start, goal): Ends, p: &mut Problems) -> Resolved {
+    let PlannerSpec::Path {
+        waypoints,
+        control_points,
+        grid,
+        tol_s,
+        resolution_s,
+        mu_start,
+        mu_end,
+    } = &c.file.planner
+    else {
+        return None;
+    };
+    let (file, dir, dof, chain) = (c.file, c.dir, c.dof, c.chain);
+    if *grid < 4 {
+        p.bad("planner.grid", grid, "needs at least 4 steps");
+    }
+    p.positive(&[
+        ("planner.tol_s", *tol_s),
+        ("planner.resolution_s", *resolution_s),
+    ]);
+    for (k, v) in [("planner.mu_start", *mu_start), ("planner.mu_end", *mu_end)] {
+        if !(v.is_finite() && v >= 0.0) {
+            p.bad(k, v, "must be finite and >= 0");
+        }
+    }
+    if waypoints.is_some() == control_points.is_some() {
+        p.bad(
+            "planner",
+            "{..}",
+            "a path planner needs exactly one of `waypoints` and `control_points`",
+        );
+        return None;
+    }
+    let (path, start, goal) = crate::with_dof!(dof, N => path_ends::<N>(
+        file, dir, (waypoints, control_points), chain?, (start, goal), (*mu_start, *mu_end), p
+    ), else None)?;
+    Some((
+        Planner::Path {
+            path,
+            options: PhaseOptions {
+                grid: *grid,
+                tol: *tol_s,
+                mu_start: *mu_start,
+                mu_end: *mu_end,
+                ..Default::default()
+            },
+            resolution_s: *resolution_s,
+        },
+        start,
+        goal,
+    ))
+}
+
+/// A `global` planner: the grid search among the obstacles; on a 3-link arm its grid
+/// path seeds the direct planner.
+fn global(c: &Ctx, (start, goal): Ends, p: &mut Problems) -> Resolved {
+    let PlannerSpec::Global {
+        spacing_rad,
+        box_rad,
+        turn_limit_deg,
+        tube_rad,
+        max_candidates,
+        control_points,
+        same_pose,
+        opt_grid,
+        epsilon_s,
+        resolution_s,
+        grid_halvings,
+        refine,
+        contact_buffer_m,
+        max_iterations,
+        exact,
+    } = &c.file.planner
+    else {
+        return None;
+    };
+    let (dof, file) = (c.dof, c.file);
+    refinement(p, *contact_buffer_m, *max_iterations);
+    if !(2..=3).contains(&dof) {
+        p.bad(
+            "planner.kind",
+            "\"global\"",
+            &format!(
+                "the global search's grid serves 2- and 3-link arms, and the model \
+                 has {dof} links: use planner.kind = \"optimal\" (the direct \
+                 planner from the straight line, or from your `waypoints`)"
+            ),
+        );
+    }
+    rest_to_rest("global search", &start, goal.as_ref(), p);
+    let (spacing, bounds) = grid_box(dof, spacing_rad.as_ref(), box_rad.as_ref(), &start, p);
+    search_limits(
+        *turn_limit_deg,
+        *tube_rad,
+        *max_candidates,
+        *grid_halvings,
+        p,
+    );
+    let stages = search_stages(*control_points, *refine, *opt_grid, *epsilon_s, p);
+    p.positive(&[("planner.resolution_s", *resolution_s)]);
+    if dof == 3 {
+        // The 3-D grid seeds the direct transcription: the 2-link search's
+        // candidates, tubes and B-spline stages do not apply.
+        three_link_search(*refine, *same_pose, p);
+        return Some((
+            Planner::Optimal {
+                seed: None,
+                same_pose: false,
+                options: refine_options(*contact_buffer_m, *max_iterations, *exact),
+                grid: Some(crate::scenario::GridSpec {
+                    spacing,
+                    bounds,
+                    turn_limit_deg: *turn_limit_deg,
+                }),
+            },
+            start,
+            goal,
+        ));
+    }
+    // A wrong length is reported above; the options are then never used.
+    let two = |v: &[f64]| {
+        let first = v
+            .first()
+            .copied()
+            .unwrap_or(crate::scenario::file::DEFAULT_SPACING_RAD);
+        [first, v.get(1).copied().unwrap_or(first)]
+    };
+    let options = GlobalOptions {
+        bounds: bounds
+            .as_ref()
+            .filter(|b| b.len() == 2)
+            .map(|b| [b[0], b[1]]),
+        spacing: two(&spacing),
+        turn_limit_deg: *turn_limit_deg,
+        tube_rad: *tube_rad,
+        max_candidates: *max_candidates,
+        control_points: stages,
+        same_pose: *same_pose,
+        margin: file.clearance_margin_m,
+        opt_grid: *opt_grid,
+        epsilon: *epsilon_s,
+        refine: refine.then(|| refine_options(*contact_buffer_m, *max_iterations, *exact)),
+        grid_halvings: *grid_halvings,
+        ..Default::default()
+    };
+    Some((
+        Planner::Global {
+            options,
+            resolution_s: *resolution_s,
+        },
+        start,
+        goal,
+    ))
+}
+
+/// The global search's grid: its spacing per joint and its box, checked against the
+/// arm's joint count and the start.
+fn grid_box(
+    dof: usize,
+    spacing_rad: Option<&Vec<f64>>,
+    box_rad: Option<&Vec<[Angle; 2]>>,
+    start: &State,
+    p: &mut Problems,
+) -> (Vec<f64>, Option<Vec<[f64; 2]>>) {
+    let spacing = spacing_rad
+        .cloned()
+        .unwrap_or_else(|| vec![crate::scenario::file::DEFAULT_SPACING_RAD; dof]);
+    if spacing.len() != dof {
+        p.bad(
+            "planner.spacing_rad",
+            format!("{spacing:?}"),
+            &format!("needs one spacing per joint ({dof})"),
+        );
+    } else if !spacing.iter().all(|h| h.is_finite() && *h > 0.0) {
+        p.bad(
+            "planner.spacing_rad",
+            format!("{spacing:?}"),
+            "must be finite and > 0",
+        );
+    }
+    let bounds: Option<Vec<[f64; 2]>> =
+        box_rad.map(|b| b.iter().map(|r| [r[0].0, r[1].0]).collect());
+    if let Some(b) = bounds.as_ref().filter(|b| b.len() != dof) {
+        p.bad(
+            "planner.box_rad",
+            format!("{b:?}"),
+            &format!("needs one [lo, hi] per joint ({dof})"),
+        );
+    }
+    for (i, r) in bounds.iter().flatten().enumerate() {
+        if !(r[0].is_finite() && r[1].is_finite() && r[0] < r[1]) {
+            p.bad(
+                format!("planner.box_rad[{i}]"),
+                format!("[{}, {}]", r[0], r[1]),
+                "must be finite with lo < hi",
+            );
+        } else if start.q.get(i).is_some_and(|q| !(r[0] <= *q && *q <= r[1])) {
+            p.bad(
+                format!("planner.box_rad[{i}]"),
+                format!("[{}, {}]", r[0], r[1]),
+                "must contain the start",
+            );
+        }
+    }
+    (spacing, bounds)
+}
+
+/// The global search's limits on its grid paths and candidates.
+fn search_limits(
+    turn_limit_deg: f64,
+    tube_rad: f64,
+    max_candidates: usize,
+    grid_halvings: usize,
+    p: &mut Problems,
+) {
+    if !(turn_limit_deg.is_finite() && (0.0..=180.0).contains(&turn_limit_deg)) {
+        p.bad(
+            "planner.turn_limit_deg",
+            turn_limit_deg,
+            "must be within [0, 180]",
+        );
+    }
+    if !(tube_rad.is_finite() && tube_rad > 0.0) {
+        p.bad("planner.tube_rad", tube_rad, "must be > 0");
+    }
+    if !(1..=crate::plan::grid::MAX_TUBES + 1).contains(&max_candidates) {
+        p.bad(
+            "planner.max_candidates",
+            max_candidates,
+            "must be within 1..=7",
+        );
+    }
+    if grid_halvings > 4 {
+        p.bad(
+            "planner.grid_halvings",
+            grid_halvings,
+            "must be at most 4 (each halving makes the grid 4x larger)",
+        );
+    }
+}
+
+/// The B-spline stages of the global search (`control_points`), checked with the
+/// local optimisation's grid and slack.
+fn search_stages(
+    control_points: Option<[usize; 2]>,
+    refine: bool,
+    opt_grid: usize,
+    epsilon_s: Option<f64>,
+    p: &mut Problems,
+) -> [usize; 2] {
+    let stages = search_control_points(control_points, refine);
+    if stages[0] < 4 || stages[1] < stages[0] {
+        p.bad(
+            "planner.control_points",
+            format!("{stages:?}"),
+            "must be [first, last] with 4 <= first <= last",
+        );
+    }
+    if opt_grid < 4 {
+        p.bad("planner.opt_grid", opt_grid, "needs at least 4 steps");
+    }
+    if let Some(e) = epsilon_s {
+        if !(e.is_finite() && e >= 0.0) {
+            p.bad("planner.epsilon_s", e, "must be finite and >= 0");
+        }
+    }
+    stages
+}
+
+/// What a 3-link arm's global search refuses: its grid path only seeds the direct
+/// transcription.
+fn three_link_search(refine: bool, same_pose: bool, p: &mut Problems) {
+    if !refine {
+        p.bad(
+            "planner.refine",
+            "false",
+            "a 3-link arm's grid path only seeds the direct transcription",
+        );
+    }
+    if same_pose {
+        p.bad(
+            "planner.same_pose",
+            "true",
+            "the other windings of psi_b are the 2-link arm's",
+        );
+    }
+}
+
+/// An `optimal` planner: the direct transcription alone, rest to rest, from the
+/// straight line and the user's seed path.
+fn optimal(c: &Ctx, (start, goal): Ends, p: &mut Problems) -> Resolved {
+    let PlannerSpec::Optimal {
+        waypoints,
+        control_points,
+        same_pose,
+        contact_buffer_m,
+        max_iterations,
+        exact,
+    } = &c.file.planner
+    else {
+        return None;
+    };
+    let (dir, dof) = (c.dir, c.dof);
+    refinement(p, *contact_buffer_m, *max_iterations);
+    match &goal {
+        None => p.bad("goal", "(missing)", "the optimal planner needs a goal"),
+        Some(g) if g.qd.iter().any(|v| *v != 0.0) => p.bad(
+            "goal.qd_rad_s",
+            format!("{:?}", g.qd),
+            "the optimal planner plans rest to rest",
+        ),
+        _ => {}
+    }
+    if start.qd.iter().any(|v| *v != 0.0) {
+        p.bad(
+            "start.qd_rad_s",
+            format!("{:?}", start.qd),
+            "the optimal planner plans rest to rest",
+        );
+    }
+    if waypoints.is_some() && control_points.is_some() {
+        p.bad(
+            "planner",
+            "{..}",
+            "give at most one of `waypoints` and `control_points`",
+        );
+        return None;
+    }
+    if *same_pose && dof != 2 {
+        p.bad(
+            "planner.same_pose",
+            "true",
+            "the other windings of psi_b are the 2-link arm's",
+        );
+    }
+    let kept = crate::with_dof!(dof, N => seed_path::<N>(
+        dir, (waypoints, control_points), &start, goal.as_ref(), p
+    ), else None);
+    let options = refine_options(*contact_buffer_m, *max_iterations, *exact);
+    Some((
+        Planner::Optimal {
+            seed: kept,
+            same_pose: *same_pose,
+            options,
+            grid: None,
+        },
+        start,
+        goal,
+    ))
 }
 
 /// Each obstacle's shape; the valid ones.
