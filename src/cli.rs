@@ -1085,7 +1085,65 @@ pub struct GlobalArgs {
 /// the engines and their checks. Returns whether every check passed.
 /// `warn`: print the plausibility warnings of the scenario's model.
 pub fn global(a: &GlobalArgs, warn: bool) -> Result<bool> {
-    use crate::pipeline::{plan_with, Run};
+    use crate::output::global::{print_json, GlobalReport, LatticeReport, Verdict};
+    let s = global_scenario(a, warn)?;
+    let (run, ts, wrote) = plan_and_record(&s, &a.run.out)?;
+    let passed = ts.iter().all(|t| t.passed);
+    let recording = wrote.unwrap_or_else(|| a.run.out.join(format!("{}.rrd", s.name())));
+    if run.plan().is_err() {
+        return Err(global_no_plan(run, &ts, &recording, a.json));
+    }
+    let Ok(p) = run.plan() else {
+        return Ok(false);
+    };
+    let clear = min_clearances(&run);
+    let verdict = Verdict {
+        passed,
+        trials: &ts,
+        recording: &recording,
+    };
+    // Any other arm's global search: the grid path seeded the direct transcription.
+    if let Some(l) = p.lattice() {
+        if a.json {
+            print_json(&LatticeReport::new(s.name(), p, l, &clear, verdict));
+        } else {
+            print_lattice(s.name(), p, l, verdict);
+        }
+        return Ok(passed);
+    }
+    let Some(g) = p.global().map(|o| &o.search) else {
+        return Err(Error::invalid(
+            s.name(),
+            "planner.kind",
+            format!("{:?}", s.planner().kind()),
+            format!("the plan is not a global search's ({})", p.label),
+        ));
+    };
+    if a.json {
+        print_json(&GlobalReport::new(s.name(), p, g, &clear, verdict));
+        return Ok(passed);
+    }
+    print_search(s.name(), p, g);
+    print_refinement(p, g);
+    for (e, c) in &clear {
+        println!("{e}: min clearance {c}");
+    }
+    for t in &ts {
+        for c in t.checks.iter().filter(|c| !c.passed) {
+            println!("FAILED {}/{}: {}", s.name(), t.trial, c.detail);
+        }
+    }
+    println!(
+        "{}; wrote {}",
+        if passed { "pass" } else { "FAIL" },
+        recording.display()
+    );
+    Ok(passed)
+}
+
+/// The scenario of `toparm global`, loaded and checked to be a global search's, with the
+/// command line's grid and engines.
+fn global_scenario(a: &GlobalArgs, warn: bool) -> Result<crate::scenario::Scenario> {
     let mut s = crate::scenario::Scenario::from_file(&a.scenario)?;
     if warn {
         warn_scenario_models(std::slice::from_ref(&s));
@@ -1101,130 +1159,117 @@ pub fn global(a: &GlobalArgs, warn: bool) -> Result<bool> {
     if let Some(m) = a.cells {
         s = s.with_grid_cells(m)?;
     }
-    let s = a.run.select(&s, "global")?.built_engines_only();
+    Ok(a.run.select(&s, "global")?.built_engines_only())
+}
+
+/// Plans `s` behind a spinner, then judges every trial and records the run to `out`
+/// ([`run_and_record`]).
+fn plan_and_record<'a>(
+    s: &'a crate::scenario::Scenario,
+    out: &Path,
+) -> Result<(
+    crate::pipeline::Run<'a>,
+    Vec<crate::pipeline::Trial>,
+    Option<PathBuf>,
+)> {
+    use crate::pipeline::{plan_with, Run};
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_style(
         indicatif::ProgressStyle::with_template("global {spinner} {elapsed_precise}  {msg}")
             .expect("template"),
     );
     bar.enable_steady_tick(std::time::Duration::from_millis(100));
-    let plan = plan_with(&s, &|stage| bar.set_message(stage.to_string()));
-    let (run, ts, wrote) = run_and_record(Run::with_plan(&s, plan), &a.run.out, &|t| {
+    let plan = plan_with(s, &|stage| bar.set_message(stage.to_string()));
+    let recorded = run_and_record(Run::with_plan(s, plan), out, &|t| {
         bar.set_message(format!("trial {t}"))
     })?;
     bar.finish_and_clear();
-    let passed = ts.iter().all(|t| t.passed);
-    let recording = wrote.unwrap_or_else(|| a.run.out.join(format!("{}.rrd", s.name())));
-    if run.plan().is_err() {
-        // The plan's own error, of its own kind.
-        let Err(e) = run.into_plan() else {
-            unreachable!("the plan failed above")
-        };
-        if a.json {
-            let v = json!({"scenario": s.name(), "passed": false, "error": e.to_string(),
-                "trials": ts, "recording": recording});
-            println!("{}", serde_json::to_string_pretty(&v).expect("json"));
-            return Err(e);
-        }
+    Ok(recorded)
+}
+
+/// A global search without a plan: its report (JSON, or the recording's path on
+/// stderr), and the plan's own error, of its own kind, for the exit code.
+fn global_no_plan(
+    run: crate::pipeline::Run,
+    ts: &[crate::pipeline::Trial],
+    recording: &Path,
+    json: bool,
+) -> Error {
+    use crate::output::global::{print_json, NoPlanReport, Verdict};
+    let name = run.scenario.name().to_string();
+    let e = match run.into_plan() {
+        Err(e) => e,
+        Ok(p) => Error::invalid(name.clone(), "plan", p.label, "was made after it failed"),
+    };
+    if json {
+        print_json(&NoPlanReport {
+            scenario: &name,
+            error: e.to_string(),
+            verdict: Verdict {
+                passed: false,
+                trials: ts,
+                recording,
+            },
+        });
+    } else {
         eprintln!(
             "wrote {} (joint space, obstacles and shadows)",
             recording.display()
         );
-        return Err(e);
     }
-    let Ok(p) = run.plan() else {
-        return Ok(false);
-    };
+    e
+}
+
+/// Each engine's minimum signed clearance (m), by engine name.
+fn min_clearances(run: &crate::pipeline::Run) -> serde_json::Map<String, serde_json::Value> {
     let mut clear = serde_json::Map::new();
-    for e in s.engines() {
+    for e in run.scenario.engines() {
         if let Some(Ok(r)) = run.replay(e.kind) {
             clear.insert(e.kind.to_string(), json!(r.min_clearance));
         }
     }
-    // Any other arm's global search: the grid path seeded the direct transcription.
-    if let Some(l) = p.lattice() {
-        if a.json {
-            let v = json!({
-                "scenario": s.name(),
-                "T": p.t_final,
-                "refinement": p.refinement(),
-                "lattice": l,
-                "min_clearance": clear,
-                "solve_s": p.solve_s,
-                "passed": passed,
-                "trials": ts,
-                "recording": recording,
-            });
-            println!("{}", serde_json::to_string_pretty(&v).expect("json"));
-            return Ok(passed);
-        }
-        println!("{}: T = {:.6} s ({})", s.name(), p.t_final, p.label);
-        println!(
-            "grid: {} nodes ({} free), {} directions, spacing {:?} rad; {} states settled, \
-             {} edges evaluated; fastest grid path {} nodes, t2 = {:.6} s, in {:.2} s",
-            l.nodes,
-            l.free_nodes,
-            l.directions,
-            l.spacing_rad,
-            l.settled,
-            l.edges_evaluated,
-            l.points.len(),
-            l.t2_s,
-            l.search_s
-        );
-        println!(
-            "solve {:.2} s; {}; wrote {}",
-            p.solve_s,
-            if passed {
-                "all checks pass"
-            } else {
-                "CHECKS FAIL"
-            },
-            recording.display()
-        );
-        return Ok(passed);
-    }
-    let Some(g) = p.global().map(|o| &o.search) else {
-        return Err(Error::invalid(
-            s.name(),
-            "planner.kind",
-            format!("{:?}", s.planner().kind()),
-            format!("the plan is not a global search's ({})", p.label),
-        ));
-    };
-    if a.json {
-        let v = json!({
-            "scenario": s.name(),
-            "T": p.t_final,
-            "T_search": p.search_t(),
-            "refinement": p.refinement(),
-            "refinement_error": p.refinement_error(),
-            "goal": g.goal,
-            "free_optimum_T": p.free().map(|f| f.t_final),
-            "min_clearance": clear,
-            "candidates": g.candidates,
-            "best": g.best,
-            "search": g.search,
-            "epsilon_s": g.epsilon,
-            "epsilon_from_sensitivity": g.epsilon_from_sensitivity,
-            "upper_bound_s": g.upper_bound,
-            "v_max": g.v_max,
-            "stages": g.stages,
-            "solve_s": p.solve_s,
-            "control_points": g.path.control,
-            "final_fallbacks": g.final_fallbacks,
-            "spacing_rad": g.spacing,
-            "coarser_spacings_rad": g.coarser_spacings,
-            "passed": passed,
-            "trials": ts,
-            "recording": recording,
-        });
-        println!("{}", serde_json::to_string_pretty(&v).expect("json"));
-        return Ok(passed);
-    }
+    clear
+}
+
+/// A 3-link global search's summary: the plan, the lattice search, the verdict.
+fn print_lattice(
+    name: &str,
+    p: &crate::plan::outcome::Plan,
+    l: &crate::plan::lattice::LatticePath,
+    v: crate::output::global::Verdict,
+) {
+    let (passed, recording) = (v.passed, v.recording);
+    println!("{}: T = {:.6} s ({})", name, p.t_final, p.label);
+    println!(
+        "grid: {} nodes ({} free), {} directions, spacing {:?} rad; {} states settled, \
+         {} edges evaluated; fastest grid path {} nodes, t2 = {:.6} s, in {:.2} s",
+        l.nodes,
+        l.free_nodes,
+        l.directions,
+        l.spacing_rad,
+        l.settled,
+        l.edges_evaluated,
+        l.points.len(),
+        l.t2_s,
+        l.search_s
+    );
+    println!(
+        "solve {:.2} s; {}; wrote {}",
+        p.solve_s,
+        if passed {
+            "all checks pass"
+        } else {
+            "CHECKS FAIL"
+        },
+        recording.display()
+    );
+}
+
+/// A 2-link global search's summary: the plan, the search and its candidates.
+fn print_search(name: &str, p: &crate::plan::outcome::Plan, g: &crate::plan::global::GlobalPlan) {
     println!(
         "{}: T = {:.6} s to {:?} rad ({} control points){}",
-        s.name(),
+        name,
         p.t_final,
         g.goal,
         g.path.control.len(),
@@ -1279,6 +1324,10 @@ pub fn global(a: &GlobalArgs, warn: bool) -> Result<bool> {
             if k == g.best { " (best)" } else { "" }
         );
     }
+}
+
+/// The stages' times and the refinement of a 2-link global search.
+fn print_refinement(p: &crate::plan::outcome::Plan, g: &crate::plan::global::GlobalPlan) {
     let sg = &g.stages;
     println!(
         "stages: grid {:.3} s, branch and bound {:.3} s, local optimisation {:.3} s, final {:.3} s, refinement {:.3} s",
@@ -1311,20 +1360,6 @@ pub fn global(a: &GlobalArgs, warn: bool) -> Result<bool> {
     } else if let Some(e) = p.refinement_error() {
         println!("refinement failed, the plan is the search's motion: {e}");
     }
-    for (e, c) in &clear {
-        println!("{e}: min clearance {c}");
-    }
-    for t in &ts {
-        for c in t.checks.iter().filter(|c| !c.passed) {
-            println!("FAILED {}/{}: {}", s.name(), t.trial, c.detail);
-        }
-    }
-    println!(
-        "{}; wrote {}",
-        if passed { "pass" } else { "FAIL" },
-        recording.display()
-    );
-    Ok(passed)
 }
 
 /// `toparm mjcf MODEL.toml [-o FILE]`: MuJoCo's model of the arm in `model`, generated

@@ -510,12 +510,39 @@ fn global_of_a_three_link_arm_reports_its_grid_path() {
 /// `toparm global` on a scenario with another planner: an error naming the field.
 #[test]
 fn global_needs_a_global_scenario() {
-    let (_, stderr) = fails(&["global", "scenarios/paper_type3.toml"]);
+    let (code, _, stderr) = toparm(&["global", "scenarios/paper_type3.toml"]);
+    assert_eq!(code, 5, "an invalid value: {stderr}");
     assert!(stderr.contains("planner.kind"), "{stderr}");
 }
 
-/// `toparm global` where no path exists: exit 1, the proved reason on stderr, and the
-/// recording that shows the wall; with `--json` the same as an object.
+/// Each error kind exits with its own code (the README's table): a file that is not
+/// there (3), a scenario that is not TOML (4), one that fails validation (5), here and
+/// in `suite`, which refuses every file before any work; a command line clap refuses (2).
+#[test]
+fn error_kinds_exit_with_their_own_codes() {
+    let dir = Scratch::new("cli-exit-codes");
+    let not_toml = dir.join("not_toml.toml");
+    std::fs::write(&not_toml, "name = [\n").unwrap();
+    let missing = dir.join("missing.toml");
+    let invalid = "scenarios/malformed/optimal_goal_missing.toml";
+    let cases: [(&[&str], i32, &str); 6] = [
+        (&["global", path_str(&missing)], 3, "missing.toml"),
+        (&["suite", path_str(&missing)], 3, "missing.toml"),
+        (&["global", path_str(&not_toml)], 4, "not_toml.toml"),
+        (&["global", invalid], 5, "the optimal planner needs a goal"),
+        (&["suite", invalid], 5, "optimal_goal_missing.toml"),
+        (&["global", "--no-such-flag"], 2, "--no-such-flag"),
+    ];
+    for (args, want, names) in cases {
+        let (code, out, err) = toparm(args);
+        assert_eq!(code, want, "toparm {}: {err}{out}", args.join(" "));
+        assert!(err.contains(names), "toparm {}: {err}", args.join(" "));
+        assert!(out.is_empty(), "{out}");
+    }
+}
+
+/// `toparm global` where no path exists: exit 12 (no path), the proved reason on
+/// stderr, and the recording that shows the wall; with `--json` the same as an object.
 #[test]
 fn global_without_a_path_says_why_and_records_it() {
     let (_scratch, out) = out_dir("cli-global-nopath");
@@ -526,11 +553,12 @@ fn global_without_a_path_says_why_and_records_it() {
         path_str(&out),
     ];
     let (code, stdout, stderr) = toparm(&args);
-    assert_eq!(code, 1, "{stdout}{stderr}");
+    assert_eq!(code, 12, "{stdout}{stderr}");
     assert!(stderr.contains("no collision-free path exists"), "{stderr}");
     assert!(out.join("global_one_winding_psi0.rrd").is_file());
-    let (code, stdout, _) = toparm(&[&args[..], &["--json"]].concat());
-    assert_eq!(code, 1);
+    let (code, stdout, stderr) = toparm(&[&args[..], &["--json"]].concat());
+    assert_eq!(code, 12, "{stderr}");
+    assert!(stderr.contains("no collision-free path exists"), "{stderr}");
     let v = json(&stdout);
     assert_eq!(v["passed"], false);
     assert!(v["error"].as_str().unwrap().contains("proved on"));
@@ -692,7 +720,10 @@ fn path_that_does_not_converge_fails_and_writes_no_schedule() {
         "--schedule-out",
         path_str(&sched),
     ]);
-    assert_ne!(rc, 0, "{err}\n{out}");
+    assert_eq!(
+        rc, 1,
+        "ran, did not converge: exit 1 (README): {err}\n{out}"
+    );
     let v = json(&out);
     assert_eq!(v["converged"], false, "{v}");
     let change = v["t_change"].as_f64().unwrap();

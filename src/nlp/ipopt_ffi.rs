@@ -375,87 +375,9 @@ fn solve_locked(
     time_guard: Duration,
 ) -> Result<RawSolution, RunError> {
     let started = Instant::now();
+    let (problem, exact_hessian) = create_problem(nlp, x0)?;
+    add_options(&problem, exact_hessian, options)?;
     let (n, m) = (nlp.n(), nlp.m());
-    let b = nlp.bounds();
-    let jac = nlp.jacobian_structure().len();
-    let hess = nlp.hessian_structure().map(|h| h.len());
-    let sizes_ok = b.x_lower.len() == n
-        && b.x_upper.len() == n
-        && b.g_lower.len() == m
-        && b.g_upper.len() == m
-        && x0.len() == n;
-    if !sizes_ok {
-        return Err(RunError::Create(format!(
-            "sizes disagree: n = {n}, m = {m}, x0 {}, bounds {} {} {} {}",
-            x0.len(),
-            b.x_lower.len(),
-            b.x_upper.len(),
-            b.g_lower.len(),
-            b.g_upper.len()
-        )));
-    }
-    let (mut xl, mut xu, mut gl, mut gu) = (b.x_lower, b.x_upper, b.g_lower, b.g_upper);
-    // SAFETY: the bound arrays have the lengths passed (checked above) and are copied by
-    // IPOPT; the callbacks have the signatures of IpStdCInterface.h.
-    let raw = unsafe {
-        sys::CreateIpoptProblem(
-            n as sys::Index,
-            xl.as_mut_ptr(),
-            xu.as_mut_ptr(),
-            m as sys::Index,
-            gl.as_mut_ptr(),
-            gu.as_mut_ptr(),
-            jac as sys::Index,
-            hess.unwrap_or(0) as sys::Index,
-            0,
-            Some(eval_f),
-            Some(eval_g),
-            Some(eval_grad_f),
-            Some(eval_jac_g),
-            Some(eval_h),
-        )
-    };
-    let problem = Problem(NonNull::new(raw).ok_or_else(|| {
-        RunError::Create("CreateIpoptProblem refused the problem (inconsistent bounds?)".into())
-    })?);
-    let mut all: Vec<(&str, OptionValue)> = vec![
-        ("sb", OptionValue::Str("yes".into())),
-        // `TOPARM_IPOPT_PRINT=5` shows IPOPT's iteration log on stdout, for diagnosis.
-        ("print_level", OptionValue::Int(print_level())),
-    ];
-    if hess.is_none() {
-        all.push((
-            "hessian_approximation",
-            OptionValue::Str("limited-memory".into()),
-        ));
-    }
-    all.extend(options.iter().cloned());
-    for (key, value) in &all {
-        let k = CString::new(*key).map_err(|_| RunError::Option(key.to_string()))?;
-        // SAFETY: the problem is alive; IPOPT copies the NUL-terminated strings.
-        let ok = unsafe {
-            match value {
-                OptionValue::Str(v) => {
-                    let v = CString::new(v.as_str())
-                        .map_err(|_| RunError::Option(format!("{key} = {v}")))?;
-                    sys::AddIpoptStrOption(
-                        problem.0.as_ptr(),
-                        k.as_ptr() as *mut _,
-                        v.as_ptr() as *mut _,
-                    )
-                }
-                OptionValue::Num(v) => {
-                    sys::AddIpoptNumOption(problem.0.as_ptr(), k.as_ptr() as *mut _, *v)
-                }
-                OptionValue::Int(v) => {
-                    sys::AddIpoptIntOption(problem.0.as_ptr(), k.as_ptr() as *mut _, *v)
-                }
-            }
-        };
-        if ok == 0 {
-            return Err(RunError::Option(format!("{key} = {value:?}")));
-        }
-    }
     // SAFETY: the problem is alive; the callback has the Intermediate_CB signature.
     unsafe { sys::SetIntermediateCallback(problem.0.as_ptr(), Some(intermediate)) };
     let mut x = x0.to_vec();
@@ -509,6 +431,103 @@ fn solve_locked(
         inf_pr: ctx.inf_pr,
         inf_du: ctx.inf_du,
     })
+}
+
+/// IPOPT's problem for `nlp` from `x0` (their sizes checked), and whether `nlp` gives
+/// its exact Hessian.
+fn create_problem(nlp: &mut (dyn Nlp + Send), x0: &[f64]) -> Result<(Problem, bool), RunError> {
+    let (n, m) = (nlp.n(), nlp.m());
+    let b = nlp.bounds();
+    let jac = nlp.jacobian_structure().len();
+    let hess = nlp.hessian_structure().map(|h| h.len());
+    let sizes_ok = b.x_lower.len() == n
+        && b.x_upper.len() == n
+        && b.g_lower.len() == m
+        && b.g_upper.len() == m
+        && x0.len() == n;
+    if !sizes_ok {
+        return Err(RunError::Create(format!(
+            "sizes disagree: n = {n}, m = {m}, x0 {}, bounds {} {} {} {}",
+            x0.len(),
+            b.x_lower.len(),
+            b.x_upper.len(),
+            b.g_lower.len(),
+            b.g_upper.len()
+        )));
+    }
+    let (mut xl, mut xu, mut gl, mut gu) = (b.x_lower, b.x_upper, b.g_lower, b.g_upper);
+    // SAFETY: the bound arrays have the lengths passed (checked above) and are copied by
+    // IPOPT; the callbacks have the signatures of IpStdCInterface.h.
+    let raw = unsafe {
+        sys::CreateIpoptProblem(
+            n as sys::Index,
+            xl.as_mut_ptr(),
+            xu.as_mut_ptr(),
+            m as sys::Index,
+            gl.as_mut_ptr(),
+            gu.as_mut_ptr(),
+            jac as sys::Index,
+            hess.unwrap_or(0) as sys::Index,
+            0,
+            Some(eval_f),
+            Some(eval_g),
+            Some(eval_grad_f),
+            Some(eval_jac_g),
+            Some(eval_h),
+        )
+    };
+    let problem = Problem(NonNull::new(raw).ok_or_else(|| {
+        RunError::Create("CreateIpoptProblem refused the problem (inconsistent bounds?)".into())
+    })?);
+    Ok((problem, hess.is_some()))
+}
+
+/// Sets the silencing options, the quasi-Newton Hessian where `nlp` gives none, then
+/// `options`.
+fn add_options(
+    problem: &Problem,
+    exact_hessian: bool,
+    options: &[(&str, OptionValue)],
+) -> Result<(), RunError> {
+    let mut all: Vec<(&str, OptionValue)> = vec![
+        ("sb", OptionValue::Str("yes".into())),
+        // `TOPARM_IPOPT_PRINT=5` shows IPOPT's iteration log on stdout, for diagnosis.
+        ("print_level", OptionValue::Int(print_level())),
+    ];
+    if !exact_hessian {
+        all.push((
+            "hessian_approximation",
+            OptionValue::Str("limited-memory".into()),
+        ));
+    }
+    all.extend(options.iter().cloned());
+    for (key, value) in &all {
+        let k = CString::new(*key).map_err(|_| RunError::Option(key.to_string()))?;
+        // SAFETY: the problem is alive; IPOPT copies the NUL-terminated strings.
+        let ok = unsafe {
+            match value {
+                OptionValue::Str(v) => {
+                    let v = CString::new(v.as_str())
+                        .map_err(|_| RunError::Option(format!("{key} = {v}")))?;
+                    sys::AddIpoptStrOption(
+                        problem.0.as_ptr(),
+                        k.as_ptr() as *mut _,
+                        v.as_ptr() as *mut _,
+                    )
+                }
+                OptionValue::Num(v) => {
+                    sys::AddIpoptNumOption(problem.0.as_ptr(), k.as_ptr() as *mut _, *v)
+                }
+                OptionValue::Int(v) => {
+                    sys::AddIpoptIntOption(problem.0.as_ptr(), k.as_ptr() as *mut _, *v)
+                }
+            }
+        };
+        if ok == 0 {
+            return Err(RunError::Option(format!("{key} = {value:?}")));
+        }
+    }
+    Ok(())
 }
 
 /// IPOPT's `print_level`: 0 (silent) unless the environment variable `TOPARM_IPOPT_PRINT`

@@ -2,6 +2,7 @@
 //! and the solver's reports (`report`) of a run. Nothing below imports them.
 
 pub mod csv;
+pub mod global;
 pub mod record;
 pub mod report;
 pub mod suite;
