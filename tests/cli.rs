@@ -533,12 +533,17 @@ fn error_kinds_exit_with_their_own_codes() {
         (&["suite", invalid], 5, "optimal_goal_missing.toml"),
         (&["global", "--no-such-flag"], 2, "--no-such-flag"),
     ];
+    let mut wrong = vec![];
     for (args, want, names) in cases {
         let (code, out, err) = toparm(args);
-        assert_eq!(code, want, "toparm {}: {err}{out}", args.join(" "));
-        assert!(err.contains(names), "toparm {}: {err}", args.join(" "));
-        assert!(out.is_empty(), "{out}");
+        if code != want || !err.contains(names) || !out.is_empty() {
+            wrong.push(format!(
+                "toparm {}: exit {code}, expected {want}: {err}{out}",
+                args.join(" ")
+            ));
+        }
     }
+    assert!(wrong.is_empty(), "{}", wrong.join("\n"));
 }
 
 /// `toparm global` where no path exists: exit 12 (no path), the proved reason on
