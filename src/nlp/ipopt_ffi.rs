@@ -85,8 +85,8 @@ pub enum OptionValue {
 /// What `IpoptSolve` returned.
 #[derive(Clone, Debug)]
 pub struct RawSolution {
-    /// IPOPT's `ApplicationReturnStatus` code.
-    pub status: i32,
+    /// IPOPT's `ApplicationReturnStatus`.
+    pub status: super::IpoptStatus,
     pub x: Vec<f64>,
     pub g: Vec<f64>,
     pub objective: f64,
@@ -375,6 +375,67 @@ fn solve_locked(
     time_guard: Duration,
 ) -> Result<RawSolution, RunError> {
     let started = Instant::now();
+    let (problem, exact_hessian) = create_problem(nlp, x0)?;
+    add_options(&problem, exact_hessian, options)?;
+    let (n, m) = (nlp.n(), nlp.m());
+    // SAFETY: the problem is alive; the callback has the Intermediate_CB signature.
+    unsafe { sys::SetIntermediateCallback(problem.0.as_ptr(), Some(intermediate)) };
+    let mut x = x0.to_vec();
+    let mut g = vec![0.0; m];
+    let mut obj = f64::NAN;
+    let mut mult_g = vec![0.0; m];
+    let mut zl = vec![0.0; n];
+    let mut zu = vec![0.0; n];
+    let mut ctx = Context {
+        nlp,
+        panic: None,
+        deadline: started + time_guard,
+        timed_out: false,
+        iterations: 0,
+        inf_pr: f64::NAN,
+        inf_du: f64::NAN,
+    };
+    // SAFETY: every output array has the length IPOPT writes (n or m); `ctx` outlives the
+    // call and is reached only through the user-data pointer while IPOPT runs.
+    let status = unsafe {
+        sys::IpoptSolve(
+            problem.0.as_ptr(),
+            x.as_mut_ptr(),
+            g.as_mut_ptr(),
+            &mut obj,
+            mult_g.as_mut_ptr(),
+            zl.as_mut_ptr(),
+            zu.as_mut_ptr(),
+            &mut ctx as *mut Context as *mut c_void,
+        )
+    };
+    drop(problem);
+    if let Some(p) = ctx.panic {
+        return Err(RunError::Panic(p));
+    }
+    if ctx.timed_out {
+        return Err(RunError::TimeLimit {
+            iterations: ctx.iterations,
+            seconds: started.elapsed().as_secs_f64(),
+        });
+    }
+    Ok(RawSolution {
+        status: super::IpoptStatus::from_code(status as i32),
+        x,
+        g,
+        objective: obj,
+        mult_g,
+        mult_x_lower: zl,
+        mult_x_upper: zu,
+        iterations: ctx.iterations,
+        inf_pr: ctx.inf_pr,
+        inf_du: ctx.inf_du,
+    })
+}
+
+/// IPOPT's problem for `nlp` from `x0` (their sizes checked), and whether `nlp` gives
+/// its exact Hessian.
+fn create_problem(nlp: &mut (dyn Nlp + Send), x0: &[f64]) -> Result<(Problem, bool), RunError> {
     let (n, m) = (nlp.n(), nlp.m());
     let b = nlp.bounds();
     let jac = nlp.jacobian_structure().len();
@@ -418,12 +479,22 @@ fn solve_locked(
     let problem = Problem(NonNull::new(raw).ok_or_else(|| {
         RunError::Create("CreateIpoptProblem refused the problem (inconsistent bounds?)".into())
     })?);
+    Ok((problem, hess.is_some()))
+}
+
+/// Sets the silencing options, the quasi-Newton Hessian where `nlp` gives none, then
+/// `options`.
+fn add_options(
+    problem: &Problem,
+    exact_hessian: bool,
+    options: &[(&str, OptionValue)],
+) -> Result<(), RunError> {
     let mut all: Vec<(&str, OptionValue)> = vec![
         ("sb", OptionValue::Str("yes".into())),
         // `TOPARM_IPOPT_PRINT=5` shows IPOPT's iteration log on stdout, for diagnosis.
         ("print_level", OptionValue::Int(print_level())),
     ];
-    if hess.is_none() {
+    if !exact_hessian {
         all.push((
             "hessian_approximation",
             OptionValue::Str("limited-memory".into()),
@@ -456,59 +527,7 @@ fn solve_locked(
             return Err(RunError::Option(format!("{key} = {value:?}")));
         }
     }
-    // SAFETY: the problem is alive; the callback has the Intermediate_CB signature.
-    unsafe { sys::SetIntermediateCallback(problem.0.as_ptr(), Some(intermediate)) };
-    let mut x = x0.to_vec();
-    let mut g = vec![0.0; m];
-    let mut obj = f64::NAN;
-    let mut mult_g = vec![0.0; m];
-    let mut zl = vec![0.0; n];
-    let mut zu = vec![0.0; n];
-    let mut ctx = Context {
-        nlp,
-        panic: None,
-        deadline: started + time_guard,
-        timed_out: false,
-        iterations: 0,
-        inf_pr: f64::NAN,
-        inf_du: f64::NAN,
-    };
-    // SAFETY: every output array has the length IPOPT writes (n or m); `ctx` outlives the
-    // call and is reached only through the user-data pointer while IPOPT runs.
-    let status = unsafe {
-        sys::IpoptSolve(
-            problem.0.as_ptr(),
-            x.as_mut_ptr(),
-            g.as_mut_ptr(),
-            &mut obj,
-            mult_g.as_mut_ptr(),
-            zl.as_mut_ptr(),
-            zu.as_mut_ptr(),
-            &mut ctx as *mut Context as *mut c_void,
-        )
-    };
-    drop(problem);
-    if let Some(p) = ctx.panic {
-        return Err(RunError::Panic(p));
-    }
-    if ctx.timed_out {
-        return Err(RunError::TimeLimit {
-            iterations: ctx.iterations,
-            seconds: started.elapsed().as_secs_f64(),
-        });
-    }
-    Ok(RawSolution {
-        status: status as i32,
-        x,
-        g,
-        objective: obj,
-        mult_g,
-        mult_x_lower: zl,
-        mult_x_upper: zu,
-        iterations: ctx.iterations,
-        inf_pr: ctx.inf_pr,
-        inf_du: ctx.inf_du,
-    })
+    Ok(())
 }
 
 /// IPOPT's `print_level`: 0 (silent) unless the environment variable `TOPARM_IPOPT_PRINT`
