@@ -83,10 +83,6 @@ pub enum Error {
         #[source]
         source: Box<Error>,
     },
-    /// A failure without a kind of its own; only `plan::optimal::Seed::timed` still
-    /// makes one.
-    #[error("{0}")]
-    Other(String),
 }
 
 pub type Result<T> = std::result::Result<T, Error>;
@@ -132,7 +128,6 @@ pub mod exit {
     pub const NO_PATH: u8 = 12;
     pub const OUTPUT: u8 = 13;
     pub const UNAVAILABLE: u8 = 14;
-    pub const OTHER: u8 = 15;
 }
 
 impl Error {
@@ -162,7 +157,6 @@ impl Error {
             Error::Output { .. } => exit::OUTPUT,
             Error::Unavailable(_) => exit::UNAVAILABLE,
             Error::Context { source, .. } => source.exit_code(),
-            Error::Other(_) => exit::OTHER,
         }
     }
 
@@ -189,7 +183,6 @@ impl Error {
             Error::NoPath(m) => Error::NoPath(format!("{ctx}: {m}")),
             Error::NoConvergence(m) => Error::NoConvergence(format!("{ctx}: {m}")),
             Error::NotCertified(m) => Error::NotCertified(format!("{ctx}: {m}")),
-            Error::Other(m) => Error::Other(format!("{ctx}: {m}")),
             Error::TimeLimit(m) => Error::TimeLimit(format!("{ctx}: {m}")),
             Error::Schedule(m) => Error::Schedule(format!("{ctx}: {m}")),
             Error::Solver {
@@ -258,7 +251,6 @@ mod tests {
                 message: "m".into(),
             },
             Error::Unavailable("font".into()),
-            Error::Other("o".into()),
         ];
         let codes: Vec<u8> = all.iter().map(Error::exit_code).collect();
         let mut distinct = codes.clone();

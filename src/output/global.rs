@@ -78,7 +78,7 @@ pub struct GlobalReport<'a> {
     #[serde(rename = "T_search")]
     pub t_search: Option<f64>,
     pub refinement: Option<&'a Refinement>,
-    pub refinement_error: Option<&'a str>,
+    pub refinement_error: Option<String>,
     pub goal: [f64; 2],
     #[serde(rename = "free_optimum_T")]
     pub free_optimum_t: Option<f64>,
@@ -114,7 +114,7 @@ impl<'a> GlobalReport<'a> {
             t: p.t_final,
             t_search: p.search_t(),
             refinement: p.refinement(),
-            refinement_error: p.refinement_error(),
+            refinement_error: p.refinement_error().map(|e| e.to_string()),
             goal: g.goal,
             free_optimum_t: p.free().map(|f| f.t_final),
             min_clearance,

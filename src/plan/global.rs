@@ -194,7 +194,7 @@ pub struct GlobalPlan {
     pub free_optima: Vec<Extremal>,
     /// The refined motion, or why the refinement failed (None: not asked for).
     #[serde(skip)]
-    pub refined: Option<std::result::Result<Optimal<2, Extremal>, String>>,
+    pub refined: Option<std::result::Result<Optimal<2, Extremal>, std::sync::Arc<Error>>>,
     /// The grid spacing that found the candidates (rad), and the coarser ones that found
     /// no path before it.
     pub spacing: [f64; 2],
@@ -405,7 +405,7 @@ fn plan_at(
             // The safety net ends the plan; any other failure falls back to the search's.
             match refine(world, start, &candidates, &free_optima, opts.margin, ro) {
                 Err(e @ Error::TimeLimit(_)) => return Err(e),
-                r => Some(r.map_err(|e| e.to_string())),
+                r => Some(r.map_err(std::sync::Arc::new)),
             }
         }
     };

@@ -56,7 +56,7 @@ pub struct GlobalOutcome {
     pub search: GlobalPlan,
     /// The refinement's report where it made the plan; `Err`: why it failed and the
     /// B-spline motion is the plan; `None`: no refinement was asked for.
-    pub refinement: Option<std::result::Result<Refinement, String>>,
+    pub refinement: Option<std::result::Result<Refinement, std::sync::Arc<crate::error::Error>>>,
     /// The exact extremal, where the minimum principle made the refined plan.
     pub extremal: Option<Extremal>,
     /// The certified bang-bang optimum between the same states, obstacles ignored.
@@ -161,11 +161,11 @@ impl Plan {
         }
     }
     /// Why a refinement that was asked for failed.
-    pub fn refinement_error(&self) -> Option<&str> {
+    pub fn refinement_error(&self) -> Option<&crate::error::Error> {
         self.global()
             .and_then(|g| g.refinement.as_ref())
             .and_then(|r| r.as_ref().err())
-            .map(String::as_str)
+            .map(|e| &**e)
     }
     /// A global plan's search: T of its B-spline motion (s).
     pub fn search_t(&self) -> Option<f64> {

@@ -84,7 +84,7 @@ impl<const N: usize> Seed<N> {
     ) -> Result<Self> {
         use crate::plan::path::{self as phase, PhaseOptions};
         let sol = phase::solve(chain, path, &PhaseOptions::default())
-            .map_err(|e| Error::Other(format!("timing the seed {label}: {e}")))?;
+            .map_err(|e| e.within(format!("timing the seed {label}")))?;
         Ok(Seed {
             label: format!("{label}, T = {:.6} s", sol.t_final),
             goal: State::rest(end),
