@@ -424,3 +424,42 @@ fn the_3d_grid_path_keeps_the_margin_between_its_samples() {
         assert!((clear(a) - clear(b)).abs() <= lip * d + 1e-12);
     }
 }
+
+/// A winding that no grid path reaches may hold the optimum: on this seeded layout
+/// (scripts/independent_layouts.py, seed 2026, `random_02`) the grid at 0.25 rad finds
+/// paths only to psi_b = 0 and +2 pi, while the fastest motion ends at psi_b = -2 pi. The
+/// independent multi-start (scripts/casadi_global.py, 120 intervals) finds 0.9171653 s
+/// there; toparm planned 1.2430095 s at psi_b = 0 until the free optimum of every winding
+/// not proved walled off seeded the refinement (docs/reports/2026-12-21-independent-optimum.md).
+#[test]
+fn the_refinement_finds_the_optimum_in_a_winding_the_grid_misses() {
+    let obs = [
+        disc(0.090613, 0.528704, 0.041198),
+        disc(-0.252699, 0.567787, 0.034221),
+    ];
+    let opts = GlobalOptions {
+        same_pose: true,
+        margin: 0.01,
+        ..GlobalOptions::default()
+    };
+    let g = plan_among(&obs, [1.602833, 0.0], &opts).unwrap();
+    let o = match &g.refined {
+        Some(Ok(o)) => o,
+        other => panic!(
+            "no refined plan: {:?}",
+            other.as_ref().map(|r| r.as_ref().err())
+        ),
+    };
+    assert!(
+        (o.goal.q[1] + std::f64::consts::TAU).abs() < 1e-12,
+        "ends at psi_b = {}",
+        o.goal.q[1]
+    );
+    // The independent optimum, which lies above the exact one by its mesh's error
+    // (2e-6 to 6e-5 of T on these layouts), plus 5e-5 of T.
+    assert!(
+        o.report.t_final < 0.9171653 * (1.0 + 5e-5),
+        "T = {} s",
+        o.report.t_final
+    );
+}

@@ -844,6 +844,24 @@ pub fn continuation(
 }
 
 /// Cold solve of one structure for a goal: the anchor, then continuation.
+///
+/// ```
+/// use toparm::base::model::ArmSpec;
+/// use toparm::plan::common::structure::{paper_structures, Goal};
+/// use toparm::plan::indirect::{paper, pmp};
+///
+/// let chain = ArmSpec::geering().chain::<2>()?;
+/// // The paper's type 3 motion: its structure, to its printed goal.
+/// let ex = paper::examples().into_iter().find(|e| e.kind == 3).unwrap();
+/// let (_, s) = &paper_structures()[2];
+/// let goal = Goal { phi_b: ex.phi_b, psi_b: ex.psi_b };
+/// let e = pmp::solve_structure(&chain, &goal, s, &pmp::Options::default())?;
+/// assert!(e.certificate.optimal);
+/// // 0.975644430 s against the printed 0.9755 (docs/results.md): the paper rounds.
+/// assert!((e.t_final - 0.975644430).abs() < 1e-9);
+/// assert!((e.t_final - ex.t_final).abs() < 2e-4);
+/// # Ok::<(), toparm::Error>(())
+/// ```
 pub fn solve_structure(
     chain: &Chain<2>,
     goal: &Goal,

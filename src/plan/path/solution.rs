@@ -84,6 +84,19 @@ pub enum Method {
 /// T changes by at most `opts.tol` or `opts.max_refinements` doublings ran; the last pass
 /// either way, with [`PhaseSolution::converged`] saying which. Callers that seed or
 /// bound (search, optimal) may use an unconverged pass; `toparm path` refuses it.
+///
+/// ```
+/// use toparm::base::{model::ArmSpec, path::Line};
+/// use toparm::plan::path::{self as phase, PhaseOptions};
+///
+/// let chain = ArmSpec::geering().chain::<2>()?;
+/// let line = Line::new([0.0, 0.0], [1.0, -0.5])?;
+/// let sol = phase::solve(&chain, &line, &PhaseOptions::default())?;
+/// assert!(sol.converged && sol.t_final > 0.0);
+/// // Rest to rest: the profile starts and ends at mu = 0.
+/// assert_eq!(sol.profile.first().map(|p| p.1), Some(0.0));
+/// # Ok::<(), toparm::Error>(())
+/// ```
 pub fn solve<const N: usize>(
     chain: &Chain<N>,
     path: &dyn JointPath<N>,
