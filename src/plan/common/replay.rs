@@ -63,30 +63,24 @@ pub fn dense_check<const N: usize>(
     }
 }
 
-/// [`dense_check`] at `dt` (s), the step halved (at most four times) while the replay
+/// A dense check (`check(step)`, e.g. [`dense_check`]) at `dt` (s), the step halved (at most four times) while the replay
 /// ends farther than `target` from the goal and the last halving cut that distance by at
 /// least 4x (RK4's error falls 16x per halving; a smaller fall is the schedule's own
 /// miss, which shorter steps cannot mend). Returns the check and its step. The 6-link
 /// chain's exact bang-bang plan misses by 1.4e-7 at 1e-4 s and by 2.5e-11 - 5.4e-11 at
 /// 1.25e-5 s.
-#[allow(clippy::too_many_arguments)]
-pub fn converged_dense_check<const N: usize>(
-    chain: &Chain<N>,
-    radii: &[f64],
-    obstacles: &[Obstacle],
-    sched: &Schedule,
-    start: State<N>,
-    goal: State<N>,
+pub fn converged_dense_check(
     dt: f64,
     target: f64,
+    check: impl Fn(f64) -> DenseCheck,
 ) -> (DenseCheck, f64) {
     let mut dt = dt;
-    let mut d = dense_check(chain, radii, obstacles, sched, start, goal, dt);
+    let mut d = check(dt);
     for _ in 0..4 {
         if d.terminal_error <= target {
             break;
         }
-        let finer = dense_check(chain, radii, obstacles, sched, start, goal, dt / 2.0);
+        let finer = check(dt / 2.0);
         let fell = finer.terminal_error * 4.0 <= d.terminal_error;
         (d, dt) = (finer, dt / 2.0);
         if !fell {

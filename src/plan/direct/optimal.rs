@@ -535,16 +535,9 @@ impl<const N: usize, E> Run<'_, '_, N, E> {
     /// than `target` and keeps converging.
     fn dense_at(&self, sched: &Schedule, goal: State<N>, target: f64) -> DenseCheck {
         let s = self.s;
-        replay::converged_dense_check(
-            s.chain,
-            s.radii,
-            s.obstacles,
-            sched,
-            s.start,
-            goal,
-            self.opts.dense_dt,
-            target,
-        )
+        replay::converged_dense_check(self.opts.dense_dt, target, |dt| {
+            replay::dense_check(s.chain, s.radii, s.obstacles, sched, s.start, goal, dt)
+        })
         .0
     }
 

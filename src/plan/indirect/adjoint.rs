@@ -535,16 +535,9 @@ pub fn certify_dt<const N: usize>(
     start: &State<N>,
     goal: &State<N>,
 ) -> f64 {
-    replay::converged_dense_check(
-        chain,
-        &[],
-        &[],
-        sched,
-        *start,
-        *goal,
-        CERTIFY_DT,
-        TERMINAL_TOL / 10.0,
-    )
+    replay::converged_dense_check(CERTIFY_DT, TERMINAL_TOL / 10.0, |dt| {
+        replay::dense_check(chain, &[], &[], sched, *start, *goal, dt)
+    })
     .1
 }
 
