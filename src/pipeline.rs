@@ -320,7 +320,7 @@ fn plan_optimal_n<const N: usize>(
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<Plan> {
     use crate::base::model::to_array;
-    use crate::plan::direct::optimal::{adjoint_free_exact, optimise, Seed};
+    use crate::plan::direct::optimal::{adjoint_free_exact, optimise};
     let chain = s.typed_chain::<N>()?;
     let ctx = s.path().display().to_string();
     let start: [f64; N] = to_array(&s.start().q);
@@ -332,7 +332,7 @@ fn plan_optimal_n<const N: usize>(
     // nodes.
     let mut lattice = None;
     if let Some(g) = grid {
-        use crate::plan::search::lattice::{search, LatticeOptions};
+        use crate::plan::search::lattice::LatticeOptions;
         progress("grid search");
         let b = g.search_box(s.chain().position_limits());
         let lo = LatticeOptions {
@@ -341,15 +341,16 @@ fn plan_optimal_n<const N: usize>(
             turn_limit_deg: g.turn_limit_deg,
             margin: s.margin(),
         };
-        let found = search(chain, &radii, s.obstacles(), start, goal, &lo)
-            .map_err(|e| e.in_context(&format!("{ctx}: global search")))?;
-        let path = crate::base::path::CubicSpline::new(found.points_of::<N>(), "the grid path")?;
-        let label = format!(
-            "grid path ({} nodes, t2 = {:.6} s)",
-            found.points.len(),
-            found.t2_s
-        );
-        seeds.push(Seed::timed(chain, label, &path, goal).map_err(|e| e.in_context(&ctx))?);
+        let (seed, found) = crate::plan::global::lattice_seed(
+            chain,
+            &radii,
+            s.obstacles(),
+            start,
+            goal,
+            &lo,
+            &ctx,
+        )?;
+        seeds.push(seed);
         lattice = Some(Box::new(found));
         progress("direct transcription");
     }

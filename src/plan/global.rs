@@ -753,3 +753,27 @@ fn free_optima(chain: &Chain<2>, goals: &[[f64; 2]]) -> Vec<Extremal> {
         })
         .collect()
 }
+
+/// The global search's seed for an arm of any number of joints: the fastest path on the
+/// joint-space lattice from `start` to `goal` (rad), splined through its nodes and timed
+/// by the phase plane; with the lattice's result. `ctx` names the scenario in errors.
+pub fn lattice_seed<const N: usize>(
+    chain: &Chain<N>,
+    radii: &[f64],
+    obstacles: &[crate::base::geometry::Obstacle],
+    start: [f64; N],
+    goal: [f64; N],
+    opts: &crate::plan::search::lattice::LatticeOptions<N>,
+    ctx: &str,
+) -> Result<(Seed<N>, crate::plan::search::lattice::LatticePath)> {
+    let found = crate::plan::search::lattice::search(chain, radii, obstacles, start, goal, opts)
+        .map_err(|e| e.in_context(&format!("{ctx}: global search")))?;
+    let path = crate::base::path::CubicSpline::new(found.points_of::<N>(), "the grid path")?;
+    let label = format!(
+        "grid path ({} nodes, t2 = {:.6} s)",
+        found.points.len(),
+        found.t2_s
+    );
+    let seed = Seed::timed(chain, label, &path, goal).map_err(|e| e.in_context(ctx))?;
+    Ok((seed, found))
+}
