@@ -7,7 +7,7 @@
 //!
 //! Run with `cargo run --release --example around_a_disc`.
 
-use toparm::base::geometry::{arm_clearance, Obstacle};
+use toparm::base::geometry::Obstacle;
 use toparm::base::model::ArmSpec;
 use toparm::plan::common::World;
 use toparm::plan::global::{self, GlobalOptions};
@@ -65,14 +65,7 @@ fn main() -> toparm::Result<()> {
     let clearance = rep
         .states
         .iter()
-        .map(|x| {
-            arm_clearance(
-                &chain.joint_positions(&[x.q[0], x.q[1]]),
-                &radii,
-                &obstacles,
-            )
-            .unwrap_or(f64::INFINITY)
-        })
+        .map(|x| world.clearance([x.q[0], x.q[1]]))
         .fold(f64::INFINITY, f64::min);
     println!("replay: final angles off by {miss:.2e} rad, smallest clearance {clearance:.6} m");
     // The plan is judged to 1e-3 rad (the suite's position ceiling) and the margin.

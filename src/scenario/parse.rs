@@ -824,22 +824,7 @@ fn optimal(c: &Ctx, (start, goal): Ends, p: &mut Problems) -> Resolved {
     };
     let (dir, dof) = (c.dir, c.dof);
     refinement(p, *contact_buffer_m, *max_iterations);
-    match &goal {
-        None => p.bad("goal", "(missing)", "the optimal planner needs a goal"),
-        Some(g) if g.qd.iter().any(|v| *v != 0.0) => p.bad(
-            "goal.qd_rad_s",
-            format!("{:?}", g.qd),
-            "the optimal planner plans rest to rest",
-        ),
-        _ => {}
-    }
-    if start.qd.iter().any(|v| *v != 0.0) {
-        p.bad(
-            "start.qd_rad_s",
-            format!("{:?}", start.qd),
-            "the optimal planner plans rest to rest",
-        );
-    }
+    rest_to_rest("optimal planner", &start, goal.as_ref(), p);
     if waypoints.is_some() && control_points.is_some() {
         p.bad(
             "planner",

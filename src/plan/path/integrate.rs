@@ -2,8 +2,9 @@
 //! x = mu^2 (RK4 in lambda), the switching points on the velocity limit curve, and the
 //! profile that these curves bound.
 
-#[allow(unused_imports)]
-use super::*;
+use super::limits::{coeffs, Bounds, Coeffs};
+use super::path_error;
+use super::solution::{SwitchKind, SwitchPoint};
 use crate::base::model::Chain;
 use crate::base::path::JointPath;
 use crate::error::Result;

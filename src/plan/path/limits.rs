@@ -1,8 +1,6 @@
 //! The path's torque coefficients (eq. 3.6) and the acceleration bounds they give: the
 //! velocity limit curve x_max(lambda) and the feasible range of mu' at each point.
 
-#[allow(unused_imports)]
-use super::*;
 use crate::base::model::Chain;
 
 /// The coefficients of eq. 3.6 at one lambda, per joint (N m s^2, N m s^2, N m s, N m).

@@ -20,15 +20,7 @@ pub mod solution;
 
 use crate::error::Error;
 pub use integrate::BISECTIONS;
-#[allow(unused_imports)]
-use integrate::*;
-#[allow(unused_imports)]
-use limits::*;
 pub use limits::{coeffs, Coeffs};
-#[allow(unused_imports)]
-use quadrature::*;
-#[allow(unused_imports)]
-use solution::*;
 pub use solution::{lower_bounds, solve, Method, PhaseSolution, SwitchKind, SwitchPoint};
 
 /// Solver settings.
@@ -69,6 +61,7 @@ fn path_error(ctx: &str, field: &str, value: impl std::fmt::Display, why: String
 
 #[cfg(test)]
 mod tests {
+    use super::integrate::{bisect, locate};
     use super::*;
     use crate::base::model::ArmSpec;
     use crate::base::path::JointPath;

@@ -1,7 +1,6 @@
 //! The motion time T = integral of dlambda / mu (eq. 3.9) over the profile.
 
-#[allow(unused_imports)]
-use super::*;
+use super::integrate::{hermite, Piece, Solver, TINY};
 
 /// 3-point Gauss-Legendre on [0, 1] (exact for degree 5).
 pub(super) const GL: [(f64, f64); 3] = [

@@ -1,8 +1,13 @@
 //! The solver's entry point ([`solve`]: passes on a grid refined until T settles) and
 //! its result: the profile, the switching points, T, the torques and the schedule.
 
-#[allow(unused_imports)]
-use super::*;
+use super::integrate::{
+    hermite, hermite_slope, locate, midpoint_coeffs, Node, Piece, Solver, NO_LEFT, TINY,
+    ZERO_INERTIA_NODES,
+};
+use super::limits::{coeffs, Bounds, Coeffs};
+use super::quadrature::{motion_time, quad_points};
+use super::{path_error, PhaseOptions};
 use crate::base::model::Chain;
 use crate::base::path::JointPath;
 use crate::base::schedule::{Arc, Schedule};
