@@ -33,6 +33,7 @@ fn bench(c: &mut Criterion) {
         label: "candidate".into(),
         goal: State::rest(goal),
         trajectory: timed(&chain, &path),
+        bound: 0.0,
     };
     let setting = Setting {
         chain: &chain,

@@ -627,12 +627,19 @@ pub fn run_and_record<'a>(
     Vec<crate::pipeline::Trial>,
     Option<PathBuf>,
 )> {
+    use rayon::prelude::*;
     let s = run.scenario;
-    let mut ts = Vec::new();
-    for t in crate::pipeline::trials(s) {
-        trial(&t);
-        ts.push(run.trial(&t));
-    }
+    // The plan first: planning runs rayon joins, and a trial blocked on the plan's cell
+    // must not wait for a join that its own thread would have to run. The trials then
+    // replay in parallel; their replays are plain loops, each computed once and shared.
+    let _ = run.plan();
+    let ts: Vec<crate::pipeline::Trial> = crate::pipeline::trials(s)
+        .par_iter()
+        .map(|t| {
+            trial(t);
+            run.trial(t)
+        })
+        .collect();
     std::fs::create_dir_all(out).map_err(|source| Error::Io {
         path: out.to_path_buf(),
         source,

@@ -37,6 +37,7 @@ fn seeds(chain: &toparm::base::model::Chain<2>, goal: [f64; 2]) -> Vec<Seed<2>> 
             label: format!("seed {k}"),
             goal: State::rest(goal),
             trajectory: Trajectory::from_phase(chain, path.as_ref(), &sol),
+            bound: 0.0,
         }
     })
     .collect()

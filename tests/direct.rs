@@ -347,6 +347,7 @@ fn random_layouts_against_multi_start() {
                         label: format!("naive {k} to psi_b {}", w[1]),
                         goal: State::rest(w),
                         trajectory: Trajectory::from_phase(&chain, path.as_ref(), &sol),
+                        bound: 0.0,
                     });
                 }
             }

@@ -463,3 +463,50 @@ fn the_refinement_finds_the_optimum_in_a_winding_the_grid_misses() {
         o.report.t_final
     );
 }
+
+/// A seed whose goal winding's free optimum (a lower bound on every motion to it) lies
+/// beyond the coarse solves worth refining is not solved; the plan is still the fastest
+/// winding's certified extremal. Without obstacles to phi_b = pi: psi_b = -2 pi takes
+/// 1.251965 s, psi_b = 0 at least 1.512849 s, 21 % more than the 0.5 % refined.
+#[test]
+fn a_seed_whose_winding_cannot_win_is_not_solved() {
+    let opts = GlobalOptions {
+        same_pose: true,
+        margin: 0.01,
+        ..GlobalOptions::default()
+    };
+    let g = plan_among(&[], [std::f64::consts::PI, 0.0], &opts).unwrap();
+    let Some(Ok(o)) = &g.refined else {
+        panic!("no refined plan")
+    };
+    let fastest = g
+        .free_optima
+        .iter()
+        .map(|e| e.t_final)
+        .fold(f64::INFINITY, f64::min);
+    // The exact plan is the extremal itself (re-solved from the direct switch times:
+    // equal to 1e-15 on the suite).
+    assert!(
+        (o.report.t_final - fastest).abs() <= 1e-9 * fastest,
+        "T = {} s, the fastest free optimum {fastest} s",
+        o.report.t_final
+    );
+    let seed = |psi: &str| {
+        o.report
+            .seeds
+            .iter()
+            .find(|s| s.label.starts_with("free optimum") && s.label.contains(psi))
+            .unwrap_or_else(|| panic!("no free-optimum seed to {psi}: {:?}", o.report.seeds))
+    };
+    let far = seed("psi_b = 0,");
+    assert!(
+        far.coarse_t.is_none()
+            && far
+                .error
+                .as_deref()
+                .is_some_and(|e| e.starts_with("not solved")),
+        "{far:?}"
+    );
+    let near = seed("psi_b = -2pi");
+    assert!(near.coarse_t.is_some(), "{near:?}");
+}

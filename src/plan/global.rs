@@ -201,6 +201,11 @@ pub struct GlobalPlan {
     pub coarser_spacings: Vec<[f64; 2]>,
 }
 
+/// Most samples of a candidate's seed: 25 per interval of the coarse mesh of 40 it
+/// seeds. The phase plane's profile has up to 64 055 samples on the suite's B-splines,
+/// each torque a bisection of the time integral (1.1 s of `global_around`'s 3.3 s).
+const SEED_SAMPLES: usize = 1000;
+
 /// The direct transcription seeded by every candidate's local optimum and every free
 /// optimum, refined and pinned down ([`optimal::optimise`]).
 fn refine(
@@ -212,6 +217,15 @@ fn refine(
     opts: &OptimalOptions,
 ) -> Result<Optimal<2, Extremal>> {
     let chain = world.chain;
+    // The free optimum of a goal winding (the fastest certified extremal of the minimum
+    // principle's structures, the paper's optimum map) bounds every motion to it from
+    // below: the obstacles only take motions away.
+    let bound = |g: [f64; 2]| {
+        free_optima
+            .iter()
+            .find(|e| [e.goal.phi_b, e.goal.psi_b] == g)
+            .map_or(0.0, |e| e.t_final)
+    };
     let mut seeds = vec![];
     for (k, c) in candidates.iter().enumerate() {
         let Some(o) = &c.optimised else { continue };
@@ -219,10 +233,12 @@ fn refine(
             continue;
         };
         if let Ok(sol) = phase::solve(chain, &path, &PhaseOptions::default()) {
+            let trajectory = Trajectory::from_phase_samples(chain, &path, &sol, SEED_SAMPLES);
             seeds.push(Seed {
                 label: format!("candidate {k}: B-spline, T = {:.6} s", sol.t_final),
                 goal: State::rest(c.goal),
-                trajectory: Trajectory::from_phase(chain, &path, &sol),
+                trajectory,
+                bound: bound(c.goal),
             });
         }
     }
@@ -258,6 +274,7 @@ fn refine(
                 ),
                 goal: State::rest([e.goal.phi_b, e.goal.psi_b]),
                 trajectory: Trajectory::from_schedule(chain, &sched, State::rest(start), 1e-3),
+                bound: e.t_final,
             });
         }
     }

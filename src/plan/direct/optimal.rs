@@ -72,6 +72,10 @@ pub struct Seed<const N: usize> {
     pub label: String,
     pub goal: State<N>,
     pub trajectory: Trajectory<N>,
+    /// A lower bound on T of every motion to this seed's goal (s), 0 where none is
+    /// known: a seed whose bound lies beyond the coarse solves worth refining is not
+    /// solved.
+    pub bound: f64,
 }
 
 impl<const N: usize> Seed<N> {
@@ -89,6 +93,7 @@ impl<const N: usize> Seed<N> {
             label: format!("{label}, T = {:.6} s", sol.t_final),
             goal: State::rest(end),
             trajectory: Trajectory::from_phase(chain, path, &sol),
+            bound: 0.0,
         })
     }
 }
@@ -311,55 +316,97 @@ struct ExactStage<E> {
     touch_times: Vec<f64>,
 }
 
+impl<E> ExactStage<E> {
+    fn empty() -> Self {
+        ExactStage {
+            plan: None,
+            note: String::new(),
+            ok: false,
+            kkt: None,
+            violation: None,
+            touch_times: vec![],
+        }
+    }
+}
+
 /// One seed's accepted early extremal, with the direct T it came from (s).
 type Kept<E> = Option<(f64, FreeExact<E>)>;
+/// One seed's accepted early plan with touch points, with the direct T it came from (s).
+type Touched<E> = Option<(f64, ExactStage<E>)>;
 
 /// The early certification of the refinement. A free motion whose bang-bang structure
 /// the exact solve already certifies on a coarser mesh needs no finer one: the plan is
 /// the extremal, not the mesh's torques (accepted by the same `consistent` and
-/// PLAN_TERMINAL as the exact stage). It is tried on every round whose torques read as
-/// bang-bang, the first included, and not again for a structure whose exact solve failed
-/// for this seed. Each seed's accepted extremal is kept with the T of the solution it
-/// came from, so that it is not solved twice, and ranks the seed. The state sits in cells
-/// because the refinement asks through a shared `Fn`.
+/// PLAN_TERMINAL as the exact stage). Among obstacles the extremal must also keep the
+/// clearance the mesh is solved for: then no constraint holds it, and it is the local
+/// optimum a finer mesh converges to. A structure with touch points is solved exactly
+/// once two rounds in a row read the same structure (the same switches and the same
+/// touches), and accepted on the exact stage's own tests. It is tried on every round whose
+/// torques read as bang-bang, the first included, and not again for a structure whose
+/// exact solve failed for this seed. Each seed's accepted plan is kept with the T of the
+/// solution it came from, so that it is not solved twice, and ranks the seed. The state
+/// sits in cells because the refinement asks through a shared `Fn`.
 struct Early<E> {
     certified: RefCell<Vec<Kept<E>>>,
+    /// Each seed's accepted exact plan with touch points, and the direct T it came from.
+    touched: RefCell<Vec<Touched<E>>>,
     /// The structures whose exact solve failed for the seed being refined.
     failed: RefCell<Vec<String>>,
+    /// The structure (and its touches) of the seed's previous round.
+    last: RefCell<Option<String>>,
 }
 
 impl<E> Early<E> {
     fn new(seeds: usize) -> Self {
         Early {
             certified: RefCell::new((0..seeds).map(|_| None).collect()),
+            touched: RefCell::new((0..seeds).map(|_| None).collect()),
             failed: RefCell::new(vec![]),
+            last: RefCell::new(None),
         }
     }
 
-    /// Whether seed `i`'s solution `sol` is certified by its structure's exact extremal.
+    /// Forgets the previous seed's failures and rounds.
+    fn next_seed(&self) {
+        self.failed.borrow_mut().clear();
+        self.last.replace(None);
+    }
+
+    /// Whether seed `i`'s solution `sol` is certified by its structure's exact solution.
     fn certifies<const N: usize>(
         &self,
         run: &Run<N, E>,
         i: usize,
         sol: &direct::DirectSolution<N>,
     ) -> bool {
-        if !run.opts.exact || !run.s.obstacles.is_empty() {
+        if !run.opts.exact {
             return false;
         }
         let st = structure::extract(sol, run.planned);
-        let name = st.describe();
-        if !st.bang_bang() || !st.contacts.is_empty() || self.failed.borrow().contains(&name) {
+        let name = format!(
+            "{} {:?}",
+            st.describe(),
+            st.contacts
+                .iter()
+                .map(|c| (c.kind, c.link, c.obstacle))
+                .collect::<Vec<_>>()
+        );
+        let repeated = self.last.replace(Some(name.clone())).as_ref() == Some(&name);
+        if !st.bang_bang() || !st.touches_only() || self.failed.borrow().contains(&name) {
             return false;
+        }
+        if !st.contacts.is_empty() {
+            return repeated && self.touch_certifies(run, i, sol, &st, name);
         }
         let goal = run.seeds[i].goal;
         let Some(Ok((sched, t, e))) = (run.free_exact)(&st, sol.t_final, &goal) else {
             self.failed.borrow_mut().push(name);
             return false;
         };
+        let d = run.dense_exact(&sched, goal);
         let ok = consistent(t, sol.t_final, true)
-            && run
-                .passes(&run.dense_exact(&sched, goal), PLAN_TERMINAL)
-                .is_ok();
+            && run.passes(&d, PLAN_TERMINAL).is_ok()
+            && (run.s.obstacles.is_empty() || d.min_clearance >= run.planned);
         if ok {
             self.certified.borrow_mut()[i] = Some((sol.t_final, Ok((sched, t, e))));
         } else {
@@ -368,8 +415,38 @@ impl<E> Early<E> {
         ok
     }
 
-    /// A seed stopped early ranks by its extremal's T, the others by their refined T.
+    /// Whether the exact switch and touch times of `st` certify seed `i`'s solution.
+    fn touch_certifies<const N: usize>(
+        &self,
+        run: &Run<N, E>,
+        i: usize,
+        sol: &direct::DirectSolution<N>,
+        st: &Structure,
+        name: String,
+    ) -> bool {
+        let goal = run.seeds[i].goal;
+        let mut stage = ExactStage::empty();
+        if let Ok((sched, t, _, note)) = run.touches(st, sol.t_final, goal, &mut stage) {
+            let d = run.dense_exact(&sched, goal);
+            if consistent(t, sol.t_final, true) && run.passes(&d, PLAN_TERMINAL).is_ok() {
+                stage.ok = true;
+                stage.note = note;
+                stage.plan = Some((sched, t, d, None));
+                self.touched.borrow_mut()[i] = Some((sol.t_final, stage));
+                return true;
+            }
+        }
+        self.failed.borrow_mut().push(name);
+        false
+    }
+
+    /// A seed stopped early ranks by its exact plan's T, the others by their refined T.
     fn rank<const N: usize>(&self, i: usize, r: &Refined<N>) -> f64 {
+        if let (Some((_, stage)), true) = (&self.touched.borrow()[i], r.accepted) {
+            if let Some((_, t, _, _)) = &stage.plan {
+                return *t;
+            }
+        }
         match &self.certified.borrow()[i] {
             Some((_, Ok((_, t, _)))) if r.accepted => *t,
             _ => r.solution.t_final,
@@ -411,9 +488,13 @@ impl<const N: usize, E> Run<'_, '_, N, E> {
         // (docs/refinement.md).
         coarse_opts.solver.warm = true;
         coarse_opts.solver.mu_init = 1e-3;
-        for (i, seed) in self.seeds.iter().enumerate() {
-            let p = self.problem(seed.goal);
-            let mesh = self.coarse_mesh(seed);
+        // Lowest bound first, so that the seeds whose bound no coarse solve worth
+        // refining can reach are known as early as possible.
+        let mut order: Vec<usize> = (0..self.seeds.len()).collect();
+        order.sort_by(|a, b| self.seeds[*a].bound.total_cmp(&self.seeds[*b].bound));
+        let mut slots: Vec<Option<SeedOutcome>> = vec![None; self.seeds.len()];
+        for i in order {
+            let seed = &self.seeds[i];
             let mut out = SeedOutcome {
                 label: seed.label.clone(),
                 seed_t: seed.trajectory.duration(),
@@ -422,6 +503,22 @@ impl<const N: usize, E> Run<'_, '_, N, E> {
                 coarse_iterations: None,
                 error: None,
             };
+            let best = coarse
+                .iter()
+                .map(|c| c.1.t_final)
+                .fold(f64::INFINITY, f64::min);
+            if seed.bound * (1.0 - BOUND_BIAS) > best * (1.0 + opts.keep_within) {
+                out.error = Some(format!(
+                    "not solved: its goal's bound {:.6} s lies beyond {:.2} % of the best \
+                     coarse T {best:.6} s",
+                    seed.bound,
+                    100.0 * opts.keep_within
+                ));
+                slots[i] = Some(out);
+                continue;
+            }
+            let p = self.problem(seed.goal);
+            let mesh = self.coarse_mesh(seed);
             match direct::solve(&p, &mesh, &seed.trajectory, &coarse_opts) {
                 Ok(sol) => {
                     out.coarse_t = Some(sol.t_final);
@@ -431,8 +528,9 @@ impl<const N: usize, E> Run<'_, '_, N, E> {
                 Err(e @ Error::TimeLimit(_)) => return Err(e),
                 Err(e) => out.error = Some(e.to_string()),
             }
-            outcomes.push(out);
+            slots[i] = Some(out);
         }
+        outcomes.extend(slots.into_iter().flatten());
         if coarse.is_empty() {
             let mut full = opts.refine.direct.clone();
             full.max_substep_s = opts.coarse_substep_s;
@@ -450,7 +548,8 @@ impl<const N: usize, E> Run<'_, '_, N, E> {
                 }
             }
         }
-        coarse.sort_by(|a, b| a.1.t_final.total_cmp(&b.1.t_final));
+        // By T, equal T in the seeds' order.
+        coarse.sort_by(|a, b| a.1.t_final.total_cmp(&b.1.t_final).then(a.0.cmp(&b.0)));
         Ok(coarse)
     }
 
@@ -483,10 +582,9 @@ impl<const N: usize, E> Run<'_, '_, N, E> {
         let seeds = self.seeds;
         let mut distinct: Vec<(usize, direct::DirectSolution<N>)> = vec![];
         for (i, sol) in coarse {
-            let twin = distinct.iter().any(|(j, d)| {
-                seeds[*j].goal == seeds[i].goal
-                    && (d.t_final - sol.t_final).abs() <= 1e-9 * sol.t_final
-            });
+            let twin = distinct
+                .iter()
+                .any(|(j, d)| seeds[*j].goal == seeds[i].goal && twins(d, &sol));
             if !twin && sol.t_final <= best_coarse * (1.0 + self.opts.keep_within) {
                 distinct.push((i, sol));
             }
@@ -504,7 +602,7 @@ impl<const N: usize, E> Run<'_, '_, N, E> {
         let mut best: Option<(usize, Refined<N>, f64)> = None;
         for (i, sol) in distinct.into_iter().take(self.opts.max_refined) {
             let p = self.problem(self.seeds[i].goal);
-            early.failed.borrow_mut().clear();
+            early.next_seed();
             match direct::refine_until(&p, sol, &self.opts.refine, &|x| early.certifies(self, i, x))
             {
                 Ok(r) => {
@@ -586,14 +684,7 @@ impl<const N: usize, E> Run<'_, '_, N, E> {
         winner: usize,
         early: &Early<E>,
     ) -> Result<ExactStage<E>> {
-        let mut stage = ExactStage {
-            plan: None,
-            note: String::new(),
-            ok: false,
-            kkt: None,
-            violation: None,
-            touch_times: vec![],
-        };
+        let mut stage = ExactStage::empty();
         if !self.opts.exact {
             stage.note = "not asked for (exact = false)".into();
             return Ok(stage);
@@ -612,6 +703,11 @@ impl<const N: usize, E> Run<'_, '_, N, E> {
         }
         let sol = &refined.solution;
         let goal = self.seeds[winner].goal;
+        if let Some((t, early_stage)) = early.touched.borrow_mut()[winner].take() {
+            if refined.accepted && t == sol.t_final && !structure.contacts.is_empty() {
+                return Ok(early_stage);
+            }
+        }
         let free = if structure.contacts.is_empty() {
             match early.certified.borrow_mut()[winner].take() {
                 Some((t, found)) if refined.accepted && t == sol.t_final => Some(found),
@@ -898,6 +994,28 @@ pub fn adjoint_free_exact<const N: usize>(
         Some(run())
     }
 }
+
+/// Whether two coarse solutions to one goal are one optimum: T within [`TWIN_T`]
+/// relative and every node's joint angles within [`TWIN_Q`] (rad) on meshes of the same
+/// fractions.
+fn twins<const N: usize>(a: &direct::DirectSolution<N>, b: &direct::DirectSolution<N>) -> bool {
+    let close_q = a.mesh.fractions == b.mesh.fractions
+        && a.nodes
+            .iter()
+            .zip(&b.nodes)
+            .all(|(x, y)| x.q.iter().zip(&y.q).all(|(p, q)| (p - q).abs() <= TWIN_Q));
+    close_q && (a.t_final - b.t_final).abs() <= TWIN_T * b.t_final
+}
+
+/// How far below a seed's bound its coarse T may lie: the coarse mesh's torques are
+/// slower than the continuous optimum, and its RK4 substeps err by under 1e-8 of T
+/// (`integration_error` on the suite); the coarse T of the suite's global seeds lies
+/// 7e-5 to 1.3e-2 above their goals' free optima.
+const BOUND_BIAS: f64 = 1e-3;
+
+/// See [`twins`].
+const TWIN_T: f64 = 1e-6;
+const TWIN_Q: f64 = 1e-3;
 
 /// The exact solution may differ from the direct one (T, s) by the mesh's own error
 /// only: 1e-4 either way on a refined mesh. A solution that stopped the refinement

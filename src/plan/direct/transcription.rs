@@ -129,31 +129,53 @@ impl<const N: usize> Trajectory<N> {
     pub fn duration(&self) -> f64 {
         *self.times.last().expect("a trajectory has samples")
     }
-    /// The path-constrained motion of a phase-plane solution `sol` on `path`.
+    /// The path-constrained motion of a phase-plane solution `sol` on `path`, at every
+    /// sample of its profile.
     pub fn from_phase(
         chain: &Chain<N>,
         path: &dyn JointPath<N>,
         sol: &PhaseSolution,
     ) -> Trajectory<N> {
-        let pts = sol.samples();
-        let mut out = Trajectory {
-            times: vec![],
-            states: vec![],
-            torques: vec![],
-        };
-        for (i, &(l, mu, t)) in pts.iter().enumerate() {
-            let [f, fd, _] = path.eval(l);
-            out.times.push(t);
-            out.states.push(State {
-                q: f,
-                qd: fd.map(|v| v * mu),
-            });
-            if let Some(next) = pts.get(i + 1) {
-                out.torques
-                    .push(sol.torque_at(chain, path, 0.5 * (t + next.2)));
+        Self::from_phase_samples(chain, path, sol, usize::MAX)
+    }
+
+    /// [`Trajectory::from_phase`] at most `max_samples` of the profile's samples (every
+    /// k-th, the last kept).
+    pub fn from_phase_samples(
+        chain: &Chain<N>,
+        path: &dyn JointPath<N>,
+        sol: &PhaseSolution,
+        max_samples: usize,
+    ) -> Trajectory<N> {
+        use rayon::prelude::*;
+        let all = sol.samples();
+        let every = all.len().div_ceil(max_samples.max(2)).max(1);
+        let mut pts: Vec<(f64, f64, f64)> = all.iter().step_by(every).copied().collect();
+        if let (Some(last), Some(kept)) = (all.last(), pts.last()) {
+            if kept != last {
+                pts.push(*last);
             }
         }
-        out
+        // Each torque inverts the phase plane's time integral (a bisection): in parallel.
+        let torques = pts
+            .par_windows(2)
+            .map(|w| sol.torque_at(chain, path, 0.5 * (w[0].2 + w[1].2)))
+            .collect();
+        let states = pts
+            .iter()
+            .map(|&(l, mu, _)| {
+                let [f, fd, _] = path.eval(l);
+                State {
+                    q: f,
+                    qd: fd.map(|v| v * mu),
+                }
+            })
+            .collect();
+        Trajectory {
+            times: pts.iter().map(|p| p.2).collect(),
+            states,
+            torques,
+        }
     }
 
     /// The motion of torque schedule `sched` from `start`: RK4 with steps of at most `dt`

@@ -13,6 +13,7 @@ use crate::base::ode::rk4;
 use crate::error::{Error, Result};
 use crate::plan::common::structure::{Goal, Structure};
 use nalgebra::{DMatrix, DVector, Matrix4};
+use rayon::prelude::*;
 
 /// Default RK4 step (s): the state error at T is ~1e-11 (RK4 with steps cut at the
 /// switches: 2.3e-10 at 1e-3, falling 16x per halving, so ~1.4e-11 here).
@@ -100,13 +101,19 @@ impl Problem<'_> {
     /// 4 x m Jacobian of x(T) by central differences.
     fn jacobian(&self, z: &[f64], d: f64) -> Option<DMatrix<f64>> {
         let m = z.len();
+        // The columns in parallel: each is two integrations of the whole motion.
+        let cols: Vec<([f64; 4], [f64; 4])> = (0..m)
+            .into_par_iter()
+            .map(|c| {
+                let mut zp = z.to_vec();
+                let mut zm = z.to_vec();
+                zp[c] += d;
+                zm[c] -= d;
+                Some((self.terminal(&zp)?, self.terminal(&zm)?))
+            })
+            .collect::<Option<_>>()?;
         let mut j = DMatrix::zeros(4, m);
-        for c in 0..m {
-            let mut zp = z.to_vec();
-            let mut zm = z.to_vec();
-            zp[c] += d;
-            zm[c] -= d;
-            let (a, b) = (self.terminal(&zp)?, self.terminal(&zm)?);
+        for (c, (a, b)) in cols.iter().enumerate() {
             for r in 0..4 {
                 j[(r, c)] = (a[r] - b[r]) / (2.0 * d);
             }
@@ -176,14 +183,18 @@ pub fn solve(
         if iterations > 30 {
             return Err(bad(&format!("no convergence, residual {:?}", r)));
         }
+        let d = 1e-6;
+        let cols: Vec<Vec<f64>> = (0..m)
+            .into_par_iter()
+            .map(|c| {
+                let mut zc = z.clone();
+                zc[c] += d;
+                p.equations(&zc)
+            })
+            .collect::<Option<_>>()
+            .ok_or_else(|| bad("a perturbed guess leaves (0, T)"))?;
         let mut jac = DMatrix::zeros(m, m);
-        for c in 0..m {
-            let mut zc = z.clone();
-            let d = 1e-6;
-            zc[c] += d;
-            let rc = p
-                .equations(&zc)
-                .ok_or_else(|| bad("a perturbed guess leaves (0, T)"))?;
+        for (c, rc) in cols.iter().enumerate() {
             for i in 0..m {
                 jac[(i, c)] = (rc[i] - r[i]) / d;
             }

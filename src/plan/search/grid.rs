@@ -123,6 +123,11 @@ pub const WALL_CELLS_RAD: [f64; 4] = [0.05, 0.025, 0.0125, 0.00625];
 /// between there, and the cells a motion can cross are joined through shared edges. If
 /// no chain of edge-adjacent cells that are not surely blocked joins the start's cell to
 /// any goal's, no collision-free motion joins them at any resolution.
+///
+/// Conversely a cell is surely free when every link's clearance at its centre minus its
+/// bound stays at or above `margin`. A chain of surely free cells inside `bounds` from
+/// the start's cell to a goal's is a collision-free motion, which no finer cells can
+/// wall off: the search stops there with `None`, as the finer sizes would.
 pub fn walled_off(
     chain: &Chain<2>,
     radii: &[f64],
@@ -138,25 +143,68 @@ pub fn walled_off(
     if bounds.iter().flatten().any(|v| !v.is_finite()) {
         return None;
     }
-    let proves = |cell: f64| -> bool {
+    for cell in WALL_CELLS_RAD {
+        let Some(cells) = WallCells::new(chain, radii, obstacles, margin, bounds, cell) else {
+            continue;
+        };
+        let Some(s) = cells.index(start) else {
+            continue;
+        };
+        let targets: Vec<usize> = goals.iter().filter_map(|g| cells.index(*g)).collect();
+        if targets.len() != goals.len() || cells.state[s] == WallCell::Blocked {
+            continue;
+        }
+        if !cells.joins(s, &targets, |k| cells.state[k] != WallCell::Blocked) {
+            return Some(cell);
+        }
+        let inside_free = |k: usize| {
+            cells.state[k] == WallCell::Free && (cells.inside(k) || k == s || targets.contains(&k))
+        };
+        if cells.joins(s, &targets, inside_free) {
+            return None;
+        }
+    }
+    None
+}
+
+/// What [`walled_off`] knows of one cell.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum WallCell {
+    /// Every configuration in it comes closer to an obstacle than the margin.
+    Blocked,
+    /// Every configuration in it keeps the margin.
+    Free,
+    /// Neither is proved.
+    Unknown,
+}
+
+/// Square cells of one side over a joint box, each blocked, free or unknown.
+struct WallCells {
+    bounds: [[f64; 2]; 2],
+    cell: f64,
+    n: [usize; 2],
+    state: Vec<WallCell>,
+}
+
+impl WallCells {
+    /// The cells of side `cell` (rad) over `bounds`; `None` where they are too many to
+    /// afford (wide joint limits).
+    fn new(
+        chain: &Chain<2>,
+        radii: &[f64],
+        obstacles: &[Obstacle],
+        margin: f64,
+        bounds: [[f64; 2]; 2],
+        cell: f64,
+    ) -> Option<Self> {
+        use rayon::prelude::*;
         // One cell more than the box needs, so that rounding leaves no sliver of the box
         // outside the cells (cells beyond the box only add room to pass).
         let n: [usize; 2] =
             std::array::from_fn(|i| ((bounds[i][1] - bounds[i][0]) / cell).ceil() as usize + 1);
-        // Too many cells to afford (wide joint limits): no proof at this size.
         if n[0].saturating_mul(n[1]) > MAX_WALL_CELLS {
-            return false;
+            return None;
         }
-        let index = |q: [f64; 2]| -> Option<usize> {
-            let mut k = [0usize; 2];
-            for i in 0..2 {
-                if !(q[i] >= bounds[i][0] && q[i] <= bounds[i][1]) {
-                    return None;
-                }
-                k[i] = (((q[i] - bounds[i][0]) / cell) as usize).min(n[i] - 1);
-            }
-            Some(k[0] * n[1] + k[1])
-        };
         // Per link: link 1 moves with phi alone, its points at most l1 |dphi| (half a
         // cell side from the centre); link 2 by the whole arm's bound over the
         // half-diagonal.
@@ -164,30 +212,63 @@ pub fn walled_off(
             chain.length[0] * 0.5 * cell,
             clearance_lipschitz(chain) * cell * std::f64::consts::FRAC_1_SQRT_2,
         ];
-        let blocked: Vec<bool> = (0..n[0] * n[1])
+        let state = (0..n[0] * n[1])
+            .into_par_iter()
             .map(|k| {
                 let q = [
                     bounds[0][0] + ((k / n[1]) as f64 + 0.5) * cell,
                     bounds[1][0] + ((k % n[1]) as f64 + 0.5) * cell,
                 ];
                 let joints = chain.joint_positions(&q);
-                (0..2).any(|l| {
+                let c: [f64; 2] = std::array::from_fn(|l| {
                     arm_clearance(&joints[l..l + 2], &radii[l..l + 1], obstacles)
-                        .is_some_and(|c| c + slack[l] < margin - WALL_ROUNDING_M)
-                })
+                        .unwrap_or(f64::INFINITY)
+                });
+                if (0..2).any(|l| c[l] + slack[l] < margin - WALL_ROUNDING_M) {
+                    WallCell::Blocked
+                } else if (0..2).all(|l| c[l] - slack[l] >= margin + WALL_ROUNDING_M) {
+                    WallCell::Free
+                } else {
+                    WallCell::Unknown
+                }
             })
             .collect();
-        let Some(s) = index(start) else { return false };
-        let targets: Vec<usize> = goals.iter().filter_map(|g| index(*g)).collect();
-        if targets.len() != goals.len() || blocked[s] {
-            return false;
+        Some(WallCells {
+            bounds,
+            cell,
+            n,
+            state,
+        })
+    }
+
+    /// The cell that holds `q` (rad), if `q` lies inside the box.
+    fn index(&self, q: [f64; 2]) -> Option<usize> {
+        let mut k = [0usize; 2];
+        for i in 0..2 {
+            if !(q[i] >= self.bounds[i][0] && q[i] <= self.bounds[i][1]) {
+                return None;
+            }
+            k[i] = (((q[i] - self.bounds[i][0]) / self.cell) as usize).min(self.n[i] - 1);
         }
-        let mut seen = vec![false; blocked.len()];
+        Some(k[0] * self.n[1] + k[1])
+    }
+
+    /// Whether cell `k` lies wholly inside the box.
+    fn inside(&self, k: usize) -> bool {
+        let a = [k / self.n[1], k % self.n[1]];
+        (0..2).all(|i| self.bounds[i][0] + (a[i] + 1) as f64 * self.cell <= self.bounds[i][1])
+    }
+
+    /// Whether a chain of edge-adjacent cells that `pass` admits joins cell `s` to one of
+    /// `targets` (breadth first).
+    fn joins(&self, s: usize, targets: &[usize], pass: impl Fn(usize) -> bool) -> bool {
+        let n = self.n;
+        let mut seen = vec![false; self.state.len()];
         let mut queue = std::collections::VecDeque::from([s]);
         seen[s] = true;
         while let Some(k) = queue.pop_front() {
             if targets.contains(&k) {
-                return false;
+                return true;
             }
             let (a, b) = (k / n[1], k % n[1]);
             let next = [
@@ -197,15 +278,14 @@ pub fn walled_off(
                 (b + 1 < n[1]).then(|| k + 1),
             ];
             for j in next.into_iter().flatten() {
-                if !seen[j] && !blocked[j] {
+                if !seen[j] && pass(j) {
                     seen[j] = true;
                     queue.push_back(j);
                 }
             }
         }
-        true
-    };
-    WALL_CELLS_RAD.into_iter().find(|&cell| proves(cell))
+        false
+    }
 }
 
 impl Grid {
