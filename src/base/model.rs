@@ -7,8 +7,14 @@
 //! with a constant matrix `K`, so the equations of motion take the closed form
 //! `sum_b K_ab cos(theta_ab) w'_b + K_ab sin(theta_ab) w_b^2 = tau_a + gravity_a`,
 //! with `tau = S^-T (u - R q')`. Everything below follows from that.
+//!
+//! [`Chain`] is the first implementation of [`Dynamics`]: the trait's methods are its
+//! closed forms. Its inherent methods of the same names are the same functions, so that
+//! code holding a `Chain` needs no import; [`Chain::accel_jacobian`] and
+//! [`Chain::accel_jacobian_ad`] are beyond the trait (the 2-link minimum principle's).
 
 use crate::base::dual::{Dual, Real};
+use crate::base::dynamics::{inverse_spd, solve_spd, Dynamics};
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -493,6 +499,8 @@ pub struct Chain<const N: usize> {
     pub length: [f64; N],
     /// Joint position limits [min, max] (rad); infinite where the model has none.
     pub position_limits: [[f64; 2]; N],
+    /// Capsule radius per link for collision checks (m).
+    pub radius: [f64; N],
 }
 
 impl<const N: usize> Chain<N> {
@@ -522,6 +530,7 @@ impl<const N: usize> Chain<N> {
                     .position_limits_rad
                     .unwrap_or([f64::NEG_INFINITY, f64::INFINITY])
             }),
+            radius: std::array::from_fn(|i| spec.links[i].radius_m),
         }
     }
 
@@ -822,6 +831,81 @@ impl<const N: usize> Chain<N> {
     }
 }
 
+/// The planar closed form: every method is [`Chain`]'s own (the trait's defaults are
+/// tested against them).
+impl<const N: usize> Dynamics<N> for Chain<N> {
+    #[inline]
+    fn torque_limits(&self) -> [f64; N] {
+        self.umax
+    }
+    #[inline]
+    fn position_limits(&self) -> [[f64; 2]; N] {
+        self.position_limits
+    }
+    #[inline]
+    fn mass_matrix(&self, q: &[f64; N]) -> [[f64; N]; N] {
+        Chain::mass_matrix(self, q)
+    }
+    #[inline]
+    fn accel<T: Real>(&self, q: &[T; N], qd: &[T; N], u: &[T; N]) -> [T; N] {
+        Chain::accel(self, q, qd, u)
+    }
+    #[inline]
+    fn friction(&self, qd: &[f64; N]) -> [f64; N] {
+        std::array::from_fn(|i| self.friction[i] * qd[i])
+    }
+    #[inline]
+    fn frictionless(&self) -> bool {
+        self.friction.iter().all(|&f| f == 0.0)
+    }
+    #[inline]
+    fn inverse(&self, q: &[f64; N], qd: &[f64; N], qdd: &[f64; N]) -> [f64; N] {
+        Chain::inverse(self, q, qd, qdd)
+    }
+    #[inline]
+    fn bias(&self, q: &[f64; N], qd: &[f64; N]) -> [f64; N] {
+        Chain::inverse(self, q, qd, &[0.0; N])
+    }
+    #[inline]
+    fn gravity(&self, q: &[f64; N]) -> [f64; N] {
+        Chain::inverse(self, q, &[0.0; N], &[0.0; N])
+    }
+    #[inline]
+    fn path_coeffs(&self, f: &[f64; N], fd: &[f64; N], fdd: &[f64; N]) -> [[f64; N]; 4] {
+        Chain::path_coeffs(self, f, fd, fdd)
+    }
+    #[inline]
+    fn mass_matrix_inverse(&self, q: &[f64; N]) -> [[f64; N]; N] {
+        Chain::mass_matrix_inverse(self, q)
+    }
+    #[inline]
+    fn accel_jacobians(
+        &self,
+        q: &[f64; N],
+        qd: &[f64; N],
+        u: &[f64; N],
+        with_u: bool,
+    ) -> ([f64; N], [[f64; N]; N], [[f64; N]; N], [[f64; N]; N]) {
+        Chain::accel_jacobians(self, q, qd, u, with_u)
+    }
+    #[inline]
+    fn joint_positions(&self, q: &[f64; N]) -> Vec<[f64; 2]> {
+        Chain::joint_positions(self, q)
+    }
+    #[inline]
+    fn joint_positions_real<T: Real>(&self, q: &[T; N]) -> Vec<[T; 2]> {
+        Chain::joint_positions_real(self, q)
+    }
+    #[inline]
+    fn link_lengths(&self) -> [f64; N] {
+        self.length
+    }
+    #[inline]
+    fn link_radii(&self) -> [f64; N] {
+        self.radius
+    }
+}
+
 /// The most links an arm model may have.
 pub const MAX_LINKS: usize = 6;
 
@@ -955,45 +1039,6 @@ impl AnyChain {
 pub fn xdot(chain: &Chain<2>, x: &[f64; 4], u: &[f64; 2]) -> [f64; 4] {
     let a = chain.accel(&[x[0], x[2]], &[x[1], x[3]], u);
     [x[1], a[0], x[3], a[1]]
-}
-
-/// The inverse of a symmetric positive definite matrix, column by column.
-fn inverse_spd<const N: usize>(a: [[f64; N]; N]) -> [[f64; N]; N] {
-    let mut inv = [[0.0; N]; N];
-    for j in 0..N {
-        let e: [f64; N] = std::array::from_fn(|i| if i == j { 1.0 } else { 0.0 });
-        let col = solve_spd(a, e);
-        for i in 0..N {
-            inv[i][j] = col[i];
-        }
-    }
-    inv
-}
-
-/// Solves `a x = b` for a symmetric positive definite `a` (Gaussian elimination, no pivoting).
-#[inline]
-fn solve_spd<T: Real, const N: usize>(mut a: [[T; N]; N], mut b: [T; N]) -> [T; N] {
-    for k in 0..N {
-        let piv = a[k][k];
-        for i in k + 1..N {
-            let f = a[i][k] / piv;
-            for j in k..N {
-                let akj = a[k][j];
-                a[i][j] -= f * akj;
-            }
-            let bk = b[k];
-            b[i] -= f * bk;
-        }
-    }
-    let mut x = [T::cst(0.0); N];
-    for k in (0..N).rev() {
-        let mut s = b[k];
-        for j in k + 1..N {
-            s -= a[k][j] * x[j];
-        }
-        x[k] = s / a[k][k];
-    }
-    x
 }
 
 #[cfg(test)]
