@@ -220,7 +220,7 @@ impl EngineCheck for JointLimits {
     fn measure(&self, ctx: &EngineCtx) -> Option<Outcome> {
         Some(Outcome::at_most(
             "joint_limits",
-            joint_limit_excursion(ctx.setting.chain, ctx.replay.states.iter()),
+            crate::with_chain!(ctx.setting.chain, c => joint_limit_excursion(c, ctx.replay.states.iter())),
             0.0,
             "max excursion beyond the joint limits (rad)",
         ))

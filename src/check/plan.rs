@@ -2,8 +2,9 @@
 //! its certificate, the independent answers and the scenario's expectations.
 
 use super::{Outcome, PlanCheck, PlanCtx, Setting};
-use crate::base::geometry::arm_clearance;
-use crate::base::model::{AnyChain, State};
+use crate::base::dynamics::Dynamics;
+use crate::base::geometry::{arm_clearance, Obstacle};
+use crate::base::model::{to_array, State};
 use crate::base::units::fmt_angle;
 use crate::plan::common::structure::paper_type;
 use crate::plan::outcome::{Plan, PlanSample};
@@ -12,16 +13,28 @@ use crate::sim::TORQUE_TOL;
 /// The smallest signed link-obstacle clearance over a plan's samples (m), exact capsule
 /// geometry; infinite without obstacles.
 pub fn samples_clearance(s: &Setting, samples: &[PlanSample]) -> f64 {
-    let radii = s.spec.radii();
-    samples
-        .iter()
-        .filter_map(|x| arm_clearance(&s.chain.joint_positions(&x.state.q), &radii, s.obstacles))
+    crate::with_chain!(s.chain, c => states_clearance(c, s.obstacles, samples.iter().map(|x| &x.state)))
+}
+
+/// The smallest signed link-obstacle clearance of `model`'s link capsules over the
+/// states (m); infinite without obstacles.
+pub fn states_clearance<'a, const N: usize>(
+    model: &impl Dynamics<N>,
+    obstacles: &[Obstacle],
+    states: impl Iterator<Item = &'a State>,
+) -> f64 {
+    let radii = model.link_radii();
+    states
+        .filter_map(|x| arm_clearance(&model.joint_positions(&to_array(&x.q)), &radii, obstacles))
         .fold(f64::INFINITY, f64::min)
 }
 
-/// Max excursion of any joint beyond its position limits over the states (rad, >= 0).
-pub fn joint_limit_excursion<'a>(chain: &AnyChain, states: impl Iterator<Item = &'a State>) -> f64 {
-    let limits = chain.position_limits();
+/// Max excursion of any joint beyond `model`'s position limits over the states (rad, >= 0).
+pub fn joint_limit_excursion<'a, const N: usize>(
+    model: &impl Dynamics<N>,
+    states: impl Iterator<Item = &'a State>,
+) -> f64 {
+    let limits = model.position_limits();
     let mut worst = 0.0f64;
     for st in states {
         for (j, q) in st.q.iter().enumerate() {
@@ -150,7 +163,7 @@ impl PlanCheck for PlanJointLimits {
     fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
         Some(Outcome::at_most(
             "plan_joint_limits",
-            joint_limit_excursion(ctx.setting.chain, ctx.plan.samples.iter().map(|x| &x.state)),
+            crate::with_chain!(ctx.setting.chain, c => joint_limit_excursion(c, ctx.plan.samples.iter().map(|x| &x.state))),
             0.0,
             "max excursion beyond the joint limits (rad)",
         ))

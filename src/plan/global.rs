@@ -8,6 +8,7 @@
 //! control points increased until T stops improving. The best clear local optimum is
 //! the plan.
 
+use crate::base::dynamics::Dynamics;
 use crate::base::model::Chain;
 use crate::base::path::BSpline;
 use crate::error::{Error, Result};
@@ -226,7 +227,7 @@ fn refine(
             });
         }
     }
-    let limits = chain.position_limits;
+    let limits = chain.position_limits();
     for e in free_optima {
         // A winding that no grid path reaches may still hold the optimum: the grid misses
         // a narrow passage that the transcription, seeded by the free optimum, finds. Only
@@ -353,7 +354,7 @@ fn plan_at(
     let start_node = grid.nearest(start).ok_or_else(|| {
         Error::invalid(CTX, "start", format!("{start:?}"), "outside the grid's box")
     })?;
-    let limits = chain.position_limits;
+    let limits = chain.position_limits();
     let goals = crate::plan::common::structure::windings(goal, opts.same_pose, limits);
     let no_path = |why: String| no_path(world, start, &goals, opts, prove, why, progress);
     let goal_nodes = join_goals(world, &grid, &goals, opts.margin);
@@ -466,7 +467,7 @@ fn check_inputs(
             "must be > 0",
         ));
     }
-    let bounds = opts.bounds.unwrap_or(world.chain.position_limits);
+    let bounds = opts.bounds.unwrap_or(world.chain.position_limits());
     if bounds.iter().flatten().any(|v| !v.is_finite()) {
         return Err(Error::invalid(
             CTX,
@@ -489,7 +490,7 @@ fn no_path(
     why: String,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Error {
-    let limits = world.chain.position_limits;
+    let limits = world.chain.position_limits();
     if prove && limits.iter().flatten().all(|v| v.is_finite()) {
         progress("proof of no path");
         if let Some(cell) = walled_off(
@@ -758,7 +759,7 @@ fn free_optima(chain: &Chain<2>, goals: &[[f64; 2]]) -> Vec<Extremal> {
 /// joint-space lattice from `start` to `goal` (rad), splined through its nodes and timed
 /// by the phase plane; with the lattice's result. `ctx` names the scenario in errors.
 pub fn lattice_seed<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     radii: &[f64],
     obstacles: &[crate::base::geometry::Obstacle],
     start: [f64; N],

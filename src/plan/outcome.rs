@@ -1,6 +1,7 @@
 //! What a planner hands on: the torque schedule, the motion it predicts, and what the
 //! planner knows about it ([`Planned`], one variant per planner).
 
+use crate::base::dynamics::Dynamics;
 use crate::base::model::{to_array, Chain, State};
 use crate::base::ode::rk4_second_order;
 use crate::base::path::JointPath;
@@ -228,7 +229,7 @@ pub fn extremal_plan(chain: &Chain<2>, e: Extremal) -> Result<Plan> {
 /// The motion of a schedule from `start`, predicted by the model's RK4 with steps of at
 /// most [`PREDICTION_DT`] cut at every arc (the reference engine's own integration).
 pub fn predict<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     sched: &Schedule,
     start: &State,
 ) -> Vec<PlanSample> {
@@ -255,7 +256,7 @@ pub fn predict<const N: usize>(
 /// [`predict`], the final state by [`predict_final`], so that the reference engine (the
 /// same RK4 as [`predict`]) is not compared with itself.
 pub fn schedule_plan<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     sched: Schedule,
     start: &State,
     goal: Option<State>,
@@ -281,7 +282,11 @@ pub const FINAL_AGREEMENT: f64 = 63e-12;
 /// every arc: from steps of at most [`FINAL_DT`], halved until two successive passes
 /// agree to [`FINAL_AGREEMENT`] (at most 10 halvings, i.e. 1e-6 s; the finest pass is
 /// returned).
-pub fn predict_final<const N: usize>(chain: &Chain<N>, sched: &Schedule, start: &State) -> State {
+pub fn predict_final<const N: usize>(
+    chain: &impl Dynamics<N>,
+    sched: &Schedule,
+    start: &State,
+) -> State {
     let pass = |dt: f64| {
         let (mut q, mut qd): ([f64; N], [f64; N]) = (to_array(&start.q), to_array(&start.qd));
         for (arc, h, _) in sched.steps(dt) {
@@ -371,7 +376,7 @@ fn rk6_second_order<const N: usize>(
 /// A plan from a phase-plane solution on `path`: its bounds, its torques as a schedule of
 /// arcs of `resolution` (s), and its samples.
 pub fn path_plan<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     path: &dyn JointPath<N>,
     mut sol: PhaseSolution,
     resolution: f64,

@@ -1,7 +1,7 @@
 //! The structure of a motion of a chain of any number of joints: the bang-bang arcs of
 //! each torque and the contacts with the obstacles, and the schedule they make.
 
-use crate::base::model::Chain;
+use crate::base::dynamics::Dynamics;
 use crate::base::schedule::Schedule;
 use crate::error::Result;
 use serde::Serialize;
@@ -92,11 +92,11 @@ pub fn with_switches(joints: &[JointArcs], switches: &[Vec<f64>]) -> Vec<JointAr
 
 /// The bang-bang schedule of `joints` (all arcs at a limit) ending at `t_final` (s).
 pub fn bang_bang_schedule<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     joints: &[JointArcs],
     t_final: f64,
 ) -> Result<Schedule> {
     let first: Vec<f64> = joints.iter().map(|j| j.signs[0] as f64).collect();
     let switches: Vec<Vec<f64>> = joints.iter().map(|j| j.switches.clone()).collect();
-    Schedule::bang_bang(t_final, &switches, &first, &chain.umax)
+    Schedule::bang_bang(t_final, &switches, &first, &chain.torque_limits())
 }

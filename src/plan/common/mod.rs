@@ -30,7 +30,9 @@ impl<const N: usize> State<N> {
 /// every switch agrees with dt = 1e-5 to 6e-14 on type 3.
 pub const PREDICTION_DT: f64 = 1e-4;
 
-/// The arm, its obstacles and limits: what the cost of a path needs.
+/// The 2-link arm, its obstacles and limits: what the cost of a path needs. It holds
+/// the `Chain<2>` that the 2-link family passes on to the minimum principle
+/// (`indirect::pmp`, closed-form Jacobians).
 pub struct World<'a> {
     pub chain: &'a Chain<2>,
     pub radii: &'a [f64],

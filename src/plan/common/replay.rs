@@ -1,8 +1,8 @@
 //! A dense replay of a schedule with the model: the evidence that a schedule is clear,
 //! within the joint limits and at the goal.
 
+use crate::base::dynamics::Dynamics;
 use crate::base::geometry::{arm_clearance, Obstacle};
-use crate::base::model::Chain;
 use crate::base::ode::rk4_second_order;
 use crate::base::schedule::Schedule;
 use crate::plan::common::State;
@@ -22,7 +22,7 @@ pub struct DenseCheck {
 }
 
 pub fn dense_check<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     radii: &[f64],
     obstacles: &[Obstacle],
     sched: &Schedule,
@@ -36,7 +36,7 @@ pub fn dense_check<const N: usize>(
     };
     let excursion = |q: &[f64; N]| {
         (0..N).fold(0.0f64, |m, j| {
-            let [lo, hi] = chain.position_limits[j];
+            let [lo, hi] = chain.position_limits()[j];
             m.max(lo - q[j]).max(q[j] - hi)
         })
     };

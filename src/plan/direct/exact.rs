@@ -5,8 +5,8 @@
 //! clearance rate comes from a tangent over them.
 
 use crate::base::dual::{Dual, Real, Tangent};
+use crate::base::dynamics::Dynamics;
 use crate::base::geometry::{capsule_clearance_real, Obstacle};
-use crate::base::model::Chain;
 use crate::base::ode::rk4_second_order;
 use crate::error::{Error, Result};
 use crate::nlp::{self, Bounds, Nlp, SolverOptions};
@@ -45,8 +45,8 @@ pub const EXACT_TERMINAL: f64 = 1e-10;
 const TOUCH_WINDOW: f64 = 0.05;
 
 /// The switch-and-touch-time problem.
-struct TouchProblem<'a, const N: usize> {
-    chain: &'a Chain<N>,
+struct TouchProblem<'a, M, const N: usize> {
+    chain: &'a M,
     radii: &'a [f64],
     obstacles: &'a [Obstacle],
     margin: f64,
@@ -65,7 +65,7 @@ struct TouchProblem<'a, const N: usize> {
     cache_jac: Vec<f64>,
 }
 
-impl<const N: usize> TouchProblem<'_, N> {
+impl<M: Dynamics<N>, const N: usize> TouchProblem<'_, M, N> {
     fn n_switches(&self) -> usize {
         self.counts.iter().sum()
     }
@@ -118,7 +118,8 @@ impl<const N: usize> TouchProblem<'_, N> {
             }
             let n = crate::base::ode::steps_for(span.v, self.dt);
             let h = span * (1.0 / n as f64);
-            let u: [Dual<K>; N] = std::array::from_fn(|j| Dual::cst(sign[j] * self.chain.umax[j]));
+            let u: [Dual<K>; N] =
+                std::array::from_fn(|j| Dual::cst(sign[j] * self.chain.torque_limits()[j]));
             for _ in 0..n {
                 (*q, *qd) = rk4_second_order(q, qd, h, |a, b| self.chain.accel(a, b, &u));
             }
@@ -255,7 +256,7 @@ fn flatten<const K: usize>(v: &[Dual<K>], n: usize) -> (Vec<f64>, Vec<f64>) {
     )
 }
 
-impl<const N: usize> Nlp for TouchProblem<'_, N> {
+impl<M: Dynamics<N>, const N: usize> Nlp for TouchProblem<'_, M, N> {
     fn n(&self) -> usize {
         self.n_switches() + 1 + self.touches.len()
     }
@@ -357,7 +358,7 @@ impl<const N: usize> Nlp for TouchProblem<'_, N> {
 /// `joints`, `touches` and `t_guess`.
 #[allow(clippy::too_many_arguments)]
 pub fn solve_touches<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     radii: &[f64],
     obstacles: &[Obstacle],
     margin: f64,

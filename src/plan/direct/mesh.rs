@@ -3,6 +3,7 @@
 //! rounds until T settles.
 
 use super::transcription::*;
+use crate::base::dynamics::Dynamics;
 use crate::error::{Error, Result};
 use crate::nlp::SolverOptions;
 
@@ -145,7 +146,7 @@ const CLIMB: f64 = 1e-4;
 /// Direct solves on refined meshes from `seed` until T changes by less than
 /// `opts.rel_tol` (relative) between rounds.
 pub fn refine<const N: usize>(
-    p: &Problem<N>,
+    p: &Problem<N, impl Dynamics<N>>,
     seed: &Trajectory<N>,
     opts: &RefineOptions,
 ) -> Result<Refined<N>> {
@@ -155,7 +156,7 @@ pub fn refine<const N: usize>(
 
 /// As [`refine`], from a solution on a first mesh.
 pub fn refine_from<const N: usize>(
-    p: &Problem<N>,
+    p: &Problem<N, impl Dynamics<N>>,
     first: DirectSolution<N>,
     opts: &RefineOptions,
 ) -> Result<Refined<N>> {
@@ -166,7 +167,7 @@ pub fn refine_from<const N: usize>(
 /// whose solution `done` accepts: where an exact solve certifies the structure the mesh
 /// has already found, finer meshes cannot change the plan.
 pub fn refine_until<const N: usize>(
-    p: &Problem<N>,
+    p: &Problem<N, impl Dynamics<N>>,
     first: DirectSolution<N>,
     opts: &RefineOptions,
     done: &dyn Fn(&DirectSolution<N>) -> bool,

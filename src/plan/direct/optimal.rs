@@ -11,6 +11,7 @@
 //! the joint limits and at the goal; otherwise the direct solution's own torques are the
 //! plan, and the report says why.
 
+use crate::base::dynamics::Dynamics;
 use crate::base::model::Chain;
 use crate::base::ode::rk4_second_order;
 use crate::base::schedule::{Arc, Schedule};
@@ -77,7 +78,7 @@ pub struct Seed<const N: usize> {
 impl<const N: usize> Seed<N> {
     /// `path`, timed by the phase plane, ending at rest at `end` (rad).
     pub fn timed(
-        chain: &Chain<N>,
+        chain: &impl Dynamics<N>,
         label: String,
         path: &dyn crate::base::path::JointPath<N>,
         end: [f64; N],
@@ -189,7 +190,7 @@ pub use crate::plan::direct::Setting;
 
 /// The direct solution's torques, one arc per interval.
 pub fn direct_schedule<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     s: &direct::DirectSolution<N>,
 ) -> Result<Schedule> {
     let times = s.times();
@@ -203,7 +204,7 @@ pub fn direct_schedule<const N: usize>(
             u: u.to_vec(),
         })
         .collect();
-    Schedule::new(arcs, &chain.umax)
+    Schedule::new(arcs, &chain.torque_limits())
 }
 
 /// The exact free solver's answer: its schedule, T and own result.
@@ -217,8 +218,8 @@ pub type FreeSolver<'a, const N: usize, E> =
 /// Solves from every seed, refines the best, pins the structure down. `free_exact`
 /// solves a structure without contacts exactly (the minimum principle) where it can:
 /// `None` where it does not apply.
-pub fn optimise<const N: usize, E>(
-    s: &Setting<N>,
+pub fn optimise<const N: usize, E, M: Dynamics<N>>(
+    s: &Setting<N, M>,
     seeds: &[Seed<N>],
     opts: &OptimalOptions,
     free_exact: &FreeSolver<N, E>,
@@ -293,8 +294,8 @@ type PlanParts<E> = (Schedule, f64, DenseCheck, Option<E>);
 
 /// What the stages of [`optimise`] share: the problem, the seeds, the options and the
 /// clearance the plan is solved for (the margin plus the buffer, m).
-struct Run<'r, 's, const N: usize, E> {
-    s: &'r Setting<'s, N>,
+struct Run<'r, 's, const N: usize, E, M> {
+    s: &'r Setting<'s, N, M>,
     seeds: &'r [Seed<N>],
     opts: &'r OptimalOptions,
     free_exact: &'r FreeSolver<'r, N, E>,
@@ -337,9 +338,9 @@ impl<E> Early<E> {
     }
 
     /// Whether seed `i`'s solution `sol` is certified by its structure's exact extremal.
-    fn certifies<const N: usize>(
+    fn certifies<const N: usize, M: Dynamics<N>>(
         &self,
-        run: &Run<N, E>,
+        run: &Run<N, E, M>,
         i: usize,
         sol: &direct::DirectSolution<N>,
     ) -> bool {
@@ -377,9 +378,9 @@ impl<E> Early<E> {
     }
 }
 
-impl<const N: usize, E> Run<'_, '_, N, E> {
+impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
     /// The problem to `goal`, solved for the planned clearance.
-    fn problem(&self, goal: State<N>) -> direct::Problem<'_, N> {
+    fn problem(&self, goal: State<N>) -> direct::Problem<'_, N, M> {
         Setting {
             margin: self.planned,
             ..*self.s
@@ -876,7 +877,7 @@ pub fn pmp_free_exact(
 /// the switching functions by shooting where that check fails
 /// ([`crate::plan::indirect::adjoint::extremal`]). Its certificate must hold.
 pub fn adjoint_free_exact<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     start: State<N>,
 ) -> impl Fn(&Structure, f64, &State<N>) -> Option<FreeExact<crate::plan::indirect::adjoint::Extremal>>
        + '_ {
@@ -932,7 +933,7 @@ const T_WEIGHT: f64 = 1e-3;
 /// motions; this lands it within `POLISH_TERMINAL` / 10 without another IPOPT solve on a
 /// fine grid. `None` where fewer than 2N torques are free or the miss does not fall.
 pub fn correct_terminal<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     sched: &Schedule,
     start: State<N>,
     goal: State<N>,
@@ -942,7 +943,7 @@ pub fn correct_terminal<const N: usize>(
     // The RK4 replay: (arc, step) per step, the states, the final-state error.
     type Replay<const N: usize> = (Vec<(usize, f64)>, Vec<([f64; N], [f64; N])>, Vec<f64>);
     let replay = |arcs: &[Arc]| -> Option<(Schedule, Replay<N>, f64)> {
-        let sc = Schedule::new(arcs.to_vec(), &chain.umax).ok()?;
+        let sc = Schedule::new(arcs.to_vec(), &chain.torque_limits()).ok()?;
         let steps: Vec<(usize, f64)> = sc.steps(dt).map(|(k, h, _)| (k, h)).collect();
         let mut xs = vec![(start.q, start.qd)];
         for &(k, h) in &steps {
@@ -977,7 +978,9 @@ pub fn correct_terminal<const N: usize>(
         // Free torques (off their limits), scaled: v = u / u_max.
         let free: Vec<(usize, usize)> = (0..arcs.len())
             .flat_map(|k| (0..N).map(move |j| (k, j)))
-            .filter(|&(k, j)| arcs[k].u[j].abs() < chain.umax[j] * (1.0 - direct::SATURATED))
+            .filter(|&(k, j)| {
+                arcs[k].u[j].abs() < chain.torque_limits()[j] * (1.0 - direct::SATURATED)
+            })
             .collect();
         if free.len() < m {
             return None;
@@ -986,7 +989,7 @@ pub fn correct_terminal<const N: usize>(
         // close to a limit barely move (the least-norm step would push them over).
         let room: Vec<f64> = free
             .iter()
-            .map(|&(k, j)| 1.0 - arcs[k].u[j].abs() / chain.umax[j])
+            .map(|&(k, j)| 1.0 - arcs[k].u[j].abs() / chain.torque_limits()[j])
             .collect();
         // Then T's relative change: at the time-optimal T the goal sits on the boundary
         // of the set the torques reach in T, so the free torques alone leave its normal
@@ -1008,7 +1011,7 @@ pub fn correct_terminal<const N: usize>(
         let jac = nalgebra::DMatrix::from_fn(m, nf + 1 + nn, |i, c| {
             if c < nf {
                 let (k, j) = free[c];
-                grad[k][i][j] * chain.umax[j] * room[c]
+                grad[k][i][j] * chain.torque_limits()[j] * room[c]
             } else if c == nf {
                 grad_s[i] * T_WEIGHT
             } else {
@@ -1038,7 +1041,7 @@ pub fn correct_terminal<const N: usize>(
                 })
                 .collect();
             for (c, &(k, j)) in free.iter().enumerate() {
-                let lim = chain.umax[j];
+                let lim = chain.torque_limits()[j];
                 let step = alpha * dw[c] * room[c] * lim;
                 trial[k].u[j] = (trial[k].u[j] + step).clamp(-lim, lim);
             }
@@ -1078,7 +1081,7 @@ struct Gradients<const N: usize> {
 /// The gradients of the final state along the RK4 replay (`steps`: (arc, step) per step;
 /// `xs`: the states), from one backward pass of the adjoint.
 fn gradients<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     arcs: &[Arc],
     steps: &[(usize, f64)],
     xs: &[([f64; N], [f64; N])],

@@ -12,13 +12,14 @@
 //!   every node and at the end of every substep inside an interval.
 //!
 //! Derivatives are exact. The Jacobian propagates the RK4 map's sensitivities with the
-//! model's closed-form Jacobians ([`Chain::accel_jacobians`]); the clearance gradient
+//! model's Jacobians ([`Dynamics::accel_jacobians`], a `Chain`'s in closed form); the clearance gradient
 //! with respect to q comes from forward-mode AD ([`Dual`]) of the exact capsule distance
 //! ([`capsule_clearance_real`]). The Hessian of the Lagrangian is exact too: each
 //! interval's RK4 map and its clearance samples evaluated on second-order jets ([`Jet`])
 //! of its 3N + 1 local variables.
 
 use crate::base::dual::{Dual, Jet, Real};
+use crate::base::dynamics::Dynamics;
 use crate::base::geometry::{capsule_clearance_real, Obstacle};
 use crate::base::model::Chain;
 use crate::base::ode::rk4_second_order;
@@ -37,9 +38,11 @@ use std::collections::HashMap;
 pub const JOINT_LIMIT_BUFFER_RAD: f64 = 2e-3;
 
 /// The arm and its surroundings: an `N`-joint chain among obstacles, from `start`.
-#[derive(Clone, Copy, Debug)]
-pub struct Setting<'a, const N: usize> {
-    pub chain: &'a Chain<N>,
+///
+/// `M` is the arm's model, any [`Dynamics`]; the planar closed form by default.
+#[derive(Debug)]
+pub struct Setting<'a, const N: usize, M = Chain<N>> {
+    pub chain: &'a M,
     /// Capsule radius per link (m).
     pub radii: &'a [f64],
     pub obstacles: &'a [Obstacle],
@@ -49,9 +52,16 @@ pub struct Setting<'a, const N: usize> {
     pub start: State<N>,
 }
 
-impl<'a, const N: usize> Setting<'a, N> {
+impl<const N: usize, M> Clone for Setting<'_, N, M> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<const N: usize, M> Copy for Setting<'_, N, M> {}
+
+impl<'a, const N: usize, M> Setting<'a, N, M> {
     /// The minimum-time problem to `goal` (rad, rad/s) from here.
-    pub fn to(self, goal: State<N>) -> Problem<'a, N> {
+    pub fn to(self, goal: State<N>) -> Problem<'a, N, M> {
         Problem {
             setting: self,
             goal,
@@ -61,15 +71,22 @@ impl<'a, const N: usize> Setting<'a, N> {
 
 /// A minimum-time problem: a [`Setting`] and the goal state (rad, rad/s). Its setting's
 /// fields read through it (`p.chain`, `p.start`).
-#[derive(Clone, Copy, Debug)]
-pub struct Problem<'a, const N: usize> {
-    pub setting: Setting<'a, N>,
+#[derive(Debug)]
+pub struct Problem<'a, const N: usize, M = Chain<N>> {
+    pub setting: Setting<'a, N, M>,
     pub goal: State<N>,
 }
 
-impl<'a, const N: usize> std::ops::Deref for Problem<'a, N> {
-    type Target = Setting<'a, N>;
-    fn deref(&self) -> &Setting<'a, N> {
+impl<const N: usize, M> Clone for Problem<'_, N, M> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<const N: usize, M> Copy for Problem<'_, N, M> {}
+
+impl<'a, const N: usize, M> std::ops::Deref for Problem<'a, N, M> {
+    type Target = Setting<'a, N, M>;
+    fn deref(&self) -> &Setting<'a, N, M> {
         &self.setting
     }
 }
@@ -131,7 +148,7 @@ impl<const N: usize> Trajectory<N> {
     }
     /// The path-constrained motion of a phase-plane solution `sol` on `path`.
     pub fn from_phase(
-        chain: &Chain<N>,
+        chain: &impl Dynamics<N>,
         path: &dyn JointPath<N>,
         sol: &PhaseSolution,
     ) -> Trajectory<N> {
@@ -159,7 +176,7 @@ impl<const N: usize> Trajectory<N> {
     /// The motion of torque schedule `sched` from `start`: RK4 with steps of at most `dt`
     /// (s), cut at every arc.
     pub fn from_schedule(
-        chain: &Chain<N>,
+        chain: &impl Dynamics<N>,
         sched: &Schedule,
         start: State<N>,
         dt: f64,
@@ -265,7 +282,7 @@ impl<const N: usize> DirectSolution<N> {
     }
     /// The motion at every substep (states from the nodes, integrated), for seeding a
     /// finer mesh.
-    pub fn trajectory(&self, chain: &Chain<N>) -> Trajectory<N> {
+    pub fn trajectory(&self, chain: &impl Dynamics<N>) -> Trajectory<N> {
         let times = self.times();
         let mut out = Trajectory {
             times: vec![0.0],
@@ -294,7 +311,7 @@ impl<const N: usize> DirectSolution<N> {
     /// Each interval's RK4 error, estimated by step doubling: the largest difference
     /// (rad, rad/s) between its end state on its own substeps and on twice as many, from
     /// the same node and torque.
-    pub fn integration_errors(&self, chain: &Chain<N>) -> Vec<f64> {
+    pub fn integration_errors(&self, chain: &impl Dynamics<N>) -> Vec<f64> {
         let times = self.times();
         (0..self.mesh.intervals())
             .map(|k| {
@@ -348,7 +365,7 @@ impl Default for DirectOptions {
 /// sum_{i <= l} L_i + r_l of the base, so an obstacle farther than that plus the margin
 /// never constrains it.
 pub fn reachable_pairs<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     radii: &[f64],
     obstacles: &[Obstacle],
     margin: f64,
@@ -356,7 +373,7 @@ pub fn reachable_pairs<const N: usize>(
     let mut out = vec![];
     let mut reach = 0.0;
     for l in 0..N {
-        reach += chain.length[l];
+        reach += chain.link_lengths()[l];
         for (o, obs) in obstacles.iter().enumerate() {
             let d = match obs {
                 Obstacle::Circle { center_m, radius_m } => {
@@ -401,8 +418,8 @@ enum At {
 }
 
 /// The transcription as an IPOPT problem.
-struct Transcription<'a, const N: usize> {
-    p: Problem<'a, N>,
+struct Transcription<'a, const N: usize, M> {
+    p: Problem<'a, N, M>,
     mesh: Mesh,
     pairs: Vec<(usize, usize)>,
     /// One entry per sample point; each has one row per pair.
@@ -433,11 +450,11 @@ struct IntervalEval {
     samples: Vec<Vec<(f64, Vec<f64>)>>,
 }
 
-impl<'a, const N: usize> Transcription<'a, N> {
+impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
     /// Local variables of an interval: q (N), q' (N), v (N), T.
     const L: usize = 3 * N + 1;
 
-    fn new(p: Problem<'a, N>, mesh: Mesh, t_guess: f64) -> Self {
+    fn new(p: Problem<'a, N, M>, mesh: Mesh, t_guess: f64) -> Self {
         let pairs = reachable_pairs(p.chain, p.radii, p.obstacles, p.margin);
         let kk = mesh.intervals();
         let mut samples = vec![];
@@ -615,7 +632,7 @@ impl<'a, const N: usize> Transcription<'a, N> {
         let m = self.mesh.substeps[k];
         let h = t_final * (self.mesh.fractions[k] / m as f64);
         let dh = self.mesh.fractions[k] / m as f64; // dh/dT
-        let u: [f64; N] = std::array::from_fn(|i| v[i] * chain.umax[i]);
+        let u: [f64; N] = std::array::from_fn(|i| v[i] * chain.torque_limits()[i]);
         // State and its sensitivity rows (2N x L), q first.
         let mut y: Vec<f64> = x.q.iter().chain(&x.qd).copied().collect();
         let mut s = vec![0.0; 2 * N * l];
@@ -642,7 +659,7 @@ impl<'a, const N: usize> Transcription<'a, N> {
                     df[(N + i) * l + c] = acc;
                 }
                 for j in 0..N {
-                    df[(N + i) * l + 2 * N + j] += au[i][j] * chain.umax[j];
+                    df[(N + i) * l + 2 * N + j] += au[i][j] * chain.torque_limits()[j];
                 }
             }
             (f, df)
@@ -729,8 +746,9 @@ impl<'a, const N: usize> Transcription<'a, N> {
         let vi = self.v_index(k);
         let q0: [Jet<K, H>; N] = std::array::from_fn(|i| Jet::var(z[xi + i], i));
         let v0: [Jet<K, H>; N] = std::array::from_fn(|i| Jet::var(z[xi + N + i], N + i));
-        let u: [Jet<K, H>; N] =
-            std::array::from_fn(|i| Jet::var(z[vi + i], 2 * N + i) * self.p.chain.umax[i]);
+        let u: [Jet<K, H>; N] = std::array::from_fn(|i| {
+            Jet::var(z[vi + i], 2 * N + i) * self.p.chain.torque_limits()[i]
+        });
         let t = Jet::var(z[0], 3 * N);
         let mut acc = [0.0; H];
         let add = |acc: &mut [f64; H], j: &Jet<K, H>, w: f64| {
@@ -782,7 +800,7 @@ macro_rules! with_jets {
     };
 }
 
-impl<const N: usize> Nlp for Transcription<'_, N> {
+impl<const N: usize, M: Dynamics<N>> Nlp for Transcription<'_, N, M> {
     fn n(&self) -> usize {
         self.n_vars()
     }
@@ -798,7 +816,7 @@ impl<const N: usize> Nlp for Transcription<'_, N> {
         // (beyond it they would grow past their bound, and the clearance samples apart).
         xl[0] = 1e-3;
         xu[0] = MAX_STRETCH * self.t_guess;
-        let lim = self.p.chain.position_limits;
+        let lim = self.p.chain.position_limits();
         for k in 0..=kk {
             let i = self.x_index(k);
             for j in 0..N {
@@ -924,7 +942,7 @@ impl<const N: usize> Nlp for Transcription<'_, N> {
 
 /// Solves the problem on `mesh` from `guess`.
 pub fn solve<const N: usize>(
-    p: &Problem<N>,
+    p: &Problem<N, impl Dynamics<N>>,
     mesh: &Mesh,
     guess: &Trajectory<N>,
     opts: &DirectOptions,
@@ -959,7 +977,7 @@ pub fn solve<const N: usize>(
     for k in 0..kk {
         let u = guess.mean_torque(nodes[k] * t_guess, nodes[k + 1] * t_guess);
         for j in 0..N {
-            z[tr.v_index(k) + j] = (u[j] / p.chain.umax[j]).clamp(-1.0, 1.0);
+            z[tr.v_index(k) + j] = (u[j] / p.chain.torque_limits()[j]).clamp(-1.0, 1.0);
         }
     }
     let sol = nlp::solve(&mut tr, &z, &opts.solver)?;
@@ -986,7 +1004,7 @@ pub fn solve<const N: usize>(
     }
     let torques = scaled
         .iter()
-        .map(|v| std::array::from_fn(|j| v[j] * p.chain.umax[j]))
+        .map(|v| std::array::from_fn(|j| v[j] * p.chain.torque_limits()[j]))
         .collect();
     Ok(DirectSolution {
         t_final: t,
@@ -1044,7 +1062,8 @@ mod tests {
         z[vi..vi + 2].copy_from_slice(&v);
         let q0: [Jet<7, 28>; 2] = std::array::from_fn(|i| Jet::var(x.q[i], i));
         let v0: [Jet<7, 28>; 2] = std::array::from_fn(|i| Jet::var(x.qd[i], 2 + i));
-        let u: [Jet<7, 28>; 2] = std::array::from_fn(|i| Jet::var(v[i], 4 + i) * chain.umax[i]);
+        let u: [Jet<7, 28>; 2] =
+            std::array::from_fn(|i| Jet::var(v[i], 4 + i) * chain.torque_limits()[i]);
         let mut jet_samples = vec![];
         let (qe, ve) = tr.interval(1, q0, v0, u, Jet::var(t, 6), |_, q| {
             jet_samples.push(tr.clearances(q))

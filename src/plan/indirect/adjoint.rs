@@ -3,7 +3,7 @@
 //!
 //! State x = [q, q'] (2N), H = 1 + p . f(x, u) with f = [q', a(q, q', u)]. Costates
 //! follow the adjoint p' = -(df/dx)^T p, with df/dx the model's closed-form Jacobian of
-//! a ([`Chain::accel_jacobian`]); the switching functions are h = dH/du = M^-1 p_q' (p_q'
+//! a ([`Dynamics::accel_jacobians`], the closed form for a `Chain`); the switching functions are h = dH/du = M^-1 p_q' (p_q'
 //! the costates of q'), and a time-optimal extremal has u_i = -u_i,max sign(h_i).
 //!
 //! [`certify`] takes a bang-bang schedule whose switch times were solved exactly (by the
@@ -12,7 +12,7 @@
 //! then integrates state and costate from that p(0) and checks the principle
 //! along the motion: the 2-link shooting planner's [`Certificate`], generalised.
 
-use crate::base::model::Chain;
+use crate::base::dynamics::Dynamics;
 use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
 use crate::plan::common::JointArcs;
@@ -66,10 +66,10 @@ fn rk4_vec(y: &[f64], h: f64, f: impl Fn(&[f64]) -> Vec<f64>) -> Vec<f64> {
 
 /// y = [q, q', then costate columns of 2N each]: the state's rhs and the adjoint's for
 /// every column.
-pub(crate) fn rhs<const N: usize>(chain: &Chain<N>, y: &[f64], u: &[f64; N]) -> Vec<f64> {
+pub(crate) fn rhs<const N: usize>(chain: &impl Dynamics<N>, y: &[f64], u: &[f64; N]) -> Vec<f64> {
     let q: [f64; N] = std::array::from_fn(|i| y[i]);
     let qd: [f64; N] = std::array::from_fn(|i| y[N + i]);
-    let (a, dq, dqd) = chain.accel_jacobian(&q, &qd, u);
+    let (a, dq, dqd, _) = chain.accel_jacobians(&q, &qd, u, false);
     let mut out = vec![0.0; y.len()];
     out[..N].copy_from_slice(&qd);
     out[N..2 * N].copy_from_slice(&a);
@@ -108,7 +108,7 @@ fn switching_joints(sched: &Schedule, k: usize) -> Vec<usize> {
 /// Integrates `y` along every arc of `sched` in RK4 steps of at most `dt`, calling
 /// `visit(arc, t, arc_ends, y)` after every step.
 fn integrate<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     sched: &Schedule,
     mut y: Vec<f64>,
     dt: f64,
@@ -127,7 +127,7 @@ fn integrate<const N: usize>(
 }
 
 /// h = M^-1 p_v at the state and costate of `y` (first column).
-fn switching_functions<const N: usize>(chain: &Chain<N>, y: &[f64]) -> [f64; N] {
+fn switching_functions<const N: usize>(chain: &impl Dynamics<N>, y: &[f64]) -> [f64; N] {
     let q: [f64; N] = std::array::from_fn(|i| y[i]);
     mass_inverse_times(&chain.mass_matrix_inverse(&q), &y[3 * N..4 * N])
 }
@@ -164,7 +164,7 @@ pub fn joint_arcs(sched: &Schedule) -> Vec<JointArcs> {
 /// conditions are linear in p(0); least squares on the normalised rows, H(0) = 0 exact
 /// (minimum-norm where the rows leave p(0) free).
 pub fn fit_costates<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     sched: &Schedule,
     start: &State<N>,
     dt: f64,
@@ -249,7 +249,7 @@ pub fn fit_costates<const N: usize>(
 /// Checks the minimum principle along a bang-bang schedule from `start` to `goal`, with
 /// the costates [`fit_costates`] gives (RK4 steps of at most [`CERTIFY_DT`]).
 pub fn certify<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     sched: &Schedule,
     start: &State<N>,
     goal: &State<N>,
@@ -260,7 +260,7 @@ pub fn certify<const N: usize>(
 
 /// The certificate of a bang-bang schedule with the initial costates `p0`.
 pub fn certify_with<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     sched: &Schedule,
     start: &State<N>,
     goal: &State<N>,
@@ -287,7 +287,7 @@ pub fn certify_with<const N: usize>(
     let h0 = switching_functions(chain, &y);
     let mut at_switch: Vec<(usize, f64)> = vec![];
     let mut limit_violations = 0;
-    let lim = chain.position_limits;
+    let lim = chain.position_limits();
     let arcs = sched.arcs();
     let y_end = integrate(chain, sched, y, dt, |k, t, arc_ends, y| {
         let h = switching_functions(chain, y);
@@ -325,7 +325,7 @@ pub fn certify_with<const N: usize>(
         for i in 0..N {
             // u_i = -u_max sign(h_i): u_i h_i <= 0, up to the switch times' accuracy next
             // to a switch.
-            if u[i] * h[i] > SIGN_TOL * scale[i] * chain.umax[i] {
+            if u[i] * h[i] > SIGN_TOL * scale[i] * chain.torque_limits()[i] {
                 sign_violations += 1;
             }
             if h[i].abs() < 1e-7 * scale[i] && !near_switch(i, *t) && *t < t_final - dt {
@@ -379,7 +379,7 @@ pub const SIGN_TOL: f64 = 1e-8;
 /// `signs` and switching where s_i h_i crosses zero (located by Brent's method inside an
 /// RK4 step), on `n` equal steps to `t_final`. Returns the end and the switch times.
 fn propagate<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     signs: &[Vec<i8>],
     start: &State<N>,
     p0: &[f64],
@@ -388,7 +388,7 @@ fn propagate<const N: usize>(
 ) -> (Vec<f64>, Vec<Vec<f64>>) {
     let mut y: Vec<f64> = start.q.iter().chain(&start.qd).chain(p0).copied().collect();
     let mut arc = [0usize; N];
-    let mut u: [f64; N] = std::array::from_fn(|i| signs[i][0] as f64 * chain.umax[i]);
+    let mut u: [f64; N] = std::array::from_fn(|i| signs[i][0] as f64 * chain.torque_limits()[i]);
     let mut switches = vec![vec![]; N];
     let step_len = t_final / n as f64;
     let mut t = 0.0;
@@ -434,7 +434,7 @@ fn propagate<const N: usize>(
                     h_old = switching_functions(chain, &y);
                     switches[i].push(t);
                     arc[i] += 1;
-                    u[i] = signs[i][arc[i]] as f64 * chain.umax[i];
+                    u[i] = signs[i][arc[i]] as f64 * chain.torque_limits()[i];
                 }
             }
         }
@@ -448,7 +448,7 @@ fn propagate<const N: usize>(
 /// solve's T, it moves the switch times onto the zeros of h (the exact solve places them
 /// to its own tolerance, ~1e-9 s). Returns p(0), the switch times and T.
 pub fn shoot<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     signs: &[Vec<i8>],
     start: &State<N>,
     goal: &State<N>,
@@ -458,7 +458,7 @@ pub fn shoot<const N: usize>(
 ) -> Result<(Vec<f64>, Vec<Vec<f64>>, f64)> {
     let m = 2 * N;
     let n = crate::base::ode::steps_for(t_final, dt);
-    let u0: [f64; N] = std::array::from_fn(|i| signs[i][0] as f64 * chain.umax[i]);
+    let u0: [f64; N] = std::array::from_fn(|i| signs[i][0] as f64 * chain.torque_limits()[i]);
     let a0 = chain.accel(&start.q, &start.qd, &u0);
     let f0: Vec<f64> = start.qd.iter().chain(a0.iter()).copied().collect();
     let complete = |sw: &[Vec<f64>]| (0..N).all(|i| sw[i].len() + 1 == signs[i].len());
@@ -530,7 +530,7 @@ const SHOOT_ITERATIONS: usize = 12;
 /// ([`replay::converged_dense_check`]). The 2- and 3-link motions keep 1e-4; the 6-link
 /// chain's light wrist misses by 1.4e-7 at 1e-4 and certifies at 1.25e-5.
 pub fn certify_dt<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     sched: &Schedule,
     start: &State<N>,
     goal: &State<N>,
@@ -547,7 +547,7 @@ pub fn certify_dt<const N: usize>(
 /// ([`certify_with`]); where that fails, the switches moved onto the zeros of h by
 /// [`shoot`] and the principle checked along the shot schedule.
 pub fn extremal<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     sched: &Schedule,
     start: &State<N>,
     goal: &State<N>,

@@ -5,6 +5,11 @@
 //! functions h = M^-1 [p2, p4] (= dH/du); u_i = -u_i,max sign(h_i). The controls follow
 //! a given arc structure and switch where h_i crosses zero (located to ~1e-14 s inside
 //! a fixed RK6 grid). Unknowns: p(0) and T; conditions: x(T) = goal and H(0) = 0.
+//!
+//! Everything here takes the 2-link [`Chain<2>`], not any
+//! [`Dynamics`](crate::base::dynamics::Dynamics): the costate equations use the paper's
+//! closed-form Jacobians ([`Chain::accel_jacobian`]) and the 2-link arc structures. The
+//! n-link minimum principle on any model is [`adjoint`](super::adjoint).
 
 use crate::base::model::Chain;
 use crate::base::ode::{rk4, rk6};
@@ -491,6 +496,7 @@ fn coarse_steps(t_final: f64, opts: &Options) -> usize {
 }
 
 /// Solves the boundary value problem for structure `s` from a guess of p(0) and T.
+/// Takes `Chain<2>` for its closed-form Jacobians (see the module).
 pub fn shoot(
     chain: &Chain<2>,
     goal: &Goal,
@@ -590,7 +596,8 @@ fn complete(s: &Structure, p: &Propagation) -> bool {
     p.switches[0].len() == s.switches(0) && p.switches[1].len() == s.switches(1)
 }
 
-/// Checks the minimum principle along an extremal.
+/// Checks the minimum principle along an extremal (with `Chain<2>`'s closed-form
+/// Jacobians, see the module).
 pub fn certify(chain: &Chain<2>, e: &Extremal) -> Certificate {
     let prop = propagate(chain, &e.structure, &e.p0, e.t_final, e.n_steps, true);
     certify_propagation(chain, e, &prop)
@@ -777,7 +784,8 @@ pub fn anchor(s: &Structure) -> Option<(Goal, [Vec<f64>; 2], f64)> {
     None
 }
 
-/// Solves the anchor problem of a structure (no guess needed).
+/// Solves the anchor problem of a structure (no guess needed); `Chain<2>` for its
+/// closed-form Jacobians (see the module).
 pub fn solve_anchor(chain: &Chain<2>, s: &Structure, opts: &Options) -> Result<Extremal> {
     let (goal, sw, t) =
         anchor(s).ok_or_else(|| Error::NotCertified(format!("{s}: no built-in starting point for this structure; give one of the paper's structures or their twins")))?;

@@ -5,7 +5,7 @@
 use super::limits::{coeffs, Bounds, Coeffs};
 use super::path_error;
 use super::solution::{SwitchKind, SwitchPoint};
-use crate::base::model::Chain;
+use crate::base::dynamics::Dynamics;
 use crate::base::path::JointPath;
 use crate::error::Result;
 
@@ -55,8 +55,8 @@ pub(super) fn hermite(a: &Node, b: &Node, l: f64) -> f64 {
         + (t3 - t2) * h * b.s
 }
 
-pub(super) struct Solver<'a, const N: usize> {
-    pub(super) chain: &'a Chain<N>,
+pub(super) struct Solver<'a, M, const N: usize> {
+    pub(super) chain: &'a M,
     pub(super) path: &'a dyn JointPath<N>,
     pub(super) umax: [f64; N],
     pub(super) nodes: Vec<f64>,
@@ -86,7 +86,7 @@ pub(super) enum Stop {
     Meets(f64, f64),
 }
 
-impl<'a, const N: usize> Solver<'a, N> {
+impl<'a, M: Dynamics<N>, const N: usize> Solver<'a, M, N> {
     /// The coefficients at node k, left-hand limit.
     pub(super) fn cl(&self, k: usize) -> &Coeffs<N> {
         self.lefts

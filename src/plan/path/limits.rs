@@ -1,7 +1,7 @@
 //! The path's torque coefficients (eq. 3.6) and the acceleration bounds they give: the
 //! velocity limit curve x_max(lambda) and the feasible range of mu' at each point.
 
-use crate::base::model::Chain;
+use crate::base::dynamics::Dynamics;
 
 /// The coefficients of eq. 3.6 at one lambda, per joint (N m s^2, N m s^2, N m s, N m).
 #[derive(Clone, Copy, Debug)]
@@ -15,7 +15,7 @@ pub struct Coeffs<const N: usize> {
 /// Eq. 3.6's coefficients from the shared dynamics model ([`Chain::path_coeffs`]):
 /// with q' = f' mu and q'' = f' mu' + f'' mu^2,
 /// u = M f' mu' + (M f'' + C(f', f')) mu^2 + F f' mu + G.
-pub fn coeffs<const N: usize>(chain: &Chain<N>, d: &[[f64; N]; 3]) -> Coeffs<N> {
+pub fn coeffs<const N: usize>(chain: &impl Dynamics<N>, d: &[[f64; N]; 3]) -> Coeffs<N> {
     let [m, q, r, s] = chain.path_coeffs(&d[0], &d[1], &d[2]);
     Coeffs { m, q, r, s }
 }

@@ -1,6 +1,7 @@
 //! The motion time T = integral of dlambda / mu (eq. 3.9) over the profile.
 
 use super::integrate::{hermite, Piece, Solver, TINY};
+use crate::base::dynamics::Dynamics;
 
 /// 3-point Gauss-Legendre on [0, 1] (exact for degree 5).
 pub(super) const GL: [(f64, f64); 3] = [
@@ -39,7 +40,10 @@ pub(super) struct MotionTime {
 
 /// T: per interval of each piece, Gauss-Legendre on the cubic Hermite of x, with the
 /// square-root substitution at a rest end. Saturation at the nodes, weighted by time.
-pub(super) fn motion_time<const N: usize>(sv: &Solver<N>, pieces: &[Piece]) -> MotionTime {
+pub(super) fn motion_time<M: Dynamics<N>, const N: usize>(
+    sv: &Solver<M, N>,
+    pieces: &[Piece],
+) -> MotionTime {
     let chain = sv.chain;
     let mut samples: Vec<(f64, f64, f64)> = Vec::new();
     let mut time = 0.0;
@@ -86,7 +90,7 @@ pub(super) fn motion_time<const N: usize>(sv: &Solver<N>, pieces: &[Piece]) -> M
                 None => sv.co(a.l, false),
             };
             let mu = a.x.max(0.0).sqrt();
-            let (lo, hi) = c.accel_bounds(&chain.umax, mu);
+            let (lo, hi) = c.accel_bounds(&chain.torque_limits(), mu);
             let a = if p.given {
                 0.5 * a.s
             } else if p.slide {
@@ -97,7 +101,7 @@ pub(super) fn motion_time<const N: usize>(sv: &Solver<N>, pieces: &[Piece]) -> M
                 lo
             };
             let u = c.torque(a, mu);
-            if (0..N).any(|i| u[i].abs() >= chain.umax[i] * (1.0 - 1e-6)) {
+            if (0..N).any(|i| u[i].abs() >= chain.torque_limits()[i] * (1.0 - 1e-6)) {
                 sat_time += dt;
             }
         }

@@ -8,7 +8,7 @@ use super::integrate::{
 use super::limits::{coeffs, Bounds, Coeffs};
 use super::quadrature::{motion_time, quad_points};
 use super::{path_error, PhaseOptions};
-use crate::base::model::Chain;
+use crate::base::dynamics::Dynamics;
 use crate::base::path::JointPath;
 use crate::base::schedule::{Arc, Schedule};
 use crate::error::{Error, Result};
@@ -103,7 +103,7 @@ pub enum Method {
 /// # Ok::<(), toparm::Error>(())
 /// ```
 pub fn solve<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     path: &dyn JointPath<N>,
     opts: &PhaseOptions,
 ) -> Result<PhaseSolution> {
@@ -149,7 +149,7 @@ pub fn solve<const N: usize>(
 }
 
 pub(super) fn solve_at<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     path: &dyn JointPath<N>,
     opts: &PhaseOptions,
     grid: usize,
@@ -163,7 +163,7 @@ pub(super) fn solve_at<const N: usize>(
         mut bm,
     } = Buffers::<N>::take();
     let nodes = grid_nodes(chain, path, opts, grid, &breaks, &mut cr, &mut scratch);
-    let umax = chain.umax;
+    let umax = chain.torque_limits();
     let (left_at, lefts) = left_limits(chain, path, &nodes, &breaks);
     let cl = |k: usize| lefts.get(left_at[k]).map_or(&cr[k], |p| &p.0);
     let (across, stretch) = stretches(&nodes, &path.knots());
@@ -189,7 +189,7 @@ pub(super) fn solve_at<const N: usize>(
         lefts,
         br,
         bm,
-        frictionless: chain.friction.iter().all(|&f| f == 0.0),
+        frictionless: chain.frictionless(),
         xm,
         bisections: opts.bisections.max(1),
     };
@@ -243,7 +243,7 @@ pub(super) fn solve_at<const N: usize>(
 /// with nodes at geometrically shrinking distances around them; `cr` gets the
 /// coefficients at every node (`scratch` is the spare buffer it swaps with).
 fn grid_nodes<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     path: &dyn JointPath<N>,
     opts: &PhaseOptions,
     grid: usize,
@@ -319,7 +319,7 @@ fn grid_nodes<const N: usize>(
 /// node, its index into the list of left limits ([`NO_LEFT`] where none).
 #[allow(clippy::type_complexity)]
 fn left_limits<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     path: &dyn JointPath<N>,
     nodes: &[f64],
     breaks: &[f64],
@@ -330,7 +330,7 @@ fn left_limits<const N: usize>(
         if breaks.contains(&l) {
             left_at[k] = lefts.len();
             let c = coeffs(chain, &path.eval_left(l));
-            lefts.push((c, Bounds::new(&c, &chain.umax)));
+            lefts.push((c, Bounds::new(&c, &chain.torque_limits())));
         }
     }
     (left_at, lefts)
@@ -427,8 +427,8 @@ fn limit_curve<'c, const N: usize>(
 }
 
 /// x = mu^2 at the start and the end, refused above the velocity limit curve.
-fn end_speeds<const N: usize>(
-    sv: &Solver<N>,
+fn end_speeds<M: Dynamics<N>, const N: usize>(
+    sv: &Solver<M, N>,
     opts: &PhaseOptions,
     ctx: &str,
 ) -> Result<(f64, f64)> {
@@ -501,7 +501,7 @@ impl<const N: usize> Buffers<N> {
 /// curve), t2 = integral of dlambda / mu_max, t3 = accelerate from rest, follow the limit
 /// curve, decelerate to rest, t4 = the exact optimum (s).
 pub fn lower_bounds<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     path: &dyn JointPath<N>,
     sol: &PhaseSolution,
 ) -> [f64; 4] {
@@ -518,7 +518,9 @@ pub fn lower_bounds<const N: usize>(
             for (l, wt) in quad_points(a.l, b.l, a.x <= TINY, b.x <= TINY && a.x > TINY) {
                 let x4 = hermite(&a, &b, l).max(0.0);
                 let d = path.eval(l);
-                let xm = coeffs(chain, &d).x_max(&chain.umax).unwrap_or(0.0);
+                let xm = coeffs(chain, &d)
+                    .x_max(&chain.torque_limits())
+                    .unwrap_or(0.0);
                 let mut x3 = xm;
                 if f_start.covers(l) {
                     x3 = x3.min(f_start.x(l).max(0.0));
@@ -546,14 +548,18 @@ impl PhaseSolution {
     /// accelerates.
     pub(super) fn at_time<const N: usize>(
         &self,
-        chain: &Chain<N>,
+        chain: &impl Dynamics<N>,
         path: &dyn JointPath<N>,
         t: f64,
     ) -> (f64, f64, Option<bool>, Option<f64>) {
         // The profile clipped to the limit curve, as T counts it.
         let xc = |a: &Node, b: &Node, v: f64| {
             let x = hermite(a, b, v).max(0.0);
-            x.min(coeffs(chain, &path.eval(v)).x_max(&chain.umax).unwrap_or(x))
+            x.min(
+                coeffs(chain, &path.eval(v))
+                    .x_max(&chain.torque_limits())
+                    .unwrap_or(x),
+            )
         };
         let p = &self.profile;
         let k = p.partition_point(|s| s.2 <= t).clamp(1, p.len() - 1) - 1;
@@ -602,13 +608,13 @@ impl PhaseSolution {
     /// limits against round-off.
     pub fn torque_at<const N: usize>(
         &self,
-        chain: &Chain<N>,
+        chain: &impl Dynamics<N>,
         path: &dyn JointPath<N>,
         t: f64,
     ) -> [f64; N] {
         let (l, mu, accel, given) = self.at_time(chain, path, t.clamp(0.0, self.t_final));
         let c = coeffs(chain, &path.eval(l));
-        let (lo, hi) = c.accel_bounds(&chain.umax, mu);
+        let (lo, hi) = c.accel_bounds(&chain.torque_limits(), mu);
         // On the limit curve (where the profile was clipped) the one acceleration left.
         let a = match (given, accel) {
             _ if lo >= hi => 0.5 * (lo + hi),
@@ -618,14 +624,14 @@ impl PhaseSolution {
             (None, None) => 0.5 * (lo + hi),
         };
         let u = c.torque(a, mu);
-        std::array::from_fn(|i| u[i].clamp(-chain.umax[i], chain.umax[i]))
+        std::array::from_fn(|i| u[i].clamp(-chain.torque_limits()[i], chain.torque_limits()[i]))
     }
 
     /// The torques as a piecewise-constant schedule with arcs of at most `dt` (s), each
     /// at its midpoint's torque.
     pub fn schedule<const N: usize>(
         &self,
-        chain: &Chain<N>,
+        chain: &impl Dynamics<N>,
         path: &dyn JointPath<N>,
         dt: f64,
     ) -> Result<Schedule> {
@@ -676,7 +682,7 @@ impl PhaseSolution {
                 }
             })
             .collect();
-        Schedule::new(arcs, &chain.umax)
+        Schedule::new(arcs, &chain.torque_limits())
     }
 
     /// lambda at each profile sample with its mu and t (s).

@@ -1,7 +1,7 @@
 //! What the grid searches share: the search state on the heap and the rule that decides
 //! whether a straight joint-space edge keeps the margin from the obstacles.
 
-use crate::base::model::Chain;
+use crate::base::dynamics::Dynamics;
 use crate::plan::common::World;
 use std::cmp::Ordering;
 
@@ -30,9 +30,9 @@ const SAMPLES_PER_RAD: f64 = 50.0;
 /// at most (the sum of the lengths up to it) times the change of each joint angle before it.
 /// By Cauchy-Schwarz, the tip's bound is the norm of the lengths summed outward from
 /// each joint: sqrt((l1 + l2)^2 + l2^2) for two links.
-pub fn clearance_lipschitz<const N: usize>(chain: &Chain<N>) -> f64 {
+pub fn clearance_lipschitz<const N: usize>(chain: &impl Dynamics<N>) -> f64 {
     (0..N)
-        .map(|j| chain.length[j..].iter().sum::<f64>().powi(2))
+        .map(|j| chain.link_lengths()[j..].iter().sum::<f64>().powi(2))
         .sum::<f64>()
         .sqrt()
 }

@@ -8,8 +8,8 @@
 //! ([`crate::plan::search::grid`]) adds the paper's branch and bound over several candidates in
 //! their tubes; here the fastest grid path seeds the direct transcription.
 
+use crate::base::dynamics::Dynamics;
 use crate::base::geometry::{arm_clearance, Obstacle};
-use crate::base::model::Chain;
 use crate::error::{Error, Result};
 use crate::plan::path::coeffs;
 use crate::plan::search::edges::{clearance_lipschitz, segment_keeps_margin, Entry};
@@ -76,7 +76,7 @@ fn directions<const N: usize>() -> Vec<[i64; N]> {
 /// The fastest grid path from `start` to `goal` (rad) among `obstacles`, every link a
 /// capsule of `radii` (m).
 pub fn search<const N: usize>(
-    chain: &Chain<N>,
+    chain: &impl Dynamics<N>,
     radii: &[f64],
     obstacles: &[Obstacle],
     start: [f64; N],
@@ -100,7 +100,7 @@ pub fn search<const N: usize>(
     let mu_max = |q: [f64; N], k: usize| -> f64 {
         let d: [f64; N] = std::array::from_fn(|i| dirs[k][i] as f64 * h[i]);
         coeffs(chain, &[q, d, [0.0; N]])
-            .x_max(&chain.umax)
+            .x_max(&chain.torque_limits())
             .map_or(0.0, f64::sqrt)
     };
     // Edge costs on demand: NaN until evaluated, infinite where blocked.
@@ -368,7 +368,7 @@ fn dijkstra<const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::base::model::ArmSpec;
+    use crate::base::model::{ArmSpec, Chain};
 
     fn planar3() -> Chain<3> {
         ArmSpec::from_file(
