@@ -371,7 +371,10 @@ fn newton_euler_agrees_with_the_closed_form() {
             all.push((name, m, e));
         }
     }
-    let bad: Vec<_> = all.iter().filter(|x| x.2.is_nan() || x.2 >= tolerance(x.1)).collect();
+    let bad: Vec<_> = all
+        .iter()
+        .filter(|x| x.2.is_nan() || x.2 >= tolerance(x.1))
+        .collect();
     assert!(bad.is_empty(), "beyond the tolerance: {bad:?}");
 }
 

@@ -218,9 +218,12 @@ impl EngineCheck for JointLimits {
         "joint_limits"
     }
     fn measure(&self, ctx: &EngineCtx) -> Option<Outcome> {
+        let states = ctx.replay.states.iter();
+        let excursion =
+            crate::with_chain!(ctx.setting.chain, c => joint_limit_excursion(c, states));
         Some(Outcome::at_most(
             "joint_limits",
-            crate::with_chain!(ctx.setting.chain, c => joint_limit_excursion(c, ctx.replay.states.iter())),
+            excursion,
             0.0,
             "max excursion beyond the joint limits (rad)",
         ))

@@ -13,7 +13,8 @@ use crate::sim::TORQUE_TOL;
 /// The smallest signed link-obstacle clearance over a plan's samples (m), exact capsule
 /// geometry; infinite without obstacles.
 pub fn samples_clearance(s: &Setting, samples: &[PlanSample]) -> f64 {
-    crate::with_chain!(s.chain, c => states_clearance(c, s.obstacles, samples.iter().map(|x| &x.state)))
+    let states = samples.iter().map(|x| &x.state);
+    crate::with_chain!(s.chain, c => states_clearance(c, s.obstacles, states))
 }
 
 /// The smallest signed link-obstacle clearance of `model`'s link capsules over the
@@ -161,9 +162,12 @@ impl PlanCheck for PlanJointLimits {
         "plan_joint_limits"
     }
     fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
+        let states = ctx.plan.samples.iter().map(|x| &x.state);
+        let excursion =
+            crate::with_chain!(ctx.setting.chain, c => joint_limit_excursion(c, states));
         Some(Outcome::at_most(
             "plan_joint_limits",
-            crate::with_chain!(ctx.setting.chain, c => joint_limit_excursion(c, ctx.plan.samples.iter().map(|x| &x.state))),
+            excursion,
             0.0,
             "max excursion beyond the joint limits (rad)",
         ))

@@ -12,11 +12,11 @@
 //!   every node and at the end of every substep inside an interval.
 //!
 //! Derivatives are exact. The Jacobian propagates the RK4 map's sensitivities with the
-//! model's Jacobians ([`Dynamics::accel_jacobians`], a `Chain`'s in closed form); the clearance gradient
-//! with respect to q comes from forward-mode AD ([`Dual`]) of the exact capsule distance
-//! ([`capsule_clearance_real`]). The Hessian of the Lagrangian is exact too: each
-//! interval's RK4 map and its clearance samples evaluated on second-order jets ([`Jet`])
-//! of its 3N + 1 local variables.
+//! model's Jacobians ([`Dynamics::accel_jacobians`], a `Chain`'s in closed form); the
+//! clearance gradient with respect to q comes from forward-mode AD ([`Dual`]) of the
+//! exact capsule distance ([`capsule_clearance_real`]). The Hessian of the Lagrangian is
+//! exact too: each interval's RK4 map and its clearance samples evaluated on
+//! second-order jets ([`Jet`]) of its 3N + 1 local variables.
 
 use crate::base::dual::{Dual, Jet, Real};
 use crate::base::dynamics::Dynamics;

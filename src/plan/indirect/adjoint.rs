@@ -2,9 +2,10 @@
 //! of the model, and the certificate of a bang-bang schedule.
 //!
 //! State x = [q, q'] (2N), H = 1 + p . f(x, u) with f = [q', a(q, q', u)]. Costates
-//! follow the adjoint p' = -(df/dx)^T p, with df/dx the model's closed-form Jacobian of
-//! a ([`Dynamics::accel_jacobians`], the closed form for a `Chain`); the switching functions are h = dH/du = M^-1 p_q' (p_q'
-//! the costates of q'), and a time-optimal extremal has u_i = -u_i,max sign(h_i).
+//! follow the adjoint p' = -(df/dx)^T p, with df/dx the model's Jacobian of a
+//! ([`Dynamics::accel_jacobians`]: any model, a `Chain`'s in closed form); the switching
+//! functions are h = dH/du = M^-1 p_q' (p_q' the costates of q'), and a time-optimal
+//! extremal has u_i = -u_i,max sign(h_i).
 //!
 //! [`certify`] takes a bang-bang schedule whose switch times were solved exactly (by the
 //! direct family's exact solve), fits p(0) so that every h_i vanishes at the switches
