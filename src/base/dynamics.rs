@@ -65,9 +65,9 @@ pub trait Dynamics<const N: usize>: Sync {
 
     /// The along-path coefficients of u = M mu' + Q mu^2 + R mu + S at the path point
     /// q = f, with q' = f' mu and q'' = f' mu' + f'' mu^2 (the paper's eq. 3.6):
-    /// [M, Q, R, S] per joint (M and Q in N m s^2, R in N m s, S in N m, per unit path
-    /// parameter). By default M = M(f) f', R = F(f'), S = G(f) and
-    /// Q = u(f, f', f'') - R - S.
+    /// [M, Q, R, S] per joint (M and Q in N m s^2, R in N m s, S in N m; lambda has no
+    /// unit, mu is in 1/s). By default M = M(f) f', R = F(f'), S = G(f) and
+    /// Q = u(f, f', f'') - R - S, which holds where friction is linear in q'.
     fn path_coeffs(&self, f: &[f64; N], fd: &[f64; N], fdd: &[f64; N]) -> [[f64; N]; 4] {
         let m = self.mass_matrix(f);
         let r = self.friction(fd);
