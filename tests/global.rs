@@ -510,3 +510,61 @@ fn a_seed_whose_winding_cannot_win_is_not_solved() {
     let near = seed("psi_b = -2pi");
     assert!(near.coarse_t.is_some(), "{near:?}");
 }
+
+/// A candidate whose goal winding's free optimum (a lower bound on its local optimum)
+/// lies beyond the drop ratio of the best first local optimum is not optimised, and the
+/// plan is still the optimum. The seeded layout random_04 of
+/// scripts/independent_layouts.py (seed 2026): psi_b = 0 takes at least 1.2917 s, the
+/// best candidate at psi_b = -2 pi 0.9604 s; the independent multi-start
+/// (docs/reports/2026-12-21-independent-optimum.md) finds 0.9533716 s, toparm's exact
+/// extremal lies below it by that solve's mesh error (1.8e-6).
+#[test]
+fn a_candidate_whose_winding_cannot_win_is_not_optimised() {
+    let obs = [
+        disc(-0.045858, 0.539016, 0.02654),
+        Obstacle::Polygon {
+            vertices_m: vec![
+                [0.234132, -0.552169],
+                [0.257074, -0.531909],
+                [0.236814, -0.508968],
+                [0.213873, -0.529227],
+            ],
+        },
+    ];
+    let opts = GlobalOptions {
+        same_pose: true,
+        margin: 0.01,
+        ..GlobalOptions::default()
+    };
+    let g = plan_among(&obs, [1.868455, 0.0], &opts).unwrap();
+    let best_first = g
+        .candidates
+        .iter()
+        .filter_map(|c| c.optimised.as_ref())
+        .map(|o| o.stages[0].1)
+        .fold(f64::INFINITY, f64::min);
+    let mut beyond = 0;
+    for c in &g.candidates {
+        if let Verdict::Beyond(b) = c.verdict {
+            let free = g
+                .free_optima
+                .iter()
+                .find(|e| [e.goal.phi_b, e.goal.psi_b] == c.goal)
+                .expect("a bound is a free optimum");
+            assert_eq!(b, free.t_final);
+            assert!(b * 0.95 > 1.1 * best_first, "{b} vs {best_first}");
+            assert!(c.optimised.is_none());
+            beyond += 1;
+        }
+    }
+    assert!(
+        beyond > 0,
+        "{:?}",
+        g.candidates.iter().map(|c| &c.verdict).collect::<Vec<_>>()
+    );
+    let Some(Ok(o)) = &g.refined else {
+        panic!("no refined plan")
+    };
+    let t = o.report.t_final;
+    assert!(t < 0.9533716 && t > 0.9533716 * (1.0 - 5e-5), "T = {t} s");
+}

@@ -98,7 +98,7 @@ impl Default for GlobalOptions {
 }
 
 /// What the search made of a candidate (in reports, `kept`, `bounded_t3`, `bounded_t4`,
-/// `not timed: ...`, `merged into candidate K`, `dropped: ...`).
+/// `not timed: ...`, `merged into candidate K`, `dropped: ...`, `dropped unoptimised: ...`).
 #[derive(Clone, Debug, PartialEq)]
 pub enum Verdict {
     /// Kept: its winding's first, or under the upper bound.
@@ -113,6 +113,9 @@ pub enum Verdict {
     MergedInto(usize),
     /// Its first local optimum (s) is over [`DROP_RATIO`] times the best's.
     Dropped(f64),
+    /// Its goal winding's free optimum (s), a lower bound on its local optimum, is over
+    /// [`DROP_RATIO`] times the best first local optimum: not optimised.
+    Beyond(f64),
 }
 
 impl std::fmt::Display for Verdict {
@@ -126,6 +129,11 @@ impl std::fmt::Display for Verdict {
             Verdict::Dropped(c) => write!(
                 f,
                 "dropped: {c:.4} s after the first stage, over {DROP_RATIO} x the best"
+            ),
+            Verdict::Beyond(b) => write!(
+                f,
+                "dropped unoptimised: its winding's free optimum {b:.4} s is over \
+                 {DROP_RATIO} x the best first stage"
             ),
         }
     }
@@ -400,22 +408,23 @@ fn plan_at(
             opts.spacing, opts.turn_limit_deg, opts.margin
         )));
     }
-    let t2 = Instant::now();
-    progress("local optimisation");
-    local_optimisation(world, start, &mut candidates, opts);
-    stages.optimise_s = t2.elapsed().as_secs_f64();
-    let t3 = Instant::now();
-    progress("final solve");
-    let (best, path, solution, failures) = final_solve(world, &candidates, opts)?;
-    stages.final_s = t3.elapsed().as_secs_f64();
-    let t4 = Instant::now();
-    // The certified free optimum of every winding seeds the refinement, collide or not.
+    // The certified free optimum of every winding bounds the candidates to it and seeds
+    // the refinement, collide or not.
     let free_optima = if start == [0.0, 0.0] {
         progress("free optima");
         free_optima(chain, &goals)
     } else {
         vec![]
     };
+    let t2 = Instant::now();
+    progress("local optimisation");
+    local_optimisation(world, start, &mut candidates, opts, &free_optima);
+    stages.optimise_s = t2.elapsed().as_secs_f64();
+    let t3 = Instant::now();
+    progress("final solve");
+    let (best, path, solution, failures) = final_solve(world, &candidates, opts)?;
+    stages.final_s = t3.elapsed().as_secs_f64();
+    let t4 = Instant::now();
     let refined = match opts.refine.as_ref() {
         None => None,
         Some(ro) => {
@@ -655,8 +664,9 @@ fn local_optimisation(
     start: [f64; 2],
     candidates: &mut [Candidate],
     opts: &GlobalOptions,
+    free_optima: &[Extremal],
 ) {
-    let mut locals: Vec<(usize, Local)> = candidates
+    let locals: Vec<(usize, Local)> = candidates
         .iter()
         .enumerate()
         .filter(|(_, c)| c.verdict == Verdict::Kept)
@@ -670,9 +680,7 @@ fn local_optimisation(
             )
         })
         .collect();
-    locals
-        .par_iter_mut()
-        .for_each(|(_, l)| l.stage(world, &opts.spline()));
+    let mut locals = first_stage(world, candidates, locals, opts, free_optima);
     locals.sort_by(|a, b| a.1.cost().total_cmp(&b.1.cost()));
     let mut distinct: Vec<(usize, Local)> = vec![];
     for (k, l) in locals {
@@ -707,6 +715,65 @@ fn local_optimisation(
     for (k, l) in distinct {
         candidates[k].optimised = l.finish(world);
     }
+}
+
+/// How far below a path's T the local optimisation's cost may lie: its phase plane is
+/// coarse (grid 200, one pass). The best candidates of the suite's global scenarios and
+/// four seeded layouts cost at most 5.9e-4 less than their T at full accuracy
+/// (`global_around`); 5e-2 leaves a factor 85.
+const UNDERCOUNT: f64 = 5e-2;
+
+/// The first stage of every candidate's local optimisation, in the candidates' order.
+/// A candidate's local optimum is a motion to its goal winding, no faster than that
+/// winding's free optimum: the candidates whose bound alone cannot put them beyond
+/// [`DROP_RATIO`] times the lowest go first, and of the others those whose bound lies
+/// beyond that ratio of the best first local optimum are not optimised (they would be
+/// dropped after it).
+fn first_stage(
+    world: &World,
+    candidates: &mut [Candidate],
+    locals: Vec<(usize, Local)>,
+    opts: &GlobalOptions,
+    free_optima: &[Extremal],
+) -> Vec<(usize, Local)> {
+    let bounds: Vec<f64> = candidates
+        .iter()
+        .map(|c| {
+            free_optima
+                .iter()
+                .find(|e| [e.goal.phi_b, e.goal.psi_b] == c.goal)
+                .map_or(0.0, |e| e.t_final)
+        })
+        .collect();
+    let bound = |k: usize| bounds[k];
+    // The lowest known bound; a winding without a free optimum has none (0) and goes
+    // first.
+    let floor = locals
+        .iter()
+        .map(|(k, _)| bound(*k))
+        .filter(|b| *b > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    let (mut first, rest): (Vec<_>, Vec<_>) = locals
+        .into_iter()
+        .partition(|(k, _)| bound(*k) <= DROP_RATIO * floor);
+    first
+        .par_iter_mut()
+        .for_each(|(_, l)| l.stage(world, &opts.spline()));
+    let best = first
+        .iter()
+        .map(|(_, l)| l.cost())
+        .fold(f64::INFINITY, f64::min);
+    let (beyond, mut rest): (Vec<_>, Vec<_>) = rest
+        .into_iter()
+        .partition(|(k, _)| bound(*k) * (1.0 - UNDERCOUNT) > DROP_RATIO * best);
+    for (k, _) in beyond {
+        candidates[k].verdict = Verdict::Beyond(bound(k));
+    }
+    rest.par_iter_mut()
+        .for_each(|(_, l)| l.stage(world, &opts.spline()));
+    first.append(&mut rest);
+    first.sort_by_key(|(k, _)| *k);
+    first
 }
 
 /// The fastest clear local optimum, timed at full accuracy; if that solve fails on it
