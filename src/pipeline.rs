@@ -19,7 +19,7 @@ use crate::scenario::{GivenPath, Planner, Scenario};
 use crate::sim::{self, EngineConfig, EngineKind, EngineMap, Replay};
 use serde::Serialize;
 use std::collections::BTreeSet;
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
 pub use crate::check::plan::{KKT_LIMIT, VIOLATION_LIMIT};
 pub use crate::plan::outcome::{PlanSample, PREDICTION_DT};
@@ -424,7 +424,7 @@ fn evidence(s: &Scenario, p: &Plan) -> Evidence {
                     crate::plan::indirect::switching::DEFAULT_DT,
                 )
                 .map(|b| b.t_final)
-                .map_err(|e| e.to_string()),
+                .map_err(Arc::new),
             );
         }
     }
@@ -435,8 +435,8 @@ fn evidence(s: &Scenario, p: &Plan) -> Evidence {
             .and_then(|goal| pmp::solve_structure(chain, &goal, st, &Options::default()));
         ev.tie = Some(match other {
             Ok(o) if o.certificate.optimal => Ok((o.t_final, what)),
-            Ok(_) => Err(format!("{what}: not certified")),
-            Err(e) => Err(format!("{what}: {e}")),
+            Ok(_) => Err(Arc::new(Error::NotCertified(what))),
+            Err(e) => Err(Arc::new(e.within(what))),
         });
     }
     ev
@@ -548,7 +548,7 @@ pub fn refined_replay(
     };
     match second_replay_estimate(s, p, &cfg, &replay) {
         Ok(e) => c.estimate = Some(e),
-        Err(e) => c.why = Some(format!("no step-error estimate: {e}")),
+        Err(e) => c.why = Some(Arc::new(e.within("no step-error estimate"))),
     }
     c.levels.push((cfg, c.estimate));
     let target = ceiling.times(check::REFINE_BELOW);
@@ -556,11 +556,11 @@ pub fn refined_replay(
     let order = cfg.order();
     while let Some(est) = c.estimate.filter(|e| !e.within(target)) {
         if c.refinements == max_refinements {
-            c.why = Some(format!(
+            c.why = Some(Arc::new(Error::Unconverged(format!(
                 "step error {est} still above {} x the ceiling after {max_refinements} \
                  halvings of the step (the bound)",
                 check::REFINE_BELOW
-            ));
+            ))));
             break;
         }
         // The halvings that bring the estimate under the target at order p.
@@ -571,9 +571,8 @@ pub fn refined_replay(
         let finer = match replay_with(s, p, &next) {
             Ok(r) => r,
             Err(e) => {
-                c.why = Some(format!(
-                    "the refined replay at {} failed: {e}",
-                    next.describe()
+                c.why = Some(Arc::new(
+                    e.within(format!("the refined replay at {} failed", next.describe())),
                 ));
                 break;
             }
@@ -768,9 +767,11 @@ impl<'a> Run<'a> {
     pub fn estimate(&self, engine: EngineKind) -> Option<std::result::Result<PosVel, String>> {
         Some(match self.convergence(engine)? {
             Err(e) => Err(e.to_string()),
-            Ok(c) => c
-                .estimate
-                .ok_or_else(|| c.why.clone().unwrap_or_else(|| "no estimate".into())),
+            Ok(c) => c.estimate.ok_or_else(|| {
+                c.why
+                    .as_ref()
+                    .map_or("no estimate".into(), |w| w.to_string())
+            }),
         })
     }
     /// Runs and judges one trial ("plan" or an engine's name).

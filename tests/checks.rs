@@ -9,8 +9,10 @@ mod common;
 
 use common::Scratch;
 use std::path::Path;
+use std::sync::Arc;
 use toparm::check::expect::Expect;
 use toparm::check::{self, Outcome, PlanCtx, Setting};
+use toparm::error::Error;
 use toparm::plan::indirect::{pmp, switching};
 use toparm::plan::outcome::Plan;
 use toparm::scenario::Scenario;
@@ -98,12 +100,47 @@ fn second_method_fails_when_the_independent_method_disagrees() {
         "|T_shooting - T_switching-time|",
     );
     assert!(k.value > 1e-9, "{}", k.detail);
-    // And when the method finds nothing, the check says why.
-    bad.evidence.second_method = Some(Err("did not converge".into()));
+    // And when the method finds nothing, the check says why: its error's message.
+    bad.evidence.second_method = Some(Err(Arc::new(Error::NoConvergence("stalled".into()))));
     fails(
         measure("second_method", &s, &bad, s.expect(), &[]),
-        "switching-time method: did not converge",
+        "switching-time method: solver did not converge: stalled",
     );
+}
+
+#[test]
+fn tie_fails_with_the_typed_error_of_the_other_extremal() {
+    // A tie structure with no built-in starting point: the other extremal's solve fails
+    // with `NotCertified`, kept under the tie's description.
+    let dir = Scratch::new("checks");
+    let st = "u1=+-+-+-,u2=-+-+-+";
+    let s = temp_scenario(
+        &dir,
+        "tie_unsolved",
+        &format!("tie = {{ structure = \"{st}\", tol_s = 1e-6 }}"),
+    );
+    let plan = toparm::pipeline::plan(&s).unwrap();
+    let Some(Err(e)) = &plan.evidence.tie else {
+        panic!(
+            "the tie's other extremal was found: {:?}",
+            plan.evidence.tie
+        )
+    };
+    assert!(matches!(**e, Error::Context { .. }), "{e:?}");
+    assert!(matches!(e.root(), Error::NotCertified(_)), "{e:?}");
+    assert_eq!(e.exit_code(), toparm::error::exit::NOT_CERTIFIED);
+    let k = fails(measure("tie", &s, &plan, s.expect(), &[]), &e.to_string());
+    assert!(
+        k.detail.starts_with(&format!("{st} to psi_b ")),
+        "{}",
+        k.detail
+    );
+    // Found but not certified: a bare `NotCertified` of the description, printed as
+    // "<description>: not certified".
+    let mut bad = plan.clone();
+    bad.evidence.tie = Some(Err(Arc::new(Error::NotCertified("other".into()))));
+    let k = fails(measure("tie", &s, &bad, s.expect(), &[]), "");
+    assert_eq!(k.detail, "other: not certified");
 }
 
 /// One global plan (global_one_winding: type 3 around the post, 0.07 % over the free

@@ -3,8 +3,10 @@
 
 use super::plan::{joint_limit_excursion, torque_excess};
 use super::{default_tolerance, Ceiling, EngineCheck, EngineCtx, Outcome, PosVel};
+use crate::error::Error;
 use crate::sim::{EngineConfig, EngineKind, Replay, TORQUE_TOL};
 use serde::Serialize;
+use std::sync::Arc;
 
 /// How an engine's replay converged: the step it needed and its estimated final-state
 /// error there (made by the pipeline, which replays and refines).
@@ -22,8 +24,15 @@ pub struct Convergence {
     /// Every step tried, the scenario's first, with its estimate.
     pub levels: Vec<(EngineConfig, Option<PosVel>)>,
     /// Why the step was not refined further while the estimate was above the target
-    /// (the bound reached, a replay failed), or why there is no estimate.
-    pub why: Option<String>,
+    /// (the bound reached: [`Error::Unconverged`]; a replay failed: its error, in
+    /// context), or why there is no estimate. Serialized as its message.
+    #[serde(serialize_with = "message")]
+    pub why: Option<Arc<Error>>,
+}
+
+/// An error as its message (`Error` is not `Serialize`).
+fn message<S: serde::Serializer>(e: &Option<Arc<Error>>, s: S) -> Result<S::Ok, S::Error> {
+    e.as_ref().map(ToString::to_string).serialize(s)
 }
 
 impl Convergence {

@@ -6,6 +6,7 @@ use crate::base::dynamics::Dynamics;
 use crate::base::geometry::{arm_clearance, Obstacle};
 use crate::base::model::{to_array, State};
 use crate::base::units::fmt_angle;
+use crate::error::Error;
 use crate::plan::common::structure::paper_type;
 use crate::plan::outcome::{Plan, PlanSample};
 use crate::sim::TORQUE_TOL;
@@ -462,7 +463,17 @@ impl PlanCheck for Tie {
                 );
                 k
             }
-            Err(e) => Outcome::flag("tie", false, e.clone()),
+            Err(e) => Outcome::flag("tie", false, tie_failure(e)),
         })
+    }
+}
+
+/// Why the tie's other extremal is missing: "<description>: not certified" where it was
+/// found but not certified (a bare [`Error::NotCertified`] of its description), else its
+/// solve's error.
+fn tie_failure(e: &Error) -> String {
+    match e {
+        Error::NotCertified(what) => format!("{what}: not certified"),
+        e => e.to_string(),
     }
 }

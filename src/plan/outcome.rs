@@ -67,10 +67,14 @@ pub struct GlobalOutcome {
 /// Independent answers that checks compare the plan with, solved in the plan stage.
 #[derive(Clone, Debug, Default)]
 pub struct Evidence {
-    /// The switching-time method's T (s), where the plan's goal is the paper's.
-    pub second_method: Option<std::result::Result<f64, String>>,
-    /// The tie's other extremal: (T in s, its description), or why it was not found.
-    pub tie: Option<std::result::Result<(f64, String), String>>,
+    /// The switching-time method's T (s), where the plan's goal is the paper's; `Err`:
+    /// its error, the kind kept.
+    pub second_method: Option<std::result::Result<f64, std::sync::Arc<crate::error::Error>>>,
+    /// The tie's other extremal: (T in s, its description), or why it was not found: a
+    /// bare [`Error::NotCertified`](crate::error::Error::NotCertified) holding the
+    /// description where it was found but not certified, else the solve's error within
+    /// the description.
+    pub tie: Option<std::result::Result<(f64, String), std::sync::Arc<crate::error::Error>>>,
 }
 
 /// A plan: the schedule the engines replay, its predicted motion, and its planner's
