@@ -800,12 +800,17 @@ fn three_link_search(refine: bool, same_pose: bool, p: &mut Problems) {
         );
     }
     if same_pose {
-        p.bad(
-            "planner.same_pose",
-            "true",
-            "the other windings of psi_b are the 2-link arm's",
-        );
+        same_pose_refused(p);
     }
+}
+
+/// `same_pose` on an arm other than the 2-link one (its windings are that arm's).
+fn same_pose_refused(p: &mut Problems) {
+    p.bad(
+        "planner.same_pose",
+        "true",
+        "the other windings of psi_b are the 2-link arm's",
+    );
 }
 
 /// An `optimal` planner: the direct transcription alone, rest to rest, from the
@@ -834,11 +839,7 @@ fn optimal(c: &Ctx, (start, goal): Ends, p: &mut Problems) -> Resolved {
         return None;
     }
     if *same_pose && dof != 2 {
-        p.bad(
-            "planner.same_pose",
-            "true",
-            "the other windings of psi_b are the 2-link arm's",
-        );
+        same_pose_refused(p);
     }
     let kept = crate::with_dof!(dof, N => seed_path::<N>(
         dir, (waypoints, control_points), &start, goal.as_ref(), p
