@@ -2,8 +2,9 @@
 //! shooting planner's extremal, on certified 3- and 6-link optima against a fine direct
 //! solve, and failing on a schedule that is not an extremal.
 
+mod common;
+use common::model;
 use std::f64::consts::TAU;
-use std::path::Path;
 use toparm::base::model::ArmSpec;
 use toparm::base::path::Line;
 use toparm::plan::common::structure::{Goal, Structure};
@@ -12,15 +13,6 @@ use toparm::plan::direct::optimal::{self, OptimalOptions, Seed};
 use toparm::plan::direct::{self, DirectOptions, Mesh, Setting, Trajectory};
 use toparm::plan::indirect::adjoint;
 use toparm::plan::indirect::pmp;
-
-fn model(name: &str) -> ArmSpec {
-    ArmSpec::from_file(
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("models")
-            .join(name),
-    )
-    .unwrap()
-}
 
 /// The paper's type-3 extremal to (0.76, -2 pi), certified by shooting.
 fn type3(chain: &toparm::base::model::Chain<2>) -> pmp::Extremal {

@@ -7,6 +7,8 @@
 
 #![allow(clippy::needless_range_loop)]
 
+mod common;
+use common::model;
 use std::f64::consts::TAU;
 use std::path::Path;
 use toparm::base::dual::Real;
@@ -195,15 +197,6 @@ impl<const N: usize> Dynamics<N> for Rnea<N> {
     fn link_radii(&self) -> [f64; N] {
         self.radius
     }
-}
-
-fn model(name: &str) -> ArmSpec {
-    ArmSpec::from_file(
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("models")
-            .join(name),
-    )
-    .unwrap()
 }
 
 /// The 6-link chain with gravity in the plane and friction on every joint.

@@ -729,83 +729,6 @@ impl<const N: usize> Chain<N> {
         (a, dq, dqd)
     }
 
-    /// As [`Chain::accel_jacobian`], and with `with_u` also dq''/du = M^-1 (from the same
-    /// inverse: d rhs_a / du_i = [a = i] - [a + 1 = i]).
-    #[allow(clippy::type_complexity)]
-    pub fn accel_jacobians(
-        &self,
-        q: &[f64; N],
-        qd: &[f64; N],
-        u: &[f64; N],
-        with_u: bool,
-    ) -> ([f64; N], [[f64; N]; N], [[f64; N]; N], [[f64; N]; N]) {
-        let trig = self.absolute(q, qd);
-        let (s, c, w) = trig;
-        let (ma, rhs) = self.absolute_system_with(&trig, qd, u);
-        // Ma^-1 once, then products (N solves instead of 2 N + 1).
-        let inv = inverse_spd(ma);
-        let mul = |v: &[f64; N]| -> [f64; N] {
-            std::array::from_fn(|i| (0..N).map(|j| inv[i][j] * v[j]).sum())
-        };
-        let wd = mul(&rhs);
-        let mut sab = [[0.0; N]; N];
-        let mut cab = [[0.0; N]; N];
-        for a in 0..N {
-            for b in 0..N {
-                sab[a][b] = s[a] * c[b] - c[a] * s[b];
-                cab[a][b] = c[a] * c[b] + s[a] * s[b];
-            }
-        }
-        let d = |a: usize, k: usize| if k <= a { 1.0 } else { 0.0 };
-        let to_joint = |v: [f64; N]| -> [f64; N] {
-            std::array::from_fn(|i| if i == 0 { v[0] } else { v[i] - v[i - 1] })
-        };
-        let mut dq = [[0.0; N]; N];
-        let mut dqd = [[0.0; N]; N];
-        for k in 0..N {
-            let mut vq = [0.0; N];
-            let mut vv = [0.0; N];
-            for a in 0..N {
-                let mut rq =
-                    d(a, k) * self.gm[a] * (-self.gravity[0] * c[a] - self.gravity[1] * s[a]);
-                // d tau_a / d qd_k with tau_a = wj_a - wj_(a+1), wj_i = u_i - R_i qd_i.
-                let mut rv = if a == k { -self.friction[a] } else { 0.0 };
-                if a + 1 == k {
-                    rv += self.friction[k];
-                }
-                for b in 0..N {
-                    if b == a {
-                        continue;
-                    }
-                    let kab = self.k[a][b];
-                    let dd = d(a, k) - d(b, k);
-                    rq += kab * dd * (sab[a][b] * wd[b] - cab[a][b] * w[b] * w[b]);
-                    rv -= kab * sab[a][b] * 2.0 * w[b] * d(b, k);
-                }
-                vq[a] = rq;
-                vv[a] = rv;
-            }
-            let (jq, jv) = (to_joint(mul(&vq)), to_joint(mul(&vv)));
-            for i in 0..N {
-                dq[i][k] = jq[i];
-                dqd[i][k] = jv[i];
-            }
-        }
-        let mut du = [[0.0; N]; N];
-        if with_u {
-            for k in 0..N {
-                let e: [f64; N] = std::array::from_fn(|a| {
-                    f64::from(u8::from(a == k)) - f64::from(u8::from(a + 1 == k))
-                });
-                let col = to_joint(mul(&e));
-                for i in 0..N {
-                    du[i][k] = col[i];
-                }
-            }
-        }
-        (to_joint(wd), dq, dqd, du)
-    }
-
     /// As [`Chain::accel_jacobian`], by forward-mode AD of [`Chain::accel`] (slower; the
     /// independent check of the closed form). `K` must equal `2 N`.
     pub fn accel_jacobian_ad<const K: usize>(
@@ -878,6 +801,8 @@ impl<const N: usize> Dynamics<N> for Chain<N> {
     fn mass_matrix_inverse(&self, q: &[f64; N]) -> [[f64; N]; N] {
         Chain::mass_matrix_inverse(self, q)
     }
+    /// The closed form of [`Chain::accel_jacobian`], and with `with_u` also dq''/du =
+    /// M^-1 (from the same inverse: d rhs_a / du_i = [a = i] - [a + 1 = i]).
     #[inline]
     fn accel_jacobians(
         &self,
@@ -886,7 +811,71 @@ impl<const N: usize> Dynamics<N> for Chain<N> {
         u: &[f64; N],
         with_u: bool,
     ) -> ([f64; N], [[f64; N]; N], [[f64; N]; N], [[f64; N]; N]) {
-        Chain::accel_jacobians(self, q, qd, u, with_u)
+        let trig = self.absolute(q, qd);
+        let (s, c, w) = trig;
+        let (ma, rhs) = self.absolute_system_with(&trig, qd, u);
+        // Ma^-1 once, then products (N solves instead of 2 N + 1).
+        let inv = inverse_spd(ma);
+        let mul = |v: &[f64; N]| -> [f64; N] {
+            std::array::from_fn(|i| (0..N).map(|j| inv[i][j] * v[j]).sum())
+        };
+        let wd = mul(&rhs);
+        let mut sab = [[0.0; N]; N];
+        let mut cab = [[0.0; N]; N];
+        for a in 0..N {
+            for b in 0..N {
+                sab[a][b] = s[a] * c[b] - c[a] * s[b];
+                cab[a][b] = c[a] * c[b] + s[a] * s[b];
+            }
+        }
+        let d = |a: usize, k: usize| if k <= a { 1.0 } else { 0.0 };
+        let to_joint = |v: [f64; N]| -> [f64; N] {
+            std::array::from_fn(|i| if i == 0 { v[0] } else { v[i] - v[i - 1] })
+        };
+        let mut dq = [[0.0; N]; N];
+        let mut dqd = [[0.0; N]; N];
+        for k in 0..N {
+            let mut vq = [0.0; N];
+            let mut vv = [0.0; N];
+            for a in 0..N {
+                let mut rq =
+                    d(a, k) * self.gm[a] * (-self.gravity[0] * c[a] - self.gravity[1] * s[a]);
+                // d tau_a / d qd_k with tau_a = wj_a - wj_(a+1), wj_i = u_i - R_i qd_i.
+                let mut rv = if a == k { -self.friction[a] } else { 0.0 };
+                if a + 1 == k {
+                    rv += self.friction[k];
+                }
+                for b in 0..N {
+                    if b == a {
+                        continue;
+                    }
+                    let kab = self.k[a][b];
+                    let dd = d(a, k) - d(b, k);
+                    rq += kab * dd * (sab[a][b] * wd[b] - cab[a][b] * w[b] * w[b]);
+                    rv -= kab * sab[a][b] * 2.0 * w[b] * d(b, k);
+                }
+                vq[a] = rq;
+                vv[a] = rv;
+            }
+            let (jq, jv) = (to_joint(mul(&vq)), to_joint(mul(&vv)));
+            for i in 0..N {
+                dq[i][k] = jq[i];
+                dqd[i][k] = jv[i];
+            }
+        }
+        let mut du = [[0.0; N]; N];
+        if with_u {
+            for k in 0..N {
+                let e: [f64; N] = std::array::from_fn(|a| {
+                    f64::from(u8::from(a == k)) - f64::from(u8::from(a + 1 == k))
+                });
+                let col = to_joint(mul(&e));
+                for i in 0..N {
+                    du[i][k] = col[i];
+                }
+            }
+        }
+        (to_joint(wd), dq, dqd, du)
     }
     #[inline]
     fn joint_positions(&self, q: &[f64; N]) -> Vec<[f64; 2]> {

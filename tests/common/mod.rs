@@ -1,9 +1,19 @@
 //! Helpers shared by the integration tests. Each test crate uses part of them.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use toparm::base::model::ArmSpec;
+
+/// The arm model `models/NAME` of the repository.
+pub fn model(name: &str) -> ArmSpec {
+    ArmSpec::from_file(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("models")
+            .join(name),
+    )
+    .unwrap()
+}
 
 /// A fresh, empty folder under the system temp dir, unique to this process, `name` and
 /// call; it is removed with everything in it when the value is dropped, so no test can
