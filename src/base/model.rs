@@ -755,7 +755,8 @@ impl<const N: usize> Chain<N> {
 }
 
 /// The planar closed form: every method is [`Chain`]'s own (the trait's defaults are
-/// tested against them).
+/// tested against them), `mass_matrix_inverse` the default, which is
+/// [`Chain::mass_matrix_inverse`].
 impl<const N: usize> Dynamics<N> for Chain<N> {
     #[inline]
     fn torque_limits(&self) -> [f64; N] {
@@ -796,10 +797,6 @@ impl<const N: usize> Dynamics<N> for Chain<N> {
     #[inline]
     fn path_coeffs(&self, f: &[f64; N], fd: &[f64; N], fdd: &[f64; N]) -> [[f64; N]; 4] {
         Chain::path_coeffs(self, f, fd, fdd)
-    }
-    #[inline]
-    fn mass_matrix_inverse(&self, q: &[f64; N]) -> [[f64; N]; N] {
-        Chain::mass_matrix_inverse(self, q)
     }
     /// The closed form of [`Chain::accel_jacobian`], and with `with_u` also dq''/du =
     /// M^-1 (from the same inverse: d rhs_a / du_i = [a = i] - [a + 1 = i]).

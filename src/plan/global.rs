@@ -226,15 +226,6 @@ fn refine(
     opts: &OptimalOptions,
 ) -> Result<Optimal<2, Extremal>> {
     let chain = world.chain;
-    // The free optimum of a goal winding (the fastest certified extremal of the minimum
-    // principle's structures, the paper's optimum map) bounds every motion to it from
-    // below: the obstacles only take motions away.
-    let bound = |g: [f64; 2]| {
-        free_optima
-            .iter()
-            .find(|e| [e.goal.phi_b, e.goal.psi_b] == g)
-            .map_or(0.0, |e| e.t_final)
-    };
     let mut seeds = vec![];
     for (k, c) in candidates.iter().enumerate() {
         let Some(o) = &c.optimised else { continue };
@@ -247,7 +238,7 @@ fn refine(
                 label: format!("candidate {k}: B-spline, T = {:.6} s", sol.t_final),
                 goal: State::rest(c.goal),
                 trajectory,
-                bound: bound(c.goal),
+                bound: winding_bound(free_optima, c.goal),
             });
         }
     }
@@ -717,6 +708,16 @@ fn local_optimisation(
     }
 }
 
+/// A lower bound on T of every motion to `goal` (rad; s): the free optimum of that goal
+/// winding (the fastest certified extremal of the minimum principle's structures, the
+/// paper's optimum map), as the obstacles only take motions away; 0 where there is none.
+fn winding_bound(free_optima: &[Extremal], goal: [f64; 2]) -> f64 {
+    free_optima
+        .iter()
+        .find(|e| [e.goal.phi_b, e.goal.psi_b] == goal)
+        .map_or(0.0, |e| e.t_final)
+}
+
 /// How far below a path's T the local optimisation's cost may lie: its phase plane is
 /// coarse (grid 200, one pass). The best candidates of the suite's global scenarios and
 /// four seeded layouts cost at most 5.9e-4 less than their T at full accuracy
@@ -738,12 +739,7 @@ fn first_stage(
 ) -> Vec<(usize, Local)> {
     let bounds: Vec<f64> = candidates
         .iter()
-        .map(|c| {
-            free_optima
-                .iter()
-                .find(|e| [e.goal.phi_b, e.goal.psi_b] == c.goal)
-                .map_or(0.0, |e| e.t_final)
-        })
+        .map(|c| winding_bound(free_optima, c.goal))
         .collect();
     let bound = |k: usize| bounds[k];
     // The lowest known bound; a winding without a free optimum has none (0) and goes

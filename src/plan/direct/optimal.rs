@@ -427,12 +427,8 @@ impl<E> Early<E> {
     ) -> bool {
         let goal = run.seeds[i].goal;
         let mut stage = ExactStage::empty();
-        if let Ok((sched, t, _, note)) = run.touches(st, sol.t_final, goal, &mut stage) {
-            let d = run.dense_exact(&sched, goal);
-            if consistent(t, sol.t_final, true) && run.passes(&d, PLAN_TERMINAL).is_ok() {
-                stage.ok = true;
-                stage.note = note;
-                stage.plan = Some((sched, t, d, None));
+        if let Ok(found) = run.touches(st, sol.t_final, goal, &mut stage) {
+            if run.judge(&mut stage, found, sol.t_final, true, goal) {
                 self.touched.borrow_mut()[i] = Some((sol.t_final, stage));
                 return true;
             }
@@ -728,29 +724,47 @@ impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
             None => self.touches(structure, sol.t_final, goal, &mut stage),
         };
         match attempt {
-            Ok((sched, t, e, note)) if consistent(t, sol.t_final, refined.accepted) => {
-                let d = self.dense_exact(&sched, goal);
-                match self.passes(&d, PLAN_TERMINAL) {
-                    Ok(()) => {
-                        stage.ok = true;
-                        stage.note = note;
-                        stage.plan = Some((sched, t, d, e));
-                    }
-                    Err(why) => stage.note = format!("the exact solution {why}"),
-                }
-            }
-            Ok((_, t, _, _)) => {
-                stage.note = format!(
-                    "the exact solve ended at T = {t:.9} s, off the direct T = {:.9} s by more \
-                     than 1e-4 (up to {EARLY_GAP:.0e} below after an early stop): a different \
-                     structure",
-                    sol.t_final
-                )
+            Ok(found) => {
+                self.judge(&mut stage, found, sol.t_final, refined.accepted, goal);
             }
             Err(e @ Error::TimeLimit(_)) => return Err(e),
             Err(e) => stage.note = format!("the exact solve failed: {e}"),
         }
         Ok(stage)
+    }
+
+    /// Takes an exact solution into `stage` as the plan where its T is consistent with
+    /// the direct T (`early`: from a round that stopped the refinement) and its dense
+    /// replay passes; otherwise `stage.note` says why not. Whether it was taken.
+    fn judge(
+        &self,
+        stage: &mut ExactStage<E>,
+        (sched, t, e, note): (Schedule, f64, Option<E>, String),
+        t_direct: f64,
+        early: bool,
+        goal: State<N>,
+    ) -> bool {
+        if !consistent(t, t_direct, early) {
+            stage.note = format!(
+                "the exact solve ended at T = {t:.9} s, off the direct T = {t_direct:.9} s by \
+                 more than 1e-4 (up to {EARLY_GAP:.0e} below after an early stop): a \
+                 different structure"
+            );
+            return false;
+        }
+        let d = self.dense_exact(&sched, goal);
+        match self.passes(&d, PLAN_TERMINAL) {
+            Ok(()) => {
+                stage.ok = true;
+                stage.note = note;
+                stage.plan = Some((sched, t, d, e));
+                true
+            }
+            Err(why) => {
+                stage.note = format!("the exact solution {why}");
+                false
+            }
+        }
     }
 
     /// The switch and touch times of a structure with touch points solved exactly; the
