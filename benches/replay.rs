@@ -24,7 +24,7 @@ fn replay(c: &mut Criterion) {
     let s = Scenario::from_file(&root.join("scenarios/obstacle_clear.toml")).expect("scenario");
     let sched = Schedule::read_csv(&root.join("scenarios/schedules/planned_type3.csv"), &UMAX)
         .expect("schedule");
-    let x0 = State::rest(&[0.0, 0.0]);
+    let x0 = State::at_rest(&[0.0, 0.0]);
     let mut g = c.benchmark_group("replay_type3");
     for setup in s.built_engines_only().engines() {
         let mut e = setup
@@ -57,7 +57,7 @@ fn step(c: &mut Criterion) {
     let spec = toparm::base::model::ArmSpec::geering();
     let xml = root.join("models/geering_arm.xml");
     let sched = paper::examples()[2].printed_schedule(&UMAX);
-    let x0 = State::rest(&[0.0, 0.0]);
+    let x0 = State::at_rest(&[0.0, 0.0]);
     let obstacles = [
         Obstacle::Circle {
             center_m: [1.2, 0.9],
@@ -88,7 +88,7 @@ fn step(_: &mut Criterion) {}
 fn rapier_substeps(c: &mut Criterion) {
     let spec = toparm::base::model::ArmSpec::geering();
     let sched = paper::examples()[3].printed_schedule(&UMAX);
-    let x0 = State::rest(&[0.0, 0.0]);
+    let x0 = State::at_rest(&[0.0, 0.0]);
     let far = [Obstacle::Circle {
         center_m: [5.0, 5.0],
         radius_m: 0.1,

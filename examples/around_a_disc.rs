@@ -56,7 +56,7 @@ fn main() -> toparm::Result<()> {
     let rep = replay(
         &mut engine,
         &refined.schedule,
-        &State::rest(&[0.0, 0.0]),
+        &State::at_rest(&[0.0, 0.0]),
         1e-4,
     )?;
     let miss = (0..2)

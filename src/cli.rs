@@ -361,7 +361,7 @@ pub fn replay(spec: &ArmSpec, a: &ReplayArgs) -> Result<()> {
     let predicted =
         sim::replay(&mut Reference::new(spec.any_chain()?), &sched, &x0, 1e-4)?.final_state;
     let err_ref = r.final_state.max_abs_diff(&predicted);
-    let err_goal = (goal.as_ref()).map(|g| r.final_state.max_abs_diff(&State::rest(g)));
+    let err_goal = (goal.as_ref()).map(|g| r.final_state.max_abs_diff(&State::at_rest(g)));
     if a.json {
         let v = json!({
             "start_state": x0.interleaved(),
@@ -443,7 +443,7 @@ fn replay_start(
     scenario: Option<&crate::scenario::Scenario>,
 ) -> Result<State> {
     if let Some(s) = &a.start {
-        return Ok(State::rest(&parse_angles("--start", s, spec.dof())?));
+        return Ok(State::at_rest(&parse_angles("--start", s, spec.dof())?));
     }
     match scenario {
         Some(sc) if sc.start().q.len() != spec.dof() => Err(Error::invalid(
@@ -458,7 +458,7 @@ fn replay_start(
             ),
         )),
         Some(sc) => Ok(sc.start().clone()),
-        None => Ok(State::rest(&vec![0.0; spec.dof()])),
+        None => Ok(State::at_rest(&vec![0.0; spec.dof()])),
     }
 }
 

@@ -134,7 +134,7 @@ fn plan_global(
                 &g.path,
                 g.solution.clone(),
                 resolution_s,
-                Some(State::rest(&g.goal)),
+                Some(State::at_rest(&g.goal)),
             )?;
             p.label = format!(
                 "global, {} cand., {}-point spline",
@@ -373,7 +373,7 @@ fn plan_optimal_n<const N: usize>(
         chain,
         o.schedule,
         s.start(),
-        Some(State::rest(&o.goal.q)),
+        Some(State::at_rest(&o.goal.q)),
         label,
     );
     // A certified plan's switching functions, on the prediction's own steps.

@@ -182,7 +182,7 @@ fn mjcf() -> PathBuf {
 }
 
 fn rest() -> State {
-    State::rest(&[0.0, 0.0])
+    State::at_rest(&[0.0, 0.0])
 }
 
 fn engine(row: &Row, obstacles: &[Obstacle]) -> Box<dyn Engine> {
@@ -297,7 +297,7 @@ fn clearance_equals_closed_form_capsule_geometry() {
             // At a state set by reset, not reached by stepping.
             let mut e = engine(row, std::slice::from_ref(o));
             let q = [0.3, -1.1];
-            e.reset(&State::rest(&q)).map_err(|e| e.to_string())?;
+            e.reset(&State::at_rest(&q)).map_err(|e| e.to_string())?;
             let d = e.clearance().unwrap_or(f64::NAN);
             worst = worst.max((d - hand(&q)).abs());
         }
@@ -366,7 +366,7 @@ fn one_step_from_rest_gives_the_model_acceleration() {
     let dt = 1e-6;
     over_rows("one step from rest", |row| {
         let mut e = engine(row, &[]);
-        e.reset(&State::rest(&q)).map_err(|e| e.to_string())?;
+        e.reset(&State::at_rest(&q)).map_err(|e| e.to_string())?;
         e.step(&u, dt).map_err(|e| e.to_string())?;
         let qd = e.state().qd;
         let rel = (0..2)
@@ -473,7 +473,7 @@ fn every_arm_lands_on_the_converged_reference_in_every_engine() {
     let mut failed = Vec::new();
     for arm in arms() {
         let s = bang_bang(&arm);
-        let x0 = State::rest(&vec![0.0; arm.dof()]);
+        let x0 = State::at_rest(&vec![0.0; arm.dof()]);
         let mut truth = Reference::new(arm.any_chain().unwrap());
         let truth = replay(&mut truth, &s, &x0, 1e-5).unwrap().final_state;
         for kind in EngineKind::ALL.into_iter().filter(|k| k.built()) {
@@ -506,7 +506,7 @@ fn every_arm_lands_on_the_converged_reference_in_every_engine() {
 fn rapier_converges_at_first_order_on_every_arm() {
     for arm in arms() {
         let s = bang_bang(&arm);
-        let x0 = State::rest(&vec![0.0; arm.dof()]);
+        let x0 = State::at_rest(&vec![0.0; arm.dof()]);
         let mut truth = Reference::new(arm.any_chain().unwrap());
         let truth = replay(&mut truth, &s, &x0, 1e-5).unwrap().final_state;
         let cfg = EngineConfig::defaults(EngineKind::Rapier);
@@ -590,7 +590,7 @@ fn every_links_capsule_counts_in_every_engines_clearance() {
     let mut failed = Vec::new();
     for arm in arms() {
         let s = bang_bang(&arm);
-        let x0 = State::rest(&vec![0.0; arm.dof()]);
+        let x0 = State::at_rest(&vec![0.0; arm.dof()]);
         // Beyond the tip at rest, on the x axis, and a triangle below it.
         let reach: f64 = arm.links.iter().map(|l| l.length_m).sum();
         let (c, r) = ([reach + 0.15, 0.0], 0.05);

@@ -67,7 +67,7 @@ fn paper_replays(integrator: Integrator, dt: f64) -> f64 {
     let mut worst = 0.0f64;
     for ex in toparm::plan::indirect::paper::examples() {
         let s = ex.printed_schedule(&[25.0, 9.0]);
-        let x0 = State::rest(&[0.0, 0.0]);
+        let x0 = State::at_rest(&[0.0, 0.0]);
         let r = sim::replay(&mut Reference::new(chain()), &s, &x0, dt).unwrap();
         let m = sim::replay(&mut engine(&[], integrator), &s, &x0, dt).unwrap();
         worst = worst.max(m.final_state.max_abs_diff(&r.final_state));
@@ -88,7 +88,7 @@ fn rk4_reproduces_the_reference_on_the_papers_schedules() {
 fn euler_is_first_order_on_the_papers_schedules() {
     // First order: the error falls by ~10 when dt does.
     let s = toparm::plan::indirect::paper::examples()[2].printed_schedule(&[25.0, 9.0]);
-    let x0 = State::rest(&[0.0, 0.0]);
+    let x0 = State::at_rest(&[0.0, 0.0]);
     let r = sim::replay(&mut Reference::new(chain()), &s, &x0, 1e-4).unwrap();
     let e3 = sim::replay(&mut engine(&[], Integrator::Euler), &s, &x0, 1e-3)
         .unwrap()
@@ -238,7 +238,7 @@ fn a_mujoco_runtime_error_is_an_error_not_an_exit() {
     let text = shipped_xml_text().replace("<compiler", "<size nstack=\"76\"/>\n  <compiler");
     let (_dir, p) = temp_file("small_stack_arm.xml", &text);
     let mut e = MujocoEngine::new(&spec(), &p, &[], Integrator::Implicit).unwrap();
-    e.reset(&State::rest(&[0.0, 0.0])).unwrap();
+    e.reset(&State::at_rest(&[0.0, 0.0])).unwrap();
     let err = e.step(&[1.0, 1.0], 1e-3).unwrap_err();
     println!("{err}");
     assert!(
@@ -249,7 +249,7 @@ fn a_mujoco_runtime_error_is_an_error_not_an_exit() {
     let again = e.step(&[1.0, 1.0], 1e-3).unwrap_err();
     assert!(again.to_string().contains("reset first"), "{again}");
     // ...and after a reset it is usable (and fails the same clean way).
-    e.reset(&State::rest(&[0.0, 0.0])).unwrap();
+    e.reset(&State::at_rest(&[0.0, 0.0])).unwrap();
     assert!(e
         .step(&[1.0, 1.0], 1e-3)
         .unwrap_err()
@@ -257,7 +257,7 @@ fn a_mujoco_runtime_error_is_an_error_not_an_exit() {
         .contains("Stack overflow"));
     // The same file with RK4 steps fine: the failure was the stack, not the model.
     let mut ok = MujocoEngine::new(&spec(), &p, &[], Integrator::Rk4).unwrap();
-    ok.reset(&State::rest(&[0.0, 0.0])).unwrap();
+    ok.reset(&State::at_rest(&[0.0, 0.0])).unwrap();
     ok.step(&[1.0, 1.0], 1e-3).unwrap();
 }
 
@@ -293,7 +293,7 @@ fn a_mujoco_warning_fails_the_step_and_the_replay() {
         }),
         Err(Error::Invalid { .. })
     ));
-    e.reset(&State::rest(&[0.0, 0.0])).unwrap();
+    e.reset(&State::at_rest(&[0.0, 0.0])).unwrap();
     assert!(matches!(
         e.step(&[f64::INFINITY, 0.0], 1e-3),
         Err(Error::Invalid { .. })
@@ -310,7 +310,7 @@ fn a_mujoco_warning_fails_the_step_and_the_replay() {
 fn polygon_clearance_is_negative_inside() {
     // (Outside a polygon the distance is exact: tests/conformance.rs.)
     let s = toparm::plan::indirect::paper::examples()[0].printed_schedule(&[25.0, 9.0]);
-    let x0 = State::rest(&[0.0, 0.0]);
+    let x0 = State::at_rest(&[0.0, 0.0]);
     // A square the tip passes through: negative while it does.
     let sq = vec![[0.45, 0.25], [0.55, 0.25], [0.55, 0.35], [0.45, 0.35]];
     let mut e = engine(&[Obstacle::Polygon { vertices_m: sq }], Integrator::Rk4);
@@ -378,7 +378,7 @@ fn obstacle_input_is_validated() {
 #[test]
 fn a_request_beyond_the_limit_is_reported_not_clamped_silently() {
     let mut e = engine(&[], Integrator::Rk4);
-    e.reset(&State::rest(&[0.0, 0.0])).unwrap();
+    e.reset(&State::at_rest(&[0.0, 0.0])).unwrap();
     let rep = e.step(&[0.0, 9.5], 1e-3).unwrap();
     assert_eq!(rep.applied, vec![0.0, 9.5], "the request is reported");
     let limits = e.torque_limits();
@@ -389,7 +389,7 @@ fn a_request_beyond_the_limit_is_reported_not_clamped_silently() {
     assert_eq!(e.clamped_steps(), 1);
     // What MuJoCo did apply is the clamped 9 N m: the state equals a step with 9.
     let mut clamped = engine(&[], Integrator::Rk4);
-    clamped.reset(&State::rest(&[0.0, 0.0])).unwrap();
+    clamped.reset(&State::at_rest(&[0.0, 0.0])).unwrap();
     let rep9 = clamped.step(&[0.0, 9.0], 1e-3).unwrap();
     assert_eq!(rep9.applied, vec![0.0, 9.0]);
     assert_eq!(e.state(), clamped.state());
@@ -409,7 +409,7 @@ fn a_request_beyond_the_limit_is_reported_not_clamped_silently() {
     ];
     let s = Schedule::new(arcs, &[25.0, 9.5]).unwrap();
     let mut e = engine(&[], Integrator::Rk4);
-    let r = sim::replay(&mut e, &s, &State::rest(&[0.0, 0.0]), 1e-3).unwrap();
+    let r = sim::replay(&mut e, &s, &State::at_rest(&[0.0, 0.0]), 1e-3).unwrap();
     assert_eq!(r.max_abs_torque, vec![25.0, 9.5]);
     let over_motor = r
         .applied

@@ -331,11 +331,11 @@ fn the_reachability_fallback_times_a_path_without_switching_points_and_replays()
     let r = sim::replay(
         &mut Reference::new(chain.clone()),
         &sched,
-        &State::rest(&[0.0, 0.0]),
+        &State::at_rest(&[0.0, 0.0]),
         1e-4,
     )
     .unwrap();
-    let goal = State::rest(&[0.76, -TAU]);
+    let goal = State::at_rest(&[0.76, -TAU]);
     // Measured max |x(T) - goal| = 6.0e-4 (1 ms arcs, each the mean torque of 16
     // points); allowed 1e-3, as for the global plans.
     let e = r.final_state.max_abs_diff(&goal);

@@ -372,7 +372,7 @@ fn plans_replayed_in_the_reference_integrator_land_on_the_goal() {
     for s in solve_examples() {
         let sched = s.e.schedule(&ch).unwrap();
         let mut eng = Reference::new(ch.clone());
-        let r = sim::replay(&mut eng, &sched, &State::rest(&[0.0, 0.0]), 1e-4).unwrap();
+        let r = sim::replay(&mut eng, &sched, &State::at_rest(&[0.0, 0.0]), 1e-4).unwrap();
         let err = r
             .final_state
             .interleaved()
@@ -512,7 +512,7 @@ fn type_1_degenerates_into_the_rigid_singular_motion_as_phi_b_goes_to_zero() {
         let rep = sim::replay(
             &mut Reference::new(ch.clone()),
             &sched,
-            &State::rest(&[0.0, 0.0]),
+            &State::at_rest(&[0.0, 0.0]),
             1e-4,
         )
         .unwrap();

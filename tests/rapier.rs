@@ -28,7 +28,7 @@ use toparm::Error;
 const UMAX: [f64; 2] = [25.0, 9.0];
 
 fn rest() -> State {
-    State::rest(&[0.0, 0.0])
+    State::at_rest(&[0.0, 0.0])
 }
 
 fn reference_replay(spec: &ArmSpec, schedule: &Schedule) -> Replay {
@@ -270,7 +270,7 @@ fn bad_input_is_an_error_not_a_panic() {
     };
     assert!(matches!(e.reset(&nan_state), Err(Error::Engine { .. })));
     assert!(matches!(
-        e.reset(&State::rest(&[0.0])),
+        e.reset(&State::at_rest(&[0.0])),
         Err(Error::Engine { .. })
     ));
     assert!(matches!(

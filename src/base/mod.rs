@@ -13,4 +13,5 @@ pub mod model;
 pub mod ode;
 pub mod path;
 pub mod schedule;
+pub mod state;
 pub mod units;

@@ -19,38 +19,7 @@ use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// Joint positions (rad) and rates (rad/s).
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct State {
-    pub q: Vec<f64>,
-    pub qd: Vec<f64>,
-}
-
-impl State {
-    /// At rest at `q`.
-    pub fn rest(q: &[f64]) -> Self {
-        State {
-            q: q.to_vec(),
-            qd: vec![0.0; q.len()],
-        }
-    }
-    /// The paper's order: [q1, q1', q2, q2', ...] (for the 2-link arm [phi, phi', psi, psi']).
-    pub fn interleaved(&self) -> Vec<f64> {
-        self.q
-            .iter()
-            .zip(&self.qd)
-            .flat_map(|(a, b)| [*a, *b])
-            .collect()
-    }
-    /// Max abs difference of all components.
-    pub fn max_abs_diff(&self, o: &State) -> f64 {
-        self.interleaved()
-            .iter()
-            .zip(o.interleaved())
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max)
-    }
-}
+pub use crate::base::state::State;
 
 /// A load rigidly fixed at a link's tip (the paper's hand + load).
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]

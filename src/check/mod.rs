@@ -593,7 +593,7 @@ mod tests {
 
     #[test]
     fn a_final_state_outcome_judges_positions_and_rates_apart() {
-        let plan = State::rest(&[0.4, -0.1]);
+        let plan = State::at_rest(&[0.4, -0.1]);
         // At the goal to 5.2e-4 rad, the wrist still turning at -0.186 rad/s.
         let replay = State {
             q: vec![0.4 + 5.2e-4, -0.1],
@@ -627,8 +627,8 @@ mod tests {
 
     #[test]
     fn richardson_divides_the_difference_by_two_to_the_order_minus_one() {
-        let a = crate::sim::State::rest(&[1.0, 0.0]);
-        let b = crate::sim::State::rest(&[1.0 + 1.5e-3, 0.0]);
+        let a = crate::sim::State::at_rest(&[1.0, 0.0]);
+        let b = crate::sim::State::at_rest(&[1.0 + 1.5e-3, 0.0]);
         assert!((richardson_estimate(1, &a, &b).position - 1.5e-3).abs() < 1e-15);
         assert!((richardson_estimate(4, &a, &b).position - 1e-4).abs() < 1e-15);
         assert_eq!(richardson_estimate(4, &a, &b).velocity, 0.0);

@@ -219,7 +219,7 @@ pub fn extremal_plan(chain: &Chain<2>, e: Extremal) -> Result<Plan> {
     let mut p = Plan::new(
         format!("{ty}{}", e.structure),
         e.schedule(chain)?,
-        Some(State::rest(&[e.goal.phi_b, e.goal.psi_b])),
+        Some(State::at_rest(&[e.goal.phi_b, e.goal.psi_b])),
         samples,
         Planned::Schedule,
     );
@@ -439,7 +439,7 @@ pub fn refined_plan(
             chain,
             o.schedule,
             start,
-            Some(State::rest(&o.goal.q)),
+            Some(State::at_rest(&o.goal.q)),
             String::new(),
         ),
     };

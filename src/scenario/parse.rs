@@ -89,7 +89,7 @@ fn parse(path: &Path, file: ScenarioFile) -> Result<Scenario> {
     let start = file
         .start
         .as_ref()
-        .map_or_else(|| State::rest(&vec![0.0; dof]), |s| s.state());
+        .map_or_else(|| State::at_rest(&vec![0.0; dof]), |s| s.state());
     let goal = file.goal.as_ref().map(|g| g.state());
     let chain = spec.as_ref().and_then(|s| s.any_chain().ok());
     let margin = file.clearance_margin_m;
@@ -148,7 +148,7 @@ fn parse(path: &Path, file: ScenarioFile) -> Result<Scenario> {
 fn file_start(file: &ScenarioFile, dof: usize) -> State {
     file.start
         .as_ref()
-        .map_or_else(|| State::rest(&vec![0.0; dof]), |s| s.state())
+        .map_or_else(|| State::at_rest(&vec![0.0; dof]), |s| s.state())
 }
 
 fn name(name: &str, p: &mut Problems) {
@@ -321,7 +321,7 @@ fn path_ends<const N: usize>(
         start
     };
     let goal = if file.goal.is_none() && mu.1 == 0.0 {
-        Some(State::rest(&f1))
+        Some(State::at_rest(&f1))
     } else {
         goal
     };

@@ -223,7 +223,7 @@ impl RapierEngine {
             umax: spec.torque_limits(),
         };
         engine.settle(spec)?;
-        engine.reset(&State::rest(&vec![0.0; n]))?;
+        engine.reset(&State::at_rest(&vec![0.0; n]))?;
         Ok(engine)
     }
 

@@ -13,18 +13,7 @@ use crate::base::path::JointPath;
 pub use arcs::JointArcs;
 pub use structure::{Goal, Structure};
 
-/// Joint angles (rad) and rates (rad/s).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct State<const N: usize> {
-    pub q: [f64; N],
-    pub qd: [f64; N],
-}
-
-impl<const N: usize> State<N> {
-    pub fn rest(q: [f64; N]) -> Self {
-        State { q, qd: [0.0; N] }
-    }
-}
+pub use crate::base::state::State;
 
 /// Step of the integrator that predicts a schedule's motion (s): RK4 with steps cut at
 /// every switch agrees with dt = 1e-5 to 6e-14 on type 3.

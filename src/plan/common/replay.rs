@@ -26,8 +26,8 @@ pub fn dense_check<const N: usize>(
     radii: &[f64],
     obstacles: &[Obstacle],
     sched: &Schedule,
-    start: State<N>,
-    goal: State<N>,
+    start: State<[f64; N]>,
+    goal: State<[f64; N]>,
     dt: f64,
 ) -> DenseCheck {
     let (mut q, mut qd) = (start.q, start.qd);

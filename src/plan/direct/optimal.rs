@@ -71,7 +71,7 @@ impl Default for OptimalOptions {
 #[derive(Clone, Debug)]
 pub struct Seed<const N: usize> {
     pub label: String,
-    pub goal: State<N>,
+    pub goal: State<[f64; N]>,
     pub trajectory: Trajectory<N>,
     /// A lower bound on T of every motion to this seed's goal (s), 0 where none is
     /// known: a seed whose bound lies beyond the coarse solves worth refining is not
@@ -178,7 +178,7 @@ pub struct Refinement {
 pub struct Optimal<const N: usize, E> {
     pub report: Refinement,
     pub schedule: Schedule,
-    pub goal: State<N>,
+    pub goal: State<[f64; N]>,
     /// The exact free solver's own result (e.g. a certified extremal), where it made the
     /// plan.
     pub free: Option<E>,
@@ -218,7 +218,7 @@ pub type FreeExact<E> = Result<(Schedule, f64, E)>;
 /// An exact free solver: the structure, the direct T (s) and the goal in; `None` where
 /// it does not apply.
 pub type FreeSolver<'a, const N: usize, E> =
-    dyn Fn(&Structure, f64, &State<N>) -> Option<FreeExact<E>> + 'a;
+    dyn Fn(&Structure, f64, &State<[f64; N]>) -> Option<FreeExact<E>> + 'a;
 
 /// Solves from every seed, refines the best, pins the structure down. `free_exact`
 /// solves a structure without contacts exactly (the minimum principle) where it can:
@@ -453,7 +453,7 @@ impl<E> Early<E> {
 
 impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
     /// The problem to `goal`, solved for the planned clearance.
-    fn problem(&self, goal: State<N>) -> direct::Problem<'_, N, M> {
+    fn problem(&self, goal: State<[f64; N]>) -> direct::Problem<'_, N, M> {
         Setting {
             margin: self.planned,
             ..*self.s
@@ -628,7 +628,7 @@ impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
 
     /// A dense replay at `dense_dt`, its step halved while it misses the goal by more
     /// than `target` and keeps converging.
-    fn dense_at(&self, sched: &Schedule, goal: State<N>, target: f64) -> DenseCheck {
+    fn dense_at(&self, sched: &Schedule, goal: State<[f64; N]>, target: f64) -> DenseCheck {
         let s = self.s;
         replay::converged_dense_check(self.opts.dense_dt, target, |dt| {
             replay::dense_check(s.chain, s.radii, s.obstacles, sched, s.start, goal, dt)
@@ -636,13 +636,13 @@ impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
         .0
     }
 
-    fn dense_to(&self, sched: &Schedule, goal: State<N>) -> DenseCheck {
+    fn dense_to(&self, sched: &Schedule, goal: State<[f64; N]>) -> DenseCheck {
         self.dense_at(sched, goal, f64::INFINITY)
     }
 
     /// An exact plan's check: to PLAN_TERMINAL / 10, so that it judges the plan, not the
     /// step (the 6-link chain's exact plan misses by 1.4e-7 at 1e-4 s).
-    fn dense_exact(&self, sched: &Schedule, goal: State<N>) -> DenseCheck {
+    fn dense_exact(&self, sched: &Schedule, goal: State<[f64; N]>) -> DenseCheck {
         self.dense_at(sched, goal, PLAN_TERMINAL / 10.0)
     }
 
@@ -742,7 +742,7 @@ impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
         (sched, t, e, note): (Schedule, f64, Option<E>, String),
         t_direct: f64,
         early: bool,
-        goal: State<N>,
+        goal: State<[f64; N]>,
     ) -> bool {
         if !consistent(t, t_direct, early) {
             stage.note = format!(
@@ -774,7 +774,7 @@ impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
         &self,
         structure: &Structure,
         t_direct: f64,
-        goal: State<N>,
+        goal: State<[f64; N]>,
         stage: &mut ExactStage<E>,
     ) -> Result<(Schedule, f64, Option<E>, String)> {
         let s = self.s;
@@ -824,7 +824,7 @@ impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
     fn direct_plan(
         &self,
         sol: &direct::DirectSolution<N>,
-        goal: State<N>,
+        goal: State<[f64; N]>,
     ) -> Result<(PlanParts<E>, Option<direct::DirectSolution<N>>)> {
         if let Some(p) = self.corrected(sol, goal)? {
             return Ok((p, None));
@@ -849,7 +849,7 @@ impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
     fn corrected(
         &self,
         sol: &direct::DirectSolution<N>,
-        goal: State<N>,
+        goal: State<[f64; N]>,
     ) -> Result<Option<PlanParts<E>>> {
         let s = self.s;
         let base = direct_schedule(s.chain, sol)?;
@@ -874,7 +874,7 @@ impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
     fn polish(
         &self,
         sol: &direct::DirectSolution<N>,
-        goal: State<N>,
+        goal: State<[f64; N]>,
     ) -> Result<(direct::DirectSolution<N>, Schedule, DenseCheck)> {
         let s = self.s;
         let mut fine = self.opts.refine.direct.clone();
@@ -952,10 +952,14 @@ pub fn free_extremal(
 /// motions from rest at the origin to rest. Its certificate must hold.
 pub fn pmp_free_exact(
     chain: &Chain<2>,
-    start: State<2>,
-) -> impl Fn(&Structure, f64, &State<2>) -> Option<FreeExact<crate::plan::indirect::pmp::Extremal>> + '_
-{
-    move |st: &Structure, t_final: f64, goal: &State<2>| {
+    start: State<[f64; 2]>,
+) -> impl Fn(
+    &Structure,
+    f64,
+    &State<[f64; 2]>,
+) -> Option<FreeExact<crate::plan::indirect::pmp::Extremal>>
+       + '_ {
+    move |st: &Structure, t_final: f64, goal: &State<[f64; 2]>| {
         use crate::plan::indirect::pmp;
         if start != State::rest([0.0, 0.0]) || goal.qd != [0.0, 0.0] {
             return None;
@@ -988,10 +992,14 @@ pub fn pmp_free_exact(
 /// ([`crate::plan::indirect::adjoint::extremal`]). Its certificate must hold.
 pub fn adjoint_free_exact<const N: usize>(
     chain: &impl Dynamics<N>,
-    start: State<N>,
-) -> impl Fn(&Structure, f64, &State<N>) -> Option<FreeExact<crate::plan::indirect::adjoint::Extremal>>
+    start: State<[f64; N]>,
+) -> impl Fn(
+    &Structure,
+    f64,
+    &State<[f64; N]>,
+) -> Option<FreeExact<crate::plan::indirect::adjoint::Extremal>>
        + '_ {
-    move |st: &Structure, t_final: f64, goal: &State<N>| {
+    move |st: &Structure, t_final: f64, goal: &State<[f64; N]>| {
         let run = || -> FreeExact<crate::plan::indirect::adjoint::Extremal> {
             let t =
                 exact::solve_touches(chain, &[], &[], 0.0, start, *goal, &st.joints, &[], t_final)?;
@@ -1067,8 +1075,8 @@ const T_WEIGHT: f64 = 1e-3;
 pub fn correct_terminal<const N: usize>(
     chain: &impl Dynamics<N>,
     sched: &Schedule,
-    start: State<N>,
-    goal: State<N>,
+    start: State<[f64; N]>,
+    goal: State<[f64; N]>,
     dt: f64,
 ) -> Option<Schedule> {
     let m = 2 * N;

@@ -49,7 +49,7 @@ pub struct Setting<'a, const N: usize, M = Chain<N>> {
     /// The clearance each link capsule must keep from each obstacle (m).
     pub margin: f64,
     /// The start state (rad, rad/s).
-    pub start: State<N>,
+    pub start: State<[f64; N]>,
 }
 
 impl<const N: usize, M> Clone for Setting<'_, N, M> {
@@ -61,7 +61,7 @@ impl<const N: usize, M> Copy for Setting<'_, N, M> {}
 
 impl<'a, const N: usize, M> Setting<'a, N, M> {
     /// The minimum-time problem to `goal` (rad, rad/s) from here.
-    pub fn to(self, goal: State<N>) -> Problem<'a, N, M> {
+    pub fn to(self, goal: State<[f64; N]>) -> Problem<'a, N, M> {
         Problem {
             setting: self,
             goal,
@@ -74,7 +74,7 @@ impl<'a, const N: usize, M> Setting<'a, N, M> {
 #[derive(Debug)]
 pub struct Problem<'a, const N: usize, M = Chain<N>> {
     pub setting: Setting<'a, N, M>,
-    pub goal: State<N>,
+    pub goal: State<[f64; N]>,
 }
 
 impl<const N: usize, M> Clone for Problem<'_, N, M> {
@@ -137,7 +137,7 @@ impl Mesh {
 pub struct Trajectory<const N: usize> {
     /// Increasing times from 0 to T (s).
     pub times: Vec<f64>,
-    pub states: Vec<State<N>>,
+    pub states: Vec<State<[f64; N]>>,
     /// Torque in force from each sample to the next (N m).
     pub torques: Vec<[f64; N]>,
 }
@@ -200,7 +200,7 @@ impl<const N: usize> Trajectory<N> {
     pub fn from_schedule(
         chain: &impl Dynamics<N>,
         sched: &Schedule,
-        start: State<N>,
+        start: State<[f64; N]>,
         dt: f64,
     ) -> Trajectory<N> {
         let mut out = Trajectory {
@@ -220,7 +220,7 @@ impl<const N: usize> Trajectory<N> {
     }
 
     /// The state at `t` (s), linearly interpolated.
-    pub fn state_at(&self, t: f64) -> State<N> {
+    pub fn state_at(&self, t: f64) -> State<[f64; N]> {
         let i = self
             .times
             .partition_point(|&s| s <= t)
@@ -285,7 +285,7 @@ pub struct DirectSolution<const N: usize> {
     pub t_final: f64,
     pub mesh: Mesh,
     /// States at the mesh nodes (K + 1).
-    pub nodes: Vec<State<N>>,
+    pub nodes: Vec<State<[f64; N]>>,
     /// Torque per interval (N m).
     pub torques: Vec<[f64; N]>,
     /// Scaled torques v = u / u_max per interval.
@@ -591,7 +591,7 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
     }
 
     /// Splits z into T, the node states and the scaled torques.
-    fn unpack(&self, z: &[f64]) -> (f64, Vec<State<N>>, Vec<[f64; N]>) {
+    fn unpack(&self, z: &[f64]) -> (f64, Vec<State<[f64; N]>>, Vec<[f64; N]>) {
         let kk = self.mesh.intervals();
         let nodes = (0..=kk)
             .map(|k| {
@@ -648,7 +648,13 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
     }
 
     /// Interval k by the closed-form sensitivities.
-    fn eval_interval(&self, k: usize, t_final: f64, x: &State<N>, v: &[f64; N]) -> IntervalEval {
+    fn eval_interval(
+        &self,
+        k: usize,
+        t_final: f64,
+        x: &State<[f64; N]>,
+        v: &[f64; N],
+    ) -> IntervalEval {
         let l = Self::L;
         let chain = self.p.chain;
         let m = self.mesh.substeps[k];

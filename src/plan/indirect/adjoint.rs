@@ -167,7 +167,7 @@ pub fn joint_arcs(sched: &Schedule) -> Vec<JointArcs> {
 pub fn fit_costates<const N: usize>(
     chain: &impl Dynamics<N>,
     sched: &Schedule,
-    start: &State<N>,
+    start: &State<[f64; N]>,
     dt: f64,
 ) -> Result<Vec<f64>> {
     let m = 2 * N;
@@ -252,8 +252,8 @@ pub fn fit_costates<const N: usize>(
 pub fn certify<const N: usize>(
     chain: &impl Dynamics<N>,
     sched: &Schedule,
-    start: &State<N>,
-    goal: &State<N>,
+    start: &State<[f64; N]>,
+    goal: &State<[f64; N]>,
 ) -> Result<Extremal> {
     let p0 = fit_costates(chain, sched, start, CERTIFY_DT)?;
     Ok(certify_with(chain, sched, start, goal, p0, CERTIFY_DT))
@@ -263,8 +263,8 @@ pub fn certify<const N: usize>(
 pub fn certify_with<const N: usize>(
     chain: &impl Dynamics<N>,
     sched: &Schedule,
-    start: &State<N>,
-    goal: &State<N>,
+    start: &State<[f64; N]>,
+    goal: &State<[f64; N]>,
     p0: Vec<f64>,
     dt: f64,
 ) -> Extremal {
@@ -382,7 +382,7 @@ pub const SIGN_TOL: f64 = 1e-8;
 fn propagate<const N: usize>(
     chain: &impl Dynamics<N>,
     signs: &[Vec<i8>],
-    start: &State<N>,
+    start: &State<[f64; N]>,
     p0: &[f64],
     t_final: f64,
     n: usize,
@@ -451,8 +451,8 @@ fn propagate<const N: usize>(
 pub fn shoot<const N: usize>(
     chain: &impl Dynamics<N>,
     signs: &[Vec<i8>],
-    start: &State<N>,
-    goal: &State<N>,
+    start: &State<[f64; N]>,
+    goal: &State<[f64; N]>,
     p0: &[f64],
     t_final: f64,
     dt: f64,
@@ -533,8 +533,8 @@ const SHOOT_ITERATIONS: usize = 12;
 pub fn certify_dt<const N: usize>(
     chain: &impl Dynamics<N>,
     sched: &Schedule,
-    start: &State<N>,
-    goal: &State<N>,
+    start: &State<[f64; N]>,
+    goal: &State<[f64; N]>,
 ) -> f64 {
     replay::converged_dense_check(CERTIFY_DT, TERMINAL_TOL / 10.0, |dt| {
         replay::dense_check(chain, &[], &[], sched, *start, *goal, dt)
@@ -550,8 +550,8 @@ pub fn certify_dt<const N: usize>(
 pub fn extremal<const N: usize>(
     chain: &impl Dynamics<N>,
     sched: &Schedule,
-    start: &State<N>,
-    goal: &State<N>,
+    start: &State<[f64; N]>,
+    goal: &State<[f64; N]>,
 ) -> Result<(Schedule, Extremal)> {
     let joints = joint_arcs(sched);
     let signs: Vec<Vec<i8>> = joints.iter().map(|j| j.signs.clone()).collect();
