@@ -24,9 +24,9 @@ fn bench(c: &mut Criterion) {
                 &chain,
                 &goal,
                 &s3,
-                neighbour.p0,
+                toparm::base::model::to_array(&neighbour.p0),
                 neighbour.t_final,
-                neighbour.jacobian,
+                neighbour.shooting().and_then(|s| s.jacobian),
                 &opts,
             )
             .unwrap();

@@ -158,7 +158,7 @@ pub fn solve(
             println!(
                 "note: this is an extremal for psi_b = {}, but the same arm pose is reached faster with psi_b = {}: {} T = {:.10} s",
                 fmt_angle(goal.psi_b),
-                fmt_angle(f.goal.psi_b),
+                fmt_angle(f.rest_goal().psi_b),
                 f.structure,
                 f.t_final
             );
@@ -602,7 +602,7 @@ pub struct SuiteRow {
     /// Optimal plans of any chain: the exact bang-bang extremal and its certificate
     /// (costates from the adjoint), where it made the plan.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub extremal: Option<crate::plan::indirect::adjoint::Extremal>,
+    pub extremal: Option<crate::plan::indirect::extremal::Extremal>,
     /// Global searches of arms other than the 2-link one: the grid's fastest path.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lattice: Option<crate::plan::search::lattice::LatticePath>,

@@ -154,7 +154,10 @@ fn run(cli: Cli) -> toparm::Result<bool> {
             schedule_out,
         }) => {
             let goal = Goal::new(phi_b, psi_b)?;
-            let structure = structure.as_deref().map(Structure::parse).transpose()?;
+            let structure = structure
+                .as_deref()
+                .map(|s| Structure::parse_bang_bang(s, 2))
+                .transpose()?;
             toparm::cli::solve(&spec, &goal, structure, all, json, schedule_out.as_deref())
                 .map(|()| true)
         }

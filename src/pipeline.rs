@@ -377,9 +377,9 @@ fn plan_optimal_n<const N: usize>(
         label,
     );
     // A certified plan's switching functions, on the prediction's own steps.
-    if let Some(e) = &o.free {
-        if e.switching.len() == p.samples.len() {
-            for (x, (_, h)) in p.samples.iter_mut().zip(&e.switching) {
+    if let Some(fit) = o.free.as_ref().and_then(|e| e.fit()) {
+        if fit.switching.len() == p.samples.len() {
+            for (x, (_, h)) in p.samples.iter_mut().zip(&fit.switching) {
                 x.h = Some(h.clone());
             }
         }
@@ -402,7 +402,7 @@ fn evidence(s: &Scenario, p: &Plan) -> Evidence {
         return ev;
     };
     if let Some(e) = p.extremal() {
-        if let Some((g, sw, t)) = pmp::anchor(&e.structure).filter(|(g, ..)| *g == e.goal) {
+        if let Some((g, sw, t)) = pmp::anchor(&e.structure).filter(|(g, ..)| *g == e.rest_goal()) {
             // The paper's printed switch times seed the switching-time method where they
             // belong to this arm's optimum (T within 1 %). On another arm (friction, a
             // tilted plane) they can lead it to another local minimum (1.2709 s on the
@@ -412,7 +412,7 @@ fn evidence(s: &Scenario, p: &Plan) -> Evidence {
             let (sw, t) = if (t - e.t_final).abs() <= 0.01 * e.t_final {
                 (sw, t)
             } else {
-                (e.switches.clone(), e.t_final)
+                ([e.switches[0].clone(), e.switches[1].clone()], e.t_final)
             };
             ev.second_method = Some(
                 crate::plan::indirect::switching::solve(

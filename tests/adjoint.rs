@@ -46,7 +46,7 @@ fn the_adjoint_certificate_finds_the_shooting_planners_costates_on_the_2_link_ar
     let sched = e.schedule(&chain).unwrap();
     let a = certify_to_type3_goal(&chain, &sched);
     assert!(a.certificate.optimal, "{:?}", a.certificate);
-    assert_eq!(a.structure, "u1=+-+-,u2=-+");
+    assert_eq!(a.structure.to_string(), "u1=+-+-,u2=-+");
     // pmp orders the state [phi, phi', psi, psi'], the adjoint [q1, q2, q1', q2'].
     let theirs = [e.p0[0], e.p0[2], e.p0[1], e.p0[3]];
     let scale = theirs.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -120,7 +120,7 @@ fn certified_3_link_optima_agree_with_a_fine_direct_solve() {
             c.hamiltonian_max_abs,
             c.switch_residual_max,
             c.terminal_error,
-            e.redundant_switches
+            e.fit().unwrap().redundant_switches
         );
         // Measured (fitted costates, no shooting needed) max |H| <= 1.1e-11, switch
         // residual <= 8.0e-13, terminal <= 9.4e-11.
@@ -170,7 +170,7 @@ fn the_6_link_optimum_is_certified_on_the_first_mesh() {
         "{} T = {:.9} s at dt {:.2e}; max |H| {:.1e}, switch residual {:.1e}, terminal {:.1e}",
         e.structure,
         e.t_final,
-        e.certify_dt_s,
+        e.fit().unwrap().certify_dt_s,
         c.hamiltonian_max_abs,
         c.switch_residual_max,
         c.terminal_error,
@@ -178,7 +178,10 @@ fn the_6_link_optimum_is_certified_on_the_first_mesh() {
     // Measured max |H| 7.5e-12 - 1.8e-11, switch residual 5.5e-11 - 1.5e-10, terminal
     // 2.3e-11 - 5.4e-11 (at 1.25e-5 s); the Gram-matrix fit left 1.5e-4 at the switches.
     assert!(c.optimal, "{c:?}");
-    assert_eq!(e.structure, "u1=+-,u2=-+-,u3=+-+,u4=-+-,u5=+-+,u6=-+-");
+    assert_eq!(
+        e.structure.to_string(),
+        "u1=+-,u2=-+-,u3=+-+,u4=-+-,u5=+-+,u6=-+-"
+    );
     // Measured +1.04e-5 (the intervals of 0.77 ms cannot place the 11 switches; the
     // refined mesh of 160 intervals the planner used before the early stop: +4.9e-8).
     assert!((0.0..2e-5).contains(&gap), "N = 400 vs exact {gap:+e}");

@@ -549,7 +549,7 @@ fn a_candidate_whose_winding_cannot_win_is_not_optimised() {
             let free = g
                 .free_optima
                 .iter()
-                .find(|e| [e.goal.phi_b, e.goal.psi_b] == c.goal)
+                .find(|e| e.goal.q == c.goal)
                 .expect("a bound is a free optimum");
             assert_eq!(b, free.t_final);
             assert!(b * 0.95 > 1.1 * best_first, "{b} vs {best_first}");

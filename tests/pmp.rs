@@ -289,7 +289,7 @@ fn shooting_and_switching_time_optimisation_agree() {
         let (_, sw, t) = pmp::anchor(&s.e.structure).unwrap();
         let b = switching::solve(
             &ch,
-            &s.e.goal,
+            &s.e.rest_goal(),
             &s.e.structure,
             &sw,
             t,
@@ -377,7 +377,7 @@ fn plans_replayed_in_the_reference_integrator_land_on_the_goal() {
             .final_state
             .interleaved()
             .iter()
-            .zip(s.e.goal.state())
+            .zip(s.e.rest_goal().state())
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         // The planner integrates with RK6 on a 5e-3 grid; the RK4 replay at 1e-4 lands within

@@ -3,8 +3,8 @@
 use crate::base::model::Chain;
 use crate::error::{Error, Result};
 use crate::plan::common::structure::paper_type;
+use crate::plan::indirect::extremal::Extremal;
 use crate::plan::indirect::map::OptimumMap;
-use crate::plan::indirect::pmp::Extremal;
 use plotters::prelude::{
     ChartContext, Color as _, DrawingArea, DrawingBackend, SeriesLabelPosition, BLACK, WHITE,
 };
@@ -18,8 +18,8 @@ pub fn extremal_json(e: &Extremal) -> Value {
     let c = &e.certificate;
     json!({
         "T": e.t_final,
-        "phi_b": e.goal.phi_b,
-        "psi_b": e.goal.psi_b,
+        "phi_b": e.rest_goal().phi_b,
+        "psi_b": e.rest_goal().psi_b,
         "switches_u1": e.switches[0],
         "switches_u2": e.switches[1],
         "structure": {"u1": e.structure.signs(0), "u2": e.structure.signs(1)},
@@ -35,8 +35,8 @@ pub fn extremal_json(e: &Extremal) -> Value {
             "optimal": c.optimal,
         },
         "p0": e.p0,
-        "newton_iterations": e.iterations,
-        "grid_steps": e.n_steps,
+        "newton_iterations": e.shooting().map(|s| s.iterations),
+        "grid_steps": e.shooting().map(|s| s.n_steps),
     })
 }
 
@@ -48,7 +48,7 @@ pub fn map_json(m: &OptimumMap) -> Value {
             let cands: Vec<Value> = (0..m.families.len())
                 .filter_map(|f| {
                     m.solutions[f][i].as_ref().map(|e| {
-                        json!({"structure": e.structure.to_string(), "type": m.families[f].kind, "psi_b": e.goal.psi_b, "T": e.t_final})
+                        json!({"structure": e.structure.to_string(), "type": m.families[f].kind, "psi_b": e.rest_goal().psi_b, "T": e.t_final})
                     })
                 })
                 .collect();

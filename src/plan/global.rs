@@ -203,7 +203,7 @@ pub struct GlobalPlan {
     pub free_optima: Vec<Extremal>,
     /// The refined motion, or why the refinement failed (None: not asked for).
     #[serde(skip)]
-    pub refined: Option<std::result::Result<Optimal<2, Extremal>, std::sync::Arc<Error>>>,
+    pub refined: Option<std::result::Result<Optimal<2>, std::sync::Arc<Error>>>,
     /// The grid spacing that found the candidates (rad), and the coarser ones that found
     /// no path before it.
     pub spacing: [f64; 2],
@@ -224,7 +224,7 @@ fn refine(
     free_optima: &[Extremal],
     margin: f64,
     opts: &OptimalOptions,
-) -> Result<Optimal<2, Extremal>> {
+) -> Result<Optimal<2>> {
     let chain = world.chain;
     let mut seeds = vec![];
     for (k, c) in candidates.iter().enumerate() {
@@ -247,7 +247,7 @@ fn refine(
         // A winding that no grid path reaches may still hold the optimum: the grid misses
         // a narrow passage that the transcription, seeded by the free optimum, finds. Only
         // a winding proved walled off within the joint limits is left out.
-        let g = [e.goal.phi_b, e.goal.psi_b];
+        let g = [e.rest_goal().phi_b, e.rest_goal().psi_b];
         let proved_off = || {
             limits.iter().flatten().all(|v| v.is_finite())
                 && walled_off(
@@ -269,10 +269,10 @@ fn refine(
                 label: format!(
                     "free optimum {} to psi_b = {}, T = {:.6} s",
                     e.structure,
-                    crate::plan::common::structure::fmt_angle(e.goal.psi_b),
+                    crate::plan::common::structure::fmt_angle(e.rest_goal().psi_b),
                     e.t_final
                 ),
-                goal: State::rest([e.goal.phi_b, e.goal.psi_b]),
+                goal: State::rest([e.rest_goal().phi_b, e.rest_goal().psi_b]),
                 trajectory: Trajectory::from_schedule(chain, &sched, State::rest(start), 1e-3),
                 bound: e.t_final,
             });
@@ -714,7 +714,7 @@ fn local_optimisation(
 fn winding_bound(free_optima: &[Extremal], goal: [f64; 2]) -> f64 {
     free_optima
         .iter()
-        .find(|e| [e.goal.phi_b, e.goal.psi_b] == goal)
+        .find(|e| [e.rest_goal().phi_b, e.rest_goal().psi_b] == goal)
         .map_or(0.0, |e| e.t_final)
 }
 

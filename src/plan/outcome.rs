@@ -10,7 +10,7 @@ use crate::error::Result;
 use crate::plan::common::structure::paper_type;
 use crate::plan::direct::optimal::{Optimal, Refinement};
 use crate::plan::global::GlobalPlan;
-use crate::plan::indirect::pmp::Extremal;
+use crate::plan::indirect::extremal::Extremal;
 use crate::plan::path::PhaseSolution;
 
 pub use crate::plan::common::PREDICTION_DT;
@@ -39,11 +39,12 @@ pub enum Planned {
     /// The direct transcription alone.
     Optimal {
         refinement: Box<Refinement>,
-        /// The exact extremal, where the minimum principle made the plan.
+        /// The 2-link arm's exact extremal, shot by the minimum principle, where it made
+        /// the plan.
         extremal: Option<Box<Extremal>>,
-        /// Any chain's exact bang-bang extremal, certified with costates from the
+        /// Any other chain's exact bang-bang extremal, its costates fitted from the
         /// adjoint, where it made the plan.
-        adjoint: Option<Box<crate::plan::indirect::adjoint::Extremal>>,
+        adjoint: Option<Box<crate::plan::indirect::extremal::Extremal>>,
         /// The grid search's fastest path, where it seeded the transcription (the global
         /// search of an arm other than the 2-link one).
         lattice: Option<Box<crate::plan::search::lattice::LatticePath>>,
@@ -118,7 +119,7 @@ impl Plan {
     }
     /// The minimum principle's certificate of the plan: the 2-link extremal's, or any
     /// chain's from the adjoint.
-    pub fn certificate(&self) -> Option<&crate::plan::indirect::pmp::Certificate> {
+    pub fn certificate(&self) -> Option<&crate::plan::indirect::extremal::Certificate> {
         match &self.planned {
             Planned::Optimal {
                 adjoint: Some(a), ..
@@ -127,7 +128,7 @@ impl Plan {
         }
     }
     /// Any chain's certified extremal (costates from the adjoint).
-    pub fn adjoint(&self) -> Option<&crate::plan::indirect::adjoint::Extremal> {
+    pub fn adjoint(&self) -> Option<&crate::plan::indirect::extremal::Extremal> {
         match &self.planned {
             Planned::Optimal { adjoint, .. } => adjoint.as_deref(),
             _ => None,
@@ -219,7 +220,7 @@ pub fn extremal_plan(chain: &Chain<2>, e: Extremal) -> Result<Plan> {
     let mut p = Plan::new(
         format!("{ty}{}", e.structure),
         e.schedule(chain)?,
-        Some(State::at_rest(&[e.goal.phi_b, e.goal.psi_b])),
+        Some(State::at_rest(&[e.rest_goal().phi_b, e.rest_goal().psi_b])),
         samples,
         Planned::Schedule,
     );
@@ -425,7 +426,7 @@ pub fn path_plan<const N: usize>(
 pub fn refined_plan(
     chain: &Chain<2>,
     start: &State,
-    o: Optimal<2, Extremal>,
+    o: Optimal<2>,
 ) -> Result<(Plan, Refinement, Option<Extremal>)> {
     let r = o.report;
     let what = match (r.exact, r.contacts.is_empty()) {

@@ -468,7 +468,7 @@ fn bang_bang(
             "the bang-bang planner starts at rest at the origin",
         );
     }
-    let structure = match structure.map(Structure::parse) {
+    let structure = match structure.map(|s| Structure::parse_bang_bang(s, 2)) {
         Some(Ok(s)) => Some(s),
         Some(Err(e)) => {
             p.bad(
@@ -1061,7 +1061,7 @@ fn expect(file: &ScenarioFile, p: &mut Problems) -> Option<Structure> {
             "a tie compares bang-bang extremals: needs planner.kind = \"bang_bang\"",
         );
     }
-    match Structure::parse(&t.structure) {
+    match Structure::parse_bang_bang(&t.structure, 2) {
         Ok(s) => Some(s),
         Err(e) => {
             p.bad(

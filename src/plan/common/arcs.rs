@@ -4,6 +4,7 @@
 use crate::base::dynamics::Dynamics;
 use crate::base::schedule::Schedule;
 use crate::error::Result;
+use crate::plan::common::structure::Structure;
 use serde::Serialize;
 
 /// Arcs of one joint's torque: +1 / -1 at the upper / lower limit, 0 for a non-bang
@@ -40,14 +41,20 @@ pub struct Contact {
     pub multiplier: f64,
 }
 
-/// The structure of a direct solution.
+/// The arcs and contacts of a direct solution: its [`Structure`] with the switch times.
 #[derive(Clone, Debug)]
-pub struct Structure {
+pub struct Arcs {
     pub joints: Vec<JointArcs>,
     pub contacts: Vec<Contact>,
 }
 
-impl Structure {
+impl Arcs {
+    /// The arc signs of every joint.
+    pub fn structure(&self) -> Structure {
+        Structure {
+            u: self.joints.iter().map(|j| j.signs.clone()).collect(),
+        }
+    }
     /// Every arc at a limit.
     pub fn bang_bang(&self) -> bool {
         self.joints.iter().all(|j| j.signs.iter().all(|s| *s != 0))
@@ -58,23 +65,7 @@ impl Structure {
     }
     /// `u1=+-+-,u2=-+` (`~` marks a non-bang arc).
     pub fn describe(&self) -> String {
-        self.joints
-            .iter()
-            .enumerate()
-            .map(|(j, a)| {
-                let s: String = a
-                    .signs
-                    .iter()
-                    .map(|s| match s {
-                        1 => '+',
-                        -1 => '-',
-                        _ => '~',
-                    })
-                    .collect();
-                format!("u{}={s}", j + 1)
-            })
-            .collect::<Vec<_>>()
-            .join(",")
+        self.structure().to_string()
     }
 }
 

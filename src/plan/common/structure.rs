@@ -1,4 +1,4 @@
-//! Goals and bang-bang arc structures of the 2-link arm.
+//! Arc structures of any chain, and the goals and candidate structures of the 2-link arm.
 
 use crate::error::{Error, Result};
 use serde::Serialize;
@@ -50,54 +50,85 @@ pub fn windings(goal: [f64; 2], same_pose: bool, limits: [[f64; 2]; 2]) -> Vec<[
         .collect()
 }
 
-/// Signs of the arcs of each control (+1: +u_max, -1: -u_max), in time order.
+/// The arc signs of each joint's torque, in time order: +1 at the upper limit, -1 at the
+/// lower, 0 on a non-bang (singular or boundary) arc. One type for every joint count:
+/// the 2-link shooting enumerates these, the direct solution's arcs have one
+/// ([`super::arcs::Arcs::structure`]).
 #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
 pub struct Structure {
-    pub u: [Vec<i8>; 2],
+    pub u: Vec<Vec<i8>>,
 }
 
 impl Structure {
+    /// The 2-link structure of `u1` and `u2`.
     pub fn new(u1: &[i8], u2: &[i8]) -> Self {
         Structure {
-            u: [u1.to_vec(), u2.to_vec()],
+            u: vec![u1.to_vec(), u2.to_vec()],
         }
     }
 
-    /// Parses `u1=+-+-,u2=-+`.
+    /// Parses `u1=+-+-,u2=-+` (`~` marks a non-bang arc): keys u1 to uN, each once.
     pub fn parse(s: &str) -> Result<Self> {
         let bad = |why: &str| Error::invalid("--structure", "structure", s, why);
-        let mut u: [Option<Vec<i8>>; 2] = [None, None];
+        let mut u: Vec<Option<Vec<i8>>> = Vec::new();
         for part in s.split(',') {
             let (k, v) = part
                 .trim()
                 .split_once('=')
                 .ok_or_else(|| bad("expected u1=<signs>,u2=<signs>"))?;
-            let idx = match k.trim() {
-                "u1" => 0,
-                "u2" => 1,
-                _ => return Err(bad("keys must be u1 and u2")),
-            };
+            let idx = k
+                .trim()
+                .strip_prefix('u')
+                .and_then(|n| n.parse::<usize>().ok())
+                .filter(|&n| n >= 1)
+                .ok_or_else(|| bad("keys must be u1, u2, ..."))?
+                - 1;
             let signs: Option<Vec<i8>> = v
                 .trim()
                 .chars()
                 .map(|c| match c {
                     '+' => Some(1),
                     '-' => Some(-1),
+                    '~' => Some(0),
                     _ => None,
                 })
                 .collect();
-            let signs = signs.ok_or_else(|| bad("signs must be + or -"))?;
+            let signs = signs.ok_or_else(|| bad("signs must be +, - or ~"))?;
             if signs.is_empty() || signs.windows(2).any(|w| w[0] == w[1]) {
                 return Err(bad(
                     "each control needs at least one arc and alternating signs",
                 ));
             }
-            u[idx] = Some(signs);
+            if u.len() <= idx {
+                u.resize(idx + 1, None);
+            }
+            if u[idx].replace(signs).is_some() {
+                return Err(bad("each key once"));
+            }
         }
-        match u {
-            [Some(a), Some(b)] => Ok(Structure { u: [a, b] }),
-            _ => Err(bad("both u1 and u2 are needed")),
+        let u: Option<Vec<Vec<i8>>> = u.into_iter().collect();
+        u.map(|u| Structure { u })
+            .ok_or_else(|| bad("every control from u1 to the last is needed"))
+    }
+
+    /// Parses a bang-bang structure of `joints` controls (`u1=+-+-,u2=-+` for the
+    /// 2-link arm): every arc at a limit.
+    pub fn parse_bang_bang(s: &str, joints: usize) -> Result<Self> {
+        let bad = |why: String| Error::invalid("--structure", "structure", s, &why);
+        let st = Structure::parse(s)?;
+        if st.joints() != joints {
+            let last = format!("u{joints}");
+            return Err(bad(format!("needs the controls u1 to {last}, each once")));
         }
+        if !st.bang_bang() {
+            return Err(bad("signs must be + or - (a bang-bang structure)".into()));
+        }
+        Ok(st)
+    }
+
+    /// Number of joints.
+    pub fn joints(&self) -> usize {
+        self.u.len()
     }
 
     /// Number of switches of control `i`.
@@ -105,34 +136,54 @@ impl Structure {
         self.u[i].len() - 1
     }
 
+    /// Every arc at a limit.
+    pub fn bang_bang(&self) -> bool {
+        self.u.iter().all(|j| j.iter().all(|s| *s != 0))
+    }
+
     /// The time-reversed, negated structure: u~(t) = -u(T - t).
     pub fn mirror(&self) -> Self {
-        let f = |v: &Vec<i8>| v.iter().rev().map(|s| -s).collect();
         Structure {
-            u: [f(&self.u[0]), f(&self.u[1])],
+            u: self
+                .u
+                .iter()
+                .map(|v| v.iter().rev().map(|s| -s).collect())
+                .collect(),
         }
     }
 
     /// All signs flipped: the structure for the goal (-phi_b, -psi_b).
     pub fn negated(&self) -> Self {
-        let f = |v: &Vec<i8>| v.iter().map(|s| -s).collect();
         Structure {
-            u: [f(&self.u[0]), f(&self.u[1])],
+            u: self
+                .u
+                .iter()
+                .map(|v| v.iter().map(|s| -s).collect())
+                .collect(),
         }
     }
 
-    /// `{"u1": "+-", "u2": "-+-"}` strings.
+    /// Control `i`'s signs as `+-~`.
     pub fn signs(&self, i: usize) -> String {
         self.u[i]
             .iter()
-            .map(|&s| if s > 0 { '+' } else { '-' })
+            .map(|&s| match s {
+                1 => '+',
+                -1 => '-',
+                _ => '~',
+            })
             .collect()
     }
 }
 
 impl fmt::Display for Structure {
+    /// `u1=+-+-,u2=-+`.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "u1={},u2={}", self.signs(0), self.signs(1))
+        for i in 0..self.joints() {
+            let sep = if i == 0 { "" } else { "," };
+            write!(f, "{sep}u{}={}", i + 1, self.signs(i))?;
+        }
+        Ok(())
     }
 }
 
@@ -202,6 +253,13 @@ mod tests {
         let t1 = Structure::parse("u1=+-,u2=-+-").unwrap();
         assert_eq!(t1.mirror().to_string(), "u1=+-,u2=+-+");
         assert!(Structure::parse("u1=++,u2=-").is_err());
-        assert!(Structure::parse("u1=+-").is_err());
+        assert!(Structure::parse("u2=+-").is_err(), "u1 is missing");
+        assert!(Structure::parse_bang_bang("u1=+-", 2).is_err());
+        assert!(Structure::parse_bang_bang("u1=+-,u2=~", 2).is_err());
+        assert!(Structure::parse("u1=+-,u1=-+").is_err());
+        let s3 = Structure::parse("u1=+-,u2=-~+,u3=+").unwrap();
+        assert_eq!(s3.to_string(), "u1=+-,u2=-~+,u3=+");
+        assert!(!s3.bang_bang());
+        assert_eq!(s3.negated().to_string(), "u1=-+,u2=+~-,u3=-");
     }
 }

@@ -16,12 +16,13 @@ use crate::base::model::Chain;
 use crate::base::ode::rk4_second_order;
 use crate::base::schedule::{Arc, Schedule};
 use crate::error::{Error, Result};
-use crate::plan::common::arcs::{self, Contact, Structure};
+use crate::plan::common::arcs::{self, Arcs, Contact};
 use crate::plan::common::replay::{self, DenseCheck};
 use crate::plan::common::State;
 use crate::plan::direct::exact;
 use crate::plan::direct::structure;
 use crate::plan::direct::{self, Mesh, RefineOptions, Refined, Trajectory};
+use crate::plan::indirect::extremal::Extremal;
 use serde::Serialize;
 use std::cell::RefCell;
 
@@ -175,13 +176,13 @@ pub struct Refinement {
 
 /// The refined plan.
 #[derive(Clone, Debug)]
-pub struct Optimal<const N: usize, E> {
+pub struct Optimal<const N: usize> {
     pub report: Refinement,
     pub schedule: Schedule,
     pub goal: State<[f64; N]>,
     /// The exact free solver's own result (e.g. a certified extremal), where it made the
     /// plan.
-    pub free: Option<E>,
+    pub free: Option<Extremal>,
 }
 
 /// Longest RK4 substep of a direct solution that becomes the plan itself (s).
@@ -213,22 +214,22 @@ pub fn direct_schedule<const N: usize>(
 }
 
 /// The exact free solver's answer: its schedule, T and own result.
-pub type FreeExact<E> = Result<(Schedule, f64, E)>;
+pub type FreeExact = Result<(Schedule, f64, Extremal)>;
 
 /// An exact free solver: the structure, the direct T (s) and the goal in; `None` where
 /// it does not apply.
-pub type FreeSolver<'a, const N: usize, E> =
-    dyn Fn(&Structure, f64, &State<[f64; N]>) -> Option<FreeExact<E>> + 'a;
+pub type FreeSolver<'a, const N: usize> =
+    dyn Fn(&Arcs, f64, &State<[f64; N]>) -> Option<FreeExact> + 'a;
 
 /// Solves from every seed, refines the best, pins the structure down. `free_exact`
 /// solves a structure without contacts exactly (the minimum principle) where it can:
 /// `None` where it does not apply.
-pub fn optimise<const N: usize, E, M: Dynamics<N>>(
+pub fn optimise<const N: usize, M: Dynamics<N>>(
     s: &Setting<N, M>,
     seeds: &[Seed<N>],
     opts: &OptimalOptions,
-    free_exact: &FreeSolver<N, E>,
-) -> Result<Optimal<N, E>> {
+    free_exact: &FreeSolver<N>,
+) -> Result<Optimal<N>> {
     let t0 = std::time::Instant::now();
     let run = Run {
         s,
@@ -295,21 +296,21 @@ pub fn optimise<const N: usize, E, M: Dynamics<N>>(
 
 /// A plan in the making: its schedule, T (s), dense replay and the exact free solver's
 /// own result where that made it.
-type PlanParts<E> = (Schedule, f64, DenseCheck, Option<E>);
+type PlanParts = (Schedule, f64, DenseCheck, Option<Extremal>);
 
 /// What the stages of [`optimise`] share: the problem, the seeds, the options and the
 /// clearance the plan is solved for (the margin plus the buffer, m).
-struct Run<'r, 's, const N: usize, E, M> {
+struct Run<'r, 's, const N: usize, M> {
     s: &'r Setting<'s, N, M>,
     seeds: &'r [Seed<N>],
     opts: &'r OptimalOptions,
-    free_exact: &'r FreeSolver<'r, N, E>,
+    free_exact: &'r FreeSolver<'r, N>,
     planned: f64,
 }
 
 /// The exact stage's result.
-struct ExactStage<E> {
-    plan: Option<PlanParts<E>>,
+struct ExactStage {
+    plan: Option<PlanParts>,
     note: String,
     ok: bool,
     kkt: Option<f64>,
@@ -317,7 +318,7 @@ struct ExactStage<E> {
     touch_times: Vec<f64>,
 }
 
-impl<E> ExactStage<E> {
+impl ExactStage {
     fn empty() -> Self {
         ExactStage {
             plan: None,
@@ -331,9 +332,9 @@ impl<E> ExactStage<E> {
 }
 
 /// One seed's accepted early extremal, with the direct T it came from (s).
-type Kept<E> = Option<(f64, FreeExact<E>)>;
+type Kept = Option<(f64, FreeExact)>;
 /// One seed's accepted early plan with touch points, with the direct T it came from (s).
-type Touched<E> = Option<(f64, ExactStage<E>)>;
+type Touched = Option<(f64, ExactStage)>;
 
 /// The early certification of the refinement. A free motion whose bang-bang structure
 /// the exact solve already certifies on a coarser mesh needs no finer one: the plan is
@@ -347,17 +348,17 @@ type Touched<E> = Option<(f64, ExactStage<E>)>;
 /// exact solve failed for this seed. Each seed's accepted plan is kept with the T of the
 /// solution it came from, so that it is not solved twice, and ranks the seed. The state
 /// sits in cells because the refinement asks through a shared `Fn`.
-struct Early<E> {
-    certified: RefCell<Vec<Kept<E>>>,
+struct Early {
+    certified: RefCell<Vec<Kept>>,
     /// Each seed's accepted exact plan with touch points, and the direct T it came from.
-    touched: RefCell<Vec<Touched<E>>>,
+    touched: RefCell<Vec<Touched>>,
     /// The structures whose exact solve failed for the seed being refined.
     failed: RefCell<Vec<String>>,
     /// The structure (and its touches) of the seed's previous round.
     last: RefCell<Option<String>>,
 }
 
-impl<E> Early<E> {
+impl Early {
     fn new(seeds: usize) -> Self {
         Early {
             certified: RefCell::new((0..seeds).map(|_| None).collect()),
@@ -376,7 +377,7 @@ impl<E> Early<E> {
     /// Whether seed `i`'s solution `sol` is certified by its structure's exact solution.
     fn certifies<const N: usize, M: Dynamics<N>>(
         &self,
-        run: &Run<N, E, M>,
+        run: &Run<N, M>,
         i: usize,
         sol: &direct::DirectSolution<N>,
     ) -> bool {
@@ -419,10 +420,10 @@ impl<E> Early<E> {
     /// Whether the exact switch and touch times of `st` certify seed `i`'s solution.
     fn touch_certifies<const N: usize, M: Dynamics<N>>(
         &self,
-        run: &Run<N, E, M>,
+        run: &Run<N, M>,
         i: usize,
         sol: &direct::DirectSolution<N>,
-        st: &Structure,
+        st: &Arcs,
         name: String,
     ) -> bool {
         let goal = run.seeds[i].goal;
@@ -451,7 +452,7 @@ impl<E> Early<E> {
     }
 }
 
-impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
+impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
     /// The problem to `goal`, solved for the planned clearance.
     fn problem(&self, goal: State<[f64; N]>) -> direct::Problem<'_, N, M> {
         Setting {
@@ -594,7 +595,7 @@ impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
         &self,
         distinct: Vec<(usize, direct::DirectSolution<N>)>,
         outcomes: &mut [SeedOutcome],
-        early: &Early<E>,
+        early: &Early,
     ) -> Result<(usize, Refined<N>)> {
         let mut best: Option<(usize, Refined<N>, f64)> = None;
         for (i, sol) in distinct.into_iter().take(self.opts.max_refined) {
@@ -676,11 +677,11 @@ impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
     /// if consistent with the direct T and clear on the dense replay.
     fn exact(
         &self,
-        structure: &Structure,
+        structure: &Arcs,
         refined: &Refined<N>,
         winner: usize,
-        early: &Early<E>,
-    ) -> Result<ExactStage<E>> {
+        early: &Early,
+    ) -> Result<ExactStage> {
         let mut stage = ExactStage::empty();
         if !self.opts.exact {
             stage.note = "not asked for (exact = false)".into();
@@ -738,8 +739,8 @@ impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
     /// replay passes; otherwise `stage.note` says why not. Whether it was taken.
     fn judge(
         &self,
-        stage: &mut ExactStage<E>,
-        (sched, t, e, note): (Schedule, f64, Option<E>, String),
+        stage: &mut ExactStage,
+        (sched, t, e, note): (Schedule, f64, Option<Extremal>, String),
         t_direct: f64,
         early: bool,
         goal: State<[f64; N]>,
@@ -772,11 +773,11 @@ impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
     /// multiplier is not positive (it holds nothing back).
     fn touches(
         &self,
-        structure: &Structure,
+        structure: &Arcs,
         t_direct: f64,
         goal: State<[f64; N]>,
-        stage: &mut ExactStage<E>,
-    ) -> Result<(Schedule, f64, Option<E>, String)> {
+        stage: &mut ExactStage,
+    ) -> Result<(Schedule, f64, Option<Extremal>, String)> {
         let s = self.s;
         let t = exact::solve_touches(
             s.chain,
@@ -825,7 +826,7 @@ impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
         &self,
         sol: &direct::DirectSolution<N>,
         goal: State<[f64; N]>,
-    ) -> Result<(PlanParts<E>, Option<direct::DirectSolution<N>>)> {
+    ) -> Result<(PlanParts, Option<direct::DirectSolution<N>>)> {
         if let Some(p) = self.corrected(sol, goal)? {
             return Ok((p, None));
         }
@@ -850,7 +851,7 @@ impl<const N: usize, E, M: Dynamics<N>> Run<'_, '_, N, E, M> {
         &self,
         sol: &direct::DirectSolution<N>,
         goal: State<[f64; N]>,
-    ) -> Result<Option<PlanParts<E>>> {
+    ) -> Result<Option<PlanParts>> {
         let s = self.s;
         let base = direct_schedule(s.chain, sol)?;
         let Some(sched) = correct_terminal(s.chain, &base, s.start, goal, self.opts.dense_dt)
@@ -926,7 +927,7 @@ pub fn free_extremal(
     chain: &Chain<2>,
     radii: &[f64],
     goal: &crate::plan::common::structure::Goal,
-) -> Result<crate::plan::indirect::pmp::Extremal> {
+) -> Result<crate::plan::indirect::extremal::Extremal> {
     let end = [goal.phi_b, goal.psi_b];
     let line = crate::base::path::Line::new([0.0, 0.0], end)?;
     let seeds = [Seed::timed(chain, "straight line".into(), &line, end)?];
@@ -953,22 +954,14 @@ pub fn free_extremal(
 pub fn pmp_free_exact(
     chain: &Chain<2>,
     start: State<[f64; 2]>,
-) -> impl Fn(
-    &Structure,
-    f64,
-    &State<[f64; 2]>,
-) -> Option<FreeExact<crate::plan::indirect::pmp::Extremal>>
-       + '_ {
-    move |st: &Structure, t_final: f64, goal: &State<[f64; 2]>| {
+) -> impl Fn(&Arcs, f64, &State<[f64; 2]>) -> Option<FreeExact> + '_ {
+    move |st: &Arcs, t_final: f64, goal: &State<[f64; 2]>| {
         use crate::plan::indirect::pmp;
         if start != State::rest([0.0, 0.0]) || goal.qd != [0.0, 0.0] {
             return None;
         }
-        let run = || -> FreeExact<pmp::Extremal> {
-            let s = crate::plan::common::structure::Structure::new(
-                &st.joints[0].signs,
-                &st.joints[1].signs,
-            );
+        let run = || -> FreeExact {
+            let s = st.structure();
             let g = crate::plan::common::structure::Goal::new(goal.q[0], goal.q[1])?;
             let sw = [st.joints[0].switches.clone(), st.joints[1].switches.clone()];
             let p0 = pmp::fit_costates(chain, &s, &sw, t_final, 1e-3)?;
@@ -993,14 +986,9 @@ pub fn pmp_free_exact(
 pub fn adjoint_free_exact<const N: usize>(
     chain: &impl Dynamics<N>,
     start: State<[f64; N]>,
-) -> impl Fn(
-    &Structure,
-    f64,
-    &State<[f64; N]>,
-) -> Option<FreeExact<crate::plan::indirect::adjoint::Extremal>>
-       + '_ {
-    move |st: &Structure, t_final: f64, goal: &State<[f64; N]>| {
-        let run = || -> FreeExact<crate::plan::indirect::adjoint::Extremal> {
+) -> impl Fn(&Arcs, f64, &State<[f64; N]>) -> Option<FreeExact> + '_ {
+    move |st: &Arcs, t_final: f64, goal: &State<[f64; N]>| {
+        let run = || -> FreeExact {
             let t =
                 exact::solve_touches(chain, &[], &[], 0.0, start, *goal, &st.joints, &[], t_final)?;
             let arcs = arcs::with_switches(&st.joints, &t.switches);

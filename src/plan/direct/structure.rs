@@ -4,7 +4,7 @@
 //! arcs, where it stays active. Where the torques are bang-bang and the contacts are
 //! touch points, [`crate::plan::direct::exact::solve_touches`] pins them down exactly.
 
-use crate::plan::common::arcs::{Contact, ContactKind, JointArcs, Structure};
+use crate::plan::common::arcs::{Arcs, Contact, ContactKind, JointArcs};
 use crate::plan::direct::{DirectSolution, SATURATED};
 
 /// A stretch of intervals with the same class: (class, start, end, integral of the
@@ -176,8 +176,8 @@ fn contacts<const N: usize>(s: &DirectSolution<N>, margin: f64) -> Vec<Contact> 
 
 /// The arcs and contacts of a direct solution (`margin`: the clearance it was solved
 /// for, m).
-pub fn extract<const N: usize>(s: &DirectSolution<N>, margin: f64) -> Structure {
-    Structure {
+pub fn extract<const N: usize>(s: &DirectSolution<N>, margin: f64) -> Arcs {
+    Arcs {
         joints: (0..N).map(|j| joint_arcs(s, j)).collect(),
         contacts: contacts(s, margin),
     }

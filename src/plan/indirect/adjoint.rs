@@ -21,36 +21,14 @@ use crate::plan::common::State;
 use crate::plan::common::{arcs, replay};
 use crate::plan::indirect::pmp::{Certificate, HAMILTONIAN_TOL, SWITCH_TOL, TERMINAL_TOL};
 use nalgebra::{DMatrix, DVector};
-use serde::Serialize;
 
 /// Longest RK4 step of the fit and of the certificate's propagation (s), cut at every
 /// switch: the prediction's, so that the switching functions land on the plan's samples
 /// ([`certify_dt`] halves it where the replay needs shorter steps).
 pub const CERTIFY_DT: f64 = crate::plan::common::PREDICTION_DT;
 
-/// A bang-bang extremal of any chain, with its certificate.
-#[derive(Clone, Debug, Serialize)]
-pub struct Extremal {
-    /// `u1=+-,u2=-+,...`
-    pub structure: String,
-    #[serde(rename = "T")]
-    pub t_final: f64,
-    /// Switch times per joint (s).
-    pub switches: Vec<Vec<f64>>,
-    /// Initial costates [p_q, p_q'].
-    pub p0: Vec<f64>,
-    /// Switch conditions beyond the 2N - 1 that fix p(0): where positive, the fit is
-    /// over-determined and the certificate's switch residual tests it.
-    pub redundant_switches: i64,
-    pub certificate: Certificate,
-    /// The RK4 step of the costate fit and of the certificate's propagation (s).
-    pub certify_dt_s: f64,
-    /// The switching functions h = dH/du (1/(N m)) at t = 0 and after every step of a
-    /// propagation at the prediction's steps ([`CERTIFY_DT`], whatever the certificate's
-    /// own step): (t in s, h).
-    #[serde(skip)]
-    pub switching: Vec<(f64, Vec<f64>)>,
-}
+pub use super::extremal::Extremal;
+use super::extremal::{Fit, Found};
 
 /// One classical RK4 step of y' = f(y) on a vector of any length.
 fn rk4_vec(y: &[f64], h: f64, f: impl Fn(&[f64]) -> Vec<f64>) -> Vec<f64> {
@@ -341,21 +319,24 @@ pub fn certify_with<const N: usize>(
     );
     let n_switch: usize = switches.iter().map(Vec::len).sum();
     let consistent = sign_violations == 0 && near_singular == 0 && switch_residual_max < SWITCH_TOL;
-    let structure = arcs::Structure {
+    let structure = arcs::Arcs {
         joints,
         contacts: vec![],
     }
-    .describe();
+    .structure();
     Extremal {
         structure,
+        goal: goal.to_dynamic(),
         t_final,
         switches,
         p0,
-        redundant_switches: n_switch as i64 - (m as i64 - 1),
-        certify_dt_s: dt,
-        switching: std::iter::once((0.0, h0.to_vec()))
-            .chain(track.iter().map(|(t, h, _)| (*t, h.to_vec())))
-            .collect(),
+        found: Found::Fit(Fit {
+            redundant_switches: n_switch as i64 - (m as i64 - 1),
+            certify_dt_s: dt,
+            switching: std::iter::once((0.0, h0.to_vec()))
+                .chain(track.iter().map(|(t, h, _)| (*t, h.to_vec())))
+                .collect(),
+        }),
         certificate: Certificate {
             hamiltonian_max_abs: hmax,
             switch_residual_max,
@@ -569,7 +550,10 @@ pub fn extremal<const N: usize>(
     };
     // The switching functions shown with the plan lie on the prediction's steps.
     if dt != CERTIFY_DT {
-        e.switching = certify_with(chain, &sched, start, goal, e.p0.clone(), CERTIFY_DT).switching;
+        let fine = certify_with(chain, &sched, start, goal, e.p0.clone(), CERTIFY_DT);
+        if let (Found::Fit(f), Found::Fit(g)) = (&mut e.found, fine.found) {
+            f.switching = g.switching;
+        }
     }
     Ok((sched, e))
 }

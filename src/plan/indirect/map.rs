@@ -112,16 +112,16 @@ fn shortest_arc(e: &Extremal) -> f64 {
 /// from it among `known`.
 fn shortest_arc_root(known: &[Extremal], end: f64) -> Option<f64> {
     let near = known.iter().min_by(|a, b| {
-        (a.goal.phi_b - end)
+        (a.rest_goal().phi_b - end)
             .abs()
-            .total_cmp(&(b.goal.phi_b - end).abs())
+            .total_cmp(&(b.rest_goal().phi_b - end).abs())
     })?;
     let far = known.iter().max_by(|a, b| {
-        (a.goal.phi_b - near.goal.phi_b)
+        (a.rest_goal().phi_b - near.rest_goal().phi_b)
             .abs()
-            .total_cmp(&(b.goal.phi_b - near.goal.phi_b).abs())
+            .total_cmp(&(b.rest_goal().phi_b - near.rest_goal().phi_b).abs())
     })?;
-    let (x1, x2) = (near.goal.phi_b, far.goal.phi_b);
+    let (x1, x2) = (near.rest_goal().phi_b, far.rest_goal().phi_b);
     let (y1, y2) = (shortest_arc(near).powi(2), shortest_arc(far).powi(2));
     if (x2 - x1).abs() < 1e-5 || y1 == y2 {
         return None;
@@ -145,12 +145,13 @@ fn march(
     let mut prev: Option<Extremal> = None;
     let z = |e: &Extremal| [e.p0[0], e.p0[1], e.p0[2], e.p0[3], e.t_final];
     for i in idx {
-        let Ok(goal) = Goal::new(grid[i], cur.goal.psi_b) else {
+        let Ok(goal) = Goal::new(grid[i], cur.rest_goal().psi_b) else {
             break;
         };
         let mut guess = z(&cur);
         if let Some(p) = &prev {
-            let r = (goal.phi_b - cur.goal.phi_b) / (cur.goal.phi_b - p.goal.phi_b);
+            let r = (goal.phi_b - cur.rest_goal().phi_b)
+                / (cur.rest_goal().phi_b - p.rest_goal().phi_b);
             let (a, b) = (z(&cur), z(p));
             guess = std::array::from_fn(|k| a[k] + r * (a[k] - b[k]));
         }
@@ -160,7 +161,7 @@ fn march(
             &cur.structure,
             [guess[0], guess[1], guess[2], guess[3]],
             guess[4],
-            cur.jacobian,
+            cur.shooting().and_then(|s| s.jacobian),
             opts,
         ) {
             Ok(e) if e.certificate.optimal => Some(e),
@@ -194,9 +195,9 @@ pub fn run(chain: &Chain<2>, opts: &Options, tick: &(dyn Fn() + Sync)) -> Result
                 .iter()
                 .enumerate()
                 .min_by(|x, y| {
-                    (x.1 - a.goal.phi_b)
+                    (x.1 - a.rest_goal().phi_b)
                         .abs()
-                        .total_cmp(&(y.1 - a.goal.phi_b).abs())
+                        .total_cmp(&(y.1 - a.rest_goal().phi_b).abs())
                 })
                 .map_or(0, |p| p.0);
             // phi_b = 0 with psi_b = 0 is the start itself.
@@ -317,12 +318,12 @@ impl OptimumMap {
         let (mut ka, mut kb) = (known(a), known(b));
         let solve = |known: &mut Vec<Extremal>, phi: f64| -> Option<Extremal> {
             known.sort_by(|x, y| {
-                (x.goal.phi_b - phi)
+                (x.rest_goal().phi_b - phi)
                     .abs()
-                    .total_cmp(&(y.goal.phi_b - phi).abs())
+                    .total_cmp(&(y.rest_goal().phi_b - phi).abs())
             });
             for e in known.iter() {
-                let Ok(goal) = Goal::new(phi, e.goal.psi_b) else {
+                let Ok(goal) = Goal::new(phi, e.rest_goal().psi_b) else {
                     return None;
                 };
                 if let Some(x) = pmp::continuation(chain, e, &goal, opts)
@@ -366,7 +367,7 @@ impl OptimumMap {
                 hi = b_hi;
                 let at = |k: &Vec<Extremal>, phi: f64| {
                     k.iter()
-                        .find(|e| (e.goal.phi_b - phi).abs() < 1e-12)
+                        .find(|e| (e.rest_goal().phi_b - phi).abs() < 1e-12)
                         .map(|e| e.t_final)
                 };
                 if let (Some(x), Some(y)) = (at(&ka, a_lo), at(&kb, b_hi)) {

@@ -1,4 +1,5 @@
-//! The indirect method (the minimum principle): [`pmp`], shooting for the 2-link arm with
+//! The indirect method (the minimum principle): [`extremal`], its solutions for any
+//! chain; [`pmp`], shooting for the 2-link arm with
 //! the paper's closed form; [`adjoint`], costates and the certificate of a bang-bang
 //! schedule for a chain of any number of links; [`switching`], an independent
 //! switching-time optimisation; [`map`], the global optimum over the target angle;
@@ -6,6 +7,7 @@
 //! [`paper`], the paper's printed examples.
 
 pub mod adjoint;
+pub mod extremal;
 pub mod map;
 pub mod paper;
 pub mod pmp;

@@ -11,9 +11,10 @@
 //! closed-form Jacobians ([`Chain::accel_jacobian`]) and the 2-link arc structures. The
 //! n-link minimum principle on any model is [`adjoint`](super::adjoint).
 
-use crate::base::model::Chain;
+use crate::base::model::{to_array, Chain};
 use crate::base::ode::{rk4, rk6};
 use crate::base::schedule::Schedule;
+use crate::base::state::State;
 use crate::error::{Error, Result};
 use crate::plan::common::structure::{candidates, paper_structures, Goal, Structure};
 use nalgebra::{SMatrix, SVector};
@@ -56,26 +57,8 @@ pub struct Sample {
     pub hamiltonian: f64,
 }
 
-/// What the minimum principle says about a solution, checked along the trajectory.
-#[derive(Clone, Debug, Serialize)]
-pub struct Certificate {
-    /// max |H(t)| over the grid; H = 0 on a time-optimal extremal.
-    pub hamiltonian_max_abs: f64,
-    /// max |h_i(t_s)| / max |h_i| at the switches of u_i.
-    pub switch_residual_max: f64,
-    /// Grid samples where sign(h_i) contradicts u_i = -u_max sign(h_i).
-    pub sign_violations: usize,
-    /// Samples where |h_i| is below 1e-7 max|h_i| away from a switch (a singular arc).
-    pub near_singular_samples: usize,
-    /// Sign of h_i matches u_i on every arc, each switch at a zero of h_i.
-    pub consistent: bool,
-    /// Samples where a joint is outside the model's position limits.
-    pub joint_limit_violations: usize,
-    /// max |x(T) - goal| (rad, rad/s).
-    pub terminal_error: f64,
-    /// All checks pass: a feasible extremal of the minimum principle.
-    pub optimal: bool,
-}
+pub use super::extremal::{Certificate, Extremal};
+use super::extremal::{Found, Shooting};
 
 /// Certificate thresholds. H drifts with the RK6 error of the joint state-costate
 /// system: measured max |H| <= 2.2e-11 with RK6 at dt = 5e-3 on the paper's examples.
@@ -84,26 +67,6 @@ pub const HAMILTONIAN_TOL: f64 = 1e-8;
 pub const SWITCH_TOL: f64 = 1e-8;
 /// The terminal error asked of a plan (rad, rad/s); Newton stops at 1e-10.
 pub const TERMINAL_TOL: f64 = 1e-9;
-
-/// A bang-bang extremal found by shooting.
-#[derive(Clone, Debug, Serialize)]
-pub struct Extremal {
-    pub goal: Goal,
-    pub structure: Structure,
-    /// Final time (s).
-    pub t_final: f64,
-    /// Switch times of u1 and u2 (s).
-    pub switches: [Vec<f64>; 2],
-    /// Initial costates.
-    pub p0: [f64; 4],
-    pub iterations: usize,
-    /// Steps of the shooting grid.
-    pub n_steps: usize,
-    pub certificate: Certificate,
-    /// Shooting Jacobian at the solution, for warm starts of neighbours.
-    #[serde(skip)]
-    pub jacobian: Option<[[f64; 5]; 5]>,
-}
 
 impl Extremal {
     /// The torque schedule (N m).
@@ -117,13 +80,24 @@ impl Extremal {
         propagate(
             chain,
             &self.structure,
-            &self.p0,
+            &p0(self),
             self.t_final,
-            self.n_steps,
+            grid_steps(self),
             true,
         )
         .samples
     }
+}
+
+/// The 2-link initial costates [p_phi, p_phi', p_psi, p_psi'].
+fn p0(e: &Extremal) -> [f64; 4] {
+    to_array(&e.p0)
+}
+
+/// Steps of the shooting grid that found `e`, or of the default grid for its T.
+fn grid_steps(e: &Extremal) -> usize {
+    e.shooting()
+        .map_or_else(|| fine_steps(e.t_final, &Options::default()), |s| s.n_steps)
 }
 
 #[inline]
@@ -569,13 +543,11 @@ pub fn shoot_warm(
     )?;
     let p0 = [z[0], z[1], z[2], z[3]];
     let mut e = Extremal {
-        goal: *goal,
+        goal: State::at_rest(&[goal.phi_b, goal.psi_b]),
         structure: s.clone(),
         t_final: z[4],
-        switches: prop.switches.clone(),
-        p0,
-        iterations,
-        n_steps: n,
+        switches: prop.switches.to_vec(),
+        p0: p0.to_vec(),
         certificate: Certificate {
             hamiltonian_max_abs: f64::NAN,
             switch_residual_max: f64::NAN,
@@ -586,7 +558,11 @@ pub fn shoot_warm(
             terminal_error: norm_inf(&r[..4]),
             optimal: false,
         },
-        jacobian: Some(std::array::from_fn(|r| std::array::from_fn(|c| jf[(r, c)]))),
+        found: Found::Shooting(Shooting {
+            iterations,
+            n_steps: n,
+            jacobian: Some(std::array::from_fn(|r| std::array::from_fn(|c| jf[(r, c)]))),
+        }),
     };
     e.certificate = certify_propagation(chain, &e, &prop);
     Ok(e)
@@ -599,13 +575,13 @@ fn complete(s: &Structure, p: &Propagation) -> bool {
 /// Checks the minimum principle along an extremal (with `Chain<2>`'s closed-form
 /// Jacobians, see the module).
 pub fn certify(chain: &Chain<2>, e: &Extremal) -> Certificate {
-    let prop = propagate(chain, &e.structure, &e.p0, e.t_final, e.n_steps, true);
+    let prop = propagate(chain, &e.structure, &p0(e), e.t_final, grid_steps(e), true);
     certify_propagation(chain, e, &prop)
 }
 
 /// The certificate from a recorded propagation of `e`.
 fn certify_propagation(chain: &Chain<2>, e: &Extremal, prop: &Propagation) -> Certificate {
-    let g = e.goal.state();
+    let g = e.rest_goal().state();
     // NaN-aware maxima: a non-finite value anywhere reads as infinity and fails.
     let terminal_error =
         crate::base::ode::max_abs(&std::array::from_fn::<f64, 4, _>(|i| prop.y[i] - g[i]));
@@ -628,7 +604,7 @@ fn certify_propagation(chain: &Chain<2>, e: &Extremal, prop: &Propagation) -> Ce
         let near_switch = |t: f64| {
             prop.switches[i]
                 .iter()
-                .any(|&ts| (t - ts).abs() < 2.0 * e.t_final / e.n_steps as f64)
+                .any(|&ts| (t - ts).abs() < 2.0 * e.t_final / grid_steps(e) as f64)
         };
         for smp in &prop.samples {
             // u_i = -u_max sign(h_i): u_i h_i must be <= 0 (up to round-off at a switch).
@@ -806,21 +782,22 @@ pub fn continuation(
     let mut step = opts.continuation_step;
     let dist =
         |a: &Goal, b: &Goal| ((a.phi_b - b.phi_b).powi(2) + (a.psi_b - b.psi_b).powi(2)).sqrt();
-    while dist(&cur.goal, to) > 0.0 {
-        let d = dist(&cur.goal, to);
+    while dist(&cur.rest_goal(), to) > 0.0 {
+        let d = dist(&cur.rest_goal(), to);
         let frac = (step / d).min(1.0);
         let target = if frac >= 1.0 {
             *to
         } else {
             Goal {
-                phi_b: cur.goal.phi_b + frac * (to.phi_b - cur.goal.phi_b),
-                psi_b: cur.goal.psi_b + frac * (to.psi_b - cur.goal.psi_b),
+                phi_b: cur.rest_goal().phi_b + frac * (to.phi_b - cur.rest_goal().phi_b),
+                psi_b: cur.rest_goal().psi_b + frac * (to.psi_b - cur.rest_goal().psi_b),
             }
         };
         let z = |e: &Extremal| [e.p0[0], e.p0[1], e.p0[2], e.p0[3], e.t_final];
         let mut guess = z(&cur);
         if let Some(p) = &prev {
-            let ratio = dist(&cur.goal, &target) / dist(&p.goal, &cur.goal).max(1e-300);
+            let ratio = dist(&cur.rest_goal(), &target)
+                / dist(&p.rest_goal(), &cur.rest_goal()).max(1e-300);
             let (zc, zp) = (z(&cur), z(p));
             guess = std::array::from_fn(|i| zc[i] + ratio * (zc[i] - zp[i]));
         }
@@ -830,7 +807,7 @@ pub fn continuation(
             &cur.structure,
             [guess[0], guess[1], guess[2], guess[3]],
             guess[4],
-            cur.jacobian,
+            cur.shooting().and_then(|s| s.jacobian),
             opts,
         ) {
             Ok(e) if e.certificate.consistent => {
@@ -842,7 +819,7 @@ pub fn continuation(
                 if step < 2e-4 {
                     return Err(Error::NoConvergence(format!(
                         "{} does not continue from phi_b = {:.4}, psi_b = {:.4} towards phi_b = {}, psi_b = {} (the structure ceases to be an extremal)",
-                        cur.structure, cur.goal.phi_b, cur.goal.psi_b, to.phi_b, to.psi_b
+                        cur.structure, cur.rest_goal().phi_b, cur.rest_goal().psi_b, to.phi_b, to.psi_b
                     )));
                 }
             }
