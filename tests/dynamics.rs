@@ -12,9 +12,9 @@ use common::model;
 use std::f64::consts::TAU;
 use std::path::Path;
 use toparm::base::dual::Real;
-use toparm::base::dynamics::Dynamics;
+use toparm::base::dynamics::{solve_spd, Dynamics};
 use toparm::base::model::ArmSpec;
-use toparm::base::path::{BSpline, CubicSpline, JointPath, Line};
+use toparm::base::path::{CubicSpline, JointPath, Line};
 use toparm::plan::path::{self as phase, PhaseOptions};
 use toparm::sim::reference::Reference;
 use toparm::sim::{Engine, State};
@@ -133,35 +133,6 @@ impl<const N: usize> Rnea<N> {
     }
 }
 
-/// Solves a x = b by Gaussian elimination with partial pivoting on the values.
-fn solve<T: Real, const N: usize>(mut a: [[T; N]; N], mut b: [T; N]) -> [T; N] {
-    for k in 0..N {
-        let p = (k..N)
-            .max_by(|&i, &j| a[i][k].val().abs().total_cmp(&a[j][k].val().abs()))
-            .unwrap();
-        a.swap(k, p);
-        b.swap(k, p);
-        for i in k + 1..N {
-            let f = a[i][k] / a[k][k];
-            for j in k..N {
-                let akj = a[k][j];
-                a[i][j] -= f * akj;
-            }
-            let bk = b[k];
-            b[i] -= f * bk;
-        }
-    }
-    let mut x = [T::cst(0.0); N];
-    for k in (0..N).rev() {
-        let mut s = b[k];
-        for j in k + 1..N {
-            s -= a[k][j] * x[j];
-        }
-        x[k] = s / a[k][k];
-    }
-    x
-}
-
 /// Only what the trait requires; every other method is its default.
 impl<const N: usize> Dynamics<N> for Rnea<N> {
     fn torque_limits(&self) -> [f64; N] {
@@ -175,7 +146,7 @@ impl<const N: usize> Dynamics<N> for Rnea<N> {
     }
     fn accel<T: Real>(&self, q: &[T; N], qd: &[T; N], u: &[T; N]) -> [T; N] {
         let bias = self.rnea(q, qd, &[T::cst(0.0); N], true);
-        solve(self.mass(q), std::array::from_fn(|i| u[i] - bias[i]))
+        solve_spd(self.mass(q), std::array::from_fn(|i| u[i] - bias[i]))
     }
     fn friction(&self, qd: &[f64; N]) -> [f64; N] {
         std::array::from_fn(|i| self.friction[i] * qd[i])
@@ -394,13 +365,9 @@ fn the_phase_plane_runs_on_a_second_model() {
         &Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/paths/arm3_spline.csv"),
     )
     .unwrap();
-    let bspline = BSpline::<6>::new(vec![
-        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        [0.3, -0.4, 0.5, -0.3, 0.4, -0.2],
-        [0.7, -0.9, 0.8, -0.6, 0.5, 0.3],
-        [1.0, -1.2, 0.6, -0.2, -0.3, 0.6],
-        [1.3, -1.0, 0.2, 0.4, -0.6, 0.5],
-    ])
+    let spline6 = CubicSpline::<6>::from_csv(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/paths/arm6_spline.csv"),
+    )
     .unwrap();
     for (name, (a, b)) in [
         (
@@ -416,10 +383,10 @@ fn the_phase_plane_runs_on_a_second_model() {
             same_t(&model("geering_arm_tilted.toml"), &line),
         ),
         ("planar3 spline", same_t(&model("planar3.toml"), &spline)),
-        ("planar6 bspline", same_t(&model("planar6.toml"), &bspline)),
+        ("planar6 spline", same_t(&model("planar6.toml"), &spline6)),
         (
-            "planar6 with friction bspline",
-            same_t(&planar6_friction(), &bspline),
+            "planar6 with friction spline",
+            same_t(&planar6_friction(), &spline6),
         ),
     ] {
         let d = (a - b).abs() / a;

@@ -88,14 +88,13 @@ pub trait Dynamics<const N: usize>: Sync {
 
     /// q'' and its Jacobians with respect to q, q' and (with `with_u`; zeros without) u.
     /// By default forward-mode AD of [`Dynamics::accel`].
-    #[allow(clippy::type_complexity)]
     fn accel_jacobians(
         &self,
         q: &[f64; N],
         qd: &[f64; N],
         u: &[f64; N],
         with_u: bool,
-    ) -> ([f64; N], [[f64; N]; N], [[f64; N]; N], [[f64; N]; N]) {
+    ) -> AccelJacobians<N> {
         assert!(3 * N <= AD_SEEDS, "AD Jacobians of at most 6 joints");
         let qv: [Dual<AD_SEEDS>; N] = std::array::from_fn(|i| Dual::var(q[i], i));
         let qdv: [Dual<AD_SEEDS>; N] = std::array::from_fn(|i| Dual::var(qd[i], N + i));
@@ -146,9 +145,12 @@ pub(crate) fn inverse_spd<const N: usize>(a: [[f64; N]; N]) -> [[f64; N]; N] {
     inv
 }
 
+/// q'' (rad/s^2) and its Jacobians d q''/dq, d q''/dq', d q''/du, rows by joint.
+pub type AccelJacobians<const N: usize> = ([f64; N], [[f64; N]; N], [[f64; N]; N], [[f64; N]; N]);
+
 /// Solves `a x = b` for a symmetric positive definite `a` (Gaussian elimination, no pivoting).
 #[inline]
-pub(crate) fn solve_spd<T: Real, const N: usize>(mut a: [[T; N]; N], mut b: [T; N]) -> [T; N] {
+pub fn solve_spd<T: Real, const N: usize>(mut a: [[T; N]; N], mut b: [T; N]) -> [T; N] {
     for k in 0..N {
         let piv = a[k][k];
         for i in k + 1..N {

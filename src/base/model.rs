@@ -14,7 +14,7 @@
 //! [`Chain::accel_jacobian_ad`] are beyond the trait (the 2-link minimum principle's).
 
 use crate::base::dual::{Dual, Real};
-use crate::base::dynamics::{inverse_spd, solve_spd, Dynamics};
+use crate::base::dynamics::{inverse_spd, solve_spd, AccelJacobians, Dynamics};
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -776,7 +776,7 @@ impl<const N: usize> Dynamics<N> for Chain<N> {
         qd: &[f64; N],
         u: &[f64; N],
         with_u: bool,
-    ) -> ([f64; N], [[f64; N]; N], [[f64; N]; N], [[f64; N]; N]) {
+    ) -> AccelJacobians<N> {
         let trig = self.absolute(q, qd);
         let (s, c, w) = trig;
         let (ma, rhs) = self.absolute_system_with(&trig, qd, u);
