@@ -8,7 +8,7 @@ use crate::base::units::fmt_angle;
 use crate::check::engine::Convergence;
 use crate::check::engine::Replayed;
 use crate::check::plan::PlanMade;
-use crate::check::{self, Ceiling, EngineCtx, Judges, Outcome, PlanCtx, PosVel, Setting};
+use crate::check::{self, Ceiling, EngineCtx, Judges, Outcome, PlanCtx, PosVel, Scene};
 use crate::error::{Error, Result};
 use crate::plan::common::structure::{candidates, Goal};
 use crate::plan::indirect::pmp::{self, Extremal, Options};
@@ -590,8 +590,8 @@ pub fn refined_replay(
 }
 
 /// The scenario as the checks see it.
-fn setting(s: &Scenario) -> Setting<'_> {
-    Setting {
+fn scene(s: &Scenario) -> Scene<'_> {
+    Scene {
         spec: s.spec(),
         chain: s.chain(),
         obstacles: s.obstacles(),
@@ -782,7 +782,7 @@ impl<'a> Run<'a> {
             Ok(p) if trial == "plan" => {
                 let mut c = vec![PlanMade::outcome(Ok(p))];
                 c.extend(check::plan_outcomes(&PlanCtx {
-                    setting: setting(s),
+                    scene: scene(s),
                     plan: p,
                 }));
                 c
@@ -801,7 +801,7 @@ impl<'a> Run<'a> {
                         let ceiling = s.ceiling(cfg.kind());
                         let mut c = vec![Replayed::converged(r, conv, ceiling)];
                         c.extend(check::engine_outcomes(&EngineCtx {
-                            setting: setting(s),
+                            scene: scene(s),
                             plan: p,
                             // The step the replay needed, for the fixed defaults.
                             engine: &conv.config,

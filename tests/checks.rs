@@ -11,7 +11,7 @@ use common::Scratch;
 use std::path::Path;
 use std::sync::Arc;
 use toparm::check::expect::Expect;
-use toparm::check::{self, Outcome, PlanCtx, Setting};
+use toparm::check::{self, Outcome, PlanCtx, Scene};
 use toparm::error::Error;
 use toparm::plan::indirect::{pmp, switching};
 use toparm::plan::outcome::Plan;
@@ -22,7 +22,7 @@ fn scenario(name: &str) -> Scenario {
     Scenario::from_file(&root.join("scenarios").join(name)).expect("scenario")
 }
 
-/// `name`'s outcome on `plan`, with the scenario's setting but `expect` and `obstacles`.
+/// `name`'s outcome on `plan`, with the scenario's scene but `expect` and `obstacles`.
 fn measure(
     name: &str,
     s: &Scenario,
@@ -31,7 +31,7 @@ fn measure(
     obstacles: &[toparm::base::geometry::Obstacle],
 ) -> Option<Outcome> {
     let ctx = PlanCtx {
-        setting: Setting {
+        scene: Scene {
             spec: s.spec(),
             chain: s.chain(),
             obstacles,
@@ -268,7 +268,7 @@ fn default_limits_pass_agreement_and_fail_a_wrong_model_or_schedule() {
         let mut est = estimates;
         est[EngineKind::Rapier] = Some(own);
         let ctx = EngineCtx {
-            setting: Setting {
+            scene: Scene {
                 spec: s.spec(),
                 chain: s.chain(),
                 obstacles: s.obstacles(),

@@ -207,7 +207,7 @@ impl EngineCheck for Torque {
         "torque"
     }
     fn measure(&self, ctx: &EngineCtx) -> Option<Outcome> {
-        let limits = ctx.setting.spec.torque_limits();
+        let limits = ctx.scene.spec.torque_limits();
         let max_abs = &ctx.replay.max_abs_torque;
         let mut t = Outcome::at_most(
             "torque",
@@ -228,8 +228,7 @@ impl EngineCheck for JointLimits {
     }
     fn measure(&self, ctx: &EngineCtx) -> Option<Outcome> {
         let states = ctx.replay.states.iter();
-        let excursion =
-            crate::with_chain!(ctx.setting.chain, c => joint_limit_excursion(c, states));
+        let excursion = crate::with_chain!(ctx.scene.chain, c => joint_limit_excursion(c, states));
         Some(Outcome::at_most(
             "joint_limits",
             excursion,
@@ -249,7 +248,7 @@ impl EngineCheck for Clearance {
         Some(Outcome::at_least(
             "clearance",
             ctx.replay.min_clearance?,
-            ctx.setting.margin,
+            ctx.scene.margin,
             "min signed clearance (m)",
         ))
     }

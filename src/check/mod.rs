@@ -219,7 +219,7 @@ impl Outcome {
 
 /// The scenario as the checks see it.
 #[derive(Clone, Copy, Debug)]
-pub struct Setting<'a> {
+pub struct Scene<'a> {
     pub spec: &'a ArmSpec,
     pub chain: &'a AnyChain,
     pub obstacles: &'a [Obstacle],
@@ -231,7 +231,7 @@ pub struct Setting<'a> {
 /// What a plan check judges.
 #[derive(Clone, Copy, Debug)]
 pub struct PlanCtx<'a> {
-    pub setting: Setting<'a>,
+    pub scene: Scene<'a>,
     pub plan: &'a Plan,
 }
 
@@ -239,7 +239,7 @@ pub struct PlanCtx<'a> {
 /// ran.
 #[derive(Clone, Copy, Debug)]
 pub struct EngineCtx<'a> {
-    pub setting: Setting<'a>,
+    pub scene: Scene<'a>,
     pub plan: &'a Plan,
     pub engine: &'a EngineConfig,
     /// The scenario's tolerances for this engine (None: the defaults).

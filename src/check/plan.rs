@@ -1,7 +1,7 @@
 //! The checks of the trial `plan`: the plan against the model's limits, the obstacles,
 //! its certificate, the independent answers and the scenario's expectations.
 
-use super::{Outcome, PlanCheck, PlanCtx, Setting};
+use super::{Outcome, PlanCheck, PlanCtx, Scene};
 use crate::base::dynamics::Dynamics;
 use crate::base::geometry::{arm_clearance, Obstacle};
 use crate::base::model::{to_array, State};
@@ -13,7 +13,7 @@ use crate::sim::TORQUE_TOL;
 
 /// The smallest signed link-obstacle clearance over a plan's samples (m), exact capsule
 /// geometry; infinite without obstacles.
-pub fn samples_clearance(s: &Setting, samples: &[PlanSample]) -> f64 {
+pub fn samples_clearance(s: &Scene, samples: &[PlanSample]) -> f64 {
     let states = samples.iter().map(|x| &x.state);
     crate::with_chain!(s.chain, c => states_clearance(c, s.obstacles, states))
 }
@@ -142,7 +142,7 @@ impl PlanCheck for PlanTorque {
         "plan_torque"
     }
     fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
-        let limits = ctx.setting.spec.torque_limits();
+        let limits = ctx.scene.spec.torque_limits();
         let mut max_abs = vec![0.0f64; limits.len()];
         for a in ctx.plan.schedule.arcs() {
             for (m, u) in max_abs.iter_mut().zip(&a.u) {
@@ -164,8 +164,7 @@ impl PlanCheck for PlanJointLimits {
     }
     fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
         let states = ctx.plan.samples.iter().map(|x| &x.state);
-        let excursion =
-            crate::with_chain!(ctx.setting.chain, c => joint_limit_excursion(c, states));
+        let excursion = crate::with_chain!(ctx.scene.chain, c => joint_limit_excursion(c, states));
         Some(Outcome::at_most(
             "plan_joint_limits",
             excursion,
@@ -182,13 +181,13 @@ impl PlanCheck for PlanClearance {
         "plan_clearance"
     }
     fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
-        if ctx.setting.obstacles.is_empty() {
+        if ctx.scene.obstacles.is_empty() {
             return None;
         }
         Some(Outcome::at_least(
             "plan_clearance",
-            samples_clearance(&ctx.setting, &ctx.plan.samples),
-            ctx.setting.margin,
+            samples_clearance(&ctx.scene, &ctx.plan.samples),
+            ctx.scene.margin,
             "min signed clearance of the planned motion (m)",
         ))
     }
@@ -203,7 +202,7 @@ impl PlanCheck for VsFreeOptimum {
         "vs_free_optimum"
     }
     fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
-        let x = ctx.setting.expect;
+        let x = ctx.scene.expect;
         let p = ctx.plan;
         let asked = x.free_optimum_rel.is_some() || x.free_optimum_collides;
         let Some(f) = p.free() else {
@@ -240,12 +239,12 @@ impl PlanCheck for FreeCollides {
         "free_collides"
     }
     fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
-        if !ctx.setting.expect.free_optimum_collides {
+        if !ctx.scene.expect.free_optimum_collides {
             return None;
         }
         let f = ctx.plan.free()?;
-        let margin = ctx.setting.margin;
-        let m = samples_clearance(&ctx.setting, &f.samples);
+        let margin = ctx.scene.margin;
+        let m = samples_clearance(&ctx.scene, &f.samples);
         let mut k = Outcome::flag(
             "free_collides",
             m < margin,
@@ -334,7 +333,7 @@ impl PlanCheck for ExpectedT {
         "T"
     }
     fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
-        let x = ctx.setting.expect;
+        let x = ctx.scene.expect;
         let t = ctx.plan.t_final;
         let near = match (x.t_s, x.t_tol_s) {
             (Some(want), Some(tol)) => {
@@ -363,7 +362,7 @@ impl PlanCheck for Switches {
         "switches"
     }
     fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
-        let x = ctx.setting.expect;
+        let x = ctx.scene.expect;
         if x.switches_u1_s.is_none() && x.switches_u2_s.is_none() {
             return None;
         }
@@ -410,7 +409,7 @@ impl PlanCheck for PaperType {
         "type"
     }
     fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
-        let want = ctx.setting.expect.paper_type.as_ref()?;
+        let want = ctx.scene.expect.paper_type.as_ref()?;
         let got = ctx.plan.extremal().and_then(|e| paper_type(&e.structure));
         Some(Outcome::flag(
             "type",
@@ -430,7 +429,7 @@ impl PlanCheck for PsiB {
         "psi_b"
     }
     fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
-        let want = ctx.setting.expect.psi_b_rad?;
+        let want = ctx.scene.expect.psi_b_rad?;
         let got = ctx.plan.goal.as_ref().map(|g| g.q[1]);
         Some(Outcome::flag(
             "psi_b",
@@ -451,7 +450,7 @@ impl PlanCheck for Tie {
         "tie"
     }
     fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
-        let tie = ctx.setting.expect.tie.as_ref()?;
+        let tie = ctx.scene.expect.tie.as_ref()?;
         let p = ctx.plan;
         Some(match ctx.plan.evidence.tie.as_ref()? {
             Ok((t, what)) => {
