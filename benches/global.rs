@@ -14,7 +14,7 @@ mod common;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use toparm::base::path::BSpline;
-use toparm::plan::common::World;
+use toparm::plan::common::{Setting, State};
 use toparm::plan::global::{plan, GlobalOptions};
 use toparm::plan::path::{self as phase, PhaseOptions};
 use toparm::plan::search::grid::{Grid, GridOptions, SearchStats};
@@ -87,19 +87,19 @@ fn bench(c: &mut Criterion) {
         b.iter(|| phase::solve(&chain, std::hint::black_box(&spline), &inner).unwrap())
     });
 
-    let world = World {
+    let problem = Setting {
         chain: &chain,
         radii: &radii,
         obstacles: &obs,
-    };
-    let opts = GlobalOptions {
         margin: 0.01,
-        ..Default::default()
-    };
+        start: State::rest([0.0, 0.0]),
+    }
+    .to(State::rest(goal));
+    let opts = GlobalOptions::default();
     let mut whole = c.benchmark_group("global_plan");
     whole.sample_size(10);
     whole.bench_function("around_disc_0.979", |b| {
-        b.iter(|| plan(&world, [0.0, 0.0], goal, &opts, &|_| {}).unwrap())
+        b.iter(|| plan(&problem, &opts, &|_| {}).unwrap())
     });
     whole.finish();
 }

@@ -9,7 +9,7 @@
 
 use toparm::base::geometry::Obstacle;
 use toparm::base::model::ArmSpec;
-use toparm::plan::common::World;
+use toparm::plan::common::{Setting, State as PlanState};
 use toparm::plan::global::{self, GlobalOptions};
 use toparm::sim::reference::Reference;
 use toparm::sim::{replay, State};
@@ -22,17 +22,16 @@ fn main() -> toparm::Result<()> {
         center_m: [0.44, 0.25],
         radius_m: 0.04,
     }];
-    let world = World {
+    let goal = [0.979, 0.0];
+    let setting = Setting {
         chain: &chain,
         radii: &radii,
         obstacles: &obstacles,
-    };
-    let goal = [0.979, 0.0];
-    let opts = GlobalOptions {
         margin: 0.01,
-        ..GlobalOptions::default()
+        start: PlanState::rest([0.0, 0.0]),
     };
-    let plan = global::plan(&world, [0.0, 0.0], goal, &opts, &|_| {})?;
+    let opts = GlobalOptions::default();
+    let plan = global::plan(&setting.to(PlanState::rest(goal)), &opts, &|_| {})?;
     println!(
         "search: T = {:.6} s on the B-spline path",
         plan.solution.t_final
@@ -65,7 +64,7 @@ fn main() -> toparm::Result<()> {
     let clearance = rep
         .states
         .iter()
-        .map(|x| world.clearance([x.q[0], x.q[1]]))
+        .map(|x| setting.clearance([x.q[0], x.q[1]]))
         .fold(f64::INFINITY, f64::min);
     println!("replay: final angles off by {miss:.2e} rad, smallest clearance {clearance:.6} m");
     // The plan is judged to 1e-3 rad (the suite's position ceiling) and the margin.

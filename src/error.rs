@@ -198,6 +198,16 @@ impl Error {
         }
     }
 
+    /// A planner's failure inside `context` (a scenario and its planner), of its own
+    /// kind: the safety net stays a plain [`Error::TimeLimit`] (its message prefixed),
+    /// any other failure reads as the planner's ([`Error::Context`]).
+    pub fn of_planner(self, context: &str) -> Error {
+        match self {
+            Error::TimeLimit(_) => self.in_context(context),
+            e => e.within(context),
+        }
+    }
+
     /// A field that failed validation.
     pub fn invalid(
         context: impl Into<String>,

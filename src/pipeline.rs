@@ -11,6 +11,7 @@ use crate::check::plan::PlanMade;
 use crate::check::{self, Ceiling, EngineCtx, Judges, Outcome, PlanCtx, PosVel, Scene};
 use crate::error::{Error, Result};
 use crate::plan::common::structure::{candidates, Goal};
+use crate::plan::common::{Setting as PlanSetting, State as PlanState};
 use crate::plan::indirect::pmp::{self, Extremal, Options};
 use crate::plan::outcome::{
     extremal_plan, path_plan, refined_plan, schedule_plan, Evidence, GlobalOutcome, Plan, Planned,
@@ -108,15 +109,12 @@ fn plan_global(
 ) -> Result<Plan> {
     let chain = s.chain2()?;
     let radii = s.spec().radii();
-    let world = crate::plan::common::World {
-        chain,
-        radii: &radii,
-        obstacles: s.obstacles(),
-    };
     let q = |st: &State| [st.q[0], st.q[1]];
-    // A global planner has a goal: its parse refuses one without.
+    // A global planner has a goal: its parse refuses one without, and motions that do
+    // not start or end at rest.
     let goal = s.goal().map_or([0.0, 0.0], q);
-    let mut g = crate::plan::global::plan(&world, q(s.start()), goal, options, progress)
+    let problem = plan_setting(s, chain, &radii, q(s.start())).to(PlanState::rest(goal));
+    let mut g = crate::plan::global::plan(&problem, options, progress)
         .map_err(|e| e.in_context(&format!("{}: global planner", s.path().display())))?;
     let refinement;
     let mut extremal = None;
@@ -238,7 +236,7 @@ fn plan_optimal(
             .collect();
     let seeds = timed_seeds(chain, &ctx, start, &lines, seed, goal)?;
     let radii = s.spec().radii();
-    let setting = optimal_setting(s, chain, &radii, start);
+    let setting = plan_setting(s, chain, &radii, start);
     let o = optimise(
         &setting,
         &seeds,
@@ -290,28 +288,29 @@ fn timed_seeds<const N: usize>(
     Ok(seeds)
 }
 
-/// What the direct planner plans in: the scenario's arm (capsules of `radii`, m), its
+/// What the planners plan in: the scenario's arm (capsules of `radii`, m), its
 /// obstacles and margin, from rest at `start`.
-fn optimal_setting<'a, const N: usize>(
+fn plan_setting<'a, const N: usize>(
     s: &'a Scenario,
     chain: &'a crate::base::model::Chain<N>,
     radii: &'a [f64],
     start: [f64; N],
-) -> crate::plan::direct::optimal::Setting<'a, N> {
-    crate::plan::direct::optimal::Setting {
+) -> PlanSetting<'a, N> {
+    PlanSetting {
         chain,
         radii,
         obstacles: s.obstacles(),
         margin: s.margin(),
-        start: crate::plan::common::State::rest(start),
+        start: PlanState::rest(start),
     }
 }
 
 /// The direct transcription for an arm of `N` joints (not the 2-link arm, whose
 /// windings and shooting [`plan_optimal`] adds): seeded from the straight joint-space
-/// line and from the scenario's path, each timed by the phase plane. Where the refined
-/// solution is bang-bang without contacts, its switch times are solved exactly and the
-/// minimum principle certifies them (costates from the adjoint).
+/// line and from the scenario's path, each timed by the phase plane, and with `grid` by
+/// the global planner's n-D lattice. Where the refined solution is bang-bang without
+/// contacts, its switch times are solved exactly and the minimum principle certifies
+/// them (costates from the adjoint).
 fn plan_optimal_n<const N: usize>(
     s: &Scenario,
     seed: Option<&GivenPath>,
@@ -326,37 +325,31 @@ fn plan_optimal_n<const N: usize>(
     let start: [f64; N] = to_array(&s.start().q);
     let goal: [f64; N] = s.goal().map_or(start, |g| to_array(&g.q));
     let lines = [("straight line".to_string(), goal)];
-    let mut seeds = timed_seeds(chain, &ctx, start, &lines, seed, goal)?;
+    let seeds = timed_seeds(chain, &ctx, start, &lines, seed, goal)?;
     let radii = s.spec().radii();
-    // The global search: the fastest path on the joint-space grid, splined through its
-    // nodes.
-    let mut lattice = None;
-    if let Some(g) = grid {
-        use crate::plan::search::lattice::LatticeOptions;
-        progress("grid search");
-        let b = g.search_box(s.chain().position_limits());
-        let lo = LatticeOptions {
-            bounds: std::array::from_fn(|i| b[i]),
-            spacing: std::array::from_fn(|i| g.spacing[i]),
-            turn_limit_deg: g.turn_limit_deg,
-            margin: s.margin(),
-        };
-        let (seed, found) = crate::plan::global::lattice_seed(
-            chain,
-            &radii,
-            s.obstacles(),
-            start,
-            goal,
-            &lo,
-            &ctx,
-        )?;
-        seeds.push(seed);
-        lattice = Some(Box::new(found));
-        progress("direct transcription");
-    }
-    let setting = optimal_setting(s, chain, &radii, start);
+    let setting = plan_setting(s, chain, &radii, start);
     let free = adjoint_free_exact(chain, setting.start);
-    let o = optimise(&setting, &seeds, opts, &free).map_err(|e| optimal_error(e, &ctx))?;
+    let (o, lattice) = match grid {
+        None => (
+            optimise(&setting, &seeds, opts, &free).map_err(|e| optimal_error(e, &ctx))?,
+            None,
+        ),
+        Some(g) => {
+            let b = g.search_box(s.chain().position_limits());
+            let strategy = crate::plan::global::Lattice {
+                bounds: std::array::from_fn(|i| b[i]),
+                spacing: std::array::from_fn(|i| g.spacing[i]),
+                turn_limit_deg: g.turn_limit_deg,
+                seeds: &seeds,
+                refine: opts,
+                free_exact: &free,
+                ctx: &ctx,
+            };
+            let problem = setting.to(PlanState::rest(goal));
+            let p = crate::plan::global::plan(&problem, &strategy, progress)?;
+            (p.optimal, Some(Box::new(p.lattice)))
+        }
+    };
     let r = o.report;
     let mut label = match &o.free {
         Some(e) => format!("optimal, certified bang-bang {}", e.structure),
@@ -826,8 +819,5 @@ impl<'a> Run<'a> {
 /// net stays a plain [`Error::TimeLimit`], any other failure reads as the planner's
 /// ([`Error::Context`]).
 fn optimal_error(e: Error, ctx: &str) -> Error {
-    match e {
-        Error::TimeLimit(_) => e.in_context(&format!("{ctx}: optimal planner")),
-        e => e.within(format!("{ctx}: optimal planner")),
-    }
+    e.of_planner(&format!("{ctx}: optimal planner"))
 }

@@ -282,7 +282,6 @@ fn random_layout(
 #[ignore = "measurement (minutes): the planner against a multi-start direct solve on 24 random layouts"]
 fn random_layouts_against_multi_start() {
     use rand::{Rng, SeedableRng};
-    use toparm::plan::common::World;
     use toparm::plan::direct::optimal::{self, OptimalOptions, Seed};
     use toparm::plan::global::{self, GlobalOptions};
     let spec = ArmSpec::geering();
@@ -294,18 +293,19 @@ fn random_layouts_against_multi_start() {
     let mut rows = vec![];
     for layout in 0..24 {
         let (obs, goal) = random_layout(&mut rng);
-        let world = World {
+        let setting = Setting {
             chain: &chain,
             radii: &radii,
             obstacles: &obs,
+            margin,
+            start: State::rest([0.0, 0.0]),
         };
         let opts = GlobalOptions {
-            margin,
             same_pose: true,
             ..Default::default()
         };
         let t0 = std::time::Instant::now();
-        let plan = global::plan(&world, [0.0, 0.0], goal, &opts, &|_| {});
+        let plan = global::plan(&setting.to(State::rest(goal)), &opts, &|_| {});
         let wall = t0.elapsed().as_secs_f64();
         let planned = match &plan {
             Ok(g) => match &g.refined {

@@ -5,7 +5,7 @@
 use toparm::base::geometry::{arm_clearance, Obstacle};
 use toparm::base::model::{ArmSpec, Chain};
 use toparm::error::Result;
-use toparm::plan::common::World;
+use toparm::plan::common::{Setting, State};
 use toparm::plan::global::{plan, GlobalOptions, GlobalPlan, Verdict};
 use toparm::plan::search::edges::{clearance_lipschitz, segment_keeps_margin};
 use toparm::plan::search::grid::{obstacle_shadow, walled_off, Grid, GridOptions, DIRS};
@@ -28,15 +28,21 @@ fn gap_layout() -> Vec<Obstacle> {
     vec![disc(0.44, 0.25, 0.04), disc(0.159, 0.469, 0.043)]
 }
 
-/// The global plan on the paper's arm from rest at (0, 0) to `goal` among `obs`.
+/// The link-obstacle clearance every plan here keeps (m).
+const MARGIN: f64 = 0.01;
+
+/// The global plan on the paper's arm from rest at (0, 0) to rest at `goal` among `obs`,
+/// keeping [`MARGIN`].
 fn plan_among(obs: &[Obstacle], goal: [f64; 2], opts: &GlobalOptions) -> Result<GlobalPlan> {
     let (chain, radii) = arm();
-    let world = World {
+    let setting = Setting {
         chain: &chain,
         radii: &radii,
         obstacles: obs,
+        margin: MARGIN,
+        start: State::rest([0.0, 0.0]),
     };
-    plan(&world, [0.0, 0.0], goal, opts, &|_| {})
+    plan(&setting.to(State::rest(goal)), opts, &|_| {})
 }
 
 fn clearance(chain: &Chain<2>, radii: &[f64], obs: &[Obstacle], q: [f64; 2]) -> f64 {
@@ -144,7 +150,6 @@ fn shadows_are_the_configuration_obstacles_seen_from_the_tip() {
 #[test]
 fn bounds_are_ordered_inside_the_search() {
     let opts = GlobalOptions {
-        margin: 0.01,
         control_points: [5, 6],
         ..Default::default()
     };
@@ -180,7 +185,6 @@ fn a_coarse_grid_reports_no_path() {
     let (chain, radii) = arm();
     let obs = gap_layout();
     let opts = GlobalOptions {
-        margin: 0.01,
         spacing: [0.5, 0.5],
         grid_halvings: 0,
         refine: None,
@@ -228,7 +232,6 @@ fn a_coarse_grid_reports_no_path() {
 fn a_goal_inside_an_obstacle_is_an_error() {
     let obs = vec![disc(2.0, 2.0, 0.1), disc(0.36, 0.54, 0.05)];
     let opts = GlobalOptions {
-        margin: 0.01,
         ..Default::default()
     };
     let m = plan_among(&obs, [0.979, 0.0], &opts)
@@ -262,7 +265,7 @@ fn one_winding_layout() -> Vec<Obstacle> {
 fn one_winding_layout_walls_off_psi_zero_only() {
     let (chain, radii) = arm();
     let obs = one_winding_layout();
-    let margin = 0.01;
+    let margin = MARGIN;
     let lip = clearance_lipschitz(&chain);
     let cl = |q: [f64; 2]| clearance(&chain, &radii, &obs, q);
     let link = |k: usize, q: [f64; 2]| {
@@ -365,7 +368,6 @@ fn one_winding_layout_walls_off_psi_zero_only() {
     assert_eq!(wall([0.76, 0.0]), Some(0.0125));
     assert_eq!(wall(goal), None);
     let opts = GlobalOptions {
-        margin,
         ..Default::default()
     };
     let m = plan_among(&obs, [0.76, 0.0], &opts)
@@ -439,7 +441,6 @@ fn the_refinement_finds_the_optimum_in_a_winding_the_grid_misses() {
     ];
     let opts = GlobalOptions {
         same_pose: true,
-        margin: 0.01,
         ..GlobalOptions::default()
     };
     let g = plan_among(&obs, [1.602833, 0.0], &opts).unwrap();
@@ -472,7 +473,6 @@ fn the_refinement_finds_the_optimum_in_a_winding_the_grid_misses() {
 fn a_seed_whose_winding_cannot_win_is_not_solved() {
     let opts = GlobalOptions {
         same_pose: true,
-        margin: 0.01,
         ..GlobalOptions::default()
     };
     let g = plan_among(&[], [std::f64::consts::PI, 0.0], &opts).unwrap();
@@ -533,7 +533,6 @@ fn a_candidate_whose_winding_cannot_win_is_not_optimised() {
     ];
     let opts = GlobalOptions {
         same_pose: true,
-        margin: 0.01,
         ..GlobalOptions::default()
     };
     let g = plan_among(&obs, [1.868455, 0.0], &opts).unwrap();

@@ -1,6 +1,7 @@
 //! Planners, by method family, bottom up (`tests/layers.rs` holds the order: a module
 //! imports only its own family and the families before it):
-//! - [`common`]: the state, the 2-link world, goals and arc structures, shared constants;
+//! - [`common`]: the state, the planning problem ([`common::Setting`], [`common::Problem`]),
+//!   goals and arc structures, shared constants;
 //! - [`path`]: the phase plane on a given path (the paper's section 3);
 //! - [`search`]: the grid searches among obstacles (the 2-D branch and bound and the
 //!   n-D lattice) and the B-spline local optimisation (section 2);
@@ -8,7 +9,8 @@
 //!   certificate, the switching-time method, the optimum map;
 //! - [`direct`]: direct transcription, mesh refinement, structure extraction, the exact
 //!   solve, the dense check and the optimiser that composes them;
-//! - on top, the composition: [`global`] (search, then refinement) and [`outcome`] (what
+//! - on top, the composition: [`global`] (the global planner, one entry with the 2-D grid
+//!   branch and bound and the n-D lattice as its search strategies) and [`outcome`] (what
 //!   a planner hands on).
 
 pub mod common;

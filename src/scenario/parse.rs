@@ -596,7 +596,7 @@ fn global(c: &Ctx, (start, goal): Ends, p: &mut Problems) -> Resolved {
     else {
         return None;
     };
-    let (dof, file) = (c.dof, c.file);
+    let dof = c.dof;
     refinement(p, *contact_buffer_m, *max_iterations);
     if !(2..=3).contains(&dof) {
         p.bad(
@@ -658,7 +658,6 @@ fn global(c: &Ctx, (start, goal): Ends, p: &mut Problems) -> Resolved {
         max_candidates: *max_candidates,
         control_points: stages,
         same_pose: *same_pose,
-        margin: file.clearance_margin_m,
         opt_grid: *opt_grid,
         epsilon: *epsilon_s,
         refine: refine.then(|| refine_options(*contact_buffer_m, *max_iterations, *exact)),

@@ -21,13 +21,13 @@
 use crate::base::dual::{Dual, Jet, Real};
 use crate::base::dynamics::Dynamics;
 use crate::base::geometry::{capsule_clearance_real, Obstacle};
-use crate::base::model::Chain;
 use crate::base::ode::rk4_second_order;
 use crate::base::path::JointPath;
 use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
 use crate::nlp::{self, Bounds, Nlp, SolverOptions};
 use crate::plan::common::State;
+pub use crate::plan::common::{Problem, Setting};
 use crate::plan::path::PhaseSolution;
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -37,59 +37,9 @@ use std::collections::HashMap;
 /// point-to-point scenario (1.8e-4 on the 3-link arm's) on the dense replay.
 pub const JOINT_LIMIT_BUFFER_RAD: f64 = 2e-3;
 
-/// The arm and its surroundings: an `N`-joint chain among obstacles, from `start`.
-///
-/// `M` is the arm's model, any [`Dynamics`]; the planar closed form by default.
-#[derive(Debug)]
-pub struct Setting<'a, const N: usize, M = Chain<N>> {
-    pub chain: &'a M,
-    /// Capsule radius per link (m).
-    pub radii: &'a [f64],
-    pub obstacles: &'a [Obstacle],
-    /// The clearance each link capsule must keep from each obstacle (m).
-    pub margin: f64,
-    /// The start state (rad, rad/s).
-    pub start: State<[f64; N]>,
-}
-
-impl<const N: usize, M> Clone for Setting<'_, N, M> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-impl<const N: usize, M> Copy for Setting<'_, N, M> {}
-
-impl<'a, const N: usize, M> Setting<'a, N, M> {
-    /// The minimum-time problem to `goal` (rad, rad/s) from here.
-    pub fn to(self, goal: State<[f64; N]>) -> Problem<'a, N, M> {
-        Problem {
-            setting: self,
-            goal,
-        }
-    }
-}
-
-/// A minimum-time problem: a [`Setting`] and the goal state (rad, rad/s). Its setting's
-/// fields read through it (`p.chain`, `p.start`).
-#[derive(Debug)]
-pub struct Problem<'a, const N: usize, M = Chain<N>> {
-    pub setting: Setting<'a, N, M>,
-    pub goal: State<[f64; N]>,
-}
-
-impl<const N: usize, M> Clone for Problem<'_, N, M> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-impl<const N: usize, M> Copy for Problem<'_, N, M> {}
-
-impl<'a, const N: usize, M> std::ops::Deref for Problem<'a, N, M> {
-    type Target = Setting<'a, N, M>;
-    fn deref(&self) -> &Setting<'a, N, M> {
-        &self.setting
-    }
-}
+/// The variables z read apart: T (s), the node states (rad, rad/s) and the scaled
+/// torques (in [-1, 1]).
+type Unpacked<const N: usize> = (f64, Vec<State<[f64; N]>>, Vec<[f64; N]>);
 
 /// Interval durations as fractions of T (positive, summing to 1) and RK4 substeps per
 /// interval.
@@ -591,7 +541,7 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
     }
 
     /// Splits z into T, the node states and the scaled torques.
-    fn unpack(&self, z: &[f64]) -> (f64, Vec<State<[f64; N]>>, Vec<[f64; N]>) {
+    fn unpack(&self, z: &[f64]) -> Unpacked<N> {
         let kk = self.mesh.intervals();
         let nodes = (0..=kk)
             .map(|k| {
@@ -1049,7 +999,7 @@ pub fn solve<const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::base::model::ArmSpec;
+    use crate::base::model::{ArmSpec, Chain};
 
     fn problem<'a>(chain: &'a Chain<2>, radii: &'a [f64], obs: &'a [Obstacle]) -> Problem<'a, 2> {
         Setting {

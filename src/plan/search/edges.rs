@@ -2,7 +2,7 @@
 //! whether a straight joint-space edge keeps the margin from the obstacles.
 
 use crate::base::dynamics::Dynamics;
-use crate::plan::common::World;
+use crate::plan::common::Setting;
 use std::cmp::Ordering;
 
 /// A search state in a min-heap on its cost `f` (ties: the lower state first).
@@ -59,16 +59,16 @@ pub fn segment_keeps_margin<const N: usize>(
         })
 }
 
-/// Whether the straight joint-space segment from `a` to `b` keeps `margin` (m), by the
-/// rule the grid's edges follow.
-pub fn segment_clear(world: &World, a: [f64; 2], b: [f64; 2], margin: f64) -> bool {
-    world.obstacles.is_empty()
+/// Whether the straight joint-space segment from `a` to `b` keeps the setting's margin
+/// (m), by the rule the grid's edges follow.
+pub fn segment_clear(setting: &Setting<2>, a: [f64; 2], b: [f64; 2]) -> bool {
+    setting.obstacles.is_empty()
         || segment_keeps_margin(
             a,
             b,
-            [world.clearance(a), world.clearance(b)],
-            margin,
-            clearance_lipschitz(world.chain),
-            |q| world.clearance(q),
+            [setting.clearance(a), setting.clearance(b)],
+            setting.margin,
+            clearance_lipschitz(setting.chain),
+            |q| setting.clearance(q),
         )
 }

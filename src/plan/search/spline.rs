@@ -6,7 +6,7 @@
 use crate::base::model::Chain;
 use crate::base::path::{bspline_basis, BSpline, JointPath};
 use crate::error::Result;
-use crate::plan::common::World;
+use crate::plan::common::Setting;
 use crate::plan::path::{self as phase, PhaseOptions};
 use crate::plan::search::grid::polyline_distance;
 use serde::Serialize;
@@ -16,9 +16,7 @@ use serde::Serialize;
 pub struct SplineOptions {
     /// Control points of the B-spline: first and last stage.
     pub control_points: [usize; 2],
-    /// Required link-obstacle clearance (m).
-    pub margin: f64,
-    /// Extra clearance the obstacle penalty asks for beyond the margin (m).
+    /// Extra clearance the obstacle penalty asks for beyond the setting's margin (m).
     pub buffer: f64,
     /// Phase-plane grid inside the local optimisation.
     pub opt_grid: usize,
@@ -97,7 +95,7 @@ fn fit(target: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
 
 /// The cost of a B-spline path for the local optimisation.
 struct PathCost<'a> {
-    world: &'a World<'a>,
+    setting: &'a Setting<'a, 2>,
     start: [f64; 2],
     goal: [f64; 2],
     opts: &'a SplineOptions,
@@ -136,7 +134,7 @@ impl PathCost<'_> {
             return (UNTIMED, f64::NAN);
         };
         let mut pen = 0.0;
-        let lim = self.world.chain.position_limits;
+        let lim = self.setting.chain.position_limits;
         let length = {
             let c = &path.control;
             c.windows(2)
@@ -150,9 +148,9 @@ impl PathCost<'_> {
             let speed = (fd[0] * fd[0] + fd[1] * fd[1]).sqrt();
             let low = (MIN_SPEED * length - speed).max(0.0);
             pen += W_LIMIT * low * low;
-            if !self.world.obstacles.is_empty() {
-                let c = self.world.clearance(q);
-                let d = (self.opts.margin + self.opts.buffer - c).max(0.0);
+            if !self.setting.obstacles.is_empty() {
+                let c = self.setting.clearance(q);
+                let d = (self.setting.margin + self.opts.buffer - c).max(0.0);
                 pen += W_OBSTACLE * d * d;
             }
             for i in 0..2 {
@@ -169,7 +167,7 @@ impl PathCost<'_> {
             bisections: OPT_BISECTIONS,
             ..Default::default()
         };
-        match phase::solve(self.world.chain, &path, &opts) {
+        match phase::solve(self.setting.chain, &path, &opts) {
             // The reachability fallback is first order: at the optimiser's coarse grid its T
             // can come out below the converged one, which the optimiser would exploit.
             Ok(sol) if sol.method == phase::Method::SwitchingPoints => {
@@ -288,9 +286,9 @@ impl Local {
     }
 
     /// One stage: fit `next` control points to the target, minimise, keep the best.
-    pub(crate) fn stage(&mut self, world: &World, opts: &SplineOptions) {
+    pub(crate) fn stage(&mut self, setting: &Setting<2>, opts: &SplineOptions) {
         let cost = PathCost {
-            world,
+            setting,
             start: self.start,
             goal: self.goal,
             opts,
@@ -323,10 +321,10 @@ impl Local {
     }
 
     /// The best stage's optimum (None before any stage ran).
-    pub(crate) fn finish(self, world: &World) -> Option<Optimised> {
+    pub(crate) fn finish(self, setting: &Setting<2>) -> Option<Optimised> {
         let (control_points, _, t) = self.best?;
         let min_clearance = BSpline::new(control_points.clone())
-            .map(|p| world.path_clearance(&p, 4000))
+            .map(|p| setting.path_clearance(&p, 4000))
             .unwrap_or(f64::NEG_INFINITY);
         Some(Optimised {
             control_points,

@@ -1,18 +1,18 @@
-//! The global search among obstacles (the paper's section 2), for a planar 2-joint arm:
-//! branch and bound over grid paths ([`crate::plan::search::grid`]) for candidates in distinct tubes,
-//! their t3 and t4 on the smoothed grid path against the upper bound t_u = best + eps
-//! (eps from a sensitivity test, section 2.5), then local optimisation of each kept
-//! candidate (section 2.6): a clamped cubic B-spline whose interior control points are
-//! the variables, cost = t4 of the phase-plane solver plus penalties on link-obstacle
-//! approach and on the joint limits, minimised by Nelder-Mead (argmin), the number of
-//! control points increased until T stops improving. The best clear local optimum is
-//! the plan.
+//! The global search's 2-D grid strategy (the paper's section 2), for a planar 2-joint
+//! arm: branch and bound over grid paths ([`crate::plan::search::grid`]) for candidates
+//! in distinct tubes, their t3 and t4 on the smoothed grid path against the upper bound
+//! t_u = best + eps (eps from a sensitivity test, section 2.5), then local optimisation
+//! of each kept candidate (section 2.6): a clamped cubic B-spline whose interior control
+//! points are the variables, cost = t4 of the phase-plane solver plus penalties on
+//! link-obstacle approach and on the joint limits, minimised by Nelder-Mead (argmin),
+//! the number of control points increased until T stops improving. The best clear local
+//! optimum is the plan, refined (with `refine`) by the direct transcription.
 
 use crate::base::dynamics::Dynamics;
 use crate::base::model::Chain;
 use crate::base::path::BSpline;
 use crate::error::{Error, Result};
-use crate::plan::common::{State, World};
+use crate::plan::common::{Problem, Setting, State};
 use crate::plan::direct::optimal::{self, Optimal, OptimalOptions, Seed};
 use crate::plan::direct::Trajectory;
 use crate::plan::indirect::pmp::{self, Extremal};
@@ -29,7 +29,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
 
-/// Settings of the global search.
+/// Settings of the 2-D grid strategy; the clearance to keep is the problem's margin.
 #[derive(Clone, Debug)]
 pub struct GlobalOptions {
     /// Joint-space box (rad); default: the model's joint limits.
@@ -46,9 +46,7 @@ pub struct GlobalOptions {
     pub control_points: [usize; 2],
     /// Also accept the goal with psi +- 2 pi (the same arm pose).
     pub same_pose: bool,
-    /// Required link-obstacle clearance (m).
-    pub margin: f64,
-    /// Extra clearance the obstacle penalty asks for beyond the margin (m).
+    /// Extra clearance the obstacle penalty asks for beyond the problem's margin (m).
     pub buffer: f64,
     /// Phase-plane grid inside the local optimisation.
     pub opt_grid: usize,
@@ -68,7 +66,6 @@ impl GlobalOptions {
     pub fn spline(&self) -> SplineOptions {
         SplineOptions {
             control_points: self.control_points,
-            margin: self.margin,
             buffer: self.buffer,
             opt_grid: self.opt_grid,
             max_evaluations: self.max_evaluations,
@@ -86,7 +83,6 @@ impl Default for GlobalOptions {
             max_candidates: 4,
             control_points: [5, 11],
             same_pose: false,
-            margin: 0.0,
             buffer: 0.01,
             opt_grid: 200,
             epsilon: None,
@@ -218,14 +214,12 @@ const SEED_SAMPLES: usize = 1000;
 /// The direct transcription seeded by every candidate's local optimum and every free
 /// optimum, refined and pinned down ([`optimal::optimise`]).
 fn refine(
-    world: &World,
-    start: [f64; 2],
+    setting: &Setting<2>,
     candidates: &[Candidate],
     free_optima: &[Extremal],
-    margin: f64,
     opts: &OptimalOptions,
 ) -> Result<Optimal<2, Extremal>> {
-    let chain = world.chain;
+    let (chain, start) = (setting.chain, setting.start.q);
     let mut seeds = vec![];
     for (k, c) in candidates.iter().enumerate() {
         let Some(o) = &c.optimised else { continue };
@@ -252,9 +246,9 @@ fn refine(
             limits.iter().flatten().all(|v| v.is_finite())
                 && walled_off(
                     chain,
-                    world.radii,
-                    world.obstacles,
-                    margin,
+                    setting.radii,
+                    setting.obstacles,
+                    setting.margin,
                     limits,
                     start,
                     &[g],
@@ -278,35 +272,35 @@ fn refine(
             });
         }
     }
-    let setting = optimal::Setting {
-        chain,
-        radii: world.radii,
-        obstacles: world.obstacles,
-        margin,
-        start: State::rest(start),
-    };
     optimal::optimise(
-        &setting,
+        setting,
         &seeds,
         opts,
         &optimal::pmp_free_exact(chain, setting.start),
     )
 }
 
-/// The global plan from `start` to `goal` among `world`'s obstacles. `progress` hears
+/// The 2-D grid strategy: the branch and bound over grid paths, each candidate's local
+/// optimisation, and (with `refine`) the direct transcription seeded by them.
+impl super::Strategy<2> for GlobalOptions {
+    type Plan = GlobalPlan;
+    fn plan(&self, problem: &Problem<2>, progress: &(dyn Fn(&str) + Sync)) -> Result<GlobalPlan> {
+        plan(problem, self, progress)
+    }
+}
+
+/// The global plan of `problem`, from rest to rest among its obstacles. `progress` hears
 /// each stage as it starts. Where no grid path exists at `opts.spacing` and no proof
 /// shows that none exists at all, the grid is halved up to `opts.grid_halvings` times.
-pub fn plan(
-    world: &World,
-    start: [f64; 2],
-    goal: [f64; 2],
+fn plan(
+    problem: &Problem<2>,
     opts: &GlobalOptions,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<GlobalPlan> {
     let mut o = opts.clone();
     let mut coarser: Vec<[f64; 2]> = vec![];
     loop {
-        match plan_at(world, start, goal, &o, progress, coarser.is_empty()) {
+        match plan_at(problem, &o, progress, coarser.is_empty()) {
             Err(Error::NoPath(m))
                 if m.contains(AT_THIS_RESOLUTION) && coarser.len() < opts.grid_halvings =>
             {
@@ -335,34 +329,33 @@ const AT_THIS_RESOLUTION: &str = "no collision-free path at this resolution";
 /// [`plan`] at one grid spacing, stage by stage; `prove`: on failure, try to prove that
 /// no path exists.
 fn plan_at(
-    world: &World,
-    start: [f64; 2],
-    goal: [f64; 2],
+    problem: &Problem<2>,
     opts: &GlobalOptions,
     progress: &(dyn Fn(&str) + Sync),
     prove: bool,
 ) -> Result<GlobalPlan> {
-    let chain = world.chain;
-    let bounds = check_inputs(world, start, goal, opts)?;
+    let setting = &problem.setting;
+    let (chain, start, goal) = (setting.chain, setting.start.q, problem.goal.q);
+    let bounds = check_inputs(problem, opts)?;
     let t0 = Instant::now();
     progress("grid");
     let grid = Grid::new(
         chain,
-        world.radii,
-        world.obstacles,
+        setting.radii,
+        setting.obstacles,
         start,
         &GridOptions {
             bounds,
             spacing: opts.spacing,
             turn_limit_deg: opts.turn_limit_deg,
-            margin: opts.margin,
+            margin: setting.margin,
         },
     );
     let mut stats = SearchStats {
         nodes: grid.count(),
         ..Default::default()
     };
-    (stats.free_nodes, stats.edges, stats.free_edges) = grid.free_counts(opts.margin);
+    (stats.free_nodes, stats.edges, stats.free_edges) = grid.free_counts(setting.margin);
     let mut stages = Stages {
         grid_s: t0.elapsed().as_secs_f64(),
         ..Default::default()
@@ -372,8 +365,8 @@ fn plan_at(
     })?;
     let limits = chain.position_limits();
     let goals = crate::plan::common::structure::windings(goal, opts.same_pose, limits);
-    let no_path = |why: String| no_path(world, start, &goals, opts, prove, why, progress);
-    let goal_nodes = join_goals(world, &grid, &goals, opts.margin);
+    let no_path = |why: String| no_path(setting, &goals, opts, prove, why, progress);
+    let goal_nodes = join_goals(setting, &grid, &goals);
     if goal_nodes.is_empty() {
         return Err(no_path(format!(
             "the goal {goal:?} has no free grid node within the box (spacing {:?} rad)",
@@ -396,7 +389,7 @@ fn plan_at(
         return Err(no_path(format!(
             "no grid path joins the start and the goal (spacing {:?} rad, turn limit {} deg, \
              margin {} m)",
-            opts.spacing, opts.turn_limit_deg, opts.margin
+            opts.spacing, opts.turn_limit_deg, setting.margin
         )));
     }
     // The certified free optimum of every winding bounds the candidates to it and seeds
@@ -409,11 +402,11 @@ fn plan_at(
     };
     let t2 = Instant::now();
     progress("local optimisation");
-    local_optimisation(world, start, &mut candidates, opts, &free_optima);
+    local_optimisation(setting, &mut candidates, opts, &free_optima);
     stages.optimise_s = t2.elapsed().as_secs_f64();
     let t3 = Instant::now();
     progress("final solve");
-    let (best, path, solution, failures) = final_solve(world, &candidates, opts)?;
+    let (best, path, solution, failures) = final_solve(setting, &candidates)?;
     stages.final_s = t3.elapsed().as_secs_f64();
     let t4 = Instant::now();
     let refined = match opts.refine.as_ref() {
@@ -421,7 +414,7 @@ fn plan_at(
         Some(ro) => {
             progress("refinement");
             // The safety net ends the plan; any other failure falls back to the search's.
-            match refine(world, start, &candidates, &free_optima, opts.margin, ro) {
+            match refine(setting, &candidates, &free_optima, ro) {
                 Err(e @ Error::TimeLimit(_)) => return Err(e),
                 r => Some(r.map_err(std::sync::Arc::new)),
             }
@@ -445,7 +438,7 @@ fn plan_at(
         v_max: grid.v_max,
         stages,
         nodes: (0..grid.count())
-            .map(|i| (grid.point(i), grid.clearance[i] >= opts.margin))
+            .map(|i| (grid.point(i), grid.clearance[i] >= setting.margin))
             .collect(),
         candidates,
     })
@@ -454,23 +447,28 @@ fn plan_at(
 /// Errors name the global planner.
 const CTX: &str = "global planner";
 
-/// The start and the goal clear of the obstacles, the spacing positive; the grid's box.
-fn check_inputs(
-    world: &World,
-    start: [f64; 2],
-    goal: [f64; 2],
-    opts: &GlobalOptions,
-) -> Result<[[f64; 2]; 2]> {
-    for (name, q) in [("start", start), ("goal", goal)] {
-        if let Some((k, c)) = world.nearest_obstacle(q) {
-            if c < opts.margin {
+/// The start and the goal at rest and clear of the obstacles, the spacing positive; the
+/// grid's box.
+fn check_inputs(problem: &Problem<2>, opts: &GlobalOptions) -> Result<[[f64; 2]; 2]> {
+    for (name, x) in [("start", problem.start), ("goal", problem.goal)] {
+        if x.qd.iter().any(|v| *v != 0.0) {
+            return Err(Error::invalid(
+                CTX,
+                name,
+                format!("{:?} rad/s", x.qd),
+                "the grid search plans from rest to rest",
+            ));
+        }
+        let q = x.q;
+        if let Some((k, c)) = problem.nearest_obstacle(q) {
+            if c < problem.margin {
                 return Err(Error::invalid(
                     CTX,
                     name,
                     format!("{q:?} rad"),
                     format!(
                         "the arm there is {c:.4} m from obstacles[{k}], inside the margin {} m",
-                        opts.margin
+                        problem.margin
                     ),
                 ));
             }
@@ -484,7 +482,7 @@ fn check_inputs(
             "must be > 0",
         ));
     }
-    let bounds = opts.bounds.unwrap_or(world.chain.position_limits());
+    let bounds = opts.bounds.unwrap_or(problem.chain.position_limits());
     if bounds.iter().flatten().any(|v| !v.is_finite()) {
         return Err(Error::invalid(
             CTX,
@@ -499,24 +497,23 @@ fn check_inputs(
 /// No grid path: prove, where the joint limits close the space (and `prove`), that no
 /// finer grid would help either; else say what to try.
 fn no_path(
-    world: &World,
-    start: [f64; 2],
+    setting: &Setting<2>,
     goals: &[[f64; 2]],
     opts: &GlobalOptions,
     prove: bool,
     why: String,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Error {
-    let limits = world.chain.position_limits();
+    let limits = setting.chain.position_limits();
     if prove && limits.iter().flatten().all(|v| v.is_finite()) {
         progress("proof of no path");
         if let Some(cell) = walled_off(
-            world.chain,
-            world.radii,
-            world.obstacles,
-            opts.margin,
+            setting.chain,
+            setting.radii,
+            setting.obstacles,
+            setting.margin,
             limits,
-            start,
+            setting.start.q,
             goals,
         ) {
             return Error::NoPath(format!(
@@ -524,7 +521,7 @@ fn no_path(
                  the start within the joint limits (proved on {cell} rad cells: every \
                  motion between them crosses configurations within the margin {} m)",
                 if goals.len() > 1 { "'s windings" } else { "" },
-                opts.margin
+                setting.margin
             ));
         }
     }
@@ -539,12 +536,8 @@ fn no_path(
 
 /// Each goal winding joins the grid at the nearest free node of the 3 x 3 around it
 /// whose straight segment to the goal is clear: (node, goal).
-fn join_goals(
-    world: &World,
-    grid: &Grid,
-    goals: &[[f64; 2]],
-    margin: f64,
-) -> Vec<(usize, [f64; 2])> {
+fn join_goals(setting: &Setting<2>, grid: &Grid, goals: &[[f64; 2]]) -> Vec<(usize, [f64; 2])> {
+    let margin = setting.margin;
     goals
         .iter()
         .filter_map(|&g| {
@@ -554,7 +547,7 @@ fn join_goals(
             around
                 .into_iter()
                 .filter(|&n| grid.clearance[n] >= margin)
-                .filter(|&n| segment_clear(world, grid.point(n), g, margin))
+                .filter(|&n| segment_clear(setting, grid.point(n), g))
                 .min_by(|&a, &b| {
                     let d = |n: usize| {
                         let p = grid.point(n);
@@ -651,8 +644,7 @@ fn branch_and_bound(
 /// converge to the same optimum (merged); one far behind the best is dropped; the
 /// others go on stage by stage.
 fn local_optimisation(
-    world: &World,
-    start: [f64; 2],
+    setting: &Setting<2>,
     candidates: &mut [Candidate],
     opts: &GlobalOptions,
     free_optima: &[Extremal],
@@ -665,13 +657,13 @@ fn local_optimisation(
             (
                 k,
                 Local::new(
-                    &polyline(&c.grid_path.points, start, c.goal),
+                    &polyline(&c.grid_path.points, setting.start.q, c.goal),
                     &opts.spline(),
                 ),
             )
         })
         .collect();
-    let mut locals = first_stage(world, candidates, locals, opts, free_optima);
+    let mut locals = first_stage(setting, candidates, locals, opts, free_optima);
     locals.sort_by(|a, b| a.1.cost().total_cmp(&b.1.cost()));
     let mut distinct: Vec<(usize, Local)> = vec![];
     for (k, l) in locals {
@@ -687,12 +679,12 @@ fn local_optimisation(
         let best_cost = distinct.first().map_or(f64::INFINITY, |d| d.1.cost());
         if let Some((j, _)) = twin {
             candidates[k].verdict = Verdict::MergedInto(*j);
-            candidates[k].optimised = l.finish(world);
+            candidates[k].optimised = l.finish(setting);
         } else if l.cost() > DROP_RATIO * best_cost {
             // Later stages gained at most 8 % on the suite's paths (e.g. type 3: 1.0656 at
             // 4 control points, 0.9914 at 9); a first optimum this far behind stays behind.
             candidates[k].verdict = Verdict::Dropped(l.cost());
-            candidates[k].optimised = l.finish(world);
+            candidates[k].optimised = l.finish(setting);
         } else {
             distinct.push((k, l));
         }
@@ -701,10 +693,10 @@ fn local_optimisation(
         distinct
             .par_iter_mut()
             .filter(|(_, l)| l.active(&opts.spline()))
-            .for_each(|(_, l)| l.stage(world, &opts.spline()));
+            .for_each(|(_, l)| l.stage(setting, &opts.spline()));
     }
     for (k, l) in distinct {
-        candidates[k].optimised = l.finish(world);
+        candidates[k].optimised = l.finish(setting);
     }
 }
 
@@ -731,7 +723,7 @@ const UNDERCOUNT: f64 = 5e-2;
 /// beyond that ratio of the best first local optimum are not optimised (they would be
 /// dropped after it).
 fn first_stage(
-    world: &World,
+    setting: &Setting<2>,
     candidates: &mut [Candidate],
     locals: Vec<(usize, Local)>,
     opts: &GlobalOptions,
@@ -754,7 +746,7 @@ fn first_stage(
         .partition(|(k, _)| bound(*k) <= DROP_RATIO * floor);
     first
         .par_iter_mut()
-        .for_each(|(_, l)| l.stage(world, &opts.spline()));
+        .for_each(|(_, l)| l.stage(setting, &opts.spline()));
     let best = first
         .iter()
         .map(|(_, l)| l.cost())
@@ -766,7 +758,7 @@ fn first_stage(
         candidates[k].verdict = Verdict::Beyond(bound(k));
     }
     rest.par_iter_mut()
-        .for_each(|(_, l)| l.stage(world, &opts.spline()));
+        .for_each(|(_, l)| l.stage(setting, &opts.spline()));
     first.append(&mut rest);
     first.sort_by_key(|(k, _)| *k);
     first
@@ -776,9 +768,8 @@ fn first_stage(
 /// (the phase plane's known gap), the next fastest stage optimum, and the failures said.
 #[allow(clippy::type_complexity)]
 fn final_solve(
-    world: &World,
+    setting: &Setting<2>,
     candidates: &[Candidate],
-    opts: &GlobalOptions,
 ) -> Result<(usize, BSpline<2>, PhaseSolution, Vec<String>)> {
     let mut options: Vec<(usize, Vec<[f64; 2]>, f64)> = candidates
         .iter()
@@ -793,12 +784,12 @@ fn final_solve(
     let mut failures = vec![];
     for (k, control, _) in options {
         let path = BSpline::new(control)?;
-        let c = world.path_clearance(&path, 4000);
+        let c = setting.path_clearance(&path, 4000);
         worst_clear = worst_clear.max(c);
-        if c < opts.margin {
+        if c < setting.margin {
             continue;
         }
-        match phase::solve(world.chain, &path, &PhaseOptions::default()) {
+        match phase::solve(setting.chain, &path, &PhaseOptions::default()) {
             Ok(sol) => return Ok((k, path, sol, failures)),
             Err(e) => failures.push(format!(
                 "candidate {k} with {} control points: {e}",
@@ -810,7 +801,7 @@ fn final_solve(
         Error::NoPath(format!(
             "no collision-free path found: the best local optimum comes within \
              {worst_clear:.4} m of an obstacle, below the margin {} m",
-            opts.margin
+            setting.margin
         ))
     } else {
         Error::NoConvergence(format!(
@@ -833,28 +824,4 @@ fn free_optima(chain: &Chain<2>, goals: &[[f64; 2]]) -> Vec<Extremal> {
                 .next()
         })
         .collect()
-}
-
-/// The global search's seed for an arm of any number of joints: the fastest path on the
-/// joint-space lattice from `start` to `goal` (rad), splined through its nodes and timed
-/// by the phase plane; with the lattice's result. `ctx` names the scenario in errors.
-pub fn lattice_seed<const N: usize>(
-    chain: &impl Dynamics<N>,
-    radii: &[f64],
-    obstacles: &[crate::base::geometry::Obstacle],
-    start: [f64; N],
-    goal: [f64; N],
-    opts: &crate::plan::search::lattice::LatticeOptions<N>,
-    ctx: &str,
-) -> Result<(Seed<N>, crate::plan::search::lattice::LatticePath)> {
-    let found = crate::plan::search::lattice::search(chain, radii, obstacles, start, goal, opts)
-        .map_err(|e| e.in_context(&format!("{ctx}: global search")))?;
-    let path = crate::base::path::CubicSpline::new(found.points_of::<N>(), "the grid path")?;
-    let label = format!(
-        "grid path ({} nodes, t2 = {:.6} s)",
-        found.points.len(),
-        found.t2_s
-    );
-    let seed = Seed::timed(chain, label, &path, goal).map_err(|e| e.in_context(ctx))?;
-    Ok((seed, found))
 }
