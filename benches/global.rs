@@ -28,10 +28,16 @@ fn bench(c: &mut Criterion) {
             bounds,
             spacing: [8.0 / m as f64, 14.0 / m as f64],
             turn_limit_deg: 45.0,
+        };
+        let setting = Setting {
+            chain: &chain,
+            radii: &radii,
+            obstacles: &obs,
             margin: 0.01,
+            start: State::rest([0.0, 0.0]),
         };
         let run = || {
-            let g = Grid::new(&chain, &radii, &obs, [0.0, 0.0], &opts);
+            let g = Grid::new(&setting, &opts);
             let gn = g.nearest(goal).unwrap();
             let h2 = g.cost_to_go(&[gn]);
             let mut st = SearchStats::default();

@@ -45,6 +45,22 @@ fn plan_among(obs: &[Obstacle], goal: [f64; 2], opts: &GlobalOptions) -> Result<
     plan(&setting.to(State::rest(goal)), opts, &|_| {})
 }
 
+/// The paper's arm among `obs` from rest at (0, 0), keeping `margin` (m).
+fn at_rest<'a>(
+    chain: &'a Chain<2>,
+    radii: &'a [f64],
+    obs: &'a [Obstacle],
+    margin: f64,
+) -> Setting<'a, 2> {
+    Setting {
+        chain,
+        radii,
+        obstacles: obs,
+        margin,
+        start: State::rest([0.0, 0.0]),
+    }
+}
+
 fn clearance(chain: &Chain<2>, radii: &[f64], obs: &[Obstacle], q: [f64; 2]) -> f64 {
     arm_clearance(&chain.joint_positions(&q), radii, obs).unwrap()
 }
@@ -58,15 +74,11 @@ fn free_edges_keep_the_margin() {
     let obs = gap_layout();
     let margin = 0.01;
     let g = Grid::new(
-        &chain,
-        &radii,
-        &obs,
-        [0.0, 0.0],
+        &at_rest(&chain, &radii, &obs, margin),
         &GridOptions {
             bounds: [[-1.0, 2.0], [-3.0, 3.0]],
             spacing: [0.25, 0.25],
             turn_limit_deg: 45.0,
-            margin,
         },
     );
     let (mut free, mut blocked) = (0, 0);
@@ -214,12 +226,8 @@ fn a_coarse_grid_reports_no_path() {
     // otherwise, at any of its cell sizes.
     assert_eq!(
         walled_off(
-            &chain,
-            &radii,
-            &obs,
-            0.01,
+            &at_rest(&chain, &radii, &obs, 0.01),
             chain.position_limits,
-            [0.0, 0.0],
             &[[0.979, 0.0]]
         ),
         None
@@ -322,15 +330,11 @@ fn one_winding_layout_walls_off_psi_zero_only() {
 
     // -2 pi is reachable: breadth first over certified edges, then a certified segment.
     let grid = Grid::new(
-        &chain,
-        &radii,
-        &obs,
-        [0.0, 0.0],
+        &at_rest(&chain, &radii, &obs, margin),
         &GridOptions {
             bounds: [[-4.0, 4.0], [-7.0, 7.0]],
             spacing: [0.05, 0.05],
             turn_limit_deg: 180.0,
-            margin,
         },
     );
     let start = grid.nearest([0.0, 0.0]).unwrap();
@@ -364,7 +368,8 @@ fn one_winding_layout_walls_off_psi_zero_only() {
     // The planner's own proof (cells of 0.0125 rad within the joint limits) agrees: it
     // walls off psi_b = 0, not -2 pi, and the planner says so.
     let limits = chain.position_limits;
-    let wall = |g: [f64; 2]| walled_off(&chain, &radii, &obs, margin, limits, [0.0, 0.0], &[g]);
+    let here = at_rest(&chain, &radii, &obs, margin);
+    let wall = |g: [f64; 2]| walled_off(&here, limits, &[g]);
     assert_eq!(wall([0.76, 0.0]), Some(0.0125));
     assert_eq!(wall(goal), None);
     let opts = GlobalOptions {
@@ -395,9 +400,15 @@ fn the_3d_grid_path_keeps_the_margin_between_its_samples() {
         bounds: chain.position_limits,
         spacing: [0.25; 3],
         turn_limit_deg: 45.0,
-        margin: 0.01,
     };
-    let p = search(&chain, &radii, &obs, [0.0; 3], [1.4, -1.0, 0.5], &opts).unwrap();
+    let setting = Setting {
+        chain: &chain,
+        radii: &radii,
+        obstacles: &obs,
+        margin: 0.01,
+        start: State::rest([0.0; 3]),
+    };
+    let p = search(&setting.to(State::rest([1.4, -1.0, 0.5])), &opts).unwrap();
     let pts = p.points_of::<3>();
     let mut least = f64::INFINITY;
     for w in pts.windows(2) {

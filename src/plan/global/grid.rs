@@ -244,16 +244,7 @@ fn refine(
         let g = [e.rest_goal().phi_b, e.rest_goal().psi_b];
         let proved_off = || {
             limits.iter().flatten().all(|v| v.is_finite())
-                && walled_off(
-                    chain,
-                    setting.radii,
-                    setting.obstacles,
-                    setting.margin,
-                    limits,
-                    start,
-                    &[g],
-                )
-                .is_some()
+                && walled_off(setting, limits, &[g]).is_some()
         };
         if !candidates.iter().any(|c| c.goal == g) && proved_off() {
             continue;
@@ -340,15 +331,11 @@ fn plan_at(
     let t0 = Instant::now();
     progress("grid");
     let grid = Grid::new(
-        chain,
-        setting.radii,
-        setting.obstacles,
-        start,
+        setting,
         &GridOptions {
             bounds,
             spacing: opts.spacing,
             turn_limit_deg: opts.turn_limit_deg,
-            margin: setting.margin,
         },
     );
     let mut stats = SearchStats {
@@ -507,15 +494,7 @@ fn no_path(
     let limits = setting.chain.position_limits();
     if prove && limits.iter().flatten().all(|v| v.is_finite()) {
         progress("proof of no path");
-        if let Some(cell) = walled_off(
-            setting.chain,
-            setting.radii,
-            setting.obstacles,
-            setting.margin,
-            limits,
-            setting.start.q,
-            goals,
-        ) {
+        if let Some(cell) = walled_off(setting, limits, goals) {
             return Error::NoPath(format!(
                 "no collision-free path exists: the obstacles wall the goal{} off from \
                  the start within the joint limits (proved on {cell} rad cells: every \

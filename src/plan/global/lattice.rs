@@ -57,22 +57,14 @@ impl<const N: usize> Lattice<'_, N> {
     /// The fastest lattice path from the start to the goal, splined through its nodes
     /// and timed by the phase plane; with the lattice's result.
     fn seed(&self, problem: &Problem<N>) -> Result<(Seed<N>, LatticePath)> {
-        let (start, goal) = (problem.start.q, problem.goal.q);
+        let goal = problem.goal.q;
         let opts = LatticeOptions {
             bounds: self.bounds,
             spacing: self.spacing,
             turn_limit_deg: self.turn_limit_deg,
-            margin: problem.margin,
         };
-        let found = lattice::search(
-            problem.chain,
-            problem.radii,
-            problem.obstacles,
-            start,
-            goal,
-            &opts,
-        )
-        .map_err(|e| e.in_context(&format!("{}: global search", self.ctx)))?;
+        let found = lattice::search(problem, &opts)
+            .map_err(|e| e.in_context(&format!("{}: global search", self.ctx)))?;
         let path = CubicSpline::new(found.points_of::<N>(), "the grid path")?;
         let label = format!(
             "grid path ({} nodes, t2 = {:.6} s)",

@@ -16,6 +16,7 @@
 
 use crate::base::geometry::{arm_clearance, Obstacle};
 use crate::base::model::Chain;
+use crate::plan::common::Setting;
 use crate::plan::path::coeffs;
 use crate::plan::search::edges::{clearance_lipschitz, segment_keeps_margin, Entry};
 use serde::Serialize;
@@ -46,8 +47,6 @@ pub struct GridOptions {
     pub spacing: [f64; 2],
     /// Largest turn between consecutive edges (degrees, a multiple of 45 is exact).
     pub turn_limit_deg: f64,
-    /// Required link-obstacle clearance along every edge (m).
-    pub margin: f64,
 }
 
 /// The grid: nodes, their clearance, and per-edge costs.
@@ -128,15 +127,9 @@ pub const WALL_CELLS_RAD: [f64; 4] = [0.05, 0.025, 0.0125, 0.00625];
 /// bound stays at or above `margin`. A chain of surely free cells inside `bounds` from
 /// the start's cell to a goal's is a collision-free motion, which no finer cells can
 /// wall off: the search stops there with `None`, as the finer sizes would.
-pub fn walled_off(
-    chain: &Chain<2>,
-    radii: &[f64],
-    obstacles: &[Obstacle],
-    margin: f64,
-    bounds: [[f64; 2]; 2],
-    start: [f64; 2],
-    goals: &[[f64; 2]],
-) -> Option<f64> {
+pub fn walled_off(setting: &Setting<2>, bounds: [[f64; 2]; 2], goals: &[[f64; 2]]) -> Option<f64> {
+    let (chain, radii, obstacles) = (setting.chain, setting.radii, setting.obstacles);
+    let (margin, start) = (setting.margin, setting.start.q);
     if obstacles.is_empty() || goals.is_empty() {
         return None;
     }
@@ -289,15 +282,12 @@ impl WallCells {
 }
 
 impl Grid {
-    /// Builds the grid through `start` over `opts.bounds`, with the clearance of every
-    /// node and edge among `obstacles` (link capsules of `radii`) and the edge costs.
-    pub fn new(
-        chain: &Chain<2>,
-        radii: &[f64],
-        obstacles: &[Obstacle],
-        start: [f64; 2],
-        opts: &GridOptions,
-    ) -> Grid {
+    /// Builds the grid through the setting's start over `opts.bounds`, with the
+    /// clearance of every node and edge among its obstacles (link capsules of its radii)
+    /// and the edge costs; an edge is free where it keeps the setting's margin.
+    pub fn new(setting: &Setting<2>, opts: &GridOptions) -> Grid {
+        let (chain, radii, obstacles) = (setting.chain, setting.radii, setting.obstacles);
+        let (start, margin) = (setting.start.q, setting.margin);
         let h = opts.spacing;
         let origin: [f64; 2] = std::array::from_fn(|i| {
             start[i] - ((start[i] - opts.bounds[i][0]) / h[i] + 1e-9).floor() * h[i]
@@ -344,10 +334,10 @@ impl Grid {
                 };
                 let (a, b) = (g.point(i), g.point(j));
                 let ends = [g.clearance[i], g.clearance[j]];
-                let free = ends[0] >= opts.margin
-                    && ends[1] >= opts.margin
+                let free = ends[0] >= margin
+                    && ends[1] >= margin
                     && (obstacles.is_empty()
-                        || segment_keeps_margin(a, b, ends, opts.margin, lip, clear));
+                        || segment_keeps_margin(a, b, ends, margin, lip, clear));
                 g.edge_free[8 * i + k] = free;
                 let m = [a, [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])], b];
                 let mus = m.map(|q| mu_max(q, k));

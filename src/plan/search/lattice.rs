@@ -9,8 +9,9 @@
 //! their tubes; here the fastest grid path seeds the direct transcription.
 
 use crate::base::dynamics::Dynamics;
-use crate::base::geometry::{arm_clearance, Obstacle};
+use crate::base::geometry::arm_clearance;
 use crate::error::{Error, Result};
+use crate::plan::common::Problem;
 use crate::plan::path::coeffs;
 use crate::plan::search::edges::{clearance_lipschitz, segment_keeps_margin, Entry};
 use serde::Serialize;
@@ -30,8 +31,6 @@ pub struct LatticeOptions<const N: usize> {
     pub spacing: [f64; N],
     /// Largest turn between consecutive edges (degrees).
     pub turn_limit_deg: f64,
-    /// Link-obstacle clearance every edge keeps (m).
-    pub margin: f64,
 }
 
 /// The fastest grid path and what the search did (`lattice` in the JSON outputs).
@@ -73,16 +72,14 @@ fn directions<const N: usize>() -> Vec<[i64; N]> {
         .collect()
 }
 
-/// The fastest grid path from `start` to `goal` (rad) among `obstacles`, every link a
-/// capsule of `radii` (m).
-pub fn search<const N: usize>(
-    chain: &impl Dynamics<N>,
-    radii: &[f64],
-    obstacles: &[Obstacle],
-    start: [f64; N],
-    goal: [f64; N],
+/// The fastest grid path of `problem`, from its start to its goal (rad) among its
+/// obstacles, every link a capsule of its radii (m), every edge keeping its margin.
+pub fn search<const N: usize, M: Dynamics<N>>(
+    problem: &Problem<N, M>,
     opts: &LatticeOptions<N>,
 ) -> Result<LatticePath> {
+    let (chain, radii, obstacles) = (problem.chain, problem.radii, problem.obstacles);
+    let (start, goal, margin) = (problem.start.q, problem.goal.q, problem.margin);
     let t0 = std::time::Instant::now();
     check_box(opts, start, goal)?;
     let lat = Lattice::new(opts, start, goal)?;
@@ -91,7 +88,7 @@ pub fn search<const N: usize>(
         arm_clearance(&chain.joint_positions(&q), radii, obstacles).unwrap_or(f64::INFINITY)
     };
     let clearance: Vec<f64> = (0..count).map(|i| clear(lat.point(i))).collect();
-    let free_nodes = clearance.iter().filter(|c| **c >= opts.margin).count();
+    let free_nodes = clearance.iter().filter(|c| **c >= margin).count();
     let dirs = directions::<N>();
     let nd = dirs.len();
     let turn_ok = turns(&dirs, opts.turn_limit_deg);
@@ -112,10 +109,9 @@ pub fn search<const N: usize>(
             evaluated += 1;
             let (a, b) = (lat.point(i), lat.point(j));
             let ends = [clearance[i], clearance[j]];
-            let free = ends[0] >= opts.margin
-                && ends[1] >= opts.margin
-                && (obstacles.is_empty()
-                    || segment_keeps_margin(a, b, ends, opts.margin, lip, clear));
+            let free = ends[0] >= margin
+                && ends[1] >= margin
+                && (obstacles.is_empty() || segment_keeps_margin(a, b, ends, margin, lip, clear));
             *c = if free {
                 let mid: [f64; N] = std::array::from_fn(|x| 0.5 * (a[x] + b[x]));
                 let mus = [a, mid, b].map(|q| mu_max(q, k));
@@ -131,7 +127,7 @@ pub fn search<const N: usize>(
         return Err(Error::NoPath(format!(
             "no collision-free path on the {}-D grid (spacing {:?} rad, {free_nodes} of \
              {count} nodes clear by {} m, turns up to {} degrees)",
-            N, h, opts.margin, opts.turn_limit_deg
+            N, h, margin, opts.turn_limit_deg
         )));
     };
     let mut points: Vec<Vec<f64>> = nodes.iter().map(|&i| lat.point(i).to_vec()).collect();
@@ -368,7 +364,9 @@ fn dijkstra<const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::base::geometry::Obstacle;
     use crate::base::model::{ArmSpec, Chain};
+    use crate::plan::common::{Setting, State};
 
     fn planar3() -> Chain<3> {
         ArmSpec::from_file(
@@ -377,6 +375,24 @@ mod tests {
         .unwrap()
         .chain::<3>()
         .unwrap()
+    }
+
+    /// The problem from rest at 0 to rest at `goal` (rad).
+    fn problem<'a>(
+        chain: &'a Chain<3>,
+        radii: &'a [f64],
+        obstacles: &'a [Obstacle],
+        margin: f64,
+        goal: [f64; 3],
+    ) -> Problem<'a, 3> {
+        let setting = Setting {
+            chain,
+            radii,
+            obstacles,
+            margin,
+            start: State::rest([0.0; 3]),
+        };
+        setting.to(State::rest(goal))
     }
 
     #[test]
@@ -388,11 +404,11 @@ mod tests {
             bounds: [[-1.0, 1.0]; 3],
             spacing: [0.25; 3],
             turn_limit_deg: 45.0,
-            margin: 0.0,
         };
+        let free = problem(&chain, &[0.02; 3], &[], 0.0, [0.5; 3]);
         // Without obstacles: the path starts and ends exactly and moves one grid step
         // per edge.
-        let p = search(&chain, &[0.02; 3], &[], [0.0; 3], [0.5; 3], &opts).unwrap();
+        let p = search(&free, &opts).unwrap();
         assert_eq!(p.points.first().unwrap(), &vec![0.0; 3]);
         assert_eq!(p.points.last().unwrap(), &vec![0.5; 3]);
         for w in p.points.windows(2) {
@@ -406,13 +422,13 @@ mod tests {
             bounds: [[f64::NEG_INFINITY, f64::INFINITY]; 3],
             ..opts.clone()
         };
-        let e = search(&chain, &[0.02; 3], &[], [0.0; 3], [0.5; 3], &open).unwrap_err();
+        let e = search(&free, &open).unwrap_err();
         assert!(e.to_string().contains("finite box"), "{e}");
         let fine = LatticeOptions {
             spacing: [0.01; 3],
             ..opts
         };
-        let e = search(&chain, &[0.02; 3], &[], [0.0; 3], [0.5; 3], &fine).unwrap_err();
+        let e = search(&free, &fine).unwrap_err();
         assert!(e.to_string().contains("coarser spacing"), "{e}");
     }
 
@@ -423,7 +439,6 @@ mod tests {
             bounds: [[-2.0, 2.0]; 3],
             spacing: [0.25; 3],
             turn_limit_deg: 45.0,
-            margin: 0.01,
         };
         // A disc where the straight line's arm passes at q = (0.75, 0, 0).
         let q_mid = [0.75, 0.0, 0.0];
@@ -433,7 +448,7 @@ mod tests {
             radius_m: 0.05,
         }];
         let radii = [0.02; 3];
-        let p = search(&chain, &radii, &obs, [0.0; 3], [1.5, 0.0, 0.0], &opts).unwrap();
+        let p = search(&problem(&chain, &radii, &obs, 0.01, [1.5, 0.0, 0.0]), &opts).unwrap();
         // Every node of the path keeps the margin, and the path leaves the line.
         let clear = |q: &[f64]| {
             let q: [f64; 3] = std::array::from_fn(|i| q[i]);
@@ -449,6 +464,10 @@ mod tests {
             center_m: [0.0, 0.0],
             radius_m: 2.0,
         }];
-        assert!(search(&chain, &radii, &wall, [0.0; 3], [1.5, 0.0, 0.0], &opts).is_err());
+        assert!(search(
+            &problem(&chain, &radii, &wall, 0.01, [1.5, 0.0, 0.0]),
+            &opts
+        )
+        .is_err());
     }
 }
