@@ -69,6 +69,11 @@ impl Structure {
 
     /// Parses `u1=+-+-,u2=-+` (`~` marks a non-bang arc): keys u1 to uN, each once.
     pub fn parse(s: &str) -> Result<Self> {
+        Structure::parse_signs(s, true)
+    }
+
+    /// [`Structure::parse`], with `~` refused unless `non_bang`.
+    fn parse_signs(s: &str, non_bang: bool) -> Result<Self> {
         let bad = |why: &str| Error::invalid("--structure", "structure", s, why);
         let mut u: Vec<Option<Vec<i8>>> = Vec::new();
         for part in s.split(',') {
@@ -89,11 +94,17 @@ impl Structure {
                 .map(|c| match c {
                     '+' => Some(1),
                     '-' => Some(-1),
-                    '~' => Some(0),
+                    '~' if non_bang => Some(0),
                     _ => None,
                 })
                 .collect();
-            let signs = signs.ok_or_else(|| bad("signs must be +, - or ~"))?;
+            let signs = signs.ok_or_else(|| {
+                bad(if non_bang {
+                    "signs must be +, - or ~"
+                } else {
+                    "signs must be + or -"
+                })
+            })?;
             if signs.is_empty() || signs.windows(2).any(|w| w[0] == w[1]) {
                 return Err(bad(
                     "each control needs at least one arc and alternating signs",
@@ -115,13 +126,10 @@ impl Structure {
     /// 2-link arm): every arc at a limit.
     pub fn parse_bang_bang(s: &str, joints: usize) -> Result<Self> {
         let bad = |why: String| Error::invalid("--structure", "structure", s, &why);
-        let st = Structure::parse(s)?;
+        let st = Structure::parse_signs(s, false)?;
         if st.joints() != joints {
             let last = format!("u{joints}");
             return Err(bad(format!("needs the controls u1 to {last}, each once")));
-        }
-        if !st.bang_bang() {
-            return Err(bad("signs must be + or - (a bang-bang structure)".into()));
         }
         Ok(st)
     }
@@ -255,7 +263,11 @@ mod tests {
         assert!(Structure::parse("u1=++,u2=-").is_err());
         assert!(Structure::parse("u2=+-").is_err(), "u1 is missing");
         assert!(Structure::parse_bang_bang("u1=+-", 2).is_err());
-        assert!(Structure::parse_bang_bang("u1=+-,u2=~", 2).is_err());
+        let non_bang = Structure::parse_bang_bang("u1=+-,u2=~", 2).unwrap_err();
+        assert!(
+            non_bang.to_string().contains("signs must be + or -"),
+            "{non_bang}"
+        );
         assert!(Structure::parse("u1=+-,u1=-+").is_err());
         let s3 = Structure::parse("u1=+-,u2=-~+,u3=+").unwrap();
         assert_eq!(s3.to_string(), "u1=+-,u2=-~+,u3=+");
