@@ -57,7 +57,7 @@ impl Arcs {
     }
     /// Every arc at a limit.
     pub fn bang_bang(&self) -> bool {
-        self.joints.iter().all(|j| j.signs.iter().all(|s| *s != 0))
+        self.structure().bang_bang()
     }
     /// Every contact a touch point.
     pub fn touches_only(&self) -> bool {

@@ -286,7 +286,7 @@ impl Grid {
     /// clearance of every node and edge among its obstacles (link capsules of its radii)
     /// and the edge costs; an edge is free where it keeps the setting's margin.
     pub fn new(setting: &Setting<2>, opts: &GridOptions) -> Grid {
-        let (chain, radii, obstacles) = (setting.chain, setting.radii, setting.obstacles);
+        let (chain, obstacles) = (setting.chain, setting.obstacles);
         let (start, margin) = (setting.start.q, setting.margin);
         let h = opts.spacing;
         let origin: [f64; 2] = std::array::from_fn(|i| {
@@ -296,9 +296,7 @@ impl Grid {
             ((opts.bounds[i][1] - origin[i]) / h[i] + 1e-9).floor() as usize + 1
         });
         let count = n[0] * n[1];
-        let clear = |q: [f64; 2]| -> f64 {
-            arm_clearance(&chain.joint_positions(&q), radii, obstacles).unwrap_or(f64::INFINITY)
-        };
+        let clear = |q: [f64; 2]| setting.clearance(q);
         let mut g = Grid {
             origin,
             spacing: h,

@@ -9,7 +9,6 @@
 //! their tubes; here the fastest grid path seeds the direct transcription.
 
 use crate::base::dynamics::Dynamics;
-use crate::base::geometry::arm_clearance;
 use crate::error::{Error, Result};
 use crate::plan::common::Problem;
 use crate::plan::path::coeffs;
@@ -78,15 +77,13 @@ pub fn search<const N: usize, M: Dynamics<N>>(
     problem: &Problem<N, M>,
     opts: &LatticeOptions<N>,
 ) -> Result<LatticePath> {
-    let (chain, radii, obstacles) = (problem.chain, problem.radii, problem.obstacles);
+    let (chain, obstacles) = (problem.chain, problem.obstacles);
     let (start, goal, margin) = (problem.start.q, problem.goal.q, problem.margin);
     let t0 = std::time::Instant::now();
     check_box(opts, start, goal)?;
     let lat = Lattice::new(opts, start, goal)?;
     let (count, h) = (lat.count, lat.h);
-    let clear = |q: [f64; N]| -> f64 {
-        arm_clearance(&chain.joint_positions(&q), radii, obstacles).unwrap_or(f64::INFINITY)
-    };
+    let clear = |q: [f64; N]| problem.clearance(q);
     let clearance: Vec<f64> = (0..count).map(|i| clear(lat.point(i))).collect();
     let free_nodes = clearance.iter().filter(|c| **c >= margin).count();
     let dirs = directions::<N>();
@@ -364,7 +361,7 @@ fn dijkstra<const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::base::geometry::Obstacle;
+    use crate::base::geometry::{arm_clearance, Obstacle};
     use crate::base::model::{ArmSpec, Chain};
     use crate::plan::common::{Setting, State};
 
