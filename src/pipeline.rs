@@ -353,11 +353,20 @@ fn plan_optimal_n<const N: usize>(
     let r = o.report;
     let mut label = match &o.free {
         Some(e) => format!("optimal, certified bang-bang {}", e.structure),
-        None => format!(
-            "optimal, direct {}, {} contact(s)",
-            r.structure,
-            r.contacts.len()
-        ),
+        None => {
+            let held = r.arcs.iter().filter(|a| a.solved).count();
+            format!(
+                "optimal, {} {}, {} contact(s){}",
+                if r.exact { "exact" } else { "direct" },
+                r.structure,
+                r.contacts.len(),
+                if held > 0 {
+                    format!(", {held} arc(s) held on a joint limit")
+                } else {
+                    String::new()
+                }
+            )
+        }
     };
     if lattice.is_some() {
         label = format!("global, {N}-D grid, {label}");

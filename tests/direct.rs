@@ -58,7 +58,11 @@ fn direct_refinement_from_a_straight_line_reaches_the_type3_extremal() {
         r.solution.nlp.kkt_residual
     );
     assert!(r.solution.nlp.max_violation < 1e-10);
-    let st = toparm::plan::direct::structure::extract(&r.solution, 0.0);
+    let st = toparm::plan::direct::structure::extract(
+        &r.solution,
+        0.0,
+        &toparm::base::dynamics::Dynamics::position_limits(&chain),
+    );
     assert_eq!(st.describe(), "u1=+-+-,u2=-+");
     // The switch times read off the mesh against the extremal's: within the last round's
     // interval (measured 1.1e-5 s).

@@ -323,6 +323,7 @@ pub static CHECKS: &[Check] = &[
     Check::Plan(&plan::VsFreeOptimum),
     Check::Plan(&plan::FreeCollides),
     Check::Plan(&plan::Optimal),
+    Check::Plan(&plan::Chatter),
     Check::Plan(&plan::ExpectedT),
     Check::Plan(&plan::Switches),
     Check::Plan(&plan::PaperType),

@@ -325,6 +325,93 @@ impl PlanCheck for Optimal {
     }
 }
 
+/// A torque step inside a smooth arc larger than this fraction of the joint's range
+/// (2 u_max) is chatter.
+pub const CHATTER_JUMP: f64 = 0.1;
+
+/// A joint's torque may vary by at most its switches plus this many full swings
+/// (2 u_max): each switch is one swing, and the arcs held on a constraint add their own,
+/// smooth variation (arm3_optimal_free's held wrist: 0.7 of a swing).
+pub const CHATTER_SWINGS: f64 = 1.5;
+
+/// A step of another joint's torque by more than this fraction of its range at the same
+/// instant is a switch: the held torque follows it, and its step there is not chatter.
+const SWITCH_STEP: f64 = 0.5;
+
+/// Each joint's total variation of a schedule in full swings (2 u_max).
+pub fn swings(sched: &crate::base::schedule::Schedule) -> Vec<f64> {
+    let arcs = sched.arcs();
+    (0..sched.dof())
+        .map(|j| {
+            let range = 2.0 * sched.limits()[j];
+            arcs.windows(2)
+                .map(|w| (w[1].u[j] - w[0].u[j]).abs())
+                .sum::<f64>()
+                / range
+        })
+        .collect()
+}
+
+/// `chatter`: inside every non-bang arc of a refined plan, no joint's torque steps by more
+/// than [`CHATTER_JUMP`] of its range between consecutive arcs of the schedule, except
+/// where another joint switches; and each joint's total variation is at most its switches
+/// plus [`CHATTER_SWINGS`] full swings. Not run where no refinement was made.
+pub struct Chatter;
+impl PlanCheck for Chatter {
+    fn name(&self) -> &'static str {
+        "chatter"
+    }
+    fn measure(&self, ctx: &PlanCtx) -> Option<Outcome> {
+        let r = ctx.plan.refinement()?;
+        let sched = &ctx.plan.schedule;
+        let arcs = sched.arcs();
+        let lim = sched.limits();
+        let n = sched.dof();
+        let step = |k: usize, j: usize| (arcs[k + 1].u[j] - arcs[k].u[j]).abs() / (2.0 * lim[j]);
+        let mut jumps = vec![0usize; n];
+        for a in &r.arcs {
+            let j = a.joint - 1;
+            for k in 0..arcs.len().saturating_sub(1) {
+                let inside = arcs[k].start >= a.start && arcs[k + 1].end <= a.end;
+                let switch = (0..n).any(|i| i != j && step(k, i) > SWITCH_STEP);
+                if inside && !switch && step(k, j) > CHATTER_JUMP {
+                    jumps[j] += 1;
+                }
+            }
+        }
+        let tv = swings(sched);
+        let switches: Vec<usize> = r
+            .structure
+            .split(',')
+            .map(|u| {
+                u.split_once('=')
+                    .map_or(0, |(_, s)| s.len().saturating_sub(1))
+            })
+            .collect();
+        let over: Vec<usize> = (0..n)
+            .filter(|&j| tv[j] > switches.get(j).copied().unwrap_or(0) as f64 + CHATTER_SWINGS)
+            .collect();
+        let passed = jumps.iter().all(|&c| c == 0) && over.is_empty();
+        let joints: Vec<String> = (0..n)
+            .map(|j| {
+                format!(
+                    "u{}: {} step(s) > {:.0} % inside smooth arcs, variation {:.2} swings for {} \
+                     switch(es)",
+                    j + 1,
+                    jumps[j],
+                    CHATTER_JUMP * 100.0,
+                    tv[j],
+                    switches.get(j).copied().unwrap_or(0)
+                )
+            })
+            .collect();
+        let mut k = Outcome::flag("chatter", passed, joints.join("; "));
+        k.value = jumps.iter().sum::<usize>() as f64;
+        k.limit = 0.0;
+        Some(k)
+    }
+}
+
 /// `T`: the expected T (`expect.T_s` within `expect.T_tol_s`), and the most T may take
 /// (`expect.T_max_s`).
 pub struct ExpectedT;

@@ -41,11 +41,49 @@ pub struct Contact {
     pub multiplier: f64,
 }
 
-/// The arcs and contacts of a direct solution: its [`Structure`] with the switch times.
+/// What holds a non-bang arc of a torque.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ArcKind {
+    /// The joint rides a position limit: q = limit, q' = 0, and its torque keeps q'' = 0.
+    JointLimit,
+    /// A link rides an obstacle at the margin over the arc.
+    Clearance,
+    /// No active constraint was found on the arc, and it is not solved.
+    Unresolved,
+}
+
+/// A non-bang arc of one joint's torque: what holds it, and whether the plan solves it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SmoothArc {
+    pub kind: ArcKind,
+    /// The joint (1-based, as u1..un).
+    pub joint: usize,
+    /// Which of the joint's arcs it is (index into its signs).
+    #[serde(skip)]
+    pub index: usize,
+    /// Where the arc starts and ends (s).
+    #[serde(rename = "start_s")]
+    pub start: f64,
+    #[serde(rename = "end_s")]
+    pub end: f64,
+    /// The constraint it rides, or why it is unresolved, in words.
+    pub constraint: String,
+    /// The plan's torque on this arc comes from the constraint, solved with exact entry
+    /// and exit times; false where the direct solution's torques are the plan.
+    pub solved: bool,
+}
+
+/// The arcs and contacts of a direct solution: its [`Structure`] with the switch times,
+/// and what holds each non-bang arc.
 #[derive(Clone, Debug)]
 pub struct Arcs {
     pub joints: Vec<JointArcs>,
     pub contacts: Vec<Contact>,
+    /// Every non-bang arc, in the order of the joints and of their arcs.
+    pub smooth: Vec<SmoothArc>,
+    /// The joint-limit arcs among them, as the exact solve holds them.
+    pub holds: Vec<crate::plan::common::hold::Hold>,
 }
 
 impl Arcs {
@@ -58,6 +96,11 @@ impl Arcs {
     /// Every arc at a limit.
     pub fn bang_bang(&self) -> bool {
         self.structure().bang_bang()
+    }
+    /// Every arc at a limit or on a joint limit.
+    pub fn bang_bang_or_held(&self) -> bool {
+        self.smooth.iter().all(|a| a.kind == ArcKind::JointLimit)
+            && self.smooth.len() == self.holds.len()
     }
     /// Every contact a touch point.
     pub fn touches_only(&self) -> bool {

@@ -4,6 +4,7 @@
 //! schedule's motion.
 
 pub mod arcs;
+pub mod hold;
 pub mod replay;
 pub mod setting;
 pub mod structure;

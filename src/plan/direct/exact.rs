@@ -1,8 +1,10 @@
-//! The exact solve of a bang-bang structure with touch points: minimise T over the
-//! switch and touch times subject to x(T) = goal and, at each touch, clearance >= margin
-//! with zero rate (the instant is the clearance's local minimum). Its derivatives are
-//! exact: the bang-bang motion is integrated on dual numbers of all the unknowns, and the
-//! clearance rate comes from a tangent over them.
+//! The exact solve of a bang-bang structure with touch points and joint-limit boundary
+//! arcs: minimise T over the switch, touch, entry and exit times subject to x(T) = goal;
+//! at each touch, clearance >= margin with zero rate (the instant is the clearance's local
+//! minimum); at the entry of each boundary arc, the joint at its held position with zero
+//! rate (on the arc its torque keeps q'' = 0, [`hold::held_accel`]). Its derivatives are
+//! exact: the motion is integrated on dual numbers of all the unknowns, and the clearance
+//! rate comes from a tangent over them.
 
 use crate::base::dual::{Dual, Real, Tangent};
 use crate::base::dynamics::Dynamics;
@@ -11,6 +13,7 @@ use crate::base::ode::rk4_second_order;
 use crate::error::{Error, Result};
 use crate::nlp::{self, Bounds, Nlp, SolverOptions};
 use crate::plan::common::arcs::{bang_bang_schedule, with_switches, Contact, JointArcs};
+use crate::plan::common::hold::{self, Hold};
 use crate::plan::common::replay::dense_check;
 use crate::plan::common::State;
 use nalgebra::{DMatrix, DVector};
@@ -28,6 +31,8 @@ pub struct TouchSolution {
     /// Clearance at each touch (m) and its multiplier (>= 0: the touch holds T back).
     pub touch_clearance: Vec<f64>,
     pub touch_multipliers: Vec<f64>,
+    /// The multipliers of each boundary arc's entry conditions (position, rate).
+    pub hold_multipliers: Vec<[f64; 2]>,
     /// The small NLP's evidence.
     pub nlp: nlp::Solution,
 }
@@ -41,6 +46,13 @@ pub const EXACT_DT: f64 = 5e-4;
 /// rad/s): a tenth of the certificate's terminal tolerance.
 pub const EXACT_TERMINAL: f64 = 1e-10;
 
+/// The same for a motion with boundary arcs (rad, rad/s): its schedule samples the held
+/// torques, misses the goal by ~3e-6 for that, and is landed on it afterwards
+/// (`correct_terminal`), so the step need only make T exact. From 5e-4 s to 1.25e-4 s T
+/// moves by 1.5e-9 s on arm3_optimal_free (miss 2.4e-8 at 5e-4 s) and 3.1e-11 s on
+/// arm3_global_discs (miss 2.0e-7); from there to 3.1e-5 s, by 1.5e-13 s.
+pub const HELD_TERMINAL: f64 = 1e-8;
+
 /// A touch time stays within this fraction of T of the direct solution's.
 const TOUCH_WINDOW: f64 = 0.05;
 
@@ -52,8 +64,15 @@ struct TouchProblem<'a, M, const N: usize> {
     margin: f64,
     start: State<[f64; N]>,
     goal: State<[f64; N]>,
-    first: [f64; N],
+    /// Each joint's arc signs (0 on a boundary arc).
+    signs: Vec<Vec<i8>>,
     counts: [usize; N],
+    /// The boundary arcs, each entered at the switch before its arc.
+    holds: Vec<Hold>,
+    /// Each held joint's position is bounded by its held one at the instants k T /
+    /// `samples` (0 < k < samples): without it the solve lets the arc shrink to nothing
+    /// and the joint run past its limit (arm3_global_discs: 0.146 rad past, T 0.4 % low).
+    samples: usize,
     /// (link 0-based, obstacle) of each touch.
     touches: Vec<(usize, usize)>,
     /// The interval each touch time must stay in (s).
@@ -83,25 +102,38 @@ impl<M: Dynamics<N>, const N: usize> TouchProblem<'_, M, N> {
     }
 
     /// Integrates on duals of all unknowns: x(T) - goal, then per touch the clearance and
-    /// its rate.
+    /// its rate, then per boundary arc the held joint's offset from its position and its
+    /// rate at the entry.
     fn evaluate<const K: usize>(&self, z: &[f64]) -> Vec<Dual<K>> {
         assert!(z.len() <= K);
         let var = |i: usize| Dual::<K>::var(z[i], i);
-        // Events: (time, Some(joint) for a switch / None + touch index).
-        let mut events: Vec<(Dual<K>, Option<usize>, usize)> = vec![];
+        let mut events: Vec<(Dual<K>, Event)> = vec![];
         let mut i = 0;
         for j in 0..N {
             for _ in 0..self.counts[j] {
-                events.push((var(i), Some(j), 0));
+                events.push((var(i), Event::Switch(j)));
                 i += 1;
             }
         }
         let t_final = var(self.t_index());
         for c in 0..self.touches.len() {
-            events.push((var(self.t_index() + 1 + c), None, c));
+            events.push((var(self.t_index() + 1 + c), Event::Touch(c)));
         }
+        for k in 1..self.samples {
+            events.push((
+                t_final * (k as f64 / self.samples as f64),
+                Event::Sample(k - 1),
+            ));
+        }
+        // Stable: a sample at a switch's instant comes after it.
         events.sort_by(|a, b| a.0.v.total_cmp(&b.0.v));
-        let mut sign = self.first;
+        let limited = self.limited();
+        let mut sample_out: Vec<Dual<K>> =
+            vec![Dual::cst(0.0); limited.len() * self.samples.saturating_sub(1)];
+        let mut arc = [0usize; N];
+        let mut sign: [i8; N] = std::array::from_fn(|j| self.signs[j][0]);
+        let mut hold_out: Vec<(Dual<K>, Dual<K>)> =
+            vec![(Dual::cst(0.0), Dual::cst(0.0)); self.holds.len()];
         let mut q: [Dual<K>; N] = self.start.q.map(Dual::cst);
         let mut qd: [Dual<K>; N] = self.start.qd.map(Dual::cst);
         let mut t = Dual::<K>::cst(0.0);
@@ -111,20 +143,28 @@ impl<M: Dynamics<N>, const N: usize> TouchProblem<'_, M, N> {
                        qd: &mut [Dual<K>; N],
                        from: Dual<K>,
                        to: Dual<K>,
-                       sign: &[f64; N]| {
+                       sign: &[i8; N]| {
             let span = to - from;
             if span.v <= 0.0 {
                 return;
             }
             let n = crate::base::ode::steps_for(span.v, self.dt);
             let h = span * (1.0 / n as f64);
-            let u: [Dual<K>; N] =
-                std::array::from_fn(|j| Dual::cst(sign[j] * self.chain.torque_limits()[j]));
+            let u: [Dual<K>; N] = std::array::from_fn(|j| {
+                Dual::cst(f64::from(sign[j]) * self.chain.torque_limits()[j])
+            });
+            let held: Vec<usize> = (0..N).filter(|&j| sign[j] == 0).collect();
             for _ in 0..n {
-                (*q, *qd) = rk4_second_order(q, qd, h, |a, b| self.chain.accel(a, b, &u));
+                (*q, *qd) = if held.is_empty() {
+                    rk4_second_order(q, qd, h, |a, b| self.chain.accel(a, b, &u))
+                } else {
+                    rk4_second_order(q, qd, h, |a, b| {
+                        hold::held_accel(self.chain, a, b, &u, &held).0
+                    })
+                };
             }
         };
-        for (te, kind, c) in events {
+        for (te, kind) in events {
             // Events past T (an infeasible iterate) act at T.
             let te = if te.v > t_final.v { t_final } else { te };
             advance(&mut q, &mut qd, t, te, &sign);
@@ -132,8 +172,21 @@ impl<M: Dynamics<N>, const N: usize> TouchProblem<'_, M, N> {
                 t = te;
             }
             match kind {
-                Some(j) => sign[j] = -sign[j],
-                None => {
+                Event::Switch(j) => {
+                    arc[j] = (arc[j] + 1).min(self.signs[j].len() - 1);
+                    sign[j] = self.signs[j][arc[j]];
+                    for (c, h) in self.holds.iter().enumerate() {
+                        if (h.joint, h.arc) == (j, arc[j]) {
+                            hold_out[c] = (q[j] - Dual::cst(h.at_rad), qd[j]);
+                        }
+                    }
+                }
+                Event::Sample(k) => {
+                    for (r, &(j, _)) in limited.iter().enumerate() {
+                        sample_out[r * (self.samples - 1) + k] = q[j];
+                    }
+                }
+                Event::Touch(c) => {
                     let (l, o) = self.touches[c];
                     let qt: [Tangent<Dual<K>>; N] =
                         std::array::from_fn(|j| Tangent::new(q[j], qd[j]));
@@ -156,11 +209,38 @@ impl<M: Dynamics<N>, const N: usize> TouchProblem<'_, M, N> {
         for j in 0..N {
             out.push(qd[j] - Dual::cst(self.goal.qd[j]));
         }
-        for (c, r) in touch_out {
+        for (c, r) in touch_out.into_iter().chain(hold_out) {
             out.push(c);
             out.push(r);
         }
+        out.extend(sample_out);
         out
+    }
+
+    /// The held joints with the position each is held at (rad), one entry per joint and
+    /// side: the sampled limit rows.
+    fn limited(&self) -> Vec<(usize, f64)> {
+        let mut v: Vec<(usize, f64)> = self.holds.iter().map(|h| (h.joint, h.at_rad)).collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        v.dedup();
+        v
+    }
+
+    /// Rows of the sampled joint limits.
+    fn n_samples(&self) -> usize {
+        self.limited().len() * self.samples.saturating_sub(1)
+    }
+
+    /// max |x(T) - goal| of `z` integrated in steps of at most `dt` (s).
+    fn miss_at(&mut self, z: &[f64], dt: f64) -> f64 {
+        let kept = self.dt;
+        self.dt = dt;
+        self.cache_x.clear();
+        self.refresh(z);
+        let miss = crate::base::ode::max_abs(&self.cache_g[..2 * N]);
+        self.dt = kept;
+        self.cache_x.clear();
+        miss
     }
 
     fn refresh(&mut self, z: &[f64]) {
@@ -200,23 +280,29 @@ impl<M: Dynamics<N>, const N: usize> TouchProblem<'_, M, N> {
     /// steps, and IPOPT then minimises T from a feasible start. Returns the best point
     /// reached (`z` itself if no step reduces the miss).
     fn newton(&mut self, mut z: Vec<f64>) -> Vec<f64> {
-        let m = 2 * N;
         let n = z.len();
+        // The end state's rows, then each boundary arc's entry rows.
+        let held = 2 * N + 2 * self.touches.len();
+        let rows: Vec<usize> = (0..2 * N)
+            .chain(held..held + 2 * self.holds.len())
+            .collect();
+        let m = rows.len();
         // Infinite where the end state is not finite (`max_abs`).
         let miss = |p: &mut Self, z: &[f64]| -> f64 {
             p.refresh(z);
-            crate::base::ode::max_abs(&p.cache_g[..m])
+            let v: Vec<f64> = rows.iter().map(|&r| p.cache_g[r]).collect();
+            crate::base::ode::max_abs(&v)
         };
         let mut r = miss(self, &z);
         for _ in 0..NEWTON_ITERATIONS {
             if r <= NEWTON_TOL || !r.is_finite() {
                 break;
             }
-            if self.cache_jac[..m * n].iter().any(|v| !v.is_finite()) {
+            let f = DVector::from_iterator(m, rows.iter().map(|&r| self.cache_g[r]));
+            let jac = DMatrix::from_fn(m, n, |i, c| self.cache_jac[rows[i] * n + c]);
+            if jac.iter().any(|v| !v.is_finite()) {
                 break;
             }
-            let f = DVector::from_column_slice(&self.cache_g[..m]);
-            let jac = DMatrix::from_row_slice(m, n, &self.cache_jac[..m * n]);
             let Ok(dz) = jac.svd(true, true).solve(&(-f), 1e-12) else {
                 break;
             };
@@ -243,6 +329,23 @@ impl<M: Dynamics<N>, const N: usize> TouchProblem<'_, M, N> {
     }
 }
 
+/// What an exact-solve event is: a joint's switch, a touch, or a sample of the held
+/// joints' positions.
+#[derive(Clone, Copy, Debug)]
+enum Event {
+    Switch(usize),
+    Touch(usize),
+    Sample(usize),
+}
+
+/// Limit samples of the exact solve with boundary arcs (T / 200: 1.8 ms on
+/// arm3_global_discs).
+const HOLD_SAMPLES: usize = 200;
+
+/// How far past its held position a sample of a held joint may go (rad): a little, so
+/// that the samples on the arc, where it sits there exactly, are not active.
+const SAMPLE_SLACK_RAD: f64 = 1e-6;
+
 /// The Newton start of the exact solve stops at this miss (rad, rad/s) or after
 /// [`NEWTON_ITERATIONS`] steps; IPOPT takes it from there.
 const NEWTON_TOL: f64 = 1e-10;
@@ -261,7 +364,7 @@ impl<M: Dynamics<N>, const N: usize> Nlp for TouchProblem<'_, M, N> {
         self.n_switches() + 1 + self.touches.len()
     }
     fn m(&self) -> usize {
-        self.n_order() + 2 * N + 2 * self.touches.len()
+        self.n_order() + 2 * N + 2 * self.touches.len() + 2 * self.holds.len() + self.n_samples()
     }
     fn bounds(&self) -> Bounds {
         let n = self.n();
@@ -281,6 +384,20 @@ impl<M: Dynamics<N>, const N: usize> Nlp for TouchProblem<'_, M, N> {
         for _ in &self.touches {
             g_lower.extend([self.margin, 0.0]);
             g_upper.extend([2e19, 0.0]);
+        }
+        g_lower.extend(vec![0.0; 2 * self.holds.len()]);
+        g_upper.extend(vec![0.0; 2 * self.holds.len()]);
+        let limits = self.chain.position_limits();
+        for (j, at) in self.limited() {
+            // On the arc the joint sits at `at` to rounding: the rows there stay inactive.
+            let upper = (limits[j][1] - at).abs() < (at - limits[j][0]).abs();
+            let (lo, hi) = if upper {
+                (-2e19, at + SAMPLE_SLACK_RAD)
+            } else {
+                (at - SAMPLE_SLACK_RAD, 2e19)
+            };
+            g_lower.extend(vec![lo; self.samples - 1]);
+            g_upper.extend(vec![hi; self.samples - 1]);
         }
         Bounds {
             x_lower,
@@ -353,9 +470,10 @@ impl<M: Dynamics<N>, const N: usize> Nlp for TouchProblem<'_, M, N> {
     }
 }
 
-/// Solves for the switch times of `joints` (bang-bang, starting from the signs given)
-/// and the times of `touches` ((link 1-based, obstacle, time guess)), from the guesses in
-/// `joints`, `touches` and `t_guess`.
+/// Solves for the switch times of `joints` (bang-bang, starting from the signs given,
+/// with a boundary arc of `holds` wherever a sign is 0) and the times of `touches`
+/// ((link 1-based, obstacle, time guess)), from the guesses in `joints`, `touches` and
+/// `t_guess`.
 #[allow(clippy::too_many_arguments)]
 pub fn solve_touches<const N: usize>(
     chain: &impl Dynamics<N>,
@@ -366,11 +484,23 @@ pub fn solve_touches<const N: usize>(
     goal: State<[f64; N]>,
     joints: &[JointArcs],
     touches: &[Contact],
+    holds: &[Hold],
     t_guess: f64,
 ) -> Result<TouchSolution> {
-    if joints.len() != N || joints.iter().any(|j| j.signs.contains(&0)) {
+    let unheld = |j: usize, a: usize| !holds.iter().any(|h| (h.joint, h.arc) == (j, a));
+    let first_held = holds.iter().any(|h| h.arc == 0);
+    if joints.len() != N
+        || first_held
+        || joints.iter().enumerate().any(|(j, arcs)| {
+            arcs.signs
+                .iter()
+                .enumerate()
+                .any(|(a, &s)| s == 0 && unheld(j, a))
+        })
+    {
         return Err(Error::NotCertified(
-            "the exact solve needs bang-bang arcs for every joint".into(),
+            "the exact solve needs every arc bang-bang or a boundary arc entered at a switch"
+                .into(),
         ));
     }
     let mut p = TouchProblem {
@@ -380,8 +510,10 @@ pub fn solve_touches<const N: usize>(
         margin,
         start,
         goal,
-        first: std::array::from_fn(|j| joints[j].signs[0] as f64),
+        signs: joints.iter().map(|j| j.signs.clone()).collect(),
         counts: std::array::from_fn(|j| joints[j].switches.len()),
+        holds: holds.to_vec(),
+        samples: if holds.is_empty() { 0 } else { HOLD_SAMPLES },
         touches: touches.iter().map(|c| (c.link - 1, c.obstacle)).collect(),
         windows: touches
             .iter()
@@ -424,7 +556,7 @@ pub fn solve_touches<const N: usize>(
             })
             .collect()
     };
-    if touches.is_empty() {
+    if touches.is_empty() || !holds.is_empty() {
         z = p.newton(z);
     }
     let mut sol = nlp::solve(&mut p, &z, &opts)?;
@@ -440,10 +572,19 @@ pub fn solve_touches<const N: usize>(
         ..opts.clone()
     };
     for _ in 0..3 {
-        let arcs = with_switches(joints, &switches_of(&sol.x));
-        let sched = bang_bang_schedule(chain, &arcs, sol.x[p.t_index()])?;
-        let half = dense_check(chain, radii, obstacles, &sched, start, goal, p.dt / 2.0);
-        if half.terminal_error <= EXACT_TERMINAL {
+        let half = if holds.is_empty() {
+            let arcs = with_switches(joints, &switches_of(&sol.x));
+            let sched = bang_bang_schedule(chain, &arcs, sol.x[p.t_index()])?;
+            dense_check(chain, radii, obstacles, &sched, start, goal, p.dt / 2.0).terminal_error
+        } else {
+            p.miss_at(&sol.x, p.dt / 2.0)
+        };
+        let enough = if holds.is_empty() {
+            EXACT_TERMINAL
+        } else {
+            HELD_TERMINAL
+        };
+        if half <= enough {
             break;
         }
         p.dt /= 4.0;
@@ -461,6 +602,12 @@ pub fn solve_touches<const N: usize>(
         touch_clearance: (0..touches.len()).map(|c| sol.g[rows + 2 * c]).collect(),
         touch_multipliers: (0..touches.len())
             .map(|c| -sol.mult_g[rows + 2 * c])
+            .collect(),
+        hold_multipliers: (0..holds.len())
+            .map(|c| {
+                let r = rows + 2 * touches.len() + 2 * c;
+                [sol.mult_g[r], sol.mult_g[r + 1]]
+            })
             .collect(),
         nlp: sol,
     })

@@ -4,9 +4,10 @@
 //! Every seed (a motion from the global search, a certified bang-bang optimum, a
 //! straight line...) is solved on a coarse mesh; the best few are refined until T
 //! settles ([`direct::refine`]). The winner's structure is read off ([`structure::extract`]).
-//! Where it is bang-bang with touch points only, the switch and touch times are solved
-//! exactly ([`exact::solve_touches`]), or, without contacts, by the caller's exact free
-//! solver (the minimum principle for the 2-link arm). A schedule is accepted only after a
+//! Where it is bang-bang, or held on joint limits, with touch points only, the switch,
+//! touch, entry and exit times are solved exactly ([`exact::solve_touches`]), or, for a
+//! bang-bang structure without contacts, by the caller's exact free solver (the minimum
+//! principle for the 2-link arm). A schedule is accepted only after a
 //! dense replay with the model shows it clear of every obstacle by the margin, within
 //! the joint limits and at the goal; otherwise the direct solution's own torques are the
 //! plan, and the report says why.
@@ -16,7 +17,8 @@ use crate::base::model::Chain;
 use crate::base::ode::rk4_second_order;
 use crate::base::schedule::{Arc, Schedule};
 use crate::error::{Error, Result};
-use crate::plan::common::arcs::{self, Arcs, Contact};
+use crate::plan::common::arcs::{self, Arcs, Contact, SmoothArc};
+use crate::plan::common::hold;
 use crate::plan::common::replay::{self, DenseCheck};
 use crate::plan::common::State;
 use crate::plan::direct::exact;
@@ -139,6 +141,8 @@ pub struct Refinement {
     /// Arc signs per torque, e.g. `u1=-+-,u2=+-+` (`~`: a non-bang arc).
     pub structure: String,
     pub contacts: Vec<Contact>,
+    /// Every non-bang arc of a torque: what holds it and whether the plan solves it.
+    pub arcs: Vec<SmoothArc>,
     /// The exact structure solve succeeded and its schedule is the plan.
     pub exact: bool,
     /// What the exact stage did, or why it did not.
@@ -184,6 +188,10 @@ pub struct Optimal<const N: usize> {
     /// plan.
     pub free: Option<Extremal>,
 }
+
+/// Longest piece of a joint-limit arc's sampled torque (s): its state error, of order
+/// piece^2, is what [`correct_terminal`] lands on the goal.
+pub const HOLD_PIECE_S: f64 = 2.5e-4;
 
 /// Longest RK4 substep of a direct solution that becomes the plan itself (s).
 pub const POLISH_SUBSTEP_S: f64 = 2.5e-4;
@@ -245,9 +253,14 @@ pub fn optimise<const N: usize, M: Dynamics<N>>(
     let (winner, refined) = run.refine(distinct, &mut outcomes, &early)?;
     let goal = seeds[winner].goal;
     let sol = &refined.solution;
-    let structure = structure::extract(sol, run.planned);
+    let structure = structure::extract(sol, run.planned, &s.chain.position_limits());
     let exact = run.exact(&structure, &refined, winner, &early)?;
     let signs = multiplier_signs(sol);
+    let solved: Vec<SmoothArc> = structure
+        .smooth
+        .iter()
+        .map(|a| solved_arc(a, &exact))
+        .collect();
     let (plan, polished) = match exact.plan {
         Some(p) => (p, None),
         None => run.direct_plan(sol, goal)?,
@@ -269,6 +282,7 @@ pub fn optimise<const N: usize, M: Dynamics<N>>(
             max_violation: sol.nlp.max_violation,
             structure: structure.describe(),
             contacts,
+            arcs: solved,
             exact: exact.ok,
             exact_note: exact.note,
             solve_s: t0.elapsed().as_secs_f64(),
@@ -316,6 +330,8 @@ struct ExactStage {
     kkt: Option<f64>,
     violation: Option<f64>,
     touch_times: Vec<f64>,
+    /// The exact switch times per joint (entries and exits of held arcs included).
+    switches: Vec<Vec<f64>>,
 }
 
 impl ExactStage {
@@ -327,6 +343,7 @@ impl ExactStage {
             kkt: None,
             violation: None,
             touch_times: vec![],
+            switches: vec![],
         }
     }
 }
@@ -343,7 +360,10 @@ type Touched = Option<(f64, ExactStage)>;
 /// clearance the mesh is solved for: then no constraint holds it, and it is the local
 /// optimum a finer mesh converges to. A structure with touch points is solved exactly
 /// once two rounds in a row read the same structure (the same switches and the same
-/// touches), and accepted on the exact stage's own tests. It is tried on every round whose
+/// touches), and accepted on the exact stage's own tests. A structure with a joint-limit
+/// arc is solved on every round: finer meshes chatter more beside the limit, not less
+/// (arm3_global_discs reads `u3=+-~-+-+` on 40 intervals and `u3=+-+-+-+~-+-+-+-+` on
+/// 73). It is tried on every round whose
 /// torques read as bang-bang, the first included, and not again for a structure whose
 /// exact solve failed for this seed. Each seed's accepted plan is kept with the T of the
 /// solution it came from, so that it is not solved twice, and ranks the seed. The state
@@ -384,7 +404,7 @@ impl Early {
         if !run.opts.exact {
             return false;
         }
-        let st = structure::extract(sol, run.planned);
+        let st = structure::extract(sol, run.planned, &run.s.chain.position_limits());
         let name = format!(
             "{} {:?}",
             st.describe(),
@@ -394,11 +414,12 @@ impl Early {
                 .collect::<Vec<_>>()
         );
         let repeated = self.last.replace(Some(name.clone())).as_ref() == Some(&name);
-        if !st.bang_bang() || !st.touches_only() || self.failed.borrow().contains(&name) {
+        if !st.bang_bang_or_held() || !st.touches_only() || self.failed.borrow().contains(&name) {
             return false;
         }
-        if !st.contacts.is_empty() {
-            return repeated && self.touch_certifies(run, i, sol, &st, name);
+        if !st.contacts.is_empty() || !st.holds.is_empty() {
+            return (repeated || !st.holds.is_empty())
+                && self.touch_certifies(run, i, sol, &st, name);
         }
         let goal = run.seeds[i].goal;
         let Some(Ok((sched, t, e))) = (run.free_exact)(&st, sol.t_final, &goal) else {
@@ -417,7 +438,8 @@ impl Early {
         ok
     }
 
-    /// Whether the exact switch and touch times of `st` certify seed `i`'s solution.
+    /// Whether the exact switch, touch, entry and exit times of `st` certify seed `i`'s
+    /// solution.
     fn touch_certifies<const N: usize, M: Dynamics<N>>(
         &self,
         run: &Run<N, M>,
@@ -687,9 +709,10 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
             stage.note = "not asked for (exact = false)".into();
             return Ok(stage);
         }
-        if !structure.bang_bang() {
+        if !structure.bang_bang_or_held() {
             stage.note = format!(
-                "the torques have a non-bang arc ({}): the direct solution's torques are the plan",
+                "the torques have a non-bang arc that is not held on a joint limit ({}): the \
+                 direct solution's torques are the plan",
                 structure.describe()
             );
             return Ok(stage);
@@ -702,11 +725,14 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
         let sol = &refined.solution;
         let goal = self.seeds[winner].goal;
         if let Some((t, early_stage)) = early.touched.borrow_mut()[winner].take() {
-            if refined.accepted && t == sol.t_final && !structure.contacts.is_empty() {
+            if refined.accepted
+                && t == sol.t_final
+                && !(structure.contacts.is_empty() && structure.holds.is_empty())
+            {
                 return Ok(early_stage);
             }
         }
-        let free = if structure.contacts.is_empty() {
+        let free = if structure.contacts.is_empty() && structure.holds.is_empty() {
             match early.certified.borrow_mut()[winner].take() {
                 Some((t, found)) if refined.accepted && t == sol.t_final => Some(found),
                 _ => (self.free_exact)(structure, sol.t_final, &goal),
@@ -768,9 +794,11 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
         }
     }
 
-    /// The switch and touch times of a structure with touch points solved exactly; the
-    /// solve's evidence and touch times go into `stage`. Refused where a touch's
-    /// multiplier is not positive (it holds nothing back).
+    /// The switch and touch times of a structure with touch points or joint-limit arcs
+    /// solved exactly; the solve's evidence and touch times go into `stage`. Refused where
+    /// a touch's multiplier is not positive (it holds nothing back). A held arc's smooth
+    /// torque is sampled in pieces of [`HOLD_PIECE_S`] and landed on the goal by
+    /// [`correct_terminal`].
     fn touches(
         &self,
         structure: &Arcs,
@@ -788,6 +816,7 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
             goal,
             &structure.joints,
             &structure.contacts,
+            &structure.holds,
             t_direct,
         )?;
         stage.kkt = Some(t.nlp.kkt_residual);
@@ -804,17 +833,38 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
             )));
         }
         stage.touch_times = t.touch_times.clone();
-        Ok((
-            arcs::bang_bang_schedule(s.chain, &arcs, t.t_final)?,
-            t.t_final,
-            None,
-            format!(
-                "switch and touch times solved exactly ({} touch{}, multipliers {:?})",
-                t.touch_times.len(),
-                if t.touch_times.len() == 1 { "" } else { "es" },
-                t.touch_multipliers
-            ),
-        ))
+        stage.switches = t.switches.clone();
+        let mut note = format!(
+            "switch and touch times solved exactly ({} touch{}, multipliers {:?})",
+            t.touch_times.len(),
+            if t.touch_times.len() == 1 { "" } else { "es" },
+            t.touch_multipliers
+        );
+        if structure.holds.is_empty() {
+            let sched = arcs::bang_bang_schedule(s.chain, &arcs, t.t_final)?;
+            return Ok((sched, t.t_final, None, note));
+        }
+        let signs: Vec<Vec<i8>> = arcs.iter().map(|a| a.signs.clone()).collect();
+        let motion = hold::HeldMotion {
+            signs: &signs,
+            switches: &t.switches,
+            holds: &structure.holds,
+            t_final: t.t_final,
+        };
+        let sampled = hold::held_schedule(s.chain, s.start, &motion, HOLD_PIECE_S)?;
+        let sched = correct_terminal(s.chain, &sampled, s.start, goal, self.opts.dense_dt)
+            .ok_or_else(|| {
+                Error::NotCertified(
+                    "the sampled torques of the joint-limit arcs could not be landed on the goal"
+                        .into(),
+                )
+            })?;
+        note = format!(
+            "{note}; {} joint-limit arc(s) held exactly, entry multipliers {:?}",
+            structure.holds.len(),
+            t.hold_multipliers
+        );
+        Ok((sched, t.t_final, None, note))
     }
 
     /// Without an exact plan, the direct solution's own torques are the plan, landed on
@@ -904,6 +954,20 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
     }
 }
 
+/// A non-bang arc as the plan has it: a held one that the exact stage solved, with the
+/// exact entry and exit times.
+fn solved_arc(a: &SmoothArc, exact: &ExactStage) -> SmoothArc {
+    let mut a = a.clone();
+    if exact.ok && a.kind == arcs::ArcKind::JointLimit {
+        a.solved = true;
+        if let Some(sw) = exact.switches.get(a.joint - 1) {
+            a.start = sw[a.index - 1];
+            a.end = sw.get(a.index).copied().unwrap_or(a.end);
+        }
+    }
+    a
+}
+
 /// The signs of the clearance multipliers of a direct solution.
 fn multiplier_signs<const N: usize>(sol: &direct::DirectSolution<N>) -> MultiplierSigns {
     let mut signs = MultiplierSigns::default();
@@ -989,8 +1053,18 @@ pub fn adjoint_free_exact<const N: usize>(
 ) -> impl Fn(&Arcs, f64, &State<[f64; N]>) -> Option<FreeExact> + '_ {
     move |st: &Arcs, t_final: f64, goal: &State<[f64; N]>| {
         let run = || -> FreeExact {
-            let t =
-                exact::solve_touches(chain, &[], &[], 0.0, start, *goal, &st.joints, &[], t_final)?;
+            let t = exact::solve_touches(
+                chain,
+                &[],
+                &[],
+                0.0,
+                start,
+                *goal,
+                &st.joints,
+                &[],
+                &[],
+                t_final,
+            )?;
             let arcs = arcs::with_switches(&st.joints, &t.switches);
             let sched = arcs::bang_bang_schedule(chain, &arcs, t.t_final)?;
             let (sched, e) = crate::plan::indirect::adjoint::extremal(chain, &sched, &start, goal)?;

@@ -1,11 +1,14 @@
 //! The structure of a converged direct solution: [`extract`] reads the bang-bang arcs of
 //! each torque and the contacts with the obstacles off a [`DirectSolution`]: touch
 //! points, where a clearance constraint is active at an isolated instant, and boundary
-//! arcs, where it stays active. Where the torques are bang-bang and the contacts are
-//! touch points, [`crate::plan::direct::exact::solve_touches`] pins them down exactly.
+//! arcs, where it stays active. Each non-bang arc of a torque is classified by the
+//! constraint it rides ([`classify`]). Where the torques are bang-bang or held on joint
+//! limits and the contacts are touch points,
+//! [`crate::plan::direct::exact::solve_touches`] pins them down exactly.
 
-use crate::plan::common::arcs::{Arcs, Contact, ContactKind, JointArcs};
-use crate::plan::direct::{DirectSolution, SATURATED};
+use crate::plan::common::arcs::{ArcKind, Arcs, Contact, ContactKind, JointArcs, SmoothArc};
+use crate::plan::common::hold::{Hold, HOLD_BUFFER_RAD};
+use crate::plan::direct::{DirectSolution, JOINT_LIMIT_BUFFER_RAD, SATURATED};
 
 /// A stretch of intervals with the same class: (class, start, end, integral of the
 /// scaled torque (s), intervals).
@@ -174,12 +177,178 @@ fn contacts<const N: usize>(s: &DirectSolution<N>, margin: f64) -> Vec<Contact> 
     out
 }
 
+/// A node on a joint's bound: within this of the node bound (rad). Where the optimum
+/// rides a limit, the direct solution's nodes chatter beside the bound: 3e-8 to 5e-6
+/// below it, with strays to 4.6e-5 (arm3_global_discs, 232 intervals); 1e-4 is 5 % of
+/// the node buffer.
+const ON_BOUND_RAD: f64 = 1e-4;
+
+/// What holds each non-bang arc of `joints`: a joint limit where at least half of the
+/// nodes inside the arc (two at least) sit on the node bound of one limit, a clearance
+/// where a clearance boundary arc overlaps it, else unresolved. A joint-limit arc becomes
+/// a [`Hold`] at the limit less [`HOLD_BUFFER_RAD`], and its joint's blips beside it are
+/// dropped ([`without_blips`]).
+pub fn classify<const N: usize>(
+    s: &DirectSolution<N>,
+    joints: &mut [JointArcs],
+    contacts: &[Contact],
+    limits: &[[f64; 2]; N],
+) -> (Vec<SmoothArc>, Vec<Hold>) {
+    let times = s.times();
+    let mut smooth = vec![];
+    let mut holds = vec![];
+    for (j, arcs) in joints.iter_mut().enumerate() {
+        // (kind, constraint, held position) of each non-bang arc, in order.
+        let mut found: Vec<(ArcKind, String, Option<f64>)> = vec![];
+        for (a, &sign) in arcs.signs.iter().enumerate() {
+            if sign != 0 {
+                continue;
+            }
+            let (start, end) = arc_span(arcs, a, s.t_final);
+            let inside: Vec<f64> = times
+                .iter()
+                .zip(&s.nodes)
+                .filter(|(t, _)| **t >= start && **t <= end)
+                .map(|(_, x)| x.q[j])
+                .collect();
+            let [lo, hi] = limits[j];
+            let on = |bound: f64| {
+                let n = inside
+                    .iter()
+                    .filter(|q| (**q - bound).abs() <= ON_BOUND_RAD)
+                    .count();
+                bound.is_finite() && n >= 2 && 2 * n >= inside.len()
+            };
+            let riding = contacts
+                .iter()
+                .find(|c| c.kind == ContactKind::BoundaryArc && c.time < end && c.until > start);
+            let side = if on(hi - JOINT_LIMIT_BUFFER_RAD) {
+                Some((hi, "upper", hi - HOLD_BUFFER_RAD))
+            } else if on(lo + JOINT_LIMIT_BUFFER_RAD) {
+                Some((lo, "lower", lo + HOLD_BUFFER_RAD))
+            } else {
+                None
+            };
+            found.push(if let Some((limit, side, at)) = side {
+                (
+                    ArcKind::JointLimit,
+                    format!(
+                        "q{} on its {side} limit {limit} rad (held at {at} rad)",
+                        j + 1
+                    ),
+                    Some(at),
+                )
+            } else if let Some(c) = riding {
+                (
+                    ArcKind::Clearance,
+                    format!(
+                        "link {} at the margin from obstacle {} from {:.6} to {:.6} s",
+                        c.link, c.obstacle, c.time, c.until
+                    ),
+                    None,
+                )
+            } else {
+                (
+                    ArcKind::Unresolved,
+                    "no joint limit or clearance is active over the arc (a singular arc is \
+                     not solved)"
+                        .into(),
+                    None,
+                )
+            });
+        }
+        let held: Vec<bool> = found.iter().map(|f| f.2.is_some()).collect();
+        if held.iter().any(|&h| h) {
+            *arcs = without_blips(arcs, &held, s.t_final);
+        }
+        // Blips are bang arcs: the k-th non-bang arc stays the k-th.
+        let zeros = arcs.signs.iter().enumerate().filter(|(_, &x)| x == 0);
+        for ((a, _), (kind, constraint, at)) in zeros.zip(found) {
+            let (start, end) = arc_span(arcs, a, s.t_final);
+            if let Some(at_rad) = at {
+                holds.push(Hold {
+                    joint: j,
+                    arc: a,
+                    at_rad,
+                });
+            }
+            smooth.push(SmoothArc {
+                kind,
+                joint: j + 1,
+                index: a,
+                start,
+                end,
+                constraint,
+                solved: false,
+            });
+        }
+    }
+    (smooth, holds)
+}
+
+/// Start and end of arc `a` of `arcs` (s).
+fn arc_span(arcs: &JointArcs, a: usize, t_final: f64) -> (f64, f64) {
+    let start = if a == 0 { 0.0 } else { arcs.switches[a - 1] };
+    (start, arcs.switches.get(a).copied().unwrap_or(t_final))
+}
+
+/// `arcs` without the blips beside its held arcs (`held`: which of its non-bang arcs
+/// are): a bang arc shorter than [`SWITCH_SPAN`] T within 2 [`SWITCH_SPAN`] T of a held
+/// arc, between it and a bang arc (merged, the switch at the blip's middle) or between two
+/// arcs of the same sign (the three merged). Around a joint limit the direct solution
+/// chatters into such blips (arm3_optimal_free: + for 1.1 ms, 2.4 ms after the arc;
+/// arm3_optimal_discs: + for 0.3 ms on either side), and the exact solve with them
+/// stalls where they would shrink to nothing (200 iterations, dual infeasibility 3e-6).
+fn without_blips(arcs: &JointArcs, held: &[bool], t_final: f64) -> JointArcs {
+    let mut a = arcs.clone();
+    let short = SWITCH_SPAN * t_final;
+    let near_hold = |a: &JointArcs, k: usize| {
+        let (s0, s1) = arc_span(a, k, t_final);
+        let mut z = 0;
+        (0..a.signs.len()).any(|i| {
+            if a.signs[i] != 0 {
+                return false;
+            }
+            z += 1;
+            let (h0, h1) = arc_span(a, i, t_final);
+            held.get(z - 1).copied().unwrap_or(false)
+                && s0 <= h1 + 2.0 * short
+                && s1 >= h0 - 2.0 * short
+        })
+    };
+    loop {
+        let n = a.signs.len();
+        let blip = (1..n.saturating_sub(1)).find(|&k| {
+            let (s0, s1) = arc_span(&a, k, t_final);
+            a.signs[k] != 0 && s1 - s0 < short && near_hold(&a, k)
+        });
+        let Some(k) = blip else {
+            return a;
+        };
+        let (before, after) = (a.signs[k - 1], a.signs[k + 1]);
+        if before != 0 && before == after {
+            a.signs.drain(k..=k + 1);
+            a.switches.drain(k - 1..=k);
+        } else {
+            let mid = 0.5 * (a.switches[k - 1] + a.switches[k]);
+            a.signs.remove(k);
+            a.switches.remove(k);
+            a.switches[k - 1] = mid;
+        }
+    }
+}
+
 /// The arcs and contacts of a direct solution (`margin`: the clearance it was solved
-/// for, m).
-pub fn extract<const N: usize>(s: &DirectSolution<N>, margin: f64) -> Arcs {
+/// for, m; `limits`: the joints' position limits, rad).
+pub fn extract<const N: usize>(s: &DirectSolution<N>, margin: f64, limits: &[[f64; 2]; N]) -> Arcs {
+    let mut joints: Vec<JointArcs> = (0..N).map(|j| joint_arcs(s, j)).collect();
+    let contacts = contacts(s, margin);
+    let (smooth, holds) = classify(s, &mut joints, &contacts, limits);
     Arcs {
-        joints: (0..N).map(|j| joint_arcs(s, j)).collect(),
-        contacts: contacts(s, margin),
+        joints,
+        contacts,
+        smooth,
+        holds,
     }
 }
 
@@ -283,6 +452,49 @@ mod tests {
         assert_eq!(a.signs, vec![-1, 1]);
         assert_eq!(a.switches.len(), 1, "{:?}", a.switches);
         assert!((a.switches[0] - 0.0025).abs() < 1e-15, "{:?}", a.switches);
+    }
+
+    #[test]
+    fn blips_beside_a_held_arc_merge_and_others_stay() {
+        // arm3_optimal_discs' wrist on 40 intervals of T = 0.35 s: + - [+ 0.3 ms] ~
+        // [+ 0.2 ms] - + - +, the short + arcs chatter beside the limit.
+        let t = 0.35;
+        let arcs = JointArcs {
+            signs: vec![1, -1, 1, 0, 1, -1, 1, -1, 1],
+            switches: vec![0.066, 0.1400, 0.1403, 0.2050, 0.2052, 0.279, 0.304, 0.326],
+        };
+        let a = without_blips(&arcs, &[true], t);
+        assert_eq!(a.signs, vec![1, -1, 0, -1, 1, -1, 1]);
+        // Each merged switch sits at its blip's middle.
+        let want = [0.066, 0.14015, 0.2051, 0.279, 0.304, 0.326];
+        for (x, y) in a.switches.iter().zip(want) {
+            assert!((x - y).abs() < 1e-12, "{:?}", a.switches);
+        }
+        // arm3_optimal_free's: - for 2.4 ms after the arc, then + for 1.1 ms. Both are
+        // shorter than 1 % of T and merge into the arc in turn, its exit at the middle of
+        // the second.
+        let arcs = JointArcs {
+            signs: vec![1, -1, 0, -1, 1, -1, 1],
+            switches: vec![0.0663, 0.1503, 0.1693, 0.1717, 0.1728, 0.2661],
+        };
+        let a = without_blips(&arcs, &[true], 0.315);
+        assert_eq!(a.signs, vec![1, -1, 0, -1, 1]);
+        let want = [
+            0.0663,
+            0.1503,
+            0.5 * (0.5 * (0.1693 + 0.1717) + 0.1728),
+            0.2661,
+        ];
+        for (x, y) in a.switches.iter().zip(want) {
+            assert!((x - y).abs() < 1e-12, "{:?}", a.switches);
+        }
+        // Not beside a held arc (an unresolved one), or far from it: kept.
+        assert_eq!(without_blips(&arcs, &[false], 0.315), arcs);
+        let far = JointArcs {
+            signs: vec![1, -1, 0, -1, 1, -1, 1],
+            switches: vec![0.0663, 0.1503, 0.1693, 0.2300, 0.2311, 0.2661],
+        };
+        assert_eq!(without_blips(&far, &[true], 0.315), far);
     }
 
     #[test]

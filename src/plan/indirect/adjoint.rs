@@ -322,6 +322,8 @@ pub fn certify_with<const N: usize>(
     let structure = arcs::Arcs {
         joints,
         contacts: vec![],
+        smooth: vec![],
+        holds: vec![],
     }
     .structure();
     Extremal {

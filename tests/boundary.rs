@@ -1,0 +1,116 @@
+//! Boundary arcs: where the optimum rides a joint limit, the plan holds the joint there
+//! with the torque the constraint fixes, with exact entry and exit times, instead of the
+//! direct transcription's chatter.
+
+use std::path::Path;
+use toparm::check::plan::swings;
+use toparm::plan::common::arcs::ArcKind;
+use toparm::plan::common::hold::HOLD_BUFFER_RAD;
+use toparm::scenario::Scenario;
+
+fn scenario(name: &str) -> Scenario {
+    Scenario::from_file(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.toml")),
+    )
+    .unwrap()
+}
+
+#[test]
+fn the_wrist_rides_its_limit_on_a_held_arc_with_smooth_torque() {
+    let s = scenario("arm3_optimal_free");
+    let p = toparm::pipeline::plan(&s).unwrap();
+    let r = p.refinement().unwrap();
+    assert!(r.exact, "{}", r.exact_note);
+    assert_eq!(r.arcs.len(), 1, "{:?}", r.arcs);
+    let a = &r.arcs[0];
+    assert_eq!((a.kind, a.joint, a.solved), (ArcKind::JointLimit, 3, true));
+    // Measured: the arc from 0.150505 to 0.175029 s (25 ms).
+    assert!(a.end - a.start > 0.01, "{a:?}");
+    // The direct solution keeps its nodes 2e-3 rad inside the limit; holding the wrist
+    // 1e-4 inside it is faster: measured 1.7e-4 relative (0.3150071 against the 0.3150592
+    // of the first mesh, where the refinement stops).
+    let gain = (r.t_direct - r.t_final) / r.t_direct;
+    assert!(
+        gain > 1e-5,
+        "T {} against the direct {}",
+        r.t_final,
+        r.t_direct
+    );
+
+    // Independently, the reference engine's RK4 at 1e-5 s over the emitted schedule.
+    let chain = s.spec().chain::<3>().unwrap();
+    let mut e = toparm::sim::reference::Reference::new(chain);
+    let rep = toparm::sim::replay(&mut e, &p.schedule, s.start(), 1e-5).unwrap();
+    let hi = 2.6;
+    let held = hi - HOLD_BUFFER_RAD;
+    let mut worst_on_arc = 0.0f64;
+    let mut highest = f64::NEG_INFINITY;
+    for (t, x) in rep.times.iter().zip(&rep.states) {
+        highest = highest.max(x.q[2]);
+        if *t > a.start + 1e-4 && *t < a.end - 1e-4 {
+            worst_on_arc = worst_on_arc.max((x.q[2] - held).abs());
+        }
+    }
+    // On the arc the wrist stays at its held position: measured 1.6e-7 rad off it (the
+    // pieces of constant torque, 0.25 ms, that sample the smooth one, and the landing on
+    // the goal that moves them).
+    assert!(
+        worst_on_arc < 1e-6,
+        "q3 strays {worst_on_arc:e} rad off the arc"
+    );
+    // Nowhere past the limit, not even past the held position by more than the pieces'
+    // error.
+    assert!(highest <= held + 1e-6, "q3 reaches {highest}");
+    // The wrist's torque on the arc is smooth: the largest step between consecutive
+    // pieces is 0.08 % of its range (measured; the direct solution's steps there reach
+    // 100 %), but where u1 switches (u1 and u2 stay at their bounds: a step of u3 there
+    // is the held torque's jump with them).
+    let arcs = p.schedule.arcs();
+    let worst_step = arcs
+        .windows(2)
+        .filter(|w| w[0].start >= a.start && w[1].end <= a.end)
+        .filter(|w| w[0].u[0] == w[1].u[0] && w[0].u[1] == w[1].u[1])
+        .map(|w| (w[1].u[2] - w[0].u[2]).abs() / 16.0)
+        .fold(0.0, f64::max);
+    assert!(worst_step < 0.01, "u3 steps by {worst_step} of its range");
+    // Total variation: u3 = +-~-+ switches 4 times; measured 3.05 swings.
+    let tv = swings(&p.schedule);
+    assert!(tv[2] <= 4.0 + 1.5, "{tv:?}");
+    assert!(
+        (tv[0] - 1.0).abs() < 1e-9 && (tv[1] - 2.0).abs() < 1e-9,
+        "{tv:?}"
+    );
+}
+
+/// Ignored: minutes of CPU and python3 with casadi and numpy. Run with
+/// `cargo test --release --test boundary -- --ignored --nocapture`.
+#[test]
+#[ignore = "measurement (minutes, needs python3 with casadi): the held arc against an independent direct solve whose limits hold at every RK4 substep"]
+fn the_held_arc_is_what_an_independent_fine_direct_solve_converges_to() {
+    use std::process::Command;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let file = root.join("scenarios/arm3_optimal_free.toml");
+    let s = Scenario::from_file(&file).unwrap();
+    let p = toparm::pipeline::plan(&s).unwrap();
+    let mut t_cas = vec![];
+    for n in [200, 400] {
+        let o = Command::new("python3")
+            .arg(root.join("scripts/casadi_limits.py"))
+            .arg(&file)
+            .args(["--n", &n.to_string(), "--coarse-n", "80"])
+            .output()
+            .expect("run python3 scripts/casadi_limits.py");
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let text = String::from_utf8_lossy(&o.stdout);
+        let v: serde_json::Value = serde_json::from_str(&text[text.find('{').unwrap()..]).unwrap();
+        let t = v["T"].as_f64().unwrap();
+        eprintln!("N = {n}: T = {t} (toparm {})", p.t_final);
+        t_cas.push(t);
+    }
+    // Piecewise-constant torques on N uniform intervals lie above the continuous
+    // optimum and fall towards it: measured 4.6e-6 (N = 200) and 2.1e-6 (N = 400) above
+    // the held arc's T, 9.9e-7 at N = 800, and the three extrapolate to 2e-8 above it.
+    let gap: Vec<f64> = t_cas.iter().map(|t| (t - p.t_final) / p.t_final).collect();
+    assert!(gap[1] > 0.0 && gap[1] < gap[0], "{gap:?}");
+    assert!(gap[1] < 3e-6, "{gap:?}");
+}
