@@ -114,12 +114,18 @@ class Arm:
         return [[0.0, 0.0], e, t]
 
 
-def load_scenario(path):
+def read_scenario(path):
+    """A scenario file and the model file it names (relative to it), as TOML tables."""
     with open(path, "rb") as f:
         sc = tomllib.load(f)
     here = os.path.dirname(os.path.abspath(path))
     with open(os.path.join(here, sc["model"]), "rb") as f:
         model = tomllib.load(f)
+    return sc, model
+
+
+def load_scenario(path):
+    sc, model = read_scenario(path)
     arm = Arm(model)
     start = [parse_angle(v) for v in sc.get("start", {}).get("q_rad", [0.0, 0.0])]
     goal = [parse_angle(v) for v in sc["goal"]["q_rad"]]

@@ -54,28 +54,15 @@ import math
 import os
 import sys
 import time
-import tomllib
 
 import casadi as ca
 import numpy as np
 
 
 # ---------------------------------------------------------------------------- inputs
-def parse_angle(v):
-    """toparm's angle syntax: a number, or a multiple of pi ("-2pi", "pi/2", "2*pi")."""
-    if isinstance(v, (int, float)):
-        return float(v)
-    t = v.strip().lower().replace(" ", "")
-    try:
-        return float(t)
-    except ValueError:
-        pass
-    num, den = t.split("/", 1) if "/" in t else (t, "1")
-    if not num.endswith("pi"):
-        raise ValueError(f"not an angle: {v!r}")
-    c = num[:-2].rstrip("*")
-    c = {"": 1.0, "+": 1.0, "-": -1.0}[c] if c in ("", "+", "-") else float(c)
-    return c * math.pi / float(den)
+# The angle syntax and the scenario reading are casadi_global.py's (the same folder).
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from casadi_global import parse_angle, read_scenario  # noqa: E402
 
 
 class Arm:
@@ -144,11 +131,7 @@ class Arm:
 
 
 def load_scenario(path):
-    with open(path, "rb") as f:
-        sc = tomllib.load(f)
-    here = os.path.dirname(os.path.abspath(path))
-    with open(os.path.join(here, sc["model"]), "rb") as f:
-        model = tomllib.load(f)
+    sc, model = read_scenario(path)
     arm = Arm(model)
     start = [parse_angle(v) for v in sc.get("start", {}).get("q_rad", [0.0] * arm.n)]
     goal = [parse_angle(v) for v in sc["goal"]["q_rad"]]
