@@ -23,7 +23,8 @@
 //!   motion, faint) and, where the motion touches an obstacle, `world/contacts/arm`,
 //!   `world/contacts/points` and `cspace/contacts` (labelled with time, link and kind);
 //! - `error/SOURCE`: max |x(T) - x_plan(T)| at the final time;
-//! - `summary` (static): the trials and their checks, as markdown.
+//! - `summary` (static): the plan, its non-bang arcs (what each rides) and the trials and
+//!   their checks, as markdown.
 
 use super::{thinned, tracks, Track};
 use crate::base::atomic::{commit_temp, temp_path};
@@ -271,6 +272,7 @@ fn summary_markdown(run: &Run, trials: &[Trial]) -> String {
             "**Plan:** {}, T = {:.10} s (solved in {:.3} s)\n\n",
             p.label, p.t_final, p.solve_s
         );
+        m += &arcs_markdown(p);
     }
     m += "| trial | check | result | measured |\n|---|---|---|---|\n";
     for t in trials {
@@ -296,6 +298,32 @@ fn summary_markdown(run: &Run, trials: &[Trial]) -> String {
         );
     }
     m
+}
+
+/// The refined plan's non-bang arcs as a table: joint, kind, times, the constraint each
+/// rides and whether the plan solves it (empty where there are none).
+fn arcs_markdown(p: &crate::plan::outcome::Plan) -> String {
+    let Some(r) = p.refinement().filter(|r| !r.arcs.is_empty()) else {
+        return String::new();
+    };
+    let mut m = "**Non-bang arcs:**\n\n| torque | kind | from (s) | to (s) | constraint | solved |\n                 |---|---|---|---|---|---|\n"
+        .to_string();
+    for a in &r.arcs {
+        m += &format!(
+            "| u{} | {} | {:.6} | {:.6} | {} | {} |\n",
+            a.joint,
+            a.kind.name(),
+            a.start,
+            a.end,
+            a.constraint.replace('|', "\\|"),
+            if a.solved {
+                "yes"
+            } else {
+                "no: the direct torques"
+            }
+        );
+    }
+    m + "\n"
 }
 
 /// Writes the scenario's recording to `path` (a temporary name, renamed when complete).

@@ -53,6 +53,17 @@ pub enum ArcKind {
     Unresolved,
 }
 
+impl ArcKind {
+    /// Its name in the JSON reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            ArcKind::JointLimit => "joint_limit",
+            ArcKind::Clearance => "clearance",
+            ArcKind::Unresolved => "unresolved",
+        }
+    }
+}
+
 /// A non-bang arc of one joint's torque: what holds it, and whether the plan solves it.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct SmoothArc {
@@ -133,4 +144,16 @@ pub fn bang_bang_schedule<const N: usize>(
     let first: Vec<f64> = joints.iter().map(|j| j.signs[0] as f64).collect();
     let switches: Vec<Vec<f64>> = joints.iter().map(|j| j.switches.clone()).collect();
     Schedule::bang_bang(t_final, &switches, &first, &chain.torque_limits())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ArcKind;
+
+    #[test]
+    fn an_arc_kind_is_named_as_in_the_json() {
+        for k in [ArcKind::JointLimit, ArcKind::Clearance, ArcKind::Unresolved] {
+            assert_eq!(serde_json::to_value(k).unwrap(), k.name());
+        }
+    }
 }
