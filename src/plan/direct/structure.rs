@@ -259,9 +259,11 @@ pub fn classify<const N: usize>(
         }
         let held: Vec<bool> = found.iter().map(|f| f.2.is_some()).collect();
         if held.iter().any(|&h| h) {
-            *arcs = without_blips(arcs, &held, s.t_final);
+            let (cleaned, kept) = without_blips(arcs, &held, s.t_final);
+            *arcs = cleaned;
+            let mut all = found.into_iter().map(Some).collect::<Vec<_>>();
+            found = kept.iter().filter_map(|&k| all[k].take()).collect();
         }
-        // Blips are bang arcs: the k-th non-bang arc stays the k-th.
         let zeros = arcs.signs.iter().enumerate().filter(|(_, &x)| x == 0);
         for ((a, _), (kind, constraint, at)) in zeros.zip(found) {
             let (start, end) = arc_span(arcs, a, s.t_final);
@@ -294,24 +296,24 @@ fn arc_span(arcs: &JointArcs, a: usize, t_final: f64) -> (f64, f64) {
 
 /// `arcs` without the blips beside its held arcs (`held`: which of its non-bang arcs
 /// are): a bang arc shorter than [`SWITCH_SPAN`] T within 2 [`SWITCH_SPAN`] T of a held
-/// arc, between it and a bang arc (merged, the switch at the blip's middle) or between two
-/// arcs of the same sign (the three merged). Around a joint limit the direct solution
+/// arc, between it and a bang arc (merged, the switch at the blip's middle), between two
+/// arcs of the same sign or between two held arcs (the three merged). Returns the arcs and
+/// which of the original non-bang arcs each of theirs is. Around a joint limit the direct solution
 /// chatters into such blips (arm3_optimal_free: + for 1.1 ms, 2.4 ms after the arc;
 /// arm3_optimal_discs: + for 0.3 ms on either side), and the exact solve with them
 /// stalls where they would shrink to nothing (200 iterations, dual infeasibility 3e-6).
-fn without_blips(arcs: &JointArcs, held: &[bool], t_final: f64) -> JointArcs {
+fn without_blips(arcs: &JointArcs, held: &[bool], t_final: f64) -> (JointArcs, Vec<usize>) {
     let mut a = arcs.clone();
     let short = SWITCH_SPAN * t_final;
-    let near_hold = |a: &JointArcs, k: usize| {
+    // Which of the original non-bang arcs each of `a`'s is.
+    let mut origin: Vec<usize> = (0..held.len()).collect();
+    let zero_at = |a: &JointArcs, i: usize| a.signs[..i].iter().filter(|&&x| x == 0).count();
+    let near_hold = |a: &JointArcs, origin: &[usize], k: usize| {
         let (s0, s1) = arc_span(a, k, t_final);
-        let mut z = 0;
         (0..a.signs.len()).any(|i| {
-            if a.signs[i] != 0 {
-                return false;
-            }
-            z += 1;
             let (h0, h1) = arc_span(a, i, t_final);
-            held.get(z - 1).copied().unwrap_or(false)
+            a.signs[i] == 0
+                && held[origin[zero_at(a, i)]]
                 && s0 <= h1 + 2.0 * short
                 && s1 >= h0 - 2.0 * short
         })
@@ -320,13 +322,20 @@ fn without_blips(arcs: &JointArcs, held: &[bool], t_final: f64) -> JointArcs {
         let n = a.signs.len();
         let blip = (1..n.saturating_sub(1)).find(|&k| {
             let (s0, s1) = arc_span(&a, k, t_final);
-            a.signs[k] != 0 && s1 - s0 < short && near_hold(&a, k)
+            a.signs[k] != 0 && s1 - s0 < short && near_hold(&a, &origin, k)
         });
         let Some(k) = blip else {
-            return a;
+            return (a, origin);
         };
         let (before, after) = (a.signs[k - 1], a.signs[k + 1]);
-        if before != 0 && before == after {
+        let both_held = before == 0
+            && after == 0
+            && held[origin[zero_at(&a, k - 1)]]
+            && held[origin[zero_at(&a, k + 1)]];
+        if (before != 0 && before == after) || both_held {
+            if both_held {
+                origin.remove(zero_at(&a, k + 1));
+            }
             a.signs.drain(k..=k + 1);
             a.switches.drain(k - 1..=k);
         } else {
@@ -463,7 +472,8 @@ mod tests {
             signs: vec![1, -1, 1, 0, 1, -1, 1, -1, 1],
             switches: vec![0.066, 0.1400, 0.1403, 0.2050, 0.2052, 0.279, 0.304, 0.326],
         };
-        let a = without_blips(&arcs, &[true], t);
+        let (a, kept) = without_blips(&arcs, &[true], t);
+        assert_eq!(kept, vec![0]);
         assert_eq!(a.signs, vec![1, -1, 0, -1, 1, -1, 1]);
         // Each merged switch sits at its blip's middle.
         let want = [0.066, 0.14015, 0.2051, 0.279, 0.304, 0.326];
@@ -477,7 +487,7 @@ mod tests {
             signs: vec![1, -1, 0, -1, 1, -1, 1],
             switches: vec![0.0663, 0.1503, 0.1693, 0.1717, 0.1728, 0.2661],
         };
-        let a = without_blips(&arcs, &[true], 0.315);
+        let (a, _) = without_blips(&arcs, &[true], 0.315);
         assert_eq!(a.signs, vec![1, -1, 0, -1, 1]);
         let want = [
             0.0663,
@@ -489,12 +499,21 @@ mod tests {
             assert!((x - y).abs() < 1e-12, "{:?}", a.switches);
         }
         // Not beside a held arc (an unresolved one), or far from it: kept.
-        assert_eq!(without_blips(&arcs, &[false], 0.315), arcs);
+        assert_eq!(without_blips(&arcs, &[false], 0.315).0, arcs);
         let far = JointArcs {
             signs: vec![1, -1, 0, -1, 1, -1, 1],
             switches: vec![0.0663, 0.1503, 0.1693, 0.2300, 0.2311, 0.2661],
         };
-        assert_eq!(without_blips(&far, &[true], 0.315), far);
+        assert_eq!(without_blips(&far, &[true], 0.315).0, far);
+        // Two held arcs with a blip between: one arc.
+        let two = JointArcs {
+            signs: vec![1, -1, 0, 1, 0, -1, 1],
+            switches: vec![0.0663, 0.1503, 0.1693, 0.1700, 0.1900, 0.2661],
+        };
+        let (a, kept) = without_blips(&two, &[true, true], 0.315);
+        assert_eq!(a.signs, vec![1, -1, 0, -1, 1]);
+        assert_eq!(a.switches, vec![0.0663, 0.1503, 0.1900, 0.2661]);
+        assert_eq!(kept, vec![0]);
     }
 
     #[test]
