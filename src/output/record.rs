@@ -306,8 +306,9 @@ fn arcs_markdown(p: &crate::plan::outcome::Plan) -> String {
     let Some(r) = p.refinement().filter(|r| !r.arcs.is_empty()) else {
         return String::new();
     };
-    let mut m = "**Non-bang arcs:**\n\n| torque | kind | from (s) | to (s) | constraint | solved |\n                 |---|---|---|---|---|---|\n"
-        .to_string();
+    let mut m = String::from("**Non-bang arcs:**\n\n");
+    m += "| torque | kind | from (s) | to (s) | constraint | solved |\n";
+    m += "|---|---|---|---|---|---|\n";
     for a in &r.arcs {
         m += &format!(
             "| u{} | {} | {:.6} | {:.6} | {} | {} |\n",
