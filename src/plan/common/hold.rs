@@ -9,14 +9,13 @@ use crate::base::ode::rk4_second_order;
 use crate::base::schedule::{Arc, Schedule};
 use crate::error::{Error, Result};
 use crate::plan::common::State;
-use serde::Serialize;
 
 /// How far inside its limit a boundary arc holds a joint (rad): room for the engines'
 /// own integration error, as the clearance buffer is.
 pub const HOLD_BUFFER_RAD: f64 = 1e-4;
 
 /// One joint's boundary arc on a position limit.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Hold {
     /// The joint (0-based).
     pub joint: usize,
@@ -92,13 +91,12 @@ pub fn held_accel<T: Real, const N: usize>(
     (a, u)
 }
 
-/// A motion of bang-bang arcs and boundary arcs: per joint its signs (0 on a hold) and
-/// switch times, the holds, and T (s).
+/// A motion of bang-bang arcs and boundary arcs: per joint its signs (0 on a held arc)
+/// and switch times, and T (s).
 #[derive(Clone, Debug)]
 pub struct HeldMotion<'a> {
     pub signs: &'a [Vec<i8>],
     pub switches: &'a [Vec<f64>],
-    pub holds: &'a [Hold],
     pub t_final: f64,
 }
 
@@ -113,13 +111,34 @@ impl HeldMotion<'_> {
         b.dedup();
         b
     }
-    /// Each joint's sign on the stretch around `t` (s).
-    fn signs_at(&self, t: f64) -> Vec<i8> {
-        self.signs
+    /// On the stretch around `t` (s): the held joints, and every torque at its bound (0
+    /// for the held ones, N m).
+    fn stretch<const N: usize>(&self, t: f64, umax: &[f64; N]) -> (Vec<usize>, [f64; N]) {
+        let signs: Vec<i8> = self
+            .signs
             .iter()
             .zip(self.switches)
             .map(|(s, sw)| s[sw.iter().filter(|&&x| x <= t).count().min(s.len() - 1)])
-            .collect()
+            .collect();
+        let held = (0..N).filter(|&j| signs[j] == 0).collect();
+        (held, std::array::from_fn(|j| f64::from(signs[j]) * umax[j]))
+    }
+}
+
+/// `n` RK4 steps of `span` / n (s) of the motion with `held` on their limits and the
+/// other torques `bang`.
+fn advance<const N: usize>(
+    chain: &impl Dynamics<N>,
+    (q, qd): (&mut [f64; N], &mut [f64; N]),
+    span: f64,
+    n: usize,
+    bang: &[f64; N],
+    held: &[usize],
+) {
+    for _ in 0..n {
+        (*q, *qd) = rk4_second_order(q, qd, span / n as f64, |x, v| {
+            held_accel(chain, x, v, bang, held).0
+        });
     }
 }
 
@@ -144,9 +163,7 @@ pub fn held_schedule<const N: usize>(
         if b <= a {
             continue;
         }
-        let signs = motion.signs_at(0.5 * (a + b));
-        let held: Vec<usize> = (0..N).filter(|&j| signs[j] == 0).collect();
-        let bang: [f64; N] = std::array::from_fn(|j| f64::from(signs[j]) * umax[j]);
+        let (held, bang) = motion.stretch(0.5 * (a + b), &umax);
         let pieces = if held.is_empty() {
             1
         } else {
@@ -162,11 +179,7 @@ pub fn held_schedule<const N: usize>(
             };
             let step = |q: &mut [f64; N], qd: &mut [f64; N], span: f64| {
                 let n = crate::base::ode::steps_for(span, piece / 4.0);
-                for _ in 0..n {
-                    (*q, *qd) = rk4_second_order(q, qd, span / n as f64, |x, v| {
-                        held_accel(chain, x, v, &bang, &held).0
-                    });
-                }
+                advance(chain, (q, qd), span, n, &bang, &held);
             };
             let u = if held.is_empty() {
                 bang
@@ -208,15 +221,9 @@ pub fn held_end<const N: usize>(
     let umax = chain.torque_limits();
     let (mut q, mut qd) = (start.q, start.qd);
     for w in motion.breaks().windows(2) {
-        let signs = motion.signs_at(0.5 * (w[0] + w[1]));
-        let held: Vec<usize> = (0..N).filter(|&j| signs[j] == 0).collect();
-        let bang: [f64; N] = std::array::from_fn(|j| f64::from(signs[j]) * umax[j]);
+        let (held, bang) = motion.stretch(0.5 * (w[0] + w[1]), &umax);
         let n = crate::base::ode::steps_for(w[1] - w[0], dt);
-        for _ in 0..n {
-            (q, qd) = rk4_second_order(&q, &qd, (w[1] - w[0]) / n as f64, |x, v| {
-                held_accel(chain, x, v, &bang, &held).0
-            });
-        }
+        advance(chain, (&mut q, &mut qd), w[1] - w[0], n, &bang, &held);
     }
     State { q, qd }
 }
@@ -271,7 +278,6 @@ mod tests {
             let motion = HeldMotion {
                 signs: &signs,
                 switches: &sw,
-                holds: &[],
                 t_final: 2.0 * t1,
             };
             held_end(&chain, start, &motion, 1e-5)
@@ -287,17 +293,10 @@ mod tests {
         }
         let t1 = 0.5 * (lo + hi);
         let entry = 2.0 * t1;
-        let at = rate_at(t1).q[1];
         let sw = [vec![], vec![t1, entry, entry + 0.02], vec![]];
-        let holds = [Hold {
-            joint: 1,
-            arc: 2,
-            at_rad: at,
-        }];
         let motion = HeldMotion {
             signs: &signs,
             switches: &sw,
-            holds: &holds,
             t_final: entry + 0.03,
         };
         let exact = held_end(&chain, start, &motion, 1e-5);

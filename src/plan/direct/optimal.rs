@@ -848,7 +848,6 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
         let motion = hold::HeldMotion {
             signs: &signs,
             switches: &t.switches,
-            holds: &structure.holds,
             t_final: t.t_final,
         };
         let sampled = hold::held_schedule(s.chain, s.start, &motion, HOLD_PIECE_S)?;
