@@ -380,14 +380,10 @@ impl PlanCheck for Chatter {
             }
         }
         let tv = swings(sched);
-        let switches: Vec<usize> = r
-            .structure
-            .split(',')
-            .map(|u| {
-                u.split_once('=')
-                    .map_or(0, |(_, s)| s.len().saturating_sub(1))
-            })
-            .collect();
+        // Each joint's switches: its arcs less one (a non-bang arc's ends count).
+        let switches: Vec<usize> = crate::plan::common::Structure::parse(&r.structure)
+            .map(|st| st.u.iter().map(|u| u.len().saturating_sub(1)).collect())
+            .unwrap_or_default();
         let over: Vec<usize> = (0..n)
             .filter(|&j| tv[j] > switches.get(j).copied().unwrap_or(0) as f64 + CHATTER_SWINGS)
             .collect();

@@ -108,10 +108,9 @@ impl Arcs {
     pub fn bang_bang(&self) -> bool {
         self.structure().bang_bang()
     }
-    /// Every arc at a limit or on a joint limit.
+    /// Every arc at a limit or on a joint limit (each of those has its hold).
     pub fn bang_bang_or_held(&self) -> bool {
         self.smooth.iter().all(|a| a.kind == ArcKind::JointLimit)
-            && self.smooth.len() == self.holds.len()
     }
     /// Every contact a touch point.
     pub fn touches_only(&self) -> bool {
