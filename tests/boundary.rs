@@ -8,12 +8,9 @@ use toparm::plan::common::arcs::ArcKind;
 use toparm::plan::common::hold::HOLD_BUFFER_RAD;
 use toparm::scenario::Scenario;
 
-fn scenario(name: &str) -> Scenario {
-    Scenario::from_file(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.toml")),
-    )
-    .unwrap()
-}
+mod common;
+
+use common::scenario;
 
 #[test]
 fn the_wrist_rides_its_limit_on_a_held_arc_with_smooth_torque() {

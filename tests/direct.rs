@@ -13,12 +13,9 @@ use toparm::plan::indirect::pmp;
 use toparm::plan::path::{self as phase, PhaseOptions};
 use toparm::scenario::Scenario;
 
-fn scenario(name: &str) -> Scenario {
-    Scenario::from_file(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.toml")),
-    )
-    .unwrap()
-}
+mod common;
+
+use common::scenario;
 
 #[test]
 fn direct_refinement_from_a_straight_line_reaches_the_type3_extremal() {

@@ -15,6 +15,14 @@ pub fn model(name: &str) -> ArmSpec {
     .unwrap()
 }
 
+/// The scenario `scenarios/NAME.toml` of the repository.
+pub fn scenario(name: &str) -> toparm::scenario::Scenario {
+    toparm::scenario::Scenario::from_file(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.toml")),
+    )
+    .unwrap()
+}
+
 /// A fresh, empty folder under the system temp dir, unique to this process, `name` and
 /// call; it is removed with everything in it when the value is dropped, so no test can
 /// pass on an earlier run's leftovers.
