@@ -231,16 +231,20 @@ pub fn held_end<const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::base::model::ArmSpec;
+    use crate::base::model::{ArmSpec, Chain};
 
-    #[test]
-    fn a_held_joint_does_not_accelerate_and_the_dynamics_hold() {
-        let chain = ArmSpec::from_file(
+    fn planar3() -> Chain<3> {
+        ArmSpec::from_file(
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/planar3.toml"),
         )
         .unwrap()
         .chain::<3>()
-        .unwrap();
+        .unwrap()
+    }
+
+    #[test]
+    fn a_held_joint_does_not_accelerate_and_the_dynamics_hold() {
+        let chain = planar3();
         let q = [0.3, -1.1, 2.5];
         let qd = [2.0, -1.0, 0.0];
         let u = [40.0, -20.0, 0.0];
@@ -262,12 +266,7 @@ mod tests {
 
     #[test]
     fn sampled_held_torques_miss_the_held_motion_by_the_square_of_the_piece() {
-        let chain = ArmSpec::from_file(
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/planar3.toml"),
-        )
-        .unwrap()
-        .chain::<3>()
-        .unwrap();
+        let chain = planar3();
         // The elbow accelerates, decelerates to zero rate, is held there while the other
         // joints keep accelerating, then released with -: the entry found by bisection
         // on the rate.
