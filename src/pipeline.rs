@@ -355,13 +355,26 @@ fn plan_optimal_n<const N: usize>(
         Some(e) => format!("optimal, certified bang-bang {}", e.structure),
         None => {
             let held = r.arcs.iter().filter(|a| a.solved).count();
+            let smoothed = r.regularised.as_ref().filter(|g| g.accepted);
             format!(
                 "optimal, {} {}, {} contact(s){}",
-                if r.exact { "exact" } else { "direct" },
+                if r.exact {
+                    "exact"
+                } else if smoothed.is_some() {
+                    "regularised"
+                } else {
+                    "direct"
+                },
                 r.structure,
                 r.contacts.len(),
                 if held > 0 {
                     format!(", {held} arc(s) held on a joint limit")
+                } else if let Some(g) = smoothed {
+                    format!(
+                        ", {} arc(s) smoothed (T {:.1e} above the direct optimum)",
+                        r.arcs.len(),
+                        g.gap_rel.unwrap_or(f64::NAN)
+                    )
                 } else {
                     String::new()
                 }

@@ -23,9 +23,8 @@ fn the_wrist_rides_its_limit_on_a_held_arc_with_smooth_torque() {
     assert_eq!((a.kind, a.joint, a.solved), (ArcKind::JointLimit, 3, true));
     // Measured: the arc from 0.150505 to 0.175029 s (25 ms).
     assert!(a.end - a.start > 0.01, "{a:?}");
-    // The direct solution keeps its nodes 2e-3 rad inside the limit; holding the wrist
-    // 1e-4 inside it is faster: measured 1.7e-4 relative (0.3150071 against the 0.3150592
-    // of the first mesh, where the refinement stops).
+    // The held arc beats the direct solution of the first mesh, where the refinement
+    // stops: measured 9.7e-5 relative (0.3150071 against 0.3150377).
     let gain = (r.t_direct - r.t_final) / r.t_direct;
     assert!(
         gain > 1e-5,
@@ -77,6 +76,55 @@ fn the_wrist_rides_its_limit_on_a_held_arc_with_smooth_torque() {
         (tv[0] - 1.0).abs() < 1e-9 && (tv[1] - 2.0).abs() < 1e-9,
         "{tv:?}"
     );
+}
+
+#[test]
+fn the_direct_limits_hold_between_the_nodes_without_the_old_node_buffer() {
+    // exact = false: the direct solution's own torques, polished, are the plan.
+    let s = scenario("arm3_limit_chatters");
+    let p = toparm::pipeline::plan(&s).unwrap();
+    let r = p.refinement().unwrap();
+    // Limits at every substep end, 1e-4 rad inside: the dense replay never passes one.
+    assert_eq!(r.dense.joint_limit_excursion, 0.0, "{:?}", r.dense);
+    // With the nodes 2e-3 rad inside and no rows between them the same solve gave
+    // 0.3150297683 s; now 0.3150071321 s, 1.0e-7 relative above the held arc's
+    // 0.3150071004 s. The bar: at least 1e-5 relative below the old T.
+    let old = 0.3150297683;
+    assert!(r.t_direct < old * (1.0 - 1e-5), "T_direct {}", r.t_direct);
+}
+
+#[test]
+fn an_unresolved_arc_is_smoothed_within_1e_6_of_the_direct_optimum() {
+    let s = scenario("arm3_singular_smoothed");
+    let p = toparm::pipeline::plan(&s).unwrap();
+    let r = p.refinement().unwrap();
+    assert!(!r.exact, "{}", r.exact_note);
+    let g = r.regularised.as_ref().expect("the regularised stage ran");
+    assert!(g.accepted, "{}", g.note);
+    assert_eq!(r.arcs.len(), 1, "{:?}", r.arcs);
+    let a = &r.arcs[0];
+    assert_eq!(
+        (a.kind, a.joint, a.solved_by),
+        (ArcKind::Unresolved, 2, "regularised")
+    );
+    // The plan's T against the direct optimum on the same mesh: measured -8.6e-8 (the
+    // landing on the goal moves T too), the regularised solve's own +8.3e-8.
+    let t_direct = g.t_direct.unwrap();
+    let gap = (p.t_final - t_direct) / t_direct;
+    assert!(gap.abs() < 1e-6, "plan T {} against {t_direct}", p.t_final);
+    assert_eq!(r.t_direct, t_direct);
+    // Smooth: the largest step of u2 between consecutive pieces inside the arc, where
+    // no other torque switches, as a fraction of its range. Measured 0.061; the direct
+    // solution's reach 0.52.
+    let arcs = p.schedule.arcs();
+    let worst = arcs
+        .windows(2)
+        .filter(|w| w[0].start >= a.start && w[1].end <= a.end)
+        .filter(|w| w[0].u[0] == w[1].u[0] && w[0].u[2] == w[1].u[2])
+        .map(|w| (w[1].u[1] - w[0].u[1]).abs() / 40.0)
+        .fold(0.0, f64::max);
+    assert!(worst < 0.1, "u2 steps by {worst} of its range");
+    assert!(g.max_step_direct > 0.3, "{g:?}");
 }
 
 /// Ignored: minutes of CPU and python3 with casadi and numpy. Run with

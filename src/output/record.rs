@@ -317,10 +317,10 @@ fn arcs_markdown(p: &crate::plan::outcome::Plan) -> String {
             a.start,
             a.end,
             a.constraint.replace('|', "\\|"),
-            if a.solved {
-                "yes"
-            } else {
-                "no: the direct torques"
+            match a.solved_by {
+                "exact" => "yes",
+                "regularised" => "smoothed: the direct solve with a torque-rate penalty",
+                _ => "no: the direct torques",
             }
         );
     }

@@ -83,6 +83,10 @@ pub struct SmoothArc {
     /// The plan's torque on this arc comes from the constraint, solved with exact entry
     /// and exit times; false where the direct solution's torques are the plan.
     pub solved: bool,
+    /// How the plan's torque on the arc was found: `exact` (solved as above),
+    /// `regularised` (the direct solve with a torque-rate penalty, smooth but not exact)
+    /// or `direct` (the direct solution's own torques).
+    pub solved_by: &'static str,
 }
 
 /// The arcs and contacts of a direct solution: its [`Structure`] with the switch times,

@@ -176,6 +176,36 @@ pub struct Refinement {
     pub dense: DenseCheck,
     /// The goal the plan ends at (rad).
     pub goal: Vec<f64>,
+    /// The torque-rate regularised solve, where the exact stage left non-bang arcs
+    /// unsolved.
+    pub regularised: Option<Regularisation>,
+}
+
+/// The regularised solve of the arcs the exact stage did not solve: the direct problem
+/// on the refined mesh with a torque-rate penalty inside those arcs, its weight cut
+/// tenfold from [`RATE_WEIGHT_S`] until T comes within [`RATE_GAP`] of the direct
+/// optimum.
+#[derive(Clone, Debug, Serialize)]
+pub struct Regularisation {
+    /// Its torques are the plan.
+    pub accepted: bool,
+    /// What it found, or why it is not the plan.
+    pub note: String,
+    /// The penalty's weight of the last solve (s) and the solves of the continuation.
+    pub weight_s: f64,
+    pub solves: usize,
+    /// T of the last solve (s), of the direct solve without the penalty on the same mesh
+    /// (s: the refined mesh with its intervals inside the arcs split to ARC_PIECE_S), and
+    /// (T - T_direct) / T_direct.
+    #[serde(rename = "T")]
+    pub t_final: Option<f64>,
+    #[serde(rename = "T_direct")]
+    pub t_direct: Option<f64>,
+    pub gap_rel: Option<f64>,
+    /// The largest step of a penalised torque between consecutive intervals, as a
+    /// fraction of its range 2 u_max: in the direct solution and in the last solve.
+    pub max_step_direct: f64,
+    pub max_step: Option<f64>,
 }
 
 /// The refined plan.
@@ -256,14 +286,35 @@ pub fn optimise<const N: usize, M: Dynamics<N>>(
     let structure = structure::extract(sol, run.planned, &s.chain.position_limits());
     let exact = run.exact(&structure, &refined, winner, &early)?;
     let signs = multiplier_signs(sol);
-    let solved: Vec<SmoothArc> = structure
+    let mut solved: Vec<SmoothArc> = structure
         .smooth
         .iter()
         .map(|a| solved_arc(a, &exact))
         .collect();
-    let (plan, polished) = match exact.plan {
-        Some(p) => (p, None),
-        None => run.direct_plan(sol, goal)?,
+    let smoothed = match exact.plan {
+        None if opts.exact && !solved.is_empty() => Some(run.regularise(&solved, sol, goal)),
+        _ => None,
+    };
+    let regularised = smoothed.as_ref().map(|r| r.report.clone());
+    let (plan, polished) = match (exact.plan, smoothed) {
+        (Some(p), _) => (p, None),
+        (None, Some(Smoothed { plan: Some(p), .. })) => {
+            for a in &mut solved {
+                a.solved_by = "regularised";
+            }
+            p
+        }
+        (None, _) => run.direct_plan(sol, goal, None)?,
+    };
+    // Where the plan is the regularised solve's, T_direct is the direct optimum it is
+    // measured to.
+    let t_direct = match &regularised {
+        Some(Regularisation {
+            accepted: true,
+            t_direct: Some(t),
+            ..
+        }) => *t,
+        _ => polished.as_ref().unwrap_or(sol).t_final,
     };
     let sol = polished.as_ref().unwrap_or(sol);
     let (schedule, t_final, dense_check, free) = plan;
@@ -287,7 +338,8 @@ pub fn optimise<const N: usize, M: Dynamics<N>>(
             exact_note: exact.note,
             solve_s: t0.elapsed().as_secs_f64(),
             t_final,
-            t_direct: sol.t_final,
+            t_direct,
+            regularised,
             rounds: refined.rounds.clone(),
             mesh_change: refined.change,
             mesh_converged: refined.converged,
@@ -556,7 +608,13 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
             full.max_substep_s = opts.coarse_substep_s;
             for (i, seed) in self.seeds.iter().enumerate() {
                 let mesh = self.coarse_mesh(seed);
-                match direct::solve(&self.problem(seed.goal), &mesh, &seed.trajectory, &full) {
+                let solved =
+                    direct::solve(&self.problem(seed.goal), &mesh, &seed.trajectory, &full)
+                        .or_else(|e| match e {
+                            Error::TimeLimit(_) => Err(e),
+                            _ => self.margin_homotopy(seed, &mesh, &full).map_err(|_| e),
+                        });
+                match solved {
                     Ok(sol) => {
                         outcomes[i].coarse_t = Some(sol.t_final);
                         outcomes[i].coarse_iterations = Some(sol.nlp.iterations);
@@ -571,6 +629,42 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
         // By T, equal T in the seeds' order.
         coarse.sort_by(|a, b| a.1.t_final.total_cmp(&b.1.t_final).then(a.0.cmp(&b.0)));
         Ok(coarse)
+    }
+
+    /// A seed that runs through an obstacle, solved with the margin raised in
+    /// [`HOMOTOPY_STEPS`] equal steps from below the seed's own least clearance to the
+    /// planned one, each solve started from the last. From such a seed IPOPT can end in
+    /// a local minimum of the infeasibility (a link stuck across a disc), whichever way
+    /// its iterates happen to go; at a margin the seed meets, the solve starts feasible
+    /// in the clearance and each step asks only a little more of it.
+    fn margin_homotopy(
+        &self,
+        seed: &Seed<N>,
+        mesh: &Mesh,
+        opts: &direct::DirectOptions,
+    ) -> Result<direct::DirectSolution<N>> {
+        let least = seed
+            .trajectory
+            .states
+            .iter()
+            .map(|x| self.s.clearance(x.q))
+            .fold(f64::INFINITY, f64::min);
+        if least >= self.planned {
+            return Err(Error::NoConvergence(
+                "the seed is clear: no margin homotopy".into(),
+            ));
+        }
+        let from = least - HOMOTOPY_BELOW_M;
+        let mut guess = seed.trajectory.clone();
+        let mut sol = None;
+        for i in 0..=HOMOTOPY_STEPS {
+            let margin = from + (self.planned - from) * i as f64 / HOMOTOPY_STEPS as f64;
+            let p = Setting { margin, ..*self.s }.to(seed.goal);
+            let d = direct::solve(&p, mesh, &guess, opts)?;
+            guess = d.trajectory(self.s.chain);
+            sol = Some(d);
+        }
+        Ok(sol.expect("HOMOTOPY_STEPS + 1 solves"))
     }
 
     /// The coarse mesh of a seed: uniform over its duration.
@@ -875,11 +969,12 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
         &self,
         sol: &direct::DirectSolution<N>,
         goal: State<[f64; N]>,
+        rate: Option<&direct::RatePenalty>,
     ) -> Result<(PlanParts, Option<direct::DirectSolution<N>>)> {
         if let Some(p) = self.corrected(sol, goal)? {
             return Ok((p, None));
         }
-        let (d, sched, check) = self.polish(sol, goal)?;
+        let (d, sched, check) = self.polish(sol, goal, rate)?;
         // Measured: 1e-12 on global_around's direct solution.
         self.passes(&check, POLISH_TERMINAL).map_err(|why| {
             Error::NoPath(format!(
@@ -925,9 +1020,11 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
         &self,
         sol: &direct::DirectSolution<N>,
         goal: State<[f64; N]>,
+        rate: Option<&direct::RatePenalty>,
     ) -> Result<(direct::DirectSolution<N>, Schedule, DenseCheck)> {
         let s = self.s;
         let mut fine = self.opts.refine.direct.clone();
+        fine.rate = rate.cloned();
         fine.solver.warm = true;
         fine.solver.mu_init = 1e-8;
         let mut substep = POLISH_SUBSTEP_S;
@@ -948,9 +1045,177 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
             if !only_the_goal || substep < POLISH_SUBSTEP_S / 20.0 {
                 return Ok((d, sched, check));
             }
+            // A smoothed plan first tries the cheap landing: its solve carries a row per
+            // substep and guarded joint, and a twentieth of POLISH_SUBSTEP_S took 28 s on
+            // a random 3-link goal.
+            if rate.is_some() {
+                if let Some(p) = self.corrected(&d, goal)? {
+                    return Ok((d, p.0, p.2));
+                }
+            }
             substep *= (0.5 * (POLISH_TERMINAL / check.terminal_error).powf(0.25)).min(0.5);
         }
     }
+
+    /// The fallback for the non-bang `arcs` that the exact stage did not solve: `sol`'s
+    /// problem solved again on its mesh with a torque-rate penalty on the steps inside
+    /// them, from weight [`RATE_WEIGHT_S`] down tenfold per solve (each started from the
+    /// last) until T is within [`RATE_GAP`] of `sol`'s, at most [`RATE_SOLVES`] solves.
+    /// The first such solve's torques are the plan, landed on the goal as the direct
+    /// solution's would be ([`Run::direct_plan`], its polish with the same penalty).
+    fn regularise(
+        &self,
+        arcs: &[SmoothArc],
+        sol: &direct::DirectSolution<N>,
+        goal: State<[f64; N]>,
+    ) -> Smoothed<N> {
+        let mesh = split_arcs(
+            &sol.mesh,
+            sol.t_final,
+            arcs,
+            self.opts.refine.direct.max_substep_s,
+        );
+        let steps = penalised_steps(arcs, &sol.times());
+        let fine_steps = penalised_steps(arcs, &times_of(&mesh, sol.t_final));
+        let mut report = Regularisation {
+            accepted: false,
+            note: String::new(),
+            weight_s: RATE_WEIGHT_S,
+            solves: 0,
+            t_final: None,
+            t_direct: None,
+            gap_rel: None,
+            max_step_direct: max_step(&sol.scaled, &steps),
+            max_step: None,
+        };
+        let steps = fine_steps;
+        if steps.is_empty() {
+            report.note = "no arc spans two intervals: nothing to smooth".into();
+            return Smoothed { report, plan: None };
+        }
+        let mut opts = self.opts.refine.direct.clone();
+        opts.solver.warm = true;
+        opts.solver.mu_init = RATE_MU_INIT;
+        let problem = self.problem(goal);
+        // The optimum the gap is measured to: the direct solve on the same mesh.
+        let reference = match direct::solve(&problem, &mesh, &sol.trajectory(self.s.chain), &opts) {
+            Ok(d) => d,
+            Err(e) => {
+                report.note = format!("the direct solve on the split mesh failed: {e}");
+                return Smoothed { report, plan: None };
+            }
+        };
+        report.t_direct = Some(reference.t_final);
+        let mut guess = reference.trajectory(self.s.chain);
+        let mut weight = RATE_WEIGHT_S;
+        for _ in 0..RATE_SOLVES {
+            let rate = direct::RatePenalty {
+                weight_s: weight,
+                steps: steps.clone(),
+            };
+            opts.rate = Some(rate.clone());
+            report.weight_s = weight;
+            report.solves += 1;
+            let d = match direct::solve(&problem, &mesh, &guess, &opts) {
+                Ok(d) => d,
+                Err(e) => {
+                    report.note = format!("the solve at weight {weight:.0e} s failed: {e}");
+                    return Smoothed { report, plan: None };
+                }
+            };
+            let gap = (d.t_final - reference.t_final) / reference.t_final;
+            report.t_final = Some(d.t_final);
+            report.gap_rel = Some(gap);
+            report.max_step = Some(max_step(&d.scaled, &steps));
+            if gap <= RATE_GAP {
+                return match self.direct_plan(&d, goal, Some(&rate)) {
+                    Ok((plan, polished)) => {
+                        report.accepted = true;
+                        report.note = format!(
+                            "T {gap:+.1e} relative to the direct optimum on the same mesh, at \
+                             weight {weight:.0e} s"
+                        );
+                        Smoothed {
+                            report,
+                            plan: Some((plan, Some(polished.unwrap_or(d)))),
+                        }
+                    }
+                    Err(e) => {
+                        report.note = format!("its torques could not be landed: {e}");
+                        Smoothed { report, plan: None }
+                    }
+                };
+            }
+            guess = d.trajectory(self.s.chain);
+            weight *= 0.1;
+        }
+        report.note = format!(
+            "T still {:.1e} above the direct optimum at weight {:.0e} s after {} solves",
+            report.gap_rel.unwrap_or(f64::NAN),
+            weight * 10.0,
+            RATE_SOLVES
+        );
+        Smoothed { report, plan: None }
+    }
+}
+
+/// The regularised stage's result: its report, and the plan where it made one.
+struct Smoothed<const N: usize> {
+    report: Regularisation,
+    /// The plan, and the solution its torques come from.
+    plan: Option<(PlanParts, Option<direct::DirectSolution<N>>)>,
+}
+
+/// The interval boundaries of `mesh` for a motion of `t_final` (s).
+fn times_of(mesh: &Mesh, t_final: f64) -> Vec<f64> {
+    mesh.nodes().iter().map(|f| f * t_final).collect()
+}
+
+/// `mesh` with every interval whose midpoint lies inside one of `arcs` split into equal
+/// pieces of at most [`ARC_PIECE_S`] (for a motion of `t_final`, s; substeps of at most
+/// `max_h`): the refinement puts its intervals at the switches, and a smooth torque
+/// sampled on the long intervals between them steps by its slope times their length.
+fn split_arcs(mesh: &Mesh, t_final: f64, arcs: &[SmoothArc], max_h: f64) -> Mesh {
+    let times = times_of(mesh, t_final);
+    let mut fractions = vec![];
+    for (k, &w) in mesh.fractions.iter().enumerate() {
+        let mid = 0.5 * (times[k] + times[k + 1]);
+        let inside = arcs.iter().any(|a| mid >= a.start && mid <= a.end);
+        let pieces = if inside {
+            ((w * t_final / ARC_PIECE_S).ceil() as usize).max(1)
+        } else {
+            1
+        };
+        fractions.extend(std::iter::repeat_n(w / pieces as f64, pieces));
+    }
+    Mesh::from_fractions(fractions, t_final, max_h)
+}
+
+/// The steps (k, j) the rate penalty weighs: joint j's from interval k to k + 1 where both
+/// intervals (boundaries `times`, s) lie inside one of `arcs` (their midpoints in its
+/// span).
+fn penalised_steps(arcs: &[SmoothArc], times: &[f64]) -> Vec<(usize, usize)> {
+    let mid = |k: usize| 0.5 * (times[k] + times[k + 1]);
+    let mut steps = vec![];
+    for a in arcs {
+        let inside = |k: usize| mid(k) >= a.start && mid(k) <= a.end;
+        for k in 0..(times.len() - 1).saturating_sub(1) {
+            if inside(k) && inside(k + 1) {
+                steps.push((k, a.joint - 1));
+            }
+        }
+    }
+    steps.sort_unstable();
+    steps.dedup();
+    steps
+}
+
+/// The largest |v_{k+1,j} - v_{k,j}| / 2 over `steps` (a fraction of the torque's range).
+fn max_step<const N: usize>(scaled: &[[f64; N]], steps: &[(usize, usize)]) -> f64 {
+    steps
+        .iter()
+        .map(|&(k, j)| 0.5 * (scaled[k + 1][j] - scaled[k][j]).abs())
+        .fold(0.0, f64::max)
 }
 
 /// A non-bang arc as the plan has it: a held one that the exact stage solved, with the
@@ -959,6 +1224,7 @@ fn solved_arc(a: &SmoothArc, exact: &ExactStage) -> SmoothArc {
     let mut a = a.clone();
     if exact.ok && a.kind == arcs::ArcKind::JointLimit {
         a.solved = true;
+        a.solved_by = "exact";
         if let Some(sw) = exact.switches.get(a.joint - 1) {
             a.start = sw[a.index - 1];
             a.end = sw.get(a.index).copied().unwrap_or(a.end);
@@ -1096,6 +1362,25 @@ fn twins<const N: usize>(a: &direct::DirectSolution<N>, b: &direct::DirectSoluti
 /// (`integration_error` on the suite); the coarse T of the suite's global seeds lies
 /// 7e-5 to 1.3e-2 above their goals' free optima.
 const BOUND_BIAS: f64 = 1e-3;
+
+/// The regularised stage ([`Run::regularise`]): the first weight of its torque-rate
+/// penalty (s), the gap to the direct optimum it must reach (relative; the issue's
+/// bound for a smooth arc that is not solved exactly), at most this many solves (weights
+/// down to 1e-9 s), and the barrier each starts from (warm, from a near solution).
+const RATE_WEIGHT_S: f64 = 1e-3;
+const RATE_GAP: f64 = 1e-6;
+const RATE_SOLVES: usize = 7;
+const RATE_MU_INIT: f64 = 1e-6;
+
+/// The longest interval of the regularised solve inside an arc (s): on the singular
+/// candidates of the random 3-link goals the smoothed torque moves up to 1.7 N m per ms,
+/// 4 % of its range.
+const ARC_PIECE_S: f64 = 1e-3;
+
+/// Steps of the margin homotopy ([`Run::margin_homotopy`]), and how far below the seed's
+/// least clearance it starts (m).
+const HOMOTOPY_STEPS: usize = 4;
+const HOMOTOPY_BELOW_M: f64 = 0.01;
 
 /// See [`twins`].
 const TWIN_T: f64 = 1e-6;

@@ -177,10 +177,10 @@ fn contacts<const N: usize>(s: &DirectSolution<N>, margin: f64) -> Vec<Contact> 
     out
 }
 
-/// A node on a joint's bound: within this of the node bound (rad). Where the optimum
-/// rides a limit, the direct solution's nodes chatter beside the bound: 3e-8 to 5e-6
-/// below it, with strays to 4.6e-5 (arm3_global_discs, 232 intervals); 1e-4 is 5 % of
-/// the node buffer.
+/// A node on a joint's bound: within this of the node bound (rad), the limit less
+/// JOINT_LIMIT_BUFFER_RAD. Where the optimum rides a limit, the direct solution's nodes
+/// chatter beside the bound: 3e-8 to 5e-6 below it, with strays to 4.6e-5
+/// (arm3_global_discs, 232 intervals, measured with the bound 2e-3 inside).
 const ON_BOUND_RAD: f64 = 1e-4;
 
 /// What holds each non-bang arc of `joints`: a joint limit where at least half of the
@@ -282,6 +282,7 @@ pub fn classify<const N: usize>(
                 end,
                 constraint,
                 solved: false,
+                solved_by: "direct",
             });
         }
     }

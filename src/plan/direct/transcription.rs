@@ -7,7 +7,10 @@
 //! substeps. Constraints:
 //! - continuity: RK4(x_k, u_k, w_k T) - x_{k+1} = 0;
 //! - the start and the goal: x_0 and x_K fixed through their bounds;
-//! - torque limits (bounds on v) and joint position limits (bounds on the nodes' q);
+//! - torque limits (bounds on v);
+//! - joint position limits, [`JOINT_LIMIT_BUFFER_RAD`] inside: bounds on the nodes' q, and
+//!   rows on q at the end of every substep inside an interval, so that the motion between
+//!   nodes stays in as well;
 //! - clearance: every link capsule keeps `margin` from every obstacle it can reach, at
 //!   every node and at the end of every substep inside an interval.
 //!
@@ -26,16 +29,17 @@ use crate::base::path::JointPath;
 use crate::base::schedule::Schedule;
 use crate::error::{Error, Result};
 use crate::nlp::{self, Bounds, Nlp, SolverOptions};
+use crate::plan::common::hold::HOLD_BUFFER_RAD;
 use crate::plan::common::State;
 pub use crate::plan::common::{Problem, Setting};
 use crate::plan::path::PhaseSolution;
 use rayon::prelude::*;
 use std::collections::HashMap;
 
-/// How far inside each joint limit the mesh nodes stay (rad): an optimum that runs along
-/// a limit overshoots it between nodes, by up to 9.2e-4 rad on the 6-link chain's
-/// point-to-point scenario (1.8e-4 on the 3-link arm's) on the dense replay.
-pub const JOINT_LIMIT_BUFFER_RAD: f64 = 2e-3;
+/// How far inside each joint limit the nodes and the interior samples stay (rad): the
+/// position a boundary arc is held at ([`HOLD_BUFFER_RAD`]), room for the engines' own
+/// integration error.
+pub const JOINT_LIMIT_BUFFER_RAD: f64 = HOLD_BUFFER_RAD;
 
 /// The variables z read apart: T (s), the node states (rad, rad/s) and the scaled
 /// torques (in [-1, 1]).
@@ -312,12 +316,25 @@ impl<const N: usize> DirectSolution<N> {
 /// T may grow to this many times its guess within one solve.
 const MAX_STRETCH: f64 = 3.0;
 
+/// A torque-rate penalty added to the objective T: `weight_s` times the sum of
+/// (v_{k+1,j} - v_{k,j})^2 over `steps`, in scaled torques (so the weight is in s).
+/// Inside an arc whose torque is not at a bound it picks, among the near-optimal
+/// torques, a smooth one: there T is flat along the directions a chatter takes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RatePenalty {
+    pub weight_s: f64,
+    /// (k, j): the step of joint j's torque from interval k to k + 1.
+    pub steps: Vec<(usize, usize)>,
+}
+
 /// Settings of one direct solve.
 #[derive(Clone, Debug)]
 pub struct DirectOptions {
     /// Longest RK4 substep (s).
     pub max_substep_s: f64,
     pub solver: SolverOptions,
+    /// A torque-rate penalty on the objective (none: T alone).
+    pub rate: Option<RatePenalty>,
 }
 
 impl Default for DirectOptions {
@@ -329,6 +346,7 @@ impl Default for DirectOptions {
             // 2 ms: one refinement of global_around's candidate in 0.49 s instead of 0.59 s.
             max_substep_s: 3e-3,
             solver: SolverOptions::default(),
+            rate: None,
         }
     }
 }
@@ -400,10 +418,18 @@ struct Transcription<'a, const N: usize, M> {
     inside: Vec<Vec<usize>>,
     /// The sample at node k (0 < k < K), if any.
     node_sample: Vec<Option<usize>>,
+    /// The joints with a finite position limit: each has one row per interior substep.
+    limited: Vec<usize>,
+    /// First limit row of interval k (K + 1 values, the last one past the end).
+    limit_rows: Vec<usize>,
     jac: Vec<(usize, usize)>,
     hess: Vec<(usize, usize)>,
     /// Per interval: (local a, local b, index into `hess`) for a >= b.
     hess_map: Vec<Vec<(usize, usize, usize)>>,
+    /// The torque-rate penalty, and per step the `hess` indices of its (a, a), (b, b) and
+    /// (b, a) entries.
+    rate: Option<RatePenalty>,
+    rate_hess: Vec<[usize; 3]>,
     /// Cached closed-form evaluation at `cache_x`.
     cache_x: Vec<f64>,
     cache: Vec<IntervalEval>,
@@ -413,20 +439,22 @@ struct Transcription<'a, const N: usize, M> {
 
 /// One interval evaluated with its sensitivities to its local variables
 /// (q_k, q'_k, v_k, T): value and row-major 2N x (3N + 1) Jacobian of the end state, and
-/// each interior sample's clearances with their gradients.
+/// each interior sample's clearances and positions with their gradients.
 #[derive(Clone, Debug, Default)]
 struct IntervalEval {
     end: Vec<f64>,
     end_jac: Vec<f64>,
     /// Per interior sample, per pair: (clearance, gradient over the locals).
     samples: Vec<Vec<(f64, Vec<f64>)>>,
+    /// Per interior sample: q (N) and its row-major N x (3N + 1) Jacobian.
+    positions: Vec<(Vec<f64>, Vec<f64>)>,
 }
 
 impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
     /// Local variables of an interval: q (N), q' (N), v (N), T.
     const L: usize = 3 * N + 1;
 
-    fn new(p: Problem<'a, N, M>, mesh: Mesh, t_guess: f64) -> Self {
+    fn new(p: Problem<'a, N, M>, mesh: Mesh, t_guess: f64, rate: Option<RatePenalty>) -> Self {
         let pairs = reachable_pairs(p.chain, p.radii, p.obstacles, p.margin);
         let kk = mesh.intervals();
         let mut samples = vec![];
@@ -444,6 +472,15 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
                 }
             }
         }
+        let lim = p.chain.position_limits();
+        let limited: Vec<usize> = (0..N)
+            .filter(|&j| lim[j][0].is_finite() || lim[j][1].is_finite())
+            .collect();
+        let first = kk * 2 * N + samples.len() * pairs.len();
+        let mut limit_rows = vec![first];
+        for k in 0..kk {
+            limit_rows.push(limit_rows[k] + (mesh.substeps[k] - 1) * limited.len());
+        }
         let mut t = Transcription {
             p,
             mesh,
@@ -451,9 +488,13 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
             samples,
             inside,
             node_sample,
+            limited,
+            limit_rows,
             jac: vec![],
             hess: vec![],
             hess_map: vec![],
+            rate,
+            rate_hess: vec![],
             cache_x: vec![],
             cache: vec![],
             t_guess,
@@ -485,6 +526,11 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
     fn clearance_row(&self, sample: usize, pair: usize) -> usize {
         self.mesh.intervals() * 2 * N + sample * self.pairs.len() + pair
     }
+    /// The row of limited joint `i` (index into `limited`) after substep `j` (1-based, <
+    /// m_k) of interval `k`.
+    fn limit_row(&self, k: usize, j: usize, i: usize) -> usize {
+        self.limit_rows[k] + (j - 1) * self.limited.len() + i
+    }
 
     fn build_jacobian_structure(&self) -> Vec<(usize, usize)> {
         let mut s = vec![];
@@ -514,6 +560,16 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
                 }
             }
         }
+        for k in 0..self.mesh.intervals() {
+            for j in 1..self.mesh.substeps[k] {
+                for i in 0..self.limited.len() {
+                    let row = self.limit_row(k, j, i);
+                    for a in 0..Self::L {
+                        s.push((row, self.global(k, a)));
+                    }
+                }
+            }
+        }
         s
     }
 
@@ -536,6 +592,21 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
             }
             maps.push(map);
         }
+        let mut entry = |a: usize, b: usize| {
+            let key = (a.max(b), a.min(b));
+            *index.entry(key).or_insert_with(|| {
+                hess.push(key);
+                hess.len() - 1
+            })
+        };
+        let steps = self.rate.as_ref().map_or(&[][..], |r| &r.steps[..]);
+        self.rate_hess = steps
+            .iter()
+            .map(|&(k, j)| {
+                let (a, b) = (self.v_index(k) + j, self.v_index(k + 1) + j);
+                [entry(a, a), entry(b, b), entry(b, a)]
+            })
+            .collect();
         self.hess = hess;
         self.hess_map = maps;
     }
@@ -618,6 +689,7 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
             s[i * l + i] = 1.0;
         }
         let mut samples = vec![];
+        let mut positions = vec![];
         // f(y) and its sensitivity from the state's sensitivity sy.
         let stage = |y: &[f64], sy: &[f64]| -> (Vec<f64>, Vec<f64>) {
             let q: [f64; N] = std::array::from_fn(|i| y[i]);
@@ -675,6 +747,9 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
             for i in 0..2 * N {
                 s[i * l + 3 * N] += dh * (1.0 / 6.0) * fsum[i];
             }
+            if j < m && !self.limited.is_empty() {
+                positions.push((y[..N].to_vec(), s[..N * l].to_vec()));
+            }
             if j < m && !self.pairs.is_empty() {
                 let q: [Dual<N>; N] = std::array::from_fn(|i| Dual::var(y[i], i));
                 let cs = self.clearances(&q);
@@ -694,6 +769,7 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
             end: y,
             end_jac: s,
             samples,
+            positions,
         }
     }
 
@@ -737,6 +813,9 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
             }
         };
         let (qe, ve) = self.interval(k, q0, v0, u, t, |j, q| {
+            for (i, &joint) in self.limited.iter().enumerate() {
+                add(&mut acc, &q[joint], lambda[self.limit_row(k, j, i)]);
+            }
             let Some(&i) = self.inside[k].get(j - 1) else {
                 return;
             };
@@ -783,7 +862,7 @@ impl<const N: usize, M: Dynamics<N>> Nlp for Transcription<'_, N, M> {
         self.n_vars()
     }
     fn m(&self) -> usize {
-        self.mesh.intervals() * 2 * N + self.samples.len() * self.pairs.len()
+        *self.limit_rows.last().expect("K + 1 entries")
     }
     fn bounds(&self) -> Bounds {
         let n = self.n_vars();
@@ -798,7 +877,6 @@ impl<const N: usize, M: Dynamics<N>> Nlp for Transcription<'_, N, M> {
         for k in 0..=kk {
             let i = self.x_index(k);
             for j in 0..N {
-                // Inside by JOINT_LIMIT_BUFFER_RAD, so the motion between nodes stays in.
                 if lim[j][0].is_finite() {
                     xl[i + j] = lim[j][0] + JOINT_LIMIT_BUFFER_RAD;
                 }
@@ -829,9 +907,27 @@ impl<const N: usize, M: Dynamics<N>> Nlp for Transcription<'_, N, M> {
         let m = self.m();
         let mut gl = vec![0.0; m];
         let mut gu = vec![0.0; m];
-        for r in kk * 2 * N..m {
+        for r in kk * 2 * N..self.limit_rows[0] {
             gl[r] = self.p.margin;
             gu[r] = 2e19;
+        }
+        for k in 0..kk {
+            for j in 1..self.mesh.substeps[k] {
+                for (i, &joint) in self.limited.iter().enumerate() {
+                    let r = self.limit_row(k, j, i);
+                    let [lo, hi] = lim[joint];
+                    gl[r] = if lo.is_finite() {
+                        lo + JOINT_LIMIT_BUFFER_RAD
+                    } else {
+                        -2e19
+                    };
+                    gu[r] = if hi.is_finite() {
+                        hi - JOINT_LIMIT_BUFFER_RAD
+                    } else {
+                        2e19
+                    };
+                }
+            }
         }
         Bounds {
             x_lower: xl,
@@ -841,11 +937,27 @@ impl<const N: usize, M: Dynamics<N>> Nlp for Transcription<'_, N, M> {
         }
     }
     fn objective(&mut self, z: &[f64]) -> f64 {
-        z[0]
+        let Some(r) = &self.rate else {
+            return z[0];
+        };
+        let sum: f64 = r
+            .steps
+            .iter()
+            .map(|&(k, j)| (z[self.v_index(k + 1) + j] - z[self.v_index(k) + j]).powi(2))
+            .sum();
+        z[0] + r.weight_s * sum
     }
-    fn gradient(&mut self, _z: &[f64], g: &mut [f64]) {
+    fn gradient(&mut self, z: &[f64], g: &mut [f64]) {
         g.fill(0.0);
         g[0] = 1.0;
+        if let Some(r) = &self.rate {
+            for &(k, j) in &r.steps {
+                let (a, b) = (self.v_index(k) + j, self.v_index(k + 1) + j);
+                let d = 2.0 * r.weight_s * (z[b] - z[a]);
+                g[b] += d;
+                g[a] -= d;
+            }
+        }
     }
     fn constraints(&mut self, z: &[f64], g: &mut [f64]) {
         self.refresh(z);
@@ -864,6 +976,13 @@ impl<const N: usize, M: Dynamics<N>> Nlp for Transcription<'_, N, M> {
             };
             for (p, c) in cs.into_iter().enumerate() {
                 g[self.clearance_row(i, p)] = c;
+            }
+        }
+        for (k, e) in self.cache.iter().enumerate() {
+            for (j, (q, _)) in e.positions.iter().enumerate() {
+                for (i, &joint) in self.limited.iter().enumerate() {
+                    g[self.limit_row(k, j + 1, i)] = q[joint];
+                }
             }
         }
     }
@@ -899,12 +1018,20 @@ impl<const N: usize, M: Dynamics<N>> Nlp for Transcription<'_, N, M> {
                 }
             }
         }
+        for e in &self.cache {
+            for (_, rows) in &e.positions {
+                for &joint in &self.limited {
+                    vals[n..n + l].copy_from_slice(&rows[joint * l..(joint + 1) * l]);
+                    n += l;
+                }
+            }
+        }
     }
     fn hessian_structure(&self) -> Option<Vec<(usize, usize)>> {
         Some(self.hess.clone())
     }
-    fn hessian_values(&mut self, z: &[f64], _sigma: f64, lambda: &[f64], vals: &mut [f64]) {
-        // The objective T is linear: only the constraints contribute.
+    fn hessian_values(&mut self, z: &[f64], sigma: f64, lambda: &[f64], vals: &mut [f64]) {
+        // T is linear in z: the objective contributes only its rate penalty.
         let blocks: Vec<Vec<f64>> = (0..self.mesh.intervals())
             .into_par_iter()
             .map(|k| with_jets!(self, k, z, lambda))
@@ -913,6 +1040,14 @@ impl<const N: usize, M: Dynamics<N>> Nlp for Transcription<'_, N, M> {
         for (k, b) in blocks.iter().enumerate() {
             for (e, &(_, _, idx)) in self.hess_map[k].iter().enumerate() {
                 vals[idx] += b[e];
+            }
+        }
+        if let Some(r) = &self.rate {
+            let w = 2.0 * sigma * r.weight_s;
+            for &[aa, bb, ba] in &self.rate_hess {
+                vals[aa] += w;
+                vals[bb] += w;
+                vals[ba] -= w;
             }
         }
     }
@@ -934,7 +1069,7 @@ pub fn solve<const N: usize>(
         ));
     }
     let t0 = std::time::Instant::now();
-    let mut tr = Transcription::new(*p, mesh.clone(), guess.duration());
+    let mut tr = Transcription::new(*p, mesh.clone(), guess.duration(), opts.rate.clone());
     let kk = mesh.intervals();
     let t_guess = guess.duration();
     let mut z = vec![0.0; tr.n_vars()];
@@ -1022,7 +1157,7 @@ mod tests {
         }];
         let p = problem(&chain, &radii, &obs);
         let mesh = Mesh::uniform(3, 1.0, 0.05);
-        let tr = Transcription::new(p, mesh, 1.0);
+        let tr = Transcription::new(p, mesh, 1.0, None);
         let x = State {
             q: [0.3, -1.2],
             qd: [1.1, -4.0],
@@ -1043,8 +1178,10 @@ mod tests {
         let u: [Jet<7, 28>; 2] =
             std::array::from_fn(|i| Jet::var(v[i], 4 + i) * chain.torque_limits()[i]);
         let mut jet_samples = vec![];
+        let mut jet_positions = vec![];
         let (qe, ve) = tr.interval(1, q0, v0, u, Jet::var(t, 6), |_, q| {
-            jet_samples.push(tr.clearances(q))
+            jet_samples.push(tr.clearances(q));
+            jet_positions.push(*q);
         });
         let ends: Vec<Jet<7, 28>> = qe.iter().chain(&ve).copied().collect();
         for (r, j) in ends.iter().enumerate() {
@@ -1068,6 +1205,18 @@ mod tests {
                 }
             }
         }
+        // The limit rows: both joints are limited, one row each per interior substep.
+        assert_eq!(tr.limited, vec![0, 1]);
+        assert_eq!(e.positions.len(), jet_positions.len());
+        for ((q, rows), jq) in e.positions.iter().zip(&jet_positions) {
+            for i in 0..2 {
+                assert!((q[i] - jq[i].v).abs() < 1e-15);
+                for c in 0..7 {
+                    let d = (rows[i * 7 + c] - jq[i].g[c]).abs();
+                    assert!(d < 1e-11 * (1.0 + jq[i].g[c].abs()), "q{i} col {c}: {d:e}");
+                }
+            }
+        }
         // The jets' Hessian against central differences of the closed-form Jacobian.
         let lambda: Vec<f64> = (0..tr.m())
             .map(|i| ((i * 7919) % 13) as f64 / 13.0 - 0.4)
@@ -1087,6 +1236,13 @@ mod tests {
                 for (pp, (_, gr)) in smp.iter().enumerate() {
                     for c in 0..7 {
                         g[c] += lambda[tr.clearance_row(i, pp)] * gr[c];
+                    }
+                }
+            }
+            for (jj, (_, rows)) in e.positions.iter().enumerate() {
+                for i in 0..2 {
+                    for c in 0..7 {
+                        g[c] += lambda[tr.limit_row(1, jj + 1, i)] * rows[i * 7 + c];
                     }
                 }
             }
@@ -1116,5 +1272,58 @@ mod tests {
                 hb[e_idx]
             );
         }
+    }
+
+    #[test]
+    fn rate_penalty_gradient_and_hessian_agree_with_differences() {
+        let chain = ArmSpec::geering().chain::<2>().unwrap();
+        let radii = [0.02, 0.02];
+        let p = problem(&chain, &radii, &[]);
+        let rate = RatePenalty {
+            weight_s: 0.3,
+            steps: vec![(0, 0), (1, 0), (1, 1)],
+        };
+        let mut tr = Transcription::new(p, Mesh::uniform(3, 1.0, 0.05), 1.0, Some(rate));
+        let z: Vec<f64> = (0..tr.n_vars())
+            .map(|i| ((i * 7919) % 17) as f64 / 17.0 - 0.5)
+            .collect();
+        // The objective from its definition: T plus the weighted squared steps.
+        let v = |z: &[f64], k: usize, j: usize| z[tr.v_index(k) + j];
+        let want = z[0]
+            + 0.3
+                * ((v(&z, 1, 0) - v(&z, 0, 0)).powi(2)
+                    + (v(&z, 2, 0) - v(&z, 1, 0)).powi(2)
+                    + (v(&z, 2, 1) - v(&z, 1, 1)).powi(2));
+        assert!((tr.objective(&z) - want).abs() < 1e-15);
+        let mut g = vec![0.0; z.len()];
+        tr.gradient(&z, &mut g);
+        let step = 1e-6;
+        for i in 0..z.len() {
+            let (mut zp, mut zm) = (z.clone(), z.clone());
+            zp[i] += step;
+            zm[i] -= step;
+            let fd = (tr.objective(&zp) - tr.objective(&zm)) / (2.0 * step);
+            // A quadratic: central differences are exact up to round-off (1e-10 here).
+            assert!((g[i] - fd).abs() < 1e-8, "dJ/dz[{i}] = {} vs {fd}", g[i]);
+        }
+        // With zero multipliers only the penalty enters the Hessian: 2 w sigma [1 -1; -1 1].
+        let sigma = 0.7;
+        let mut h = vec![0.0; tr.hess.len()];
+        tr.hessian_values(&z, sigma, &vec![0.0; tr.m()], &mut h);
+        let mut dense = HashMap::new();
+        for (e, &(a, b)) in tr.hess.iter().enumerate() {
+            *dense.entry((a, b)).or_insert(0.0) += h[e];
+        }
+        for (a, b) in tr.hess.clone() {
+            let (mut zp, mut zm) = (z.clone(), z.clone());
+            zp[b] += step;
+            zm[b] -= step;
+            let (mut gp, mut gm) = (vec![0.0; z.len()], vec![0.0; z.len()]);
+            tr.gradient(&zp, &mut gp);
+            tr.gradient(&zm, &mut gm);
+            let fd = sigma * (gp[a] - gm[a]) / (2.0 * step);
+            assert!((dense[&(a, b)] - fd).abs() < 1e-8, "H[{a}][{b}] vs {fd}");
+        }
+        assert_eq!(tr.rate_hess.len(), 3);
     }
 }
