@@ -107,14 +107,14 @@ fn an_unresolved_arc_is_smoothed_within_1e_6_of_the_direct_optimum() {
         (a.kind, a.joint, a.solved_by),
         (ArcKind::Unresolved, 2, "regularised")
     );
-    // The plan's T against the direct optimum on the same mesh: measured -8.6e-8 (the
-    // landing on the goal moves T too), the regularised solve's own +8.3e-8.
+    // The plan's T against the direct optimum on the same mesh: measured -9.0e-8 (the
+    // landing on the goal moves T too), the regularised solve's own +7.9e-8.
     let t_direct = g.t_direct.unwrap();
     let gap = (p.t_final - t_direct) / t_direct;
     assert!(gap.abs() < 1e-6, "plan T {} against {t_direct}", p.t_final);
     assert_eq!(r.t_direct, t_direct);
     // Smooth: the largest step of u2 between consecutive pieces inside the arc, where
-    // no other torque switches, as a fraction of its range. Measured 0.061; the direct
+    // no other torque switches, as a fraction of its range. Measured 0.062; the direct
     // solution's reach 0.52.
     let arcs = p.schedule.arcs();
     let worst = arcs

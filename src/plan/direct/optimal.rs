@@ -1058,11 +1058,13 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
     }
 
     /// The fallback for the non-bang `arcs` that the exact stage did not solve: `sol`'s
-    /// problem solved again on its mesh with a torque-rate penalty on the steps inside
-    /// them, from weight [`RATE_WEIGHT_S`] down tenfold per solve (each started from the
-    /// last) until T is within [`RATE_GAP`] of `sol`'s, at most [`RATE_SOLVES`] solves.
-    /// The first such solve's torques are the plan, landed on the goal as the direct
-    /// solution's would be ([`Run::direct_plan`], its polish with the same penalty).
+    /// problem on its mesh split inside the arcs and near the joint limits
+    /// ([`split_arcs`]), solved first as it is (the reference T) and then with a
+    /// torque-rate penalty on the steps inside the arcs and where a joint runs along its
+    /// bound, from weight [`RATE_WEIGHT_S`] down tenfold per solve (each started from the
+    /// last) until T is within [`RATE_GAP`] of the reference, at most [`RATE_SOLVES`]
+    /// solves. The first such solve's torques are the plan, landed on the goal as a direct
+    /// solution's are ([`Run::direct_plan`], its polish with the same penalty).
     fn regularise(
         &self,
         arcs: &[SmoothArc],
@@ -1070,8 +1072,8 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
         goal: State<[f64; N]>,
     ) -> Smoothed<N> {
         let mesh = split_arcs(
-            &sol.mesh,
-            sol.t_final,
+            self.s.chain,
+            sol,
             arcs,
             self.opts.refine.direct.max_substep_s,
         );
@@ -1106,6 +1108,23 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
             }
         };
         report.t_direct = Some(reference.t_final);
+        // A joint's steps where it runs along its bound, its torque off its bounds on one
+        // side of the step, are weighed too: the classified arc is where the direct torque
+        // is off its bounds, and beside it the joint can still sit on the limit with its
+        // torque free to chatter. A switch between the bounds there is left alone (its
+        // penalty would cost T, and so a smaller weight everywhere).
+        let near = near_limit(self.s.chain, &reference);
+        let free = |k: usize, j: usize| reference.scaled[k][j].abs() < 1.0 - direct::SATURATED;
+        let mut steps = steps;
+        for k in 0..near.len().saturating_sub(1) {
+            for j in 0..N {
+                if near[k][j] && near[k + 1][j] && (free(k, j) || free(k + 1, j)) {
+                    steps.push((k, j));
+                }
+            }
+        }
+        steps.sort_unstable();
+        steps.dedup();
         let mut guess = reference.trajectory(self.s.chain);
         let mut weight = RATE_WEIGHT_S;
         for _ in 0..RATE_SOLVES {
@@ -1171,17 +1190,27 @@ fn times_of(mesh: &Mesh, t_final: f64) -> Vec<f64> {
     mesh.nodes().iter().map(|f| f * t_final).collect()
 }
 
-/// `mesh` with every interval whose midpoint lies inside one of `arcs` split into equal
-/// pieces of at most [`ARC_PIECE_S`] (for a motion of `t_final`, s; substeps of at most
-/// `max_h`): the refinement puts its intervals at the switches, and a smooth torque
-/// sampled on the long intervals between them steps by its slope times their length.
-fn split_arcs(mesh: &Mesh, t_final: f64, arcs: &[SmoothArc], max_h: f64) -> Mesh {
-    let times = times_of(mesh, t_final);
+/// `sol`'s mesh with every interval whose midpoint lies inside one of `arcs`, or whose
+/// motion comes within [`NEAR_LIMIT_RAD`] of a joint's bound, split into equal pieces of
+/// at most [`ARC_PIECE_S`] (substeps of at most `max_h`, s). The refinement puts its
+/// intervals at the switches: a smooth torque sampled on the long intervals between them
+/// steps by its slope times their length, and a joint that touches its limit between two
+/// substep ends 3 ms apart passes it (by 2.7e-4 rad on a random 3-link goal, where the
+/// bound is 1e-4 inside).
+fn split_arcs<const N: usize>(
+    chain: &impl Dynamics<N>,
+    sol: &direct::DirectSolution<N>,
+    arcs: &[SmoothArc],
+    max_h: f64,
+) -> Mesh {
+    let t_final = sol.t_final;
+    let times = sol.times();
+    let near = near_limit(chain, sol);
     let mut fractions = vec![];
-    for (k, &w) in mesh.fractions.iter().enumerate() {
+    for (k, &w) in sol.mesh.fractions.iter().enumerate() {
         let mid = 0.5 * (times[k] + times[k + 1]);
         let inside = arcs.iter().any(|a| mid >= a.start && mid <= a.end);
-        let pieces = if inside {
+        let pieces = if inside || near[k].iter().any(|&b| b) {
             ((w * t_final / ARC_PIECE_S).ceil() as usize).max(1)
         } else {
             1
@@ -1189,6 +1218,33 @@ fn split_arcs(mesh: &Mesh, t_final: f64, arcs: &[SmoothArc], max_h: f64) -> Mesh
         fractions.extend(std::iter::repeat_n(w / pieces as f64, pieces));
     }
     Mesh::from_fractions(fractions, t_final, max_h)
+}
+
+/// Per interval of `sol` and per joint: whether its motion, at a node or a substep end,
+/// comes within [`NEAR_LIMIT_RAD`] of the joint's bound (the limit less the buffer).
+fn near_limit<const N: usize>(
+    chain: &impl Dynamics<N>,
+    sol: &direct::DirectSolution<N>,
+) -> Vec<[bool; N]> {
+    let times = sol.times();
+    let lim = chain.position_limits();
+    let d = direct::JOINT_LIMIT_BUFFER_RAD + NEAR_LIMIT_RAD;
+    let mut near = vec![[false; N]; sol.mesh.intervals()];
+    let motion = sol.trajectory(chain);
+    for (t, x) in motion.times.iter().zip(&motion.states) {
+        // The sample ends its interval or lies inside it; a node ends one and starts the
+        // next.
+        let k = times.partition_point(|s| s < t).clamp(1, near.len()) - 1;
+        for j in 0..N {
+            if x.q[j] < lim[j][0] + d || x.q[j] > lim[j][1] - d {
+                near[k][j] = true;
+                if times[k + 1] == *t && k + 1 < near.len() {
+                    near[k + 1][j] = true;
+                }
+            }
+        }
+    }
+    near
 }
 
 /// The steps (k, j) the rate penalty weighs: joint j's from interval k to k + 1 where both
@@ -1376,6 +1432,12 @@ const RATE_MU_INIT: f64 = 1e-6;
 /// candidates of the random 3-link goals the smoothed torque moves up to 1.7 N m per ms,
 /// 4 % of its range.
 const ARC_PIECE_S: f64 = 1e-3;
+
+/// An interval of the regularised solve whose motion comes this close to a joint's bound
+/// (rad) is split as an arc's is: between samples 1 ms apart a touch at 440 rad/s^2 (about
+/// what passed the bound by 2.7e-4 rad between 2.6 ms substeps) passes its sample by
+/// q'' h^2 / 8 = 5.5e-5 rad, inside the 1e-4 rad buffer.
+const NEAR_LIMIT_RAD: f64 = 1e-3;
 
 /// Steps of the margin homotopy ([`Run::margin_homotopy`]), and how far below the seed's
 /// least clearance it starts (m).
