@@ -369,11 +369,12 @@ fn plan_optimal_n<const N: usize>(
                 r.contacts.len(),
                 if held > 0 {
                     format!(", {held} arc(s) held on a joint limit")
-                } else if let Some(g) = smoothed {
+                } else if smoothed.is_some() {
+                    // T_direct is the direct optimum on the regularised solve's mesh.
                     format!(
-                        ", {} arc(s) smoothed (T {:.1e} above the direct optimum)",
+                        ", {} arc(s) smoothed (T {:+.1e} relative to the direct optimum)",
                         r.arcs.len(),
-                        g.gap_rel.unwrap_or(f64::NAN)
+                        (r.t_final - r.t_direct) / r.t_direct
                     )
                 } else {
                     String::new()
