@@ -12,6 +12,23 @@ mod common;
 
 use common::scenario;
 
+/// The largest step of arc `a`'s joint torque between consecutive pieces inside it where
+/// every other torque stays, as a fraction of its `range` (N m).
+fn worst_step(
+    sched: &toparm::base::schedule::Schedule,
+    a: &toparm::plan::common::arcs::SmoothArc,
+    range: f64,
+) -> f64 {
+    let j = a.joint - 1;
+    sched
+        .arcs()
+        .windows(2)
+        .filter(|w| w[0].start >= a.start && w[1].end <= a.end)
+        .filter(|w| (0..w[0].u.len()).all(|i| i == j || w[0].u[i] == w[1].u[i]))
+        .map(|w| (w[1].u[j] - w[0].u[j]).abs() / range)
+        .fold(0.0, f64::max)
+}
+
 #[test]
 fn the_wrist_rides_its_limit_on_a_held_arc_with_smooth_torque() {
     let s = scenario("arm3_optimal_free");
@@ -61,13 +78,7 @@ fn the_wrist_rides_its_limit_on_a_held_arc_with_smooth_torque() {
     // pieces is 0.08 % of its range (measured; the direct solution's steps there reach
     // 100 %), but where u1 switches (u1 and u2 stay at their bounds: a step of u3 there
     // is the held torque's jump with them).
-    let arcs = p.schedule.arcs();
-    let worst_step = arcs
-        .windows(2)
-        .filter(|w| w[0].start >= a.start && w[1].end <= a.end)
-        .filter(|w| w[0].u[0] == w[1].u[0] && w[0].u[1] == w[1].u[1])
-        .map(|w| (w[1].u[2] - w[0].u[2]).abs() / 16.0)
-        .fold(0.0, f64::max);
+    let worst_step = worst_step(&p.schedule, a, 16.0);
     assert!(worst_step < 0.01, "u3 steps by {worst_step} of its range");
     // Total variation: u3 = +-~-+ switches 4 times; measured 3.05 swings.
     let tv = swings(&p.schedule);
@@ -116,13 +127,7 @@ fn an_unresolved_arc_is_smoothed_within_1e_6_of_the_direct_optimum() {
     // Smooth: the largest step of u2 between consecutive pieces inside the arc, where
     // no other torque switches, as a fraction of its range. Measured 0.062; the direct
     // solution's reach 0.52.
-    let arcs = p.schedule.arcs();
-    let worst = arcs
-        .windows(2)
-        .filter(|w| w[0].start >= a.start && w[1].end <= a.end)
-        .filter(|w| w[0].u[0] == w[1].u[0] && w[0].u[2] == w[1].u[2])
-        .map(|w| (w[1].u[1] - w[0].u[1]).abs() / 40.0)
-        .fold(0.0, f64::max);
+    let worst = worst_step(&p.schedule, a, 40.0);
     assert!(worst < 0.1, "u2 steps by {worst} of its range");
     assert!(g.max_step_direct > 0.3, "{g:?}");
 }
