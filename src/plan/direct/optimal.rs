@@ -195,8 +195,8 @@ pub struct Regularisation {
     pub weight_s: f64,
     pub solves: usize,
     /// T of the last solve (s), of the direct solve without the penalty on the same mesh
-    /// (s: the refined mesh with its intervals inside the arcs split to ARC_PIECE_S), and
-    /// (T - T_direct) / T_direct.
+    /// (s: the refined mesh with its intervals inside the arcs and near a joint's bound
+    /// split to ARC_PIECE_S), and (T - T_direct) / T_direct.
     #[serde(rename = "T")]
     pub t_final: Option<f64>,
     #[serde(rename = "T_direct")]
