@@ -996,6 +996,15 @@ pub fn xdot(chain: &Chain<2>, x: &[f64; 4], u: &[f64; 2]) -> [f64; 4] {
     [x[1], a[0], x[3], a[1]]
 }
 
+/// The 3-link arm of `models/planar3.toml`, for unit tests.
+#[cfg(test)]
+pub(crate) fn planar3() -> Chain<3> {
+    ArmSpec::from_file(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/planar3.toml"))
+        .unwrap()
+        .chain::<3>()
+        .unwrap()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

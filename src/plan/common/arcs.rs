@@ -89,6 +89,13 @@ pub struct SmoothArc {
     pub solved_by: &'static str,
 }
 
+impl SmoothArc {
+    /// Whether instant `t` (s) lies in the arc's span, its ends included.
+    pub fn spans(&self, t: f64) -> bool {
+        t >= self.start && t <= self.end
+    }
+}
+
 /// The arcs and contacts of a direct solution: its [`Structure`] with the switch times,
 /// and what holds each non-bang arc.
 #[derive(Clone, Debug)]

@@ -231,16 +231,7 @@ pub fn held_end<const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::base::model::{ArmSpec, Chain};
-
-    fn planar3() -> Chain<3> {
-        ArmSpec::from_file(
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/planar3.toml"),
-        )
-        .unwrap()
-        .chain::<3>()
-        .unwrap()
-    }
+    use crate::base::model::planar3;
 
     #[test]
     fn a_held_joint_does_not_accelerate_and_the_dynamics_hold() {

@@ -1077,8 +1077,6 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
             arcs,
             self.opts.refine.direct.max_substep_s,
         );
-        let steps = penalised_steps(arcs, &sol.times());
-        let fine_steps = penalised_steps(arcs, &times_of(&mesh, sol.t_final));
         let mut report = Regularisation {
             accepted: false,
             note: String::new(),
@@ -1087,10 +1085,10 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
             t_final: None,
             t_direct: None,
             gap_rel: None,
-            max_step_direct: max_step(&sol.scaled, &steps),
+            max_step_direct: max_step(&sol.scaled, &penalised_steps(arcs, &sol.times())),
             max_step: None,
         };
-        let steps = fine_steps;
+        let mut steps = penalised_steps(arcs, &mesh.times(sol.t_final));
         if steps.is_empty() {
             report.note = "no arc spans two intervals: nothing to smooth".into();
             return Smoothed { report, plan: None };
@@ -1115,7 +1113,6 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
         // penalty would cost T, and so a smaller weight everywhere).
         let near = near_limit(self.s.chain, &reference);
         let free = |k: usize, j: usize| reference.scaled[k][j].abs() < 1.0 - direct::SATURATED;
-        let mut steps = steps;
         for k in 0..near.len().saturating_sub(1) {
             for j in 0..N {
                 if near[k][j] && near[k + 1][j] && (free(k, j) || free(k + 1, j)) {
@@ -1185,11 +1182,6 @@ struct Smoothed<const N: usize> {
     plan: Option<(PlanParts, Option<direct::DirectSolution<N>>)>,
 }
 
-/// The interval boundaries of `mesh` for a motion of `t_final` (s).
-fn times_of(mesh: &Mesh, t_final: f64) -> Vec<f64> {
-    mesh.nodes().iter().map(|f| f * t_final).collect()
-}
-
 /// `sol`'s mesh with every interval whose midpoint lies inside one of `arcs`, or whose
 /// motion comes within [`NEAR_LIMIT_RAD`] of a joint's bound, split into equal pieces of
 /// at most [`ARC_PIECE_S`] (substeps of at most `max_h`, s). The refinement puts its
@@ -1209,7 +1201,7 @@ fn split_arcs<const N: usize>(
     let mut fractions = vec![];
     for (k, &w) in sol.mesh.fractions.iter().enumerate() {
         let mid = 0.5 * (times[k] + times[k + 1]);
-        let inside = arcs.iter().any(|a| mid >= a.start && mid <= a.end);
+        let inside = arcs.iter().any(|a| a.spans(mid));
         let pieces = if inside || near[k].iter().any(|&b| b) {
             ((w * t_final / ARC_PIECE_S).ceil() as usize).max(1)
         } else {
@@ -1254,7 +1246,7 @@ fn penalised_steps(arcs: &[SmoothArc], times: &[f64]) -> Vec<(usize, usize)> {
     let mid = |k: usize| 0.5 * (times[k] + times[k + 1]);
     let mut steps = vec![];
     for a in arcs {
-        let inside = |k: usize| mid(k) >= a.start && mid(k) <= a.end;
+        let inside = |k: usize| a.spans(mid(k));
         for k in 0..(times.len() - 1).saturating_sub(1) {
             if inside(k) && inside(k + 1) {
                 steps.push((k, a.joint - 1));

@@ -75,6 +75,10 @@ impl Mesh {
     pub fn intervals(&self) -> usize {
         self.fractions.len()
     }
+    /// The interval boundaries for a motion of `t_final` (s), K + 1 values.
+    pub fn times(&self, t_final: f64) -> Vec<f64> {
+        self.nodes().iter().map(|f| f * t_final).collect()
+    }
     /// Start of each interval and the end, as fractions of T (K + 1 values).
     pub fn nodes(&self) -> Vec<f64> {
         let mut t = vec![0.0];
@@ -254,7 +258,7 @@ pub struct DirectSolution<const N: usize> {
 impl<const N: usize> DirectSolution<N> {
     /// Interval boundaries in time (s), K + 1 values.
     pub fn times(&self) -> Vec<f64> {
-        self.mesh.nodes().iter().map(|f| f * self.t_final).collect()
+        self.mesh.times(self.t_final)
     }
     /// The motion at every substep (states from the nodes, integrated), for seeding a
     /// finer mesh.
@@ -576,22 +580,7 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
     fn build_hessian_structure(&mut self) {
         let mut index: HashMap<(usize, usize), usize> = HashMap::new();
         let mut hess = vec![];
-        let mut maps = vec![];
-        for k in 0..self.mesh.intervals() {
-            let mut map = vec![];
-            for a in 0..Self::L {
-                for b in 0..=a {
-                    let (ga, gb) = (self.global(k, a), self.global(k, b));
-                    let key = (ga.max(gb), ga.min(gb));
-                    let idx = *index.entry(key).or_insert_with(|| {
-                        hess.push(key);
-                        hess.len() - 1
-                    });
-                    map.push((a, b, idx));
-                }
-            }
-            maps.push(map);
-        }
+        // The index into `hess` of the lower-triangle entry of (a, b), added if new.
         let mut entry = |a: usize, b: usize| {
             let key = (a.max(b), a.min(b));
             *index.entry(key).or_insert_with(|| {
@@ -599,6 +588,16 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
                 hess.len() - 1
             })
         };
+        let mut maps = vec![];
+        for k in 0..self.mesh.intervals() {
+            let mut map = vec![];
+            for a in 0..Self::L {
+                for b in 0..=a {
+                    map.push((a, b, entry(self.global(k, a), self.global(k, b))));
+                }
+            }
+            maps.push(map);
+        }
         let steps = self.rate.as_ref().map_or(&[][..], |r| &r.steps[..]);
         self.rate_hess = steps
             .iter()

@@ -362,17 +362,8 @@ fn dijkstra<const N: usize>(
 mod tests {
     use super::*;
     use crate::base::geometry::{arm_clearance, Obstacle};
-    use crate::base::model::{ArmSpec, Chain};
+    use crate::base::model::{planar3, Chain};
     use crate::plan::common::{Setting, State};
-
-    fn planar3() -> Chain<3> {
-        ArmSpec::from_file(
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/planar3.toml"),
-        )
-        .unwrap()
-        .chain::<3>()
-        .unwrap()
-    }
 
     /// The problem from rest at 0 to rest at `goal` (rad).
     fn problem<'a>(
