@@ -422,7 +422,8 @@ struct Transcription<'a, const N: usize, M> {
     inside: Vec<Vec<usize>>,
     /// The sample at node k (0 < k < K), if any.
     node_sample: Vec<Option<usize>>,
-    /// The joints with a finite position limit: each has one row per interior substep.
+    /// The guarded joints (each with a finite position limit): each has one row per
+    /// interior substep.
     limited: Vec<usize>,
     /// First limit row of interval k (K + 1 values, the last one past the end).
     limit_rows: Vec<usize>,
@@ -458,7 +459,13 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
     /// Local variables of an interval: q (N), q' (N), v (N), T.
     const L: usize = 3 * N + 1;
 
-    fn new(p: Problem<'a, N, M>, mesh: Mesh, t_guess: f64, rate: Option<RatePenalty>) -> Self {
+    fn new(
+        p: Problem<'a, N, M>,
+        mesh: Mesh,
+        t_guess: f64,
+        rate: Option<RatePenalty>,
+        limited: Vec<usize>,
+    ) -> Self {
         let pairs = reachable_pairs(p.chain, p.radii, p.obstacles, p.margin);
         let kk = mesh.intervals();
         let mut samples = vec![];
@@ -476,10 +483,6 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
                 }
             }
         }
-        let lim = p.chain.position_limits();
-        let limited: Vec<usize> = (0..N)
-            .filter(|&j| lim[j][0].is_finite() || lim[j][1].is_finite())
-            .collect();
         let first = kk * 2 * N + samples.len() * pairs.len();
         let mut limit_rows = vec![first];
         for k in 0..kk {
@@ -642,6 +645,32 @@ impl<'a, const N: usize, M: Dynamics<N>> Transcription<'a, N, M> {
                 )
             })
             .collect()
+    }
+
+    /// The joints with a finite limit and no rows whose motion at `z` passes the bound
+    /// ([`JOINT_LIMIT_BUFFER_RAD`] inside the limit) at an interior substep end.
+    fn unguarded_passes(&self, z: &[f64]) -> Vec<usize> {
+        let lim = self.p.chain.position_limits();
+        let open: Vec<usize> = (0..N)
+            .filter(|i| !self.limited.contains(i))
+            .filter(|&i| lim[i][0].is_finite() || lim[i][1].is_finite())
+            .collect();
+        if open.is_empty() {
+            return vec![];
+        }
+        let (t, nodes, v) = self.unpack(z);
+        let mut passed = [false; N];
+        for k in 0..self.mesh.intervals() {
+            let u: [f64; N] = std::array::from_fn(|i| v[k][i] * self.p.chain.torque_limits()[i]);
+            self.interval(k, nodes[k].q, nodes[k].qd, u, t, |_, q| {
+                for &i in &open {
+                    let [lo, hi] = lim[i];
+                    passed[i] |=
+                        q[i] < lo + JOINT_LIMIT_BUFFER_RAD || q[i] > hi - JOINT_LIMIT_BUFFER_RAD;
+                }
+            });
+        }
+        open.into_iter().filter(|&i| passed[i]).collect()
     }
 
     /// Interval k in any Real: the end state, and `sample` called after each interior
@@ -1052,6 +1081,42 @@ impl<const N: usize, M: Dynamics<N>> Nlp for Transcription<'_, N, M> {
     }
 }
 
+/// How close to a limit a joint's guess must come for the joint to be guarded by rows
+/// from the start (rad), if its range is a full turn or more.
+const LIMIT_GUARD_RAD: f64 = 0.5;
+
+/// The joints guarded by limit rows from the first solve: those whose range is under a
+/// full turn (a limit by design, which the optimum often rides: the 3-link wrist reaches
+/// its 2.6 rad limit from seeds 2.1 rad away) and those that `guess`, sampled at the
+/// mesh's substep ends, brings within [`LIMIT_GUARD_RAD`] of a limit. The others (the
+/// paper's arm, limits 0.7 to 4 rad beyond its motions) are guarded only where their
+/// solution passes the bound between the nodes, and then solved again: the rows cost
+/// the paper's arm 12 % of a global plan's work, most of it in the linear solver.
+fn guarded_joints<const N: usize>(
+    p: &Problem<N, impl Dynamics<N>>,
+    mesh: &Mesh,
+    guess: &Trajectory<N>,
+) -> Vec<usize> {
+    let lim = p.chain.position_limits();
+    let t_guess = guess.duration();
+    let nodes = mesh.nodes();
+    let mut near = [false; N];
+    for k in 0..mesh.intervals() {
+        let m = mesh.substeps[k];
+        for j in 0..=m {
+            let f = nodes[k] + mesh.fractions[k] * j as f64 / m as f64;
+            let q = guess.state_at(f * t_guess).q;
+            for i in 0..N {
+                let [lo, hi] = lim[i];
+                near[i] |= hi - lo < std::f64::consts::TAU
+                    || q[i] - lo < LIMIT_GUARD_RAD
+                    || hi - q[i] < LIMIT_GUARD_RAD;
+            }
+        }
+    }
+    (0..N).filter(|&i| near[i]).collect()
+}
+
 /// Solves the problem on `mesh` from `guess`.
 pub fn solve<const N: usize>(
     p: &Problem<N, impl Dynamics<N>>,
@@ -1068,7 +1133,14 @@ pub fn solve<const N: usize>(
         ));
     }
     let t0 = std::time::Instant::now();
-    let mut tr = Transcription::new(*p, mesh.clone(), guess.duration(), opts.rate.clone());
+    let guarded = guarded_joints(p, mesh, guess);
+    let mut tr = Transcription::new(
+        *p,
+        mesh.clone(),
+        guess.duration(),
+        opts.rate.clone(),
+        guarded,
+    );
     let kk = mesh.intervals();
     let t_guess = guess.duration();
     let mut z = vec![0.0; tr.n_vars()];
@@ -1092,7 +1164,23 @@ pub fn solve<const N: usize>(
             z[tr.v_index(k) + j] = (u[j] / p.chain.torque_limits()[j]).clamp(-1.0, 1.0);
         }
     }
-    let sol = nlp::solve(&mut tr, &z, &opts.solver)?;
+    let mut sol = nlp::solve(&mut tr, &z, &opts.solver)?;
+    // A joint left unguarded whose motion passed its bound between the nodes gets its
+    // rows, and the problem is solved again from the solution.
+    loop {
+        let passed = tr.unguarded_passes(&sol.x);
+        if passed.is_empty() {
+            break;
+        }
+        let mut limited = tr.limited.clone();
+        limited.extend(passed);
+        limited.sort_unstable();
+        tr = Transcription::new(*p, mesh.clone(), t_guess, opts.rate.clone(), limited);
+        let mut again = opts.solver.clone();
+        again.warm = true;
+        again.mu_init = again.mu_init.min(1e-6);
+        sol = nlp::solve(&mut tr, &sol.x, &again)?;
+    }
     let (t, nodes, scaled) = tr.unpack(&sol.x);
     let mut samples = vec![];
     let times = mesh.nodes();
@@ -1156,7 +1244,7 @@ mod tests {
         }];
         let p = problem(&chain, &radii, &obs);
         let mesh = Mesh::uniform(3, 1.0, 0.05);
-        let tr = Transcription::new(p, mesh, 1.0, None);
+        let tr = Transcription::new(p, mesh, 1.0, None, vec![0, 1]);
         let x = State {
             q: [0.3, -1.2],
             qd: [1.1, -4.0],
@@ -1273,6 +1361,56 @@ mod tests {
         }
     }
 
+    /// The paper's arm to (2.5, -1), phi unlimited and psi limited to `psi` (rad), solved on 30 intervals
+    /// from the straight line (psi from 0 to -1); psi's least value along the motion at
+    /// every substep end, and the guarded joints.
+    fn least_psi(psi: Option<[f64; 2]>) -> (f64, f64, Vec<usize>) {
+        let mut spec = ArmSpec::geering();
+        spec.links[0].position_limits_rad = None;
+        spec.links[1].position_limits_rad = psi;
+        let chain = spec.chain::<2>().unwrap();
+        let radii = [0.02, 0.02];
+        let p = Setting {
+            chain: &chain,
+            radii: &radii,
+            obstacles: &[],
+            margin: 0.01,
+            start: State::rest([0.0, 0.0]),
+        }
+        .to(State::rest([2.5, -1.0]));
+        let t0 = 1.6;
+        let line = Trajectory {
+            times: vec![0.0, t0],
+            states: vec![p.start, p.goal],
+            torques: vec![[0.0, 0.0]],
+        };
+        let mesh = Mesh::uniform(30, t0, 5e-3);
+        let sol = solve(&p, &mesh, &line, &DirectOptions::default()).unwrap();
+        let least = sol
+            .trajectory(&chain)
+            .states
+            .iter()
+            .map(|s| s.q[1])
+            .fold(f64::INFINITY, f64::min);
+        (least, sol.t_final, guarded_joints(&p, &mesh, &line))
+    }
+
+    #[test]
+    fn a_joint_left_unguarded_that_passes_its_bound_is_guarded_and_solved_again() {
+        // Unlimited, psi dips to -2.735 rad on the way (measured).
+        let (free_least, free_t, _) = least_psi(None);
+        assert!(free_least < -2.5, "{free_least}");
+        // psi in [-2.3, 4.1]: a range over a full turn, 1.3 rad from the guess, so no rows
+        // at first. The first solve rides the bound at its nodes and passes it between
+        // them (to -2.30416, measured with the second solve left out); the rows bring the
+        // motion inside (to -2.2999, the bound).
+        let lo = -2.3;
+        let (least, t, guarded) = least_psi(Some([lo, lo + 6.4]));
+        assert!(guarded.is_empty(), "{guarded:?}");
+        assert!(least >= lo + JOINT_LIMIT_BUFFER_RAD - 1e-9, "{least}");
+        assert!(t >= free_t - 1e-9, "{t} < {free_t}");
+    }
+
     #[test]
     fn rate_penalty_gradient_and_hessian_agree_with_differences() {
         let chain = ArmSpec::geering().chain::<2>().unwrap();
@@ -1282,7 +1420,8 @@ mod tests {
             weight_s: 0.3,
             steps: vec![(0, 0), (1, 0), (1, 1)],
         };
-        let mut tr = Transcription::new(p, Mesh::uniform(3, 1.0, 0.05), 1.0, Some(rate));
+        let mut tr =
+            Transcription::new(p, Mesh::uniform(3, 1.0, 0.05), 1.0, Some(rate), vec![0, 1]);
         let z: Vec<f64> = (0..tr.n_vars())
             .map(|i| ((i * 7919) % 17) as f64 / 17.0 - 0.5)
             .collect();
