@@ -34,6 +34,7 @@ fn bench(c: &mut Criterion) {
         goal: State::rest(goal),
         trajectory: timed(&chain, &path),
         bound: 0.0,
+        floor: 0.0,
     };
     let setting = Setting {
         chain: &chain,

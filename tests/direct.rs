@@ -349,6 +349,7 @@ fn random_layouts_against_multi_start() {
                         goal: State::rest(w),
                         trajectory: Trajectory::from_phase(&chain, path.as_ref(), &sol),
                         bound: 0.0,
+                        floor: 0.0,
                     });
                 }
             }

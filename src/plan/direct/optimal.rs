@@ -80,6 +80,10 @@ pub struct Seed<const N: usize> {
     /// known: a seed whose bound lies beyond the coarse solves worth refining is not
     /// solved.
     pub bound: f64,
+    /// Where this seed's own coarse solve is expected to end at the lowest (s), 0 where
+    /// nothing is known: a local optimum's T less the most a coarse solve gains on one
+    /// ([`LOCAL_GAIN`]). Skips a seed as the bound does, in a winding that has no bound.
+    pub floor: f64,
 }
 
 impl<const N: usize> Seed<N> {
@@ -98,6 +102,7 @@ impl<const N: usize> Seed<N> {
             goal: State::rest(end),
             trajectory: Trajectory::from_phase(chain, path, &sol),
             bound: 0.0,
+            floor: 0.0,
         })
     }
 }
@@ -562,8 +567,9 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
         coarse_opts.solver.mu_init = 1e-3;
         // Lowest bound first, so that the seeds whose bound no coarse solve worth
         // refining can reach are known as early as possible.
+        let low = |i: usize| self.seeds[i].bound.max(self.seeds[i].floor);
         let mut order: Vec<usize> = (0..self.seeds.len()).collect();
-        order.sort_by(|a, b| self.seeds[*a].bound.total_cmp(&self.seeds[*b].bound));
+        order.sort_by(|a, b| low(*a).total_cmp(&low(*b)).then(a.cmp(b)));
         let mut slots: Vec<Option<SeedOutcome>> = vec![None; self.seeds.len()];
         for i in order {
             let seed = &self.seeds[i];
@@ -584,6 +590,17 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
                     "not solved: its goal's bound {:.6} s lies beyond {:.2} % of the best \
                      coarse T {best:.6} s",
                     seed.bound,
+                    100.0 * opts.keep_within
+                ));
+                slots[i] = Some(out);
+                continue;
+            }
+            if seed.floor > best * (1.0 + opts.keep_within) {
+                out.error = Some(format!(
+                    "not solved: its own T less {:.0} % ({:.6} s) lies beyond {:.2} % of the \
+                     best coarse T {best:.6} s",
+                    100.0 * LOCAL_GAIN,
+                    seed.floor,
                     100.0 * opts.keep_within
                 ));
                 slots[i] = Some(out);
@@ -1410,6 +1427,14 @@ fn twins<const N: usize>(a: &direct::DirectSolution<N>, b: &direct::DirectSoluti
 /// (`integration_error` on the suite); the coarse T of the suite's global seeds lies
 /// 7e-5 to 1.3e-2 above their goals' free optima.
 const BOUND_BIAS: f64 = 1e-3;
+
+/// The most a coarse solve is taken to gain on a seed that is a local optimum (a
+/// candidate's optimised B-spline timed by the phase plane; relative): on the suite's
+/// 13 global scenarios and 23 seeded layouts the coarse T lay at most 7.8 % below such a
+/// seed's T (1.082 to 0.998 s, `random_03` of `scripts/independent_layouts.py`), 2.5
+/// times within this. A seed that no local optimisation shaped (a straight line: 24 %
+/// on `arm3_global_discs`) has no floor.
+pub const LOCAL_GAIN: f64 = 0.2;
 
 /// The regularised stage ([`Run::regularise`]): the first weight of its torque-rate
 /// penalty (s), the gap to the direct optimum it must reach (relative; the issue's

@@ -233,6 +233,7 @@ fn refine(
                 goal: State::rest(c.goal),
                 trajectory,
                 bound: winding_bound(free_optima, c.goal),
+                floor: sol.t_final * (1.0 - optimal::LOCAL_GAIN),
             });
         }
     }
@@ -260,6 +261,7 @@ fn refine(
                 goal: State::rest([e.rest_goal().phi_b, e.rest_goal().psi_b]),
                 trajectory: Trajectory::from_schedule(chain, &sched, State::rest(start), 1e-3),
                 bound: e.t_final,
+                floor: 0.0,
             });
         }
     }
