@@ -2,10 +2,11 @@
 """Seeded obstacle layouts for the paper's arm, written as toparm scenario files, to
 compare `toparm global` with the independent solve of scripts/casadi_global.py.
 
-Usage: scripts/independent_layouts.py OUTDIR [--count 20] [--seed 2026]
+Usage: scripts/independent_layouts.py OUTDIR [--count 20] [--seed 2026] [--obstacles 1-3]
 
 Writes OUTDIR/random_NN.toml (NN = 00 .. count-1: two obstacles for the first half,
-three for the second) and the three layouts named in issue 25:
+three for the second; with `--obstacles LO-HI`, layout NN has LO + NN mod (HI - LO + 1))
+and the three layouts named in issue 25:
 - named_two_discs.toml: two discs on the free optimum's sweep;
 - named_square.toml: a small square block on it;
 - named_goal_winding.toml: a disc near the goal, where the elbow's two windings of the
@@ -182,14 +183,25 @@ def main():
     ap.add_argument("outdir")
     ap.add_argument("--count", type=int, default=20)
     ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--obstacles", help="LO-HI obstacles per layout, in turn (default: 2, then 3)")
     a = ap.parse_args()
+    if a.obstacles:
+        try:
+            lo, hi = (int(x) for x in a.obstacles.split("-"))
+        except ValueError:
+            raise SystemExit(f"--obstacles: expected LO-HI such as 1-3, got {a.obstacles!r}")
+        if not 1 <= lo <= hi:
+            raise SystemExit(f"--obstacles: expected 1 <= LO <= HI, got {a.obstacles!r}")
     os.makedirs(a.outdir, exist_ok=True)
     model_rel = os.path.normpath(os.path.abspath(MODEL))
     arm = cg.Arm(cg.tomllib.load(open(MODEL, "rb")))
     rng = np.random.default_rng(a.seed)
     files = []
     for i in range(a.count):
-        n_obs = 2 if i < a.count // 2 else 3
+        if a.obstacles:
+            n_obs = lo + i % (hi - lo + 1)
+        else:
+            n_obs = 2 if i < a.count // 2 else 3
         goal, obs = random_layout(arm, rng, n_obs)
         name = f"random_{i:02d}"
         p = os.path.join(a.outdir, name + ".toml")
