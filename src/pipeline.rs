@@ -10,12 +10,14 @@ use crate::check::engine::Replayed;
 use crate::check::plan::PlanMade;
 use crate::check::{self, Ceiling, EngineCtx, Judges, Outcome, PlanCtx, PosVel, Scene};
 use crate::error::{Error, Result};
-use crate::plan::common::structure::{candidates, Goal};
+use crate::plan::common::structure::Goal;
 use crate::plan::common::{Setting as PlanSetting, State as PlanState};
 use crate::plan::indirect::pmp::{self, Extremal, Options};
 use crate::plan::outcome::{
     extremal_plan, path_plan, refined_plan, schedule_plan, Evidence, GlobalOutcome, Plan, Planned,
 };
+use crate::plan::point;
+use crate::plan::search::lattice::LatticeOptions;
 use crate::scenario::{GivenPath, Planner, Scenario};
 use crate::sim::{self, EngineConfig, EngineKind, EngineMap, Replay};
 use serde::Serialize;
@@ -160,14 +162,12 @@ fn plan_global(
     Ok(p)
 }
 
-/// The certified extremal of a bang-bang scenario: `structure`, else every candidate,
-/// to the goal's psi_b and with `same_pose` to psi_b +- 2 pi; the fastest.
+/// The certified extremal of a bang-bang scenario ([`point::best_extremal`]).
 fn best_extremal(
     s: &Scenario,
     structure: Option<&crate::plan::Structure>,
     same_pose: bool,
 ) -> Result<Extremal> {
-    let chain = s.chain2()?;
     let g = s.goal().ok_or_else(|| {
         Error::invalid(
             s.path().display().to_string(),
@@ -176,74 +176,28 @@ fn best_extremal(
             "needed",
         )
     })?;
-    let (phi, psi) = (g.q[0], g.q[1]);
-    let windings: Vec<f64> =
-        crate::plan::common::structure::windings([phi, psi], same_pose, chain.position_limits)
-            .into_iter()
-            .map(|w| w[1])
-            .collect();
-    let opts = Options::default();
-    let mut best: Option<Extremal> = None;
-    let mut failures = Vec::new();
-    for &w in &windings {
-        let goal = Goal::new(phi, w)?;
-        // The structure asked for is the goal's own winding's; the others try every one.
-        let list = match structure {
-            Some(st) if w == psi => vec![st.clone()],
-            _ => candidates(w),
-        };
-        let (ok, failed) = pmp::solve_these(chain, &goal, &list, &opts);
-        failures.extend(
-            failed
-                .iter()
-                .map(|(st, e)| format!("psi_b {}: {st}: {e}", fmt_angle(w))),
-        );
-        for e in ok {
-            if best.as_ref().is_none_or(|b| e.t_final < b.t_final) {
-                best = Some(e);
-            }
-        }
-    }
-    best.ok_or_else(|| {
-        Error::NotCertified(format!(
-            "{}: no certified extremal to phi_b = {phi}, psi_b = {}:\n  {}",
-            s.path().display(),
-            fmt_angle(psi),
-            failures.join("\n  ")
-        ))
+    point::best_extremal(s.chain2()?, [g.q[0], g.q[1]], structure, same_pose).map_err(|e| match e {
+        Error::NotCertified(m) => Error::NotCertified(format!("{}: {m}", s.path().display())),
+        e => e,
     })
 }
 
-/// The direct transcription alone, seeded from the straight joint-space line to every
-/// allowed winding (each timed by the phase plane) and from the scenario's path.
+/// The 2-link direct planner ([`point::optimal_2`]).
 fn plan_optimal(
     s: &Scenario,
     seed: Option<&GivenPath>,
     same_pose: bool,
     opts: &crate::plan::direct::optimal::OptimalOptions,
 ) -> Result<Plan> {
-    use crate::plan::direct::optimal::{optimise, pmp_free_exact};
     let chain = s.chain2()?;
     let ctx = s.path().display().to_string();
     let q = |st: &State| [st.q[0], st.q[1]];
     let start = q(s.start());
     let goal = s.goal().map_or(start, q);
-    let limits = chain.position_limits;
-    let lines: Vec<(String, [f64; 2])> =
-        crate::plan::common::structure::windings(goal, same_pose, limits)
-            .into_iter()
-            .map(|w| (format!("straight line to psi_b = {}", fmt_angle(w[1])), w))
-            .collect();
-    let seeds = timed_seeds(chain, &ctx, start, &lines, seed, goal)?;
     let radii = s.spec().radii();
     let setting = plan_setting(s, chain, &radii, start);
-    let o = optimise(
-        &setting,
-        &seeds,
-        opts,
-        &pmp_free_exact(chain, setting.start),
-    )
-    .map_err(|e| optimal_error(e, &ctx))?;
+    let given = given_seed::<2>(seed, &ctx)?;
+    let o = point::optimal_2(&setting, goal, given, same_pose, opts, &ctx)?;
     let (mut p, refinement, extremal) = refined_plan(chain, s.start(), o)?;
     p.label = format!("optimal, {}", p.label);
     p.planned = Planned::Optimal {
@@ -255,37 +209,24 @@ fn plan_optimal(
     Ok(p)
 }
 
-/// The direct planner's seeds, each timed by the phase plane: the straight joint-space
-/// line from `start` to the end of each of `lines` (label, end, rad), and the
-/// scenario's path (`seed`) to `goal`.
-fn timed_seeds<const N: usize>(
-    chain: &crate::base::model::Chain<N>,
+/// The scenario's seed path for an arm of `N` joints.
+fn given_seed<'a, const N: usize>(
+    seed: Option<&'a GivenPath>,
     ctx: &str,
-    start: [f64; N],
-    lines: &[(String, [f64; N])],
-    seed: Option<&GivenPath>,
-    goal: [f64; N],
-) -> Result<Vec<crate::plan::direct::optimal::Seed<N>>> {
-    use crate::plan::direct::optimal::Seed;
-    let mut seeds = vec![];
-    for (label, end) in lines {
-        let line = crate::base::path::Line::new(start, *end)?;
-        seeds.push(Seed::timed(chain, label.clone(), &line, *end).map_err(|e| e.in_context(ctx))?);
-    }
-    if let Some(path) = seed {
-        let p = path.get::<N>().ok_or_else(|| {
-            Error::invalid(
-                ctx,
-                "planner",
-                path.dof(),
-                format!("the seed path needs {N} joints"),
-            )
-        })?;
-        seeds.push(
-            Seed::timed(chain, path.describe().into(), p, goal).map_err(|e| e.in_context(ctx))?,
-        );
-    }
-    Ok(seeds)
+) -> Result<Option<point::GivenSeed<'a, N>>> {
+    let Some(path) = seed else { return Ok(None) };
+    let p = path.get::<N>().ok_or_else(|| {
+        Error::invalid(
+            ctx,
+            "planner",
+            path.dof(),
+            format!("the seed path needs {N} joints"),
+        )
+    })?;
+    Ok(Some(point::GivenSeed {
+        label: path.describe(),
+        path: p,
+    }))
 }
 
 /// What the planners plan in: the scenario's arm (capsules of `radii`, m), its
@@ -319,37 +260,23 @@ fn plan_optimal_n<const N: usize>(
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<Plan> {
     use crate::base::model::to_array;
-    use crate::plan::direct::optimal::{adjoint_free_exact, optimise};
     let chain = s.typed_chain::<N>()?;
     let ctx = s.path().display().to_string();
     let start: [f64; N] = to_array(&s.start().q);
     let goal: [f64; N] = s.goal().map_or(start, |g| to_array(&g.q));
-    let lines = [("straight line".to_string(), goal)];
-    let seeds = timed_seeds(chain, &ctx, start, &lines, seed, goal)?;
     let radii = s.spec().radii();
     let setting = plan_setting(s, chain, &radii, start);
-    let free = adjoint_free_exact(chain, setting.start);
-    let (o, lattice) = match grid {
-        None => (
-            optimise(&setting, &seeds, opts, &free).map_err(|e| optimal_error(e, &ctx))?,
-            None,
-        ),
-        Some(g) => {
-            let b = g.search_box(s.chain().position_limits());
-            let strategy = crate::plan::global::Lattice {
-                bounds: std::array::from_fn(|i| b[i]),
-                spacing: std::array::from_fn(|i| g.spacing[i]),
-                turn_limit_deg: g.turn_limit_deg,
-                seeds: &seeds,
-                refine: opts,
-                free_exact: &free,
-                ctx: &ctx,
-            };
-            let problem = setting.to(PlanState::rest(goal));
-            let p = crate::plan::global::plan(&problem, &strategy, progress)?;
-            (p.optimal, Some(Box::new(p.lattice)))
+    let lattice = grid.map(|g| {
+        let b = g.search_box(s.chain().position_limits());
+        LatticeOptions {
+            bounds: std::array::from_fn(|i| b[i]),
+            spacing: std::array::from_fn(|i| g.spacing[i]),
+            turn_limit_deg: g.turn_limit_deg,
         }
-    };
+    });
+    let given = given_seed::<N>(seed, &ctx)?;
+    let (o, lattice) = point::optimal_n(&setting, goal, given, lattice, opts, &ctx, progress)?;
+    let lattice = lattice.map(Box::new);
     let r = o.report;
     let mut label = match &o.free {
         Some(e) => format!("optimal, certified bang-bang {}", e.structure),
@@ -836,11 +763,4 @@ impl<'a> Run<'a> {
         };
         verdict(s, trial, checks)
     }
-}
-
-/// The optimal planner's failure in the scenario's context, of its own kind: the safety
-/// net stays a plain [`Error::TimeLimit`], any other failure reads as the planner's
-/// ([`Error::Context`]).
-fn optimal_error(e: Error, ctx: &str) -> Error {
-    e.of_planner(&format!("{ctx}: optimal planner"))
 }

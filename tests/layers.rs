@@ -11,10 +11,10 @@ const LAYERS: &[&str] = &[
     "error", "base", "nlp", "plan", "sim", "check", "scenario", "pipeline", "output", "cli",
 ];
 
-/// The planning layer's families, bottom up; `global` and `outcome` (files directly in
-/// `src/plan/`) compose them on top.
+/// The planning layer's families, bottom up; `global`, `point` and `outcome` (files
+/// directly in `src/plan/`) compose them on top.
 const PLAN_LAYERS: &[&str] = &[
-    "common", "path", "search", "indirect", "direct", "global", "outcome",
+    "common", "path", "search", "indirect", "direct", "global", "point", "outcome",
 ];
 
 fn plan_layer(module: &str) -> Option<usize> {

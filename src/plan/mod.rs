@@ -10,8 +10,9 @@
 //! - [`direct`]: direct transcription, mesh refinement, structure extraction, the exact
 //!   solve, the dense check and the optimiser that composes them;
 //! - on top, the composition: [`global`] (the global planner, one entry with the 2-D grid
-//!   branch and bound and the n-D lattice as its search strategies) and [`outcome`] (what
-//!   a planner hands on).
+//!   branch and bound and the n-D lattice as its search strategies), [`point`] (point to
+//!   point: the 2-link certified extremal, the direct plan from straight lines and a
+//!   given path) and [`outcome`] (what a planner hands on).
 
 pub mod common;
 pub mod direct;
@@ -19,6 +20,7 @@ pub mod global;
 pub mod indirect;
 pub mod outcome;
 pub mod path;
+pub mod point;
 pub mod search;
 
 pub use common::{Goal, Structure};

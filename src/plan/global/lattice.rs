@@ -11,12 +11,8 @@ use crate::plan::search::lattice::{self, LatticeOptions, LatticePath};
 
 /// The lattice strategy's settings. The lattice keeps the problem's margin.
 pub struct Lattice<'a, const N: usize> {
-    /// Joint-space box per joint (rad); it must hold the start and the goal.
-    pub bounds: [[f64; 2]; N],
-    /// Largest spacing per joint (rad).
-    pub spacing: [f64; N],
-    /// Largest turn between consecutive edges (degrees).
-    pub turn_limit_deg: f64,
+    /// The lattice: its box, spacing and turn limit.
+    pub options: LatticeOptions<N>,
     /// The transcription's other seeds, tried before the grid path's.
     pub seeds: &'a [Seed<N>],
     pub refine: &'a OptimalOptions,
@@ -58,12 +54,7 @@ impl<const N: usize> Lattice<'_, N> {
     /// and timed by the phase plane; with the lattice's result.
     fn seed(&self, problem: &Problem<N>) -> Result<(Seed<N>, LatticePath)> {
         let goal = problem.goal.q;
-        let opts = LatticeOptions {
-            bounds: self.bounds,
-            spacing: self.spacing,
-            turn_limit_deg: self.turn_limit_deg,
-        };
-        let found = lattice::search(problem, &opts)
+        let found = lattice::search(problem, &self.options)
             .map_err(|e| e.in_context(&format!("{}: global search", self.ctx)))?;
         let path = CubicSpline::new(found.points_of::<N>(), "the grid path")?;
         let label = format!(
