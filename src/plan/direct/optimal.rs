@@ -47,7 +47,10 @@ pub struct OptimalOptions {
     pub dense_dt: f64,
     /// The coarse solves that rank the seeds: longest RK4 substep (s) and IPOPT
     /// iterations at most (a seed in another homotopy class than any optimum, e.g. through
-    /// a wall, would otherwise spend the default 500).
+    /// a wall, would otherwise spend the default 500). 100: of 130 coarse solves that
+    /// converged on the suite's global scenarios and 43 seeded layouts the most took 81
+    /// iterations (`named_two_discs`'s free optimum); the two that hit the old 150 ended
+    /// with a primal infeasibility of 0.15, through an obstacle.
     /// Every budget is counted in iterations, so that the plan does not depend on the
     /// machine's speed or load; when every coarse solve fails, each seed is retried with
     /// the full iteration budget, which a lone seed gets at once.
@@ -65,7 +68,7 @@ impl Default for OptimalOptions {
             exact: true,
             dense_dt: 1e-4,
             coarse_substep_s: 5e-3,
-            coarse_max_iterations: 150,
+            coarse_max_iterations: 100,
         }
     }
 }
