@@ -35,6 +35,7 @@ fn bench(c: &mut Criterion) {
         trajectory: timed(&chain, &path),
         bound: 0.0,
         floor: 0.0,
+        extremal: None,
     };
     let setting = Setting {
         chain: &chain,

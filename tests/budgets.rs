@@ -39,6 +39,7 @@ fn seeds(chain: &toparm::base::model::Chain<2>, goal: [f64; 2]) -> Vec<Seed<2>> 
             trajectory: Trajectory::from_phase(chain, path.as_ref(), &sol),
             bound: 0.0,
             floor: 0.0,
+            extremal: None,
         }
     })
     .collect()

@@ -350,6 +350,7 @@ fn random_layouts_against_multi_start() {
                         trajectory: Trajectory::from_phase(&chain, path.as_ref(), &sol),
                         bound: 0.0,
                         floor: 0.0,
+                        extremal: None,
                     });
                 }
             }
@@ -506,4 +507,37 @@ fn the_terminal_correction_lands_a_refined_direct_solution_on_the_goal() {
     )
     .unwrap();
     assert!(optimal::correct_terminal(&chain, &bang, start, State::rest(goal), 1e-4).is_none());
+}
+
+#[test]
+fn a_free_optimum_clear_of_the_obstacles_is_the_plan_and_ends_the_seeds() {
+    // global_one_winding: the free optimum to (0.76, -2 pi) passes the post. Every
+    // motion to that goal takes at least its T and the other winding is walled off, so
+    // the candidate's B-spline seed (1.066 s, solved in 12 IPOPT iterations before) need
+    // not be solved, and the plan is the extremal itself.
+    let s = scenario("global_one_winding");
+    let p = toparm::pipeline::plan(&s).unwrap();
+    let r = p.refinement().unwrap();
+    let chain = ArmSpec::geering().chain::<2>().unwrap();
+    let goal = Goal::new(0.76, -TAU).unwrap();
+    let free = pmp::solve_all(&chain, &goal, &pmp::Options::default()).0;
+    let t_free = free[0].t_final;
+    assert!(
+        ((p.t_final - t_free) / t_free).abs() < 1e-12,
+        "plan {} against the free optimum {t_free}",
+        p.t_final
+    );
+    assert!(r.exact, "{}", r.exact_note);
+    let solved: Vec<&str> = r
+        .seeds
+        .iter()
+        .filter(|o| o.coarse_iterations.is_some())
+        .map(|o| o.label.as_str())
+        .collect();
+    assert_eq!(solved.len(), 1, "{solved:?}");
+    assert!(solved[0].starts_with("free optimum"), "{solved:?}");
+    for o in r.seeds.iter().filter(|o| o.coarse_iterations.is_none()) {
+        let why = o.error.as_deref().unwrap_or("");
+        assert!(why.contains("attained"), "{}: {why}", o.label);
+    }
 }

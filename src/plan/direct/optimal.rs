@@ -87,6 +87,10 @@ pub struct Seed<const N: usize> {
     /// nothing is known: a local optimum's T less the most a coarse solve gains on one
     /// ([`LOCAL_GAIN`]). Skips a seed as the bound does, in a winding that has no bound.
     pub floor: f64,
+    /// The certified free optimum this seed is (its schedule; its T is the bound), where
+    /// it is one. Clear of the obstacles by the planned clearance, it attains its bound:
+    /// no seed whose bound or floor lies at or beyond it is solved.
+    pub extremal: Option<Schedule>,
 }
 
 impl<const N: usize> Seed<N> {
@@ -106,6 +110,7 @@ impl<const N: usize> Seed<N> {
             trajectory: Trajectory::from_phase(chain, path, &sol),
             bound: 0.0,
             floor: 0.0,
+            extremal: None,
         })
     }
 }
@@ -571,8 +576,15 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
         // Lowest bound first, so that the seeds whose bound no coarse solve worth
         // refining can reach are known as early as possible.
         let low = |i: usize| self.seeds[i].bound.max(self.seeds[i].floor);
+        let attains = self.attaining();
         let mut order: Vec<usize> = (0..self.seeds.len()).collect();
-        order.sort_by(|a, b| low(*a).total_cmp(&low(*b)).then(a.cmp(b)));
+        order.sort_by(|a, b| {
+            low(*a)
+                .total_cmp(&low(*b))
+                .then((Some(*b) == attains).cmp(&(Some(*a) == attains)))
+                .then(a.cmp(b))
+        });
+        let mut attained = f64::INFINITY;
         let mut slots: Vec<Option<SeedOutcome>> = vec![None; self.seeds.len()];
         for i in order {
             let seed = &self.seeds[i];
@@ -588,6 +600,15 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
                 .iter()
                 .map(|c| c.1.t_final)
                 .fold(f64::INFINITY, f64::min);
+            if low(i) >= attained {
+                out.error = Some(format!(
+                    "not solved: its bound {:.6} s is attained by a free optimum clear of \
+                     the obstacles, T = {attained:.6} s",
+                    low(i)
+                ));
+                slots[i] = Some(out);
+                continue;
+            }
             if seed.bound * (1.0 - BOUND_BIAS) > best * (1.0 + opts.keep_within) {
                 out.error = Some(format!(
                     "not solved: its goal's bound {:.6} s lies beyond {:.2} % of the best \
@@ -616,6 +637,9 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
                     out.coarse_t = Some(sol.t_final);
                     out.coarse_iterations = Some(sol.nlp.iterations);
                     coarse.push((i, sol));
+                    if Some(i) == attains {
+                        attained = seed.bound;
+                    }
                 }
                 Err(e @ Error::TimeLimit(_)) => return Err(e),
                 Err(e) => out.error = Some(e.to_string()),
@@ -649,6 +673,22 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
         // By T, equal T in the seeds' order.
         coarse.sort_by(|a, b| a.1.t_final.total_cmp(&b.1.t_final).then(a.0.cmp(&b.0)));
         Ok(coarse)
+    }
+
+    /// The seed that is the fastest free optimum (lowest bound) whose dense replay lands
+    /// on its goal and keeps the planned clearance: every motion to its goal winding
+    /// takes at least its T, and it is feasible, so once its own coarse solve succeeds,
+    /// no seed whose bound or floor lies at or beyond its T can do better.
+    fn attaining(&self) -> Option<usize> {
+        let (i, seed) = self
+            .seeds
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.extremal.is_some())
+            .min_by(|a, b| a.1.bound.total_cmp(&b.1.bound).then(a.0.cmp(&b.0)))?;
+        let d = self.dense_exact(seed.extremal.as_ref()?, seed.goal);
+        let clear = self.passes(&d, PLAN_TERMINAL).is_ok() && d.min_clearance >= self.planned;
+        clear.then_some(i)
     }
 
     /// A seed that runs through an obstacle, solved with the margin raised in

@@ -12,6 +12,7 @@ use crate::base::dynamics::Dynamics;
 use crate::base::model::Chain;
 use crate::base::path::BSpline;
 use crate::error::{Error, Result};
+use crate::plan::common::arcs::Arcs;
 use crate::plan::common::{Problem, Setting, State};
 use crate::plan::direct::optimal::{self, Optimal, OptimalOptions, Seed};
 use crate::plan::direct::Trajectory;
@@ -234,6 +235,7 @@ fn refine(
                 trajectory,
                 bound: winding_bound(free_optima, c.goal),
                 floor: sol.t_final * (1.0 - optimal::LOCAL_GAIN),
+                extremal: None,
             });
         }
     }
@@ -262,15 +264,27 @@ fn refine(
                 trajectory: Trajectory::from_schedule(chain, &sched, State::rest(start), 1e-3),
                 bound: e.t_final,
                 floor: 0.0,
+                extremal: Some(sched),
             });
         }
     }
-    optimal::optimise(
-        setting,
-        &seeds,
-        opts,
-        &optimal::pmp_free_exact(chain, setting.start),
-    )
+    // A structure that is one of the free optima to the same goal is that extremal,
+    // already certified: shooting it again from a direct solution's switch times can
+    // fail (a seeded layout's `u1=+-,u2=-+-+`: line search failed at residual 0.11).
+    let shoot = optimal::pmp_free_exact(chain, setting.start);
+    let free = |st: &Arcs, t: f64, goal: &State<[f64; 2]>| -> Option<optimal::FreeExact> {
+        let known = free_optima.iter().find(|e| {
+            let g = e.rest_goal();
+            goal.q == [g.phi_b, g.psi_b] && e.structure == st.structure()
+        });
+        match known {
+            Some(e) if setting.start == State::rest([0.0, 0.0]) => {
+                Some(e.schedule(chain).map(|sched| (sched, e.t_final, e.clone())))
+            }
+            _ => shoot(st, t, goal),
+        }
+    };
+    optimal::optimise(setting, &seeds, opts, &free)
 }
 
 /// The 2-D grid strategy: the branch and bound over grid paths, each candidate's local
