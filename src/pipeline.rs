@@ -146,10 +146,20 @@ fn plan_global(
         }
     };
     // The free optimum between the same states: what the obstacles cost, and the
-    // motion that would have hit them.
+    // motion that would have hit them. It bounds the plan only where the plan's own goal
+    // winding has one among them: the shooting certifies none near the map's 3/4
+    // transition (phi_b 1.7601 - 1.7637), and a plan to such a winding may be faster
+    // than the free optima of the others (a seeded layout to (1.762905, -2 pi): 0.9248 s
+    // against 1.2727 s to psi_b = 0).
+    let ends = p.goal.as_ref().map(|x| [x.q[0], x.q[1]]);
+    let own = g
+        .free_optima
+        .iter()
+        .any(|e| Some([e.rest_goal().phi_b, e.rest_goal().psi_b]) == ends);
     let free = g
         .free_optima
         .iter()
+        .filter(|_| own)
         .min_by(|a, b| a.t_final.total_cmp(&b.t_final))
         .map(|e| extremal_plan(chain, e.clone()))
         .transpose()?;

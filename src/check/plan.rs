@@ -194,8 +194,9 @@ impl PlanCheck for PlanClearance {
 }
 
 /// `vs_free_optimum`: global plans against the certified bang-bang optimum between the
-/// same states, obstacles ignored: never below it (to the phase plane's own 1e-6 s
-/// tolerance), and at most `expect.free_optimum_rel` above it where the scenario says.
+/// same states, obstacles ignored (known only where the plan's own goal winding has
+/// one): never below it (to the phase plane's own 1e-6 s tolerance), and at most
+/// `expect.free_optimum_rel` above it where the scenario says.
 pub struct VsFreeOptimum;
 impl PlanCheck for VsFreeOptimum {
     fn name(&self) -> &'static str {

@@ -80,6 +80,8 @@ pub struct GlobalReport<'a> {
     pub refinement: Option<&'a Refinement>,
     pub refinement_error: Option<String>,
     pub goal: [f64; 2],
+    /// The free optimum between the same states (s); null where the plan's own goal
+    /// winding has no certified one.
     #[serde(rename = "free_optimum_T")]
     pub free_optimum_t: Option<f64>,
     /// Each engine's minimum signed clearance (m).
