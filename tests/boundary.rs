@@ -164,3 +164,101 @@ fn the_held_arc_is_what_an_independent_fine_direct_solve_converges_to() {
     assert!(gap[1] > 0.0 && gap[1] < gap[0], "{gap:?}");
     assert!(gap[1] < 3e-6, "{gap:?}");
 }
+
+/// The plan's own problem on a mesh whose nodes sit at every one of the plan's switch
+/// times and piece ends (the arcs of its schedule, each cut to at most `piece` s), solved
+/// by the direct transcription from the plan's motion: T (s). Piecewise-constant on the
+/// plan's own arcs, it can only lie above a smooth arc's optimum, by the pieces' bias.
+fn aligned_direct_t(s: &Scenario, p: &toparm::plan::outcome::Plan, piece: f64) -> f64 {
+    use toparm::plan::common::State;
+    use toparm::plan::direct::{self, DirectOptions, Mesh, Setting, Trajectory};
+    let chain = s.spec().chain::<3>().unwrap();
+    let radii = s.spec().radii();
+    let t = p.t_final;
+    let mut fractions = vec![];
+    for a in p.schedule.arcs() {
+        let n = ((a.end - a.start) / piece).ceil().max(1.0);
+        for _ in 0..n as usize {
+            fractions.push((a.end - a.start) / n / t);
+        }
+    }
+    let mesh = Mesh::from_fractions(fractions, t, 2.5e-4);
+    let goal: [f64; 3] = std::array::from_fn(|i| s.goal().unwrap().q[i]);
+    let problem = Setting {
+        chain: &chain,
+        radii: &radii,
+        obstacles: s.obstacles(),
+        margin: s.margin(),
+        start: State::rest([0.0; 3]),
+    }
+    .to(State::rest(goal));
+    let guess = Trajectory::from_schedule(&chain, &p.schedule, State::rest([0.0; 3]), 1e-4);
+    let mut opts = DirectOptions::default();
+    opts.solver.warm = true;
+    opts.solver.mu_init = 1e-6;
+    direct::solve(&problem, &mesh, &guess, &opts)
+        .unwrap()
+        .t_final
+}
+
+/// Ignored: about a minute of CPU. Run with
+/// `cargo test --release --test boundary -- --ignored random_goals --nocapture`.
+#[test]
+#[ignore = "measurement (a minute): 20 random 3-link goals, the plans that ride a joint limit against a direct solve on their own switch times; fails today on the 2 regularised ones (docs/refinement.md, What is left out)"]
+fn random_goals_riding_a_limit_are_smooth_and_match_an_aligned_direct_solve() {
+    use rand::{Rng, SeedableRng};
+    let scratch = common::Scratch::new("random-limit-goals");
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/planar3.toml");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2026);
+    let mut riding = 0;
+    let mut worst: f64 = 0.0;
+    let mut failed = vec![];
+    for k in 0..20 {
+        let goal: Vec<f64> = [1.6, 1.5, 1.5]
+            .iter()
+            .map(|r: &f64| (rng.gen_range(-r..*r) * 1e3).round() / 1e3)
+            .collect();
+        let file = scratch.join(&format!("goal{k}.toml"));
+        std::fs::write(
+            &file,
+            format!(
+                "name = \"goal{k}\"\nmodel = \"{}\"\ngoal = {{ q_rad = {goal:?} }}\n\
+                 planner = {{ kind = \"optimal\" }}\n",
+                model.display()
+            ),
+        )
+        .unwrap();
+        let s = Scenario::from_file(&file).unwrap();
+        let run = toparm::pipeline::Run::new(&s);
+        let Ok(p) = run.plan() else {
+            eprintln!("goal {k} {goal:?}: no plan");
+            continue;
+        };
+        let r = p.refinement().unwrap();
+        if !r.arcs.iter().any(|a| a.kind == ArcKind::JointLimit) {
+            eprintln!("goal {k} {goal:?}: {} (no joint-limit arc)", p.label);
+            continue;
+        }
+        riding += 1;
+        let trial = run.trial("plan");
+        let chatter = trial.checks.iter().find(|c| c.name == "chatter").unwrap();
+        let fine = aligned_direct_t(&s, p, 1e-3);
+        let gap = (fine - p.t_final) / p.t_final;
+        worst = worst.max(gap.abs());
+        eprintln!(
+            "goal {k} {goal:?}: {} T {:.10} aligned direct {fine:.10} ({gap:+.1e}), chatter {}",
+            p.label, p.t_final, chatter.passed
+        );
+        if !chatter.passed {
+            failed.push(format!("goal {k}: chatter: {}", chatter.detail));
+        }
+        if gap.abs() >= 1e-6 {
+            failed.push(format!(
+                "goal {k}: T {gap:+.1e} from the aligned direct solve"
+            ));
+        }
+    }
+    eprintln!("{riding} of 20 ride a joint limit; worst |gap| {worst:.1e}");
+    assert!(riding >= 3, "only {riding} goals ride a limit");
+    assert!(failed.is_empty(), "{}", failed.join("\n"));
+}
