@@ -602,8 +602,13 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
                 .fold(f64::INFINITY, f64::min);
             if low(i) >= attained {
                 out.error = Some(format!(
-                    "not solved: its bound {:.6} s is attained by a free optimum clear of \
-                     the obstacles, T = {attained:.6} s",
+                    "not solved: its {} {:.6} s is attained by a free optimum clear of the \
+                     obstacles, T = {attained:.6} s",
+                    if seed.floor > seed.bound {
+                        "floor"
+                    } else {
+                        "bound"
+                    },
                     low(i)
                 ));
                 slots[i] = Some(out);
