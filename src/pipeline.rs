@@ -155,7 +155,7 @@ fn plan_global(
     let own = g
         .free_optima
         .iter()
-        .any(|e| Some([e.rest_goal().phi_b, e.rest_goal().psi_b]) == ends);
+        .any(|e| Some(e.rest_goal().q()) == ends);
     let free = g
         .free_optima
         .iter()

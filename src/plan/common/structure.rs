@@ -31,6 +31,10 @@ impl Goal {
         }
         Ok(Goal { phi_b, psi_b })
     }
+    /// The goal angles [phi_b, psi_b] (rad).
+    pub fn q(&self) -> [f64; 2] {
+        [self.phi_b, self.psi_b]
+    }
     /// Goal state [phi, phi', psi, psi'].
     pub fn state(&self) -> [f64; 4] {
         [self.phi_b, 0.0, self.psi_b, 0.0]

@@ -94,6 +94,11 @@ pub struct Seed<const N: usize> {
 }
 
 impl<const N: usize> Seed<N> {
+    /// The lowest T its coarse solve is expected to reach (s): its bound or its floor.
+    fn low(&self) -> f64 {
+        self.bound.max(self.floor)
+    }
+
     /// `path`, timed by the phase plane, ending at rest at `end` (rad).
     pub fn timed(
         chain: &impl Dynamics<N>,
@@ -573,14 +578,15 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
         // (docs/refinement.md).
         coarse_opts.solver.warm = true;
         coarse_opts.solver.mu_init = 1e-3;
-        // Lowest bound first, so that the seeds whose bound no coarse solve worth
-        // refining can reach are known as early as possible.
-        let low = |i: usize| self.seeds[i].bound.max(self.seeds[i].floor);
+        // Lowest bound or floor first (the attaining free optimum first among equals), so
+        // that the seeds no coarse solve worth refining can reach are known as early as
+        // possible.
         let attains = self.attaining();
         let mut order: Vec<usize> = (0..self.seeds.len()).collect();
         order.sort_by(|a, b| {
-            low(*a)
-                .total_cmp(&low(*b))
+            let (sa, sb) = (&self.seeds[*a], &self.seeds[*b]);
+            sa.low()
+                .total_cmp(&sb.low())
                 .then((Some(*b) == attains).cmp(&(Some(*a) == attains)))
                 .then(a.cmp(b))
         });
@@ -600,38 +606,8 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
                 .iter()
                 .map(|c| c.1.t_final)
                 .fold(f64::INFINITY, f64::min);
-            if low(i) >= attained {
-                out.error = Some(format!(
-                    "not solved: its {} {:.6} s is attained by a free optimum clear of the \
-                     obstacles, T = {attained:.6} s",
-                    if seed.floor > seed.bound {
-                        "floor"
-                    } else {
-                        "bound"
-                    },
-                    low(i)
-                ));
-                slots[i] = Some(out);
-                continue;
-            }
-            if seed.bound * (1.0 - BOUND_BIAS) > best * (1.0 + opts.keep_within) {
-                out.error = Some(format!(
-                    "not solved: its goal's bound {:.6} s lies beyond {:.2} % of the best \
-                     coarse T {best:.6} s",
-                    seed.bound,
-                    100.0 * opts.keep_within
-                ));
-                slots[i] = Some(out);
-                continue;
-            }
-            if seed.floor > best * (1.0 + opts.keep_within) {
-                out.error = Some(format!(
-                    "not solved: its own T less {:.0} % ({:.6} s) lies beyond {:.2} % of the \
-                     best coarse T {best:.6} s",
-                    100.0 * LOCAL_GAIN,
-                    seed.floor,
-                    100.0 * opts.keep_within
-                ));
+            if let Some(why) = self.not_worth(seed, best, attained) {
+                out.error = Some(why);
                 slots[i] = Some(out);
                 continue;
             }
@@ -678,6 +654,41 @@ impl<const N: usize, M: Dynamics<N>> Run<'_, '_, N, M> {
         // By T, equal T in the seeds' order.
         coarse.sort_by(|a, b| a.1.t_final.total_cmp(&b.1.t_final).then(a.0.cmp(&b.0)));
         Ok(coarse)
+    }
+
+    /// Why `seed` is not solved, if it is not: its bound or floor lies at or beyond the T
+    /// that a clear free optimum attained (s), or beyond the coarse solves worth refining
+    /// from the best coarse T so far (s).
+    fn not_worth(&self, seed: &Seed<N>, best: f64, attained: f64) -> Option<String> {
+        let within = 1.0 + self.opts.keep_within;
+        let pct = 100.0 * self.opts.keep_within;
+        if seed.low() >= attained {
+            let which = if seed.floor > seed.bound {
+                "floor"
+            } else {
+                "bound"
+            };
+            Some(format!(
+                "not solved: its {which} {:.6} s is attained by a free optimum clear of the \
+                 obstacles, T = {attained:.6} s",
+                seed.low()
+            ))
+        } else if seed.bound * (1.0 - BOUND_BIAS) > best * within {
+            Some(format!(
+                "not solved: its goal's bound {:.6} s lies beyond {pct:.2} % of the best \
+                 coarse T {best:.6} s",
+                seed.bound
+            ))
+        } else if seed.floor > best * within {
+            Some(format!(
+                "not solved: its own T less {:.0} % ({:.6} s) lies beyond {pct:.2} % of the \
+                 best coarse T {best:.6} s",
+                100.0 * LOCAL_GAIN,
+                seed.floor
+            ))
+        } else {
+            None
+        }
     }
 
     /// The seed that is the fastest free optimum (lowest bound) whose dense replay lands

@@ -79,6 +79,11 @@ impl Mesh {
     pub fn times(&self, t_final: f64) -> Vec<f64> {
         self.nodes().iter().map(|f| f * t_final).collect()
     }
+    /// The end of substep `j` (0 ..= m_k) of interval `k` as a fraction of T, from the
+    /// interval's start `nodes[k]` ([`Mesh::nodes`]).
+    fn substep_end(&self, nodes: &[f64], k: usize, j: usize) -> f64 {
+        nodes[k] + self.fractions[k] * j as f64 / self.substeps[k] as f64
+    }
     /// Start of each interval and the end, as fractions of T (K + 1 values).
     pub fn nodes(&self) -> Vec<f64> {
         let mut t = vec![0.0];
@@ -1100,17 +1105,14 @@ fn guarded_joints<const N: usize>(
     let lim = p.chain.position_limits();
     let t_guess = guess.duration();
     let nodes = mesh.nodes();
-    let mut near = [false; N];
+    let mut near: [bool; N] =
+        std::array::from_fn(|i| lim[i][1] - lim[i][0] < std::f64::consts::TAU);
     for k in 0..mesh.intervals() {
-        let m = mesh.substeps[k];
-        for j in 0..=m {
-            let f = nodes[k] + mesh.fractions[k] * j as f64 / m as f64;
-            let q = guess.state_at(f * t_guess).q;
+        for j in 0..=mesh.substeps[k] {
+            let q = guess.state_at(mesh.substep_end(&nodes, k, j) * t_guess).q;
             for i in 0..N {
                 let [lo, hi] = lim[i];
-                near[i] |= hi - lo < std::f64::consts::TAU
-                    || q[i] - lo < LIMIT_GUARD_RAD
-                    || hi - q[i] < LIMIT_GUARD_RAD;
+                near[i] |= q[i] - lo < LIMIT_GUARD_RAD || hi - q[i] < LIMIT_GUARD_RAD;
             }
         }
     }
@@ -1133,16 +1135,10 @@ pub fn solve<const N: usize>(
         ));
     }
     let t0 = std::time::Instant::now();
-    let guarded = guarded_joints(p, mesh, guess);
-    let mut tr = Transcription::new(
-        *p,
-        mesh.clone(),
-        guess.duration(),
-        opts.rate.clone(),
-        guarded,
-    );
-    let kk = mesh.intervals();
     let t_guess = guess.duration();
+    let guarded = guarded_joints(p, mesh, guess);
+    let mut tr = Transcription::new(*p, mesh.clone(), t_guess, opts.rate.clone(), guarded);
+    let kk = mesh.intervals();
     let mut z = vec![0.0; tr.n_vars()];
     z[0] = t_guess;
     let nodes = mesh.nodes();
@@ -1186,9 +1182,7 @@ pub fn solve<const N: usize>(
     let times = mesh.nodes();
     for (i, at) in tr.samples.iter().enumerate() {
         let f = match *at {
-            At::Inside { k, j } => {
-                times[k] + mesh.fractions[k] * j as f64 / mesh.substeps[k] as f64
-            }
+            At::Inside { k, j } => mesh.substep_end(&times, k, j),
             At::Node { k } => times[k],
         };
         for (pi, &(link, obstacle)) in tr.pairs.iter().enumerate() {
@@ -1361,9 +1355,9 @@ mod tests {
         }
     }
 
-    /// The paper's arm to (2.5, -1), phi unlimited and psi limited to `psi` (rad), solved on 30 intervals
-    /// from the straight line (psi from 0 to -1); psi's least value along the motion at
-    /// every substep end, and the guarded joints.
+    /// The paper's arm to (2.5, -1), phi unlimited and psi limited to `psi` (rad), solved
+    /// on 30 intervals from the straight line (psi from 0 to -1); psi's least value along
+    /// the motion at every substep end, T (s), and the guarded joints.
     fn least_psi(psi: Option<[f64; 2]>) -> (f64, f64, Vec<usize>) {
         let mut spec = ArmSpec::geering();
         spec.links[0].position_limits_rad = None;

@@ -244,7 +244,7 @@ fn refine(
         // A winding that no grid path reaches may still hold the optimum: the grid misses
         // a narrow passage that the transcription, seeded by the free optimum, finds. Only
         // a winding proved walled off within the joint limits is left out.
-        let g = [e.rest_goal().phi_b, e.rest_goal().psi_b];
+        let g = e.rest_goal().q();
         let proved_off = || {
             limits.iter().flatten().all(|v| v.is_finite())
                 && walled_off(setting, limits, &[g]).is_some()
@@ -260,7 +260,7 @@ fn refine(
                     crate::plan::common::structure::fmt_angle(e.rest_goal().psi_b),
                     e.t_final
                 ),
-                goal: State::rest([e.rest_goal().phi_b, e.rest_goal().psi_b]),
+                goal: State::rest(g),
                 trajectory: Trajectory::from_schedule(chain, &sched, State::rest(start), 1e-3),
                 bound: e.t_final,
                 floor: 0.0,
@@ -273,10 +273,9 @@ fn refine(
     // fail (a seeded layout's `u1=+-,u2=-+-+`: line search failed at residual 0.11).
     let shoot = optimal::pmp_free_exact(chain, setting.start);
     let free = |st: &Arcs, t: f64, goal: &State<[f64; 2]>| -> Option<optimal::FreeExact> {
-        let known = free_optima.iter().find(|e| {
-            let g = e.rest_goal();
-            goal.q == [g.phi_b, g.psi_b] && e.structure == st.structure()
-        });
+        let known = free_optima
+            .iter()
+            .find(|e| e.rest_goal().q() == goal.q && e.structure == st.structure());
         match known {
             Some(e) if setting.start == State::rest([0.0, 0.0]) => {
                 Some(e.schedule(chain).map(|sched| (sched, e.t_final, e.clone())))
@@ -701,7 +700,7 @@ fn local_optimisation(
 fn winding_bound(free_optima: &[Extremal], goal: [f64; 2]) -> f64 {
     free_optima
         .iter()
-        .find(|e| [e.rest_goal().phi_b, e.rest_goal().psi_b] == goal)
+        .find(|e| e.rest_goal().q() == goal)
         .map_or(0.0, |e| e.t_final)
 }
 
